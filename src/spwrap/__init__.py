@@ -1,0 +1,39 @@
+"""spwrap: self-play reinforcement learning for competitive PettingZoo environments.
+
+Example:
+    >>> from spwrap import SelfPlayVecEnv, TeamSpec  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from spwrap.envpack import EnvPack, Opponent, PackParams
+from spwrap.errors import SpwrapError
+from spwrap.hookspecs import hookimpl
+from spwrap.teams import EpisodeResult, TeamSpec
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "SelfPlayVecEnv": "spwrap.selfplay",
+    "SelfPlayEnv": "spwrap.gym_view",
+    "FrozenPolicy": "spwrap.policies",
+    "RandomOpponent": "spwrap.policies",
+    "Archive": "spwrap.archive",
+    "build_registry": "spwrap.registry",
+    "get_registry": "spwrap.registry",
+}
+
+__all__ = [
+    "EnvPack", "EpisodeResult", "Opponent", "PackParams", "SpwrapError", "TeamSpec",
+    "hookimpl", *_LAZY,
+]
+
+
+def __getattr__(name: str) -> Any:
+    # Heavy modules (torch, SB3) load on first use, not on ``import spwrap``.
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'spwrap' has no attribute {name!r}")

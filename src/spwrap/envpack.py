@@ -1,0 +1,82 @@
+"""Env packs: the plugin kind that makes environments.
+
+An env pack makes a PettingZoo ``ParallelEnv`` from its parameters, names its teams
+(:class:`~spwrap.teams.TeamSpec`), decides who won a finished episode, and may ship scripted
+opponents. Register an instance through the ``spwrap_register_env_packs`` hook::
+
+    class MyPack(EnvPack):
+        name = "my_env"
+
+        class Params(PackParams):
+            size: int = 5
+
+        def make_env(self, params, render_mode=None):
+            return MyParallelEnv(size=params.size, render_mode=render_mode)
+
+        def team_spec(self, params):
+            return TeamSpec({"red": "red_*", "blue": "blue_*"})
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+from pettingzoo import ParallelEnv
+from pydantic import BaseModel, ConfigDict
+
+from spwrap.teams import EpisodeResult, TeamSpec, higher_return
+
+
+class PackParams(BaseModel):
+    """Base of every plugin's parameter model: unknown keys are errors."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+@runtime_checkable
+class Opponent(Protocol):
+    """Anything that acts for a batch of agents: a frozen version, a scripted bot, an ensemble.
+
+    ``act`` gets observations stacked on axis 0 (one row per agent) and returns one action
+    row per agent. It must not keep per-agent state between calls.
+    """
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray: ...
+
+
+#: ``factory(team, observation_space, action_space, seed) -> Opponent``
+ScriptedFactory = Callable[[str, gym.Space, gym.Space, int], Opponent]
+
+
+class EnvPack:
+    """Base class of env packs; subclass it, set ``name`` and implement the two methods."""
+
+    name: ClassVar[str] = ""
+    Params: ClassVar[type[PackParams]] = PackParams
+    doc: ClassVar[str] = ""
+
+    def make_env(self, params: Any, render_mode: str | None = None) -> ParallelEnv:
+        """Return a new ParallelEnv for ``params`` (an instance of ``self.Params``)."""
+        raise NotImplementedError
+
+    def team_spec(self, params: Any) -> TeamSpec:
+        """Return the teams of the env made with ``params``."""
+        raise NotImplementedError
+
+    def outcome(self, result: EpisodeResult) -> str | None:
+        """Winner team of a finished episode, or ``None`` for a draw.
+
+        Default: the ``winner`` key an env puts in its final infos, else the higher return.
+        """
+        return higher_return(result)
+
+    def scripted_opponents(self, params: Any) -> dict[str, ScriptedFactory]:
+        """Named scripted bots this pack ships (``{"pursuit": factory, ...}``)."""
+        return {}
+
+    def params(self, values: dict[str, Any] | None = None) -> PackParams:
+        """Validate ``values`` into this pack's parameter model."""
+        return self.Params(**(values or {}))

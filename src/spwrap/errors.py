@@ -1,0 +1,57 @@
+"""The one exception family of spwrap.
+
+Every error caused by user input (a config key, a plugin name, a team pattern, a corrupt
+file) is a :class:`SpwrapError`. The CLI catches it at the command's edge and prints its
+message as one line with exit code 1; library users can catch it the same way.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+
+class SpwrapError(Exception):
+    """Base class of every error spwrap raises for bad input or a bad run directory."""
+
+
+class ConfigError(SpwrapError):
+    """A config key, value or file is invalid."""
+
+
+class PluginError(SpwrapError):
+    """A plugin is unknown, broken, or registered twice."""
+
+
+class TeamSpecError(SpwrapError):
+    """Team patterns do not partition the env's agents."""
+
+
+class ArchiveError(SpwrapError):
+    """A stored version is missing, corrupt, or does not match its hash."""
+
+
+class RunStateError(SpwrapError):
+    """A run directory cannot be created, resumed or read."""
+
+
+def nearest(name: str, choices: Iterable[str], n: int = 3) -> list[str]:
+    """Return the valid names closest to ``name``, nearest first, then the rest sorted.
+
+    Example:
+        >>> nearest("unifrom", ["latest", "uniform"])
+        ['uniform', 'latest']
+    """
+    choices = sorted(set(choices))
+    close = difflib.get_close_matches(name, choices, n=n, cutoff=0.5)
+    return close + [c for c in choices if c not in close]
+
+
+def unknown_name_message(kind: str, name: str, choices: Iterable[str]) -> str:
+    """One-line message for an unknown name, listing the valid ones nearest first."""
+    ordered = nearest(name, choices)
+    if not ordered:
+        return f"unknown {kind} {name!r}: none are registered"
+    close = difflib.get_close_matches(name, ordered, n=1, cutoff=0.5)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"unknown {kind} {name!r}{hint}; available: {', '.join(ordered)}"
