@@ -1,0 +1,156 @@
+"""The archive: immutable, hashed policy versions of every team of a run.
+
+Weights live in ``RUN/archive/<team>/<version-id>.safetensors`` (no pickle: loading a version
+can never run code); the index lives in the ``versions`` table of ``run.db``. A version is
+written atomically (temp file, fsync, rename, fsync of the folder) and only then gets its row,
+in a transaction. Reading verifies the file's sha256 against the row.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+from collections import OrderedDict
+from collections.abc import Mapping
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import safetensors.numpy
+
+from spwrap.errors import ArchiveError
+from spwrap.policies import FrozenPolicy, arch_metadata
+from spwrap.store import RunStore, VersionInfo
+
+
+def utc_now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a crash leaves either the old file or the new one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _safetensors_metadata(data: bytes) -> dict[str, str]:
+    (n,) = struct.unpack("<Q", data[:8])
+    header = json.loads(data[8 : 8 + n])
+    return dict(header.get("__metadata__") or {})
+
+
+def version_id(team: str, population: int, idx: int) -> str:
+    return f"{team}-p{population}-v{idx:04d}"
+
+
+class Archive:
+    """All versions of all teams of one run.
+
+    Args:
+        root: the run directory (files go under ``root/archive``).
+        store: the run's store (the ``versions`` table).
+        cache_size: how many loaded policies to keep in memory (LRU).
+    """
+
+    def __init__(self, root: str | Path, store: RunStore, cache_size: int = 64) -> None:
+        self.root = Path(root)
+        self.store = store
+        self.cache_size = cache_size
+        self._cache: OrderedDict[str, FrozenPolicy] = OrderedDict()
+        self._index: dict[str, list[VersionInfo]] = {}
+        for v in store.versions():
+            self._index.setdefault(v.team, []).append(v)
+
+    def versions(self, team: str, population: int | None = None) -> list[VersionInfo]:
+        """The versions of ``team`` (of one population if given), oldest first."""
+        vs = self._index.get(team, [])
+        return [v for v in vs if population is None or v.population == population]
+
+    def latest(self, team: str, population: int | None = None) -> VersionInfo | None:
+        vs = self.versions(team, population)
+        return max(vs, key=lambda v: (v.round, v.idx)) if vs else None
+
+    def get(self, vid: str) -> VersionInfo:
+        for vs in self._index.values():
+            for v in vs:
+                if v.id == vid:
+                    return v
+        raise ArchiveError(f"no version {vid!r} in the archive of {self.root}")
+
+    def add(self, team: str, population: int, round: int, timesteps: int,
+            tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
+            metrics: Mapping[str, Any] | None = None) -> VersionInfo:
+        """Store a new immutable version and return its metadata."""
+        idx = len(self.versions(team, population))
+        vid = version_id(team, population, idx)
+        rel = Path("archive") / team / f"{vid}.safetensors"
+        arrays = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
+        meta = arch_metadata(arch) | {"spwrap.version": vid, "spwrap.team": team}
+        data = safetensors.numpy.save(arrays, metadata=meta)
+        atomic_write(self.root / rel, data)
+        info = VersionInfo(id=vid, team=team, population=population, idx=idx, round=round,
+                           timesteps=timesteps, sha256=hashlib.sha256(data).hexdigest(),
+                           path=rel.as_posix(), created_at=utc_now(), metrics=dict(metrics or {}))
+        with self.store.transaction() as conn:
+            self.store.insert_version(info, conn)
+        self._index.setdefault(team, []).append(info)
+        return info
+
+    def load(self, vid: str) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+        """Tensors and metadata of a version, after checking its hash."""
+        info = self.get(vid)
+        path = self.root / info.path
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise ArchiveError(f"cannot read version {vid} at {path}: {exc.strerror}") from None
+        digest = hashlib.sha256(data).hexdigest()
+        if digest != info.sha256:
+            raise ArchiveError(
+                f"hash mismatch for {path}: expected sha256 {info.sha256[:12]}..., "
+                f"file has {digest[:12]}... (the file was changed or corrupted)"
+            )
+        try:
+            return safetensors.numpy.load(data), _safetensors_metadata(data)
+        except Exception as exc:
+            raise ArchiveError(f"{path} is not a valid safetensors file: {exc}") from None
+
+    def policy(self, vid: str, seed: int | None = None) -> FrozenPolicy:
+        """The frozen policy of a version, from a bounded LRU cache."""
+        pol = self._cache.get(vid)
+        if pol is None:
+            tensors, meta = self.load(vid)
+            pol = FrozenPolicy.from_metadata(tensors, meta, seed=seed)
+            self._cache[vid] = pol
+            while len(self._cache) > self.cache_size:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(vid)
+        return pol
+
+    def discard_after(self, keep: set[str]) -> list[VersionInfo]:
+        """Delete versions not in ``keep`` (those of an interrupted phase); return them."""
+        gone = [v for vs in self._index.values() for v in vs if v.id not in keep]
+        if not gone:
+            return []
+        with self.store.transaction() as conn:
+            conn.executemany("DELETE FROM versions WHERE id = ?", [(v.id,) for v in gone])
+        for v in gone:
+            (self.root / v.path).unlink(missing_ok=True)
+            self._cache.pop(v.id, None)
+        for team in self._index:
+            self._index[team] = [v for v in self._index[team] if v.id in keep]
+        return gone

@@ -1,0 +1,213 @@
+"""Backends: the adapters to an RL library. Built in: Stable-Baselines3 PPO and SAC.
+
+A backend makes a learner for a :class:`~spwrap.selfplay.SelfPlayVecEnv`; the learner keeps
+its optimizer state across rounds, exports frozen policies (weights plus an architecture
+description, see :mod:`spwrap.policies`) and saves/loads its full state for ``resume``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from pydantic import Field
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecEnv
+
+from spwrap.envpack import PackParams
+from spwrap.errors import ConfigError
+from spwrap.hookspecs import hookimpl
+from spwrap.policies import make_arch
+
+_ACTIVATIONS: dict[str, type[th.nn.Module]] = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU,
+                                                "elu": th.nn.ELU}
+Activation = Literal["tanh", "relu", "elu"]
+
+
+class PPOParams(PackParams):
+    """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
+
+    learning_rate: float = Field(3e-4, gt=0)
+    n_steps: int = Field(2048, ge=1, description="rollout length per slot; if left unset it "
+                         "shrinks to fit steps_per_round / save_every")
+    batch_size: int = Field(128, ge=1)
+    n_epochs: int = Field(15, ge=1)
+    gamma: float = Field(0.95, gt=0, le=1)
+    gae_lambda: float = Field(0.95, gt=0, le=1)
+    clip_range: float = Field(0.25, gt=0)
+    ent_coef: float = Field(1e-5, ge=0)
+    vf_coef: float = Field(0.5, ge=0)
+    max_grad_norm: float = Field(0.5, gt=0)
+    net_arch: list[int] = Field(default_factory=lambda: [64, 64])
+    activation: Activation = "tanh"
+    device: str = "cpu"
+
+
+class SACParams(PackParams):
+    """SAC hyperparameters; defaults are the thesis' (batch 256, gamma 0.99, buffer 1e6)."""
+
+    learning_rate: float = Field(3e-4, gt=0)
+    buffer_size: int = Field(1_000_000, ge=1)
+    batch_size: int = Field(256, ge=1)
+    gamma: float = Field(0.99, gt=0, le=1)
+    tau: float = Field(0.005, gt=0, le=1)
+    learning_starts: int = Field(100, ge=0)
+    train_freq: int = Field(1, ge=1)
+    gradient_steps: int = Field(1, ge=-1)
+    ent_coef: str | float = "auto"
+    net_arch: list[int] = Field(default_factory=lambda: [256, 256])
+    activation: Activation = "relu"
+    device: str = "cpu"
+
+
+def _linear_layers(seq: th.nn.Module) -> list[th.nn.Linear]:
+    return [m for m in seq.modules() if isinstance(m, th.nn.Linear)]
+
+
+def _tensors(prefix: str, layers: list[th.nn.Linear]) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    for i, layer in enumerate(layers):
+        out[f"{prefix}.{i}.weight"] = layer.weight.detach().cpu().numpy().copy()
+        out[f"{prefix}.{i}.bias"] = layer.bias.detach().cpu().numpy().copy()
+    return out
+
+
+class SB3Learner:
+    """One team's SB3 model, kept (with its optimizer state) across rounds."""
+
+    def __init__(self, algo: str, model: BaseAlgorithm, activation: str) -> None:
+        self.algo = algo
+        self.model = model
+        self.activation = activation
+
+    @property
+    def num_timesteps(self) -> int:
+        return int(self.model.num_timesteps)
+
+    def learn(self, steps: int, callback: BaseCallback | None = None) -> None:
+        """Train for ``steps`` more timesteps (slot transitions), continuing the schedule."""
+        self.model.learn(steps, callback=callback, reset_num_timesteps=False,
+                         progress_bar=False)
+
+    def set_tensorboard(self, folder: str | Path | None) -> None:
+        formats = ["tensorboard"] if folder is not None else []
+        self.model.set_logger(configure(str(folder) if folder else None, formats))
+
+    def export(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Copies of the acting weights and their architecture description."""
+        pol = self.model.policy
+        obs_space, act_space = self.model.observation_space, self.model.action_space
+        if self.algo == "sac":
+            hidden = _linear_layers(pol.actor.latent_pi)
+            tensors = _tensors("hidden", hidden)
+            tensors["head.weight"] = pol.actor.mu.weight.detach().cpu().numpy().copy()
+            tensors["head.bias"] = pol.actor.mu.bias.detach().cpu().numpy().copy()
+            tensors["log_std_head.weight"] = pol.actor.log_std.weight.detach().cpu().numpy().copy()
+            tensors["log_std_head.bias"] = pol.actor.log_std.bias.detach().cpu().numpy().copy()
+            dist = "squashed_gaussian"
+        else:
+            hidden = _linear_layers(pol.mlp_extractor.policy_net)
+            tensors = _tensors("hidden", hidden)
+            tensors["head.weight"] = pol.action_net.weight.detach().cpu().numpy().copy()
+            tensors["head.bias"] = pol.action_net.bias.detach().cpu().numpy().copy()
+            if isinstance(act_space, gym.spaces.Box):
+                tensors["log_std"] = pol.log_std.detach().cpu().numpy().copy()
+                dist = "gaussian"
+            else:
+                dist = "categorical"
+        arch = make_arch(obs_space, act_space, dist, n_hidden=len(hidden),
+                         activation=self.activation, algo=self.algo)
+        return tensors, arch
+
+    def save(self, path: str | Path) -> None:
+        self.model.save(str(path))
+
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """A registered backend: ``algo=<name>`` selects it, ``algo.<param>=...`` sets it."""
+
+    name: str
+    make_learner: Callable[..., SB3Learner]
+    load_learner: Callable[..., SB3Learner]
+    Params: type[PackParams]
+    doc: str = ""
+
+    def params(self, values: dict[str, Any] | None = None) -> PackParams:
+        return self.Params(**(values or {}))
+
+
+def check_spaces(algo: str, action_space: gym.Space, team: str) -> None:
+    """Refuse combinations the algorithm cannot learn, with a one-line reason."""
+    if algo == "sac" and not isinstance(action_space, gym.spaces.Box):
+        raise ConfigError(f"team {team!r}: algo 'sac' needs a continuous (Box) action space, the "
+                          f"env gives {action_space}; use algo=ppo for this team")
+    if not isinstance(action_space, (gym.spaces.Box, gym.spaces.Discrete)):
+        raise ConfigError(f"team {team!r}: action space {action_space} is not supported; "
+                          f"spwrap supports Discrete and Box")
+
+
+def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
+    n_steps, batch = params.n_steps, params.batch_size
+    if steps_hint and "n_steps" not in params.model_fields_set:
+        n_steps = max(8, min(n_steps, steps_hint // venv.num_envs))
+    batch = min(batch, n_steps * venv.num_envs)
+    return dict(learning_rate=params.learning_rate, n_steps=n_steps, batch_size=batch,
+                n_epochs=params.n_epochs, gamma=params.gamma, gae_lambda=params.gae_lambda,
+                clip_range=params.clip_range, ent_coef=params.ent_coef, vf_coef=params.vf_coef,
+                max_grad_norm=params.max_grad_norm, device=params.device,
+                policy_kwargs=dict(net_arch=list(params.net_arch),
+                                   activation_fn=_ACTIVATIONS[params.activation]))
+
+
+def make_ppo(venv: VecEnv, params: PPOParams, seed: int, team: str = "learner",
+             steps_hint: int | None = None) -> SB3Learner:
+    check_spaces("ppo", venv.action_space, team)
+    model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **_ppo_kwargs(params, venv, steps_hint))
+    return SB3Learner("ppo", model, params.activation)
+
+
+def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams) -> SB3Learner:
+    model = PPO.load(str(path), env=venv, device=params.device)
+    return SB3Learner("ppo", model, params.activation)
+
+
+def _sac_kwargs(params: SACParams) -> dict[str, Any]:
+    ent = params.ent_coef
+    return dict(learning_rate=params.learning_rate, buffer_size=params.buffer_size,
+                batch_size=params.batch_size, gamma=params.gamma, tau=params.tau,
+                learning_starts=params.learning_starts, train_freq=params.train_freq,
+                gradient_steps=params.gradient_steps, ent_coef=ent, device=params.device,
+                policy_kwargs=dict(net_arch=list(params.net_arch),
+                                   activation_fn=_ACTIVATIONS[params.activation]))
+
+
+def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
+             steps_hint: int | None = None) -> SB3Learner:
+    check_spaces("sac", venv.action_space, team)
+    model = SAC("MlpPolicy", venv, seed=seed, verbose=0, **_sac_kwargs(params))
+    return SB3Learner("sac", model, params.activation)
+
+
+def load_sac(path: str | Path, venv: VecEnv, params: SACParams) -> SB3Learner:
+    model = SAC.load(str(path), env=venv, device=params.device)
+    return SB3Learner("sac", model, params.activation)
+
+
+BUILTIN_BACKENDS = [
+    BackendSpec("ppo", make_ppo, load_ppo, PPOParams, doc="Stable-Baselines3 PPO"),
+    BackendSpec("sac", make_sac, load_sac, SACParams, doc="Stable-Baselines3 SAC (Box actions)"),
+]
+
+
+@hookimpl
+def spwrap_register_backends() -> list[BackendSpec]:
+    return list(BUILTIN_BACKENDS)

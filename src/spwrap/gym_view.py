@@ -1,0 +1,96 @@
+"""A single-copy gymnasium ``Env`` view of self-play, for users who want plain gymnasium.
+
+The learner team must have exactly one agent; every other team is played by the opponent
+pool, picked anew at each ``reset``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from spwrap.errors import TeamSpecError
+from spwrap.match import Match, OpponentPool, resolve_teams, team_space
+from spwrap.teams import OutcomeRule, TeamSpec, higher_return
+
+
+class SelfPlayEnv(gym.Env):
+    """One copy of a ParallelEnv as a gymnasium Env for a one-agent learner team.
+
+    Args:
+        env: the ParallelEnv (the wrapper takes it, it never builds its own).
+        teams: a TeamSpec, or team -> agent ids.
+        learner: the learner team (exactly one agent).
+        opponents: where the opponents come from.
+        outcome: decides the winner of a finished episode.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, env: ParallelEnv, teams: TeamSpec | dict[str, list[str]], learner: str,
+                 opponents: OpponentPool, outcome: OutcomeRule = higher_return,
+                 deterministic_opponents: bool = False) -> None:
+        self.teams = resolve_teams(env, teams)
+        agents = self.teams.get(learner)
+        if agents is None or len(agents) != 1:
+            raise TeamSpecError(f"the gymnasium view needs a learner team of one agent; team "
+                                f"{learner!r} has {agents}")
+        self.agent = agents[0]
+        self.learner = learner
+        self.pool = opponents
+        self.deterministic_opponents = deterministic_opponents
+        self.match = Match(env, self.teams, learner, outcome)
+        self.observation_space = team_space(env, agents, "observation")
+        self.action_space = team_space(env, agents, "action")
+        self.render_mode = getattr(env, "render_mode", None)
+        self._zero = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self.match.set_opponents(self.pool)
+        self.match.reset(seed=seed, options=options)
+        return self._obs(), dict(self.match.infos.get(self.agent, {}))
+
+    def _opponent_actions(self) -> dict[str, Any]:
+        m = self.match
+        groups: dict[int, tuple[Any, list[str]]] = {}
+        for _, a, opp in m.opponent_agents():
+            groups.setdefault(id(opp), (opp, []))[1].append(a)
+        actions: dict[str, Any] = {}
+        for opp, members in groups.values():
+            acts = opp.act(np.stack([m.obs[a] for a in members]),
+                           deterministic=self.deterministic_opponents)
+            actions.update(zip(members, acts))
+        return actions
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        m = self.match
+        out = m.step({**self._opponent_actions(), self.agent: action})
+        reward = float(out.rewards.get(self.agent, 0.0))
+        final_obs = m.obs.get(self.agent, self._zero)
+        # The learner left before the others: play the episode out to know who won.
+        while not out.done and self.agent not in m.alive:
+            out = m.step(self._opponent_actions())
+        info = dict(m.infos.get(self.agent, {}))
+        if not out.done:
+            return self._obs(), reward, False, False, info
+        info["outcome"] = m.outcome_info(self.agent, out.winner)
+        truncated = out.truncated.get(self.agent, False)
+        obs = np.asarray(final_obs)
+        return obs.astype(self._zero.dtype, copy=False), reward, not truncated, truncated, info
+
+    def _obs(self) -> np.ndarray:
+        m = self.match
+        obs = m.obs[self.agent] if self.agent in m.alive else self._zero
+        return np.asarray(obs, dtype=self._zero.dtype)
+
+    def render(self) -> Any:
+        return self.match.env.render()
+
+    def close(self) -> None:
+        self.match.env.close()

@@ -1,0 +1,165 @@
+"""Frozen policies: the opponents that play from the archive.
+
+A :class:`FrozenPolicy` is rebuilt from a safetensors file's tensors and its architecture
+description (plain JSON in the file's metadata): no pickle, no torch module, no optimizer.
+Inference is a few numpy matrix products over a whole batch of agents, so all the agents
+that one version plays, across every env copy, cost one call per step.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from spwrap.errors import ArchiveError
+
+ARCH_KEY = "spwrap.arch"
+ARCH_FORMAT = "spwrap.mlp/1"
+DISTS = ("categorical", "gaussian", "squashed_gaussian")
+_ACTIVATIONS = {
+    "tanh": np.tanh,
+    "relu": lambda x: np.maximum(x, 0.0),
+    "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
+    "identity": lambda x: x,
+}
+
+
+class FrozenPolicy:
+    """An immutable MLP policy for batched, no-grad CPU inference.
+
+    Args:
+        tensors: ``hidden.{i}.weight``/``hidden.{i}.bias`` for each hidden layer,
+            ``head.weight``/``head.bias``, and ``log_std`` (gaussian) or
+            ``log_std_head.weight``/``log_std_head.bias`` (squashed gaussian).
+        arch: the architecture description (see :func:`make_arch`).
+        seed: seed of the generator used for stochastic actions.
+    """
+
+    def __init__(self, tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
+                 seed: int | None = None) -> None:
+        if arch.get("format") != ARCH_FORMAT or arch.get("dist") not in DISTS:
+            raise ArchiveError(f"unsupported policy architecture {dict(arch)!r}")
+        self.arch = dict(arch)
+        self.dist: str = arch["dist"]
+        self._act_fn = _ACTIVATIONS[arch.get("activation", "tanh")]
+        # Copies: a frozen policy never aliases the learner's live weights.
+        t = {k: np.array(v, dtype=np.float32, copy=True) for k, v in tensors.items()}
+        n_hidden = int(arch["n_hidden"])
+        try:
+            self._hidden = [(t[f"hidden.{i}.weight"].T.copy(), t[f"hidden.{i}.bias"])
+                            for i in range(n_hidden)]
+            self._head = (t["head.weight"].T.copy(), t["head.bias"])
+            if self.dist == "gaussian":
+                self._log_std = t["log_std"]
+            elif self.dist == "squashed_gaussian":
+                self._log_std_head = (t["log_std_head.weight"].T.copy(), t["log_std_head.bias"])
+        except KeyError as exc:
+            raise ArchiveError(f"policy weights lack tensor {exc.args[0]!r}") from None
+        self.obs_shape = tuple(arch["obs_shape"])
+        self.action_shape = tuple(arch.get("action_shape", ()))
+        if self.dist != "categorical":
+            self._low = np.asarray(arch["low"], dtype=np.float32).reshape(self.action_shape)
+            self._high = np.asarray(arch["high"], dtype=np.float32).reshape(self.action_shape)
+        self.rng = np.random.default_rng(seed)
+
+    def _latent(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32).reshape(len(obs), -1)
+        for w, b in self._hidden:
+            x = self._act_fn(x @ w + b)
+        return x
+
+    def forward(self, obs: np.ndarray) -> np.ndarray:
+        """Logits (categorical) or the action mean before clipping/squashing, per row."""
+        w, b = self._head
+        return self._latent(obs) @ w + b
+
+    def action_probs(self, obs: np.ndarray) -> np.ndarray:
+        """Action probabilities of a categorical policy, shape ``(n, n_actions)``."""
+        if self.dist != "categorical":
+            raise ValueError("action_probs is only defined for Discrete action spaces")
+        logits = self.forward(obs)
+        logits = logits - logits.max(axis=1, keepdims=True)
+        p = np.exp(logits)
+        return p / p.sum(axis=1, keepdims=True)
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Actions for a batch of observations, one row per agent."""
+        latent = self._latent(obs)
+        w, b = self._head
+        out = latent @ w + b
+        n = len(out)
+        if self.dist == "categorical":
+            if not deterministic:
+                out = out + self.rng.gumbel(size=out.shape).astype(np.float32)
+            return out.argmax(axis=1)
+        if self.dist == "gaussian":
+            if not deterministic:
+                noise = self.rng.standard_normal(out.shape, dtype=np.float32)
+                out = out + np.exp(self._log_std) * noise
+            return np.clip(out.reshape((n, *self.action_shape)), self._low, self._high)
+        # squashed gaussian (SAC)
+        if not deterministic:
+            lw, lb = self._log_std_head
+            log_std = np.clip(latent @ lw + lb, -20.0, 2.0)
+            out = out + np.exp(log_std) * self.rng.standard_normal(out.shape, dtype=np.float32)
+        squashed = np.tanh(out).reshape((n, *self.action_shape))
+        return self._low + (squashed + 1.0) * 0.5 * (self._high - self._low)
+
+    @classmethod
+    def from_metadata(cls, tensors: Mapping[str, np.ndarray], metadata: Mapping[str, str],
+                      seed: int | None = None) -> FrozenPolicy:
+        """Build from a safetensors file's tensors and metadata."""
+        try:
+            arch = json.loads(metadata[ARCH_KEY])
+        except (KeyError, TypeError, json.JSONDecodeError):
+            raise ArchiveError("policy file has no spwrap architecture metadata") from None
+        return cls(tensors, arch, seed=seed)
+
+
+def make_arch(observation_space: gym.Space, action_space: gym.Space, dist: str, n_hidden: int,
+              activation: str, **extra: Any) -> dict[str, Any]:
+    """The JSON-able architecture description stored with a version's weights."""
+    if not isinstance(observation_space, gym.spaces.Box):
+        raise ArchiveError(f"frozen policies need a Box observation space, got {observation_space}")
+    arch: dict[str, Any] = {
+        "format": ARCH_FORMAT, "dist": dist, "n_hidden": n_hidden, "activation": activation,
+        "obs_shape": list(observation_space.shape),
+    }
+    if isinstance(action_space, gym.spaces.Discrete):
+        arch["n_actions"] = int(action_space.n)
+    elif isinstance(action_space, gym.spaces.Box):
+        arch["action_shape"] = list(action_space.shape)
+        arch["low"] = action_space.low.astype(float).ravel().tolist()
+        arch["high"] = action_space.high.astype(float).ravel().tolist()
+    else:
+        raise ArchiveError(f"unsupported action space {action_space}: use Discrete or Box")
+    arch.update(extra)
+    return arch
+
+
+def arch_metadata(arch: Mapping[str, Any]) -> dict[str, str]:
+    """Safetensors metadata (str -> str) holding an architecture description."""
+    return {ARCH_KEY: json.dumps(dict(arch), sort_keys=True)}
+
+
+class RandomOpponent:
+    """Uniformly random actions: the opponent of the overhead benchmark and a sanity baseline."""
+
+    def __init__(self, action_space: gym.Space, seed: int | None = None) -> None:
+        self.action_space = action_space
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        n = len(obs)
+        space = self.action_space
+        if isinstance(space, gym.spaces.Discrete):
+            return self.rng.integers(space.start, space.start + space.n, size=n)
+        if isinstance(space, gym.spaces.Box):
+            low = np.where(np.isfinite(space.low), space.low, -1.0)
+            high = np.where(np.isfinite(space.high), space.high, 1.0)
+            return self.rng.uniform(low, high, size=(n, *space.shape)).astype(space.dtype)
+        return np.stack([space.sample() for _ in range(n)])

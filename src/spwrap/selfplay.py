@@ -1,0 +1,176 @@
+"""SelfPlayVecEnv: a PettingZoo ParallelEnv as a Stable-Baselines3 VecEnv for one team.
+
+Each learner-team agent in each of the E env copies is one slot of the VecEnv (parameter
+sharing: ``num_envs = E * len(learner agents)``). Every other team is played by an opponent
+from an :class:`~spwrap.match.OpponentPool`; all agents that one opponent plays, across all
+copies, are acted for in ONE batched call per step.
+
+Example:
+    >>> from spwrap import SelfPlayVecEnv, TeamSpec, RandomOpponent  # doctest: +SKIP
+    >>> from spwrap.match import FixedOpponents
+    >>> venv = SelfPlayVecEnv([make_env] * 8, TeamSpec({"pred": "adversary_*", "prey": "agent_*"}),
+    ...                       learner="pred", opponents=FixedOpponents({"prey": bot}))
+    >>> PPO("MlpPolicy", venv).learn(10_000)
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from pettingzoo import ParallelEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from spwrap.errors import ConfigError, TeamSpecError
+from spwrap.match import Match, OpponentPool, resolve_teams, team_space
+from spwrap.teams import OutcomeRule, TeamSpec, higher_return
+
+Switch = Literal["episode", "rollout"]
+
+
+class SelfPlayVecEnv(VecEnv):
+    """An SB3 VecEnv over E copies of a ParallelEnv, training one team against opponents.
+
+    Args:
+        env_fns: one factory per env copy, each returning a new ParallelEnv.
+        teams: a TeamSpec, or team -> agent ids.
+        learner: the team that learns.
+        opponents: where the opponents of the other teams come from.
+        outcome: decides the winner of a finished episode.
+        switch: ``"episode"``: each copy picks new opponents at each of its resets;
+            ``"rollout"``: all copies pick new ones when :meth:`resample_opponents` is called
+            (the trainer calls it at each rollout start).
+        deterministic_opponents: opponents act deterministically (final testing) instead of
+            stochastically (training, the thesis default).
+    """
+
+    def __init__(self, env_fns: Sequence[Callable[[], ParallelEnv]],
+                 teams: TeamSpec | dict[str, list[str]], learner: str, opponents: OpponentPool,
+                 outcome: OutcomeRule = higher_return, switch: Switch = "episode",
+                 deterministic_opponents: bool = False) -> None:
+        if not env_fns:
+            raise ConfigError("SelfPlayVecEnv needs at least one env factory")
+        if switch not in ("episode", "rollout"):
+            raise ConfigError(f"switch must be 'episode' or 'rollout', got {switch!r}")
+        envs = [fn() for fn in env_fns]
+        self.teams = resolve_teams(envs[0], teams)
+        if learner not in self.teams:
+            raise TeamSpecError(f"unknown learner team {learner!r}; teams: {sorted(self.teams)}")
+        self.learner = learner
+        self.learner_agents = self.teams[learner]
+        self.pool = opponents
+        self.switch = switch
+        self.deterministic_opponents = deterministic_opponents
+        self.matches = [Match(env, self.teams, learner, outcome) for env in envs]
+        self.k = len(self.learner_agents)
+        obs_space = team_space(envs[0], self.learner_agents, "observation")
+        act_space = team_space(envs[0], self.learner_agents, "action")
+        for team, agents in self.teams.items():
+            team_space(envs[0], agents, "observation")
+            team_space(envs[0], agents, "action")
+        super().__init__(len(envs) * self.k, obs_space, act_space)
+        self._zero_obs = np.zeros(obs_space.shape, dtype=obs_space.dtype)
+        self._actions: np.ndarray | None = None
+        self._t0 = time.time()
+        self.render_mode = getattr(envs[0], "render_mode", None)
+
+    # --- opponents ----------------------------------------------------------------------
+    def resample_opponents(self, indices: Iterable[int] | None = None) -> None:
+        """Pick new opponents for the given copies (all by default), effective immediately."""
+        for c in range(len(self.matches)) if indices is None else indices:
+            self.matches[c].set_opponents(self.pool)
+
+    def _opponent_actions(self) -> list[dict[str, Any]]:
+        """Actions of every living opponent agent, ONE act() call per distinct opponent."""
+        groups: dict[int, tuple[Any, list[tuple[int, str]]]] = {}
+        for c, m in enumerate(self.matches):
+            for _, agent, opp in m.opponent_agents():
+                groups.setdefault(id(opp), (opp, []))[1].append((c, agent))
+        per_copy: list[dict[str, Any]] = [{} for _ in self.matches]
+        for opp, members in groups.values():
+            obs = np.stack([self.matches[c].obs[a] for c, a in members])
+            acts = opp.act(obs, deterministic=self.deterministic_opponents)
+            for (c, a), act in zip(members, acts):
+                per_copy[c][a] = act
+        return per_copy
+
+    # --- VecEnv API ---------------------------------------------------------------------
+    def reset(self) -> np.ndarray:
+        for c, m in enumerate(self.matches):
+            m.set_opponents(self.pool)
+            m.reset(seed=self._seeds[c * self.k], options=self._options[c * self.k])
+        self._reset_seeds()
+        self._reset_options()
+        return self._observations()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        assert self._actions is not None, "step_async must be called before step_wait"
+        actions = self._actions
+        per_copy = self._opponent_actions()
+        rewards = np.zeros(self.num_envs, dtype=np.float32)
+        dones = np.zeros(self.num_envs, dtype=bool)
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for c, m in enumerate(self.matches):
+            act = per_copy[c]
+            base = c * self.k
+            for j, agent in enumerate(self.learner_agents):
+                act[agent] = actions[base + j]
+            out = m.step(act)
+            for j, agent in enumerate(self.learner_agents):
+                rewards[base + j] = out.rewards.get(agent, 0.0)
+                infos[base + j] = m.infos.get(agent, {}).copy()
+            if out.done:
+                for j, agent in enumerate(self.learner_agents):
+                    slot = base + j
+                    dones[slot] = True
+                    info = infos[slot]
+                    info["terminal_observation"] = out.final_obs.get(agent, self._zero_obs)
+                    info["TimeLimit.truncated"] = out.truncated.get(agent, False)
+                    info["outcome"] = m.outcome_info(agent, out.winner)
+                    info["is_success"] = out.winner == self.learner
+                    info["episode"] = {"r": m.returns.get(agent, 0.0), "l": m.length,
+                                       "t": round(time.time() - self._t0, 6)}
+                if self.switch == "episode":
+                    m.set_opponents(self.pool)
+                m.reset()
+        self._actions = None
+        return self._observations(), rewards, dones, infos
+
+    def _observations(self) -> np.ndarray:
+        rows = []
+        for m in self.matches:
+            for agent in self.learner_agents:
+                rows.append(m.obs[agent] if agent in m.alive else self._zero_obs)
+        return np.stack(rows).astype(self.observation_space.dtype, copy=False)
+
+    def close(self) -> None:
+        for m in self.matches:
+            m.env.close()
+
+    def _copies(self, indices: VecEnvIndices) -> list[int]:
+        return [i // self.k for i in self._get_indices(indices)]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(self.matches[c].env, attr_name) for c in self._copies(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        for c in sorted(set(self._copies(indices))):
+            setattr(self.matches[c].env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        return [getattr(self.matches[c].env, method_name)(*method_args, **method_kwargs)
+                for c in self._copies(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper],
+                       indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [m.env.render() for m in self.matches]
