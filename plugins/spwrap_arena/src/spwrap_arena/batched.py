@@ -1,0 +1,302 @@
+"""BatchedArena: ``B`` copies of the arena stepped together with numpy array operations.
+
+This is the one simulation core of the pack: :class:`~spwrap_arena.env.ArenaEnv` is a
+``BatchedArena`` of one copy behind the PettingZoo API, so the single env and the batch cannot
+drift apart. Copy ``i`` owns its own ``np.random.Generator``; ``reset(seed=s)`` seeds copy ``i``
+with ``s + i``, which is exactly what ``ArenaEnv.reset(seed=s + i)`` does.
+
+Finished copies are not reset here: they stay frozen (same state, zero rewards, the same done
+flags) until the caller resets them with :meth:`BatchedArena.reset_copies`.
+
+Example:
+    >>> arena = BatchedArena(4, randomize=True)
+    >>> arena.reset(seed=0).shape
+    (4, 2, 24)
+    >>> out = arena.step(np.zeros((4, 2, 2)))
+    >>> out.rewards.shape, out.winner.tolist()
+    ((4, 2), [0, 0, 0, 0])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from spwrap.errors import SpwrapError
+from spwrap.rewards import SURVIVAL, TERMINAL
+
+from spwrap_arena.params import ArenaParams
+from spwrap_arena.physics import (
+    ARENA_SIZE,
+    ROBOT_RADIUS,
+    catches,
+    drive,
+    inside_walls,
+    overlapping,
+    resolve_contacts,
+)
+from spwrap_arena.sensors import N_OBS, observe
+
+#: ``winner`` codes of :class:`StepResult`, and the team name each stands for.
+RUNNING, PREDATOR_WON, PREY_WON = 0, 1, 2
+WINNER_NAMES: tuple[str | None, ...] = (None, "predator", "prey")
+
+#: Spacing of the fixed starts of one team along y, mm (shrinks for big teams).
+START_SPACING = 400.0
+_START_TRIES = 10_000
+
+
+class ArenaError(SpwrapError):
+    """Bad input to the arena: a wrong action shape, an impossible pose."""
+
+
+class StepResult(NamedTuple):
+    """What :meth:`BatchedArena.step` returns; unpacks like a tuple.
+
+    Attributes:
+        obs: ``(B, N, 24)`` float32 observations after the step.
+        rewards: ``(B, N)`` float64 rewards of the step (0 for a copy already finished).
+        terminated: ``(B, N)`` bool, the copy ended by a catch (now or earlier).
+        truncated: ``(B, N)`` bool, the copy reached ``max_cycles`` without a catch.
+        winner: ``(B,)`` int8, :data:`RUNNING`, :data:`PREDATOR_WON` or :data:`PREY_WON`.
+    """
+
+    obs: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    winner: np.ndarray
+
+
+def agent_names(n_predators: int, n_prey: int) -> list[str]:
+    """Agent ids in the env's order: ``predator_0.., prey_0..``."""
+    return [f"predator_{i}" for i in range(n_predators)] + [f"prey_{i}" for i in range(n_prey)]
+
+
+def fixed_starts(n_predators: int, n_prey: int) -> tuple[np.ndarray, np.ndarray]:
+    """The original starts, spread along y for bigger teams.
+
+    Predators stand on ``x = 1000`` facing +x, prey on ``x = 2000`` facing -x, centred on
+    ``y = 1500`` and 400 mm apart (less for teams above 7, never under 170 mm).
+
+    Returns:
+        ``(N, 2)`` positions and ``(N,)`` headings.
+    """
+    pos, heading = [], []
+    for n, x, h in ((n_predators, 1000.0, 0.0), (n_prey, 2000.0, np.pi)):
+        spacing = min(START_SPACING, (ARENA_SIZE - 400.0) / max(n - 1, 1))
+        for j in range(n):
+            pos.append((x, ARENA_SIZE / 2 + (j - (n - 1) / 2) * spacing))
+            heading.append(h)
+    return np.array(pos, dtype=np.float64), np.array(heading, dtype=np.float64)
+
+
+def random_starts(
+    rng: np.random.Generator, n: int, min_separation: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform positions at least ``min_separation`` apart and uniform headings.
+
+    Robots are placed one after another by rejection sampling; all draws come from ``rng``.
+
+    Returns:
+        ``(n, 2)`` positions and ``(n,)`` headings in ``[-pi, pi)``.
+
+    Raises:
+        ArenaError: no position was found for a robot in 10000 draws.
+    """
+    pos = np.empty((n, 2), dtype=np.float64)
+    lim2 = min_separation**2
+    for k in range(n):
+        for _ in range(_START_TRIES):
+            cand = rng.uniform(ROBOT_RADIUS, ARENA_SIZE - ROBOT_RADIUS, size=2)
+            if k == 0 or (((pos[:k] - cand) ** 2).sum(axis=1) >= lim2).all():
+                break
+        else:
+            raise ArenaError(
+                f"found no start for robot {k} of {n} at min_separation={min_separation} mm"
+            )
+        pos[k] = cand
+    return pos, rng.uniform(-np.pi, np.pi, size=n)
+
+
+class BatchedArena:
+    """``n_copies`` independent arenas with the parameters of :class:`ArenaParams`.
+
+    Args:
+        n_copies: number of copies ``B``.
+        **params: the fields of :class:`~spwrap_arena.params.ArenaParams`.
+
+    Attributes:
+        agents: agent ids of one copy, ``predator_0.., prey_0..`` (``N`` of them).
+        is_predator: ``(N,)`` bool.
+        pos: ``(B, N, 2)`` centres, mm. ``heading``: ``(B, N)`` rad. ``steps``: ``(B,)``.
+        done: ``(B,)`` bool, the copy finished and waits for :meth:`reset_copies`.
+        winner: ``(B,)`` int8 winner codes of the finished copies.
+        obs: ``(B, N, 24)`` the latest observations.
+        observation_space, action_space: the spaces of one robot (the same for all).
+    """
+
+    def __init__(self, n_copies: int, **params: Any) -> None:
+        if n_copies < 1:
+            raise ArenaError(f"n_copies must be at least 1, got {n_copies}")
+        self.params = ArenaParams(**params)
+        p = self.params
+        self.n_copies = n_copies
+        self.n_predators = p.n_predators
+        self.agents = agent_names(p.n_predators, p.n_prey)
+        self.n_agents = len(self.agents)
+        self.is_predator = np.arange(self.n_agents) < p.n_predators
+        self.top_speed = np.where(self.is_predator, p.predator_speed, p.prey_speed)
+        self.opponents = self.is_predator[:, None] != self.is_predator[None, :]
+        self.max_cycles = p.max_cycles
+        self.observation_space = spaces.Box(0.0, 1.0, (N_OBS,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._start_pos, self._start_heading = fixed_starts(p.n_predators, p.n_prey)
+        self._rngs: list[np.random.Generator | None] = [None] * n_copies
+        self.pos = np.tile(self._start_pos, (n_copies, 1, 1))
+        self.heading = np.tile(self._start_heading, (n_copies, 1))
+        self.steps = np.zeros(n_copies, dtype=np.int64)
+        self.done = np.zeros(n_copies, dtype=bool)
+        self.caught = np.zeros(n_copies, dtype=bool)
+        self.winner = np.zeros(n_copies, dtype=np.int8)
+        self.obs = self._observe(self.pos, self.heading, self.steps)
+
+    # ----------------------------------------------------------------- reset
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset every copy; copy ``i`` is seeded with ``seed + i`` when ``seed`` is given.
+
+        Returns:
+            ``(B, N, 24)`` observations.
+        """
+        return self.reset_copies(np.ones(self.n_copies, dtype=bool), seed)
+
+    def reset_copies(self, mask: np.ndarray | Sequence[bool], seed: int | None = None) -> np.ndarray:
+        """Reset the copies where ``mask`` is true; the others keep their state.
+
+        Args:
+            mask: ``(B,)`` bool.
+            seed: when given, copy ``i`` gets a new generator seeded with ``seed + i``;
+                otherwise each copy goes on with its own generator.
+
+        Returns:
+            ``(B, N, 24)`` observations (a new array: earlier results are not changed).
+        """
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self.n_copies,):
+            raise ArenaError(f"mask must have shape ({self.n_copies},), got {mask.shape}")
+        idx = np.flatnonzero(mask)
+        for i in idx:
+            if seed is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(None if seed is None else int(seed) + int(i))
+        if self.params.randomize:
+            for i in idx:
+                self.pos[i], self.heading[i] = random_starts(
+                    self.rng(int(i)), self.n_agents, self.params.min_separation
+                )
+        else:
+            self.pos[idx] = self._start_pos
+            self.heading[idx] = self._start_heading
+        self.steps[idx] = 0
+        self.done[idx] = False
+        self.caught[idx] = False
+        self.winner[idx] = RUNNING
+        self.obs = self.obs.copy()
+        self.obs[idx] = self._observe(self.pos[idx], self.heading[idx], self.steps[idx])
+        return self.obs
+
+    def rng(self, copy: int) -> np.random.Generator:
+        """The generator of one copy (made unseeded if the copy was never reset)."""
+        if self._rngs[copy] is None:
+            self._rngs[copy], _ = seeding.np_random(None)
+        rng = self._rngs[copy]
+        assert rng is not None
+        return rng
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every copy that has not finished by one step.
+
+        Args:
+            actions: ``(B, N, 2)`` wheel commands ``[left, right]`` in ``[-1, 1]`` (clipped).
+
+        Returns:
+            A :class:`StepResult`.
+        """
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (self.n_copies, self.n_agents, 2):
+            raise ArenaError(
+                f"actions must have shape ({self.n_copies}, {self.n_agents}, 2), "
+                f"got {actions.shape}"
+            )
+        live = ~self.done
+        old = self.pos
+        moved, heading = drive(old, self.heading, actions, self.top_speed)
+        caught = catches(moved, self.n_predators) & live
+        pos = resolve_contacts(old, moved)
+        steps = self.steps + live
+        time_up = (steps >= self.max_cycles) & live & ~caught
+        if not live.all():
+            pos = np.where(live[:, None, None], pos, old)
+            heading = np.where(live[:, None], heading, self.heading)
+        self.pos, self.heading, self.steps = pos, heading, steps
+        rewards = self._rewards(caught, time_up, steps)
+        if not live.all():
+            rewards *= live[:, None]
+        self.caught |= caught
+        self.done |= caught | time_up
+        self.winner[caught] = PREDATOR_WON
+        self.winner[time_up] = PREY_WON
+        terminated = np.repeat(self.caught[:, None], self.n_agents, axis=1)
+        truncated = np.repeat((self.done & ~self.caught)[:, None], self.n_agents, axis=1)
+        self.obs = self._observe(pos, heading, steps)
+        return StepResult(self.obs, rewards, terminated, truncated, self.winner.copy())
+
+    def _rewards(self, caught: np.ndarray, time_up: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """``(B, N)`` rewards of one step under ``params.reward``."""
+        if self.params.reward == "thesis":
+            prey = np.where(caught, -TERMINAL, np.where(time_up, TERMINAL, SURVIVAL))
+            pred = -prey
+        else:
+            prey = np.full(caught.shape, 1.0 / self.max_cycles)
+            pred = np.where(caught, (self.max_cycles - steps) / self.max_cycles, 0.0)
+        return np.where(self.is_predator, pred[:, None], prey[:, None])
+
+    def _observe(self, pos: np.ndarray, heading: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        return observe(pos, heading, self.opponents, steps / self.max_cycles)
+
+    # ----------------------------------------------------------------- poses
+    @property
+    def pose(self) -> np.ndarray:
+        """``(B, N, 3)`` array of ``x, y, heading`` (a copy)."""
+        return np.concatenate([self.pos, self.heading[..., None]], axis=-1)
+
+    def set_pose(self, pose: np.ndarray, copies: np.ndarray | Sequence[int] | None = None) -> np.ndarray:
+        """Place the robots of some copies (for tests and hand-made scenarios).
+
+        Args:
+            pose: ``(len(copies), N, 3)`` of ``x, y, heading``.
+            copies: copy indices; all copies when ``None``.
+
+        Returns:
+            ``(B, N, 24)`` observations of the new state.
+
+        Raises:
+            ArenaError: a robot would stick into a wall or into another robot.
+        """
+        idx = np.arange(self.n_copies) if copies is None else np.asarray(copies, dtype=np.int64)
+        pose = np.asarray(pose, dtype=np.float64).reshape(len(idx), self.n_agents, 3)
+        pos = pose[..., :2]
+        if not inside_walls(pos).all() or overlapping(pos).any():
+            raise ArenaError(
+                f"pose puts a robot into a wall or another robot (centres must be in "
+                f"[{ROBOT_RADIUS}, {ARENA_SIZE - ROBOT_RADIUS}] and {2 * ROBOT_RADIUS} mm "
+                f"apart): {pos.tolist()}"
+            )
+        self.pos[idx] = pos
+        self.heading[idx] = (pose[..., 2] + np.pi) % (2 * np.pi) - np.pi
+        self.obs = self.obs.copy()
+        self.obs[idx] = self._observe(self.pos[idx], self.heading[idx], self.steps[idx])
+        return self.obs

@@ -1,0 +1,176 @@
+"""Scripted opponents of the arena, acting only from the 24 observation values of a robot.
+
+* :class:`PursuitBot` (``"pursuit"``): turns toward the bearing of the strongest camera
+  sector and drives at it, slowing down to turn when the target is behind.
+* :class:`EvasionBot` (``"evasion"``): runs away from the opponent the camera sees, pushed
+  off walls and robots by the infrared rays and pulled back toward the dark centre by the
+  ground sensors once it strays far out.
+
+Both work for either team (the camera always shows the other team). They keep no per-agent
+state; with ``deterministic=False`` a little Gaussian noise from their own seeded generator
+is added to the wheel commands.
+
+Example:
+    >>> import gymnasium, numpy as np
+    >>> obs_space = gymnasium.spaces.Box(0, 1, (24,), np.float32)
+    >>> act_space = gymnasium.spaces.Box(-1, 1, (2,), np.float32)
+    >>> bot = pursuit("predator", obs_space, act_space, seed=0)
+    >>> cam = np.zeros((1, 24), np.float32); cam[0, 8] = 1.0   # prey straight ahead
+    >>> bot.act(cam, deterministic=True).tolist()
+    [[1.0, 1.0]]
+"""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+from spwrap.errors import ConfigError
+
+from spwrap_arena.sensors import CAMERA, CENTRE, GROUND, GROUND_SLOTS, IR, N_OBS, RING, SIZE
+
+#: Wheel difference per radian of bearing error (about half the error is turned per step).
+TURN_GAIN = 0.65
+#: Standard deviation of the wheel noise when ``deterministic=False``.
+NOISE = 0.05
+
+_RING_XY = np.stack([np.cos(RING), np.sin(RING)], axis=1)
+_GROUND_XY = _RING_XY[GROUND_SLOTS]
+
+
+def camera_bearing(camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bearing of the strongest opponent from camera activations.
+
+    The strongest unit ``k`` reads ``1 - |offset| / 45 deg``; the larger of its two
+    neighbours tells on which side of the sector centre the opponent is.
+
+    Args:
+        camera: ``(R, 8)`` camera activations (observation columns 8-15).
+
+    Returns:
+        ``(R,)`` bearings in rad relative to the heading, and ``(R,)`` bool ``seen``.
+    """
+    rows = np.arange(camera.shape[0])
+    k = camera.argmax(axis=1)
+    peak = camera[rows, k]
+    left = camera[rows, (k + 1) % 8]
+    right = camera[rows, (k - 1) % 8]
+    side = np.where(left >= right, 1.0, -1.0)
+    bearing = (k + side * (1.0 - peak)) * (np.pi / 4)
+    return (bearing + np.pi) % (2 * np.pi) - np.pi, peak > 0
+
+
+def steer(bearing: np.ndarray) -> np.ndarray:
+    """Wheel commands that turn toward ``bearing`` and drive forward when it is ahead.
+
+    Args:
+        bearing: ``(R,)`` wanted direction relative to the heading, rad.
+
+    Returns:
+        ``(R, 2)`` ``[left, right]`` in ``[-1, 1]``, scaled so the larger one has size 1
+        when they would leave the range.
+    """
+    turn = np.clip(TURN_GAIN * bearing, -1.0, 1.0)
+    forward = np.clip(np.cos(bearing), 0.0, 1.0)
+    wheels = np.stack([forward - turn, forward + turn], axis=1)
+    top = np.maximum(np.abs(wheels).max(axis=1, keepdims=True), 1.0)
+    return wheels / top
+
+
+class ScriptedBot:
+    """Base of the scripted bots: shape checks, noise, the ``act`` of the Opponent protocol.
+
+    Args:
+        team: the team it plays (informational; the camera always shows the other team).
+        observation_space: must be the arena's ``(24,)`` Box.
+        action_space: must be the arena's ``(2,)`` Box.
+        seed: seeds the noise generator.
+    """
+
+    name = ""
+
+    def __init__(
+        self,
+        team: str,
+        observation_space: gymnasium.Space,
+        action_space: gymnasium.Space,
+        seed: int,
+    ) -> None:
+        if getattr(observation_space, "shape", None) != (N_OBS,):
+            raise ConfigError(
+                f"scripted bot {self.name!r} needs the arena's ({N_OBS},) observations, got "
+                f"{observation_space}"
+            )
+        if getattr(action_space, "shape", None) != (2,):
+            raise ConfigError(
+                f"scripted bot {self.name!r} needs the arena's (2,) wheel actions, got "
+                f"{action_space}"
+            )
+        self.team = team
+        self._rng, _ = seeding.np_random(seed)
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Wheel commands ``(R, 2)`` float32 for observation rows ``(R, 24)``."""
+        rows = np.asarray(obs, dtype=np.float64).reshape(-1, N_OBS)
+        wheels = self.wheels(rows)
+        if not deterministic and NOISE > 0:
+            wheels = wheels + self._rng.normal(0.0, NOISE, size=wheels.shape)
+        return np.clip(wheels, -1.0, 1.0).astype(np.float32)
+
+    def wheels(self, obs: np.ndarray) -> np.ndarray:
+        """Noise-free ``(R, 2)`` wheel commands; subclasses implement it."""
+        raise NotImplementedError
+
+
+class PursuitBot(ScriptedBot):
+    """Chase the opponent the camera sees; with nobody in sight, wander off the walls."""
+
+    name = "pursuit"
+
+    def wheels(self, obs: np.ndarray) -> np.ndarray:
+        bearing, seen = camera_bearing(obs[:, CAMERA])
+        wander = _avoidance(obs) + np.array([1.0, 0.0])
+        bearing = np.where(seen, bearing, np.arctan2(wander[:, 1], wander[:, 0]))
+        return steer(bearing)
+
+
+class EvasionBot(ScriptedBot):
+    """Run from the opponent, away from walls (infrared) and back toward the centre (ground)."""
+
+    name = "evasion"
+
+    #: Weight of the infrared push, and of the pull to the centre at full strength.
+    WALL_WEIGHT = 2.5
+    CENTRE_WEIGHT = 1.5
+
+    def wheels(self, obs: np.ndarray) -> np.ndarray:
+        bearing, seen = camera_bearing(obs[:, CAMERA])
+        threat = seen * (0.5 + obs[:, SIZE])
+        away = -threat[:, None] * np.stack([np.cos(bearing), np.sin(bearing)], axis=1)
+        outward = obs[:, GROUND] @ _GROUND_XY
+        norm = np.linalg.norm(outward, axis=1, keepdims=True)
+        inward = -outward / np.maximum(norm, 1e-9)
+        pull = self.CENTRE_WEIGHT * np.clip((obs[:, CENTRE] - 0.35) / 0.35, 0.0, 1.0)
+        want = away + self.WALL_WEIGHT * _avoidance(obs) + pull[:, None] * inward
+        still = np.linalg.norm(want, axis=1) < 1e-6
+        want[still] = (1.0, 0.0)
+        return steer(np.arctan2(want[:, 1], want[:, 0]))
+
+
+def _avoidance(obs: np.ndarray) -> np.ndarray:
+    """``(R, 2)`` push away from what the infrared rays feel, in the robot's frame."""
+    return -(obs[:, IR] @ _RING_XY)
+
+
+def pursuit(
+    team: str, observation_space: gymnasium.Space, action_space: gymnasium.Space, seed: int
+) -> PursuitBot:
+    """Factory of the ``"pursuit"`` scripted opponent (:data:`spwrap.envpack.ScriptedFactory`)."""
+    return PursuitBot(team, observation_space, action_space, seed)
+
+
+def evasion(
+    team: str, observation_space: gymnasium.Space, action_space: gymnasium.Space, seed: int
+) -> EvasionBot:
+    """Factory of the ``"evasion"`` scripted opponent (:data:`spwrap.envpack.ScriptedFactory`)."""
+    return EvasionBot(team, observation_space, action_space, seed)

@@ -1,0 +1,84 @@
+"""Parameters of the arena: one validated model shared by the env, the batch and the pack.
+
+``ArenaEnv(**kwargs)``, ``BatchedArena(n, **kwargs)`` and ``env.arena.*=...`` overrides all go
+through :class:`ArenaParams`, so an unknown key or a value out of range fails the same way
+everywhere.
+
+Example:
+    >>> ArenaParams(n_predators=2).n_prey
+    1
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+from spwrap.envpack import PackParams
+
+from spwrap_arena.physics import ARENA_SIZE, CATCH_DISTANCE, MAX_SPEED
+
+#: How many robots one team may have (the fixed starts need 173 mm spacing at 16).
+MAX_TEAM_SIZE = 16
+
+
+class ArenaParams(PackParams):
+    """Parameters of the evorobot-style predator-prey arena."""
+
+    n_predators: int = Field(
+        1, ge=1, le=MAX_TEAM_SIZE, description="Number of predator robots (predator_0..)."
+    )
+    n_prey: int = Field(1, ge=1, le=MAX_TEAM_SIZE, description="Number of prey robots (prey_0..).")
+    max_cycles: int = Field(
+        1000, ge=1, description="Steps of 0.1 s before the episode is truncated (the prey win)."
+    )
+    predator_speed: float = Field(
+        400.0,
+        gt=0.0,
+        le=MAX_SPEED,
+        description="Top wheel speed of a predator in mm/s (action 1.0); at most 850 so a "
+        "robot moves less than its radius per step.",
+    )
+    prey_speed: float = Field(
+        500.0,
+        gt=0.0,
+        le=MAX_SPEED,
+        description="Top wheel speed of a prey in mm/s (action 1.0); at most 850.",
+    )
+    randomize: bool = Field(
+        False,
+        description="Uniform random start positions and headings drawn from the env's "
+        "np_random; False gives the original fixed starts (predator_0 at (1000, 1500) "
+        "heading 0, prey_0 at (2000, 1500) heading pi).",
+    )
+    min_separation: float = Field(
+        500.0,
+        ge=CATCH_DISTANCE,
+        le=ARENA_SIZE / 2,
+        description="Smallest distance in mm between any two robot centres at a randomised "
+        "start (only used with randomize=True).",
+    )
+    reward: Literal["thesis", "native"] = Field(
+        "thesis",
+        description="'thesis': zero-sum, each step prey +1 and predators -1, at a catch "
+        "predators +10 and prey -10, at the time limit prey +10 and predators -10. "
+        "'native': evorobotpy2-style survival fitness, each step the prey get "
+        "1/max_cycles and at a catch the predators get the fraction of time left, so an "
+        "episode's predator and prey returns sum to 1.",
+    )
+
+    @model_validator(mode="after")
+    def _room_for_everyone(self) -> ArenaParams:
+        """Reject randomised starts that cannot fit ``n`` robots ``min_separation`` apart."""
+        n = self.n_predators + self.n_prey
+        side = ARENA_SIZE - CATCH_DISTANCE
+        # Hexagonal packing bound: n disks of radius s/2 in a square of side `side` + s.
+        capacity = 0.9069 * (side + self.min_separation) ** 2 / (
+            3.1416 * (self.min_separation / 2) ** 2
+        )
+        if self.randomize and n > 0.5 * capacity:
+            raise ValueError(
+                f"min_separation={self.min_separation} mm leaves no room for {n} robots in a "
+                f"{ARENA_SIZE:.0f} mm arena; lower min_separation or the team sizes"
+            )
+        return self

@@ -1,0 +1,153 @@
+"""Physics of the arena: differential-drive kinematics, walls, robot contacts, catches.
+
+Every function works on a batch of arena copies at once: positions are ``(B, N, 2)`` arrays in
+millimetres (``x`` right, ``y`` up, origin in the lower-left corner), headings ``(B, N)`` in
+radians (0 along +x, counter-clockwise positive, wrapped to ``[-pi, pi)``). ``B`` is the
+number of copies, ``N`` the number of robots of one copy. There is no loop over copies.
+
+Facts of the original (evorobotpy2 ``ErPredprey``, MarXbot robots): a 3000 x 3000 mm walled
+square, robots of radius 85 mm with a 104 mm wheel axle, a 0.1 s step, a catch when two
+centres are closer than 170 mm.
+
+Contacts never tunnel: a step moves a robot at most ``0.1 s x 850 mm/s = 85 mm`` (the speed
+limit the parameters enforce), so clamping the centre to ``[R, size - R]`` keeps it inside the
+walls, and a robot whose new position overlaps another robot is put back where it was (its
+turn is kept). Old positions never overlap, so after at most ``N`` rounds of putting back no
+two robots overlap.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Side of the walled square, mm.
+ARENA_SIZE = 3000.0
+#: MarXbot body radius, mm.
+ROBOT_RADIUS = 85.0
+#: Distance between the two wheels, mm.
+WHEEL_AXLE = 104.0
+#: Duration of one env step, s.
+DT = 0.1
+#: A predator catches a prey when their centres are closer than this, mm.
+CATCH_DISTANCE = 170.0
+#: Highest top wheel speed the parameters accept, mm/s (one step then moves at most R).
+MAX_SPEED = 850.0
+
+_LOW = ROBOT_RADIUS
+_HIGH = ARENA_SIZE - ROBOT_RADIUS
+_CONTACT2 = (2.0 * ROBOT_RADIUS) ** 2
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Wrap angles to ``[-pi, pi)``.
+
+    Example:
+        >>> float(wrap_angle(np.array(3 * np.pi / 2)))
+        -1.5707963267948966
+    """
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def drive(
+    pos: np.ndarray, heading: np.ndarray, wheels: np.ndarray, top_speed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move every robot one step with differential-drive kinematics, clamped to the walls.
+
+    The wheel speeds are ``clip(wheels, -1, 1) * top_speed``; the body moves at their mean
+    ``v`` and turns at ``omega = (v_right - v_left) / axle``. The step integrates with the
+    midpoint heading, which is exact for straight lines and for turning on the spot.
+
+    Args:
+        pos: ``(B, N, 2)`` centres, mm.
+        heading: ``(B, N)`` headings, rad.
+        wheels: ``(B, N, 2)`` actions, ``[left, right]``, nominally in ``[-1, 1]``.
+        top_speed: ``(N,)`` top wheel speed of each robot, mm/s.
+
+    Returns:
+        The new ``(B, N, 2)`` centres (inside the walls, not yet checked against the other
+        robots) and the new ``(B, N)`` headings.
+    """
+    speed = np.clip(wheels, -1.0, 1.0) * top_speed[:, None]
+    left = speed[..., 0]
+    right = speed[..., 1]
+    step = (left + right) * (0.5 * DT)
+    turn = (right - left) * (DT / WHEEL_AXLE)
+    mid = heading + 0.5 * turn
+    new = np.empty_like(pos)
+    new[..., 0] = pos[..., 0] + step * np.cos(mid)
+    new[..., 1] = pos[..., 1] + step * np.sin(mid)
+    np.clip(new, _LOW, _HIGH, out=new)
+    return new, wrap_angle(heading + turn)
+
+
+def pair_offsets(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Offsets and squared distances between all robot pairs of every copy.
+
+    Args:
+        pos: ``(B, N, 2)`` centres.
+
+    Returns:
+        ``dx, dy, d2``, each ``(B, N, N)``: ``dx[b, i, j] = x_j - x_i`` and so on.
+    """
+    x = pos[..., 0]
+    y = pos[..., 1]
+    dx = x[:, None, :] - x[:, :, None]
+    dy = y[:, None, :] - y[:, :, None]
+    return dx, dy, dx * dx + dy * dy
+
+
+def overlapping(pos: np.ndarray) -> np.ndarray:
+    """Which robots overlap another robot of their copy.
+
+    Args:
+        pos: ``(B, N, 2)`` centres.
+
+    Returns:
+        ``(B, N)`` bool.
+    """
+    n = pos.shape[1]
+    _, _, d2 = pair_offsets(pos)
+    close = d2 < _CONTACT2
+    close[:, np.arange(n), np.arange(n)] = False
+    return close.any(axis=2)
+
+
+def resolve_contacts(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Put back every robot whose new position overlaps another robot.
+
+    Args:
+        old: ``(B, N, 2)`` positions before the step; no two of them overlap.
+        new: ``(B, N, 2)`` positions after :func:`drive`.
+
+    Returns:
+        ``(B, N, 2)`` positions where no two robots overlap (a new array).
+    """
+    pos = new.copy()
+    for _ in range(pos.shape[1]):
+        blocked = overlapping(pos)
+        if not blocked.any():
+            break
+        pos[blocked] = old[blocked]
+    return pos
+
+
+def catches(pos: np.ndarray, n_predators: int) -> np.ndarray:
+    """Which copies have a predator closer than :data:`CATCH_DISTANCE` to a prey.
+
+    Args:
+        pos: ``(B, N, 2)`` centres; robots ``0 .. n_predators - 1`` are the predators, the
+            rest the prey.
+        n_predators: number of predators.
+
+    Returns:
+        ``(B,)`` bool.
+    """
+    pred = pos[:, :n_predators, None, :]
+    prey = pos[:, None, n_predators:, :]
+    d2 = ((pred - prey) ** 2).sum(axis=-1)
+    return (d2 < CATCH_DISTANCE**2).any(axis=(1, 2))
+
+
+def inside_walls(pos: np.ndarray) -> np.ndarray:
+    """Whether every robot body lies inside the walls, per copy: ``(B,)`` bool."""
+    return ((pos >= _LOW) & (pos <= _HIGH)).all(axis=(1, 2))
