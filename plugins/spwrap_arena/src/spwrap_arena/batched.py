@@ -37,6 +37,7 @@ from spwrap_arena.physics import (
     inside_walls,
     overlapping,
     resolve_contacts,
+    wrap_angle,
 )
 from spwrap_arena.sensors import N_OBS, observe
 
@@ -79,7 +80,8 @@ def agent_names(n_predators: int, n_prey: int) -> list[str]:
 def fixed_starts(n_predators: int, n_prey: int) -> tuple[np.ndarray, np.ndarray]:
     """The original starts, spread along y for bigger teams.
 
-    Predators stand on ``x = 1000`` facing +x, prey on ``x = 2000`` facing -x, centred on
+    Predators stand on ``x = 1000`` facing +x, prey on ``x = 2000`` facing -x (heading
+    ``pi``, stored wrapped as ``-pi``), centred on
     ``y = 1500`` and 400 mm apart (less for teams above 7, never under 170 mm).
 
     Returns:
@@ -91,7 +93,7 @@ def fixed_starts(n_predators: int, n_prey: int) -> tuple[np.ndarray, np.ndarray]
         for j in range(n):
             pos.append((x, ARENA_SIZE / 2 + (j - (n - 1) / 2) * spacing))
             heading.append(h)
-    return np.array(pos, dtype=np.float64), np.array(heading, dtype=np.float64)
+    return np.array(pos, dtype=np.float64), wrap_angle(np.array(heading, dtype=np.float64))
 
 
 def random_starts(
@@ -296,7 +298,7 @@ class BatchedArena:
                 f"apart): {pos.tolist()}"
             )
         self.pos[idx] = pos
-        self.heading[idx] = (pose[..., 2] + np.pi) % (2 * np.pi) - np.pi
+        self.heading[idx] = wrap_angle(pose[..., 2])
         self.obs = self.obs.copy()
         self.obs[idx] = self._observe(self.pos[idx], self.heading[idx], self.steps[idx])
         return self.obs
