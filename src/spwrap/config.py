@@ -303,7 +303,7 @@ def load_config(overrides: Sequence[str] = (), file: str | Path | None = None,
     """
     from spwrap.registry import get_registry
 
-    tree: dict[str, Any] = {}
+    tree: dict[str, Any] = {"sampler": {"name": "uniform"}, "algo": {"name": "ppo"}}
     if file is not None:
         tree = merge(tree, load_file(file))
     tree = merge(tree, parse_overrides(overrides))

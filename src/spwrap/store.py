@@ -163,6 +163,9 @@ class RunStore:
     def last_phase(self) -> sqlite3.Row | None:
         return self.conn.execute("SELECT * FROM phases ORDER BY seq DESC LIMIT 1").fetchone()
 
+    def phase_seqs(self) -> list[int]:
+        return [r["seq"] for r in self.conn.execute("SELECT seq FROM phases ORDER BY seq")]
+
     def phase_state(self, seq: int) -> dict[str, Any]:
         row = self.conn.execute("SELECT state FROM phases WHERE seq = ?", (seq,)).fetchone()
         return json.loads(row["state"]) if row else {}

@@ -1,0 +1,69 @@
+"""The Python API behind every CLI command: ``spwrap.api.run(...)`` is ``spwrap run ...``.
+
+Example:
+    >>> from spwrap import api
+    >>> summary = api.run(["env=toy", "rounds=1", "steps_per_round=64",
+    ...                    "run_dir=/tmp/toy-run"])  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from spwrap.config import (ResolvedConfig, load_config, load_file, merge, parse_overrides,
+                           resolve)
+from spwrap.errors import ConfigError, RunStateError
+from spwrap.registry import Registry, get_registry
+from spwrap.trainer import Reporter, Trainer
+
+#: Keys that ``resume`` may change: everything else would make the run a different run.
+RESUMABLE_KEYS = ("rounds",)
+
+
+def run(overrides: Sequence[str] | ResolvedConfig = (), config_file: str | Path | None = None,
+        reporter: Reporter | None = None, registry: Registry | None = None) -> dict[str, Any]:
+    """Start a self-play run and train it to the end; return its summary.
+
+    Args:
+        overrides: ``key=value`` strings (or an already resolved config).
+        config_file: a YAML or TOML file read before the overrides.
+        reporter: progress display (none by default).
+        registry: plugins to use (the process-wide registry by default).
+    """
+    cfg = overrides if isinstance(overrides, ResolvedConfig) else load_config(
+        overrides, config_file, registry)
+    return Trainer(cfg, reporter=reporter).run()
+
+
+def load_run_config(run_dir: str | Path, overrides: Sequence[str] = (),
+                    registry: Registry | None = None) -> ResolvedConfig:
+    """The resolved config of an existing run (from ``RUN/config.yaml``)."""
+    run_dir = Path(run_dir)
+    path = run_dir / "config.yaml"
+    if not path.exists():
+        raise RunStateError(f"{run_dir} is not a spwrap run: it has no config.yaml")
+    tree = load_file(path)
+    extra = parse_overrides(overrides)
+    bad = [k for k in extra if k not in RESUMABLE_KEYS]
+    if bad:
+        raise ConfigError(f"resume can only change {', '.join(RESUMABLE_KEYS)}; got {bad[0]}")
+    tree = merge(tree, extra)
+    tree["run_dir"] = str(run_dir)
+    return resolve(tree, registry or get_registry())
+
+
+def resume(run_dir: str | Path, overrides: Sequence[str] = (), reporter: Reporter | None = None,
+           registry: Registry | None = None) -> dict[str, Any]:
+    """Continue an interrupted run after its last complete phase; return its summary.
+
+    ``overrides`` may raise ``rounds`` to train an ended run further.
+    """
+    cfg = load_run_config(run_dir, overrides, registry)
+    return Trainer(cfg, reporter=reporter, resume=True).run()
+
+
+def plugins(registry: Registry | None = None) -> dict[str, list[dict[str, str]]]:
+    """Every registered sampler, backend and env pack with its package and version."""
+    return (registry or get_registry()).as_json()

@@ -1,0 +1,384 @@
+"""The alternating self-play loop.
+
+For each round, for each team in ``team_order``, for each population: train
+``steps_per_round`` learner timesteps against opponents drawn from the archive, save
+``save_every`` versions, and commit the phase (episodes, picks, sampler state, learner
+checkpoint) in one transaction. A killed run resumes after its last committed phase.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from spwrap.archive import Archive, atomic_write, utc_now
+from spwrap.backends import SB3Learner, check_spaces
+from spwrap.config import ResolvedConfig, dump_yaml
+from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.pool import ArchivePool
+from spwrap.selfplay import SelfPlayVecEnv
+from spwrap.store import EpisodeRow, RunStore
+from spwrap.teams import TeamSpec
+
+METRIC_FIELDS = ["round", "team", "population", "version", "timesteps", "episodes", "win_rate",
+                 "draw_rate", "mean_reward", "mean_ep_length", "seconds"]
+
+
+class Reporter(Protocol):
+    """Receives progress; the CLI shows it with rich, the library default ignores it."""
+
+    def start(self, total_steps: int, done_steps: int) -> None: ...
+    def advance(self, steps: int, description: str) -> None: ...
+    def phase_done(self, metrics: dict[str, Any]) -> None: ...
+    def stop(self) -> None: ...
+
+
+class SilentReporter:
+    def start(self, total_steps: int, done_steps: int) -> None: pass
+    def advance(self, steps: int, description: str) -> None: pass
+    def phase_done(self, metrics: dict[str, Any]) -> None: pass
+    def stop(self) -> None: pass
+
+
+@dataclass
+class Slot:
+    """One learner: a (team, population) with its env, opponents and model."""
+
+    team: str
+    population: int
+    algo: str
+    venv: SelfPlayVecEnv
+    pool: ArchivePool
+    learner: SB3Learner
+
+
+class PhaseCallback(BaseCallback):
+    """Collects finished episodes, switches opponents per rollout, reports progress."""
+
+    def __init__(self, slot: Slot, switch: str, advance: Callable[[int], None]) -> None:
+        super().__init__()
+        self.slot = slot
+        self.switch = switch
+        self.advance = advance
+        self.outcomes: list[dict[str, Any]] = []
+        self._last = 0
+
+    def _on_rollout_start(self) -> None:
+        if self.switch == "rollout":
+            self.slot.venv.resample_opponents()
+
+    def _on_step(self) -> bool:
+        k = self.slot.venv.k
+        for i, done in enumerate(self.locals["dones"]):
+            if done and i % k == 0:
+                out = dict(self.locals["infos"][i]["outcome"])
+                out["timesteps"] = int(self.num_timesteps)
+                self.outcomes.append(out)
+        if self.num_timesteps - self._last >= 256:
+            self.advance(self.num_timesteps - self._last)
+            self._last = self.num_timesteps
+        return True
+
+    def _on_training_end(self) -> None:
+        self.advance(self.num_timesteps - self._last)
+        self._last = self.num_timesteps
+
+
+def summarize(outcomes: list[dict[str, Any]], team: str) -> dict[str, float]:
+    n = len(outcomes)
+    if n == 0:
+        return {"episodes": 0, "win_rate": float("nan"), "draw_rate": float("nan"),
+                "mean_reward": float("nan"), "mean_ep_length": float("nan")}
+    return {
+        "episodes": n,
+        "win_rate": float(np.mean([o["winner"] == team for o in outcomes])),
+        "draw_rate": float(np.mean([o["winner"] is None for o in outcomes])),
+        "mean_reward": float(np.mean([o["returns"][team] for o in outcomes])),
+        "mean_ep_length": float(np.mean([o["length"] for o in outcomes])),
+    }
+
+
+class Trainer:
+    """Builds every learner of a run and trains them in turn.
+
+    Args:
+        cfg: the resolved config.
+        reporter: where progress goes.
+        resume: continue the run in ``cfg.run_dir`` instead of starting one.
+    """
+
+    def __init__(self, cfg: ResolvedConfig, reporter: Reporter | None = None,
+                 resume: bool = False) -> None:
+        self.cfg = cfg
+        self.raw = cfg.raw
+        self.reporter = reporter or SilentReporter()
+        self.run_dir = Path(cfg.run_dir)
+        self.resuming = resume
+        self._created_dir = False
+        self.pack = cfg.env.item
+        self.env_params = cfg.env.params
+        self.teams = self._resolve_teams()
+        self.team_order = self._team_order()
+        self._prepare_dir()
+        self.store = RunStore(self.run_dir / "run.db")
+        self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)
+        self.slots: dict[tuple[str, int], Slot] = {}
+        self.population_size = 1
+        self._learner_ckpts: dict[str, str] = {}
+        self._metrics_path = self.run_dir / "metrics.csv"
+
+    # --- setup --------------------------------------------------------------------------
+    def _prepare_dir(self) -> None:
+        d = self.run_dir
+        if self.resuming:
+            if not (d / "run.db").exists():
+                raise RunStateError(f"{d} is not a spwrap run (no run.db); start one with spwrap run")
+            atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
+            return
+        if (d / "run.db").exists():
+            raise RunStateError(f"run directory {d} already holds a run; continue it with "
+                                f"'spwrap resume {d}' or choose another run_dir=")
+        self._created_dir = not d.exists()
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunStateError(f"cannot create run directory {d}: {exc.strerror}") from None
+        atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
+
+    def _abandon(self) -> None:
+        """A new run that failed before its first phase leaves nothing behind."""
+        self.close()
+        if self._created_dir:
+            shutil.rmtree(self.run_dir, ignore_errors=True)
+        else:
+            for name in ("run.db", "run.db-wal", "run.db-shm", "config.yaml"):
+                (self.run_dir / name).unlink(missing_ok=True)
+
+    def make_env(self, render_mode: str | None = None) -> Any:
+        return self.pack.make_env(self.env_params, render_mode=render_mode)
+
+    def _resolve_teams(self) -> dict[str, list[str]]:
+        cfg_teams = {t: tc.agents for t, tc in self.raw.teams.items() if tc.agents}
+        spec = TeamSpec(cfg_teams) if cfg_teams else self.pack.team_spec(self.env_params)
+        env = self.make_env()
+        try:
+            teams = spec.resolve(env.possible_agents)
+        finally:
+            env.close()
+        for t in self.raw.teams:
+            if t not in teams:
+                raise TeamSpecError(f"teams.{t}: no such team; teams: "
+                                    + ", ".join(nearest(t, teams)))
+        return teams
+
+    def _team_order(self) -> list[str]:
+        order = self.raw.team_order or list(self.teams)
+        bad = [t for t in order if t not in self.teams]
+        if bad or sorted(set(order)) != sorted(self.teams) or len(order) != len(self.teams):
+            raise ConfigError(f"team_order={order} must list each team once: "
+                              + ", ".join(self.teams))
+        return order
+
+    def _algo(self, team: str) -> Any:
+        return self.cfg.team_algos.get(team, self.cfg.algo)
+
+    def _chunks(self) -> list[int]:
+        n, k = self.raw.steps_per_round, self.raw.save_every
+        return [n // k + (1 if i < n % k else 0) for i in range(k)]
+
+    def build(self, checkpoints: dict[str, str] | None = None) -> None:
+        """Create the env copies, opponent pools and learners of every (team, population).
+
+        Args:
+            checkpoints: ``"<team>-p<pop>"`` -> learner checkpoint (relative to the run) to
+                load instead of making new learners (resume).
+        """
+        seed = self.raw.seed
+        for ti, team in enumerate(self.team_order):
+            algo = self._algo(team)
+            for pop in range(self.population_size):
+                name = f"{team}-p{pop}"
+                opp_teams = [t for t in self.team_order if t != team]
+                samplers = {t: self.cfg.sampler.item.make(self.cfg.sampler.params)
+                            for t in opp_teams}
+                rngs = {t: np.random.default_rng([seed, ti, pop, self.team_order.index(t)])
+                        for t in opp_teams}
+                pool = ArchivePool(self.archive, samplers, rngs, policy_seed=seed + pop)
+                venv = SelfPlayVecEnv([self.make_env] * self.raw.n_envs, self.teams, team, pool,
+                                      outcome=self.pack.outcome, switch=self.raw.switch,
+                                      deterministic_opponents=self.raw.deterministic_opponents)
+                try:
+                    check_spaces(algo.name, venv.action_space, team)
+                    if checkpoints is None:
+                        learner = algo.item.make_learner(venv, algo.params, seed + pop, team=team,
+                                                         steps_hint=min(self._chunks()))
+                    else:
+                        learner = algo.item.load_learner(self.run_dir / checkpoints[name], venv,
+                                                         algo.params)
+                except Exception:
+                    venv.close()
+                    raise
+                learner.set_tensorboard(self.run_dir / "tb" / name)
+                self.slots[(team, pop)] = Slot(team, pop, algo.name, venv, pool, learner)
+
+    # --- checkpoints --------------------------------------------------------------------
+    def _checkpoint(self, slot: Slot, seq: int) -> str:
+        rel = Path("learners") / f"{slot.team}-p{slot.population}-s{seq:05d}.zip"
+        path = self.run_dir / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.stem}.tmp.zip")
+        slot.learner.save(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        return rel.as_posix()
+
+    def _prune_checkpoints(self, keep: set[str]) -> None:
+        folder = self.run_dir / "learners"
+        for p in folder.glob("*.zip"):
+            if f"learners/{p.name}" not in keep:
+                p.unlink(missing_ok=True)
+
+    def _phase_state(self, learners: dict[str, str], versions: list[str]) -> dict[str, Any]:
+        return {"learners": learners, "versions": versions,
+                "pools": {f"{t}-p{p}": s.pool.state_dict() for (t, p), s in self.slots.items()}}
+
+    # --- the loop -----------------------------------------------------------------------
+    def phases(self) -> list[tuple[int, str, int]]:
+        return [(r, t, p) for r in range(self.raw.rounds) for t in self.team_order
+                for p in range(self.population_size)]
+
+    def run(self) -> dict[str, Any]:
+        t0 = time.time()
+        if self.resuming:
+            done, state = self._resume_point()
+            self.build(state["learners"])
+            for (team, pop), slot in self.slots.items():
+                slot.pool.load_state_dict(state["pools"][f"{team}-p{pop}"])
+            self._learner_ckpts = dict(state["learners"])
+            self.store.set_meta("status", "running")
+        else:
+            try:
+                self.build()
+                done = self._initial_versions()
+            except BaseException:
+                self._abandon()
+                raise
+        phases = self.phases()
+        total = len(phases) * self.raw.steps_per_round
+        self.reporter.start(total, min(done, len(phases)) * self.raw.steps_per_round)
+        try:
+            for seq, (rnd, team, pop) in enumerate(phases[done:], start=done + 1):
+                self._phase(seq, rnd, self.slots[(team, pop)])
+            self.store.set_meta("status", "complete")
+        finally:
+            self.reporter.stop()
+            self.close()
+        return self.summary(time.time() - t0)
+
+    def _initial_versions(self) -> int:
+        learners, versions = {}, []
+        for (team, pop), slot in self.slots.items():
+            tensors, arch = slot.learner.export()
+            v = self.archive.add(team, pop, -1, 0, tensors, arch, {})
+            versions.append(v.id)
+            learners[f"{team}-p{pop}"] = self._checkpoint(slot, 0)
+        with self.store.transaction() as conn:
+            self.store.complete_phase(-1, "*", 0, 0, utc_now(),
+                                      self._phase_state(learners, versions), conn)
+            self.store.set_meta("status", "running", conn)
+        self._learner_ckpts = learners
+        return 0
+
+    def _resume_point(self) -> tuple[int, dict[str, Any]]:
+        """The last committed phase and its state; versions of later phases are discarded."""
+        last = self.store.last_phase()
+        if last is None:
+            raise RunStateError(f"{self.run_dir} has no completed phase to resume from; "
+                                f"start it again with spwrap run")
+        keep: set[str] = set()
+        for seq in self.store.phase_seqs():
+            keep.update(self.store.phase_state(seq)["versions"])
+        self.archive.discard_after(keep)
+        return int(last["seq"]), self.store.phase_state(last["seq"])
+
+    def _phase(self, seq: int, rnd: int, slot: Slot) -> None:
+        t0 = time.time()
+        team, pop = slot.team, slot.population
+        start_version = self.archive.latest(team, pop)
+        assert start_version is not None
+        slot.pool.context = (rnd, team, pop, start_version.id)
+        desc = f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else "")
+        cb = PhaseCallback(slot, self.raw.switch, lambda n: self.reporter.advance(n, desc))
+        new_versions = []
+        for chunk in self._chunks():
+            before = len(cb.outcomes)
+            slot.learner.learn(chunk, callback=cb)
+            tensors, arch = slot.learner.export()
+            m = summarize(cb.outcomes[before:], team)
+            v = self.archive.add(team, pop, rnd, slot.learner.num_timesteps, tensors, arch, m)
+            new_versions.append(v.id)
+        metrics = summarize(cb.outcomes, team)
+        metrics.update(round=rnd, team=team, population=pop, version=new_versions[-1],
+                       timesteps=slot.learner.num_timesteps, seconds=round(time.time() - t0, 3))
+        learners = dict(self._learner_ckpts)
+        learners[f"{team}-p{pop}"] = self._checkpoint(slot, seq)
+        self._learner_ckpts = learners
+        episodes = [EpisodeRow(rnd, team, pop, start_version.id, o["opponents"], o["winner"],
+                               o["length"], o["returns"], o["timesteps"]) for o in cb.outcomes]
+        with self.store.transaction() as conn:
+            self.store.add_episodes(episodes, conn)
+            self.store.add_picks(slot.pool.take_picks(), conn)
+            self.store.complete_phase(rnd, team, pop, seq, utc_now(),
+                                      self._phase_state(learners, new_versions), conn)
+        self._prune_checkpoints(set(learners.values()))
+        self._log(slot, metrics)
+
+    def _log(self, slot: Slot, metrics: dict[str, Any]) -> None:
+        logger = slot.learner.model.logger
+        for key in ("win_rate", "draw_rate", "mean_reward", "mean_ep_length", "episodes"):
+            logger.record(f"selfplay/{key}", metrics[key])
+        logger.record("selfplay/round", metrics["round"])
+        logger.dump(step=slot.learner.num_timesteps)
+        new = not self._metrics_path.exists()
+        with open(self._metrics_path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+            if new:
+                w.writeheader()
+            w.writerow({k: metrics[k] for k in METRIC_FIELDS})
+        self.reporter.phase_done(metrics)
+
+    def close(self) -> None:
+        for slot in self.slots.values():
+            slot.venv.close()
+        self.store.close()
+
+    def summary(self, seconds: float) -> dict[str, Any]:
+        store = RunStore(self.run_dir / "run.db")
+        try:
+            versions = store.versions()
+            episodes = store.episodes()
+            last: dict[str, dict[str, Any]] = {}
+            if self._metrics_path.exists():
+                with open(self._metrics_path) as f:
+                    for row in csv.DictReader(f):
+                        last[row["team"]] = row
+        finally:
+            store.close()
+        return {
+            "run_dir": str(self.run_dir), "seconds": round(seconds, 2),
+            "rounds": self.raw.rounds, "versions": len(versions), "episodes": len(episodes),
+            "teams": {t: {"versions": sum(v.team == t for v in versions),
+                          "last_win_rate": float(last[t]["win_rate"]) if t in last else None,
+                          "last_mean_ep_length": float(last[t]["mean_ep_length"]) if t in last
+                          else None} for t in self.team_order},
+        }
