@@ -53,6 +53,11 @@ class SelfPlayEnv(gym.Env):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self.match.set_opponents(self.pool)
+        if seed is not None:  # seeded resets make the opponents' noise reproducible too
+            for i, (_, opp) in enumerate(self.match.opponents.values()):
+                reseed = getattr(opp, "seed", None)
+                if callable(reseed):
+                    reseed(seed + 1 + i)
         self.match.reset(seed=seed, options=options)
         return self._obs(), dict(self.match.infos.get(self.agent, {}))
 

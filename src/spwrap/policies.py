@@ -66,6 +66,10 @@ class FrozenPolicy:
             self._high = np.asarray(arch["high"], dtype=np.float32).reshape(self.action_shape)
         self.rng = np.random.default_rng(seed)
 
+    def seed(self, seed: int | None) -> None:
+        """Reseed the generator of stochastic actions."""
+        self.rng = np.random.default_rng(seed)
+
     def _latent(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32).reshape(len(obs), -1)
         for w, b in self._hidden:
@@ -151,6 +155,9 @@ class RandomOpponent:
 
     def __init__(self, action_space: gym.Space, seed: int | None = None) -> None:
         self.action_space = action_space
+        self.rng = np.random.default_rng(seed)
+
+    def seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:

@@ -1,0 +1,68 @@
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from spwrap.backends import PPOParams, SACParams, make_ppo, make_sac
+from spwrap.match import FixedOpponents
+from spwrap.policies import FrozenPolicy, RandomOpponent
+from spwrap.selfplay import SelfPlayVecEnv
+from spwrap.toy import ToyTag
+
+TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
+
+
+def _venv(continuous):
+    env = ToyTag(continuous=continuous)
+    opp = FixedOpponents({"predator": RandomOpponent(env.action_space("predator_0"), 0)})
+    return SelfPlayVecEnv([lambda: ToyTag(continuous=continuous)] * 2, TEAMS, "prey", opp)
+
+
+@pytest.mark.parametrize("algo, continuous", [("ppo", False), ("ppo", True), ("sac", True)])
+def test_frozen_policy_matches_sb3_predict(algo, continuous):
+    venv = _venv(continuous)
+    if algo == "ppo":
+        learner = make_ppo(venv, PPOParams(n_epochs=1), seed=0, steps_hint=64)
+    else:
+        learner = make_sac(venv, SACParams(learning_starts=8, buffer_size=500), seed=0)
+    learner.learn(64)
+    tensors, arch = learner.export()
+    frozen = FrozenPolicy(tensors, arch, seed=0)
+    obs = np.random.default_rng(1).random((32, *venv.observation_space.shape), dtype=np.float32)
+    expected, _ = learner.model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(frozen.act(obs, deterministic=True), expected, atol=1e-5)
+    # the export is a copy: training further does not change the frozen policy
+    learner.learn(64)
+    np.testing.assert_allclose(frozen.act(obs, deterministic=True), expected, atol=1e-5)
+    venv.close()
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_batched_inference_equals_per_agent(continuous):
+    venv = _venv(continuous)
+    learner = make_ppo(venv, PPOParams(), seed=0, steps_hint=64)
+    frozen = FrozenPolicy(*learner.export())
+    obs = np.random.default_rng(2).random((17, 3), dtype=np.float32)
+    batched = frozen.act(obs, deterministic=True)
+    single = np.concatenate([frozen.act(obs[i : i + 1], deterministic=True) for i in range(17)])
+    np.testing.assert_allclose(batched, single, atol=1e-6)
+    venv.close()
+
+
+def test_stochastic_actions_follow_the_distribution():
+    arch = {"format": "spwrap.mlp/1", "dist": "categorical", "n_hidden": 0, "activation": "tanh",
+            "obs_shape": [1], "n_actions": 2}
+    pol = FrozenPolicy({"head.weight": np.zeros((2, 1)), "head.bias": np.log([0.2, 0.8])}, arch,
+                       seed=0)
+    acts = pol.act(np.zeros((20000, 1), np.float32))
+    assert abs(acts.mean() - 0.8) < 0.02
+    np.testing.assert_allclose(pol.action_probs(np.zeros((1, 1))), [[0.2, 0.8]], atol=1e-6)
+
+
+def test_random_opponent_stays_in_space():
+    box = gym.spaces.Box(-2, 3, (2,), np.float32)
+    acts = RandomOpponent(box, seed=0).act(np.zeros((100, 4)))
+    assert acts.shape == (100, 2) and acts.min() >= -2 and acts.max() <= 3
+    d = RandomOpponent(gym.spaces.Discrete(4), seed=0).act(np.zeros((100, 1)))
+    assert set(d.tolist()) == {0, 1, 2, 3}
