@@ -378,7 +378,8 @@ def test_render_returns_documented_image() -> None:
     assert img[75, 62].tolist() == [255, 255, 255]  # heading line points +x
     assert np.array_equal(img[0, 0], WALL_COLOUR)
     assert img[75, 75].sum() < img[10, 10].sum()  # dark centre, lighter corners
-    assert ArenaEnv().render() is None
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert ArenaEnv().render() is None
 
 
 def test_trajectory_and_state_follow_the_episode() -> None:

@@ -32,6 +32,7 @@ from spwrap_arena.params import ArenaParams
 from spwrap_arena.physics import (
     ARENA_SIZE,
     ROBOT_RADIUS,
+    Pairs,
     catches,
     drive,
     inside_walls,
@@ -152,7 +153,7 @@ class BatchedArena:
         self.n_agents = len(self.agents)
         self.is_predator = np.arange(self.n_agents) < p.n_predators
         self.top_speed = np.where(self.is_predator, p.predator_speed, p.prey_speed)
-        self.opponents = self.is_predator[:, None] != self.is_predator[None, :]
+        self.pairs = Pairs(self.n_agents, p.n_predators)
         self.max_cycles = p.max_cycles
         self.observation_space = spaces.Box(0.0, 1.0, (N_OBS,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -236,8 +237,9 @@ class BatchedArena:
         live = ~self.done
         old = self.pos
         moved, heading = drive(old, self.heading, actions, self.top_speed)
-        caught = catches(moved, self.n_predators) & live
-        pos = resolve_contacts(old, moved)
+        d2 = self.pairs.distances2(moved)
+        caught = catches(d2, self.pairs) & live
+        pos = resolve_contacts(old, moved, self.pairs, d2)
         steps = self.steps + live
         time_up = (steps >= self.max_cycles) & live & ~caught
         if not live.all():
@@ -267,7 +269,7 @@ class BatchedArena:
         return np.where(self.is_predator, pred[:, None], prey[:, None])
 
     def _observe(self, pos: np.ndarray, heading: np.ndarray, steps: np.ndarray) -> np.ndarray:
-        return observe(pos, heading, self.opponents, steps / self.max_cycles)
+        return observe(pos, heading, self.pairs, self.n_predators, steps / self.max_cycles)
 
     # ----------------------------------------------------------------- poses
     @property
@@ -291,7 +293,7 @@ class BatchedArena:
         idx = np.arange(self.n_copies) if copies is None else np.asarray(copies, dtype=np.int64)
         pose = np.asarray(pose, dtype=np.float64).reshape(len(idx), self.n_agents, 3)
         pos = pose[..., :2]
-        if not inside_walls(pos).all() or overlapping(pos).any():
+        if not inside_walls(pos).all() or overlapping(pos, self.pairs).any():
             raise ArenaError(
                 f"pose puts a robot into a wall or another robot (centres must be in "
                 f"[{ROBOT_RADIUS}, {ARENA_SIZE - ROBOT_RADIUS}] and {2 * ROBOT_RADIUS} mm "

@@ -80,6 +80,38 @@ def drive(
     return new, wrap_angle(heading + turn)
 
 
+class Pairs:
+    """The unordered robot pairs ``i < j`` of one copy, for vectorised contact checks.
+
+    Robots ``0 .. n_predators - 1`` are the predators, the rest the prey.
+
+    Attributes:
+        first, second: ``(M,)`` robot indices of the ``M = N (N - 1) / 2`` pairs.
+        incidence: ``(M, N)`` float, 1 where a robot belongs to a pair.
+        hunt: ``(K,)`` indices of the predator-prey pairs among the ``M``.
+    """
+
+    def __init__(self, n_agents: int, n_predators: int) -> None:
+        first, second = np.triu_indices(n_agents, k=1)
+        self.n_agents = n_agents
+        self.first = first
+        self.second = second
+        self.incidence = np.zeros((len(first), n_agents))
+        self.incidence[np.arange(len(first)), first] = 1.0
+        self.incidence[np.arange(len(first)), second] = 1.0
+        self.hunt = np.flatnonzero((first < n_predators) & (second >= n_predators))
+
+    def distances2(self, pos: np.ndarray) -> np.ndarray:
+        """``(B, M)`` squared centre distances of the pairs of every copy."""
+        dx = pos[:, self.first, 0] - pos[:, self.second, 0]
+        dy = pos[:, self.first, 1] - pos[:, self.second, 1]
+        return dx * dx + dy * dy
+
+    def robots_of(self, pair_mask: np.ndarray) -> np.ndarray:
+        """``(B, N)`` bool: the robots that belong to a pair where ``pair_mask`` is true."""
+        return (pair_mask.astype(np.float64) @ self.incidence) > 0.0
+
+
 def pair_offsets(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Offsets and squared distances between all robot pairs of every copy.
 
@@ -96,56 +128,50 @@ def pair_offsets(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return dx, dy, dx * dx + dy * dy
 
 
-def overlapping(pos: np.ndarray) -> np.ndarray:
-    """Which robots overlap another robot of their copy.
-
-    Args:
-        pos: ``(B, N, 2)`` centres.
-
-    Returns:
-        ``(B, N)`` bool.
-    """
-    n = pos.shape[1]
-    _, _, d2 = pair_offsets(pos)
-    close = d2 < _CONTACT2
-    close[:, np.arange(n), np.arange(n)] = False
-    return close.any(axis=2)
+def overlapping(pos: np.ndarray, pairs: Pairs) -> np.ndarray:
+    """Which robots overlap another robot of their copy: ``(B, N)`` bool."""
+    return pairs.robots_of(pairs.distances2(pos) < _CONTACT2)
 
 
-def resolve_contacts(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+def resolve_contacts(old: np.ndarray, new: np.ndarray, pairs: Pairs, d2: np.ndarray) -> np.ndarray:
     """Put back every robot whose new position overlaps another robot.
 
     Args:
         old: ``(B, N, 2)`` positions before the step; no two of them overlap.
         new: ``(B, N, 2)`` positions after :func:`drive`.
+        pairs: the pair layout of a copy.
+        d2: ``(B, M)`` squared pair distances at ``new``.
 
     Returns:
-        ``(B, N, 2)`` positions where no two robots overlap (a new array).
+        ``(B, N, 2)`` positions where no two robots overlap (``new`` itself when nothing
+        overlaps, else a new array).
     """
+    close = d2 < _CONTACT2
+    if not close.any():
+        return new
     pos = new.copy()
     for _ in range(pos.shape[1]):
-        blocked = overlapping(pos)
-        if not blocked.any():
-            break
+        blocked = pairs.robots_of(close)
         pos[blocked] = old[blocked]
+        close = pairs.distances2(pos) < _CONTACT2
+        if not close.any():
+            break
+    assert not close.any(), "old positions overlap"
     return pos
 
 
-def catches(pos: np.ndarray, n_predators: int) -> np.ndarray:
+def catches(d2: np.ndarray, pairs: Pairs) -> np.ndarray:
     """Which copies have a predator closer than :data:`CATCH_DISTANCE` to a prey.
 
     Args:
-        pos: ``(B, N, 2)`` centres; robots ``0 .. n_predators - 1`` are the predators, the
-            rest the prey.
-        n_predators: number of predators.
+        d2: ``(B, M)`` squared pair distances.
+        pairs: the pair layout of a copy.
 
     Returns:
         ``(B,)`` bool.
     """
-    pred = pos[:, :n_predators, None, :]
-    prey = pos[:, None, n_predators:, :]
-    d2 = ((pred - prey) ** 2).sum(axis=-1)
-    return (d2 < CATCH_DISTANCE**2).any(axis=(1, 2))
+    hit = d2[:, pairs.hunt] < CATCH_DISTANCE**2
+    return hit[:, 0] if hit.shape[1] == 1 else hit.any(axis=1)
 
 
 def inside_walls(pos: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spwrap_arena.physics import ARENA_SIZE, ROBOT_RADIUS, pair_offsets
+from spwrap_arena.physics import ARENA_SIZE, ROBOT_RADIUS, Pairs, pair_offsets
 
 N_OBS = 24
 #: Infrared range beyond the body surface, mm.
@@ -52,20 +52,24 @@ TIME = 22
 BIAS = 23
 
 _CENTRE = ARENA_SIZE / 2
+_RING_COS = np.cos(RING)
+_RING_SIN = np.sin(RING)
 _SECTOR = np.arange(8, dtype=np.float64)
 _SIZE_SCALE = 1.0 / (2.0 * np.arcsin(0.5))
+#: Two robots closer than this can see each other with the infrared rays.
+_IR_REACH2 = (2 * ROBOT_RADIUS + IR_RANGE) ** 2
 
 
 def observe(
-    pos: np.ndarray, heading: np.ndarray, opponents: np.ndarray, time_fraction: np.ndarray
+    pos: np.ndarray, heading: np.ndarray, pairs: Pairs, n_predators: int, time_fraction: np.ndarray
 ) -> np.ndarray:
     """Observations of every robot of every copy.
 
     Args:
         pos: ``(B, N, 2)`` centres, mm.
         heading: ``(B, N)`` headings, rad.
-        opponents: ``(N, N)`` bool, ``opponents[i, j]`` when robot ``j`` is in the other team
-            of robot ``i`` (what the camera sees).
+        pairs: the pair layout of a copy.
+        n_predators: robots ``0 .. n_predators - 1`` are predators, the rest prey.
         time_fraction: ``(B,)`` elapsed steps over ``max_cycles``.
 
     Returns:
@@ -75,35 +79,32 @@ def observe(
     obs = np.empty((b, n, N_OBS), dtype=np.float32)
     x = pos[..., 0:1]
     y = pos[..., 1:2]
-    angle = heading[..., None] + RING
-    ux = np.cos(angle)
-    uy = np.sin(angle)
+    # cos/sin of heading + ring angle by rotation: two trig calls on (B, N) only.
+    ch = np.cos(heading)[..., None]
+    sh = np.sin(heading)[..., None]
+    ux = ch * _RING_COS - sh * _RING_SIN
+    uy = sh * _RING_COS + ch * _RING_SIN
 
-    dx, dy, d2 = pair_offsets(pos)
-    obs[..., IR] = _infrared(x, y, ux, uy, dx, dy, d2)
-    obs[..., CAMERA], obs[..., SIZE] = _camera(heading, dx, dy, d2, opponents)
+    obs[..., IR] = _infrared(pos, x, y, ux, uy, pairs)
+    _camera(pos, heading, n_predators, obs)
 
-    gx = x + GROUND_OFFSET * ux[..., GROUND_SLOTS] - _CENTRE
-    gy = y + GROUND_OFFSET * uy[..., GROUND_SLOTS] - _CENTRE
-    obs[..., GROUND] = np.minimum(np.sqrt(gx * gx + gy * gy) / FLOOR_SCALE, 1.0)
-    cx = x[..., 0] - _CENTRE
-    cy = y[..., 0] - _CENTRE
-    obs[..., CENTRE] = np.sqrt(cx * cx + cy * cy) / FLOOR_SCALE
+    gx = x + GROUND_OFFSET * ux[..., 1::2] - _CENTRE
+    gy = y + GROUND_OFFSET * uy[..., 1::2] - _CENTRE
+    obs[..., GROUND] = np.minimum(np.sqrt(gx * gx + gy * gy) * (1.0 / FLOOR_SCALE), 1.0)
+    cx = pos[..., 0] - _CENTRE
+    cy = pos[..., 1] - _CENTRE
+    obs[..., CENTRE] = np.sqrt(cx * cx + cy * cy) * (1.0 / FLOOR_SCALE)
     obs[..., TIME] = time_fraction[:, None]
     obs[..., BIAS] = 1.0
     return obs
 
 
 def _infrared(
-    x: np.ndarray,
-    y: np.ndarray,
-    ux: np.ndarray,
-    uy: np.ndarray,
-    dx: np.ndarray,
-    dy: np.ndarray,
-    d2: np.ndarray,
+    pos: np.ndarray, x: np.ndarray, y: np.ndarray, ux: np.ndarray, uy: np.ndarray, pairs: Pairs
 ) -> np.ndarray:
     """Ray casts from every centre along the 8 sensor directions to walls and robots.
+
+    Only copies where two robots are close enough to feel each other cast rays at robots.
 
     Returns:
         ``(B, N, 8)`` proximity values.
@@ -112,31 +113,49 @@ def _infrared(
         to_x = np.where(ux > 0, ARENA_SIZE - x, x) / np.abs(ux)
         to_y = np.where(uy > 0, ARENA_SIZE - y, y) / np.abs(uy)
     reach = np.minimum(to_x, to_y)
-    # Ray p + t u against the circle of robot j: t = b - sqrt(b^2 - |m|^2 + R^2), m = c_j - p.
-    # The robot itself has m = 0, so b = 0 and it is left out by b > 0.
-    along = dx[:, :, None, :] * ux[..., None] + dy[:, :, None, :] * uy[..., None]
-    disc = along * along - (d2 - ROBOT_RADIUS**2)[:, :, None, :]
-    hit = (disc >= 0.0) & (along > 0.0)
-    if hit.any():
+    near = pairs.distances2(pos) < _IR_REACH2
+    if near.any():
+        rows = np.flatnonzero(near.any(axis=1))
+        dx, dy, d2 = pair_offsets(pos[rows])
+        rx = ux[rows]
+        ry = uy[rows]
+        # Ray p + t u against the circle of robot j: t = b - sqrt(b^2 - |m|^2 + R^2), with
+        # m = c_j - p and b = m . u. The robot itself has m = 0, so b = 0: left out by b > 0.
+        along = dx[:, :, None, :] * rx[..., None] + dy[:, :, None, :] * ry[..., None]
+        disc = along * along - (d2 - ROBOT_RADIUS**2)[:, :, None, :]
+        hit = (disc >= 0.0) & (along > 0.0)
         t = np.where(hit, along - np.sqrt(np.maximum(disc, 0.0)), np.inf)
-        reach = np.minimum(reach, t.min(axis=-1))
-    return np.clip(1.0 - (reach - ROBOT_RADIUS) / IR_RANGE, 0.0, 1.0)
+        reach[rows] = np.minimum(reach[rows], t.min(axis=-1))
+    return np.clip(1.0 - (reach - ROBOT_RADIUS) * (1.0 / IR_RANGE), 0.0, 1.0)
 
 
-def _camera(
-    heading: np.ndarray, dx: np.ndarray, dy: np.ndarray, d2: np.ndarray, opponents: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Camera sector activations and the angular size of the nearest opponent.
+def _camera(pos: np.ndarray, heading: np.ndarray, n_predators: int, obs: np.ndarray) -> None:
+    """Write the camera activations and the nearest opponent's angular size into ``obs``.
 
-    Returns:
-        ``(B, N, 8)`` activations and ``(B, N)`` sizes.
+    Each team looks at the other one only: predators at ``(B, P, Q)`` offsets to the prey,
+    prey at the same offsets negated and transposed.
     """
-    bearing = np.arctan2(dy, dx) - heading[..., None]
-    sectors = bearing * (4.0 / np.pi)
-    gap = np.abs((sectors[..., None] - _SECTOR + 4.0) % 8.0 - 4.0)
-    act = np.maximum(1.0 - gap, 0.0)
-    act *= opponents[None, :, :, None]
-    nearest = np.where(opponents, d2, np.inf).min(axis=-1)
-    ratio = np.minimum(ROBOT_RADIUS / np.sqrt(nearest), 1.0)
-    size = np.minimum(2.0 * np.arcsin(ratio) * _SIZE_SCALE, 1.0)
-    return act.max(axis=2), size
+    px = pos[:, :n_predators, None, 0]
+    py = pos[:, :n_predators, None, 1]
+    dx = pos[:, None, n_predators:, 0] - px
+    dy = pos[:, None, n_predators:, 1] - py
+    d2 = dx * dx + dy * dy
+    views = (
+        (slice(0, n_predators), dx, dy, d2),
+        (slice(n_predators, None), -dx.transpose(0, 2, 1), -dy.transpose(0, 2, 1),
+         d2.transpose(0, 2, 1)),
+    )
+    for who, vx, vy, v2 in views:
+        bearing = np.arctan2(vy, vx) - heading[:, who, None]
+        sector = (bearing * (4.0 / np.pi)) % 8.0
+        gap = np.abs(sector[..., None] - _SECTOR)
+        gap = np.minimum(gap, 8.0 - gap)
+        act = np.maximum(1.0 - gap, 0.0)
+        best = act[:, :, 0]
+        nearest = v2[:, :, 0]
+        for j in range(1, act.shape[2]):
+            best = np.maximum(best, act[:, :, j])
+            nearest = np.minimum(nearest, v2[:, :, j])
+        obs[:, who, CAMERA] = best
+        ratio = np.minimum(ROBOT_RADIUS / np.sqrt(nearest), 1.0)
+        obs[:, who, SIZE] = np.minimum(2.0 * np.arcsin(ratio) * _SIZE_SCALE, 1.0)
