@@ -1,0 +1,546 @@
+"""3D predator-prey with Crazyflie quadcopters in PyBullet, as a PettingZoo ``ParallelEnv``.
+
+Agents ``predator_0..`` then ``prey_0..`` each fly one Crazyflie 2.x (see
+:mod:`spwrap_drones.crazyflie`) in a closed box arena: ``x`` in ``[-X/2, X/2]``, ``y`` in
+``[-Y/2, Y/2]``, ``z`` in ``[0, Z]`` for ``box_size = (X, Y, Z)`` (the walls and ceiling are
+bounds checks, the floor is a plane).
+
+**Actions** (Box float32 in ``[-1, 1]``, the same for every agent):
+
+- ``"vel"`` (default, shape 3): desired world-frame velocity ``a * max_speed`` (m/s), tracked
+  by the cascaded PID of :mod:`spwrap_drones.control`.
+- ``"rpm"`` (shape 4): the four rotor speeds ``hover_rpm * (1 + rpm_range * a)``, clipped to
+  ``[0, max_rpm]`` (``rpm_range=0.05`` as gym-pybullet-drones; with ``rpm_range=1`` the
+  action -1 stops the motors).
+
+**Observations** (Box float32 in ``[-1, 1]``, shape ``12 * n_drones``): for every drone, own
+drone first and then the others in agent order, the 12 values ``x, y, z, roll, pitch, yaw,
+vx, vy, vz, wx, wy, wz`` normalised and clipped: ``x / (X/2)``, ``y / (Y/2)``,
+``(z - Z/2) / (Z/2)``; angles ``/ pi``; world-frame velocities ``/ LIN_VEL_SCALE`` (m/s) and
+world-frame angular velocities ``/ ANG_VEL_SCALE`` (rad/s).
+
+**Episode end** (every agent ends together):
+
+- catch: a predator's centre within ``catch_radius`` (0.13 m) of a prey's: the predators win
+  (terminated);
+- crash: a drone flips (``|roll|`` or ``|pitch|`` > pi/4), touches the floor (centre below
+  ``FLOOR_Z``) or leaves the box: its team loses (terminated); if drones of both teams crash
+  on the same step the prey win, as at the time limit;
+- time limit: after ``max_cycles`` control steps the prey win (truncated).
+
+A catch outranks a crash on the same step. The final infos carry ``winner``
+(``"predator"`` or ``"prey"``) and ``reason`` (``"catch"``, ``"crash"`` or ``"time"``) for
+every agent.
+
+**Rewards**: ``"thesis"`` (default): :func:`spwrap.rewards.thesis_rewards`, each step +1 for
+the prey and -1 for the predators, at the end +10 for the winners and -10 for the losers (a
+crash counts like a catch or a time-out: the crashing team -10, the other +10).
+``"native"``: dense distance shaping, each step every predator gets ``-d / D`` (``d`` the
+distance to its nearest prey, ``D`` the box diagonal) and every prey ``+d / D`` (to its
+nearest predator); at the end +10 for the winners and -10 for the losers instead.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+from spwrap.errors import ConfigError
+from spwrap.rewards import TERMINAL, thesis_rewards
+
+from spwrap_drones.control import VelocityPID
+from spwrap_drones.crazyflie import CF2X, MotorCommand, build_drone, step_physics
+
+LIN_VEL_SCALE = 2.0
+"""Linear velocity (m/s) that maps to 1 in the observation."""
+ANG_VEL_SCALE = 2.0 * math.pi
+"""Angular velocity (rad/s) that maps to 1 in the observation."""
+FLOOR_Z = 0.02
+"""A drone whose centre is below this height (m) has touched the floor."""
+MAX_TILT = math.pi / 4
+"""A drone whose ``|roll|`` or ``|pitch|`` exceeds this (rad) has flipped."""
+ACTIONS = ("vel", "rpm")
+REWARDS = ("thesis", "native")
+#: One drone's state: position, roll-pitch-yaw, row-major rotation matrix (9 values),
+#: linear velocity, angular velocity, all in the world frame.
+DroneState = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...],
+                   tuple[float, ...]]
+PREDATOR_COLOR = (0.85, 0.15, 0.1, 1.0)
+PREY_COLOR = (0.1, 0.35, 0.9, 1.0)
+
+
+class DronesParallelEnv(ParallelEnv):
+    """Crazyflie predator-prey in a box (see the module docstring for the rules).
+
+    Args:
+        n_predators: number of predator drones.
+        n_prey: number of prey drones.
+        max_cycles: control steps until the prey win by time.
+        box_size: arena extent ``(X, Y, Z)`` in m, centred on x = y = 0, floor at z = 0.
+        physics_hz: physics steps per second.
+        control_hz: control (env) steps per second; must divide ``physics_hz``.
+        action: ``"vel"`` or ``"rpm"``.
+        max_speed: speed (m/s) of a ``vel`` action of 1 on one axis.
+        rpm_range: fraction of the hover rpm that an ``rpm`` action of 1 adds.
+        reward: ``"thesis"`` or ``"native"``.
+        randomize: uniform random starts instead of the fixed ones.
+        min_separation: smallest distance (m) between two random starts.
+        catch_radius: centre distance (m) below which a predator catches a prey.
+        render_mode: ``None`` or ``"rgb_array"``.
+        render_size: ``(width, height)`` of rendered frames in pixels.
+
+    Example:
+        >>> env = DronesParallelEnv()
+        >>> obs, infos = env.reset(seed=0)
+        >>> obs["predator_0"].shape
+        (24,)
+        >>> env.close()
+    """
+
+    metadata: dict[str, Any] = {
+        "name": "drones_v0",
+        "render_modes": ["rgb_array"],
+        "render_fps": 48,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        n_predators: int = 1,
+        n_prey: int = 1,
+        max_cycles: int = 1000,
+        box_size: Sequence[float] = (3.0, 3.0, 2.0),
+        physics_hz: int = 240,
+        control_hz: int = 48,
+        action: str = "vel",
+        max_speed: float = 1.0,
+        rpm_range: float = 0.05,
+        reward: str = "thesis",
+        randomize: bool = False,
+        min_separation: float = 1.0,
+        catch_radius: float = 0.13,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (320, 240),
+    ) -> None:
+        _check(n_predators, n_prey, box_size, physics_hz, control_hz, action, reward, render_mode)
+        self.n_predators = int(n_predators)
+        self.n_prey = int(n_prey)
+        self.max_cycles = int(max_cycles)
+        self.box_size = tuple(float(s) for s in box_size)
+        self.physics_hz = int(physics_hz)
+        self.control_hz = int(control_hz)
+        self.substeps = self.physics_hz // self.control_hz
+        self.action_type = action
+        self.max_speed = float(max_speed)
+        self.rpm_range = float(rpm_range)
+        self.reward_type = reward
+        self.randomize = bool(randomize)
+        self.min_separation = float(min_separation)
+        self.catch_radius = float(catch_radius)
+        self.render_mode = render_mode
+        self.render_size = (int(render_size[0]), int(render_size[1]))
+        self.metadata = {**self.metadata, "render_fps": self.control_hz}
+        self.model = CF2X
+
+        self.predators = [f"predator_{i}" for i in range(self.n_predators)]
+        self.prey = [f"prey_{i}" for i in range(self.n_prey)]
+        self.possible_agents = self.predators + self.prey
+        self.agents: list[str] = []
+        n = len(self.possible_agents)
+        self._n = n
+        obs_dim = 12 * n
+        act_dim = 3 if action == "vel" else 4
+        self.observation_spaces = {
+            a: gym.spaces.Box(-1.0, 1.0, (obs_dim,), np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {
+            a: gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32) for a in self.possible_agents
+        }
+        self._act_dim = act_dim
+
+        hx, hy, hz = (s / 2 for s in self.box_size)
+        self._half = (hx, hy, hz)
+        self._diag = math.sqrt(sum(s * s for s in self.box_size))
+        # Per-value normalisation of one drone's 12 values, tiled over the drones.
+        offset = [0.0, 0.0, hz] + [0.0] * 9
+        scale = [1 / hx, 1 / hy, 1 / hz] + [1 / math.pi] * 3
+        scale += [1 / LIN_VEL_SCALE] * 3 + [1 / ANG_VEL_SCALE] * 3
+        self._offset = np.array(offset * n, dtype=np.float32)
+        self._scale = np.array(scale * n, dtype=np.float32)
+        # Row i of the observation matrix: drone i's values, then the others in agent order.
+        order = [[i] + [j for j in range(n) if j != i] for i in range(n)]
+        self._perm = np.array(
+            [[12 * j + k for j in row for k in range(12)] for row in order], dtype=np.intp
+        )
+        # Step reward while the episode goes on, when it does not depend on the state.
+        self._survival = (
+            thesis_rewards(self.predators, self.prey, caught=False, time_up=False)
+            if reward == "thesis"
+            else None
+        )
+        self._pairs = [
+            (i, self.n_predators + j) for i in range(self.n_predators) for j in range(self.n_prey)
+        ]
+
+        self._client = p.connect(p.DIRECT)
+        c = self._client
+        p.setGravity(0.0, 0.0, -self.model.gravity, physicsClientId=c)
+        p.setTimeStep(1.0 / self.physics_hz, physicsClientId=c)
+        visual = render_mode is not None
+        self._floor = self._build_arena(visual)
+        starts = self._fixed_starts()
+        self._bodies = [
+            build_drone(
+                c,
+                self.model,
+                starts[i],
+                (PREDATOR_COLOR if i < self.n_predators else PREY_COLOR) if visual else None,
+            )
+            for i in range(n)
+        ]
+        self._pid = VelocityPID(n, 1.0 / self.control_hz, self.model)
+        self._hover_rpm = self.model.hover_rpm
+        self._max_rpm = self.model.max_rpm
+        self._camera = self._camera_matrices() if visual else None
+        self._np_random: np.random.Generator | None = None
+        self._t = 0
+        self._states: list[DroneState] = []
+        self._path: list[list[DroneState]] = []
+
+    # ------------------------------------------------------------------ spaces
+
+    def observation_space(self, agent: str) -> gym.spaces.Box:
+        """The observation space of ``agent`` (the same object at every call)."""
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gym.spaces.Box:
+        """The action space of ``agent`` (the same object at every call)."""
+        return self.action_spaces[agent]
+
+    # ------------------------------------------------------------------ episode
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        """Put every drone at its start, level and at rest.
+
+        Args:
+            seed: seeds ``np_random`` (used by ``randomize``); ``None`` keeps the stream.
+            options: unused.
+        """
+        if seed is not None or self._np_random is None:
+            self._np_random, _ = seeding.np_random(seed)
+        starts = self._random_starts() if self.randomize else self._fixed_starts()
+        c = self._client
+        level = (0.0, 0.0, 0.0, 1.0)
+        for body, start in zip(self._bodies, starts):
+            p.resetBasePositionAndOrientation(body, start, level, physicsClientId=c)
+            p.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=c)
+        self._pid.reset()
+        self.agents = list(self.possible_agents)
+        self._t = 0
+        self._path = []
+        obs = self._read_state()
+        return dict(zip(self.agents, obs)), {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, np.ndarray]) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        """Apply one action per agent for one control step (``substeps`` physics steps).
+
+        A live agent missing from ``actions`` gets the zero action (hover in ``vel`` mode).
+        """
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        dim = self._act_dim
+        commands = self._commands([_action_row(actions.get(a), dim) for a in self.possible_agents])
+        step_physics(self._client, self._bodies, commands, self.model.motor_positions, self.substeps)
+        self._t += 1
+        obs = self._read_state()
+        winner, reason = self._outcome()
+        agents = self.agents
+        if winner is None:
+            rewards = dict(self._survival) if self._survival else self._step_rewards(None)
+            done = dict.fromkeys(agents, False)
+            return dict(zip(agents, obs)), rewards, done, dict(done), {a: {} for a in agents}
+        rewards = self._step_rewards(winner)
+        ended = reason != "time"
+        terminated = dict.fromkeys(agents, ended)
+        truncated = dict.fromkeys(agents, not ended)
+        infos = {a: {"winner": winner, "reason": reason} for a in agents}
+        observations = dict(zip(agents, obs))
+        self.agents = []
+        return observations, rewards, terminated, truncated, infos
+
+    @property
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """Centre positions (m) of every drone so far this episode: agent -> array (T, 3),
+        the start included."""
+        path = np.array([[state[0] for state in step] for step in self._path], dtype=np.float64)
+        path = path.reshape(len(self._path), self._n, 3)
+        return {a: path[:, i].copy() for i, a in enumerate(self.possible_agents)}
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (uint8, height x width x 3) from PyBullet's CPU tiny renderer."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; nothing is drawn")
+            return None
+        width, height = self.render_size
+        view, proj = self._camera
+        _, _, rgba, _, _ = p.getCameraImage(
+            width,
+            height,
+            viewMatrix=view,
+            projectionMatrix=proj,
+            renderer=p.ER_TINY_RENDERER,
+            physicsClientId=self._client,
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    def close(self) -> None:
+        """Disconnect the physics client (safe to call twice)."""
+        if self._client >= 0:
+            p.disconnect(physicsClientId=self._client)
+            self._client = -1
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown may have unloaded pybullet
+            pass
+
+    # ------------------------------------------------------------------ hot path
+
+    def _commands(self, rows: list[list[float]]) -> list[MotorCommand]:
+        """Motor commands of every drone from its clipped action row."""
+        model = self.model
+        if self.action_type == "rpm":
+            hover = self._hover_rpm
+            top = self._max_rpm
+            k = self.rpm_range
+            out = []
+            for row in rows:
+                rpms = [hover * (1.0 + k * a) for a in row]
+                out.append(model.command_from_rpm([0.0 if r < 0.0 else min(r, top) for r in rpms]))
+            return out
+        v = self.max_speed
+        thrusts = self._pid.thrusts
+        command = model.command_from_thrusts
+        out = []
+        for i, (state, a) in enumerate(zip(self._states, rows)):
+            _, rpy, rot, vel, rates = state
+            out.append(command(thrusts(i, rpy, rot, vel, rates, v * a[0], v * a[1], v * a[2])))
+        return out
+
+    def _read_state(self) -> np.ndarray:
+        """Read every drone's state once; return the observation matrix (one row per agent).
+
+        The state of drone ``i`` is kept as ``self._states[i] = (position, roll-pitch-yaw,
+        rotation matrix, linear velocity, angular velocity)`` for the controller and rules.
+        """
+        c = self._client
+        pose = p.getBasePositionAndOrientation
+        velocity = p.getBaseVelocity
+        euler = p.getEulerFromQuaternion
+        matrix = p.getMatrixFromQuaternion
+        states = []
+        flat: list[float] = []
+        for body in self._bodies:
+            xyz, quat = pose(body, physicsClientId=c)
+            lin, ang = velocity(body, physicsClientId=c)
+            rpy = euler(quat)
+            states.append((xyz, rpy, matrix(quat), lin, ang))
+            flat += xyz
+            flat += rpy
+            flat += lin
+            flat += ang
+        self._states = states
+        self._path.append(states)
+        obs = np.array(flat, dtype=np.float32)
+        obs -= self._offset
+        obs *= self._scale
+        np.minimum(obs, 1.0, out=obs)
+        np.maximum(obs, -1.0, out=obs)
+        return obs[self._perm]
+
+    def _outcome(self) -> tuple[str | None, str | None]:
+        """``(winner, reason)`` of this step, ``(None, None)`` while the episode goes on."""
+        states = self._states
+        r2 = self.catch_radius**2
+        for i, j in self._pairs:
+            a, b = states[i][0], states[j][0]
+            dx, dy, dz = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+            if dx * dx + dy * dy + dz * dz < r2:
+                return "predator", "catch"
+        hx, hy, _ = self._half
+        top = self.box_size[2]
+        predator_crash = prey_crash = False
+        for i, state in enumerate(states):
+            x, y, z = state[0]
+            roll, pitch, _ = state[1]
+            if (
+                abs(roll) > MAX_TILT
+                or abs(pitch) > MAX_TILT
+                or z < FLOOR_Z
+                or z > top
+                or abs(x) > hx
+                or abs(y) > hy
+            ):
+                if i < self.n_predators:
+                    predator_crash = True
+                else:
+                    prey_crash = True
+        if predator_crash:
+            return "prey", "crash"
+        if prey_crash:
+            return "predator", "crash"
+        if self._t >= self.max_cycles:
+            return "prey", "time"
+        return None, None
+
+    def _step_rewards(self, winner: str | None) -> dict[str, float]:
+        """Rewards of this step given its winner (``None`` while the episode goes on)."""
+        if self.reward_type == "thesis":
+            return thesis_rewards(
+                self.predators,
+                self.prey,
+                caught=winner == "predator",
+                time_up=winner == "prey",
+            )
+        if winner is not None:
+            sign = 1.0 if winner == "predator" else -1.0
+            rewards = dict.fromkeys(self.predators, sign * TERMINAL)
+            rewards.update(dict.fromkeys(self.prey, -sign * TERMINAL))
+            return rewards
+        pos = [state[0] for state in self._states]
+        k = self.n_predators
+        rewards = {}
+        for i, agent in enumerate(self.predators):
+            rewards[agent] = -min(math.dist(pos[i], pos[k + j]) for j in range(self.n_prey))
+        for j, agent in enumerate(self.prey):
+            rewards[agent] = min(math.dist(pos[k + j], pos[i]) for i in range(k))
+        return {a: r / self._diag for a, r in rewards.items()}
+
+    # ------------------------------------------------------------------ set-up
+
+    def _fixed_starts(self) -> list[tuple[float, float, float]]:
+        """Predators on the line ``x = -X/3``, prey on ``x = +X/3``, spread along y, at
+        mid-height (``(-1, 0, 1)`` and ``(1, 0, 1)`` for 1 vs 1 in the default box)."""
+        hx, hy, hz = self._half
+        starts = []
+        for sign, count in ((-1.0, self.n_predators), (1.0, self.n_prey)):
+            gap = min(0.5, 1.6 * hy / max(1, count))
+            starts += [
+                (sign * 2.0 * hx / 3.0, (i - (count - 1) / 2.0) * gap, hz) for i in range(count)
+            ]
+        return starts
+
+    def _random_starts(self) -> list[tuple[float, float, float]]:
+        """Uniform starts ``margin`` from the walls, floor and ceiling, pairwise at least
+        ``min_separation`` apart (rejection sampling from ``np_random``)."""
+        assert self._np_random is not None
+        hx, hy, hz = self._half
+        margin = min(0.3, 0.25 * min(self.box_size))
+        low = np.array([-hx + margin, -hy + margin, margin])
+        high = np.array([hx - margin, hy - margin, 2 * hz - margin])
+        for _ in range(1000):
+            pts = self._np_random.uniform(low, high, size=(self._n, 3))
+            gaps = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+            gaps[np.diag_indices(self._n)] = np.inf
+            if gaps.min() >= self.min_separation:
+                return [tuple(float(v) for v in row) for row in pts]
+        raise ConfigError(
+            f"min_separation={self.min_separation} m: could not place {self._n} drones that far "
+            f"apart in a box of {self.box_size} m; lower min_separation or enlarge box_size"
+        )
+
+    def _build_arena(self, visual: bool) -> int:
+        """Floor plane (with a visual slab and the box's edges when rendering)."""
+        c = self._client
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
+        floor = p.createMultiBody(0.0, plane, physicsClientId=c)
+        if not visual:
+            return floor
+        hx, hy, hz = self._half
+        slab = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=(hx, hy, 0.002), rgbaColor=(0.8, 0.8, 0.75, 1.0),
+            physicsClientId=c,
+        )
+        p.createMultiBody(0.0, -1, slab, basePosition=(0, 0, -0.002), physicsClientId=c)
+        t = 0.006
+        edges = []
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                edges.append(((t, t, hz), (sx * hx, sy * hy, hz)))
+            edges.append(((t, hy, t), (sx * hx, 0.0, 2 * hz)))
+        for sy in (-1, 1):
+            edges.append(((hx, t, t), (0.0, sy * hy, 2 * hz)))
+        for half, centre in edges:
+            shape = p.createVisualShape(
+                p.GEOM_BOX, halfExtents=half, rgbaColor=(0.3, 0.3, 0.3, 1.0), physicsClientId=c
+            )
+            p.createMultiBody(0.0, -1, shape, basePosition=centre, physicsClientId=c)
+        return floor
+
+    def _camera_matrices(self) -> tuple[Sequence[float], Sequence[float]]:
+        """View and projection matrices of a camera looking at the box from a front corner."""
+        hx, hy, hz = self._half
+        width, height = self.render_size
+        view = p.computeViewMatrix(
+            cameraEyePosition=(-0.6 * hx, -2.6 * hy, 3.2 * hz),
+            cameraTargetPosition=(0.0, 0.0, 0.7 * hz),
+            cameraUpVector=(0.0, 0.0, 1.0),
+            physicsClientId=self._client,
+        )
+        proj = p.computeProjectionMatrixFOV(
+            fov=55.0, aspect=width / height, nearVal=0.05, farVal=30.0,
+            physicsClientId=self._client,
+        )
+        return view, proj
+
+
+def _action_row(action: Any, dim: int) -> list[float]:
+    """One agent's action as ``dim`` floats clipped to ``[-1, 1]`` (zeros for ``None``)."""
+    if action is None:
+        return [0.0] * dim
+    values = action.tolist() if isinstance(action, np.ndarray) else list(action)
+    if len(values) != dim:
+        raise ValueError(f"a drone action has {dim} values, got {len(values)}: {action!r}")
+    return [-1.0 if v < -1.0 else (1.0 if v > 1.0 else float(v)) for v in values]
+
+
+def _check(
+    n_predators: int,
+    n_prey: int,
+    box_size: Sequence[float],
+    physics_hz: int,
+    control_hz: int,
+    action: str,
+    reward: str,
+    render_mode: str | None,
+) -> None:
+    """Raise :class:`~spwrap.errors.ConfigError` for arguments the env cannot run with."""
+    if n_predators < 1 or n_prey < 1:
+        raise ConfigError(f"need at least one predator and one prey, got {n_predators}, {n_prey}")
+    if len(box_size) != 3 or min(box_size) <= 0:
+        raise ConfigError(f"box_size must be three positive lengths in m, got {box_size!r}")
+    if control_hz <= 0 or physics_hz <= 0 or physics_hz % control_hz:
+        raise ConfigError(
+            f"control_hz={control_hz} must be positive and divide physics_hz={physics_hz}"
+        )
+    if action not in ACTIONS:
+        raise ConfigError(f"action={action!r}; accepted: {', '.join(ACTIONS)}")
+    if reward not in REWARDS:
+        raise ConfigError(f"reward={reward!r}; accepted: {', '.join(REWARDS)}")
+    if render_mode not in (None, "rgb_array"):
+        raise ConfigError(f"render_mode={render_mode!r}; accepted: None, 'rgb_array'")

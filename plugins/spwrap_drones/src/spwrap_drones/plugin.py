@@ -1,0 +1,136 @@
+"""The ``drones`` env pack: registers :class:`DronesPack` through spwrap's hook.
+
+Example:
+    >>> pack = DronesPack()
+    >>> params = pack.params({"n_predators": 2, "randomize": True})
+    >>> env = pack.make_env(params)
+    >>> pack.team_spec(params).resolve(env.possible_agents)
+    {'predator': ['predator_0', 'predator_1'], 'prey': ['prey_0']}
+    >>> env.close()
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import gymnasium as gym
+from pydantic import Field, model_validator
+from spwrap.envpack import EnvPack, Opponent, PackParams, ScriptedFactory
+from spwrap.hookspecs import hookimpl
+from spwrap.teams import TeamSpec
+
+from spwrap_drones.bots import DroneBot
+from spwrap_drones.env import DronesParallelEnv
+
+Length = Annotated[float, Field(gt=0)]
+
+
+class DronesParams(PackParams):
+    """Parameters of the ``drones`` env pack."""
+
+    n_predators: int = Field(1, ge=1, description="Number of predator drones (predator_0..).")
+    n_prey: int = Field(1, ge=1, description="Number of prey drones (prey_0..).")
+    max_cycles: int = Field(
+        1000, ge=1, description="Control steps per episode; the prey win when it runs out."
+    )
+    box_size: tuple[Length, Length, Length] = Field(
+        (3.0, 3.0, 2.0),
+        description="Closed arena (X, Y, Z) in m: x in [-X/2, X/2], y in [-Y/2, Y/2], z in [0, Z].",
+    )
+    physics_hz: int = Field(240, ge=1, description="PyBullet physics steps per second.")
+    control_hz: int = Field(
+        48, ge=1, description="Env steps per second; must divide physics_hz (5 substeps)."
+    )
+    action: Literal["vel", "rpm"] = Field(
+        "vel",
+        description=(
+            "'vel': 3 values, desired velocity action * max_speed tracked by the built-in "
+            "cascaded PID; 'rpm': 4 values, rotor speeds hover_rpm * (1 + rpm_range * action)."
+        ),
+    )
+    max_speed: float = Field(
+        1.0, gt=0, description="Speed in m/s of a 'vel' action of 1 on one axis."
+    )
+    rpm_range: float = Field(
+        0.05,
+        gt=0,
+        le=1,
+        description="Fraction of the hover rpm that an 'rpm' action of +-1 adds or removes.",
+    )
+    reward: Literal["thesis", "native"] = Field(
+        "thesis",
+        description=(
+            "'thesis': +1/-1 survival per step, +-10 at the end (a crash: crashing team -10, "
+            "other +10); 'native': distance shaping -d/D for predators, +d/D for prey, "
+            "+-10 at the end."
+        ),
+    )
+    randomize: bool = Field(
+        False,
+        description="Uniform random starts (seeded) instead of predators at x=-X/3, prey at +X/3.",
+    )
+    min_separation: float = Field(
+        1.0, ge=0, description="Smallest distance in m between two random starts."
+    )
+    catch_radius: float = Field(
+        0.13, gt=0, description="Centre distance in m below which a predator catches a prey."
+    )
+    bot_noise: float = Field(
+        0.1, ge=0, description="Std of the action noise of the scripted bots when stochastic."
+    )
+
+    @model_validator(mode="after")
+    def _substeps(self) -> DronesParams:
+        if self.physics_hz % self.control_hz:
+            raise ValueError(
+                f"control_hz={self.control_hz} must divide physics_hz={self.physics_hz}"
+            )
+        return self
+
+
+class DronesPack(EnvPack):
+    """Crazyflie 2.x predator-prey in a PyBullet box: teams ``predator`` and ``prey``."""
+
+    name = "drones"
+    Params = DronesParams
+    doc = "3D predator-prey with Crazyflie quadcopters in PyBullet (catch within 0.13 m)."
+
+    def make_env(self, params: Any, render_mode: str | None = None) -> DronesParallelEnv:
+        """A new :class:`~spwrap_drones.env.DronesParallelEnv` for ``params``."""
+        kwargs = params.model_dump(exclude={"bot_noise"})
+        return DronesParallelEnv(**kwargs, render_mode=render_mode)
+
+    def team_spec(self, params: Any) -> TeamSpec:
+        """``predator_*`` against ``prey_*``."""
+        return TeamSpec({"predator": "predator_*", "prey": "prey_*"})
+
+    def scripted_opponents(self, params: Any) -> dict[str, ScriptedFactory]:
+        """``pursuit`` (toward the nearest opponent) and ``evasion`` (away from opponents and
+        the box's faces); either plays either team."""
+
+        def factory(mode: str) -> ScriptedFactory:
+            def make(
+                team: str, observation_space: gym.Space, action_space: gym.Space, seed: int
+            ) -> Opponent:
+                return DroneBot(
+                    mode,
+                    team,
+                    n_predators=params.n_predators,
+                    n_prey=params.n_prey,
+                    box_size=params.box_size,
+                    action=params.action,
+                    rpm_range=params.rpm_range,
+                    control_hz=params.control_hz,
+                    noise=params.bot_noise,
+                    seed=seed,
+                )
+
+            return make
+
+        return {"pursuit": factory("pursuit"), "evasion": factory("evasion")}
+
+
+@hookimpl
+def spwrap_register_env_packs() -> list[EnvPack]:
+    """Register the ``drones`` env pack."""
+    return [DronesPack()]
