@@ -9,13 +9,9 @@ import warnings
 import numpy as np
 import pluggy
 import pytest
+import spwrap_arena
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 from pydantic import ValidationError
-from spwrap import hookspecs
-from spwrap.errors import ConfigError
-from spwrap.rewards import thesis_rewards
-
-import spwrap_arena
 from spwrap_arena import ArenaEnv, ArenaError, BatchedArena
 from spwrap_arena import plugin as arena_plugin
 from spwrap_arena.bots import camera_bearing, evasion, pursuit
@@ -23,6 +19,10 @@ from spwrap_arena.physics import ARENA_SIZE, ROBOT_RADIUS, WHEEL_AXLE
 from spwrap_arena.plugin import ArenaPack
 from spwrap_arena.render import PREDATOR_COLOUR, PREY_COLOUR, WALL_COLOUR
 from spwrap_arena.sensors import CAMERA, CENTRE, FLOOR_SCALE, GROUND, IR, SIZE, TIME
+
+from spwrap import hookspecs
+from spwrap.errors import ConfigError
+from spwrap.rewards import thesis_rewards
 
 STILL = np.zeros(2, dtype=np.float32)
 FULL = np.ones(2, dtype=np.float32)
@@ -87,7 +87,9 @@ def test_full_wheels_drive_predator_400mm_straight_in_10_steps() -> None:
     np.testing.assert_allclose(np.diff(pose[:, 0]), 40.0, atol=1e-9)
 
 
-@pytest.mark.parametrize("agent,speed,start", [("predator_0", 400.0, 0.0), ("prey_0", 500.0, np.pi)])
+@pytest.mark.parametrize(
+    "agent,speed,start", [("predator_0", 400.0, 0.0), ("prey_0", 500.0, np.pi)]
+)
 def test_opposite_wheels_turn_on_the_spot_at_2v_over_axle(
     agent: str, speed: float, start: float
 ) -> None:
@@ -111,8 +113,13 @@ def test_wall_stops_robot_at_its_radius() -> None:
 
 def test_teammates_driving_into_each_other_are_put_back() -> None:
     env, _ = fresh(n_predators=2)
-    env.set_pose({"predator_0": (1000, 1500, 0), "predator_1": (1180, 1500, np.pi),
-                  "prey_0": (2500, 2500, 0)})
+    env.set_pose(
+        {
+            "predator_0": (1000, 1500, 0),
+            "predator_1": (1180, 1500, np.pi),
+            "prey_0": (2500, 2500, 0),
+        }
+    )
     _, _, term, trunc, _ = env.step({"predator_0": FULL, "predator_1": FULL, "prey_0": STILL})
     traj = env.trajectory
     np.testing.assert_allclose(traj["predator_0"][-1, :2], [1000, 1500])
@@ -166,8 +173,9 @@ def test_camera_sees_the_prey_in_the_right_sector(bearing_deg: float, units: dic
     env, _ = fresh(n_predators=2)
     b = math.radians(bearing_deg)
     prey = (1500 + 700 * math.cos(b), 1500 + 700 * math.sin(b), 0.0)
-    obs = env.set_pose({"predator_0": (1500, 1500, 0), "predator_1": (1500, 2700, 0),
-                        "prey_0": prey})
+    obs = env.set_pose(
+        {"predator_0": (1500, 1500, 0), "predator_1": (1500, 2700, 0), "prey_0": prey}
+    )
     cam = obs["predator_0"][CAMERA]
     expected = np.zeros(8)
     for k, v in units.items():
@@ -234,7 +242,9 @@ def test_native_reward_sums_to_one_and_pays_the_quick_predator() -> None:
         total = {a: total[a] + rew[a] for a in total}
     steps = len(env.trajectory["prey_0"]) - 1
     assert steps == 4  # 300 mm -> 140 mm after 4 steps of 40 mm
-    assert total["prey_0"] == pytest.approx(4 / 20) and total["predator_0"] == pytest.approx(16 / 20)
+    assert total["prey_0"] == pytest.approx(4 / 20) and total["predator_0"] == pytest.approx(
+        16 / 20
+    )
 
 
 def test_n_vs_m_fixed_starts_are_spread_and_any_catch_ends_all() -> None:
@@ -247,8 +257,9 @@ def test_n_vs_m_fixed_starts_are_spread_and_any_catch_ends_all() -> None:
     assert not any(term.values())
     _, rew, term, _, infos = env.step({"predator_1": FULL})
     assert all(term.values()) and len(term) == 5
-    assert rew == thesis_rewards(["predator_0", "predator_1"], ["prey_0", "prey_1", "prey_2"],
-                                 caught=True, time_up=False)
+    assert rew == thesis_rewards(
+        ["predator_0", "predator_1"], ["prey_0", "prey_1", "prey_2"], caught=True, time_up=False
+    )
 
 
 def test_randomized_starts_follow_seed_and_min_separation() -> None:
@@ -292,7 +303,7 @@ def test_batched_matches_single_envs_step_by_step() -> None:
         out = batch.step(actions)
         obs_b = out.obs
         for i, e in enumerate(singles):
-            o, r, te, tr, info = e.step(dict(zip(e.possible_agents, actions[i])))
+            o, r, te, tr, info = e.step(dict(zip(e.possible_agents, actions[i], strict=True)))
             obs_s[i] = o
             assert [r[a] for a in e.possible_agents] == out.rewards[i].tolist()
             assert te["prey_0"] == out.terminated[i, 0] and tr["prey_0"] == out.truncated[i, 1]
@@ -301,8 +312,10 @@ def test_batched_matches_single_envs_step_by_step() -> None:
                 catches += te["prey_0"]
                 truncations += tr["prey_0"]
                 obs_s[i] = e.reset()[0]
-        wall |= bool(np.isclose(batch.pos, ROBOT_RADIUS).any()
-                     or np.isclose(batch.pos, ARENA_SIZE - ROBOT_RADIUS).any())
+        wall |= bool(
+            np.isclose(batch.pos, ROBOT_RADIUS).any()
+            or np.isclose(batch.pos, ARENA_SIZE - ROBOT_RADIUS).any()
+        )
         obs_b = batch.reset_copies(out.winner > 0)
     assert catches >= 1 and truncations >= 1 and wall
 
@@ -329,8 +342,9 @@ def test_pursuit_catches_a_stationary_prey_within_1000_steps() -> None:
     for seed in range(5):
         env = ArenaEnv(randomize=True)
         obs, _ = env.reset(seed=seed)
-        bot = pursuit("predator", env.observation_space("predator_0"),
-                      env.action_space("predator_0"), seed)
+        bot = pursuit(
+            "predator", env.observation_space("predator_0"), env.action_space("predator_0"), seed
+        )
         steps, infos = run_bots(env, obs, {"predator_0": bot})
         assert infos["prey_0"]["winner"] == "predator" and steps < 1000
 

@@ -34,4 +34,3 @@ def parallel_env(render_mode: str | None = None, **kwargs: Any) -> ArenaEnv:
     """Make the arena ParallelEnv; ``kwargs`` are the fields of :class:`ArenaParams`
     (and ``render_size``)."""
     return ArenaEnv(render_mode=render_mode, **kwargs)
-

@@ -25,9 +25,9 @@ from typing import Any, NamedTuple
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
+
 from spwrap.errors import SpwrapError
 from spwrap.rewards import SURVIVAL, TERMINAL
-
 from spwrap_arena.params import ArenaParams
 from spwrap_arena.physics import (
     ARENA_SIZE,
@@ -176,7 +176,9 @@ class BatchedArena:
         """
         return self.reset_copies(np.ones(self.n_copies, dtype=bool), seed)
 
-    def reset_copies(self, mask: np.ndarray | Sequence[bool], seed: int | None = None) -> np.ndarray:
+    def reset_copies(
+        self, mask: np.ndarray | Sequence[bool], seed: int | None = None
+    ) -> np.ndarray:
         """Reset the copies where ``mask`` is true; the others keep their state.
 
         Args:
@@ -269,7 +271,8 @@ class BatchedArena:
         return np.where(self.is_predator, pred[:, None], prey[:, None])
 
     def _observe(self, pos: np.ndarray, heading: np.ndarray, steps: np.ndarray) -> np.ndarray:
-        return observe(pos, heading, self.pairs, self.n_predators, steps / self.max_cycles)
+        elapsed = np.minimum(steps / self.max_cycles, 1.0)
+        return observe(pos, heading, self.pairs, self.n_predators, elapsed)
 
     # ----------------------------------------------------------------- poses
     @property
@@ -277,7 +280,9 @@ class BatchedArena:
         """``(B, N, 3)`` array of ``x, y, heading`` (a copy)."""
         return np.concatenate([self.pos, self.heading[..., None]], axis=-1)
 
-    def set_pose(self, pose: np.ndarray, copies: np.ndarray | Sequence[int] | None = None) -> np.ndarray:
+    def set_pose(
+        self, pose: np.ndarray, copies: np.ndarray | Sequence[int] | None = None
+    ) -> np.ndarray:
         """Place the robots of some copies (for tests and hand-made scenarios).
 
         Args:

@@ -25,8 +25,8 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
-from spwrap.errors import ConfigError
 
+from spwrap.errors import ConfigError
 from spwrap_arena.sensors import CAMERA, CENTRE, GROUND, GROUND_SLOTS, IR, N_OBS, RING, SIZE
 
 #: Wheel difference per radian of bearing error (about half the error is turned per step).

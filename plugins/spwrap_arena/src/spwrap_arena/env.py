@@ -50,7 +50,9 @@ class ArenaEnv(ParallelEnv):
         "render_fps": 10,
     }
 
-    def __init__(self, render_mode: str | None = None, render_size: int = 512, **params: Any) -> None:
+    def __init__(
+        self, render_mode: str | None = None, render_size: int = 512, **params: Any
+    ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ArenaError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.params = ArenaParams(**params)
@@ -121,6 +123,8 @@ class ArenaEnv(ParallelEnv):
             raise ArenaError("step() needs a running episode: call reset() first")
         wheels = np.zeros((1, self.core.n_agents, 2))
         for agent, action in actions.items():
+            if agent not in self._index:
+                raise ArenaError(f"unknown agent {agent!r}; agents: {self.possible_agents}")
             wheels[0, self._index[agent]] = action
         obs, rewards, terminated, truncated, winner = self.core.step(wheels)
         self._poses.append(self.core.pose[0])

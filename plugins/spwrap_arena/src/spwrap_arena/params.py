@@ -14,8 +14,8 @@ from __future__ import annotations
 from typing import Literal
 
 from pydantic import Field, model_validator
-from spwrap.envpack import PackParams
 
+from spwrap.envpack import PackParams
 from spwrap_arena.physics import ARENA_SIZE, CATCH_DISTANCE, MAX_SPEED
 
 #: How many robots one team may have (the fixed starts need 173 mm spacing at 16).
@@ -73,8 +73,8 @@ class ArenaParams(PackParams):
         n = self.n_predators + self.n_prey
         side = ARENA_SIZE - CATCH_DISTANCE
         # Hexagonal packing bound: n disks of radius s/2 in a square of side `side` + s.
-        capacity = 0.9069 * (side + self.min_separation) ** 2 / (
-            3.1416 * (self.min_separation / 2) ** 2
+        capacity = (
+            0.9069 * (side + self.min_separation) ** 2 / (3.1416 * (self.min_separation / 2) ** 2)
         )
         if self.randomize and n > 0.5 * capacity:
             raise ValueError(

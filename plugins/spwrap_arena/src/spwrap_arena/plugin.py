@@ -19,7 +19,6 @@ from typing import ClassVar
 from spwrap.envpack import EnvPack, ScriptedFactory
 from spwrap.hookspecs import hookimpl
 from spwrap.teams import TeamSpec
-
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.bots import evasion, pursuit
 from spwrap_arena.env import ArenaEnv

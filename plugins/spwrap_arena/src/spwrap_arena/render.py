@@ -92,7 +92,9 @@ def render_frame(
     return img
 
 
-def _disc(img: np.ndarray, centre: np.ndarray, radius: float, colour: np.ndarray, size: int) -> None:
+def _disc(
+    img: np.ndarray, centre: np.ndarray, radius: float, colour: np.ndarray, size: int
+) -> None:
     """Fill a disc of ``radius`` pixels around the arena point ``centre`` in place."""
     scale = size / ARENA_SIZE
     cx = centre[0] * scale

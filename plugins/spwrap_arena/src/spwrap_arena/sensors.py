@@ -142,8 +142,12 @@ def _camera(pos: np.ndarray, heading: np.ndarray, n_predators: int, obs: np.ndar
     d2 = dx * dx + dy * dy
     views = (
         (slice(0, n_predators), dx, dy, d2),
-        (slice(n_predators, None), -dx.transpose(0, 2, 1), -dy.transpose(0, 2, 1),
-         d2.transpose(0, 2, 1)),
+        (
+            slice(n_predators, None),
+            -dx.transpose(0, 2, 1),
+            -dy.transpose(0, 2, 1),
+            d2.transpose(0, 2, 1),
+        ),
     )
     for who, vx, vy, v2 in views:
         bearing = np.arctan2(vy, vx) - heading[:, who, None]
