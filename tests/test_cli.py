@@ -1,0 +1,72 @@
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from spwrap.cli import app
+
+runner = CliRunner()
+
+
+def spwrap(*args, timeout=120):
+    """Run the real command in a subprocess, as a user would."""
+    return subprocess.run([sys.executable, "-m", "spwrap.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, env={**os.environ, "COLUMNS": "200"})
+
+
+def test_plugins_table_and_json():
+    res = runner.invoke(app, ["plugins", "--json"])
+    assert res.exit_code == 0
+    data = json.loads(res.stdout)
+    assert set(data) == {"samplers", "backends", "env_packs"}
+    names = {i["name"] for i in data["env_packs"]}
+    assert {"toy", "mpe_tag", "pettingzoo"} <= names
+    assert all(set(i) == {"name", "package", "version"} for i in data["samplers"])
+    res = runner.invoke(app, ["plugins"])
+    assert res.exit_code == 0 and "mpe_tag" in res.stdout and "spwrap-mpe" in res.stdout
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["env=mpe_tag", "sampler=unifrom"], "'uniform'"),
+    (["env=mpe_tag", "roudns=2"], "rounds"),
+    (["env=mpe_tag", "rounds=two"], "expected int"),
+    (["env=pettingzoo", "env.module=mpe2.simple_tag_v3", "teams.predator=adversary_*",
+      "teams.prey=agnt_*"], "'agnt_*' matches no agent"),
+])
+def test_bad_input_is_one_line_exit_1_no_traceback(args, fragment):
+    res = spwrap("run", *args)
+    assert res.returncode == 1
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip() and "pybullet build" not in ln]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and fragment in lines[0]
+    assert "Traceback" not in res.stderr + res.stdout
+
+
+def test_mpe_tag_run_end_to_end(tmp_path):
+    run_dir = tmp_path / "mpe"
+    res = spwrap("run", "env=mpe_tag", "sampler=uniform", "rounds=2", "steps_per_round=2048",
+                 "seed=0", f"run_dir={run_dir}", timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert f"run: {run_dir}" in res.stdout and "6 versions" in res.stdout
+    conn = sqlite3.connect(run_dir / "run.db")
+    (n_versions,) = conn.execute("SELECT count(*) FROM versions").fetchone()
+    (n_episodes,) = conn.execute("SELECT count(*) FROM episodes").fetchone()
+    conn.close()
+    assert n_versions == 6 and n_episodes >= 4
+
+
+def test_resume_command(tmp_path):
+    run_dir = tmp_path / "r"
+    res = runner.invoke(app, ["run", "-q", "env=toy", "rounds=1", "steps_per_round=64",
+                              f"run_dir={run_dir}"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["resume", "-q", str(run_dir), "rounds=2"])
+    assert res.exit_code == 0, res.output
+    assert "6 versions" in res.stdout
+    res = runner.invoke(app, ["resume", str(tmp_path / "nothing")])
+    assert res.exit_code == 1 and "not a spwrap run" in res.output
