@@ -1,0 +1,76 @@
+"""Every registered env pack through the plugin test kit (spwrap.testing)."""
+
+from __future__ import annotations
+
+import pytest
+
+from spwrap import TeamSpec
+from spwrap.errors import ConfigError
+from spwrap.registry import build_registry
+from spwrap.testing import check_env_pack
+
+# Short episodes keep the suite fast; packs not listed run with their defaults.
+FAST = {"mpe_tag": {"max_cycles": 50}, "arena": {"max_cycles": 50}, "drones": {"max_cycles": 50},
+        "toy": {"n_prey": 2, "leave": True}}
+NEEDS_SETUP = {"pettingzoo"}  # needs env.module and teams; tested below
+
+PACKS = [n for n in build_registry().env_packs.names() if n not in NEEDS_SETUP]
+
+
+@pytest.mark.parametrize("name", PACKS)
+def test_env_pack_passes_the_kit(registry, name):
+    check_env_pack(registry.env_pack(name), FAST.get(name), steps=100, num_cycles=60)
+
+
+def test_mpe_tag_catch_ends_episode_with_thesis_reward(registry):
+    pack = registry.env_pack("mpe_tag")
+    env = pack.make_env(pack.params({"max_cycles": 100}))
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    pred, prey = world.agents
+    pred.state.p_pos = prey.state.p_pos.copy()  # put the predator on the prey
+    _, rewards, terms, truncs, infos = env.step({a: env.action_space(a).sample() * 0
+                                                 for a in env.agents})
+    assert terms == {"adversary_0": True, "agent_0": True}
+    assert rewards == {"adversary_0": 10.0, "agent_0": -10.0}
+    assert infos["agent_0"]["winner"] == "predator" and env.agents == []
+
+
+def test_mpe_tag_time_limit_gives_prey_the_win(registry):
+    pack = registry.env_pack("mpe_tag")
+    env = pack.make_env(pack.params({"max_cycles": 3}))
+    env.reset(seed=0)
+    env.unwrapped.world.agents[0].state.p_pos[:] = [-0.9, -0.9]
+    env.unwrapped.world.agents[1].state.p_pos[:] = [0.9, 0.9]
+    zero = {a: env.action_space(a).low * 0 for a in env.agents}
+    for _ in range(3):
+        _, rewards, terms, truncs, infos = env.step(zero)
+    assert truncs["agent_0"] and not terms["agent_0"]
+    assert rewards == {"adversary_0": -10.0, "agent_0": 10.0}
+    assert infos["adversary_0"]["winner"] == "prey"
+
+
+@pytest.mark.parametrize("n_pred, n_prey, continuous", [(1, 1, True), (3, 2, False)])
+def test_mpe_tag_n_vs_m(registry, n_pred, n_prey, continuous):
+    pack = registry.env_pack("mpe_tag")
+    params = pack.params({"n_predators": n_pred, "n_prey": n_prey,
+                          "continuous_actions": continuous, "max_cycles": 30})
+    env = pack.make_env(params)
+    teams = pack.team_spec(params).resolve(env.possible_agents)
+    assert len(teams["predator"]) == n_pred and len(teams["prey"]) == n_prey
+
+
+def test_pettingzoo_pack_wraps_any_parallel_env(registry):
+    pack = registry.env_pack("pettingzoo")
+    params = pack.params({"module": "mpe2.simple_tag_v3",
+                          "kwargs": {"num_obstacles": 0, "max_cycles": 25}})
+    env = pack.make_env(params)
+    assert TeamSpec({"predator": "adversary_*", "prey": "agent_*"}).resolve(env.possible_agents)
+    with pytest.raises(ConfigError, match="teams.<team>=PATTERNS"):
+        pack.team_spec(params)
+    for bad, msg in [({"module": ""}, "needs env.module"),
+                     ({"module": "no_such_module_xyz"}, "cannot be imported"),
+                     ({"module": "json:nothing"}, "no callable 'nothing'"),
+                     ({"module": "mpe2.simple_tag_v3", "kwargs": {"bogus": 1}}, "rejected")]:
+        with pytest.raises(ConfigError, match=msg):
+            pack.make_env(pack.params(bad))
