@@ -54,6 +54,7 @@ from pettingzoo import ParallelEnv
 from spwrap.errors import ConfigError
 from spwrap.rewards import TERMINAL, thesis_rewards
 
+from spwrap_drones.arena import Arena
 from spwrap_drones.control import VelocityPID
 from spwrap_drones.crazyflie import CF2X, MotorCommand, build_drone, step_physics
 
@@ -164,9 +165,8 @@ class DronesParallelEnv(ParallelEnv):
         }
         self._act_dim = act_dim
 
-        hx, hy, hz = (s / 2 for s in self.box_size)
-        self._half = (hx, hy, hz)
-        self._diag = math.sqrt(sum(s * s for s in self.box_size))
+        self.arena = Arena(self.box_size)
+        hx, hy, hz = self.arena.half
         # Per-value normalisation of one drone's 12 values, tiled over the drones.
         offset = [0.0, 0.0, hz] + [0.0] * 9
         scale = [1 / hx, 1 / hy, 1 / hz] + [1 / math.pi] * 3
@@ -193,8 +193,8 @@ class DronesParallelEnv(ParallelEnv):
         p.setGravity(0.0, 0.0, -self.model.gravity, physicsClientId=c)
         p.setTimeStep(1.0 / self.physics_hz, physicsClientId=c)
         visual = render_mode is not None
-        self._floor = self._build_arena(visual)
-        starts = self._fixed_starts()
+        self._floor = self.arena.build(c, visual)
+        starts = self.arena.fixed_starts(self.n_predators, self.n_prey)
         self._bodies = [
             build_drone(
                 c,
@@ -207,7 +207,7 @@ class DronesParallelEnv(ParallelEnv):
         self._pid = VelocityPID(n, 1.0 / self.control_hz, self.model)
         self._hover_rpm = self.model.hover_rpm
         self._max_rpm = self.model.max_rpm
-        self._camera = self._camera_matrices() if visual else None
+        self._camera = self.arena.camera(c, *self.render_size) if visual else None
         self._np_random: np.random.Generator | None = None
         self._t = 0
         self._states: list[DroneState] = []
@@ -236,7 +236,10 @@ class DronesParallelEnv(ParallelEnv):
         """
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
-        starts = self._random_starts() if self.randomize else self._fixed_starts()
+        if self.randomize:
+            starts = self.arena.random_starts(self._np_random, self._n, self.min_separation)
+        else:
+            starts = self.arena.fixed_starts(self.n_predators, self.n_prey)
         c = self._client
         level = (0.0, 0.0, 0.0, 1.0)
         for body, start in zip(self._bodies, starts):
@@ -263,7 +266,8 @@ class DronesParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         dim = self._act_dim
-        commands = self._commands([_action_row(actions.get(a), dim) for a in self.possible_agents])
+        rows = [_action_row(actions.get(a), dim) for a in self.possible_agents]
+        commands = self._commands(rows)
         step_physics(self._client, self._bodies, commands, self.model.motor_positions, self.substeps)
         self._t += 1
         obs = self._read_state()
@@ -382,7 +386,7 @@ class DronesParallelEnv(ParallelEnv):
             dx, dy, dz = a[0] - b[0], a[1] - b[1], a[2] - b[2]
             if dx * dx + dy * dy + dz * dz < r2:
                 return "predator", "catch"
-        hx, hy, _ = self._half
+        hx, hy, _ = self.arena.half
         top = self.box_size[2]
         predator_crash = prey_crash = False
         for i, state in enumerate(states):
@@ -429,84 +433,7 @@ class DronesParallelEnv(ParallelEnv):
             rewards[agent] = -min(math.dist(pos[i], pos[k + j]) for j in range(self.n_prey))
         for j, agent in enumerate(self.prey):
             rewards[agent] = min(math.dist(pos[k + j], pos[i]) for i in range(k))
-        return {a: r / self._diag for a, r in rewards.items()}
-
-    # ------------------------------------------------------------------ set-up
-
-    def _fixed_starts(self) -> list[tuple[float, float, float]]:
-        """Predators on the line ``x = -X/3``, prey on ``x = +X/3``, spread along y, at
-        mid-height (``(-1, 0, 1)`` and ``(1, 0, 1)`` for 1 vs 1 in the default box)."""
-        hx, hy, hz = self._half
-        starts = []
-        for sign, count in ((-1.0, self.n_predators), (1.0, self.n_prey)):
-            gap = min(0.5, 1.6 * hy / max(1, count))
-            starts += [
-                (sign * 2.0 * hx / 3.0, (i - (count - 1) / 2.0) * gap, hz) for i in range(count)
-            ]
-        return starts
-
-    def _random_starts(self) -> list[tuple[float, float, float]]:
-        """Uniform starts ``margin`` from the walls, floor and ceiling, pairwise at least
-        ``min_separation`` apart (rejection sampling from ``np_random``)."""
-        assert self._np_random is not None
-        hx, hy, hz = self._half
-        margin = min(0.3, 0.25 * min(self.box_size))
-        low = np.array([-hx + margin, -hy + margin, margin])
-        high = np.array([hx - margin, hy - margin, 2 * hz - margin])
-        for _ in range(1000):
-            pts = self._np_random.uniform(low, high, size=(self._n, 3))
-            gaps = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-            gaps[np.diag_indices(self._n)] = np.inf
-            if gaps.min() >= self.min_separation:
-                return [tuple(float(v) for v in row) for row in pts]
-        raise ConfigError(
-            f"min_separation={self.min_separation} m: could not place {self._n} drones that far "
-            f"apart in a box of {self.box_size} m; lower min_separation or enlarge box_size"
-        )
-
-    def _build_arena(self, visual: bool) -> int:
-        """Floor plane (with a visual slab and the box's edges when rendering)."""
-        c = self._client
-        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
-        floor = p.createMultiBody(0.0, plane, physicsClientId=c)
-        if not visual:
-            return floor
-        hx, hy, hz = self._half
-        slab = p.createVisualShape(
-            p.GEOM_BOX, halfExtents=(hx, hy, 0.002), rgbaColor=(0.8, 0.8, 0.75, 1.0),
-            physicsClientId=c,
-        )
-        p.createMultiBody(0.0, -1, slab, basePosition=(0, 0, -0.002), physicsClientId=c)
-        t = 0.006
-        edges = []
-        for sx in (-1, 1):
-            for sy in (-1, 1):
-                edges.append(((t, t, hz), (sx * hx, sy * hy, hz)))
-            edges.append(((t, hy, t), (sx * hx, 0.0, 2 * hz)))
-        for sy in (-1, 1):
-            edges.append(((hx, t, t), (0.0, sy * hy, 2 * hz)))
-        for half, centre in edges:
-            shape = p.createVisualShape(
-                p.GEOM_BOX, halfExtents=half, rgbaColor=(0.3, 0.3, 0.3, 1.0), physicsClientId=c
-            )
-            p.createMultiBody(0.0, -1, shape, basePosition=centre, physicsClientId=c)
-        return floor
-
-    def _camera_matrices(self) -> tuple[Sequence[float], Sequence[float]]:
-        """View and projection matrices of a camera looking at the box from a front corner."""
-        hx, hy, hz = self._half
-        width, height = self.render_size
-        view = p.computeViewMatrix(
-            cameraEyePosition=(-0.6 * hx, -2.6 * hy, 3.2 * hz),
-            cameraTargetPosition=(0.0, 0.0, 0.7 * hz),
-            cameraUpVector=(0.0, 0.0, 1.0),
-            physicsClientId=self._client,
-        )
-        proj = p.computeProjectionMatrixFOV(
-            fov=55.0, aspect=width / height, nearVal=0.05, farVal=30.0,
-            physicsClientId=self._client,
-        )
-        return view, proj
+        return {a: r / self.arena.diagonal for a, r in rewards.items()}
 
 
 def _action_row(action: Any, dim: int) -> list[float]:
