@@ -25,7 +25,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from spwrap.envpack import PackParams
 from spwrap.errors import ConfigError
 from spwrap.hookspecs import hookimpl
-from spwrap.policies import make_arch
+from spwrap.policies import FrozenPolicy, make_arch
 
 _ACTIVATIONS: dict[str, type[th.nn.Module]] = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU,
                                                 "elu": th.nn.ELU}
@@ -80,13 +80,31 @@ def _tensors(prefix: str, layers: list[th.nn.Linear]) -> dict[str, np.ndarray]:
     return out
 
 
-class SB3Learner:
-    """One team's SB3 model, kept (with its optimizer state) across rounds."""
+def _activation_name(seq: th.nn.Module) -> str:
+    names = {cls: name for name, cls in _ACTIVATIONS.items()}
+    found = {names.get(type(m)) for m in seq.modules()
+             if not isinstance(m, (th.nn.Linear, th.nn.Sequential))}
+    found.discard(None)
+    if len(found) > 1:
+        raise ConfigError(f"cannot export a policy that mixes activations {sorted(found)}")
+    return found.pop() if found else "identity"
 
-    def __init__(self, algo: str, model: BaseAlgorithm, activation: str) -> None:
-        self.algo = algo
+
+class SB3Learner:
+    """One team's SB3 model, kept (with its optimizer state) across rounds.
+
+    Args:
+        model: an SB3 PPO or SAC model with an MLP policy.
+    """
+
+    def __init__(self, model: BaseAlgorithm) -> None:
+        if isinstance(model, SAC):
+            self.algo = "sac"
+        elif isinstance(model, PPO):
+            self.algo = "ppo"
+        else:
+            raise ConfigError(f"spwrap exports PPO and SAC models, not {type(model).__name__}")
         self.model = model
-        self.activation = activation
 
     @property
     def num_timesteps(self) -> int:
@@ -123,9 +141,14 @@ class SB3Learner:
                 dist = "gaussian"
             else:
                 dist = "categorical"
+        net = pol.actor.latent_pi if self.algo == "sac" else pol.mlp_extractor.policy_net
         arch = make_arch(obs_space, act_space, dist, n_hidden=len(hidden),
-                         activation=self.activation, algo=self.algo)
+                         activation=_activation_name(net), algo=self.algo)
         return tensors, arch
+
+    def frozen(self, seed: int | None = None) -> FrozenPolicy:
+        """An immutable copy of the current acting policy, for batched inference."""
+        return FrozenPolicy(*self.export(), seed=seed)
 
     def save(self, path: str | Path) -> None:
         self.model.save(str(path))
@@ -172,12 +195,12 @@ def make_ppo(venv: VecEnv, params: PPOParams, seed: int, team: str = "learner",
              steps_hint: int | None = None) -> SB3Learner:
     check_spaces("ppo", venv.action_space, team)
     model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **_ppo_kwargs(params, venv, steps_hint))
-    return SB3Learner("ppo", model, params.activation)
+    return SB3Learner(model)
 
 
 def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams) -> SB3Learner:
     model = PPO.load(str(path), env=venv, device=params.device)
-    return SB3Learner("ppo", model, params.activation)
+    return SB3Learner(model)
 
 
 def _sac_kwargs(params: SACParams) -> dict[str, Any]:
@@ -194,12 +217,12 @@ def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
              steps_hint: int | None = None) -> SB3Learner:
     check_spaces("sac", venv.action_space, team)
     model = SAC("MlpPolicy", venv, seed=seed, verbose=0, **_sac_kwargs(params))
-    return SB3Learner("sac", model, params.activation)
+    return SB3Learner(model)
 
 
 def load_sac(path: str | Path, venv: VecEnv, params: SACParams) -> SB3Learner:
     model = SAC.load(str(path), env=venv, device=params.device)
-    return SB3Learner("sac", model, params.activation)
+    return SB3Learner(model)
 
 
 BUILTIN_BACKENDS = [
