@@ -53,7 +53,9 @@ def run(env, policy, steps):
 def const(env, **rows):
     """A policy giving each agent a constant action (zeros unless named)."""
     dim = env.action_space(env.possible_agents[0]).shape[0]
-    actions = {a: np.asarray(rows.get(a, np.zeros(dim)), dtype=np.float32) for a in env.possible_agents}
+    actions = {
+        a: np.asarray(rows.get(a, np.zeros(dim)), dtype=np.float32) for a in env.possible_agents
+    }
     return lambda obs: {a: actions[a] for a in obs}
 
 
@@ -348,7 +350,8 @@ def test_evasion_flies_away_from_predator_and_walls():
     np.testing.assert_allclose(open_space, (1.0, 0.0, 0.0), atol=1e-6)
     assert cornered[0] < 0 and cornered[1] < 0  # off the wall, away from the predator
     noisy = bot.act(rows, deterministic=False)
-    assert noisy.shape == (2, 3) and np.all(np.abs(noisy) <= 1) and not np.allclose(noisy, rows[:, :3])
+    assert noisy.shape == (2, 3) and np.all(np.abs(noisy) <= 1)
+    assert not np.allclose(noisy, (open_space, cornered))
 
 
 def test_bot_for_rpm_actions_keeps_a_drone_flying(make):
@@ -399,6 +402,15 @@ def test_pack_makes_env_teams_and_bots():
             assert env.action_space(agents[0]).contains(actions[0])
     finally:
         env.close()
+
+
+@pytest.mark.parametrize(
+    "params", [None, {"n_predators": 2, "n_prey": 2, "action": "rpm", "randomize": True}]
+)
+def test_spwrap_test_kit_accepts_the_pack(params):
+    from spwrap.testing import check_env_pack
+
+    check_env_pack(DronesPack(), params, steps=100, num_cycles=100)
 
 
 def test_params_are_documented_and_validated():

@@ -16,16 +16,17 @@ bounds checks, the floor is a plane).
 **Observations** (Box float32 in ``[-1, 1]``, shape ``12 * n_drones``): for every drone, own
 drone first and then the others in agent order, the 12 values ``x, y, z, roll, pitch, yaw,
 vx, vy, vz, wx, wy, wz`` normalised and clipped: ``x / (X/2)``, ``y / (Y/2)``,
-``(z - Z/2) / (Z/2)``; angles ``/ pi``; world-frame velocities ``/ LIN_VEL_SCALE`` (m/s) and
-world-frame angular velocities ``/ ANG_VEL_SCALE`` (rad/s).
+``(z - Z/2) / (Z/2)``; angles ``/ pi``; world-frame velocities ``/ LIN_VEL_SCALE`` (2 m/s)
+and world-frame angular velocities ``/ ANG_VEL_SCALE`` (2 pi rad/s).
 
 **Episode end** (every agent ends together):
 
 - catch: a predator's centre within ``catch_radius`` (0.13 m) of a prey's: the predators win
   (terminated);
 - crash: a drone flips (``|roll|`` or ``|pitch|`` > pi/4), touches the floor (centre below
-  ``FLOOR_Z``) or leaves the box: its team loses (terminated); if drones of both teams crash
-  on the same step the prey win, as at the time limit;
+  ``FLOOR_Z`` = 0.02 m; the body's half height is 0.0125 m) or leaves the box (centre past a
+  wall or the ceiling): its team loses (terminated); if drones of both teams crash on the
+  same step the prey win, as at the time limit;
 - time limit: after ``max_cycles`` control steps the prey win (truncated).
 
 A catch outranks a crash on the same step. The final infos carry ``winner``
@@ -38,6 +39,12 @@ crash counts like a catch or a time-out: the crashing team -10, the other +10).
 ``"native"``: dense distance shaping, each step every predator gets ``-d / D`` (``d`` the
 distance to its nearest prey, ``D`` the box diagonal) and every prey ``+d / D`` (to its
 nearest predator); at the end +10 for the winners and -10 for the losers instead.
+
+**Physics**: PyBullet in DIRECT mode, one physics client per env (``close()`` disconnects
+it), gravity 9.8 m/s^2, ``physics_hz`` (240) steps per second, ``physics_hz // control_hz``
+(5) substeps per env step with the motor command held; no drag or ground effect.
+``render_mode="rgb_array"`` draws with PyBullet's CPU tiny renderer; ``env.trajectory``
+gives every drone's positions of the episode so far, for 3D plots.
 """
 
 from __future__ import annotations
@@ -268,7 +275,8 @@ class DronesParallelEnv(ParallelEnv):
         dim = self._act_dim
         rows = [_action_row(actions.get(a), dim) for a in self.possible_agents]
         commands = self._commands(rows)
-        step_physics(self._client, self._bodies, commands, self.model.motor_positions, self.substeps)
+        positions = self.model.motor_positions
+        step_physics(self._client, self._bodies, commands, positions, self.substeps)
         self._t += 1
         obs = self._read_state()
         winner, reason = self._outcome()
