@@ -32,6 +32,12 @@ def test_plugins_table_and_json():
     assert res.exit_code == 0 and "mpe_tag" in res.stdout and "spwrap-mpe" in res.stdout
 
 
+def test_plugins_json_stdout_is_pure_json():
+    res = spwrap("plugins", "--json")
+    assert res.returncode == 0, res.stderr
+    assert "drones" in {i["name"] for i in json.loads(res.stdout)["env_packs"]}
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["env=mpe_tag", "sampler=unifrom"], "'uniform'"),
     (["env=mpe_tag", "roudns=2"], "rounds"),

@@ -15,13 +15,26 @@ With spwrap it is the env pack ``drones`` (``spwrap run env=drones``), see
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from spwrap_drones.env import DronesParallelEnv
+if TYPE_CHECKING:
+    from spwrap_drones.env import DronesParallelEnv
 
 __all__ = ["DronesParallelEnv", "parallel_env"]
 
 
 def parallel_env(**kwargs: Any) -> DronesParallelEnv:
     """Make the drones ParallelEnv; ``kwargs`` are those of :class:`DronesParallelEnv`."""
+    from spwrap_drones.env import DronesParallelEnv
+
     return DronesParallelEnv(**kwargs)
+
+
+def __getattr__(name: str) -> Any:
+    # pybullet loads (and prints its build banner) only when an env is made, not when the
+    # plugin registers: `spwrap plugins --json` must print JSON only.
+    if name == "DronesParallelEnv":
+        from spwrap_drones.env import DronesParallelEnv
+
+        return DronesParallelEnv
+    raise AttributeError(f"module 'spwrap_drones' has no attribute {name!r}")

@@ -11,7 +11,7 @@ Example:
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import gymnasium as gym
 from pydantic import Field, model_validator
@@ -19,8 +19,8 @@ from spwrap.envpack import EnvPack, Opponent, PackParams, ScriptedFactory
 from spwrap.hookspecs import hookimpl
 from spwrap.teams import TeamSpec
 
-from spwrap_drones.bots import DroneBot
-from spwrap_drones.env import DronesParallelEnv
+if TYPE_CHECKING:  # pybullet loads only when an env or a bot is made
+    from spwrap_drones.env import DronesParallelEnv
 
 Length = Annotated[float, Field(gt=0)]
 
@@ -97,6 +97,8 @@ class DronesPack(EnvPack):
 
     def make_env(self, params: Any, render_mode: str | None = None) -> DronesParallelEnv:
         """A new :class:`~spwrap_drones.env.DronesParallelEnv` for ``params``."""
+        from spwrap_drones.env import DronesParallelEnv
+
         kwargs = params.model_dump(exclude={"bot_noise"})
         return DronesParallelEnv(**kwargs, render_mode=render_mode)
 
@@ -112,6 +114,8 @@ class DronesPack(EnvPack):
             def make(
                 team: str, observation_space: gym.Space, action_space: gym.Space, seed: int
             ) -> Opponent:
+                from spwrap_drones.bots import DroneBot
+
                 return DroneBot(
                     mode,
                     team,
