@@ -1,0 +1,118 @@
+"""What ``spwrap tournament|crosstest|report|play`` run: each a plain function over a run
+directory and ``key=value`` options (the thin layer under :mod:`spwrap.api`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+from spwrap.errors import ConfigError
+from spwrap.evaluation.matches import EvalRun
+from spwrap.evaluation.options import (CrosstestOptions, ReportOptions, TournamentOptions,
+                                       parse_options)
+
+Progress = Callable[[int, int], None]
+Options = Sequence[str] | Mapping[str, Any]
+
+__all__ = ["crosstest", "play", "report", "tournament"]
+
+
+def tournament(run_dir: str | Path, options: Options = (), registry: Any = None,
+               progress: Progress | None = None) -> Any:
+    """The master tournament of a run: matrices saved to ``RUN/evaluation/tournament.json``,
+    heatmaps to ``RUN/figures/``. Returns a :class:`~.tournament.TournamentResult`.
+
+    Args:
+        run_dir: the run.
+        options: ``every=3 episodes=3 seed=0 deterministic=true n_envs=64 metric=win``.
+        registry: plugins (the process-wide registry by default).
+        progress: called with (episodes done, episodes to play).
+    """
+    from spwrap.evaluation.plots import tournament_heatmaps
+    from spwrap.evaluation.tournament import run_tournament, save_tournament
+
+    opts = parse_options(options, TournamentOptions, "tournament")
+    with EvalRun(run_dir, registry) as run:
+        res = run_tournament(run, opts, progress)
+        save_tournament(res)
+        res.figures = [p for m in res.matrices for p in tournament_heatmaps(m, run.dir / "figures")]
+    return res
+
+
+def crosstest(run_dirs: Sequence[str | Path], options: Options = (), registry: Any = None,
+              progress: Progress | None = None) -> Any:
+    """Crosstest of several runs (saved to ``RUN_1/evaluation/crosstest.json``). Returns a
+    :class:`~.crosstest.CrosstestResult`.
+
+    Args:
+        run_dirs: two or more runs trained on the same env.
+        options: ``episodes=3 search_radius=3 seed=0 deterministic=true metric=win``.
+    """
+    from spwrap.evaluation.crosstest import run_crosstest, save_crosstest
+
+    opts = parse_options(options, CrosstestOptions, "crosstest")
+    if len(run_dirs) < 2:
+        raise ConfigError(f"crosstest needs at least two runs, got {len(run_dirs)}: "
+                          f"{', '.join(map(str, run_dirs)) or 'none'}")
+    with ExitStack() as stack:
+        runs = [stack.enter_context(EvalRun(d, registry)) for d in run_dirs]
+        res = run_crosstest(runs, opts, progress)
+        save_crosstest(res, runs[0].dir)
+    return res
+
+
+def report(run_dirs: Sequence[str | Path], options: Options = (), registry: Any = None,
+           progress: Progress | None = None) -> Any:
+    """Write ``report.html`` (self-contained) and ``report.md`` for one or several runs.
+    Returns a :class:`~.report.ReportResult`.
+
+    Args:
+        run_dirs: one run, or several (adds the crosstest and curves over seeds).
+        options: tournament and crosstest options, and ``out=FOLDER`` (default: the first run).
+    """
+    from spwrap.evaluation.report import build_report
+
+    opts = parse_options(options, ReportOptions, "report")
+    if not run_dirs:
+        raise ConfigError("report needs at least one run directory")
+    with ExitStack() as stack:
+        runs = [stack.enter_context(EvalRun(d, registry)) for d in run_dirs]
+        return build_report(runs, opts, progress)
+
+
+def play(run_dir: str | Path, versions: Mapping[str, str | int] | None = None,
+         gif: str | Path | None = None, trajectory: str | Path | None = None, seed: int = 0,
+         deterministic: bool = True, fps: float = 10.0, registry: Any = None) -> Any:
+    """Play one episode; write it as a GIF and its trajectories as a PNG if asked.
+
+    Args:
+        run_dir: the run.
+        versions: team -> version id, index in training order (-1 latest) or ``"latest"``.
+        gif: where to write the animated GIF (needs an env that renders ``rgb_array``).
+        trajectory: where to write the trajectory plot (needs an env with ``trajectory``).
+        seed: env reset seed.
+        deterministic: policies act deterministically.
+        fps: GIF frames per second.
+
+    Returns:
+        The :class:`~.play.EpisodeRecording`, with ``gif`` and ``trajectory_plot`` set to the
+        files written (or None).
+    """
+    from spwrap.evaluation.play import RenderError, play_episode, save_gif
+    from spwrap.evaluation.plots import trajectory_plot
+
+    with EvalRun(run_dir, registry) as run:
+        rec = play_episode(run, versions, seed=seed, deterministic=deterministic,
+                           render=gif is not None)
+        rec.gif = save_gif(rec.frames, gif, fps=fps) if gif is not None else None
+        rec.trajectory_plot = None
+        if trajectory is not None:
+            if rec.trajectory is None:
+                raise RenderError(f"env {run.env.pack.name!r} exposes no trajectory of "
+                                  f"positions; play without --trajectory")
+            title = " vs ".join(p.version for p in rec.players.values())
+            rec.trajectory_plot = trajectory_plot(rec.trajectory, run.env.teams,
+                                                  Path(trajectory), rec.trajectory_dims, title)
+    return rec

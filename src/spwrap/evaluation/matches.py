@@ -1,0 +1,488 @@
+"""Matches, the unit of evaluation: frozen versions of every team play ``n`` episodes.
+
+A match is keyed by what decides its outcome: the sha256 of each team's weights, the env
+(pack name, parameters and teams), the seed and whether the policies act deterministically.
+Its episodes are stored in the ``matches`` table of ``run.db``; a match already played is never
+played again, and asking for more episodes than are stored plays only the missing ones
+(episode ``k`` resets the env with ``seed + k``, so ``n`` episodes are a prefix of ``n + m``).
+
+:class:`MatchRunner` plays many matches at once in one batched set of env copies: a
+:class:`~spwrap.match.Match` per copy, all copies stepped together, and ONE ``act()`` call per
+distinct version per step across every copy, as :class:`~spwrap.selfplay.SelfPlayVecEnv` does
+in training.
+
+Example:
+    >>> run = EvalRun.open("runs/toy")  # doctest: +SKIP
+    >>> pred, prey = run.latest("predator"), run.latest("prey")
+    >>> [res] = MatchRunner(run.env).play([MatchSpec((pred, prey), episodes=3)], [run])
+    >>> res.score("predator")
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from spwrap.archive import Archive, utc_now
+from spwrap.config import ResolvedConfig, load_file, resolve
+from spwrap.envpack import EnvPack, Opponent
+from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.match import FixedOpponents, Match
+from spwrap.store import RunStore, VersionInfo
+from spwrap.teams import TeamSpec
+
+
+@dataclass(frozen=True)
+class Player:
+    """One frozen version as it plays in a match."""
+
+    team: str
+    version: str
+    sha256: str
+    run: str
+    round: int = 0
+    idx: int = 0
+    population: int = 0
+
+    @property
+    def label(self) -> str:
+        return self.version
+
+
+@dataclass(frozen=True)
+class MatchSpec:
+    """What to play: one player per team, ``episodes`` episodes from ``seed``.
+
+    Args:
+        players: one :class:`Player` per team of the env.
+        episodes: how many episodes.
+        seed: episode ``k`` resets the env with ``seed + k``.
+        deterministic: the policies act deterministically (final testing, the default).
+    """
+
+    players: tuple[Player, ...]
+    episodes: int
+    seed: int = 0
+    deterministic: bool = True
+
+    def key(self, env_fingerprint: str) -> str:
+        data = {"players": {p.team: p.sha256 for p in self.players}, "env": env_fingerprint,
+                "seed": self.seed, "deterministic": self.deterministic}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+    def player(self, team: str) -> Player:
+        for p in self.players:
+            if p.team == team:
+                return p
+        raise KeyError(team)
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """One finished evaluation episode: the winner team (None for a draw), length, returns."""
+
+    winner: str | None
+    length: int
+    returns: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"winner": self.winner, "length": self.length, "returns": self.returns}
+
+
+@dataclass
+class MatchResult:
+    """The outcomes of a match and how many of its episodes were played now (not cached)."""
+
+    spec: MatchSpec
+    outcomes: list[EpisodeOutcome]
+    played: int = 0
+
+    def win_rate(self, team: str) -> float:
+        return float(np.mean([o.winner == team for o in self.outcomes]))
+
+    def draw_rate(self) -> float:
+        return float(np.mean([o.winner is None for o in self.outcomes]))
+
+    def score(self, team: str) -> float:
+        """Win rate of ``team`` with draws counted as half a win, in [0, 1]."""
+        return float(np.mean([1.0 if o.winner == team else 0.5 if o.winner is None else 0.0
+                              for o in self.outcomes]))
+
+    def mean_length(self) -> float:
+        return float(np.mean([o.length for o in self.outcomes]))
+
+
+@dataclass
+class EnvContext:
+    """The env a run was trained on: how to make it, its teams, who wins, its fingerprint."""
+
+    pack: EnvPack
+    params: Any
+    teams: dict[str, list[str]]
+
+    def make_env(self, render_mode: str | None = None) -> ParallelEnv:
+        return self.pack.make_env(self.params, render_mode=render_mode)
+
+    @property
+    def fingerprint(self) -> str:
+        return json.dumps({"env": self.pack.name, "params": self.params.model_dump(mode="json"),
+                           "teams": self.teams}, sort_keys=True)
+
+    def outcome(self, result: Any) -> str | None:
+        return self.pack.outcome(result)
+
+    def max_length(self) -> int | None:
+        """The episode step limit, if the env's parameters name one."""
+        for key in ("max_cycles", "max_steps", "max_episode_steps", "episode_steps"):
+            value = getattr(self.params, key, None)
+            if isinstance(value, int) and value > 0:
+                return value
+        return None
+
+
+def load_config(run_dir: Path, registry: Any = None) -> ResolvedConfig:
+    """The resolved config of a finished or running run (``RUN/config.yaml``)."""
+    from spwrap.registry import get_registry
+
+    path = run_dir / "config.yaml"
+    if not (run_dir / "run.db").exists() or not path.exists():
+        raise RunStateError(f"{run_dir} is not a spwrap run: it needs config.yaml and run.db "
+                            f"(make one with spwrap run)")
+    tree = load_file(path)
+    tree["run_dir"] = str(run_dir)
+    return resolve(tree, registry or get_registry())
+
+
+def env_context(cfg: ResolvedConfig) -> EnvContext:
+    pack, params = cfg.env.item, cfg.env.params
+    cfg_teams = {t: tc.agents for t, tc in cfg.raw.teams.items() if tc.agents}
+    spec = TeamSpec(cfg_teams) if cfg_teams else pack.team_spec(params)
+    env = pack.make_env(params)
+    try:
+        teams = spec.resolve(env.possible_agents)
+    finally:
+        env.close()
+    order = cfg.raw.team_order or list(teams)
+    return EnvContext(pack, params, {t: teams[t] for t in order})
+
+
+class EvalRun:
+    """A run opened for evaluation: its config, env, store and archive.
+
+    Args:
+        run_dir: the run directory.
+        registry: plugins (the process-wide registry by default).
+    """
+
+    def __init__(self, run_dir: str | Path, registry: Any = None) -> None:
+        self.dir = Path(run_dir).resolve()
+        self.cfg = load_config(self.dir, registry)
+        self.env = env_context(self.cfg)
+        self.store = RunStore(self.dir / "run.db")
+        self.archive = Archive(self.dir, self.store, cache_size=self.cfg.raw.opponent_cache)
+
+    @classmethod
+    def open(cls, run_dir: str | Path, registry: Any = None) -> EvalRun:
+        return cls(run_dir, registry)
+
+    def close(self) -> None:
+        self.store.close()
+
+    def __enter__(self) -> EvalRun:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    @property
+    def teams(self) -> list[str]:
+        return list(self.env.teams)
+
+    @property
+    def name(self) -> str:
+        return self.dir.name
+
+    def check_team(self, team: str) -> str:
+        if team not in self.env.teams:
+            raise TeamSpecError(f"unknown team {team!r} in {self.dir}; teams: "
+                                + ", ".join(nearest(team, self.env.teams)))
+        return team
+
+    def versions(self, team: str) -> list[VersionInfo]:
+        """Versions of ``team`` in training order (round, then population, then index)."""
+        self.check_team(team)
+        return sorted(self.archive.versions(team), key=lambda v: (v.round, v.idx, v.population))
+
+    def player(self, v: VersionInfo) -> Player:
+        return Player(v.team, v.id, v.sha256, str(self.dir), v.round, v.idx, v.population)
+
+    def latest(self, team: str) -> Player:
+        vs = self.versions(team)
+        if not vs:
+            raise RunStateError(f"{self.dir} has no version of team {team!r} yet")
+        return self.player(vs[-1])
+
+    def resolve_version(self, team: str, ref: str | int) -> Player:
+        """A version of ``team`` by id, by index in training order (``-1`` = latest) or
+        ``"latest"``."""
+        vs = self.versions(team)
+        if not vs:
+            raise RunStateError(f"{self.dir} has no version of team {team!r} yet")
+        if isinstance(ref, str) and ref == "latest":
+            return self.player(vs[-1])
+        if isinstance(ref, int) or (isinstance(ref, str) and ref.lstrip("-").isdigit()):
+            i = int(ref)
+            if not -len(vs) <= i < len(vs):
+                raise ConfigError(f"version index {i} out of range for team {team!r}: "
+                                  f"{len(vs)} versions (use 0..{len(vs) - 1} or -1)")
+            return self.player(vs[i])
+        for v in vs:
+            if v.id == ref:
+                return self.player(v)
+        raise ConfigError(f"unknown version {ref!r} of team {team!r}; versions: "
+                          + ", ".join(nearest(str(ref), [v.id for v in vs])[:6]) + ", ...")
+
+    def policy(self, p: Player) -> Opponent:
+        return self.archive.policy(p.version)
+
+    def owns(self, p: Player) -> bool:
+        return p.run == str(self.dir)
+
+
+# --- the matches table --------------------------------------------------------------------
+def _load_results(text: str) -> list[EpisodeOutcome]:
+    return [EpisodeOutcome(d["winner"], int(d["length"]), dict(d.get("returns") or {}))
+            for d in json.loads(text)]
+
+
+def stored_results(store: RunStore, key: str) -> list[EpisodeOutcome]:
+    row = store.conn.execute("SELECT results FROM matches WHERE key = ?", (key,)).fetchone()
+    return _load_results(row["results"]) if row else []
+
+
+def save_results(store: RunStore, key: str, spec: MatchSpec, env_fingerprint: str,
+                 outcomes: Sequence[EpisodeOutcome]) -> None:
+    """Insert or extend a match row (one transaction)."""
+    now = utc_now()
+    players = {p.team: {"version": p.version, "sha256": p.sha256, "run": p.run, "round": p.round,
+                        "idx": p.idx, "population": p.population} for p in spec.players}
+    with store.transaction() as conn:
+        row = conn.execute("SELECT created_at FROM matches WHERE key = ?", (key,)).fetchone()
+        conn.execute(
+            "INSERT OR REPLACE INTO matches(key, players, env, seed, deterministic, episodes,"
+            " results, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?)",
+            (key, json.dumps(players, sort_keys=True), env_fingerprint, spec.seed,
+             int(spec.deterministic), len(outcomes), json.dumps([o.as_dict() for o in outcomes]),
+             row["created_at"] if row else now, now))
+
+
+@dataclass
+class StoredMatch:
+    """A row of the ``matches`` table."""
+
+    players: dict[str, dict[str, Any]]
+    env: str
+    seed: int
+    deterministic: bool
+    outcomes: list[EpisodeOutcome]
+    created_at: str
+
+
+def all_matches(store: RunStore) -> list[StoredMatch]:
+    """Every stored match of a run, oldest first."""
+    rows = store.conn.execute("SELECT * FROM matches ORDER BY created_at, key")
+    return [StoredMatch(json.loads(r["players"]), r["env"], r["seed"], bool(r["deterministic"]),
+                        _load_results(r["results"]), r["created_at"]) for r in rows]
+
+
+# --- the batched runner --------------------------------------------------------------------
+class MatchRunner:
+    """Plays matches in one batched set of env copies.
+
+    Args:
+        env: the env every match is played on.
+        n_envs: env copies stepped together (at most one per pending episode).
+    """
+
+    def __init__(self, env: EnvContext, n_envs: int = 64) -> None:
+        if n_envs < 1:
+            raise ConfigError(f"n_envs={n_envs}: must be at least 1")
+        self.env = env
+        self.n_envs = n_envs
+        self.env_steps = 0
+        self.episodes_played = 0
+
+    def play(self, specs: Sequence[MatchSpec], runs: Sequence[EvalRun],
+             on_episode: Callable[[int], None] | None = None) -> list[MatchResult]:
+        """Play (or read from the cache) every match in ``specs``.
+
+        Args:
+            specs: the matches.
+            runs: the runs whose versions play; a match is looked up in, and written to, the
+                ``run.db`` of every run that owns one of its players.
+            on_episode: called with the number of episodes finished so far (progress).
+        """
+        fp = self.env.fingerprint
+        by_dir = {str(r.dir): r for r in runs}
+        for s in specs:
+            teams = sorted(p.team for p in s.players)
+            if teams != sorted(self.env.teams):
+                raise TeamSpecError(f"a match needs one player per team {sorted(self.env.teams)};"
+                                    f" got {teams}")
+            if s.episodes < 1:
+                raise ConfigError(f"episodes={s.episodes}: must be at least 1")
+            for p in s.players:
+                if p.run not in by_dir:
+                    raise RunStateError(f"version {p.version} belongs to {p.run}, not opened")
+        # identical matches asked twice are played once, as long as the longest request
+        all_specs, all_keys = list(specs), [s.key(fp) for s in specs]
+        unique: dict[str, MatchSpec] = {}
+        for s, key in zip(all_specs, all_keys):
+            if key not in unique or s.episodes > unique[key].episodes:
+                unique[key] = s
+        keys = list(unique)
+        specs = [unique[k] for k in keys]
+        have: list[list[EpisodeOutcome]] = []
+        for s, key in zip(specs, keys):
+            best: list[EpisodeOutcome] = []
+            for run_dir in dict.fromkeys(p.run for p in s.players):
+                got = stored_results(by_dir[run_dir].store, key)
+                if len(got) > len(best):
+                    best = got
+            have.append(best)
+        queue = deque((i, k) for i, s in enumerate(specs) for k in range(len(have[i]), s.episodes))
+        new: dict[int, dict[int, EpisodeOutcome]] = {}
+        policies: dict[tuple[str, str], Opponent] = {}
+
+        def policy(p: Player) -> Opponent:
+            pol = policies.get((p.run, p.version))
+            if pol is None:
+                pol = policies[(p.run, p.version)] = by_dir[p.run].policy(p)
+            return pol
+
+        copies = [Match(self.env.make_env(), self.env.teams, learner="",
+                        outcome=self.env.outcome) for _ in range(min(self.n_envs, len(queue)))]
+        slots: list[tuple[int, int] | None] = [None] * len(copies)
+
+        def start(c: int) -> None:
+            if not queue:
+                slots[c] = None
+                return
+            i, k = queue.popleft()
+            s = specs[i]
+            m = copies[c]
+            m.set_opponents(FixedOpponents({p.team: policy(p) for p in s.players},
+                                           {p.team: p.version for p in s.players}))
+            m.reset(seed=s.seed + k)
+            slots[c] = (i, k)
+
+        for c in range(len(copies)):
+            start(c)
+        done = 0
+        try:
+            while any(sl is not None for sl in slots):
+                groups: dict[tuple[int, bool], tuple[Opponent, list[tuple[int, str]]]] = {}
+                for c, m in enumerate(copies):
+                    sl = slots[c]
+                    if sl is None:
+                        continue
+                    det = specs[sl[0]].deterministic
+                    for _, agent, opp in m.opponent_agents():
+                        groups.setdefault((id(opp), det), (opp, []))[1].append((c, agent))
+                actions: list[dict[str, Any]] = [{} for _ in copies]
+                for (_, det), (opp, members) in groups.items():
+                    obs = np.stack([copies[c].obs[a] for c, a in members])
+                    acts = opp.act(obs, deterministic=det)
+                    for (c, a), act in zip(members, acts):
+                        actions[c][a] = act
+                for c, m in enumerate(copies):
+                    sl = slots[c]
+                    if sl is None:
+                        continue
+                    out = m.step(actions[c])
+                    self.env_steps += 1
+                    if out.done:
+                        assert out.result is not None
+                        new.setdefault(sl[0], {})[sl[1]] = EpisodeOutcome(
+                            out.winner, out.result.length, out.result.team_returns())
+                        done += 1
+                        self.episodes_played += 1
+                        if on_episode is not None:
+                            on_episode(done)
+                        start(c)
+        finally:
+            for m in copies:
+                m.env.close()
+        stored: dict[str, tuple[list[EpisodeOutcome], int]] = {}
+        for i, (s, key) in enumerate(zip(specs, keys)):
+            extra = new.get(i, {})
+            outcomes = have[i] + [extra[k] for k in sorted(extra)]
+            if extra:
+                for run_dir in dict.fromkeys(p.run for p in s.players):
+                    save_results(by_dir[run_dir].store, key, s, fp, outcomes)
+            stored[key] = (outcomes, len(extra))
+        results, counted = [], set()
+        for s, key in zip(all_specs, all_keys):
+            outcomes, played = stored[key]
+            results.append(MatchResult(s, outcomes[: s.episodes],
+                                       played=0 if key in counted else played))
+            counted.add(key)
+        return results
+
+
+def check_same_env(runs: Sequence[EvalRun]) -> EnvContext:
+    """The one env all ``runs`` were trained on (crosstests need one)."""
+    first = runs[0]
+    for r in runs[1:]:
+        if r.env.fingerprint != first.env.fingerprint:
+            raise ConfigError(
+                f"runs were trained on different envs: {first.dir} has "
+                f"{first.env.pack.name} {first.env.params.model_dump(mode='json')} and teams "
+                f"{first.env.teams}, {r.dir} has {r.env.pack.name} "
+                f"{r.env.params.model_dump(mode='json')} and teams {r.env.teams}")
+    return first.env
+
+
+@dataclass(frozen=True)
+class Scorer:
+    """The normalised performance P in [0, 1] of a team in a match.
+
+    ``metric="win"``: the win rate, draws counted as half a win. ``metric="length"``: the mean
+    episode length over the step limit for ``long_team`` (the team that wants long episodes,
+    the prey), one minus that for every other team (the thesis' "max_steps - length").
+    """
+
+    metric: str = "win"
+    long_team: str | None = None
+    max_length: int | None = None
+
+    def __call__(self, result: MatchResult, team: str) -> float:
+        if self.metric == "win":
+            return result.score(team)
+        assert self.max_length
+        frac = min(1.0, result.mean_length() / self.max_length)
+        return frac if team == self.long_team else 1.0 - frac
+
+
+def make_scorer(env: EnvContext, metric: str, long_team: str | None = None) -> Scorer:
+    if metric == "win":
+        return Scorer("win")
+    if metric != "length":
+        raise ConfigError(f"metric={metric!r}; accepted: win, length")
+    team = long_team or ("prey" if "prey" in env.teams else None)
+    if team is None or team not in env.teams:
+        raise ConfigError(f"metric=length needs long_team=TEAM (the team that wants long "
+                          f"episodes); got {long_team!r}, teams: {', '.join(env.teams)}")
+    max_len = env.max_length()
+    if max_len is None:
+        raise ConfigError(f"metric=length needs the env's step limit, but the parameters of "
+                          f"env {env.pack.name!r} name none (max_cycles, max_steps); use metric=win")
+    return Scorer("length", team, max_len)

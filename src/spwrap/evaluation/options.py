@@ -1,0 +1,80 @@
+"""``key=value`` options of the evaluation commands, validated against a pydantic model.
+
+Example:
+    >>> parse_options(["every=2", "episodes=5"], TournamentOptions, "tournament").every
+    2
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from spwrap.config import parse_value, validate_model
+from spwrap.errors import ConfigError
+
+M = TypeVar("M", bound=BaseModel)
+
+Metric = Literal["win", "length"]
+
+
+class _Options(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class MatchOptions(_Options):
+    """Settings shared by every command that plays matches."""
+
+    episodes: int = Field(3, ge=1, description="episodes per match (per cell)")
+    seed: int = Field(0, description="episode k of a match resets the env with seed + k")
+    deterministic: bool = Field(True, description="policies act deterministically")
+    n_envs: int = Field(64, ge=1, description="env copies stepped together")
+    metric: Metric = Field("win", description="performance: win rate or episode length")
+    long_team: str | None = Field(None, description="metric=length: the team that wants long "
+                                                    "episodes (default: prey)")
+
+
+class TournamentOptions(MatchOptions):
+    every: int = Field(3, ge=1, description="every k-th version of each team, plus the last")
+
+
+class CrosstestOptions(MatchOptions):
+    search_radius: int = Field(3, ge=1, description="the best version is searched in the "
+                                                    "last r rounds")
+
+
+class ReportOptions(TournamentOptions):
+    search_radius: int = Field(3, ge=1)
+    out: str | None = Field(None, description="folder of report.html and report.md "
+                                              "(default: the first run)")
+
+
+def parse_options(args: Sequence[str] | Mapping[str, Any], model: type[M], command: str) -> M:
+    """``["every=2"]`` (or a mapping) -> a validated ``model``; a bad key or value raises a
+    :class:`~spwrap.errors.ConfigError` naming it and what is accepted."""
+    if isinstance(args, Mapping):
+        values = dict(args)
+    else:
+        values = {}
+        for arg in args:
+            key, sep, value = str(arg).partition("=")
+            if not sep or not key.strip():
+                raise ConfigError(f"{command}: expected key=value, got {arg!r}; keys: "
+                                  + ", ".join(model.model_fields))
+            values[key.strip()] = parse_value(value)
+    try:
+        return validate_model(model, values, "")
+    except ConfigError as exc:
+        msg = str(exc).replace("unknown config key", "unknown option")
+        raise ConfigError(f"{command}: {msg}") from None
+
+
+def split_runs_and_options(args: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Split ``RUN_1 RUN_2 episodes=3`` into run directories and ``key=value`` options."""
+    runs, opts = [], []
+    for a in args:
+        key, sep, _ = a.partition("=")
+        (opts if sep and key.isidentifier() else runs).append(a)
+    return runs, opts

@@ -1,0 +1,126 @@
+"""Play one episode between chosen versions: frames for a GIF, the trajectory for a plot.
+
+Frames come from the env's ``render()`` with ``render_mode="rgb_array"``; the trajectory from
+an env's ``trajectory`` property (agent -> array ``(T, >= 2)`` of positions), when it has one.
+An env whose positions are 3D says so with ``trajectory_dims = 3`` (attribute or metadata).
+
+Example:
+    >>> rec = play_episode(EvalRun("runs/toy"), {"predator": "latest", "prey": 0})  # doctest: +SKIP
+    >>> save_gif(rec.frames, "episode.gif")
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spwrap.errors import ConfigError, SpwrapError
+from spwrap.evaluation.matches import EvalRun, Player
+from spwrap.match import FixedOpponents, Match
+
+
+class RenderError(SpwrapError):
+    """The env cannot render the frames asked for."""
+
+
+@dataclass
+class EpisodeRecording:
+    players: dict[str, Player]
+    winner: str | None
+    length: int
+    frames: list[np.ndarray] = field(default_factory=list)
+    trajectory: dict[str, np.ndarray] | None = None
+    trajectory_dims: int = 2
+    gif: Path | None = None
+    trajectory_plot: Path | None = None
+
+
+def _trajectory(env: Any) -> tuple[dict[str, np.ndarray] | None, int]:
+    traj = getattr(env, "trajectory", None)
+    if callable(traj):
+        traj = traj()
+    dims = getattr(env, "trajectory_dims", None) or (getattr(env, "metadata", None) or {}).get(
+        "trajectory_dims", 2)
+    if not isinstance(traj, Mapping):
+        return None, int(dims)
+    return {a: np.asarray(x) for a, x in traj.items()}, int(dims)
+
+
+def play_episode(run: EvalRun, versions: Mapping[str, str | int] | None = None, seed: int = 0,
+                 deterministic: bool = True, render: bool = True,
+                 max_frames: int = 2000) -> EpisodeRecording:
+    """Play one episode of ``run``'s env.
+
+    Args:
+        run: the opened run.
+        versions: team -> version id, index in training order (-1 = latest) or ``"latest"``;
+            teams not given play their latest version.
+        seed: the env reset seed.
+        deterministic: the policies act deterministically.
+        render: collect ``rgb_array`` frames.
+        max_frames: keep at most this many frames (evenly thinned).
+    """
+    versions = dict(versions or {})
+    for t in versions:
+        run.check_team(t)
+    players = {t: run.resolve_version(t, versions.get(t, "latest")) for t in run.teams}
+    env = run.env.make_env(render_mode="rgb_array" if render else None)
+    try:
+        m = Match(env, run.env.teams, learner="", outcome=run.env.outcome)
+        m.set_opponents(FixedOpponents({t: run.policy(p) for t, p in players.items()},
+                                       {t: p.version for t, p in players.items()}))
+        m.reset(seed=seed)
+        frames: list[np.ndarray] = []
+
+        def grab() -> None:
+            if render:
+                frame = env.render()
+                if frame is None:
+                    raise RenderError(f"env {run.env.pack.name!r} rendered no rgb_array frame; "
+                                      f"play without --gif (trajectory only)")
+                frames.append(np.asarray(frame, dtype=np.uint8))
+
+        grab()
+        while True:
+            actions: dict[str, Any] = {}
+            for _, agent, opp in m.opponent_agents():
+                actions[agent] = opp.act(m.obs[agent][None], deterministic=deterministic)[0]
+            out = m.step(actions)
+            grab()
+            if out.done:
+                break
+        traj, dims = _trajectory(env)
+    finally:
+        env.close()
+    if len(frames) > max_frames:
+        keep = np.linspace(0, len(frames) - 1, max_frames).round().astype(int)
+        frames = [frames[i] for i in keep]
+    return EpisodeRecording(players, out.winner, m.length, frames, traj, dims)
+
+
+def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 10.0,
+             min_width: int = 240) -> Path:
+    """Write frames as an animated GIF; small frames are scaled up (nearest neighbour)."""
+    from PIL import Image
+
+    if not frames:
+        raise RenderError("no frames to write")
+    if fps <= 0:
+        raise ConfigError(f"fps={fps}: must be positive")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames[0].shape[:2]
+    scale = max(1, int(np.ceil(min_width / max(1, w))))
+    images = []
+    for f in frames:
+        img = Image.fromarray(np.ascontiguousarray(f[..., :3]))
+        if scale > 1:
+            img = img.resize((w * scale, h * scale), Image.NEAREST)
+        images.append(img.convert("P", palette=Image.ADAPTIVE))
+    images[0].save(path, save_all=True, append_images=images[1:], loop=0,
+                   duration=max(20, int(1000 / fps)))
+    return path

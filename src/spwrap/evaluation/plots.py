@@ -1,0 +1,237 @@
+"""Figures of a run, written as PNG files (matplotlib's Agg canvas; no window, no pyplot state).
+
+- training curves from ``metrics.csv`` (win rate, mean reward, mean episode length, and Elo
+  when the trainer logs an ``elo`` column), mean +- std over the seeds of each sampler;
+- tournament heatmaps of the win rate and of the mean episode length (team A, the
+  predators, on the x-axis, as in the thesis);
+- sampling-frequency heatmaps from the ``picks`` table (opponent version x round, the
+  thesis figures 3.3 to 3.8);
+- ratings (Elo of each version over training, Nash and alpha-rank mass);
+- the trajectories of one episode (2D, or 3D for envs that say ``trajectory_dims = 3``).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from spwrap.evaluation.tournament import TournamentMatrix, short_label
+from spwrap.store import RunStore
+
+CURVES = (("win_rate", "win rate"), ("mean_reward", "mean reward"),
+          ("mean_ep_length", "mean episode length"), ("elo", "online Elo"))
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
+    """Rows of ``RUN/metrics.csv`` with numbers parsed (empty list when missing)."""
+    path = Path(run_dir) / "metrics.csv"
+    if not path.exists():
+        return []
+    rows = []
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            out: dict[str, Any] = {}
+            for k, v in row.items():
+                try:
+                    out[k] = float(v)
+                except (TypeError, ValueError):
+                    out[k] = v
+            rows.append(out)
+    return rows
+
+
+def curve_stats(runs: Sequence[list[dict[str, Any]]], team: str, key: str
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rounds, mean, std) of ``key`` for ``team`` over runs (populations averaged first)."""
+    per_run: list[dict[int, float]] = []
+    for rows in runs:
+        by_round: dict[int, list[float]] = {}
+        for r in rows:
+            if r.get("team") == team and isinstance(r.get(key), float):
+                by_round.setdefault(int(r["round"]), []).append(r[key])
+        per_run.append({k: float(np.nanmean(v)) for k, v in by_round.items()})
+    rounds = sorted(set().union(*[set(d) for d in per_run])) if per_run else []
+    mean, std = [], []
+    for rd in rounds:
+        vals = [d[rd] for d in per_run if rd in d and not np.isnan(d[rd])]
+        mean.append(np.mean(vals) if vals else np.nan)
+        std.append(np.std(vals) if vals else np.nan)
+    return np.array(rounds), np.array(mean), np.array(std)
+
+
+def training_curves(run_dirs: Sequence[Path], path: Path,
+                    groups: Sequence[str] | None = None) -> Path | None:
+    """Curves of every team; with several runs, mean +- std over the runs of each group
+    (``groups[i]`` names run i's group, e.g. its sampler). None when no run has metrics."""
+    data = [read_metrics(d) for d in run_dirs]
+    if not any(data):
+        return None
+    groups = list(groups) if groups is not None else ["" for _ in run_dirs]
+    keys = [(k, t) for k, t in CURVES if any(k in r for rows in data for r in rows)]
+    teams = list(dict.fromkeys(r["team"] for rows in data for r in rows))
+    fig = Figure(figsize=(4.2 * len(keys), 3.4))
+    axes = fig.subplots(1, len(keys), squeeze=False)[0]
+    for ax, (key, title) in zip(axes, keys):
+        for g in dict.fromkeys(groups):
+            sel = [rows for rows, gg in zip(data, groups) if gg == g]
+            for team in teams:
+                x, m, s = curve_stats(sel, team, key)
+                if not len(x):
+                    continue
+                label = f"{team} ({g}, {len(sel)} runs)" if g and len(sel) > 1 else \
+                    (f"{team} ({g})" if g else team)
+                (line,) = ax.plot(x, m, marker="o", ms=3, label=label)
+                if len(sel) > 1:
+                    ax.fill_between(x, m - s, m + s, alpha=0.2, color=line.get_color())
+        ax.set_title(title)
+        ax.set_xlabel("round")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _heatmap(ax: Any, data: np.ndarray, xlabels: list[str], ylabels: list[str], cmap: str,
+             vmin: float | None, vmax: float | None, fmt: str) -> Any:
+    im = ax.imshow(data, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
+    ax.set_xticks(range(len(xlabels)), xlabels, rotation=60, fontsize=7)
+    ax.set_yticks(range(len(ylabels)), ylabels, fontsize=7)
+    if data.size <= 400:
+        for (y, x), v in np.ndenumerate(data):
+            if not np.isnan(v):
+                ax.text(x, y, format(v, fmt), ha="center", va="center", fontsize=6)
+    return im
+
+
+def tournament_heatmaps(m: TournamentMatrix, folder: Path) -> list[Path]:
+    """Heatmaps of team A's win rate and of the mean episode length, team A on the x-axis."""
+    ta, tb = m.teams
+    xl, yl = [short_label(p) for p in m.a], [short_label(p) for p in m.b]
+    paths = []
+    size = (max(4.5, 0.45 * len(xl) + 2.5), max(3.8, 0.4 * len(yl) + 2))
+    for name, data, title, cmap, vmin, vmax, fmt in (
+        ("win_rate", m.win_a.T, f"{ta} win rate", "RdBu_r", 0.0, 1.0, ".2f"),
+        ("episode_length", m.length.T, "mean episode length", "viridis", None, None, ".0f"),
+    ):
+        fig = Figure(figsize=size)
+        ax = fig.subplots()
+        im = _heatmap(ax, data, xl, yl, cmap, vmin, vmax, fmt)
+        fig.colorbar(im, ax=ax)
+        ax.set_xlabel(f"{ta} version")
+        ax.set_ylabel(f"{tb} version")
+        ax.set_title(f"{title}  ({m.episodes} episodes a cell)", fontsize=9)
+        fig.tight_layout()
+        paths.append(_save(fig, folder / f"tournament_{ta}_vs_{tb}_{name}.png"))
+    return paths
+
+
+def sampling_frequencies(store: RunStore) -> dict[tuple[str, str], tuple[np.ndarray, list[str],
+                                                                          list[int]]]:
+    """From the ``picks`` table: for each (learner team, opponent team), the share of picks
+    of each opponent version (rows, training order) in each round (columns)."""
+    versions = {v.id: v for v in store.versions()}
+    rows = store.conn.execute(
+        "SELECT round, team, opponent_team, opponent_version, count(*) AS n FROM picks "
+        "GROUP BY round, team, opponent_team, opponent_version").fetchall()
+    out = {}
+    for team, opp in sorted({(r["team"], r["opponent_team"]) for r in rows}):
+        sel = [r for r in rows if r["team"] == team and r["opponent_team"] == opp]
+        vids = sorted({r["opponent_version"] for r in sel},
+                      key=lambda v: (versions[v].round, versions[v].idx, versions[v].population)
+                      if v in versions else (10**9, 0, 0))
+        rounds = sorted({int(r["round"]) for r in sel})
+        mat = np.zeros((len(vids), len(rounds)))
+        for r in sel:
+            mat[vids.index(r["opponent_version"]), rounds.index(int(r["round"]))] += r["n"]
+        mat /= np.maximum(mat.sum(axis=0, keepdims=True), 1)
+        out[(team, opp)] = (mat, vids, rounds)
+    return out
+
+
+def sampling_heatmaps(store: RunStore, folder: Path) -> list[Path]:
+    """One heatmap per (learner, opponent team): opponent version x round."""
+    paths = []
+    for (team, opp), (mat, vids, rounds) in sampling_frequencies(store).items():
+        fig = Figure(figsize=(max(4.5, 0.3 * len(rounds) + 3), max(3.5, 0.2 * len(vids) + 2)))
+        ax = fig.subplots()
+        labels = [v.rsplit("-", 1)[-1] for v in vids]
+        im = _heatmap(ax, mat, [str(r) for r in rounds], labels, "magma", 0.0, None, ".2f")
+        fig.colorbar(im, ax=ax, label="share of picks")
+        ax.set_xlabel(f"round ({team} training)")
+        ax.set_ylabel(f"{opp} version picked")
+        ax.set_title(f"opponents sampled for {team}", fontsize=9)
+        fig.tight_layout()
+        paths.append(_save(fig, folder / f"sampling_{team}_vs_{opp}.png"))
+    return paths
+
+
+def ratings_plot(elo: Mapping[str, float], order: Mapping[str, list[str]],
+                 mass: Mapping[str, Mapping[str, float]], path: Path) -> Path | None:
+    """Elo of each version in training order per team, and the Nash / alpha-rank mass.
+
+    Args:
+        elo: version id -> Elo over all stored matches.
+        order: team -> version ids in training order.
+        mass: method name -> version id -> probability mass (versions not listed: none).
+    """
+    if not elo:
+        return None
+    fig = Figure(figsize=(10, 3.6))
+    ax1, ax2 = fig.subplots(1, 2)
+    for team, vids in order.items():
+        xs = [i for i, v in enumerate(vids) if v in elo]
+        ax1.plot(xs, [elo[vids[i]] for i in xs], marker="o", ms=3, label=team)
+    ax1.set_xlabel("version index (training order)")
+    ax1.set_title("Elo over all stored matches")
+    ax1.grid(alpha=0.3)
+    ax1.legend(fontsize=7)
+    vids = [v for vs in order.values() for v in vs if any(v in m for m in mass.values())]
+    width = 0.8 / max(1, len(mass))
+    for k, (name, m) in enumerate(mass.items()):
+        ax2.bar(np.arange(len(vids)) + k * width, [m.get(v, 0.0) for v in vids], width,
+                label=name)
+    ax2.set_xticks(np.arange(len(vids)) + 0.4 - width / 2,
+                   [v.split("-")[0][:4] + v.rsplit("-", 1)[-1] for v in vids],
+                   rotation=70, fontsize=6)
+    ax2.set_title("equilibrium mass of tournament versions")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def trajectory_plot(traj: Mapping[str, np.ndarray], teams: Mapping[str, list[str]], path: Path,
+                    dims: int = 2, title: str = "") -> Path | None:
+    """Paths of every agent in one episode; None when the arrays are not positions."""
+    arrays = {a: np.asarray(x, dtype=np.float64) for a, x in traj.items()}
+    if not arrays or any(x.ndim != 2 or x.shape[1] < dims or len(x) == 0
+                         for x in arrays.values()):
+        return None
+    fig = Figure(figsize=(5.5, 5))
+    ax = fig.add_subplot(projection="3d" if dims == 3 else None)
+    team_of = {a: t for t, ags in teams.items() for a in ags}
+    colors = {t: f"C{i}" for i, t in enumerate(teams)}
+    for agent, x in arrays.items():
+        c = colors.get(team_of.get(agent, ""), "k")
+        cols = [x[:, d] for d in range(dims)]
+        ax.plot(*cols, color=c, lw=1.2, label=f"{agent}")
+        ax.scatter(*[[v[0]] for v in cols], color=c, marker="o", s=25)
+        ax.scatter(*[[v[-1]] for v in cols], color=c, marker="x", s=40)
+    if dims == 2:
+        ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(title or "trajectories (o start, x end)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,271 @@
+"""The report of one or several runs: one self-contained HTML file (every figure embedded as a
+base64 PNG, no external resource) and a Markdown summary next to it.
+
+Sections: config, training curves, master tournament (heatmaps, progress score), ratings
+(Elo, OpenSkill, Nash averaging, alpha-rank), opponent sampling, an episode's trajectories,
+and the crosstest when several runs are given. Matches come from the cache when they were
+played before, so a report after ``spwrap tournament`` plays nothing new.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spwrap.archive import atomic_write
+from spwrap.evaluation import plots
+from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest, save_crosstest
+from spwrap.evaluation.matches import EvalRun
+from spwrap.evaluation.options import CrosstestOptions, ReportOptions, TournamentOptions
+from spwrap.evaluation.play import play_episode
+from spwrap.evaluation.ratings import RunRatings, run_ratings
+from spwrap.evaluation.tournament import (TournamentResult, run_tournament, save_tournament,
+                                          short_label)
+
+
+@dataclass
+class Section:
+    title: str
+    blocks: list[tuple[str, Any]] = field(default_factory=list)  # ("p"|"pre"|"img"|"table", x)
+
+    def p(self, text: str) -> None:
+        self.blocks.append(("p", text))
+
+    def pre(self, text: str) -> None:
+        self.blocks.append(("pre", text))
+
+    def img(self, path: Path | None, caption: str) -> None:
+        if path is not None:
+            self.blocks.append(("img", (path, caption)))
+
+    def table(self, header: list[str], rows: list[list[str]]) -> None:
+        self.blocks.append(("table", (header, rows)))
+
+
+@dataclass
+class ReportResult:
+    html: Path
+    markdown: Path
+    figures: list[Path]
+    tournaments: list[TournamentResult]
+    ratings: list[RunRatings]
+    crosstest: CrosstestResult | None
+    played: int
+
+
+def _f(x: float | None, fmt: str = ".2f") -> str:
+    return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, fmt)
+
+
+def _run_sections(run: EvalRun, opts: ReportOptions, label: str,
+                  on_episode: Callable[[int, int], None] | None
+                  ) -> tuple[list[Section], TournamentResult, RunRatings, list[Path]]:
+    figs = run.dir / "figures"
+    figures: list[Path] = []
+    head = f" ({label})" if label else ""
+    cfg = Section(f"Config{head}")
+    cfg.p(f"Run directory: {run.dir}")
+    cfg.pre((run.dir / "config.yaml").read_text())
+
+    curves = Section(f"Training curves{head}")
+    path = plots.training_curves([run.dir], figs / "curves.png")
+    curves.img(path, "win rate, mean reward and mean episode length per round")
+    if path is None:
+        curves.p("No metrics.csv yet: the run has finished no training phase.")
+
+    tour_opts = TournamentOptions(**{k: v for k, v in opts.model_dump().items()
+                                     if k in TournamentOptions.model_fields})
+    tres = run_tournament(run, tour_opts, on_episode)
+    save_tournament(tres)
+    tour = Section(f"Master tournament{head}")
+    tour.p(f"Every {opts.every}-th version of each team plus the last, {opts.episodes} episodes "
+           f"a cell, deterministic={opts.deterministic}, metric={opts.metric}; "
+           f"{tres.played} episodes played now, {tres.cached} from the cache.")
+    for m in tres.matrices:
+        ta, tb = m.teams
+        tour.p(f"{ta} vs {tb}: progress score {_f(m.progress)} (share of cells in which the "
+               f"version trained later wins; 1 is the ideal triangular matrix).")
+        for p_ in plots.tournament_heatmaps(m, figs):
+            figures.append(p_)
+            tour.img(p_, p_.stem.replace("_", " "))
+        tour.table([f"{tb} \\ {ta}", *[short_label(p) for p in m.a]],
+                   [[short_label(pb), *[_f(m.perf[i, j]) for i in range(len(m.a))]]
+                    for j, pb in enumerate(m.b)])
+
+    ratings = run_ratings(run, tres.matrices)
+    atomic_write(run.dir / "evaluation" / "ratings.json",
+                 json.dumps(ratings.as_dict(), indent=1).encode())
+    rat = Section(f"Ratings{head}")
+    rat.p(f"Elo (K=16) and OpenSkill (Plackett-Luce) over all {ratings.games} stored games of "
+          f"this run; Nash averaging (maximum-entropy equilibrium) and alpha-rank (alpha=10, "
+          f"m=50) of the tournament matrix.")
+    order = {t: [v.id for v in run.versions(t)] for t in run.teams}
+    mass: dict[str, dict[str, float]] = {}
+    for name, d in ratings.nash.items():
+        mass[f"Nash {name}"] = d["mass"]
+    for name, d in ratings.alpha_rank.items():
+        mass[f"alpha-rank {name}"] = d
+    path = plots.ratings_plot(ratings.elo, order, mass, figs / "ratings.png")
+    rat.img(path, "Elo per version and equilibrium mass")
+    rows = []
+    nash_mass = {k: v for d in ratings.nash.values() for k, v in d["mass"].items()}
+    nash_skill = {k: v for d in ratings.nash.values() for k, v in d["skill"].items()}
+    ar_mass = {k: v for d in ratings.alpha_rank.values() for k, v in d.items()}
+    for vid in sorted(ratings.elo, key=lambda v: -ratings.elo[v]):
+        os_ = ratings.openskill.get(vid)
+        rows.append([vid, _f(ratings.elo[vid], ".0f"), _f(os_.ordinal if os_ else None),
+                     _f(nash_mass.get(vid)), _f(nash_skill.get(vid), "+.3f"),
+                     _f(ar_mass.get(vid))])
+    rat.table(["version", "Elo", "OpenSkill ordinal", "Nash mass", "Nash average",
+               "alpha-rank"], rows)
+
+    samp = Section(f"Opponent sampling{head}")
+    for p_ in plots.sampling_heatmaps(run.store, figs):
+        figures.append(p_)
+        samp.img(p_, p_.stem.replace("_", " "))
+    if not samp.blocks:
+        samp.p("No opponent picks recorded.")
+
+    traj = Section(f"An episode{head}")
+    rec = play_episode(run, {}, seed=opts.seed, deterministic=opts.deterministic, render=False)
+    traj.p(f"Latest versions ({', '.join(p.version for p in rec.players.values())}), seed "
+           f"{opts.seed}: winner {rec.winner or 'none (draw)'} after {rec.length} steps.")
+    path = None
+    if rec.trajectory is not None:
+        path = plots.trajectory_plot(rec.trajectory, run.env.teams, figs / "trajectory.png",
+                                     rec.trajectory_dims)
+    if path is None:
+        traj.p("The env exposes no trajectory of positions: no trajectory plot.")
+    traj.img(path, "trajectories of the episode")
+    figures += [p for p in (figs / "curves.png", figs / "ratings.png", path) if p and p.exists()]
+    return [cfg, curves, tour, rat, samp, traj], tres, ratings, figures
+
+
+def _crosstest_section(res: CrosstestResult) -> Section:
+    s = Section("Crosstest")
+    s.p("gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams; "
+        "a positive total says the row run's teams are stronger than the column run's. "
+        f"{res.played} episodes played now, {res.cached} from the cache.")
+    s.table(["run", *res.labels], [[a, *[f"{res.total[i, j]:+.2f}" for j in range(len(res.labels))]]
+                                   for i, a in enumerate(res.labels)])
+    index = {lab: i for i, lab in enumerate(res.labels)}
+    s.table(["#", "run", "sampler", "score", *[f"best {t}" for t in res.teams]],
+            [[str(k), lab, res.samplers[index[lab]], f"{sc:+.3f}",
+              *[res.best[index[lab]][t].version for t in res.teams]]
+             for k, (lab, sc) in enumerate(res.ranking, 1)])
+    if res.has_seeds:
+        s.p("Samplers over seeds: mean and standard deviation of their runs' scores.")
+        s.table(["sampler", "runs", "mean", "std"],
+                [[g, str(d["n"]), f"{d['mean']:+.3f}", f"{d['std']:.3f}"]
+                 for g, d in sorted(res.groups.items(), key=lambda kv: -kv[1]["mean"])])
+    return s
+
+
+# --- rendering ---------------------------------------------------------------------------
+def _html(title: str, sections: list[Section]) -> str:
+    parts = [
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>",
+        f"<title>{html.escape(title)}</title><style>",
+        "body{font-family:sans-serif;max-width:1150px;margin:1em auto;padding:0 1em;color:#222}",
+        "img{max-width:100%;display:block;margin:.5em 0}figure{margin:1em 0}",
+        "figcaption{font-size:.85em;color:#555}pre{background:#f5f5f5;padding:.6em;",
+        "font-size:.8em;overflow:auto;max-height:22em}table{border-collapse:collapse;",
+        "font-size:.85em;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 6px;",
+        "text-align:right}th{background:#eee}h2{border-bottom:1px solid #ddd}",
+        "</style></head><body>", f"<h1>{html.escape(title)}</h1>",
+    ]
+    for sec in sections:
+        parts.append(f"<h2>{html.escape(sec.title)}</h2>")
+        for kind, x in sec.blocks:
+            if kind == "p":
+                parts.append(f"<p>{html.escape(x)}</p>")
+            elif kind == "pre":
+                parts.append(f"<pre>{html.escape(x)}</pre>")
+            elif kind == "img":
+                path, caption = x
+                data = base64.b64encode(Path(path).read_bytes()).decode()
+                parts.append(f"<figure><img alt='{html.escape(caption)}' "
+                             f"src='data:image/png;base64,{data}'>"
+                             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+            elif kind == "table":
+                header, rows = x
+                parts.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header)
+                             + "</tr>")
+                for r in rows:
+                    parts.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r)
+                                 + "</tr>")
+                parts.append("</table>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def _markdown(title: str, sections: list[Section], base: Path) -> str:
+    lines = [f"# {title}", ""]
+    for sec in sections:
+        lines += [f"## {sec.title}", ""]
+        for kind, x in sec.blocks:
+            if kind == "p":
+                lines += [x, ""]
+            elif kind == "pre":
+                lines += ["```yaml", x.rstrip(), "```", ""]
+            elif kind == "img":
+                path, caption = x
+                try:
+                    rel = Path(path).resolve().relative_to(base.resolve()).as_posix()
+                except ValueError:
+                    rel = Path(path).resolve().as_posix()
+                lines += [f"![{caption}]({rel})", ""]
+            elif kind == "table":
+                header, rows = x
+                lines.append("| " + " | ".join(header) + " |")
+                lines.append("|" + "---|" * len(header))
+                lines += ["| " + " | ".join(r) + " |" for r in rows]
+                lines.append("")
+    return "\n".join(lines)
+
+
+def build_report(runs: Sequence[EvalRun], opts: ReportOptions,
+                 on_episode: Callable[[int, int], None] | None = None) -> ReportResult:
+    """Evaluate ``runs`` (playing only uncached matches) and write the report files."""
+    out = Path(opts.out) if opts.out else runs[0].dir
+    sections: list[Section] = []
+    figures: list[Path] = []
+    tours, rats = [], []
+    several = len(runs) > 1
+    played = 0
+    if several:
+        s = Section("Training curves of all runs")
+        path = plots.training_curves([r.dir for r in runs], out / "figures" / "curves_all.png",
+                                     [r.cfg.sampler.name for r in runs])
+        s.p("Mean and standard deviation over the runs (seeds) of each sampler.")
+        s.img(path, "training curves, all runs")
+        if path:
+            figures.append(path)
+        sections.append(s)
+    for r in runs:
+        secs, tres, rr, figs = _run_sections(r, opts, r.name if several else "", on_episode)
+        sections += secs
+        figures += figs
+        tours.append(tres)
+        rats.append(rr)
+        played += tres.played
+    cross = None
+    if several:
+        copts = CrosstestOptions(**{k: v for k, v in opts.model_dump().items()
+                                    if k in CrosstestOptions.model_fields})
+        cross = run_crosstest(runs, copts, on_episode)
+        save_crosstest(cross, out)
+        played += cross.played
+        sections.append(_crosstest_section(cross))
+    title = "spwrap report: " + ", ".join(r.name for r in runs)
+    html_path, md_path = out / "report.html", out / "report.md"
+    atomic_write(html_path, _html(title, sections).encode())
+    atomic_write(md_path, _markdown(title, sections, out).encode())
+    return ReportResult(html_path, md_path, figures, tours, rats, cross, played)
