@@ -98,7 +98,9 @@ class Archive:
         vid = version_id(team, population, idx)
         rel = Path("archive") / team / f"{vid}.safetensors"
         arrays = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
-        meta = arch_metadata(arch) | {"spwrap.version": vid, "spwrap.team": team}
+        # One metadata key: safetensors stores metadata in a hash map, so several keys would
+        # come out in a different order in each process and change the file's hash.
+        meta = arch_metadata({**arch, "version": vid, "team": team})
         data = safetensors.numpy.save(arrays, metadata=meta)
         atomic_write(self.root / rel, data)
         info = VersionInfo(id=vid, team=team, population=population, idx=idx, round=round,

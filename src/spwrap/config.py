@@ -56,6 +56,8 @@ class RunConfig(BaseModel):
     steps_per_round: int = Field(30_000, ge=1, description="learner timesteps per team per round")
     save_every: int = Field(1, ge=1, description="versions saved per team per round")
     n_envs: int = Field(1, ge=1, description="env copies per learner")
+    population_size: int | None = Field(None, ge=1, description="learners per team sharing "
+                                        "one archive (default 1; 5 with sampler=population)")
     switch: Literal["episode", "rollout"] = "episode"
     seed: int = 0
     run_dir: str | None = None
@@ -277,6 +279,15 @@ def resolve(raw: Mapping[str, Any], registry: Any) -> ResolvedConfig:
                           + ", ".join(registry.env_packs.names()))
     env = _choose(registry.env_pack, cfg.env, "env")
     sampler = _choose(registry.sampler, cfg.sampler, "sampler")
+    base_values = getattr(sampler.params, "base_values", None)
+    if callable(base_values):  # a sampler over a base sampler: check the base's parameters
+        from spwrap.errors import PluginError
+
+        try:
+            base = registry.sampler(sampler.params.base)
+        except PluginError as exc:
+            raise ConfigError(f"sampler.base: {exc}") from None
+        validate_model(base.Params, base_values(), "sampler")
     algo = _choose(registry.backend, cfg.algo, "algo")
     team_algos: dict[str, PluginChoice] = {}
     for team, tc in cfg.teams.items():

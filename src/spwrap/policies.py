@@ -170,3 +170,33 @@ class RandomOpponent:
             high = np.where(np.isfinite(space.high), space.high, 1.0)
             return self.rng.uniform(low, high, size=(n, *space.shape)).astype(space.dtype)
         return np.stack([space.sample() for _ in range(n)])
+
+
+class EnsembleOpponent:
+    """Several frozen policies acting as one (thesis 3.2.8): the mean action for Box
+    actions, an action drawn from the mean action probabilities for Discrete ones."""
+
+    def __init__(self, members: list[FrozenPolicy], seed: int | None = None) -> None:
+        if not members:
+            raise ValueError("an ensemble needs at least one member")
+        dists = {m.dist for m in members}
+        if len(dists) != 1:
+            raise ArchiveError(f"ensemble members mix action distributions {sorted(dists)}")
+        self.members = members
+        self.categorical = members[0].dist == "categorical"
+        self.rng = np.random.default_rng(seed)
+
+    def seed(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def action_probs(self, obs: np.ndarray) -> np.ndarray:
+        return np.mean([m.action_probs(obs) for m in self.members], axis=0)
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        if self.categorical:
+            probs = self.action_probs(obs)
+            if deterministic:
+                return probs.argmax(axis=1)
+            u = self.rng.random((len(probs), 1))
+            return np.minimum((probs.cumsum(axis=1) < u).sum(axis=1), probs.shape[1] - 1)
+        return np.mean([m.act(obs, deterministic) for m in self.members], axis=0)

@@ -2,18 +2,25 @@
 
 For every opponent team the pool holds a sampler and its seeded generator. At each switch it
 asks the sampler for version(s) of that team (over every population's versions: one shared
-archive) and hands out the frozen policy from the archive's LRU cache.
+archive), or with ``scripted_ratio`` plays one of the env pack's scripted bots, and hands out
+the opponent: a frozen policy from the archive's LRU cache, an ensemble of several, or a bot.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from spwrap.archive import Archive
 from spwrap.envpack import Opponent
+from spwrap.policies import EnsembleOpponent
 from spwrap.samplers import Sampler
+
+Pick = tuple[int, str, int, str, str, str]
+ENSEMBLE_SEP = "&"
+SCRIPTED_PREFIX = "scripted:"
 
 
 def generator_state(rng: np.random.Generator) -> dict[str, Any]:
@@ -26,6 +33,30 @@ def restore_generator(state: dict[str, Any]) -> np.random.Generator:
     return np.random.Generator(bitgen)
 
 
+class TeamContext:
+    """What the sampler of one opponent team may ask of the run."""
+
+    def __init__(self, pool: ArchivePool, opponent_team: str) -> None:
+        self.pool = pool
+        self.opponent_team = opponent_team
+
+    @property
+    def learner_team(self) -> str:
+        return self.pool.learner_team
+
+    @property
+    def population(self) -> int:
+        return self.pool.population
+
+    def win_stats(self) -> dict[str, tuple[int, int]]:
+        return self.pool.win_stats.get(self.opponent_team, {})
+
+    def evaluate(self, version_ids: Sequence[str], episodes: int) -> dict[str, float]:
+        if self.pool.evaluator is None:
+            raise RuntimeError("this pool has no evaluator for online tournaments")
+        return self.pool.evaluator(self.opponent_team, list(version_ids), episodes)
+
+
 class ArchivePool:
     """An :class:`~spwrap.match.OpponentPool` drawing from the archive.
 
@@ -33,28 +64,58 @@ class ArchivePool:
         archive: the run's archive.
         samplers: opponent team -> its sampler.
         rngs: opponent team -> the generator that sampler draws with.
-        policy_seed: seed of the frozen policies' action noise.
+        learner_team: the team this pool's opponents play against.
+        population: the learner's population index.
+        bots: opponent team -> scripted bot name -> bot (for ``sampler.scripted``).
+        evaluator: ``(opponent team, version ids, episodes) -> {version id: learner win
+            rate}``, for samplers that run online tournaments.
     """
 
     def __init__(self, archive: Archive, samplers: dict[str, Sampler],
-                 rngs: dict[str, np.random.Generator], policy_seed: int = 0) -> None:
+                 rngs: dict[str, np.random.Generator], learner_team: str = "",
+                 population: int = 0, bots: dict[str, dict[str, Opponent]] | None = None,
+                 evaluator: Callable[[str, list[str], int], dict[str, float]] | None = None
+                 ) -> None:
         self.archive = archive
         self.samplers = samplers
         self.rngs = rngs
-        self.policy_seed = policy_seed
+        self.learner_team = learner_team
+        self.population = population
+        self.bots = bots or {}
+        self.evaluator = evaluator
+        self.win_stats: dict[str, dict[str, tuple[int, int]]] = {}
         self.context: tuple[int, str, int, str] = (-1, "", 0, "")
-        self.picks: list[tuple[int, str, int, str, str, str]] = []
+        self.picks: list[Pick] = []
+        for team, sampler in samplers.items():
+            sampler.bind(TeamContext(self, team))
+
+    def prepare(self, round: int) -> None:
+        """Start of a phase: let stateful samplers refresh (online tournaments)."""
+        for team, sampler in self.samplers.items():
+            sampler.prepare(round, self.archive.versions(team))
 
     def pick(self, team: str) -> tuple[str, Opponent]:
-        versions = self.archive.versions(team)
-        chosen = self.samplers[team].pick(versions, self.rngs[team])
-        if len(chosen) != 1:
-            raise NotImplementedError("ensembles of several versions are not supported yet")
-        v = chosen[0]
-        self.picks.append((*self.context, team, v.id))
-        return v.id, self.archive.policy(v.id, seed=self.policy_seed)
+        sampler, rng = self.samplers[team], self.rngs[team]
+        params = sampler.params
+        if params.scripted and params.scripted_ratio > 0 and rng.random() < params.scripted_ratio:
+            name = params.scripted[int(rng.integers(len(params.scripted)))]
+            label = SCRIPTED_PREFIX + name
+            self.picks.append((*self.context, team, label))
+            return label, self.bots[team][name]
+        chosen = sampler.pick(self.archive.versions(team), rng)
+        policies = []
+        for v in chosen:
+            self.picks.append((*self.context, team, v.id))
+            policy = self.archive.policy(v.id)
+            # Noise seeded by the pick, so a resumed run plays exactly as an unbroken one.
+            policy.seed(int(rng.integers(2**32)))
+            policies.append(policy)
+        if len(policies) == 1:
+            return chosen[0].id, policies[0]
+        return (ENSEMBLE_SEP.join(v.id for v in chosen),
+                EnsembleOpponent(policies, seed=int(rng.integers(2**32))))
 
-    def take_picks(self) -> list[tuple[int, str, int, str, str, str]]:
+    def take_picks(self) -> list[Pick]:
         """The picks recorded since the last call (and forget them)."""
         picks, self.picks = self.picks, []
         return picks

@@ -9,6 +9,7 @@ checkpoint) in one transaction. A killed run resumes after its last committed ph
 from __future__ import annotations
 
 import csv
+import json
 import os
 import shutil
 import time
@@ -19,12 +20,13 @@ from typing import Any, Protocol
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import set_random_seed
 
 from spwrap.archive import Archive, atomic_write, utc_now
 from spwrap.backends import SB3Learner, check_spaces
 from spwrap.config import ResolvedConfig, dump_yaml
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
-from spwrap.pool import ArchivePool
+from spwrap.pool import ENSEMBLE_SEP, ArchivePool
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.store import EpisodeRow, RunStore
 from spwrap.teams import TeamSpec
@@ -132,7 +134,8 @@ class Trainer:
         self.store = RunStore(self.run_dir / "run.db")
         self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)
         self.slots: dict[tuple[str, int], Slot] = {}
-        self.population_size = 1
+        self.population_size = self._population_size()
+        self.sampler_params = self._sampler_params()
         self._learner_ckpts: dict[str, str] = {}
         self._metrics_path = self.run_dir / "metrics.csv"
 
@@ -188,6 +191,39 @@ class Trainer:
                               + ", ".join(self.teams))
         return order
 
+    def _population_size(self) -> int:
+        """``population_size`` of the run, else the population sampler's default, else 1."""
+        if self.raw.population_size is not None:
+            return self.raw.population_size
+        return int(getattr(self.cfg.sampler.params, "population_size", 1))
+
+    def _sampler_params(self) -> Any:
+        params = self.cfg.sampler.params
+        if "population_size" in type(params).model_fields:
+            params = params.model_copy(update={"population_size": self.population_size})
+        return params
+
+    def _bots(self, team: str, seed: int) -> dict[str, Any]:
+        """The scripted bots ``sampler.scripted`` names, made for ``team``."""
+        names = list(self.sampler_params.scripted)
+        if not names:
+            return {}
+        factories = self.pack.scripted_opponents(self.env_params)
+        probe = self.make_env()
+        try:
+            agent = self.teams[team][0]
+            bots = {}
+            for name in names:
+                if name not in factories:
+                    raise ConfigError(f"sampler.scripted: env pack {self.pack.name!r} has no bot "
+                                      f"{name!r}; it has: "
+                                      + (", ".join(nearest(name, factories)) or "none"))
+                bots[name] = factories[name](team, probe.observation_space(agent),
+                                             probe.action_space(agent), seed)
+        finally:
+            probe.close()
+        return bots
+
     def _algo(self, team: str) -> Any:
         return self.cfg.team_algos.get(team, self.cfg.algo)
 
@@ -208,11 +244,15 @@ class Trainer:
             for pop in range(self.population_size):
                 name = f"{team}-p{pop}"
                 opp_teams = [t for t in self.team_order if t != team]
-                samplers = {t: self.cfg.sampler.item.make(self.cfg.sampler.params)
-                            for t in opp_teams}
+                spec = self.cfg.sampler.item
+                samplers = {t: spec.make(self.sampler_params) for t in opp_teams}
                 rngs = {t: np.random.default_rng([seed, ti, pop, self.team_order.index(t)])
                         for t in opp_teams}
-                pool = ArchivePool(self.archive, samplers, rngs, policy_seed=seed + pop)
+                pool = ArchivePool(self.archive, samplers, rngs, learner_team=team,
+                                   population=pop, bots={t: self._bots(t, seed + pop)
+                                                         for t in opp_teams},
+                                   evaluator=self._evaluator(team, pop))
+                pool.win_stats = self._win_stats(team, pop)
                 venv = SelfPlayVecEnv([self.make_env] * self.raw.n_envs, self.teams, team, pool,
                                       outcome=self.pack.outcome, switch=self.raw.switch,
                                       deterministic_opponents=self.raw.deterministic_opponents)
@@ -247,6 +287,45 @@ class Trainer:
         for p in folder.glob("*.zip"):
             if f"learners/{p.name}" not in keep:
                 p.unlink(missing_ok=True)
+
+    @staticmethod
+    def _count(stats: dict[str, dict[str, tuple[int, int]]], opponents: dict[str, str],
+               won: bool) -> None:
+        for team, label in opponents.items():
+            for vid in label.split(ENSEMBLE_SEP):
+                wins, games = stats.setdefault(team, {}).get(vid, (0, 0))
+                stats[team][vid] = (wins + int(won), games + 1)
+
+    def _win_stats(self, team: str, pop: int) -> dict[str, dict[str, tuple[int, int]]]:
+        """Learner wins and games against each opponent version, from committed episodes."""
+        stats: dict[str, dict[str, tuple[int, int]]] = {}
+        for row in self.store.conn.execute(
+                "SELECT opponents, winner FROM episodes WHERE team = ? AND population = ?",
+                (team, pop)):
+            self._count(stats, json.loads(row["opponents"]), row["winner"] == team)
+        return stats
+
+    def _evaluator(self, team: str, pop: int) -> Callable[[str, list[str], int], dict[str, float]]:
+        def evaluate(opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
+            return self.evaluate_learner(team, pop, opp_team, version_ids, episodes)
+
+        return evaluate
+
+    def evaluate_learner(self, team: str, pop: int, opp_team: str, version_ids: list[str],
+                         episodes: int) -> dict[str, float]:
+        """The online master tournament of the competitive sampler: the learner's newest
+        version against each of ``version_ids`` (the other teams by their newest), played as
+        cached matches of the evaluation engine; version id -> the learner's win rate."""
+        from spwrap.evaluation.matches import EvalRun, MatchRunner, MatchSpec
+
+        with EvalRun.open(self.run_dir) as run:
+            others = {t: run.player(self.archive.latest(t)) for t in self.team_order
+                      if t not in (team, opp_team)}
+            me = run.player(self.archive.latest(team, pop))
+            specs = [MatchSpec((me, run.player(self.archive.get(vid)), *others.values()),
+                               episodes=episodes, seed=self.raw.seed) for vid in version_ids]
+            results = MatchRunner(run.env, n_envs=min(64, episodes * len(specs))).play(specs, [run])
+        return {vid: res.win_rate(team) for vid, res in zip(version_ids, results)}
 
     def _phase_state(self, learners: dict[str, str], versions: list[str]) -> dict[str, Any]:
         return {"learners": learners, "versions": versions,
@@ -317,6 +396,14 @@ class Trainer:
         start_version = self.archive.latest(team, pop)
         assert start_version is not None
         slot.pool.context = (rnd, team, pop, start_version.id)
+        # Every phase starts from fresh episodes and seeds of its own: a resumed run trains
+        # exactly as an uninterrupted one (same picks, same episodes, same weights for PPO).
+        phase_seed = self.raw.seed * 100_003 + seq
+        set_random_seed(phase_seed)
+        slot.learner.model.action_space.seed(phase_seed)
+        slot.venv.seed(phase_seed)
+        slot.learner.model._last_obs = None  # SB3 resets the env at the next learn()
+        slot.pool.prepare(rnd)
         desc = f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else "")
         cb = PhaseCallback(slot, self.raw.switch, lambda n: self.reporter.advance(n, desc))
         new_versions = []
@@ -341,6 +428,8 @@ class Trainer:
             self.store.complete_phase(rnd, team, pop, seq, utc_now(),
                                       self._phase_state(learners, new_versions), conn)
         self._prune_checkpoints(set(learners.values()))
+        for o in cb.outcomes:
+            self._count(slot.pool.win_stats, o["opponents"], o["winner"] == team)
         self._log(slot, metrics)
 
     def _log(self, slot: Slot, metrics: dict[str, Any]) -> None:

@@ -1,0 +1,280 @@
+"""Samplers against their definitions (design.md "Samplers", thesis 3.2).
+
+Distribution checks draw 10,000 picks with a fixed seed and require every version's
+empirical frequency to be within 4.5 standard errors of its defined probability
+(|f - p| <= 4.5 * sqrt(p (1 - p) / N)), a per-bin z-test that a correct sampler fails with
+probability below 1e-4 over all bins of all tests.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+
+import numpy as np
+import pytest
+
+from spwrap import api
+from spwrap.config import load_config
+from spwrap.errors import ConfigError
+from spwrap.policies import EnsembleOpponent, FrozenPolicy
+from spwrap.samplers import BUILTIN_BY_NAME, BUILTIN_SAMPLERS, gauss_weights
+from spwrap.testing import check_sampler, synthetic_versions
+
+N = 10_000
+
+
+def frequencies(name, params, n_versions, context=None, picks=N, seed=0):
+    sampler = BUILTIN_BY_NAME[name].make(params)
+    if context is not None:
+        sampler.bind(context)
+    versions = synthetic_versions(n_versions)
+    sampler.prepare(0, versions)
+    rng = np.random.default_rng(seed)
+    counts = np.zeros(n_versions)
+    for _ in range(picks):
+        for v in sampler.pick(versions, rng):
+            counts[v.idx] += 1
+    return counts / counts.sum()
+
+
+def assert_matches(freq, expected, n=N):
+    expected = np.asarray(expected, dtype=np.float64)
+    expected = expected / expected.sum()
+    tol = 4.5 * np.sqrt(expected * (1 - expected) / n) + 1e-12
+    assert np.all(np.abs(freq - expected) <= tol), (freq.round(4), expected.round(4))
+
+
+class Stats:
+    """A sampler context with fixed win statistics and a fixed online tournament."""
+
+    learner_team, opponent_team, population = "predator", "prey", 0
+
+    def __init__(self, stats=None, scores=None):
+        self.stats = stats or {}
+        self.scores = scores or {}
+        self.evaluated: list[list[str]] = []
+
+    def win_stats(self):
+        return self.stats
+
+    def evaluate(self, ids, episodes):
+        self.evaluated.append(list(ids))
+        return {i: self.scores[i] for i in ids}
+
+
+def vid(i):
+    return f"prey-p0-v{i:04d}"
+
+
+@pytest.mark.parametrize("spec", BUILTIN_SAMPLERS, ids=lambda s: s.name)
+def test_every_builtin_passes_the_kit(spec):
+    check_sampler(spec)
+
+
+def test_latest_and_uniform():
+    assert_matches(frequencies("latest", {}, 10), [0] * 9 + [1])
+    assert_matches(frequencies("uniform", {}, 10), [1] * 10)
+
+
+@pytest.mark.parametrize("delta, window", [(3, 3), (0.5, 5), (0.25, 3), (1.0, 10), (50, 10)])
+def test_delta_uniform(delta, window):
+    assert_matches(frequencies("delta_uniform", {"delta": delta}, 10),
+                   [0] * (10 - window) + [1] * window)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, 0.0])
+def test_delta_rejects_bad_values(bad):
+    with pytest.raises(Exception):
+        BUILTIN_BY_NAME["delta_uniform"].make({"delta": bad})
+
+
+@pytest.mark.parametrize("name, order", [("cyclic", [0, 1, 2, 3, 0, 1, 2]),
+                                         ("reverse_cyclic", [3, 2, 1, 0, 3, 2, 1])])
+def test_cyclic_orders_and_state(name, order):
+    s = BUILTIN_BY_NAME[name].make()
+    versions = synthetic_versions(4)
+    rng = np.random.default_rng(0)
+    assert [s.pick(versions, rng)[0].idx for _ in range(7)] == order
+    resumed = BUILTIN_BY_NAME[name].make()
+    resumed.load_state_dict(s.state_dict())
+    assert resumed.pick(versions, rng)[0].idx == s.pick(versions, rng)[0].idx
+    assert_matches(frequencies(name, {}, 10), [1] * 10)
+
+
+@pytest.mark.parametrize("mean, sigma", [(1.0, 0.2), (0.5, 0.1), (0.0, 0.3)])
+def test_gauss(mean, sigma):
+    idx = np.arange(10)
+    expected = np.exp(-0.5 * ((idx - mean * 9) / (sigma * 10)) ** 2)
+    assert_matches(frequencies("gauss", {"mean": mean, "sigma": sigma}, 10), expected)
+
+
+def test_gauss_sigma_near_zero_is_a_point_mass():
+    np.testing.assert_array_equal(gauss_weights(5, 1.0, 0.0), [0, 0, 0, 0, 1])
+    assert_matches(frequencies("gauss", {"sigma": 1e-12}, 10), [0] * 9 + [1])
+    assert_matches(frequencies("gauss", {"mean": 0.5, "sigma": 0.0}, 5), [0, 0, 1, 0, 0])
+
+
+@pytest.mark.parametrize("weighting, weight", [
+    ("hard", lambda x: (1 - x) ** 2), ("var", lambda x: x * (1 - x)), ("linear", lambda x: 1 - x)])
+def test_pfsp_weights_by_win_rate(weighting, weight):
+    # learner win rates with prior (w + 0.5) / (g + 1): v0 unplayed -> 0.5
+    stats = {vid(1): (9, 9), vid(2): (0, 9), vid(3): (4, 9)}
+    x = np.array([0.5, 9.5 / 10, 0.5 / 10, 4.5 / 10])
+    assert_matches(frequencies("pfsp", {"weighting": weighting}, 4, Stats(stats)), weight(x))
+
+
+@pytest.mark.parametrize("wins", [0, 1])
+@pytest.mark.parametrize("weighting", ["hard", "var", "linear"])
+def test_pfsp_all_win_rates_zero_or_one(weighting, wins):
+    stats = {vid(i): (wins * 10_000, 10_000) for i in range(5)}
+    params = {"weighting": weighting, "prior_wins": 0.0, "prior_games": 1e-9}
+    freq = frequencies("pfsp", params, 5, Stats(stats))
+    assert np.isclose(freq.sum(), 1.0)
+    assert_matches(freq, [1] * 5)  # every weight equal (or all zero): uniform
+
+
+def test_competitive_prefers_versions_hard_to_beat():
+    scores = {vid(0): 1.0, vid(1): 0.5, vid(2): 0.0}
+    ctx = Stats(scores=scores)
+    freq = frequencies("competitive", {"floor": 0.1}, 3, ctx)
+    assert_matches(freq, [0.1, 0.6, 1.1])
+    assert ctx.evaluated == [[vid(0), vid(1), vid(2)]]
+
+
+def test_competitive_reevaluates_every_eval_every_rounds():
+    ctx = Stats(scores={vid(i): 0.5 for i in range(4)})
+    s = BUILTIN_BY_NAME["competitive"].make({"eval_every": 2})
+    s.bind(ctx)
+    s.prepare(0, synthetic_versions(3))
+    s.prepare(1, synthetic_versions(4))  # not due: only the new version is played
+    s.prepare(2, synthetic_versions(4))  # due: everything again
+    assert ctx.evaluated == [[vid(0), vid(1), vid(2)], [vid(3)], [vid(i) for i in range(4)]]
+
+
+def test_one_version_archive_always_picks_it():
+    for spec in BUILTIN_SAMPLERS:
+        ctx = Stats(scores={vid(0): 0.3})
+        assert_matches(frequencies(spec.name, {}, 1, ctx, picks=200), [1], n=200)
+
+
+def test_latest_ratio_mixes_in_the_newest():
+    freq = frequencies("uniform", {"latest_ratio": 0.3}, 10)
+    assert_matches(freq, [0.07] * 9 + [0.37])
+
+
+def test_population_delta_window_scales_with_population_size():
+    freq = frequencies("population", {"base": "delta_uniform", "delta": 2, "population_size": 3},
+                       10)
+    assert_matches(freq, [0] * 4 + [1] * 6)
+
+
+def test_ensemble_picks_k_versions_and_averages_members():
+    s = BUILTIN_BY_NAME["ensemble"].make({"k": 3, "base": "latest"})
+    assert [v.idx for v in s.pick(synthetic_versions(5), np.random.default_rng(0))] == [4, 4, 4]
+    rng = np.random.default_rng(0)
+
+    def member(dist, out):
+        arch = {"format": "spwrap.mlp/1", "dist": dist, "n_hidden": 1, "activation": "tanh",
+                "obs_shape": [3]}
+        t = {"hidden.0.weight": rng.normal(size=(4, 3)), "hidden.0.bias": rng.normal(size=4),
+             "head.weight": rng.normal(size=(out, 4)), "head.bias": rng.normal(size=out)}
+        if dist == "gaussian":
+            arch |= {"action_shape": [out], "low": [-9.0] * out, "high": [9.0] * out}
+            t["log_std"] = np.zeros(out)
+        else:
+            arch["n_actions"] = out
+        return FrozenPolicy(t, arch)
+
+    obs = rng.random((50, 3), dtype=np.float32)
+    boxes = [member("gaussian", 2) for _ in range(3)]
+    np.testing.assert_allclose(EnsembleOpponent(boxes).act(obs, deterministic=True),
+                               np.mean([m.act(obs, True) for m in boxes], axis=0), atol=1e-6)
+    cats = [member("categorical", 4) for _ in range(3)]
+    ens = EnsembleOpponent(cats, seed=0)
+    mean_probs = np.mean([m.action_probs(obs) for m in cats], axis=0)
+    np.testing.assert_allclose(ens.action_probs(obs), mean_probs, atol=1e-7)
+    np.testing.assert_array_equal(ens.act(obs, deterministic=True), mean_probs.argmax(axis=1))
+    one = obs[:1].repeat(20_000, axis=0)
+    counts = np.bincount(ens.act(one), minlength=4) / 20_000
+    assert np.all(np.abs(counts - mean_probs[0]) < 0.015)
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["sampler=population", "sampler.base=nope"], "sampler.base: unknown sampler 'nope'"),
+    (["sampler=population", "sampler.base=delta_uniform", "sampler.detla=2"],
+     "did you mean sampler.delta"),
+    (["sampler=delta_uniform", "sampler.delta=1.5"], "sampler.delta"),
+    (["sampler=pfsp", "sampler.weighting=soft"], "sampler.weighting"),
+])
+def test_sampler_config_errors(registry, args, fragment):
+    with pytest.raises(ConfigError) as exc:
+        load_config(["env=toy", *args], registry=registry)
+    assert fragment in str(exc.value)
+
+
+def _rows(run_dir, sql):
+    conn = sqlite3.connect(run_dir / "run.db")
+    try:
+        return conn.execute(sql).fetchall()
+    finally:
+        conn.close()
+
+
+TINY = ["env=toy", "steps_per_round=64", "algo.n_epochs=1", "seed=1"]
+
+
+def test_population_run_shares_one_archive(tmp_path):
+    run_dir = tmp_path / "pop"
+    api.run([*TINY, "rounds=2", "sampler=population", "population_size=3", f"run_dir={run_dir}"])
+    pops = _rows(run_dir, "SELECT team, population, count(*) FROM versions "
+                          "GROUP BY team, population ORDER BY team, population")
+    assert pops == [("predator", p, 3) for p in range(3)] + [("prey", p, 3) for p in range(3)]
+    learners = _rows(run_dir, "SELECT DISTINCT team, population FROM picks")
+    assert len(learners) == 6
+    opp_pops = {r[0].split("-")[1] for r in _rows(run_dir, "SELECT opponent_version FROM picks")}
+    assert opp_pops == {"p0", "p1", "p2"}  # opponents drawn across every population
+
+
+def test_population_sampler_defaults_to_five_learners(tmp_path):
+    api.run([*TINY, "rounds=1", "sampler=population", f"run_dir={tmp_path}/p"])
+    assert _rows(tmp_path / "p", "SELECT count(DISTINCT population) FROM versions") == [(5,)]
+
+
+def test_scripted_bots_mix_into_the_pool(tmp_path):
+    api.run([*TINY, "rounds=2", "sampler.scripted=still", "sampler.scripted_ratio=0.5",
+             f"run_dir={tmp_path}/s"])
+    labels = [r[0] for r in _rows(tmp_path / "s", "SELECT opponent_version FROM picks")]
+    assert "scripted:still" in labels and any(not x.startswith("scripted:") for x in labels)
+    with pytest.raises(ConfigError, match="has no bot 'pursuit'; it has: still"):
+        api.run([*TINY, "sampler.scripted=pursuit", "sampler.scripted_ratio=0.5",
+                 f"run_dir={tmp_path}/t"])
+
+
+class CrashAfter:
+    def __init__(self, n):
+        self.n = n
+
+    def start(self, total, done): pass
+    def advance(self, steps, description): pass
+    def stop(self): pass
+
+    def phase_done(self, metrics):
+        self.n -= 1
+        if self.n == 0:
+            raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("sampler", ["cyclic", "pfsp", "uniform"])
+def test_resumed_run_makes_the_same_picks(tmp_path, sampler):
+    args = [*TINY, "rounds=3", f"sampler={sampler}", "sampler.latest_ratio=0.2"]
+    api.run([*args, f"run_dir={tmp_path}/a"])
+    with pytest.raises(KeyboardInterrupt):
+        api.run([*args, f"run_dir={tmp_path}/b"], reporter=CrashAfter(3))
+    api.resume(tmp_path / "b")
+    q = "SELECT round, team, population, learner_version, opponent_team, opponent_version " \
+        "FROM picks ORDER BY id"
+    assert _rows(tmp_path / "a", q) == _rows(tmp_path / "b", q)
+    q = "SELECT round, team, opponent_version, winner, length FROM episodes ORDER BY id"
+    assert _rows(tmp_path / "a", q) == _rows(tmp_path / "b", q)
+    q = "SELECT id, sha256 FROM versions ORDER BY id"
+    assert _rows(tmp_path / "a", q) == _rows(tmp_path / "b", q)
