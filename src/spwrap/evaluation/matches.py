@@ -268,20 +268,23 @@ def stored_results(store: RunStore, key: str) -> list[EpisodeOutcome]:
     return _load_results(row["results"]) if row else []
 
 
-def save_results(store: RunStore, key: str, spec: MatchSpec, env_fingerprint: str,
-                 outcomes: Sequence[EpisodeOutcome]) -> None:
-    """Insert or extend a match row (one transaction)."""
+def save_results(store: RunStore, env_fingerprint: str,
+                 rows: Sequence[tuple[str, MatchSpec, Sequence[EpisodeOutcome]]]) -> None:
+    """Insert or extend match rows ``(key, spec, all outcomes)``, in one transaction."""
     now = utc_now()
-    players = {p.team: {"version": p.version, "sha256": p.sha256, "run": p.run, "round": p.round,
-                        "idx": p.idx, "population": p.population} for p in spec.players}
     with store.transaction() as conn:
-        row = conn.execute("SELECT created_at FROM matches WHERE key = ?", (key,)).fetchone()
-        conn.execute(
-            "INSERT OR REPLACE INTO matches(key, players, env, seed, deterministic, episodes,"
-            " results, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?)",
-            (key, json.dumps(players, sort_keys=True), env_fingerprint, spec.seed,
-             int(spec.deterministic), len(outcomes), json.dumps([o.as_dict() for o in outcomes]),
-             row["created_at"] if row else now, now))
+        for key, spec, outcomes in rows:
+            players = {p.team: {"version": p.version, "sha256": p.sha256, "run": p.run,
+                                "round": p.round, "idx": p.idx, "population": p.population}
+                       for p in spec.players}
+            row = conn.execute("SELECT created_at FROM matches WHERE key = ?", (key,)).fetchone()
+            conn.execute(
+                "INSERT OR REPLACE INTO matches(key, players, env, seed, deterministic, episodes,"
+                " results, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?)",
+                (key, json.dumps(players, sort_keys=True), env_fingerprint, spec.seed,
+                 int(spec.deterministic), len(outcomes),
+                 json.dumps([o.as_dict() for o in outcomes]), row["created_at"] if row else now,
+                 now))
 
 
 @dataclass
@@ -422,13 +425,16 @@ class MatchRunner:
             for m in copies:
                 m.env.close()
         stored: dict[str, tuple[list[EpisodeOutcome], int]] = {}
+        writes: dict[str, list[tuple[str, MatchSpec, list[EpisodeOutcome]]]] = {}
         for i, (s, key) in enumerate(zip(specs, keys)):
             extra = new.get(i, {})
             outcomes = have[i] + [extra[k] for k in sorted(extra)]
             if extra:
                 for run_dir in dict.fromkeys(p.run for p in s.players):
-                    save_results(by_dir[run_dir].store, key, s, fp, outcomes)
+                    writes.setdefault(run_dir, []).append((key, s, outcomes))
             stored[key] = (outcomes, len(extra))
+        for run_dir, rows in writes.items():
+            save_results(by_dir[run_dir].store, fp, rows)
         results, counted = [], set()
         for s, key in zip(all_specs, all_keys):
             outcomes, played = stored[key]
