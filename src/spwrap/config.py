@@ -58,6 +58,7 @@ class RunConfig(BaseModel):
     n_envs: int = Field(1, ge=1, description="env copies per learner")
     population_size: int | None = Field(None, ge=1, description="learners per team sharing "
                                         "one archive (default 1; 5 with sampler=population)")
+    batched: bool = Field(True, description="use the env pack's batched core if it has one")
     switch: Literal["episode", "rollout"] = "episode"
     seed: int = 0
     run_dir: str | None = None

@@ -47,6 +47,35 @@ class Opponent(Protocol):
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray: ...
 
 
+class BatchedEnv(Protocol):
+    """B copies of an env stepped with array operations: the optional fast path of a pack.
+
+    Every agent of a copy shares ``observation_space`` and ``action_space``; arrays are laid
+    out ``(B, N, ...)`` with agents in the order of ``agents``. A finished copy stays frozen
+    (zero rewards) until :meth:`reset_copies` resets it.
+    """
+
+    agents: list[str]
+    n_copies: int
+    observation_space: gym.Space
+    action_space: gym.Space
+    #: team name (or ``None`` for a draw) of each winner code ``step`` returns
+    winner_names: tuple[str | None, ...]
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset every copy (copy ``i`` seeded ``seed + i``); ``(B, N, *obs)``."""
+        ...
+
+    def reset_copies(self, mask: np.ndarray, seed: int | None = None) -> np.ndarray:
+        """Reset the copies where ``mask`` is true; all observations ``(B, N, *obs)``."""
+        ...
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray, np.ndarray]:
+        """``(obs, rewards (B, N), terminated (B, N), truncated (B, N), winner codes (B,))``."""
+        ...
+
+
 #: ``factory(team, observation_space, action_space, seed) -> Opponent``
 ScriptedFactory = Callable[[str, gym.Space, gym.Space, int], Opponent]
 
@@ -76,6 +105,14 @@ class EnvPack:
     def scripted_opponents(self, params: Any) -> dict[str, ScriptedFactory]:
         """Named scripted bots this pack ships (``{"pursuit": factory, ...}``)."""
         return {}
+
+    def make_batched_env(self, params: Any, n: int) -> BatchedEnv | None:
+        """``n`` copies as one :class:`BatchedEnv`, if this pack has a batched core.
+
+        spwrap then trains on it instead of ``n`` env objects; ``None`` (the default) means
+        the pack has none.
+        """
+        return None
 
     def params(self, values: dict[str, Any] | None = None) -> PackParams:
         """Validate ``values`` into this pack's parameter model."""

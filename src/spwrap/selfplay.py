@@ -71,11 +71,11 @@ class SelfPlayVecEnv(VecEnv):
         for team, agents in self.teams.items():
             team_space(envs[0], agents, "observation")
             team_space(envs[0], agents, "action")
+        self.render_mode = getattr(envs[0], "render_mode", None)
         super().__init__(len(envs) * self.k, obs_space, act_space)
         self._zero_obs = np.zeros(obs_space.shape, dtype=obs_space.dtype)
         self._actions: np.ndarray | None = None
         self._t0 = time.time()
-        self.render_mode = getattr(envs[0], "render_mode", None)
 
     # --- opponents ----------------------------------------------------------------------
     def resample_opponents(self, indices: Iterable[int] | None = None) -> None:
@@ -101,7 +101,7 @@ class SelfPlayVecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         for c, m in enumerate(self.matches):
             m.set_opponents(self.pool)
-            m.reset(seed=self._seeds[c * self.k], options=self._options[c * self.k])
+            m.reset(seed=self._seeds[c], options=self._options[c])  # copy c: seed + c
         self._reset_seeds()
         self._reset_options()
         return self._observations()

@@ -13,6 +13,7 @@ import json
 import os
 import shutil
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +25,7 @@ from stable_baselines3.common.utils import set_random_seed
 
 from spwrap.archive import Archive, atomic_write, utc_now
 from spwrap.backends import SB3Learner, check_spaces
+from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.config import ResolvedConfig, dump_yaml
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.pool import ENSEMBLE_SEP, ArchivePool
@@ -58,7 +60,7 @@ class Slot:
     team: str
     population: int
     algo: str
-    venv: SelfPlayVecEnv
+    venv: SelfPlayVecEnv | BatchedSelfPlayVecEnv
     pool: ArchivePool
     learner: SB3Learner
 
@@ -224,6 +226,18 @@ class Trainer:
             probe.close()
         return bots
 
+    def make_venv(self, team: str, pool: ArchivePool) -> SelfPlayVecEnv | BatchedSelfPlayVecEnv:
+        """The learner's VecEnv: over the pack's batched core if it has one, else over
+        ``n_envs`` env objects."""
+        core = self.pack.make_batched_env(self.env_params, self.raw.n_envs) \
+            if self.raw.batched else None
+        if core is not None:
+            return BatchedSelfPlayVecEnv(core, self.teams, team, pool, switch=self.raw.switch,
+                                         deterministic_opponents=self.raw.deterministic_opponents)
+        return SelfPlayVecEnv([self.make_env] * self.raw.n_envs, self.teams, team, pool,
+                              outcome=self.pack.outcome, switch=self.raw.switch,
+                              deterministic_opponents=self.raw.deterministic_opponents)
+
     def _algo(self, team: str) -> Any:
         return self.cfg.team_algos.get(team, self.cfg.algo)
 
@@ -253,9 +267,7 @@ class Trainer:
                                                          for t in opp_teams},
                                    evaluator=self._evaluator(team, pop))
                 pool.win_stats = self._win_stats(team, pop)
-                venv = SelfPlayVecEnv([self.make_env] * self.raw.n_envs, self.teams, team, pool,
-                                      outcome=self.pack.outcome, switch=self.raw.switch,
-                                      deterministic_opponents=self.raw.deterministic_opponents)
+                venv = self.make_venv(team, pool)
                 try:
                     check_spaces(algo.name, venv.action_space, team)
                     if checkpoints is None:
@@ -415,6 +427,13 @@ class Trainer:
             v = self.archive.add(team, pop, rnd, slot.learner.num_timesteps, tensors, arch, m)
             new_versions.append(v.id)
         metrics = summarize(cb.outcomes, team)
+        if not cb.outcomes:
+            per_copy = self.raw.steps_per_round // slot.venv.num_envs
+            warnings.warn(
+                f"round {rnd} {team}: no episode finished. Each phase starts fresh episodes "
+                f"(as SB3's learn() does), so steps_per_round / (n_envs x team size) = "
+                f"{per_copy} steps per copy must exceed the episode length; raise "
+                f"steps_per_round or lower n_envs", RuntimeWarning, stacklevel=2)
         metrics.update(round=rnd, team=team, population=pop, version=new_versions[-1],
                        timesteps=slot.learner.num_timesteps, seconds=round(time.time() - t0, 3))
         learners = dict(self._learner_ckpts)

@@ -142,6 +142,9 @@ class BatchedArena:
         observation_space, action_space: the spaces of one robot (the same for all).
     """
 
+    #: team name of each ``winner`` code (the batched-env protocol of spwrap.envpack)
+    winner_names = WINNER_NAMES
+
     def __init__(self, n_copies: int, **params: Any) -> None:
         if n_copies < 1:
             raise ArenaError(f"n_copies must be at least 1, got {n_copies}")

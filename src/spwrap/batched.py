@@ -1,0 +1,202 @@
+"""BatchedSelfPlayVecEnv: self-play over a pack's batched core (no Python loop over copies).
+
+The same contract as :class:`~spwrap.selfplay.SelfPlayVecEnv` (slots, batched opponents,
+masking, SB3 auto-reset, ``outcome`` infos), but the env is one
+:class:`~spwrap.envpack.BatchedEnv` that steps all B copies with array operations. spwrap uses
+it automatically when an env pack offers ``make_batched_env``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from spwrap.envpack import BatchedEnv, Opponent
+from spwrap.errors import ConfigError, TeamSpecError
+from spwrap.match import OpponentPool
+from spwrap.selfplay import Switch
+from spwrap.teams import TeamSpec
+
+
+class BatchedSelfPlayVecEnv(VecEnv):
+    """An SB3 VecEnv over a batched env, training one team against opponents.
+
+    Args:
+        env: the batched env of B copies.
+        teams: a TeamSpec, or team -> agent ids.
+        learner: the team that learns.
+        opponents: where the opponents of the other teams come from.
+        switch: ``"episode"`` or ``"rollout"`` (see :class:`~spwrap.selfplay.SelfPlayVecEnv`).
+        deterministic_opponents: opponents act deterministically.
+    """
+
+    def __init__(self, env: BatchedEnv, teams: TeamSpec | dict[str, list[str]], learner: str,
+                 opponents: OpponentPool, switch: Switch = "episode",
+                 deterministic_opponents: bool = False) -> None:
+        if switch not in ("episode", "rollout"):
+            raise ConfigError(f"switch must be 'episode' or 'rollout', got {switch!r}")
+        spec = teams if isinstance(teams, TeamSpec) else TeamSpec(teams)
+        self.teams = spec.resolve(env.agents)
+        if learner not in self.teams:
+            raise TeamSpecError(f"unknown learner team {learner!r}; teams: {sorted(self.teams)}")
+        self.env = env
+        self.learner = learner
+        self.learner_agents = self.teams[learner]
+        self.pool = opponents
+        self.switch = switch
+        self.deterministic_opponents = deterministic_opponents
+        index = {a: i for i, a in enumerate(env.agents)}
+        self.idx = {t: np.array([index[a] for a in ags]) for t, ags in self.teams.items()}
+        self.learner_idx = self.idx[learner]
+        self.k = len(self.learner_agents)
+        self.B = env.n_copies
+        self.render_mode = None
+        super().__init__(self.B * self.k, env.observation_space, env.action_space)
+        self.opponents: list[dict[str, tuple[str, Opponent]]] = [{} for _ in range(self.B)]
+        self._groups: dict[str, list[tuple[Opponent, np.ndarray]]] | None = None
+        n = len(env.agents)
+        self.obs = np.zeros((self.B, n, *env.observation_space.shape), np.float32)
+        self.final_obs = np.zeros_like(self.obs)
+        self.alive = np.ones((self.B, n), dtype=bool)
+        self.terminated = np.zeros((self.B, n), dtype=bool)
+        self.returns = np.zeros((self.B, n))
+        self.lengths = np.zeros(self.B, dtype=np.int64)
+        self._actions: np.ndarray | None = None
+        self._t0 = time.time()
+        self.matches = range(self.B)  # for code that counts copies as len(venv.matches)
+
+    # --- opponents ----------------------------------------------------------------------
+    def _pick(self, copies: Iterable[int]) -> None:
+        for c in copies:
+            self.opponents[c] = {t: self.pool.pick(t) for t in self.teams if t != self.learner}
+        self._groups = None
+
+    def resample_opponents(self, indices: Iterable[int] | None = None) -> None:
+        """Pick new opponents for the given copies (all by default), effective immediately."""
+        self._pick(range(self.B) if indices is None else indices)
+
+    def _opponent_groups(self) -> dict[str, list[tuple[Opponent, np.ndarray]]]:
+        """Per opponent team: (opponent, the copies it plays), rebuilt only after a pick."""
+        if self._groups is None:
+            groups: dict[str, list[tuple[Opponent, np.ndarray]]] = {}
+            for team in self.teams:
+                if team == self.learner:
+                    continue
+                by_id: dict[int, tuple[Opponent, list[int]]] = {}
+                for c in range(self.B):
+                    opp = self.opponents[c][team][1]
+                    by_id.setdefault(id(opp), (opp, []))[1].append(c)
+                groups[team] = [(opp, np.array(cs)) for opp, cs in by_id.values()]
+            self._groups = groups
+        return self._groups
+
+    # --- VecEnv API ---------------------------------------------------------------------
+    def reset(self) -> np.ndarray:
+        self._pick(range(self.B))
+        self.obs = np.asarray(self.env.reset(seed=self._seeds[0]), dtype=np.float32)
+        self.alive[:] = True
+        self.terminated[:] = False
+        self.returns[:] = 0.0
+        self.lengths[:] = 0
+        self._reset_seeds()
+        self._reset_options()
+        return self._learner_obs()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        assert self._actions is not None, "step_async must be called before step_wait"
+        space = self.action_space
+        acts = np.zeros((self.B, len(self.env.agents), *space.shape), dtype=space.dtype)
+        acts[:, self.learner_idx] = np.asarray(self._actions).reshape(
+            self.B, self.k, *space.shape)
+        for team, groups in self._opponent_groups().items():
+            idx = self.idx[team]
+            for opp, copies in groups:
+                rows = self.obs[np.ix_(copies, idx)].reshape(-1, *self.obs.shape[2:])
+                out = opp.act(rows, deterministic=self.deterministic_opponents)
+                acts[np.ix_(copies, idx)] = np.asarray(out).reshape(len(copies), len(idx),
+                                                                    *space.shape)
+        obs, rew, term, trunc, winner = self.env.step(acts)
+        obs = np.asarray(obs, dtype=np.float32)
+        rew = np.where(self.alive, rew, 0.0)
+        self.returns += rew
+        self.lengths += self.alive.any(axis=1)
+        ended = self.alive & (term | trunc)
+        self.final_obs[ended] = obs[ended]
+        self.terminated[ended] = term[ended]
+        self.alive &= ~ended
+        done_copies = np.flatnonzero(~self.alive.any(axis=1))
+        self.obs = obs
+        rewards = rew[:, self.learner_idx].reshape(-1).astype(np.float32)
+        dones = np.zeros(self.num_envs, dtype=bool)
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for c in done_copies:
+            self._finish(int(c), winner, dones, infos)
+        if len(done_copies):
+            mask = np.zeros(self.B, dtype=bool)
+            mask[done_copies] = True
+            if self.switch == "episode":
+                self._pick(done_copies)
+            self.obs = np.asarray(self.env.reset_copies(mask), dtype=np.float32)
+            self.alive[done_copies] = True
+            self.terminated[done_copies] = False
+            self.returns[done_copies] = 0.0
+            self.lengths[done_copies] = 0
+        self._actions = None
+        return self._learner_obs(), rewards, dones, infos
+
+    def _finish(self, c: int, winner: np.ndarray, dones: np.ndarray,
+                infos: list[dict[str, Any]]) -> None:
+        name = self.env.winner_names[int(winner[c])]
+        team_returns = {t: float(self.returns[c, idx].mean()) for t, idx in self.idx.items()}
+        labels = {t: label for t, (label, _) in self.opponents[c].items()}
+        for j, a in enumerate(self.learner_idx):
+            slot = c * self.k + j
+            dones[slot] = True
+            infos[slot] = {
+                "terminal_observation": self.final_obs[c, a].copy(),
+                "TimeLimit.truncated": not bool(self.terminated[c, a]),
+                "outcome": {"winner": name, "win": name == self.learner, "draw": name is None,
+                            "length": int(self.lengths[c]), "opponents": dict(labels),
+                            "returns": dict(team_returns),
+                            "agent_return": float(self.returns[c, a])},
+                "is_success": name == self.learner,
+                "episode": {"r": float(self.returns[c, a]), "l": int(self.lengths[c]),
+                            "t": round(time.time() - self._t0, 6)},
+            }
+
+    def _learner_obs(self) -> np.ndarray:
+        obs = self.obs[:, self.learner_idx] * self.alive[:, self.learner_idx, None]
+        return obs.reshape(self.num_envs, *self.obs.shape[2:]).astype(np.float32, copy=False)
+
+    def close(self) -> None:
+        close = getattr(self.env, "close", None)
+        if callable(close):
+            close()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        if attr_name == "render_mode":  # batched cores do not render
+            return [getattr(self.env, attr_name, None) for _ in self._get_indices(indices)]
+        return [getattr(self.env, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        result = getattr(self.env, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper],
+                       indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.B)]
