@@ -67,3 +67,49 @@ def resume(run_dir: str | Path, overrides: Sequence[str] = (), reporter: Reporte
 def plugins(registry: Registry | None = None) -> dict[str, list[dict[str, str]]]:
     """Every registered sampler, backend and env pack with its package and version."""
     return (registry or get_registry()).as_json()
+
+
+# --- evaluation (spwrap.evaluation; imported on use: matplotlib loads only when needed) ----
+def tournament(run_dir: str | Path, options: Sequence[str] | dict[str, Any] = (),
+               registry: Registry | None = None, progress: Any = None) -> Any:
+    """The master tournament of a run (``spwrap tournament RUN every=3 episodes=3``).
+
+    See :func:`spwrap.evaluation.commands.tournament`.
+    """
+    from spwrap.evaluation import commands
+
+    return commands.tournament(run_dir, options, registry, progress)
+
+
+def crosstest(run_dirs: Sequence[str | Path], options: Sequence[str] | dict[str, Any] = (),
+              registry: Registry | None = None, progress: Any = None) -> Any:
+    """Best versions of several runs against each other (``spwrap crosstest RUN_1 RUN_2``).
+
+    See :func:`spwrap.evaluation.commands.crosstest`.
+    """
+    from spwrap.evaluation import commands
+
+    return commands.crosstest(run_dirs, options, registry, progress)
+
+
+def report(run_dirs: Sequence[str | Path], options: Sequence[str] | dict[str, Any] = (),
+           registry: Registry | None = None, progress: Any = None) -> Any:
+    """The HTML and Markdown report of one or several runs (``spwrap report RUN...``).
+
+    See :func:`spwrap.evaluation.commands.report`.
+    """
+    from spwrap.evaluation import commands
+
+    return commands.report(run_dirs, options, registry, progress)
+
+
+def play(run_dir: str | Path, versions: dict[str, str | int] | None = None,
+         gif: str | Path | None = None, trajectory: str | Path | None = None, seed: int = 0,
+         deterministic: bool = True, fps: float = 10.0, registry: Registry | None = None) -> Any:
+    """Play one episode of a run, as a GIF and a trajectory plot (``spwrap play RUN --gif``).
+
+    See :func:`spwrap.evaluation.commands.play`.
+    """
+    from spwrap.evaluation import commands
+
+    return commands.play(run_dir, versions, gif, trajectory, seed, deterministic, fps, registry)

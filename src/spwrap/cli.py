@@ -17,7 +17,7 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
 from rich.table import Table
 
 from spwrap import api
-from spwrap.errors import SpwrapError
+from spwrap.errors import ConfigError, SpwrapError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Self-play reinforcement learning for competitive PettingZoo envs.")
@@ -121,6 +121,140 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="print JSON")) ->
         for item in data[key]:
             table.add_row(item["name"], kind, item["package"], item["version"])
     out.print(table)
+
+
+# --- evaluation --------------------------------------------------------------------------
+class EpisodeProgress:
+    """A transient progress bar of evaluation episodes (on stderr)."""
+
+    def __init__(self, console: Console, quiet: bool) -> None:
+        self.progress = None if quiet else Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+            TimeElapsedColumn(), console=console, transient=True)
+        self.task: Any = None
+
+    def __enter__(self) -> Any:
+        if self.progress is None:
+            return None
+        self.progress.start()
+
+        def update(done: int, total: int) -> None:
+            if self.task is None:
+                self.task = self.progress.add_task("episodes", total=total)
+            self.progress.update(self.task, completed=done, total=total)
+        return update
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+
+def _runs_and_options(args: list[str]) -> tuple[list[str], list[str]]:
+    from spwrap.evaluation.options import split_runs_and_options
+
+    return split_runs_and_options(args)
+
+
+@app.command()
+def tournament(
+    run_dir: Path = typer.Argument(..., help="the run directory"),
+    options: Optional[list[str]] = typer.Argument(
+        None, help="every=3 episodes=3 seed=0 deterministic=true metric=win|length n_envs=64"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+) -> None:
+    """Master tournament: every k-th version of each team against the other team's."""
+    from spwrap.evaluation.tournament import rich_table
+
+    try:
+        with EpisodeProgress(err, quiet) as progress:
+            res = api.tournament(run_dir, options or [], progress=progress)
+    except SpwrapError as exc:
+        _fail(exc)
+    for m in res.matrices:
+        out.print(rich_table(m))
+        score = "-" if m.progress != m.progress else f"{m.progress:.3f}"
+        out.print(f"progress score {m.teams[0]} vs {m.teams[1]}: {score} (share of cells won "
+                  f"by the version trained later; ideal 1)", highlight=False)
+    out.print(f"{res.played} episodes played, {res.cached} from the cache; matrix: "
+              f"{res.run_dir / 'evaluation' / 'tournament.json'}", markup=False, highlight=False)
+    for f in res.figures:
+        out.print(f"heatmap: {f}", markup=False, highlight=False)
+
+
+@app.command()
+def crosstest(
+    args: list[str] = typer.Argument(
+        ..., help="two or more run directories, then episodes=3 search_radius=3 seed=0 "
+                  "deterministic=true metric=win|length"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+) -> None:
+    """Best version of each team of each run against the others: gains and a ranking."""
+    from spwrap.evaluation.crosstest import rich_tables
+
+    runs, options = _runs_and_options(args)
+    try:
+        with EpisodeProgress(err, quiet) as progress:
+            res = api.crosstest(runs, options, progress=progress)
+    except SpwrapError as exc:
+        _fail(exc)
+    for table in rich_tables(res):
+        out.print(table)
+    out.print(f"{res.played} episodes played, {res.cached} from the cache; saved: "
+              f"{res.runs[0] / 'evaluation' / 'crosstest.json'}", markup=False, highlight=False)
+
+
+@app.command()
+def report(
+    args: list[str] = typer.Argument(
+        ..., help="one or more run directories, then tournament/crosstest options and "
+                  "out=FOLDER"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+) -> None:
+    """Write a self-contained HTML report and a Markdown summary of runs."""
+    runs, options = _runs_and_options(args)
+    try:
+        with EpisodeProgress(err, quiet) as progress:
+            res = api.report(runs, options, progress=progress)
+    except SpwrapError as exc:
+        _fail(exc)
+    out.print(f"report: {res.html}", markup=False, highlight=False)
+    out.print(f"summary: {res.markdown}", markup=False, highlight=False)
+    out.print(f"{len(res.figures)} figures, {res.played} episodes played")
+
+
+@app.command()
+def play(
+    run_dir: Path = typer.Argument(..., help="the run directory"),
+    gif: Optional[Path] = typer.Option(None, "--gif", help="write the episode as a GIF"),
+    trajectory: Optional[Path] = typer.Option(None, "--trajectory",
+                                              help="write a trajectory plot (PNG)"),
+    version: Optional[list[str]] = typer.Option(
+        None, "--version", "-v", help="TEAM=VERSION: a version id, an index in training "
+                                      "order (-1 latest) or latest; repeat per team"),
+    seed: int = typer.Option(0, "--seed", help="env reset seed"),
+    stochastic: bool = typer.Option(False, "--stochastic", help="sample actions"),
+    fps: float = typer.Option(10.0, "--fps", help="GIF frames per second"),
+) -> None:
+    """Play one episode between chosen versions; render it as a GIF."""
+    try:
+        versions: dict[str, str | int] = {}
+        for item in version or []:
+            team, sep, ref = item.partition("=")
+            if not sep or not team or not ref:
+                raise ConfigError(f"--version expects TEAM=VERSION (e.g. prey=3 or "
+                                  f"predator=latest), got {item!r}")
+            versions[team] = ref
+        rec = api.play(run_dir, versions, gif=gif, trajectory=trajectory, seed=seed,
+                       deterministic=not stochastic, fps=fps)
+    except SpwrapError as exc:
+        _fail(exc)
+    players = ", ".join(f"{t}={p.version}" for t, p in rec.players.items())
+    out.print(f"{players}: winner {rec.winner or 'none (draw)'} after {rec.length} steps",
+              markup=False, highlight=False)
+    if rec.gif is not None:
+        out.print(f"gif: {rec.gif} ({len(rec.frames)} frames)", markup=False, highlight=False)
+    if rec.trajectory_plot is not None:
+        out.print(f"trajectory: {rec.trajectory_plot}", markup=False, highlight=False)
 
 
 def main() -> None:

@@ -7,6 +7,8 @@ Tables:
     phases: one row per completed training phase (round, team, population) with the state
         needed to resume after it (sampler state, learner checkpoint).
     meta: key/value facts of the run.
+    matches: one row per evaluation match (frozen versions of every team, env, seed) with the
+        outcome of each episode played; the evaluation cache (:mod:`spwrap.evaluation`).
 
 Rows are written in transactions after the files they point to are safely on disk, so a
 killed run never has a row for a half-written file.
@@ -42,6 +44,10 @@ CREATE TABLE IF NOT EXISTS phases(
     seq INTEGER NOT NULL, completed_at TEXT NOT NULL, state TEXT NOT NULL,
     PRIMARY KEY(round, team, population));
 CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS matches(
+    key TEXT PRIMARY KEY, players TEXT NOT NULL, env TEXT NOT NULL, seed INTEGER NOT NULL,
+    deterministic INTEGER NOT NULL, episodes INTEGER NOT NULL, results TEXT NOT NULL,
+    created_at TEXT NOT NULL, updated_at TEXT NOT NULL);
 """
 
 

@@ -490,5 +490,6 @@ def make_scorer(env: EnvContext, metric: str, long_team: str | None = None) -> S
     max_len = env.max_length()
     if max_len is None:
         raise ConfigError(f"metric=length needs the env's step limit, but the parameters of "
-                          f"env {env.pack.name!r} name none (max_cycles, max_steps); use metric=win")
+                          f"env {env.pack.name!r} name none (max_cycles, max_steps); "
+                          f"use metric=win")
     return Scorer("length", team, max_len)

@@ -60,9 +60,9 @@ def curve_stats(runs: Sequence[list[dict[str, Any]]], team: str, key: str
     for rows in runs:
         by_round: dict[int, list[float]] = {}
         for r in rows:
-            if r.get("team") == team and isinstance(r.get(key), float):
+            if r.get("team") == team and isinstance(r.get(key), float) and not np.isnan(r[key]):
                 by_round.setdefault(int(r["round"]), []).append(r[key])
-        per_run.append({k: float(np.nanmean(v)) for k, v in by_round.items()})
+        per_run.append({k: float(np.mean(v)) for k, v in by_round.items()})
     rounds = sorted(set().union(*[set(d) for d in per_run])) if per_run else []
     mean, std = [], []
     for rd in rounds:
