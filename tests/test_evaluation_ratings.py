@@ -56,6 +56,15 @@ def test_online_elo_new_version_starts_from_learner_rating():
         elo.record("predator-p0", "prey-p0-v0000", 2.0)
 
 
+def test_online_elo_ensemble_plays_with_the_mean_of_its_members():
+    elo = OnlineElo(k=32, initial=1000)
+    elo.versions.update({"a": 1100.0, "b": 900.0})
+    elo.record_outcome("predator-p0", "predator", {"prey": "a&b"}, "predator")
+    assert elo.rating("predator-p0") == 1016.0  # against the mean, 1000
+    assert elo.versions["a"] == 1084.0 and elo.versions["b"] == 884.0
+    assert "a&b" not in elo.versions
+
+
 def test_openskill_ranks_the_winner_higher_and_draws_stay_equal():
     r = openskill_ratings([("a", "b", 1.0)] * 5 + [("c", "d", 0.5)])
     assert r["a"].mu > r["b"].mu and r["a"].ordinal > r["b"].ordinal

@@ -108,13 +108,25 @@ class OnlineElo:
             self.versions[opponent_version] = rb2
 
     def record_outcome(self, learner: str, team: str, opponents: dict[str, str],
-                       winner: str | None) -> None:
+                       winner: str | None, sep: str = "&") -> None:
         """One finished episode as the trainer sees it: the learner of ``team`` against
-        ``opponents`` (team -> version id), won by ``winner`` (None: a draw). With several
-        opponent teams, each counts as one game."""
+        ``opponents`` (team -> version label, as in the ``episodes`` table), won by ``winner``
+        (None: a draw). With several opponent teams, each counts as one game. An ensemble
+        label (``"v1&v2"``) plays with the mean rating of its members, and each member moves
+        by the whole update; a scripted bot's label is rated like a version."""
         score = 0.5 if winner is None else 1.0 if winner == team else 0.0
-        for version in opponents.values():
-            self.record(learner, version, score)
+        for label in opponents.values():
+            members = label.split(sep) if sep else [label]
+            if len(members) == 1:
+                self.record(learner, label, score)
+                continue
+            ra = self.rating(learner)
+            rb = sum(self.version_rating(v) for v in members) / len(members)
+            ra2, rb2 = elo_update(ra, rb, score, self.k)
+            self.learners[learner] = ra2
+            if self.update_opponents:
+                for v in members:
+                    self.versions[v] = self.version_rating(v) + (rb2 - rb)
 
     def state_dict(self) -> dict[str, Any]:
         return {"k": self.k, "initial": self.initial, "learners": dict(self.learners),
