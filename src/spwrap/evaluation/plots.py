@@ -112,7 +112,10 @@ def _heatmap(ax: Any, data: np.ndarray, xlabels: list[str], ylabels: list[str], 
     if data.size <= 400:
         for (y, x), v in np.ndenumerate(data):
             if not np.isnan(v):
-                ax.text(x, y, format(v, fmt), ha="center", va="center", fontsize=6)
+                r, g, b, _ = im.cmap(im.norm(v))
+                dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5
+                ax.text(x, y, format(v, fmt), ha="center", va="center", fontsize=6,
+                        color="white" if dark else "black")
     return im
 
 
@@ -167,7 +170,9 @@ def sampling_heatmaps(store: RunStore, folder: Path) -> list[Path]:
     for (team, opp), (mat, vids, rounds) in sampling_frequencies(store).items():
         fig = Figure(figsize=(max(4.5, 0.3 * len(rounds) + 3), max(3.5, 0.2 * len(vids) + 2)))
         ax = fig.subplots()
-        labels = [v.rsplit("-", 1)[-1] for v in vids]
+        pops = {v.rsplit("-", 2)[-2] for v in vids if v.count("-") >= 2}
+        labels = [v.rsplit("-", 1)[-1] if len(pops) <= 1 else "-".join(v.rsplit("-", 2)[-2:])
+                  for v in vids]
         im = _heatmap(ax, mat, [str(r) for r in rounds], labels, "magma", 0.0, None, ".2f")
         fig.colorbar(im, ax=ax, label="share of picks")
         ax.set_xlabel(f"round ({team} training)")
@@ -184,7 +189,7 @@ def ratings_plot(elo: Mapping[str, float], order: Mapping[str, list[str]],
 
     Args:
         elo: version id -> Elo over all stored matches.
-        order: team -> version ids in training order.
+        order: line label (a team, or a team's population) -> version ids in training order.
         mass: method name -> version id -> probability mass (versions not listed: none).
     """
     if not elo:

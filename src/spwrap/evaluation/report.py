@@ -85,8 +85,10 @@ def _run_sections(run: EvalRun, opts: ReportOptions, label: str,
     tres = run_tournament(run, tour_opts, on_episode)
     save_tournament(tres)
     tour = Section(f"Master tournament{head}")
-    tour.p(f"Every {opts.every}-th version of each team plus the last, {opts.episodes} episodes "
-           f"a cell, deterministic={opts.deterministic}, metric={opts.metric}; "
+    k = opts.every
+    tour.p(f"Versions 0, {k}, {2 * k}, ... plus the last of each team (every={k}), "
+           f"{opts.episodes} episodes a cell, deterministic={opts.deterministic}, "
+           f"metric={opts.metric}; "
            f"{tres.played} episodes played now, {tres.cached} from the cache.")
     for m in tres.matrices:
         ta, tb = m.teams
@@ -106,7 +108,13 @@ def _run_sections(run: EvalRun, opts: ReportOptions, label: str,
     rat.p(f"Elo (K=16) and OpenSkill (Plackett-Luce) over all {ratings.games} stored games of "
           f"this run; Nash averaging (maximum-entropy equilibrium) and alpha-rank (alpha=10, "
           f"m=50) of the tournament matrix.")
-    order = {t: [v.id for v in run.versions(t)] for t in run.teams}
+    order: dict[str, list[str]] = {}
+    for t in run.teams:
+        vs = run.versions(t)
+        pops = sorted({v.population for v in vs})
+        for pop in pops:
+            order[t if len(pops) == 1 else f"{t} p{pop}"] = [v.id for v in vs
+                                                              if v.population == pop]
     mass: dict[str, dict[str, float]] = {}
     for name, d in ratings.nash.items():
         mass[f"Nash {name}"] = d["mass"]
