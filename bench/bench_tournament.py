@@ -9,6 +9,10 @@ It trains a tiny run (``--rounds`` rounds, so ``rounds + 1`` versions a team), t
   preloaded) as a bare loop: ``env.reset``/``env.step`` and one ``act()`` per distinct
   policy per step, nothing else.
 
+With ``--env toy`` and no ``--env-arg``, the toy env gets random starts on a longer line
+(``env.randomize=true env.size=30 env.max_cycles=100``): its default episodes are 6 identical
+steps, too short to measure stepping rather than set-up.
+
 Both run in this one process, one after the other, ``--repeat`` times (best time kept); the
 ratio tournament/raw is the overhead figure (target: 0.7 or more). Loading the versions from
 the archive (hash check, safetensors) is a one-off cost per version, the same for both, and
@@ -80,13 +84,15 @@ def raw_rollout(run: EvalRun, pairs: list[tuple], episodes: int, seed: int, copi
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="toy", help="env pack (toy, arena, mpe_tag)")
-    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=10)
     ap.add_argument("--copies", type=int, default=64, help="env copies stepped together")
     ap.add_argument("--episodes", type=int, default=3, help="episodes a cell")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--env-arg", action="append", default=[],
                     help="extra env.KEY=VALUE settings, e.g. env.max_cycles=200")
     args = ap.parse_args()
+    if args.env == "toy" and not args.env_arg:
+        args.env_arg = ["env.randomize=true", "env.size=30", "env.max_cycles=100"]
 
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
@@ -118,7 +124,7 @@ def main() -> None:
                 best_t, best_r = min(best_t, t_tour), min(best_r, t_raw)
     sps_t, sps_r = steps_t / best_t, steps_r / best_r
     print(f"# {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"env={args.env}, {len(pairs)} cells x {args.episodes} episodes, "
+          f"env={args.env} {' '.join(args.env_arg)}, {len(pairs)} cells x {args.episodes} episodes, "
           f"{steps_t} env steps, {args.copies} copies")
     print(f"{'':<12}{'env steps/s':>14}{'seconds':>10}")
     print(f"{'tournament':<12}{sps_t:>14,.0f}{best_t:>10.3f}")
