@@ -16,7 +16,7 @@ from mpe2 import simple_tag_v3
 from stable_baselines3 import PPO
 
 from spwrap import RandomOpponent, SelfPlayVecEnv, TeamSpec
-from spwrap.backends import SB3Learner
+from spwrap.sb3 import SB3Learner
 from spwrap.match import FixedOpponents
 
 

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from spwrap.config import (ResolvedConfig, load_config, load_file, merge, parse_overrides,
                            resolve)
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry, get_registry
-from spwrap.trainer import Reporter, Trainer
+if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
+    from spwrap.trainer import Reporter
 
 #: Keys that ``resume`` may change: everything else would make the run a different run.
 RESUMABLE_KEYS = ("rounds",)
@@ -34,6 +35,8 @@ def run(overrides: Sequence[str] | ResolvedConfig = (), config_file: str | Path 
     """
     cfg = overrides if isinstance(overrides, ResolvedConfig) else load_config(
         overrides, config_file, registry)
+    from spwrap.trainer import Trainer
+
     return Trainer(cfg, reporter=reporter).run()
 
 
@@ -61,6 +64,8 @@ def resume(run_dir: str | Path, overrides: Sequence[str] = (), reporter: Reporte
     ``overrides`` may raise ``rounds`` to train an ended run further.
     """
     cfg = load_run_config(run_dir, overrides, registry)
+    from spwrap.trainer import Trainer
+
     return Trainer(cfg, reporter=reporter, resume=True).run()
 
 

@@ -3,6 +3,8 @@
 A backend makes a learner for a :class:`~spwrap.selfplay.SelfPlayVecEnv`; the learner keeps
 its optimizer state across rounds, exports frozen policies (weights plus an architecture
 description, see :mod:`spwrap.policies`) and saves/loads its full state for ``resume``.
+This module holds the registered specs and their parameter models; the SB3 code itself is in
+:mod:`spwrap.sb3`, imported only when a learner is made (torch takes a second to import).
 """
 
 from __future__ import annotations
@@ -10,25 +12,20 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import gymnasium as gym
-import numpy as np
-import torch as th
 from pydantic import Field
-from stable_baselines3 import PPO, SAC
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import configure
-from stable_baselines3.common.vec_env import VecEnv
 
 from spwrap.envpack import PackParams
 from spwrap.errors import ConfigError
 from spwrap.hookspecs import hookimpl
-from spwrap.policies import FrozenPolicy, make_arch
 
-_ACTIVATIONS: dict[str, type[th.nn.Module]] = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU,
-                                                "elu": th.nn.ELU}
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import VecEnv
+
+    from spwrap.sb3 import SB3Learner
+
 Activation = Literal["tanh", "relu", "elu"]
 
 
@@ -68,99 +65,13 @@ class SACParams(PackParams):
     device: str = "cpu"
 
 
-def _linear_layers(seq: th.nn.Module) -> list[th.nn.Linear]:
-    return [m for m in seq.modules() if isinstance(m, th.nn.Linear)]
-
-
-def _tensors(prefix: str, layers: list[th.nn.Linear]) -> dict[str, np.ndarray]:
-    out: dict[str, np.ndarray] = {}
-    for i, layer in enumerate(layers):
-        out[f"{prefix}.{i}.weight"] = layer.weight.detach().cpu().numpy().copy()
-        out[f"{prefix}.{i}.bias"] = layer.bias.detach().cpu().numpy().copy()
-    return out
-
-
-def _activation_name(seq: th.nn.Module) -> str:
-    names = {cls: name for name, cls in _ACTIVATIONS.items()}
-    found = {names.get(type(m)) for m in seq.modules()
-             if not isinstance(m, (th.nn.Linear, th.nn.Sequential))}
-    found.discard(None)
-    if len(found) > 1:
-        raise ConfigError(f"cannot export a policy that mixes activations {sorted(found)}")
-    return found.pop() if found else "identity"
-
-
-class SB3Learner:
-    """One team's SB3 model, kept (with its optimizer state) across rounds.
-
-    Args:
-        model: an SB3 PPO or SAC model with an MLP policy.
-    """
-
-    def __init__(self, model: BaseAlgorithm) -> None:
-        if isinstance(model, SAC):
-            self.algo = "sac"
-        elif isinstance(model, PPO):
-            self.algo = "ppo"
-        else:
-            raise ConfigError(f"spwrap exports PPO and SAC models, not {type(model).__name__}")
-        self.model = model
-
-    @property
-    def num_timesteps(self) -> int:
-        return int(self.model.num_timesteps)
-
-    def learn(self, steps: int, callback: BaseCallback | None = None) -> None:
-        """Train for ``steps`` more timesteps (slot transitions), continuing the schedule."""
-        self.model.learn(steps, callback=callback, reset_num_timesteps=False,
-                         progress_bar=False)
-
-    def set_tensorboard(self, folder: str | Path | None) -> None:
-        formats = ["tensorboard"] if folder is not None else []
-        self.model.set_logger(configure(str(folder) if folder else None, formats))
-
-    def export(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Copies of the acting weights and their architecture description."""
-        pol = self.model.policy
-        obs_space, act_space = self.model.observation_space, self.model.action_space
-        if self.algo == "sac":
-            hidden = _linear_layers(pol.actor.latent_pi)
-            tensors = _tensors("hidden", hidden)
-            tensors["head.weight"] = pol.actor.mu.weight.detach().cpu().numpy().copy()
-            tensors["head.bias"] = pol.actor.mu.bias.detach().cpu().numpy().copy()
-            tensors["log_std_head.weight"] = pol.actor.log_std.weight.detach().cpu().numpy().copy()
-            tensors["log_std_head.bias"] = pol.actor.log_std.bias.detach().cpu().numpy().copy()
-            dist = "squashed_gaussian"
-        else:
-            hidden = _linear_layers(pol.mlp_extractor.policy_net)
-            tensors = _tensors("hidden", hidden)
-            tensors["head.weight"] = pol.action_net.weight.detach().cpu().numpy().copy()
-            tensors["head.bias"] = pol.action_net.bias.detach().cpu().numpy().copy()
-            if isinstance(act_space, gym.spaces.Box):
-                tensors["log_std"] = pol.log_std.detach().cpu().numpy().copy()
-                dist = "gaussian"
-            else:
-                dist = "categorical"
-        net = pol.actor.latent_pi if self.algo == "sac" else pol.mlp_extractor.policy_net
-        arch = make_arch(obs_space, act_space, dist, n_hidden=len(hidden),
-                         activation=_activation_name(net), algo=self.algo)
-        return tensors, arch
-
-    def frozen(self, seed: int | None = None) -> FrozenPolicy:
-        """An immutable copy of the current acting policy, for batched inference."""
-        return FrozenPolicy(*self.export(), seed=seed)
-
-    def save(self, path: str | Path) -> None:
-        self.model.save(str(path))
-
-
 @dataclass(frozen=True)
 class BackendSpec:
     """A registered backend: ``algo=<name>`` selects it, ``algo.<param>=...`` sets it."""
 
     name: str
-    make_learner: Callable[..., SB3Learner]
-    load_learner: Callable[..., SB3Learner]
+    make_learner: Callable[..., "SB3Learner"]
+    load_learner: Callable[..., "SB3Learner"]
     Params: type[PackParams]
     doc: str = ""
 
@@ -178,51 +89,34 @@ def check_spaces(algo: str, action_space: gym.Space, team: str) -> None:
                           f"spwrap supports Discrete and Box")
 
 
-def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
-    n_steps, batch = params.n_steps, params.batch_size
-    if steps_hint and "n_steps" not in params.model_fields_set:
-        n_steps = max(8, min(n_steps, steps_hint // venv.num_envs))
-    batch = min(batch, n_steps * venv.num_envs)
-    return dict(learning_rate=params.learning_rate, n_steps=n_steps, batch_size=batch,
-                n_epochs=params.n_epochs, gamma=params.gamma, gae_lambda=params.gae_lambda,
-                clip_range=params.clip_range, ent_coef=params.ent_coef, vf_coef=params.vf_coef,
-                max_grad_norm=params.max_grad_norm, device=params.device,
-                policy_kwargs=dict(net_arch=list(params.net_arch),
-                                   activation_fn=_ACTIVATIONS[params.activation]))
-
-
 def make_ppo(venv: VecEnv, params: PPOParams, seed: int, team: str = "learner",
              steps_hint: int | None = None) -> SB3Learner:
-    check_spaces("ppo", venv.action_space, team)
-    model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **_ppo_kwargs(params, venv, steps_hint))
-    return SB3Learner(model)
+    """A new SB3 PPO learner on ``venv``."""
+    from spwrap import sb3
+
+    return sb3.make_ppo(venv, params, seed, team=team, steps_hint=steps_hint)
 
 
 def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams) -> SB3Learner:
-    model = PPO.load(str(path), env=venv, device=params.device)
-    return SB3Learner(model)
+    """A PPO learner from its checkpoint, on ``venv``."""
+    from spwrap import sb3
 
-
-def _sac_kwargs(params: SACParams) -> dict[str, Any]:
-    ent = params.ent_coef
-    return dict(learning_rate=params.learning_rate, buffer_size=params.buffer_size,
-                batch_size=params.batch_size, gamma=params.gamma, tau=params.tau,
-                learning_starts=params.learning_starts, train_freq=params.train_freq,
-                gradient_steps=params.gradient_steps, ent_coef=ent, device=params.device,
-                policy_kwargs=dict(net_arch=list(params.net_arch),
-                                   activation_fn=_ACTIVATIONS[params.activation]))
+    return sb3.load_ppo(path, venv, params)
 
 
 def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
              steps_hint: int | None = None) -> SB3Learner:
-    check_spaces("sac", venv.action_space, team)
-    model = SAC("MlpPolicy", venv, seed=seed, verbose=0, **_sac_kwargs(params))
-    return SB3Learner(model)
+    """A new SB3 SAC learner on ``venv``."""
+    from spwrap import sb3
+
+    return sb3.make_sac(venv, params, seed, team=team, steps_hint=steps_hint)
 
 
 def load_sac(path: str | Path, venv: VecEnv, params: SACParams) -> SB3Learner:
-    model = SAC.load(str(path), env=venv, device=params.device)
-    return SB3Learner(model)
+    """A SAC learner from its checkpoint, on ``venv``."""
+    from spwrap import sb3
+
+    return sb3.load_sac(path, venv, params)
 
 
 BUILTIN_BACKENDS = [

@@ -24,8 +24,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
 from spwrap.archive import Archive, atomic_write, utc_now
-from spwrap.backends import SB3Learner, check_spaces
+from spwrap.backends import check_spaces
 from spwrap.batched import BatchedSelfPlayVecEnv
+from spwrap.sb3 import SB3Learner
 from spwrap.config import ResolvedConfig, dump_yaml
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.pool import ENSEMBLE_SEP, ArchivePool
