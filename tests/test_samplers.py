@@ -278,3 +278,12 @@ def test_resumed_run_makes_the_same_picks(tmp_path, sampler):
     assert _rows(tmp_path / "a", q) == _rows(tmp_path / "b", q)
     q = "SELECT id, sha256 FROM versions ORDER BY id"
     assert _rows(tmp_path / "a", q) == _rows(tmp_path / "b", q)
+    # the online Elo (state saved with each phase) goes on exactly too
+    import csv
+
+    def elo(d):
+        with open(d / "metrics.csv") as f:
+            return [(r["round"], r["team"], r["elo"]) for r in csv.DictReader(f)]
+
+    assert elo(tmp_path / "a") == elo(tmp_path / "b")
+    assert len({e for _, _, e in elo(tmp_path / "a")}) > 1

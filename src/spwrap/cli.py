@@ -46,7 +46,7 @@ class RichReporter:
         self.console.print(
             f"round {m['round']:>3} {m['team']:<10} p{m['population']} "
             f"win {m['win_rate']:.2f}  reward {m['mean_reward']:9.2f}  "
-            f"ep_len {m['mean_ep_length']:7.1f}  episodes {m['episodes']:>4}  "
+            f"ep_len {m['mean_ep_length']:7.1f}  elo {m['elo']:7.1f}  episodes {m['episodes']:>4}  "
             f"{m['seconds']:.1f}s", soft_wrap=True, highlight=False)
 
     def stop(self) -> None:

@@ -63,6 +63,7 @@ class RunConfig(BaseModel):
     seed: int = 0
     run_dir: str | None = None
     opponent_cache: int = Field(64, ge=1, description="frozen policies kept in memory")
+    elo_k: float = Field(16.0, gt=0, description="K factor of the learners' online Elo")
     deterministic_opponents: bool = False
 
 

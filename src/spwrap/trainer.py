@@ -28,6 +28,7 @@ from spwrap.backends import check_spaces
 from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.sb3 import SB3Learner
 from spwrap.config import ResolvedConfig, dump_yaml
+from spwrap.evaluation.ratings import OnlineElo
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.pool import ENSEMBLE_SEP, ArchivePool
 from spwrap.selfplay import SelfPlayVecEnv
@@ -35,7 +36,7 @@ from spwrap.store import EpisodeRow, RunStore
 from spwrap.teams import TeamSpec
 
 METRIC_FIELDS = ["round", "team", "population", "version", "timesteps", "episodes", "win_rate",
-                 "draw_rate", "mean_reward", "mean_ep_length", "seconds"]
+                 "draw_rate", "mean_reward", "mean_ep_length", "elo", "seconds"]
 
 
 class Reporter(Protocol):
@@ -140,6 +141,7 @@ class Trainer:
         self.population_size = self._population_size()
         self.sampler_params = self._sampler_params()
         self._learner_ckpts: dict[str, str] = {}
+        self.elo = OnlineElo(k=self.raw.elo_k)
         self._metrics_path = self.run_dir / "metrics.csv"
 
     # --- setup --------------------------------------------------------------------------
@@ -341,7 +343,7 @@ class Trainer:
         return {vid: res.win_rate(team) for vid, res in zip(version_ids, results)}
 
     def _phase_state(self, learners: dict[str, str], versions: list[str]) -> dict[str, Any]:
-        return {"learners": learners, "versions": versions,
+        return {"learners": learners, "versions": versions, "elo": self.elo.state_dict(),
                 "pools": {f"{t}-p{p}": s.pool.state_dict() for (t, p), s in self.slots.items()}}
 
     # --- the loop -----------------------------------------------------------------------
@@ -357,6 +359,7 @@ class Trainer:
             for (team, pop), slot in self.slots.items():
                 slot.pool.load_state_dict(state["pools"][f"{team}-p{pop}"])
             self._learner_ckpts = dict(state["learners"])
+            self.elo.load_state_dict(state.get("elo", {}))
             self.store.set_meta("status", "running")
         else:
             try:
@@ -381,7 +384,8 @@ class Trainer:
         learners, versions = {}, []
         for (team, pop), slot in self.slots.items():
             tensors, arch = slot.learner.export()
-            v = self.archive.add(team, pop, -1, 0, tensors, arch, {})
+            v = self.archive.add(team, pop, -1, 0, tensors, arch, {"elo": self.elo.initial})
+            self.elo.add_version(f"{team}-p{pop}", v.id)
             versions.append(v.id)
             learners[f"{team}-p{pop}"] = self._checkpoint(slot, 0)
         with self.store.transaction() as conn:
@@ -420,12 +424,17 @@ class Trainer:
         desc = f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else "")
         cb = PhaseCallback(slot, self.raw.switch, lambda n: self.reporter.advance(n, desc))
         new_versions = []
+        name = f"{team}-p{pop}"
         for chunk in self._chunks():
             before = len(cb.outcomes)
             slot.learner.learn(chunk, callback=cb)
             tensors, arch = slot.learner.export()
-            m = summarize(cb.outcomes[before:], team)
+            for o in cb.outcomes[before:]:
+                self.elo.record_outcome(name, team, o["opponents"], o["winner"],
+                                        sep=ENSEMBLE_SEP)
+            m = summarize(cb.outcomes[before:], team) | {"elo": self.elo.rating(name)}
             v = self.archive.add(team, pop, rnd, slot.learner.num_timesteps, tensors, arch, m)
+            self.elo.add_version(name, v.id)
             new_versions.append(v.id)
         metrics = summarize(cb.outcomes, team)
         if not cb.outcomes:
@@ -435,6 +444,7 @@ class Trainer:
                 f"(as SB3's learn() does), so steps_per_round / (n_envs x team size) = "
                 f"{per_copy} steps per copy must exceed the episode length; raise "
                 f"steps_per_round or lower n_envs", RuntimeWarning, stacklevel=2)
+        metrics.update(elo=round(self.elo.rating(name), 3))
         metrics.update(round=rnd, team=team, population=pop, version=new_versions[-1],
                        timesteps=slot.learner.num_timesteps, seconds=round(time.time() - t0, 3))
         learners = dict(self._learner_ckpts)
@@ -454,7 +464,7 @@ class Trainer:
 
     def _log(self, slot: Slot, metrics: dict[str, Any]) -> None:
         logger = slot.learner.model.logger
-        for key in ("win_rate", "draw_rate", "mean_reward", "mean_ep_length", "episodes"):
+        for key in ("win_rate", "draw_rate", "mean_reward", "mean_ep_length", "episodes", "elo"):
             logger.record(f"selfplay/{key}", metrics[key])
         logger.record("selfplay/round", metrics["round"])
         logger.dump(step=slot.learner.num_timesteps)
