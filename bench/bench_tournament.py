@@ -25,6 +25,7 @@ import argparse
 import platform
 import tempfile
 import time
+import warnings
 from collections import deque
 from pathlib import Path
 
@@ -99,7 +100,9 @@ def main() -> None:
         overrides = [f"env={args.env}", f"rounds={args.rounds}", "steps_per_round=64",
                      "algo.n_epochs=1", "algo.n_steps=64", "algo.batch_size=64",
                      f"run_dir={run_dir}", *args.env_arg]
-        api.run(overrides)
+        with warnings.catch_warnings():  # tiny phases may finish no episode: fine here
+            warnings.simplefilter("ignore", RuntimeWarning)
+            api.run(overrides)
         opts = TournamentOptions(every=1, episodes=args.episodes, n_envs=args.copies)
         best_t, best_r = float("inf"), float("inf")
         with EvalRun(run_dir) as run:
