@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from spwrap.evaluation.tournament import TournamentMatrix, short_label
 from spwrap.store import RunStore
@@ -98,6 +99,7 @@ def training_curves(run_dirs: Sequence[Path], path: Path,
                     ax.fill_between(x, m - s, m + s, alpha=0.2, color=line.get_color())
         ax.set_title(title)
         ax.set_xlabel("round")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
@@ -200,6 +202,7 @@ def ratings_plot(elo: Mapping[str, float], order: Mapping[str, list[str]],
         xs = [i for i, v in enumerate(vids) if v in elo]
         ax1.plot(xs, [elo[vids[i]] for i in xs], marker="o", ms=3, label=team)
     ax1.set_xlabel("version index (training order)")
+    ax1.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax1.set_title("Elo over all stored matches")
     ax1.grid(alpha=0.3)
     ax1.legend(fontsize=7)
