@@ -8,8 +8,6 @@ probability below 1e-4 over all bins of all tests.
 
 from __future__ import annotations
 
-import sqlite3
-
 import numpy as np
 import pytest
 
@@ -19,6 +17,7 @@ from spwrap.errors import ConfigError
 from spwrap.policies import EnsembleOpponent, FrozenPolicy
 from spwrap.samplers import BUILTIN_BY_NAME, BUILTIN_SAMPLERS, gauss_weights
 from spwrap.testing import check_sampler, synthetic_versions
+from runkit import CrashAfter, rows
 
 N = 10_000
 
@@ -212,56 +211,34 @@ def test_sampler_config_errors(registry, args, fragment):
     assert fragment in str(exc.value)
 
 
-def _rows(run_dir, sql):
-    conn = sqlite3.connect(run_dir / "run.db")
-    try:
-        return conn.execute(sql).fetchall()
-    finally:
-        conn.close()
-
-
 TINY = ["env=toy", "steps_per_round=64", "algo.n_epochs=1", "seed=1"]
 
 
 def test_population_run_shares_one_archive(tmp_path):
     run_dir = tmp_path / "pop"
     api.run([*TINY, "rounds=2", "sampler=population", "population_size=3", f"run_dir={run_dir}"])
-    pops = _rows(run_dir, "SELECT team, population, count(*) FROM versions "
+    pops = rows(run_dir, "SELECT team, population, count(*) FROM versions "
                           "GROUP BY team, population ORDER BY team, population")
     assert pops == [("predator", p, 3) for p in range(3)] + [("prey", p, 3) for p in range(3)]
-    learners = _rows(run_dir, "SELECT DISTINCT team, population FROM picks")
+    learners = rows(run_dir, "SELECT DISTINCT team, population FROM picks")
     assert len(learners) == 6
-    opp_pops = {r[0].split("-")[1] for r in _rows(run_dir, "SELECT opponent_version FROM picks")}
+    opp_pops = {r[0].split("-")[1] for r in rows(run_dir, "SELECT opponent_version FROM picks")}
     assert opp_pops == {"p0", "p1", "p2"}  # opponents drawn across every population
 
 
 def test_population_sampler_defaults_to_five_learners(tmp_path):
     api.run([*TINY, "rounds=1", "sampler=population", f"run_dir={tmp_path}/p"])
-    assert _rows(tmp_path / "p", "SELECT count(DISTINCT population) FROM versions") == [(5,)]
+    assert rows(tmp_path / "p", "SELECT count(DISTINCT population) FROM versions") == [(5,)]
 
 
 def test_scripted_bots_mix_into_the_pool(tmp_path):
     api.run([*TINY, "rounds=2", "sampler.scripted=still", "sampler.scripted_ratio=0.5",
              f"run_dir={tmp_path}/s"])
-    labels = [r[0] for r in _rows(tmp_path / "s", "SELECT opponent_version FROM picks")]
+    labels = [r[0] for r in rows(tmp_path / "s", "SELECT opponent_version FROM picks")]
     assert "scripted:still" in labels and any(not x.startswith("scripted:") for x in labels)
     with pytest.raises(ConfigError, match="has no bot 'pursuit'; it has: still"):
         api.run([*TINY, "sampler.scripted=pursuit", "sampler.scripted_ratio=0.5",
                  f"run_dir={tmp_path}/t"])
-
-
-class CrashAfter:
-    def __init__(self, n):
-        self.n = n
-
-    def start(self, total, done): pass
-    def advance(self, steps, description): pass
-    def stop(self): pass
-
-    def phase_done(self, metrics):
-        self.n -= 1
-        if self.n == 0:
-            raise KeyboardInterrupt
 
 
 @pytest.mark.parametrize("sampler", ["cyclic", "pfsp", "uniform"])
@@ -269,15 +246,15 @@ def test_resumed_run_makes_the_same_picks(tmp_path, sampler):
     args = [*TINY, "rounds=3", f"sampler={sampler}", "sampler.latest_ratio=0.2"]
     api.run([*args, f"run_dir={tmp_path}/a"])
     with pytest.raises(KeyboardInterrupt):
-        api.run([*args, f"run_dir={tmp_path}/b"], reporter=CrashAfter(3))
+        api.run([*args, f"run_dir={tmp_path}/b"], reporter=CrashAfter(3, KeyboardInterrupt))
     api.resume(tmp_path / "b")
     q = "SELECT round, team, population, learner_version, opponent_team, opponent_version " \
         "FROM picks ORDER BY id"
-    assert _rows(tmp_path / "a", q) == _rows(tmp_path / "b", q)
+    assert rows(tmp_path / "a", q) == rows(tmp_path / "b", q)
     q = "SELECT round, team, opponent_version, winner, length FROM episodes ORDER BY id"
-    assert _rows(tmp_path / "a", q) == _rows(tmp_path / "b", q)
+    assert rows(tmp_path / "a", q) == rows(tmp_path / "b", q)
     q = "SELECT id, sha256 FROM versions ORDER BY id"
-    assert _rows(tmp_path / "a", q) == _rows(tmp_path / "b", q)
+    assert rows(tmp_path / "a", q) == rows(tmp_path / "b", q)
     # the online Elo (state saved with each phase) goes on exactly too
     import csv
 

@@ -1,23 +1,15 @@
 from __future__ import annotations
 
 import csv
-import sqlite3
 
 import pytest
 
 from spwrap import api
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError
 from spwrap.store import RunStore
+from runkit import Crash, CrashAfter, rows
 
 TINY = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "seed=0"]
-
-
-def rows(run_dir, sql):
-    conn = sqlite3.connect(run_dir / "run.db")
-    try:
-        return conn.execute(sql).fetchall()
-    finally:
-        conn.close()
 
 
 def test_run_creates_versions_episodes_metrics_and_logs(tmp_path):
@@ -80,26 +72,6 @@ def test_mixed_algorithms_per_team(tmp_path):
     assert summary["versions"] == 4
     cfg = (tmp_path / "r" / "config.yaml").read_text()
     assert "name: sac" in cfg
-
-
-class Crash(Exception):
-    pass
-
-
-class CrashAfter:
-    """A reporter that kills the run after n committed phases."""
-
-    def __init__(self, n):
-        self.n = n
-
-    def start(self, total, done): pass
-    def advance(self, steps, description): pass
-    def stop(self): pass
-
-    def phase_done(self, metrics):
-        self.n -= 1
-        if self.n == 0:
-            raise Crash()
 
 
 def test_resume_continues_after_the_last_complete_phase(tmp_path):
