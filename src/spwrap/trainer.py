@@ -130,6 +130,7 @@ class Trainer:
         self.run_dir = Path(cfg.run_dir)
         self.resuming = resume
         self._created_dir = False
+        self._existing: set[str] = set()
         self.pack = cfg.env.item
         self.env_params = cfg.env.params
         self.teams = self._resolve_teams()
@@ -156,6 +157,7 @@ class Trainer:
             raise RunStateError(f"run directory {d} already holds a run; continue it with "
                                 f"'spwrap resume {d}' or choose another run_dir=")
         self._created_dir = not d.exists()
+        self._existing = set(os.listdir(d)) if d.is_dir() else set()
         try:
             d.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -167,9 +169,13 @@ class Trainer:
         self.close()
         if self._created_dir:
             shutil.rmtree(self.run_dir, ignore_errors=True)
-        else:
-            for name in ("run.db", "run.db-wal", "run.db-shm", "config.yaml"):
-                (self.run_dir / name).unlink(missing_ok=True)
+            return
+        for name in set(os.listdir(self.run_dir)) - self._existing:  # only what we made
+            path = self.run_dir / name
+            if path.is_dir():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
 
     def make_env(self, render_mode: str | None = None) -> Any:
         return self.pack.make_env(self.env_params, render_mode=render_mode)
