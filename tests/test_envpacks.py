@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from pettingzoo.test import parallel_api_test
 
 from spwrap import TeamSpec
 from spwrap.errors import ConfigError
@@ -66,6 +67,7 @@ def test_pettingzoo_pack_wraps_any_parallel_env(registry):
                           "kwargs": {"num_obstacles": 0, "max_cycles": 25}})
     env = pack.make_env(params)
     assert TeamSpec({"predator": "adversary_*", "prey": "agent_*"}).resolve(env.possible_agents)
+    parallel_api_test(pack.make_env(params), num_cycles=30)
     with pytest.raises(ConfigError, match="teams.<team>=PATTERNS"):
         pack.team_spec(params)
     for bad, msg in [({"module": ""}, "needs env.module"),
