@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
@@ -35,6 +36,9 @@ def test_mpe_tag_catch_ends_episode_with_thesis_reward(registry):
     assert terms == {"adversary_0": True, "agent_0": True}
     assert rewards == {"adversary_0": 10.0, "agent_0": -10.0}
     assert infos["agent_0"]["winner"] == "predator" and env.agents == []
+    traj = env.trajectory
+    assert traj["agent_0"].shape == (2, 2)
+    np.testing.assert_allclose(traj["adversary_0"][-1], world.agents[0].state.p_pos)
 
 
 def test_mpe_tag_time_limit_gives_prey_the_win(registry):

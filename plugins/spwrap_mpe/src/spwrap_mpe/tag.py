@@ -52,6 +52,7 @@ class TagEpisode(ParallelEnv):
         self.metadata = dict(getattr(env, "metadata", {}))
         self.render_mode = getattr(env, "render_mode", None)
         self.agents: list[str] = []
+        self._path: dict[str, list[np.ndarray]] = {}
         raw = env.unwrapped
         self._scenario = raw.scenario
         self._world = raw.world
@@ -66,7 +67,18 @@ class TagEpisode(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, infos = self.env.reset(seed=seed, options=options)
         self.agents = list(self.env.agents)
+        self._path = {a: [] for a in self.possible_agents}
+        self._record()
         return obs, infos
+
+    def _record(self) -> None:
+        for a in self.possible_agents:
+            self._path[a].append(self._by_name[a].state.p_pos.copy())
+
+    @property
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """Agent -> ``(T + 1, 2)`` positions of the episode so far (row 0: the start)."""
+        return {a: np.array(p).reshape(-1, 2) for a, p in self._path.items()}
 
     def caught(self) -> bool:
         """Whether any predator touches any prey now."""
@@ -78,6 +90,7 @@ class TagEpisode(ParallelEnv):
 
     def step(self, actions: dict[str, Any]):
         obs, rewards, terms, truncs, infos = self.env.step(actions)
+        self._record()
         caught = self.caught()
         time_up = any(truncs.values()) and not (caught and self.end_on_catch)
         ends = (caught and self.end_on_catch) or time_up or not self.env.agents
