@@ -174,12 +174,11 @@ class DronesParallelEnv(ParallelEnv):
 
         self.arena = Arena(self.box_size)
         hx, hy, hz = self.arena.half
-        # Per-value normalisation of one drone's 12 values, tiled over the drones.
-        offset = [0.0, 0.0, hz] + [0.0] * 9
-        scale = [1 / hx, 1 / hy, 1 / hz] + [1 / math.pi] * 3
-        scale += [1 / LIN_VEL_SCALE] * 3 + [1 / ANG_VEL_SCALE] * 3
-        self._offset = np.array(offset * n, dtype=np.float32)
-        self._scale = np.array(scale * n, dtype=np.float32)
+        # Normalisation of one drone's 12 values: x, y and z scales, the z offset, then the
+        # angle, linear velocity and angular velocity scales.
+        self._norm = (1 / hx, 1 / hy, 1 / hz, hz, 1 / math.pi, 1 / LIN_VEL_SCALE, 1 / ANG_VEL_SCALE)
+        # Walls (|x| and |y| bounds) and ceiling of the crash rule.
+        self._bounds = (hx, hy, self.box_size[2])
         # Row i of the observation matrix: drone i's values, then the others in agent order.
         order = [[i] + [j for j in range(n) if j != i] for i in range(n)]
         self._perm = np.array(
@@ -191,6 +190,7 @@ class DronesParallelEnv(ParallelEnv):
             if reward == "thesis"
             else None
         )
+        self._catch_r2 = self.catch_radius**2
         self._pairs = [
             (i, self.n_predators + j) for i in range(self.n_predators) for j in range(self.n_prey)
         ]
@@ -212,12 +212,14 @@ class DronesParallelEnv(ParallelEnv):
             for i in range(n)
         ]
         self._pid = VelocityPID(n, 1.0 / self.control_hz, self.model)
+        self._motor_positions = self.model.motor_positions
         self._hover_rpm = self.model.hover_rpm
         self._max_rpm = self.model.max_rpm
         self._camera = self.arena.camera(c, *self.render_size) if visual else None
         self._np_random: np.random.Generator | None = None
         self._t = 0
         self._states: list[DroneState] = []
+        self._crashed: list[bool] = []
         self._path: list[list[DroneState]] = []
 
     # ------------------------------------------------------------------ spaces
@@ -270,27 +272,24 @@ class DronesParallelEnv(ParallelEnv):
 
         A live agent missing from ``actions`` gets the zero action (hover in ``vel`` mode).
         """
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
-        dim = self._act_dim
-        rows = [_action_row(actions.get(a), dim) for a in self.possible_agents]
-        commands = self._commands(rows)
-        positions = self.model.motor_positions
-        step_physics(self._client, self._bodies, commands, positions, self.substeps)
-        self._t += 1
-        obs = self._read_state()
-        winner, reason = self._outcome()
         agents = self.agents
+        if not agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        commands = self._commands(actions)
+        step_physics(self._client, self._bodies, commands, self._motor_positions, self.substeps)
+        self._t += 1
+        observations = dict(zip(agents, self._read_state()))
+        winner, reason = self._outcome()
         if winner is None:
-            rewards = dict(self._survival) if self._survival else self._step_rewards(None)
+            survival = self._survival
+            rewards = survival.copy() if survival else self._step_rewards(None)
             done = dict.fromkeys(agents, False)
-            return dict(zip(agents, obs)), rewards, done, dict(done), {a: {} for a in agents}
+            return observations, rewards, done, done.copy(), {a: {} for a in agents}
         rewards = self._step_rewards(winner)
         ended = reason != "time"
         terminated = dict.fromkeys(agents, ended)
         truncated = dict.fromkeys(agents, not ended)
         infos = {a: {"winner": winner, "reason": reason} for a in agents}
-        observations = dict(zip(agents, obs))
         self.agents = []
         return observations, rewards, terminated, truncated, infos
 
@@ -333,88 +332,87 @@ class DronesParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ hot path
 
-    def _commands(self, rows: list[list[float]]) -> list[MotorCommand]:
-        """Motor commands of every drone from its clipped action row."""
-        model = self.model
+    def _commands(self, actions: dict[str, np.ndarray]) -> list[MotorCommand]:
+        """Motor commands of every drone from its clipped action (zeros when missing)."""
+        get = actions.get
         if self.action_type == "rpm":
+            command = self.model.command_from_rpm
             hover = self._hover_rpm
             top = self._max_rpm
             k = self.rpm_range
             out = []
-            for row in rows:
-                rpms = [hover * (1.0 + k * a) for a in row]
-                out.append(model.command_from_rpm([0.0 if r < 0.0 else min(r, top) for r in rpms]))
+            for agent in self.possible_agents:
+                rpms = [hover * (1.0 + k * a) for a in _action_row(get(agent), 4)]
+                out.append(command([0.0 if r < 0.0 else (top if r > top else r) for r in rpms]))
             return out
         v = self.max_speed
         thrusts = self._pid.thrusts
-        command = model.command_from_thrusts
+        command = self.model.command_from_thrusts
         out = []
-        for i, (state, a) in enumerate(zip(self._states, rows)):
-            _, rpy, rot, vel, rates = state
-            out.append(command(thrusts(i, rpy, rot, vel, rates, v * a[0], v * a[1], v * a[2])))
+        for i, agent in enumerate(self.possible_agents):
+            _, rpy, rot, vel, rates = self._states[i]
+            ax, ay, az = _action_row(get(agent), 3)
+            out.append(command(thrusts(i, rpy, rot, vel, rates, v * ax, v * ay, v * az)))
         return out
 
     def _read_state(self) -> np.ndarray:
         """Read every drone's state once; return the observation matrix (one row per agent).
 
         The state of drone ``i`` is kept as ``self._states[i] = (position, roll-pitch-yaw,
-        rotation matrix, linear velocity, angular velocity)`` for the controller and rules.
+        rotation matrix, linear velocity, angular velocity)`` for the controller and rules,
+        and ``self._crashed[i]`` tells whether it flipped, touched the floor or left the box.
+
+        The observation is normalised and clipped in Python floats and converted to float32
+        once: NumPy ufuncs on such short vectors cost more than they compute (and their
+        AVX-512 kernels slow the physics step that follows).
         """
         c = self._client
         pose = p.getBasePositionAndOrientation
         velocity = p.getBaseVelocity
         euler = p.getEulerFromQuaternion
         matrix = p.getMatrixFromQuaternion
+        kx, ky, kz, hz, ka, kv, kw = self._norm
+        hx, hy, top = self._bounds
         states = []
+        crashed = []
         flat: list[float] = []
         for body in self._bodies:
-            xyz, quat = pose(body, physicsClientId=c)
-            lin, ang = velocity(body, physicsClientId=c)
+            xyz, quat = pose(body, c)
+            lin, ang = velocity(body, c)
             rpy = euler(quat)
             states.append((xyz, rpy, matrix(quat), lin, ang))
-            flat += xyz
-            flat += rpy
-            flat += lin
-            flat += ang
+            x, y, z = xyz
+            roll, pitch, yaw = rpy
+            vx, vy, vz = lin
+            wx, wy, wz = ang
+            crashed.append(
+                abs(roll) > MAX_TILT or abs(pitch) > MAX_TILT or z < FLOOR_Z or z > top
+                or abs(x) > hx or abs(y) > hy
+            )
+            flat += (
+                x * kx, y * ky, (z - hz) * kz, roll * ka, pitch * ka, yaw * ka,
+                vx * kv, vy * kv, vz * kv, wx * kw, wy * kw, wz * kw,
+            )
         self._states = states
+        self._crashed = crashed
         self._path.append(states)
-        obs = np.array(flat, dtype=np.float32)
-        obs -= self._offset
-        obs *= self._scale
-        np.minimum(obs, 1.0, out=obs)
-        np.maximum(obs, -1.0, out=obs)
-        return obs[self._perm]
+        clipped = [-1.0 if v < -1.0 else (1.0 if v > 1.0 else v) for v in flat]
+        return np.array(clipped, np.float32)[self._perm]
 
     def _outcome(self) -> tuple[str | None, str | None]:
         """``(winner, reason)`` of this step, ``(None, None)`` while the episode goes on."""
         states = self._states
-        r2 = self.catch_radius**2
+        r2 = self._catch_r2
         for i, j in self._pairs:
-            a, b = states[i][0], states[j][0]
-            dx, dy, dz = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+            ax, ay, az = states[i][0]
+            bx, by, bz = states[j][0]
+            dx, dy, dz = ax - bx, ay - by, az - bz
             if dx * dx + dy * dy + dz * dz < r2:
                 return "predator", "catch"
-        hx, hy, _ = self.arena.half
-        top = self.box_size[2]
-        predator_crash = prey_crash = False
-        for i, state in enumerate(states):
-            x, y, z = state[0]
-            roll, pitch, _ = state[1]
-            if (
-                abs(roll) > MAX_TILT
-                or abs(pitch) > MAX_TILT
-                or z < FLOOR_Z
-                or z > top
-                or abs(x) > hx
-                or abs(y) > hy
-            ):
-                if i < self.n_predators:
-                    predator_crash = True
-                else:
-                    prey_crash = True
-        if predator_crash:
-            return "prey", "crash"
-        if prey_crash:
+        crashed = self._crashed
+        if True in crashed:
+            if True in crashed[: self.n_predators]:
+                return "prey", "crash"
             return "predator", "crash"
         if self._t >= self.max_cycles:
             return "prey", "time"
