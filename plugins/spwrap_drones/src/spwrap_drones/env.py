@@ -117,6 +117,8 @@ class DronesParallelEnv(ParallelEnv):
         "render_fps": 48,
         "is_parallelizable": True,
     }
+    #: ``trajectory`` rows are (x, y, z): trajectory plots are drawn in 3D
+    trajectory_dims = 3
 
     def __init__(
         self,
