@@ -76,3 +76,45 @@ def test_resume_command(tmp_path):
     assert "6 versions" in res.stdout
     res = runner.invoke(app, ["resume", str(tmp_path / "nothing")])
     assert res.exit_code == 1 and "not a spwrap run" in res.output
+
+
+def test_sigkill_mid_run_then_resume_loses_no_committed_phase(tmp_path):
+    """A run killed with SIGKILL (no chance to clean up) resumes after its last phase."""
+    import signal
+    import time
+
+    run_dir = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "spwrap.cli", "run", "-q", "env=toy", "rounds=10",
+         "steps_per_round=512", "algo.n_epochs=2", f"run_dir={run_dir}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    committed = 0
+    while time.time() < deadline and committed < 4:
+        time.sleep(0.2)
+        if (run_dir / "run.db").exists():
+            try:
+                conn = sqlite3.connect(run_dir / "run.db", timeout=1)
+                (committed,) = conn.execute("SELECT count(*) FROM phases").fetchone()
+                conn.close()
+            except sqlite3.OperationalError:
+                pass
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert 4 <= committed < 21, f"killed after {committed} of 21 phases: not mid-run"
+    res = spwrap("resume", "-q", str(run_dir), timeout=600)
+    assert res.returncode == 0, res.stderr
+    conn = sqlite3.connect(run_dir / "run.db")
+    seqs = [s for (s,) in conn.execute("SELECT seq FROM phases ORDER BY seq")]
+    (n_versions,) = conn.execute("SELECT count(*) FROM versions").fetchone()
+    conn.close()
+    assert seqs == list(range(1 + 10 * 2)) and n_versions == 2 + 10 * 2
+    # every archived file is intact (hash verified on load)
+    from spwrap.archive import Archive
+    from spwrap.store import RunStore
+
+    store = RunStore(run_dir / "run.db")
+    archive = Archive(run_dir, store)
+    for v in store.versions():
+        archive.load(v.id)
+    store.close()
