@@ -118,10 +118,13 @@ class Match:
 
     def step(self, actions: dict[str, Any]) -> StepOutcome:
         """Step the env with actions for the living agents (others are dropped)."""
-        actions = {a: act for a, act in actions.items() if a in self.alive}
+        acting = set(self.alive)
+        actions = {a: act for a, act in actions.items() if a in acting}
         obs, rewards, terms, truncs, infos = self.env.step(actions)
         self.length += 1
         self.obs.update(obs)
+        # Agents that left earlier are masked: whatever an env still reports for them is 0.
+        rewards = {a: r for a, r in rewards.items() if a in acting}
         for a, r in rewards.items():
             self.returns[a] = self.returns.get(a, 0.0) + float(r)
         for a, i in infos.items():
