@@ -174,3 +174,25 @@ def test_team_spaces_must_match_for_parameter_sharing():
 
     with pytest.raises(TeamSpecError, match="one observation space"):
         SelfPlayVecEnv([lambda: Odd(n_prey=2)], SPEC, "predator", FixedOpponents({}))
+
+
+def test_masked_agents_get_no_reward_even_if_the_env_reports_one():
+    class Chatty(ToyTag):
+        """Reports a reward of 5 for every agent, alive or gone."""
+
+        def step(self, actions):
+            obs, rew, term, trunc, info = super().step(actions)
+            return obs, {a: 5.0 for a in self.possible_agents}, term, trunc, info
+
+    v = SelfPlayVecEnv([lambda: Chatty(n_prey=2, size=4, max_cycles=30, leave=True)], SPEC,
+                       "prey", FixedOpponents({"predator": Mover(2)}))
+    v.reset()
+    left = False
+    for _ in range(30):
+        obs, rew, done, _ = v.step(np.array([0, 1]))
+        if done[0]:
+            break
+        if not np.any(obs[0]):
+            assert rew[0] == (0.0 if left else 5.0)  # the leaving step still counts
+            left = True
+    assert left
