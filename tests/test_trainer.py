@@ -127,3 +127,12 @@ def test_resume_rejects_changes_and_non_runs(tmp_path):
     api.run([*TINY, "rounds=1", f"run_dir={tmp_path}/r"])
     with pytest.raises(ConfigError, match="resume can only change rounds"):
         api.resume(tmp_path / "r", ["seed=3"])
+
+
+def test_learners_actually_learn(tmp_path):
+    """Against a bot that never moves, the predator must learn to walk to it."""
+    api.run(["env=toy", "sampler.scripted=still", "sampler.scripted_ratio=1.0", "rounds=3",
+             "steps_per_round=2048", "n_envs=4", "seed=0", f"run_dir={tmp_path}/r"])
+    with open(tmp_path / "r" / "metrics.csv") as f:
+        wins = [float(m["win_rate"]) for m in csv.DictReader(f) if m["team"] == "predator"]
+    assert wins[-1] >= 0.6 and wins[-1] > wins[0] + 0.3, wins
