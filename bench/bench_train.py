@@ -1,0 +1,67 @@
+"""Benchmark: PPO training throughput on the arena, batched core vs per-copy env objects.
+
+Both sides train the same PPO learner (64x64, n_epochs 1 so that env stepping matters) on
+``n_envs`` copies of ``arena`` for the same number of timesteps against a frozen opponent:
+once through :class:`~spwrap.batched.BatchedSelfPlayVecEnv` over the pack's numpy core, once
+through :class:`~spwrap.selfplay.SelfPlayVecEnv` over ``n_envs`` ArenaEnv objects. Printed:
+timesteps/s of each and the ratio, measured in this one process, alternating.
+
+    .venv/bin/python bench/bench_train.py [--steps 16384] [--reps 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from spwrap.backends import PPOParams, make_ppo
+from spwrap.batched import BatchedSelfPlayVecEnv
+from spwrap.match import FixedOpponents
+from spwrap.selfplay import SelfPlayVecEnv
+from spwrap_arena.batched import BatchedArena
+from spwrap_arena.env import ArenaEnv
+
+TEAMS = {"predator": ["predator_*"], "prey": ["prey_*"]}
+
+
+def rate(venv, steps: int) -> float:
+    learner = make_ppo(venv, PPOParams(n_epochs=1, n_steps=128, batch_size=512), seed=0)
+    learner.learn(128 * venv.num_envs)  # warm-up: first rollout and allocations
+    t0 = time.perf_counter()
+    learner.learn(steps)
+    return steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=16384)
+    ap.add_argument("--reps", type=int, default=2)
+    args = ap.parse_args()
+    print(f"{'n_envs':>6} {'per-copy steps/s':>17} {'batched steps/s':>16} {'batched/per-copy':>17}")
+    for n in (8, 32, 128):
+        # the opponent: a frozen (untrained) PPO predator, the same on both sides
+        frozen = make_ppo(SelfPlayVecEnv([ArenaEnv], TEAMS, "predator", FixedOpponents(
+            {"prey": _Still()})), PPOParams(), seed=1).frozen(seed=0)
+        pool = FixedOpponents({"predator": frozen})
+        best = {"single": 0.0, "batched": 0.0}
+        for _ in range(args.reps):
+            v = SelfPlayVecEnv([ArenaEnv] * n, TEAMS, "prey", pool)
+            best["single"] = max(best["single"], rate(v, args.steps))
+            v.close()
+            b = BatchedSelfPlayVecEnv(BatchedArena(n), TEAMS, "prey", pool)
+            best["batched"] = max(best["batched"], rate(b, args.steps))
+        print(f"{n:>6} {best['single']:>17,.0f} {best['batched']:>16,.0f} "
+              f"{best['batched'] / best['single']:>17.2f}")
+
+
+class _Still:
+    """Stands for the prey while the frozen predator is made."""
+
+    def act(self, obs, deterministic=False):
+        return np.zeros((len(obs), 2), dtype=np.float32)
+
+
+if __name__ == "__main__":
+    main()
