@@ -15,9 +15,12 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium.utils.env_checker import check_env as gym_check_env
 from pettingzoo.test import parallel_api_test
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from spwrap.envpack import EnvPack
+from spwrap.gym_view import SelfPlayEnv
 from spwrap.match import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.samplers import SamplerSpec
@@ -27,7 +30,8 @@ from spwrap.store import VersionInfo
 
 def check_env_pack(pack: EnvPack, params: Any = None, steps: int = 200, num_cycles: int = 100,
                    warnings_as_errors: bool = True) -> None:
-    """Check an env pack: the PettingZoo API, its teams, and a self-play rollout per team.
+    """Check an env pack: the PettingZoo API, its teams, a self-play rollout per team, and
+    gymnasium's and SB3's env checkers on the one-copy view of each one-agent team.
 
     Args:
         pack: the env pack instance.
@@ -63,6 +67,14 @@ def check_env_pack(pack: EnvPack, params: Any = None, steps: int = 200, num_cycl
                     winner = info["outcome"]["winner"]
                     assert winner is None or winner in teams, f"unknown winner {winner!r}"
         venv.close()
+        if len(teams[team]) == 1:  # the one-copy gymnasium view, for one-agent teams
+            view = SelfPlayEnv(pack.make_env(params), teams, team, FixedOpponents(opponents),
+                               outcome=pack.outcome)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # checker advice (unbounded Box...), not errors
+                gym_check_env(view, skip_render_check=True)
+                sb3_check_env(view, warn=False)
+            view.close()
     probe.close()
     for name, factory in pack.scripted_opponents(params).items():
         env = pack.make_env(params)
