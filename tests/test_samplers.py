@@ -241,9 +241,15 @@ def test_scripted_bots_mix_into_the_pool(tmp_path):
                  f"run_dir={tmp_path}/t"])
 
 
-@pytest.mark.parametrize("sampler", ["cyclic", "pfsp", "uniform"])
-def test_resumed_run_makes_the_same_picks(tmp_path, sampler):
-    args = [*TINY, "rounds=3", f"sampler={sampler}", "sampler.latest_ratio=0.2"]
+SAC = ["algo=sac", "env.continuous=true", "algo.learning_starts=16", "algo.buffer_size=5000",
+       "algo.batch_size=32"]
+
+
+@pytest.mark.parametrize("sampler, extra", [("cyclic", []), ("pfsp", []), ("uniform", []),
+                                            ("uniform", SAC)], ids=["cyclic", "pfsp", "uniform",
+                                                                    "uniform-sac"])
+def test_resumed_run_makes_the_same_picks(tmp_path, sampler, extra):
+    args = [*TINY, "rounds=3", f"sampler={sampler}", "sampler.latest_ratio=0.2", *extra]
     api.run([*args, f"run_dir={tmp_path}/a"])
     with pytest.raises(KeyboardInterrupt):
         api.run([*args, f"run_dir={tmp_path}/b"], reporter=CrashAfter(3, KeyboardInterrupt))

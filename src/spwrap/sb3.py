@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -105,7 +106,51 @@ class SB3Learner:
         return FrozenPolicy(*self.export(), seed=seed)
 
     def save(self, path: str | Path) -> None:
-        self.model.save(str(path))
+        """Write the full learner state: the SB3 zip (weights, optimizers, counters) and, for
+        off-policy algorithms, the filled part of the replay buffer as ``.buffer.npz`` (plain
+        arrays, loaded with ``allow_pickle=False``). Each file is replaced atomically."""
+        path = Path(path)
+        buf = getattr(self.model, "replay_buffer", None)
+        if buf is not None:
+            n = buf.buffer_size if buf.full else buf.pos
+            arrays = {f: getattr(buf, f)[:n] for f in BUFFER_FIELDS
+                      if getattr(buf, f, None) is not None}
+            arrays |= {"pos": np.array(buf.pos), "full": np.array(buf.full)}
+            _atomic(buffer_path(path), lambda f: np.savez(f, **arrays))
+        _atomic(path, lambda f: self.model.save(f))
+
+    def load_buffer(self, path: str | Path) -> None:
+        """Restore the replay buffer saved beside checkpoint ``path`` (if there is one)."""
+        buf = getattr(self.model, "replay_buffer", None)
+        bpath = buffer_path(Path(path))
+        if buf is None or not bpath.exists():
+            return
+        with np.load(bpath, allow_pickle=False) as data:
+            for f in BUFFER_FIELDS:
+                if f in data.files and getattr(buf, f, None) is not None:
+                    n = len(data[f])
+                    getattr(buf, f)[:n] = data[f]
+            buf.pos = int(data["pos"])
+            buf.full = bool(data["full"])
+
+
+BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def buffer_path(checkpoint: Path) -> Path:
+    """Where the replay buffer of a checkpoint lives: ``<name>.buffer.npz`` beside it."""
+    return checkpoint.with_suffix(".buffer.npz")
+
+
+def _atomic(path: Path, write: Any) -> None:
+    """``write(file)`` into a temp file beside ``path``, fsync, then rename over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
@@ -152,6 +197,8 @@ def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
 
 def load_sac(path: str | Path, venv: VecEnv, params: SACParams) -> SB3Learner:
     model = SAC.load(str(path), env=venv, device=params.device)
-    return SB3Learner(model)
+    learner = SB3Learner(model)
+    learner.load_buffer(path)
+    return learner
 
 

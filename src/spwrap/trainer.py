@@ -294,19 +294,14 @@ class Trainer:
     # --- checkpoints --------------------------------------------------------------------
     def _checkpoint(self, slot: Slot, seq: int) -> str:
         rel = Path("learners") / f"{slot.team}-p{slot.population}-s{seq:05d}.zip"
-        path = self.run_dir / rel
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.stem}.tmp.zip")
-        slot.learner.save(tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        slot.learner.save(self.run_dir / rel)  # atomic, with the replay buffer if any
         return rel.as_posix()
 
     def _prune_checkpoints(self, keep: set[str]) -> None:
-        folder = self.run_dir / "learners"
-        for p in folder.glob("*.zip"):
-            if f"learners/{p.name}" not in keep:
+        """Delete every learner file that no committed phase points to."""
+        stems = {Path(k).name.split(".")[0] for k in keep}
+        for p in (self.run_dir / "learners").iterdir():
+            if p.name.split(".")[0] not in stems:
                 p.unlink(missing_ok=True)
 
     @staticmethod
