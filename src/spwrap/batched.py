@@ -68,7 +68,6 @@ class BatchedSelfPlayVecEnv(VecEnv):
         self.lengths = np.zeros(self.B, dtype=np.int64)
         self._actions: np.ndarray | None = None
         self._t0 = time.time()
-        self.matches = range(self.B)  # for code that counts copies as len(venv.matches)
 
     # --- opponents ----------------------------------------------------------------------
     def _pick(self, copies: Iterable[int]) -> None:
