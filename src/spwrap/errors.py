@@ -35,6 +35,15 @@ class RunStateError(SpwrapError):
     """A run directory cannot be created, resumed or read."""
 
 
+class RunLockedError(RunStateError):
+    """Another process is writing to the run directory (``run`` or ``resume``)."""
+
+
+class EnvError(SpwrapError):
+    """The environment raised, or returned values spwrap cannot train on (NaN, inf, a
+    wrong shape, the old gym API). The message names where: copy, step, agent."""
+
+
 def nearest(name: str, choices: Iterable[str], n: int = 3) -> list[str]:
     """Return the valid names closest to ``name``, nearest first, then the rest sorted.
 
