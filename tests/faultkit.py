@@ -41,11 +41,15 @@ def error_line(res: Result) -> str:
     return lines[0]
 
 
+# SQLite's transient companions of run.db and the run lock: not data.
+TRANSIENT = ("run.db-wal", "run.db-shm", "run.lock")
+
+
 def tree_hashes(root: str | Path) -> dict[str, str]:
-    """sha256 of every file under ``root`` (relative path -> digest)."""
+    """sha256 of every file under ``root`` (relative path -> digest), transient files aside."""
     root = Path(root)
     out = {}
     for p in sorted(root.rglob("*")):
-        if p.is_file():
+        if p.is_file() and p.name not in TRANSIENT:
             out[p.relative_to(root).as_posix()] = hashlib.sha256(p.read_bytes()).hexdigest()
     return out
