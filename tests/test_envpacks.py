@@ -76,7 +76,22 @@ def test_pettingzoo_pack_wraps_any_parallel_env(registry):
         pack.team_spec(params)
     for bad, msg in [({"module": ""}, "needs env.module"),
                      ({"module": "no_such_module_xyz"}, "cannot be imported"),
-                     ({"module": "json:nothing"}, "no callable 'nothing'"),
+                     ({"module": "json:nothing"}, "has no 'nothing'"),
+                     ({"module": "os:system"}, "not an env factory"),
+                     ({"module": "builtins:eval"}, "not an env factory"),
+                     ({"module": "json:loads"}, "not an env factory"),
+                     ({"module": "os:"}, "not a module path"),
+                     ({"module": "../evil"}, "not a module path"),
+                     ({"module": "json:a.b"}, "is not a name"),
                      ({"module": "mpe2.simple_tag_v3", "kwargs": {"bogus": 1}}, "rejected")]:
         with pytest.raises(ConfigError, match=msg):
             pack.make_env(pack.params(bad))
+
+
+def test_pettingzoo_pack_accepts_a_parallel_env_class_and_env_function(registry):
+    pack = registry.env_pack("pettingzoo")
+    env = pack.make_env(pack.params({"module": "spwrap.toy:ToyTag"}))
+    assert env.possible_agents
+    env = pack.make_env(pack.params({"module": "mpe2.simple_tag_v3:parallel_env",
+                                     "kwargs": {"num_obstacles": 0}}))
+    assert "adversary_0" in env.possible_agents

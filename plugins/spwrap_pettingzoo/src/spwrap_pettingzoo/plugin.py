@@ -1,8 +1,9 @@
 """The ``pettingzoo`` env pack: wrap an env no one here wrote.
 
-``env.module`` names a module (``mpe2.simple_tag_v3``) or ``module:callable``
-(``my_pkg.envs:make_env``); the callable (default ``parallel_env``) gets ``env.kwargs`` and
-must return a PettingZoo ParallelEnv. Teams come from the config: ``teams.<team>=PATTERNS``.
+``env.module`` names a module (``mpe2.simple_tag_v3``), whose ``parallel_env`` function is
+called, or ``module:attr`` (``my_pkg.envs:PursuitEnv``) where ``attr`` is a ParallelEnv
+subclass or a function named ``parallel_env`` or ``env``; nothing else is ever called. The
+factory gets ``env.kwargs`` and must return a PettingZoo ParallelEnv. Teams come from the config: ``teams.<team>=PATTERNS``.
 The winner is the ``winner`` key of the env's final infos if it sets one, else the team with
 the higher mean return.
 """
@@ -10,6 +11,8 @@ the higher mean return.
 from __future__ import annotations
 
 import importlib
+import inspect
+from collections.abc import Callable
 from typing import Any
 
 from pettingzoo import ParallelEnv
@@ -24,25 +27,56 @@ from spwrap.teams import TeamSpec
 class PettingZooParams(PackParams):
     """Parameters of the ``pettingzoo`` pack."""
 
-    module: str = Field("", description="module (or module:callable) making the ParallelEnv")
-    kwargs: dict[str, Any] = Field(default_factory=dict, description="arguments of the callable")
+    module: str = Field("", description="module (its parallel_env function) or module:attr, "
+                        "attr a ParallelEnv subclass or a function named parallel_env or env")
+    kwargs: dict[str, Any] = Field(default_factory=dict, description="arguments of the factory")
 
 
-def make_parallel_env(params: PettingZooParams, render_mode: str | None = None) -> ParallelEnv:
-    """Import ``params.module`` and call its env constructor with ``params.kwargs``."""
-    if not params.module:
-        raise ConfigError("env=pettingzoo needs env.module=MODULE (for example "
-                          "env.module=mpe2.simple_tag_v3)")
-    modname, _, attr = params.module.partition(":")
+#: Function names accepted as env factories (PettingZoo's conventions).
+FACTORY_NAMES = ("parallel_env", "env")
+
+
+def resolve_factory(spec: str) -> Callable[..., Any]:
+    """The env factory ``spec`` names, checked against the contract before anything is called.
+
+    ``spec`` is ``module`` (its ``parallel_env`` function) or ``module:attr`` where ``attr`` is
+    a :class:`pettingzoo.ParallelEnv` subclass or a function named ``parallel_env`` or
+    ``env``. Anything else (``os:system``, ``builtins:eval``) is refused: a run's config is
+    data, and the only code it may lead to is an env module's constructor.
+    """
+    modname, sep, attr = spec.partition(":")
+    if not modname or (sep and not attr) or not all(p.isidentifier() for p in modname.split(".")):
+        raise ConfigError(f"env.module={spec!r} is not a module path: give MODULE or "
+                          f"MODULE:ATTR (for example mpe2.simple_tag_v3)")
+    if sep and not attr.isidentifier():
+        raise ConfigError(f"env.module={spec!r}: {attr!r} is not a name in {modname}; give a "
+                          f"ParallelEnv subclass or a function named parallel_env or env")
     try:
         module = importlib.import_module(modname)
     except ImportError as exc:
-        raise ConfigError(f"env.module={params.module!r} cannot be imported: {exc}") from None
-    attr = attr or "parallel_env"
-    factory = getattr(module, attr, None)
-    if not callable(factory):
-        raise ConfigError(f"env.module={params.module!r}: {modname} has no callable {attr!r}; "
-                          f"give module:callable")
+        raise ConfigError(f"env.module={spec!r} cannot be imported: {exc}") from None
+    name = attr or "parallel_env"
+    factory = getattr(module, name, None)
+    if factory is None:
+        raise ConfigError(f"env.module={spec!r}: {modname} has no {name!r}; give "
+                          f"{modname}:ATTR with a ParallelEnv subclass or a function named "
+                          f"parallel_env or env")
+    if isinstance(factory, type):
+        if issubclass(factory, ParallelEnv):
+            return factory
+    elif inspect.isfunction(factory) and name in FACTORY_NAMES:
+        return factory  # a Python function (never a builtin such as os.system)
+    raise ConfigError(f"env.module={spec!r}: {modname}.{name} is not an env factory; spwrap "
+                      f"calls only a pettingzoo.ParallelEnv subclass or a function named "
+                      f"parallel_env or env")
+
+
+def make_parallel_env(params: PettingZooParams, render_mode: str | None = None) -> ParallelEnv:
+    """Import ``params.module`` and call its env factory with ``params.kwargs``."""
+    if not params.module:
+        raise ConfigError("env=pettingzoo needs env.module=MODULE (for example "
+                          "env.module=mpe2.simple_tag_v3)")
+    factory = resolve_factory(params.module)
     kwargs = dict(params.kwargs)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
@@ -51,8 +85,8 @@ def make_parallel_env(params: PettingZooParams, render_mode: str | None = None) 
     except TypeError as exc:
         raise ConfigError(f"env.kwargs {params.kwargs} rejected by {params.module}: {exc}") from None
     if not isinstance(env, ParallelEnv) and not hasattr(env, "possible_agents"):
-        raise ConfigError(f"{params.module}.{attr}() returned {type(env).__name__}, "
-                          f"not a PettingZoo ParallelEnv")
+        raise ConfigError(f"{params.module} returned {type(env).__name__}, not a PettingZoo "
+                          f"ParallelEnv")
     return env
 
 
