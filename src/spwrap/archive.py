@@ -24,6 +24,7 @@ import safetensors.numpy
 from spwrap.errors import ArchiveError
 from spwrap.policies import FrozenPolicy, arch_metadata
 from spwrap.store import RunStore, VersionInfo
+from spwrap.trust import inside
 
 
 def utc_now() -> str:
@@ -114,7 +115,7 @@ class Archive:
     def load(self, vid: str) -> tuple[dict[str, np.ndarray], dict[str, str]]:
         """Tensors and metadata of a version, after checking its hash."""
         info = self.get(vid)
-        path = self.root / info.path
+        path = self.file(info)
         try:
             data = path.read_bytes()
         except OSError as exc:
@@ -129,6 +130,10 @@ class Archive:
             return safetensors.numpy.load(data), _safetensors_metadata(data)
         except Exception as exc:
             raise ArchiveError(f"{path} is not a valid safetensors file: {exc}") from None
+
+    def file(self, info: VersionInfo) -> Path:
+        """The weights file of a version; its row must point inside ``RUN/archive/``."""
+        return inside(self.root, info.path, ("archive",), f"version {info.id}")
 
     def policy(self, vid: str, seed: int | None = None) -> FrozenPolicy:
         """The frozen policy of a version, from a bounded LRU cache."""
@@ -148,10 +153,11 @@ class Archive:
         gone = [v for vs in self._index.values() for v in vs if v.id not in keep]
         if not gone:
             return []
+        files = [self.file(v) for v in gone]  # every path checked before anything is deleted
         with self.store.transaction() as conn:
             conn.executemany("DELETE FROM versions WHERE id = ?", [(v.id,) for v in gone])
-        for v in gone:
-            (self.root / v.path).unlink(missing_ok=True)
+        for v, f in zip(gone, files):
+            f.unlink(missing_ok=True)
             self._cache.pop(v.id, None)
         for team in self._index:
             self._index[team] = [v for v in self._index[team] if v.id in keep]

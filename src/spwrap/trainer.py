@@ -9,12 +9,15 @@ checkpoint) in one transaction. A killed run resumes after its last committed ph
 from __future__ import annotations
 
 import csv
+import errno
+import io
 import json
 import os
 import shutil
+import sqlite3
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -28,6 +31,8 @@ from spwrap.backends import check_spaces
 from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.sb3 import SB3Learner
 from spwrap.config import ResolvedConfig, dump_yaml
+from spwrap.lock import RunLock
+from spwrap.trust import inside
 from spwrap.evaluation.ratings import OnlineElo
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.pool import ENSEMBLE_SEP, ArchivePool
@@ -37,6 +42,24 @@ from spwrap.teams import TeamSpec
 
 METRIC_FIELDS = ["round", "team", "population", "version", "timesteps", "episodes", "win_rate",
                  "draw_rate", "mean_reward", "mean_ep_length", "elo", "seconds"]
+
+
+def config_identity(cfg: ResolvedConfig) -> dict[str, Any]:
+    """What makes a run this run: the resolved config less ``rounds`` (resume may raise it)
+    and ``run_dir`` (a run may be moved or copied)."""
+    d = json.loads(json.dumps(cfg.as_dict()))
+    d.pop("rounds", None)
+    d.pop("run_dir", None)
+    return d
+
+
+def _flatten(tree: Any, prefix: str = "") -> dict[str, str]:
+    if isinstance(tree, dict):
+        out: dict[str, str] = {}
+        for k, v in tree.items():
+            out |= _flatten(v, f"{prefix}.{k}" if prefix else str(k))
+        return out
+    return {prefix: json.dumps(tree, sort_keys=True)}
 
 
 class Reporter(Protocol):
@@ -135,8 +158,8 @@ class Trainer:
         self.env_params = cfg.env.params
         self.teams = self._resolve_teams()
         self.team_order = self._team_order()
-        self._prepare_dir()
-        self.store = RunStore(self.run_dir / "run.db")
+        self.lock = RunLock(self.run_dir)
+        self._prepare_dir()  # takes the lock and opens the store
         self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)
         self.slots: dict[tuple[str, int], Slot] = {}
         self.population_size = self._population_size()
@@ -147,11 +170,24 @@ class Trainer:
 
     # --- setup --------------------------------------------------------------------------
     def _prepare_dir(self) -> None:
+        """Take the run's write lock, then open (resume) or create (run) its store.
+
+        A new run writes ``run.db`` (with the resolved config in ``meta``) before
+        ``config.yaml``: a folder with a ``run.db`` is a run, resumable from any moment.
+        """
         d = self.run_dir
         if self.resuming:
-            if not (d / "run.db").exists():
-                raise RunStateError(f"{d} is not a spwrap run (no run.db); start one with spwrap run")
-            atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
+            if not (d / "run.db").is_file():
+                raise RunStateError(f"{d} is not a spwrap run (no run.db); start one with "
+                                    f"spwrap run")
+            self.lock.acquire()
+            try:
+                self.store = RunStore(d / "run.db")
+                self._check_config()
+                atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
+            except BaseException:
+                self.lock.release()
+                raise
             return
         if (d / "run.db").exists():
             raise RunStateError(f"run directory {d} already holds a run; continue it with "
@@ -162,7 +198,36 @@ class Trainer:
             d.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise RunStateError(f"cannot create run directory {d}: {exc.strerror}") from None
-        atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
+        self.lock.acquire()
+        if (d / "run.db").exists():  # another process made it between our check and the lock
+            self.lock.release()
+            raise RunStateError(f"run directory {d} already holds a run; continue it with "
+                                f"'spwrap resume {d}' or choose another run_dir=")
+        try:
+            self.store = RunStore(d / "run.db")
+            self.store.set_meta("config", config_identity(self.cfg))
+            atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
+        except BaseException:
+            self._abandon()
+            raise
+
+    def _check_config(self) -> None:
+        """Refuse to resume with a ``config.yaml`` edited since the run started."""
+        stored = self.store.meta("config")
+        now = config_identity(self.cfg)
+        if stored is None:  # a run made before spwrap kept its config in run.db
+            self.store.set_meta("config", now)
+            return
+        changed = sorted(set(_flatten(stored).items()) ^ set(_flatten(now).items()))
+        keys = sorted({k for k, _ in changed})
+        if keys:
+            old, new = _flatten(stored), _flatten(now)
+            shown = "; ".join(f"{k}: {old.get(k, '(unset)')} -> {new.get(k, '(unset)')}"
+                              for k in keys[:4]) + ("; ..." if len(keys) > 4 else "")
+            raise RunStateError(
+                f"{self.run_dir}/config.yaml differs from the config the run was started with "
+                f"({shown}); resume refuses, since only rounds= may change (spwrap resume RUN "
+                f"rounds=N): restore config.yaml, or start a new run with the new settings")
 
     def _abandon(self) -> None:
         """A new run that failed before its first phase leaves nothing behind."""
@@ -348,32 +413,71 @@ class Trainer:
                 "pools": {f"{t}-p{p}": s.pool.state_dict() for (t, p), s in self.slots.items()}}
 
     # --- the loop -----------------------------------------------------------------------
-    def phases(self) -> list[tuple[int, str, int]]:
-        return [(r, t, p) for r in range(self.raw.rounds) for t in self.team_order
-                for p in range(self.population_size)]
+    def n_phases(self) -> int:
+        return self.raw.rounds * len(self.team_order) * self.population_size
+
+    def phases(self, start: int = 0) -> Iterator[tuple[int, str, int]]:
+        """(round, team, population) of every phase from index ``start``, made lazily."""
+        per_round = len(self.team_order) * self.population_size
+        for i in range(start, self.n_phases()):
+            rnd, rest = divmod(i, per_round)
+            team, pop = divmod(rest, self.population_size)
+            yield rnd, self.team_order[team], pop
 
     def run(self) -> dict[str, Any]:
-        t0 = time.time()
-        if self.resuming:
-            done, state = self._resume_point()
-            self.build(state["learners"])
-            for (team, pop), slot in self.slots.items():
-                slot.pool.load_state_dict(state["pools"][f"{team}-p{pop}"])
-            self._learner_ckpts = dict(state["learners"])
-            self.elo.load_state_dict(state.get("elo", {}))
-            self.store.set_meta("status", "running")
-        else:
-            try:
-                self.build()
-                done = self._initial_versions()
-            except BaseException:
-                self._abandon()
-                raise
-        phases = self.phases()
-        total = len(phases) * self.raw.steps_per_round
-        self.reporter.start(total, min(done, len(phases)) * self.raw.steps_per_round)
+        """Train every phase not yet committed; return the run's summary.
+
+        A full disk ends it with one line (what is kept, what to do), like any fault.
+        """
         try:
-            for seq, (rnd, team, pop) in enumerate(phases[done:], start=done + 1):
+            return self._run()
+        except OSError as exc:
+            if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise
+            raise self._disk_full(exc.filename) from None
+        except sqlite3.OperationalError as exc:
+            if "full" not in str(exc):
+                raise
+            raise self._disk_full(self.run_dir / "run.db") from None
+
+    def _disk_full(self, where: Any) -> RunStateError:
+        if not (self.run_dir / "run.db").exists():  # a new run, removed by _abandon
+            return RunStateError(f"disk full while writing {where or self.run_dir}: the new "
+                                 f"run was removed; free some space and start it again")
+        return RunStateError(f"disk full while writing {where or self.run_dir}: the run keeps "
+                             f"every phase committed before; free some space and continue "
+                             f"with spwrap resume {self.run_dir}")
+
+    def _start(self) -> int:
+        """Build every learner, from the last committed phase when resuming; return the
+        number of phases done."""
+        state = self._resume_point() if self.resuming else None
+        if state is None:  # a new run, or one killed before its first committed phase
+            self.build()
+            return self._initial_versions()
+        self.build(state["learners"])
+        for (team, pop), slot in self.slots.items():
+            slot.pool.load_state_dict(state["pools"][f"{team}-p{pop}"])
+        self._learner_ckpts = dict(state["learners"])
+        self.elo.load_state_dict(state.get("elo", {}))
+        self.store.set_meta("status", "running")
+        self._rebuild_metrics()
+        return int(state["seq"])
+
+    def _run(self) -> dict[str, Any]:
+        t0 = time.time()
+        try:
+            done = self._start()
+        except BaseException:
+            if self.resuming:
+                self.close()  # the run stays as it was: resume it once the fault is fixed
+            else:
+                self._abandon()
+            raise
+        n = self.n_phases()
+        self.reporter.start(n * self.raw.steps_per_round, min(done, n) * self.raw.steps_per_round)
+        try:
+            for seq, (rnd, team, pop) in enumerate(self.phases(done), start=done + 1):
                 self._phase(seq, rnd, self.slots[(team, pop)])
             self.store.set_meta("status", "complete")
         finally:
@@ -396,17 +500,42 @@ class Trainer:
         self._learner_ckpts = learners
         return 0
 
-    def _resume_point(self) -> tuple[int, dict[str, Any]]:
-        """The last committed phase and its state; versions of later phases are discarded."""
+    def _resume_point(self) -> dict[str, Any] | None:
+        """The state of the last committed phase (with its ``seq``), or ``None`` when no
+        phase was committed; versions and learner files of later phases are discarded."""
         last = self.store.last_phase()
-        if last is None:
-            raise RunStateError(f"{self.run_dir} has no completed phase to resume from; "
-                                f"start it again with spwrap run")
         keep: set[str] = set()
         for seq in self.store.phase_seqs():
             keep.update(self.store.phase_state(seq)["versions"])
         self.archive.discard_after(keep)
-        return int(last["seq"]), self.store.phase_state(last["seq"])
+        if last is None:  # killed before its first phase: it starts again from nothing
+            self._prune_checkpoints(set())
+            shutil.rmtree(self.run_dir / "tb", ignore_errors=True)
+            self._metrics_path.unlink(missing_ok=True)
+            return None
+        state = self.store.phase_state(last["seq"])
+        for name, rel in state["learners"].items():
+            inside(self.run_dir, rel, ("learners",), f"learner checkpoint {name}")
+        return state | {"seq": int(last["seq"])}
+
+    def _rebuild_metrics(self) -> None:
+        """``metrics.csv`` from the committed phases: a run killed between a commit and the
+        row it appends, or after the row of a phase it then lost, reads as an uninterrupted
+        one."""
+        rows = []
+        for seq in self.store.phase_seqs():
+            state = self.store.phase_state(seq)
+            if seq == 0:
+                continue
+            if "metrics" not in state:  # a run made before phases kept their metrics
+                return
+            rows.append(state["metrics"])
+        buf = io.StringIO(newline="")
+        w = csv.DictWriter(buf, fieldnames=METRIC_FIELDS)
+        w.writeheader()
+        for m in rows:
+            w.writerow({k: m.get(k) for k in METRIC_FIELDS})
+        atomic_write(self._metrics_path, buf.getvalue().encode())
 
     def _phase(self, seq: int, rnd: int, slot: Slot) -> None:
         t0 = time.time()
@@ -457,7 +586,8 @@ class Trainer:
             self.store.add_episodes(episodes, conn)
             self.store.add_picks(slot.pool.take_picks(), conn)
             self.store.complete_phase(rnd, team, pop, seq, utc_now(),
-                                      self._phase_state(learners, new_versions), conn)
+                                      self._phase_state(learners, new_versions)
+                                      | {"metrics": metrics}, conn)
         self._prune_checkpoints(set(learners.values()))
         for o in cb.outcomes:
             self._count(slot.pool.win_stats, o["opponents"], o["winner"] == team)
@@ -478,9 +608,12 @@ class Trainer:
         self.reporter.phase_done(metrics)
 
     def close(self) -> None:
-        for slot in self.slots.values():
+        for slot in getattr(self, "slots", {}).values():
             slot.venv.close()
-        self.store.close()
+        store = getattr(self, "store", None)
+        if store is not None:
+            store.close()
+        self.lock.release()
 
     def summary(self, seconds: float) -> dict[str, Any]:
         store = RunStore(self.run_dir / "run.db")

@@ -1,0 +1,78 @@
+"""One writer per run directory: an OS file lock on ``RUN/run.lock``.
+
+``spwrap run`` and ``spwrap resume`` hold it while they train; readers (``tournament``,
+``report``, ``play``, ``crosstest``) never take it and work while a run trains. The kernel
+releases the lock when its process dies, however it dies, so a crash leaves no stale lock:
+the file stays, but only its contents (who held it last) are left.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from spwrap.archive import utc_now
+from spwrap.errors import RunLockedError, RunStateError
+
+LOCK_NAME = "run.lock"
+
+
+class RunLock:
+    """The write lock of one run directory.
+
+    Example:
+        >>> with RunLock("runs/toy"):  # doctest: +SKIP
+        ...     train()
+    """
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self.run_dir = Path(run_dir)
+        self.path = self.run_dir / LOCK_NAME
+        self._fd: int | None = None
+
+    def acquire(self) -> RunLock:
+        """Take the lock, or raise :class:`RunLockedError` naming the holder."""
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:
+            raise RunStateError(f"cannot open the lock file {self.path}: {exc.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = self._holder(fd)
+            os.close(fd)
+            who = (f"pid {holder.get('pid', '?')} since {holder.get('since', '?')}"
+                   if holder else "another process")
+            raise RunLockedError(f"{self.run_dir} is in use by {who} (spwrap run or resume "
+                                 f"trains it); wait for it to finish, or stop it") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps({"pid": os.getpid(), "since": utc_now()}).encode(), 0)
+        self._fd = fd
+        return self
+
+    @staticmethod
+    def _holder(fd: int) -> dict[str, Any]:
+        try:
+            data = json.loads(os.pread(fd, 4096, 0) or b"{}")
+        except (OSError, ValueError):
+            return {}
+        return data if isinstance(data, dict) else {}
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
