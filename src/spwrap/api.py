@@ -16,6 +16,8 @@ from spwrap.config import (ResolvedConfig, load_config, load_file, merge, parse_
                            resolve)
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry, get_registry
+from spwrap.trust import no_imports_from
+
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
     from spwrap.trainer import Reporter
 
@@ -44,6 +46,7 @@ def load_run_config(run_dir: str | Path, overrides: Sequence[str] = (),
                     registry: Registry | None = None) -> ResolvedConfig:
     """The resolved config of an existing run (from ``RUN/config.yaml``)."""
     run_dir = Path(run_dir)
+    no_imports_from(run_dir)  # a module shipped inside the run is never imported
     path = run_dir / "config.yaml"
     if not path.exists():
         raise RunStateError(f"{run_dir} is not a spwrap run: it has no config.yaml")

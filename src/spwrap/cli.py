@@ -18,6 +18,11 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
 from rich.table import Table
 
 from spwrap import api
+
+try:  # typer vendors click since 0.2x; its usage errors derive from TyperException
+    from typer import TyperException as CliError
+except ImportError:  # pragma: no cover - older typer on real click
+    from click import ClickException as CliError
 from spwrap.errors import ConfigError, SpwrapError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -78,13 +83,16 @@ def run(
 ) -> None:
     """Train a self-play run to the end and print its directory and a summary."""
     reporter = None if quiet else RichReporter(err)
+    cfg = None
     try:
-        summary = api.run(overrides or [], config_file=config, reporter=reporter)
+        cfg = api.load_config(overrides or [], config)
+        summary = api.run(cfg, reporter=reporter)
     except SpwrapError as exc:
         _fail(exc)
     except KeyboardInterrupt:
-        err.print("interrupted: the run keeps every completed phase; continue it with "
-                  "spwrap resume RUN")
+        where = cfg.run_dir if cfg is not None else "RUN"
+        err.print(f"interrupted: the run keeps every completed phase; continue it with "
+                  f"spwrap resume {where}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(130)
     _print_summary(summary)
 
@@ -102,7 +110,8 @@ def resume(
     except SpwrapError as exc:
         _fail(exc)
     except KeyboardInterrupt:
-        err.print(f"interrupted: continue with spwrap resume {run_dir}")
+        err.print(f"interrupted: the run keeps every completed phase; continue it with "
+                  f"spwrap resume {run_dir}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(130)
     _print_summary(summary)
 
@@ -263,8 +272,22 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 
 def main() -> None:
+    """The ``spwrap`` console script: usage errors too are one ``error:`` line, exit 1."""
     warnings.showwarning = _show_warning  # one line each, no source lines
-    app()
+    try:
+        code = app(standalone_mode=False)
+    except CliError as exc:  # a missing argument, an unknown option or command
+        ctx = getattr(exc, "ctx", None)
+        cmd = ctx.command_path if ctx is not None else "spwrap"
+        msg = " ".join(exc.format_message().split())
+        if not msg:  # no arguments at all: the help was shown
+            sys.exit(0)
+        err.print(f"error: {msg} (see {cmd} --help)", markup=False, highlight=False,
+                  soft_wrap=True)
+        sys.exit(1)
+    except typer.Abort:
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":
