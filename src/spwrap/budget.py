@@ -1,0 +1,208 @@
+"""Memory budget of a run, estimated from its config before anything is built.
+
+Every learner of every team is built at once (``population_size`` x teams), each with its own
+buffer and its own ``n_envs`` env copies. The estimate counts, per learner:
+
+- PPO (any backend whose parameters have ``n_steps``): SB3's rollout buffer, written in full
+  every rollout: ``n_steps x slots x (obs + action + 6) x 4`` bytes (float32: observations,
+  actions, rewards, returns, episode starts, values, log-probs, advantages), where
+  ``slots = n_envs x team size`` and ``n_steps`` shrinks as :mod:`spwrap.sb3` does when it
+  is not set;
+- SAC (``buffer_size``): SB3's replay buffer, ``rows x (2 obs + action + 3) x 4`` bytes
+  (observations, next observations, actions, rewards, dones, timeouts). SB3 allocates all
+  ``buffer_size`` rows at once (numpy zeros: pages are committed as they are written), so
+  the resident estimate counts the rows the run can fill (``rounds x steps_per_round``), and
+  the whole allocation of one learner must fit in the machine's RAM plus swap, beyond which
+  the allocation itself fails;
+- a rough constant per learner (:data:`LEARNER_BYTES`: networks, optimiser, SB3's state) and
+  per env copy (:data:`ENV_COPY_BYTES`).
+
+Over the machine's available memory (``psutil`` if installed, else ``/proc/meminfo``; no
+check where neither is there), :func:`check_memory` raises a one-line ConfigError with the
+estimate, the available memory and the keys to lower.
+
+Example:
+    >>> check_memory(cfg, {"predator": (16,), "prey": (16,)},
+    ...              {"predator": (2,), "prey": ()}, {"predator": 3, "prey": 1})  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Union
+
+from spwrap.errors import ConfigError
+
+if TYPE_CHECKING:
+    from spwrap.config import ResolvedConfig
+
+FLOAT_BYTES = 4
+#: Rough memory of one env copy (a PettingZoo env object or a slot of a batched core).
+ENV_COPY_BYTES = 1 << 20
+#: Rough memory of one learner besides its buffer: networks, optimiser state, SB3's objects.
+LEARNER_BYTES = 16 << 20
+#: SB3's PPO rollout buffer holds 6 floats per slot and step besides observation and action.
+ROLLOUT_EXTRA = 6
+#: SB3's replay buffer holds rewards, dones and timeouts besides observations and actions.
+REPLAY_EXTRA = 3
+
+Shape = Union[tuple[int, ...], int, None]
+
+
+def _size(shape: Shape) -> int:
+    """Floats one observation or action takes: the product of its shape; a Discrete action
+    (shape ``()``) is one; an int is taken as the count itself."""
+    if shape is None:
+        return 1
+    if isinstance(shape, int):
+        return max(1, shape)
+    return max(1, math.prod(int(d) for d in shape))
+
+
+def _fmt(n: int | float) -> str:
+    for unit, scale in (("PiB", 1 << 50), ("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20)):
+        if n >= scale or unit == "MiB":
+            return f"{n / scale:.1f} {unit}"
+    return f"{n} B"  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class MemoryEstimate:
+    """The estimate: ``total`` bytes, made of ``parts`` (label -> bytes, all learners of
+    that label together); ``keys`` says which config keys make each part grow;
+    ``allocation`` and ``allocation_part`` are the largest single buffer one learner
+    allocates up front."""
+
+    total: int
+    parts: dict[str, int] = field(default_factory=dict)
+    keys: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    allocation: int = 0
+    allocation_part: str = ""
+
+    def largest(self) -> str:
+        return max(self.parts, key=lambda k: self.parts[k])
+
+
+def _ppo_n_steps(params: object, hint: int, slots: int) -> int:
+    """The rollout length :func:`spwrap.sb3._ppo_kwargs` uses (kept in step with it)."""
+    from spwrap.backends import ppo_n_steps
+
+    return ppo_n_steps(getattr(params, "n_steps"), hint, slots)
+
+
+def estimate_memory(cfg: ResolvedConfig, obs_shapes: Mapping[str, Shape],
+                    action_shapes: Mapping[str, Shape],
+                    team_sizes: Mapping[str, int]) -> MemoryEstimate:
+    """Estimate the memory of the run ``cfg`` describes (see the module docstring).
+
+    Args:
+        cfg: the resolved config.
+        obs_shapes: team -> observation shape of one of its agents (``space.shape``).
+        action_shapes: team -> action shape (``()`` for Discrete).
+        team_sizes: team -> number of agents of the team in one env copy.
+    """
+    raw = cfg.raw
+    pop = cfg.population_size
+    n_envs = raw.n_envs
+    hint = raw.steps_per_round // raw.save_every
+    run_steps = raw.rounds * raw.steps_per_round
+    parts: dict[str, int] = {}
+    keys: dict[str, tuple[str, ...]] = {}
+    allocation, allocation_part = 0, ""
+    for team, size in team_sizes.items():
+        choice = cfg.team_algos.get(team, cfg.algo)
+        prefix = f"teams.{team}.algo" if team in cfg.team_algos else "algo"
+        params = choice.params
+        slots = n_envs * max(1, int(size))
+        obs, act = _size(obs_shapes.get(team)), _size(action_shapes.get(team))
+        if "buffer_size" in type(params).model_fields:
+            per_env = max(int(getattr(params, "buffer_size")) // slots, 1)
+            rows = per_env * slots
+            row = (2 * obs + act + REPLAY_EXTRA) * FLOAT_BYTES
+            filled = min(rows, -(-run_steps // slots) * slots)
+            label = f"{team} replay buffer"
+            parts[label] = pop * filled * row
+            keys[label] = (f"{prefix}.buffer_size",)
+            if rows * row > allocation:
+                allocation, allocation_part = rows * row, label
+        elif "n_steps" in type(params).model_fields:
+            n_steps = _ppo_n_steps(params, hint, slots)
+            label = f"{team} rollout buffer"
+            parts[label] = pop * n_steps * slots * (obs + act + ROLLOUT_EXTRA) * FLOAT_BYTES
+            keys[label] = (f"{prefix}.n_steps", "n_envs")
+            if parts[label] // pop > allocation:
+                allocation, allocation_part = parts[label] // pop, label
+    n_teams = len(team_sizes)
+    parts["env copies"] = n_teams * pop * n_envs * ENV_COPY_BYTES
+    keys["env copies"] = ("n_envs",)
+    parts["learners"] = n_teams * pop * LEARNER_BYTES
+    keys["learners"] = ("population_size",)
+    return MemoryEstimate(sum(parts.values()), parts, keys, allocation, allocation_part)
+
+
+def _meminfo() -> dict[str, int]:
+    out: dict[str, int] = {}
+    with open("/proc/meminfo", encoding="ascii") as f:
+        for line in f:
+            name, _, rest = line.partition(":")
+            fields = rest.split()
+            if fields and fields[0].isdigit():
+                out[name] = int(fields[0]) * (1024 if fields[1:] == ["kB"] else 1)
+    return out
+
+
+def machine_memory() -> tuple[int | None, int | None]:
+    """``(available, RAM + swap)`` in bytes, or ``(None, None)`` where it cannot be read."""
+    try:
+        import psutil  # type: ignore[import-not-found]
+    except ImportError:
+        psutil = None
+    if psutil is not None:
+        vm = psutil.virtual_memory()
+        return int(vm.available), int(vm.total + psutil.swap_memory().total)
+    try:
+        info = _meminfo()
+        return info["MemAvailable"], info["MemTotal"] + info.get("SwapTotal", 0)
+    except (OSError, KeyError, ValueError):
+        return None, None
+
+
+def check_memory(cfg: ResolvedConfig, obs_shapes: Mapping[str, Shape],
+                 action_shapes: Mapping[str, Shape], team_sizes: Mapping[str, int],
+                 available: int | None = None, total: int | None = None) -> MemoryEstimate:
+    """Refuse a run that cannot fit in memory; return its estimate otherwise.
+
+    Args:
+        cfg, obs_shapes, action_shapes, team_sizes: as :func:`estimate_memory`.
+        available: bytes the run may use; measured when ``None`` (no check if unknown).
+        total: RAM + swap, the bound of one allocation; measured when ``None``.
+
+    Raises:
+        ConfigError: the estimate exceeds ``available``, or one learner's buffer exceeds
+            ``total``; the message names the keys to lower.
+    """
+    est = estimate_memory(cfg, obs_shapes, action_shapes, team_sizes)
+    if available is None or total is None:
+        measured = machine_memory()
+        available = measured[0] if available is None else available
+        total = measured[1] if total is None else total
+    if available is not None and est.total > available:
+        part = est.largest()
+        lower = list(est.keys[part])
+        if cfg.population_size > 1 and "population_size" not in lower:
+            lower.append("population_size")
+        shown = ", ".join(f"{k} {_fmt(v)}" for k, v in
+                          sorted(est.parts.items(), key=lambda kv: -kv[1])[:3])
+        raise ConfigError(
+            f"this run needs about {_fmt(est.total)} of memory ({shown}; "
+            f"{cfg.population_size} learner(s) per team), but "
+            f"this machine has {_fmt(available)} available: lower " + " or ".join(lower))
+    if total is not None and est.allocation > total:
+        part = est.allocation_part
+        raise ConfigError(
+            f"one learner's {part} needs {_fmt(est.allocation)} up front (SB3 allocates it "
+            f"whole), more than this machine's {_fmt(total)} of RAM and swap: lower "
+            + " or ".join(est.keys[part]))
+    return est
