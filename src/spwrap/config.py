@@ -6,6 +6,21 @@ Sources, later ones win: the defaults, an optional ``--config FILE`` (YAML or TO
 for ``sampler.name=uniform``) and the plugin's own parameters as dotted keys
 (``sampler.delta=5``); those are validated against the parameter model the plugin registered.
 
+Order and sources: the order of ``key=value`` arguments never matters, except that a later
+value of the same key wins. ``env.max_cycles=77 env=mpe_tag`` is ``env=mpe_tag
+env.max_cycles=77``: choosing a plugin by name keeps the parameters already set for that
+section. Sources merge key by key the same way, so parameters a config file sets apply to the
+plugin the overrides choose. Nothing is dropped: a parameter the chosen plugin does not have
+is an error naming the nearest valid one and, when a config file set it, the file and the
+plugin it was written for (a file's ``sampler: {name: pfsp, weighting: hard}`` with
+``sampler=uniform`` is refused: remove ``weighting`` from the file, or keep ``pfsp``).
+
+Bounds: counts (``rounds``, ``steps_per_round``, ``n_envs``, ...) are at most
+:data:`MAX_COUNT`, as are the phases (``rounds x teams x population_size``) and the versions
+of a team (``rounds x save_every x population_size``); ``seed`` is in ``0..2**32-1``
+(numpy's seed range). Nothing here builds a list from these numbers; the memory a run needs
+is checked by :func:`spwrap.budget.check_memory` once the env's spaces are known.
+
 Example:
     >>> parse_overrides(["rounds=2", "sampler=uniform", "algo.learning_rate=3e-4"])
     {'rounds': 2, 'sampler': {'name': 'uniform'}, 'algo': {'learning_rate': 0.0003}}
@@ -13,6 +28,7 @@ Example:
 
 from __future__ import annotations
 
+import difflib
 import json
 import sys
 from collections.abc import Mapping, Sequence
@@ -33,6 +49,12 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 PLUGIN_SECTIONS = ("env", "sampler", "algo")
+#: What each plugin section names, for the messages.
+PLUGIN_KINDS = {"env": "pack", "sampler": "sampler", "algo": "backend"}
+#: Upper bound of every count and of the phases and versions of a run (int32, the range
+#: SQLite ids, numpy indices and SB3's counters are safe in).
+MAX_COUNT = 2**31 - 1
+MAX_SEED = 2**32 - 1
 
 
 class TeamConfig(BaseModel):
@@ -52,17 +74,20 @@ class RunConfig(BaseModel):
     algo: dict[str, Any] = Field(default_factory=lambda: {"name": "ppo"})
     teams: dict[str, TeamConfig] = Field(default_factory=dict)
     team_order: list[str] | None = Field(None, description="order in which teams train")
-    rounds: int = Field(50, ge=1)
-    steps_per_round: int = Field(30_000, ge=1, description="learner timesteps per team per round")
-    save_every: int = Field(1, ge=1, description="versions saved per team per round")
-    n_envs: int = Field(1, ge=1, description="env copies per learner")
-    population_size: int | None = Field(None, ge=1, description="learners per team sharing "
-                                        "one archive (default 1; 5 with sampler=population)")
+    rounds: int = Field(50, ge=1, le=MAX_COUNT)
+    steps_per_round: int = Field(30_000, ge=1, le=MAX_COUNT,
+                                 description="learner timesteps per team per round")
+    save_every: int = Field(1, ge=1, le=MAX_COUNT, description="versions saved per team per round")
+    n_envs: int = Field(1, ge=1, le=MAX_COUNT, description="env copies per learner")
+    population_size: int | None = Field(
+        None, ge=1, le=MAX_COUNT,
+        description="learners per team sharing one archive (default 1; 5 with sampler=population)")
     batched: bool = Field(True, description="use the env pack's batched core if it has one")
     switch: Literal["episode", "rollout"] = "episode"
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=MAX_SEED, description="seed of learners, envs and samplers")
     run_dir: str | None = None
-    opponent_cache: int = Field(64, ge=1, description="frozen policies kept in memory")
+    opponent_cache: int = Field(64, ge=1, le=MAX_COUNT,
+                                description="frozen policies kept in memory")
     elo_k: float = Field(16.0, gt=0, description="K factor of the learners' online Elo")
     deterministic_opponents: bool = False
 
@@ -93,15 +118,34 @@ def parse_value(text: str) -> Any:
 
 
 def set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
+    """Set ``a.b.c=value`` in ``tree``; a plugin name and its parameters combine in any order.
+
+    Raises:
+        ConfigError: the key goes through a single value (``rounds=1 rounds.x=1``), or a
+            single value would replace keys already set under it (``rounds.x=1 rounds=1``).
+    """
     parts = key.split(".")
     node = tree
     for i, p in enumerate(parts[:-1]):
         nxt = node.get(p)
-        if not isinstance(nxt, dict):
-            nxt = _shorthand(parts[: i + 1], nxt) if nxt is not None else {}
-            node[p] = nxt
+        if nxt is None:
+            nxt = {}
+        elif not isinstance(nxt, dict):
+            nxt = _shorthand(parts[: i + 1], nxt)
+            if not isinstance(nxt, dict):
+                where = ".".join(parts[: i + 1])
+                raise ConfigError(f"cannot set {key}: {where} is a single value "
+                                  f"({where}={node[p]!r}), not a section with keys")
+        node[p] = nxt
         node = nxt
-    node[parts[-1]] = value
+    old, new = node.get(parts[-1]), _shorthand(parts, value)
+    if isinstance(old, dict) and isinstance(new, dict):
+        new = merge(old, new)
+    elif isinstance(old, dict) and old and new is not None:
+        sub = next(iter(old))
+        raise ConfigError(f"cannot set both {key}.{sub} and {key}={value!r}: {key} is a single "
+                          f"value here, not a section with keys")
+    node[parts[-1]] = new
 
 
 def parse_overrides(args: Sequence[str]) -> dict[str, Any]:
@@ -112,24 +156,76 @@ def parse_overrides(args: Sequence[str]) -> dict[str, Any]:
         key = key.strip()
         if not sep or not key or any(not p for p in key.split(".")):
             raise ConfigError(f"expected key=value, got {arg!r} (for example rounds=10)")
+        parts = key.split(".")
+        if not value.strip() and len(parts) == 3 and parts[0] == "teams" and parts[2] == "algo":
+            raise ConfigError(f"{key} needs a backend name: {key}=NAME (see spwrap plugins), "
+                              f"or leave it out to use algo")
         set_dotted(tree, key, parse_value(value))
     return normalize(tree)
 
 
+class DuplicateKeyError(yaml.YAMLError):
+    """A YAML mapping holds the same key twice."""
+
+    def __init__(self, key: str, first: int, second: int) -> None:
+        super().__init__(f"key {key!r} appears twice (lines {first} and {second}); keep one")
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key that appears twice in one mapping (PyYAML keeps
+    the last silently). Keys merged in by ``<<: *anchor`` may be overridden, as YAML says."""
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        self._check_keys(node, (), set())
+        return super().construct_document(node)
+
+    def _check_keys(self, node: yaml.Node, path: tuple[str, ...], seen_nodes: set[int]) -> None:
+        if id(node) in seen_nodes:
+            return
+        seen_nodes.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            for i, child in enumerate(node.value):
+                self._check_keys(child, (*path, str(i)), seen_nodes)
+        elif isinstance(node, yaml.MappingNode):
+            lines: dict[str, int] = {}
+            for key_node, value_node in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = None
+                if isinstance(key_node, yaml.ScalarNode):  # as normalize() will see it
+                    key = str(self.construct_object(key_node))
+                    line = key_node.start_mark.line + 1
+                    if key in lines:
+                        raise DuplicateKeyError(".".join((*path, key)), lines[key], line)
+                    lines[key] = line
+                self._check_keys(value_node, (*path, key or "?"), seen_nodes)
+
+
 def load_file(path: str | Path) -> dict[str, Any]:
-    """Read a YAML (``.yaml``/``.yml``) or TOML (``.toml``) config file."""
+    """Read a YAML (``.yaml``/``.yml``) or TOML (``.toml``) config file (UTF-8)."""
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"cannot read config file {p}: it is a directory; pass a .yaml, .yml "
+                          f"or .toml file")
     try:
-        text = p.read_text()
+        raw = p.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read config file {p}: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(f"config file {p} is not UTF-8 text: byte {raw[exc.start]:#04x} on "
+                          f"line {line}; save it as UTF-8") from None
     try:
         if p.suffix == ".toml":
             data = tomllib.loads(text)
         elif p.suffix in (".yaml", ".yml", ""):
-            data = yaml.safe_load(text) or {}
+            data = yaml.load(text, Loader=UniqueKeyLoader) or {}
         else:
             raise ConfigError(f"config file {p} must end in .yaml, .yml or .toml")
+    except DuplicateKeyError as exc:
+        raise ConfigError(f"config file {p}: {exc}") from None
     except (yaml.YAMLError, tomllib.TOMLDecodeError) as exc:
         msg = str(exc).replace("\n", " ")
         raise ConfigError(f"config file {p} is not valid: {msg}") from None
@@ -182,9 +278,60 @@ def _model_keys(model: type[BaseModel]) -> list[str]:
     return list(model.model_fields)
 
 
-def _format_error(err: Mapping[str, Any], prefix: str, model: type[BaseModel]) -> str:
+Sources = Sequence[tuple[str, Mapping[str, Any]]]
+
+
+def _lookup(tree: Any, parts: Sequence[str]) -> Any:
+    for p in parts:
+        if not isinstance(tree, Mapping) or p not in tree:
+            return _MISSING
+        tree = tree[p]
+    return tree
+
+
+_MISSING = object()
+
+
+def _origin_note(key: str, prefix: str, sources: Sources | None, plugin: str | None) -> str:
+    """`` (set in config file F ...)`` when the last source that set ``key`` is a file."""
+    parts = key.split(".")
+    label, tree = next(((lb, t) for lb, t in reversed(sources or ())
+                        if _lookup(t, parts) is not _MISSING), ("", None))
+    if not label.startswith("config file"):
+        return ""
+    note = f" (set in {label}"
+    written_for = _lookup(tree, [*prefix.split("."), "name"]) if prefix else _MISSING
+    if plugin and isinstance(written_for, str) and written_for != plugin:
+        kind = PLUGIN_KINDS.get(prefix.split(".")[-1], "plugin")
+        note += (f" for {kind} {written_for!r}, but {kind} {plugin!r} is chosen: remove it "
+                 f"from the file or choose {written_for!r}")
+    return note + ")"
+
+
+def _accepted(fld: Any) -> str:
+    """``0 to 4294967295`` from a field's bounds, or ``""``."""
+    lo = hi = None
+    for m in getattr(fld, "metadata", ()):
+        lo = getattr(m, "ge", lo)
+        hi = getattr(m, "le", hi)
+        if getattr(m, "gt", None) is not None:
+            lo = f"more than {m.gt}"
+        if getattr(m, "lt", None) is not None:
+            hi = f"less than {m.lt}"
+    if lo is not None and hi is not None:
+        return f"{lo} to {hi}" if not isinstance(lo, str) else f"{lo}, {hi}"
+    if lo is not None:
+        return f"{lo} or more" if not isinstance(lo, str) else lo
+    if hi is not None:
+        return f"at most {hi}" if not isinstance(hi, str) else hi
+    return ""
+
+
+def _format_error(err: Mapping[str, Any], prefix: str, model: type[BaseModel],
+                  sources: Sources | None = None, plugin: str | None = None) -> str:
     loc = [str(p) for p in err["loc"]]
     key = ".".join([prefix, *loc] if prefix else loc)
+    note = _origin_note(key, prefix, sources, plugin)
     if err["type"] == "extra_forbidden":
         sub: type[BaseModel] | None = model
         for part in loc[:-1]:
@@ -195,26 +342,39 @@ def _format_error(err: Mapping[str, Any], prefix: str, model: type[BaseModel]) -
         if prefix and len(loc) == 1 and "name" not in valid:
             valid = ["name", *valid]
         base = ".".join([prefix, *loc[:-1]] if prefix else loc[:-1])
-        full = [f"{base}.{v}" if base else v for v in valid]
-        near = nearest(key, full)
-        hint = f"; did you mean {near[0]}?" if near and near[0] in full[: len(full)] else ""
+        near = [f"{base}.{v}" if base else v for v in nearest(loc[-1], valid)]
+        close = difflib.get_close_matches(loc[-1], valid, n=1, cutoff=0.5)
+        hint = f"; did you mean {base + '.' if base else ''}{close[0]}?" if close else ";"
         shown = ", ".join(near[:8]) + (", ..." if len(near) > 8 else "")
-        return f"unknown config key {key!r}{hint} valid keys here: {shown}"
+        return f"unknown config key {key!r}{note}{hint} valid keys here: {shown}"
     value = err.get("input")
     expected = ""
     fld = model.model_fields.get(loc[0]) if loc else None
     if fld is not None and len(loc) == 1:
         ann = fld.annotation
-        expected = f" (expected {getattr(ann, '__name__', None) or str(ann).replace('typing.', '')})"
-    return f"bad value for {key}: {value!r}: {err['msg']}{expected}"
+        name = getattr(ann, '__name__', None) or str(ann).replace('typing.', '')
+        accepted = _accepted(fld)
+        expected = f" (accepted: {accepted})" if accepted and err["type"] in (
+            "greater_than_equal", "less_than_equal", "greater_than", "less_than") \
+            else f" (expected {name})"
+        if isinstance(value, dict) and value and err["type"] not in ("dict_type", "model_type"):
+            sub = next(iter(value))
+            return (f"cannot set {key}.{sub}{note}: {key} is a single value{expected[:-1]}), "
+                    f"not a section with keys")
+    return f"bad value for {key}: {value!r}{note}: {err['msg']}{expected}"
 
 
-def validate_model(model: type[BaseModel], values: Mapping[str, Any], prefix: str = "") -> Any:
-    """``model(**values)``, with the first error turned into a one-line ConfigError."""
+def validate_model(model: type[BaseModel], values: Mapping[str, Any], prefix: str = "",
+                   sources: Sources | None = None, plugin: str | None = None) -> Any:
+    """``model(**values)``, with the first error turned into a one-line ConfigError.
+
+    ``sources`` (label -> tree, in merge order) lets the message say which config file set
+    a bad key; ``plugin`` is the name chosen for the section ``prefix``.
+    """
     try:
         return model(**values)
     except ValidationError as exc:
-        raise ConfigError(_format_error(exc.errors()[0], prefix, model)) from None
+        raise ConfigError(_format_error(exc.errors()[0], prefix, model, sources, plugin)) from None
     except TypeError as exc:
         raise ConfigError(f"bad config section {prefix or 'top level'}: {exc}") from None
 
@@ -250,6 +410,13 @@ class ResolvedConfig:
     team_algos: dict[str, PluginChoice] = field(default_factory=dict)
     run_dir: Path = Path("runs")
 
+    @property
+    def population_size(self) -> int:
+        """Learners per team: ``population_size``, else the sampler's own default, else 1."""
+        if self.raw.population_size is not None:
+            return self.raw.population_size
+        return int(getattr(self.sampler.params, "population_size", 1))
+
     def as_dict(self) -> dict[str, Any]:
         """The resolved config as plain data (written to ``RUN/config.yaml``)."""
         d = self.raw.model_dump(mode="json")
@@ -262,25 +429,91 @@ class ResolvedConfig:
         return d
 
 
-def _choose(catalog_get: Any, section: Mapping[str, Any], key: str) -> PluginChoice:
+def _needs_name(key: str, kind: str, catalog: Any, got: Any = None) -> ConfigError:
+    shown = f"; got {got!r}" if got is not None else ""
+    return ConfigError(f"{key} needs a {kind} name: {key}=NAME; available: "
+                       + ", ".join(catalog.names()) + shown)
+
+
+def _choose(catalog: Any, section: Mapping[str, Any], key: str,
+            sources: Sources | None = None) -> PluginChoice:
     from spwrap.errors import PluginError
 
-    name, values = split_section(section, key)
+    name = section.get("name")
+    if not isinstance(name, str) or not name:
+        raise _needs_name(key, PLUGIN_KINDS[key.split(".")[-1]], catalog, name)
+    values = {k: v for k, v in section.items() if k != "name"}
     try:
-        item = catalog_get(name)
+        item = catalog.get(name)
     except PluginError as exc:
         raise ConfigError(f"{key}: {exc}") from None
-    return PluginChoice(name, validate_model(item.Params, values, key), item)
+    return PluginChoice(name, validate_model(item.Params, values, key, sources, name), item)
 
 
-def resolve(raw: Mapping[str, Any], registry: Any) -> ResolvedConfig:
-    """Validate a merged raw config against the schema and the registry's plugins."""
-    cfg = validate_model(RunConfig, raw)
-    if not cfg.env.get("name"):
+def _check_empty(raw: Mapping[str, Any], catalogs: Mapping[str, Any]) -> None:
+    """``env=``, ``sampler=``, ``teams.prey=``: say what the key needs."""
+    for key in PLUGIN_SECTIONS:
+        if key in raw and raw[key] is None:
+            raise _needs_name(key, PLUGIN_KINDS[key], catalogs[key])
+    if "teams" in raw and raw["teams"] is None:
+        raise ConfigError("teams needs a team: teams.NAME=PATTERNS (agent ids or glob "
+                          "patterns, e.g. teams.predator='adversary_*')")
+    for team, tc in (raw.get("teams") or {}).items():
+        if tc is None or (isinstance(tc, Mapping) and tc.get("agents") == []):
+            raise ConfigError(f"teams.{team} needs agent ids or glob patterns: "
+                              f"teams.{team}='adversary_*' or teams.{team}=agent_0,agent_1")
+
+
+def _team_count(cfg: RunConfig, env: PluginChoice) -> int:
+    """Teams of the run as far as the config tells (at least two)."""
+    from spwrap.errors import SpwrapError
+
+    given = [t for t, tc in cfg.teams.items() if tc.agents]
+    if given:
+        return max(2, len(given))
+    try:
+        return max(2, len(env.item.team_spec(env.params).names))
+    except SpwrapError:  # e.g. env=pettingzoo without teams: the trainer says so
+        return 2
+
+
+def _check_sizes(cfg: RunConfig, n_teams: int, population: int) -> None:
+    """Counts whose products cannot work; cheap, nothing is allocated."""
+    r, n, k = cfg.rounds, cfg.steps_per_round, cfg.save_every
+    if k > n:
+        raise ConfigError(f"save_every={k} is more than steps_per_round={n}: each saved version "
+                          f"needs at least one step; lower save_every or raise steps_per_round")
+    phases = r * n_teams * population
+    if phases > MAX_COUNT:
+        raise ConfigError(f"rounds={r} x {n_teams} teams x population_size={population} = "
+                          f"{phases} phases, more than {MAX_COUNT}: lower rounds or "
+                          f"population_size")
+    versions = r * k * population
+    if versions > MAX_COUNT:
+        raise ConfigError(f"rounds={r} x save_every={k} x population_size={population} = "
+                          f"{versions} versions per team, more than {MAX_COUNT}: lower rounds, "
+                          f"save_every or population_size")
+
+
+def resolve(raw: Mapping[str, Any], registry: Any,
+            sources: Sources | None = None) -> ResolvedConfig:
+    """Validate a merged raw config against the schema and the registry's plugins.
+
+    Args:
+        raw: the merged tree.
+        registry: the plugins.
+        sources: ``(label, tree)`` of each source in merge order (``"config file F"``), for
+            messages that say where a bad key was set.
+    """
+    catalogs = {"env": registry.env_packs, "sampler": registry.samplers,
+                "algo": registry.backends}
+    _check_empty(raw, catalogs)
+    cfg = validate_model(RunConfig, raw, sources=sources)
+    if "name" not in cfg.env:
         raise ConfigError("no env given: pass env=NAME; available: "
                           + ", ".join(registry.env_packs.names()))
-    env = _choose(registry.env_pack, cfg.env, "env")
-    sampler = _choose(registry.sampler, cfg.sampler, "sampler")
+    env = _choose(registry.env_packs, cfg.env, "env", sources)
+    sampler = _choose(registry.samplers, cfg.sampler, "sampler", sources)
     base_values = getattr(sampler.params, "base_values", None)
     if callable(base_values):  # a sampler over a base sampler: check the base's parameters
         from spwrap.errors import PluginError
@@ -289,8 +522,8 @@ def resolve(raw: Mapping[str, Any], registry: Any) -> ResolvedConfig:
             base = registry.sampler(sampler.params.base)
         except PluginError as exc:
             raise ConfigError(f"sampler.base: {exc}") from None
-        validate_model(base.Params, base_values(), "sampler")
-    algo = _choose(registry.backend, cfg.algo, "algo")
+        validate_model(base.Params, base_values(), "sampler", sources)
+    algo = _choose(registry.backends, cfg.algo, "algo", sources)
     team_algos: dict[str, PluginChoice] = {}
     for team, tc in cfg.teams.items():
         if tc.algo is None:
@@ -298,13 +531,15 @@ def resolve(raw: Mapping[str, Any], registry: Any) -> ResolvedConfig:
         section = dict(tc.algo)
         if section.get("name", algo.name) == algo.name:
             section = {**cfg.algo, **section, "name": algo.name}
-        team_algos[team] = _choose(registry.backend, section, f"teams.{team}.algo")
+        team_algos[team] = _choose(registry.backends, section, f"teams.{team}.algo", sources)
     if cfg.run_dir:
         run_dir = Path(cfg.run_dir)
     else:
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
         run_dir = Path("runs") / f"{env.name}-{sampler.name}-{stamp}"
-    return ResolvedConfig(cfg, env, sampler, algo, team_algos, run_dir)
+    resolved = ResolvedConfig(cfg, env, sampler, algo, team_algos, run_dir)
+    _check_sizes(cfg, _team_count(cfg, env), resolved.population_size)
+    return resolved
 
 
 def load_config(overrides: Sequence[str] = (), file: str | Path | None = None,
@@ -317,10 +552,15 @@ def load_config(overrides: Sequence[str] = (), file: str | Path | None = None,
     from spwrap.registry import get_registry
 
     tree: dict[str, Any] = {"sampler": {"name": "uniform"}, "algo": {"name": "ppo"}}
+    sources: list[tuple[str, Mapping[str, Any]]] = []
     if file is not None:
-        tree = merge(tree, load_file(file))
-    tree = merge(tree, parse_overrides(overrides))
-    return resolve(tree, registry or get_registry())
+        from_file = load_file(file)
+        tree = merge(tree, from_file)
+        sources.append((f"config file {file}", from_file))
+    from_args = parse_overrides(overrides)
+    tree = merge(tree, from_args)
+    sources.append(("the overrides", from_args))
+    return resolve(tree, registry or get_registry(), sources)
 
 
 def dump_yaml(data: Mapping[str, Any]) -> str:

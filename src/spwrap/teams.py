@@ -24,6 +24,28 @@ def _as_patterns(value: Patterns) -> list[str]:
     return [str(p) for p in value]
 
 
+def _prefix_groups(ids: Sequence[str]) -> list[tuple[str, str]]:
+    """``[("adversary", "adversary_*"), ("agent", "agent_*")]``: agents grouped by the part
+    of their id before the last ``_``."""
+    groups: dict[str, None] = {}
+    for a in ids:
+        if "_" not in a:
+            return []
+        groups[a.rsplit("_", 1)[0]] = None
+    return [(g, f"{g}_*") for g in groups]
+
+
+def _suggest(agents: Sequence[str], ids: Sequence[str]) -> str:
+    """A glob pattern matching exactly ``agents`` among ``ids`` if one prefix does, else the
+    ids comma-separated."""
+    groups = _prefix_groups(agents)
+    if len(groups) == 1:
+        pattern = groups[0][1]
+        if [a for a in ids if fnmatch.fnmatchcase(a, pattern)] == list(agents):
+            return pattern
+    return ",".join(agents)
+
+
 class TeamSpec:
     """Team name -> agent ids, as explicit lists or glob patterns (``fnmatch``).
 
@@ -46,19 +68,21 @@ class TeamSpec:
 
         Raises:
             TeamSpecError: a pattern matches nothing, two teams share an agent, an agent is in
-                no team, a team has no agent, or there are fewer than two teams.
+                no team, a team has no agent, or there are fewer than two teams; the message
+                lists the env's agents and suggests patterns.
         """
         ids = list(agent_ids)
         shown = ", ".join(ids)
-        if len(self.patterns) < 2:
-            raise TeamSpecError(
-                f"self-play needs at least two teams, got {self.names}; the env's agents: {shown}"
-            )
         owner: dict[str, str] = {}
         teams: dict[str, list[str]] = {}
         for team, patterns in self.patterns.items():
             if not patterns:
-                raise TeamSpecError(f"team {team!r} has no agent pattern; the env's agents: {shown}")
+                free = [a for a in ids if not any(
+                    fnmatch.fnmatchcase(a, p) for t, ps in self.patterns.items() if t != team
+                    for p in ps)]
+                raise TeamSpecError(
+                    f"team {team!r} has no agent pattern: give it agent ids or glob patterns "
+                    f"(e.g. {_suggest(free or ids, ids)!r}); the env's agents: {shown}")
             members: list[str] = []
             for pattern in patterns:
                 hits = [a for a in ids if fnmatch.fnmatchcase(a, pattern)]
@@ -78,9 +102,20 @@ class TeamSpec:
             teams[team] = [a for a in ids if a in members]
         missing = [a for a in ids if a not in owner]
         if missing:
+            have = "; ".join(f"{t}: {', '.join(m)}" for t, m in teams.items())
             raise TeamSpecError(
-                f"agents {missing} are in no team; the env's agents: {shown}; "
-                f"teams: {self.patterns}"
+                f"agents {missing} are in no team, and every agent must be in a team ({have}); "
+                f"add a team for them, e.g. teams.NAME={_suggest(missing, ids)!r}; "
+                f"the env's agents: {shown}"
+            )
+        if len(teams) < 2:
+            groups = _prefix_groups(ids)
+            example = " ".join(f"teams.{g}={p!r}" for g, p in groups) if len(groups) >= 2 \
+                else f"teams.A={ids[0]!r} teams.B={','.join(ids[1:]) or 'AGENT'!r}"
+            raise TeamSpecError(
+                f"self-play needs at least two teams, got {self.names} (team {self.names[0]!r} "
+                f"has every agent); give each side its own team, e.g. {example}; "
+                f"the env's agents: {shown}"
             )
         return teams
 
