@@ -17,8 +17,8 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from spwrap.envpack import BatchedEnv, Opponent
-from spwrap.errors import ConfigError, TeamSpecError
-from spwrap.match import OpponentPool
+from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
+from spwrap.match import OpponentPool, all_finite, describe_exception, nonfinite_kind
 from spwrap.selfplay import Switch
 from spwrap.teams import TeamSpec
 
@@ -33,11 +33,14 @@ class BatchedSelfPlayVecEnv(VecEnv):
         opponents: where the opponents of the other teams come from.
         switch: ``"episode"`` or ``"rollout"`` (see :class:`~spwrap.selfplay.SelfPlayVecEnv`).
         deterministic_opponents: opponents act deterministically.
+        check_finite: stop with an :class:`~spwrap.errors.EnvError` naming the agent, step and
+            copy when an observation or reward is NaN or infinite (one ``np.isfinite`` per
+            step over the whole ``(B, N, ...)`` arrays).
     """
 
     def __init__(self, env: BatchedEnv, teams: TeamSpec | dict[str, list[str]], learner: str,
                  opponents: OpponentPool, switch: Switch = "episode",
-                 deterministic_opponents: bool = False) -> None:
+                 deterministic_opponents: bool = False, check_finite: bool = True) -> None:
         if switch not in ("episode", "rollout"):
             raise ConfigError(f"switch must be 'episode' or 'rollout', got {switch!r}")
         spec = teams if isinstance(teams, TeamSpec) else TeamSpec(teams)
@@ -50,6 +53,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
         self.pool = opponents
         self.switch = switch
         self.deterministic_opponents = deterministic_opponents
+        self.check_finite = check_finite
         index = {a: i for i, a in enumerate(env.agents)}
         self.idx = {t: np.array([index[a] for a in ags]) for t, ags in self.teams.items()}
         self.learner_idx = self.idx[learner]
@@ -97,11 +101,12 @@ class BatchedSelfPlayVecEnv(VecEnv):
     # --- VecEnv API ---------------------------------------------------------------------
     def reset(self) -> np.ndarray:
         self._pick(range(self.B))
-        self.obs = np.asarray(self.env.reset(seed=self._seeds[0]), dtype=np.float32)
+        self.lengths[:] = 0
+        self.obs = self._checked_obs(self._call("reset()", self.env.reset, seed=self._seeds[0]),
+                                     "reset()")
         self.alive[:] = True
         self.terminated[:] = False
         self.returns[:] = 0.0
-        self.lengths[:] = 0
         self._reset_seeds()
         self._reset_options()
         return self._learner_obs()
@@ -122,11 +127,22 @@ class BatchedSelfPlayVecEnv(VecEnv):
                 out = opp.act(rows, deterministic=self.deterministic_opponents)
                 acts[np.ix_(copies, idx)] = np.asarray(out).reshape(len(copies), len(idx),
                                                                     *space.shape)
-        obs, rew, term, trunc, winner = self.env.step(acts)
-        obs = np.asarray(obs, dtype=np.float32)
-        rew = np.where(self.alive, rew, 0.0)
-        self.returns += rew
+        out = self._call("step()", self.env.step, acts)
+        if not isinstance(out, (tuple, list)) or len(out) != 5:
+            got = f"{len(out)} values" if isinstance(out, (tuple, list)) else type(out).__name__
+            raise EnvError(f"the batched core's step() returned {got}, not the 5 of (observations,"
+                           f" rewards, terminated, truncated, winner codes)")
+        obs, rew, term, trunc, winner = out
         self.lengths += self.alive.any(axis=1)
+        obs = self._checked_obs(obs, "step()")
+        rew = np.asarray(rew)
+        if rew.shape != self.alive.shape:
+            raise EnvError(f"the batched core's step() returned rewards of shape {rew.shape}, "
+                           f"not {self.alive.shape} (copies, agents)")
+        rew = np.where(self.alive, rew, 0.0)
+        if self.check_finite and not all_finite(rew):
+            self._nonfinite("reward", rew)
+        self.returns += rew
         ended = self.alive & (term | trunc)
         self.final_obs[ended] = obs[ended]
         self.terminated[ended] = term[ended]
@@ -143,13 +159,50 @@ class BatchedSelfPlayVecEnv(VecEnv):
             mask[done_copies] = True
             if self.switch == "episode":
                 self._pick(done_copies)
-            self.obs = np.asarray(self.env.reset_copies(mask), dtype=np.float32)
+            self.lengths[done_copies] = 0
+            self.obs = self._checked_obs(self._call("reset_copies()", self.env.reset_copies, mask),
+                                         "reset_copies()")
             self.alive[done_copies] = True
             self.terminated[done_copies] = False
             self.returns[done_copies] = 0.0
-            self.lengths[done_copies] = 0
         self._actions = None
         return self._learner_obs(), rewards, dones, infos
+
+    # --- env faults -----------------------------------------------------------------------
+    def _call(self, what: str, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except SpwrapError:
+            raise
+        except Exception as exc:
+            raise EnvError(f"env raised {describe_exception(exc)} in {what} of its batched core "
+                           f"of {self.B} copies") from exc
+
+    def _checked_obs(self, obs: Any, what: str) -> np.ndarray:
+        """``obs`` as float32 ``(B, N, *obs)``, its shape checked, and (with ``check_finite``)
+        its values: one ``np.isfinite`` over the whole array."""
+        try:
+            arr = np.asarray(obs, dtype=np.float32)
+        except (TypeError, ValueError) as exc:
+            raise EnvError(f"the batched core's {what} returned observations that are not an "
+                           f"array of numbers: {describe_exception(exc)}") from None
+        if arr.shape != self.obs.shape:
+            raise EnvError(f"the batched core's {what} returned observations of shape "
+                           f"{arr.shape}, not {self.obs.shape} (copies, agents, "
+                           f"*observation_space.shape)")
+        if self.check_finite and not all_finite(arr):
+            self._nonfinite("observation", arr)
+        return arr
+
+    def _nonfinite(self, what: str, arr: np.ndarray) -> None:
+        """Raise the EnvError naming the first (copy, agent) of ``arr`` (B, N, ...) that holds
+        a NaN or inf."""
+        flat = arr.reshape(arr.shape[0], arr.shape[1], -1)
+        c, n = (int(i) for i in np.argwhere(~np.isfinite(flat).all(axis=2))[0])
+        step = int(self.lengths[c])
+        at = f"at step {step}" if step else "after reset()"
+        raise EnvError(f"{what} of {self.env.agents[n]} is {nonfinite_kind(flat[c, n])} {at} "
+                       f"of copy {c}")
 
     def _finish(self, c: int, winner: np.ndarray, dones: np.ndarray,
                 infos: list[dict[str, Any]]) -> None:

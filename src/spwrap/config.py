@@ -90,6 +90,9 @@ class RunConfig(BaseModel):
                                 description="frozen policies kept in memory")
     elo_k: float = Field(16.0, gt=0, description="K factor of the learners' online Elo")
     deterministic_opponents: bool = False
+    check_finite: bool = Field(True, description="stop with an error naming the agent, step and "
+                               "env copy when the env returns a NaN or infinite observation or "
+                               "reward (false lets them through)")
 
 
 # --- parsing ----------------------------------------------------------------------------

@@ -13,8 +13,9 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from spwrap.errors import TeamSpecError
-from spwrap.match import Match, OpponentPool, resolve_teams, team_space
+from spwrap.errors import EnvError, TeamSpecError
+from spwrap.match import (Match, OpponentPool, all_finite, nonfinite_kind, resolve_teams,
+                          team_space)
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 
@@ -27,13 +28,16 @@ class SelfPlayEnv(gym.Env):
         learner: the learner team (exactly one agent).
         opponents: where the opponents come from.
         outcome: decides the winner of a finished episode.
+        deterministic_opponents: opponents act deterministically.
+        check_finite: stop with an :class:`~spwrap.errors.EnvError` naming the agent and step
+            when an observation or reward is NaN or infinite.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"]}
 
     def __init__(self, env: ParallelEnv, teams: TeamSpec | dict[str, list[str]], learner: str,
                  opponents: OpponentPool, outcome: OutcomeRule = higher_return,
-                 deterministic_opponents: bool = False) -> None:
+                 deterministic_opponents: bool = False, check_finite: bool = True) -> None:
         self.teams = resolve_teams(env, teams)
         agents = self.teams.get(learner)
         if agents is None or len(agents) != 1:
@@ -43,7 +47,8 @@ class SelfPlayEnv(gym.Env):
         self.learner = learner
         self.pool = opponents
         self.deterministic_opponents = deterministic_opponents
-        self.match = Match(env, self.teams, learner, outcome)
+        self.check_finite = check_finite
+        self.match = Match(env, self.teams, learner, outcome, check_finite=check_finite)
         self.observation_space = team_space(env, agents, "observation")
         self.action_space = team_space(env, agents, "action")
         self.render_mode = getattr(env, "render_mode", None)
@@ -68,9 +73,11 @@ class SelfPlayEnv(gym.Env):
             groups.setdefault(id(opp), (opp, []))[1].append(a)
         actions: dict[str, Any] = {}
         for opp, members in groups.values():
-            acts = opp.act(np.stack([m.obs[a] for a in members]),
-                           deterministic=self.deterministic_opponents)
-            actions.update(zip(members, acts))
+            obs = np.stack([m.obs[a] for a in members])
+            if self.check_finite and not all_finite(obs):
+                for a, row in zip(members, obs):
+                    self._check(a, row)
+            actions.update(zip(members, opp.act(obs, deterministic=self.deterministic_opponents)))
         return actions
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -86,13 +93,20 @@ class SelfPlayEnv(gym.Env):
             return self._obs(), reward, False, False, info
         info["outcome"] = m.outcome_info(self.agent, out.winner)
         truncated = out.truncated.get(self.agent, False)
-        obs = np.asarray(final_obs)
-        return obs.astype(self._zero.dtype, copy=False), reward, not truncated, truncated, info
+        obs = np.asarray(final_obs).astype(self._zero.dtype, copy=False)
+        self._check(self.agent, obs)
+        return obs, reward, not truncated, truncated, info
 
     def _obs(self) -> np.ndarray:
         m = self.match
         obs = m.obs[self.agent] if self.agent in m.alive else self._zero
-        return np.asarray(obs, dtype=self._zero.dtype)
+        obs = np.asarray(obs, dtype=self._zero.dtype)
+        self._check(self.agent, obs)
+        return obs
+
+    def _check(self, agent: str, obs: np.ndarray) -> None:
+        if self.check_finite and not all_finite(obs):
+            raise EnvError(f"observation of {agent} is {nonfinite_kind(obs)} {self.match.at()}")
 
     def render(self) -> Any:
         return self.match.env.render()

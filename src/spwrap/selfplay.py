@@ -24,8 +24,9 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from spwrap.errors import ConfigError, TeamSpecError
-from spwrap.match import Match, OpponentPool, resolve_teams, team_space
+from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
+from spwrap.match import (Match, OpponentPool, all_finite, describe_exception, first_nonfinite_row,
+                          nonfinite_kind, resolve_teams, team_space)
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 Switch = Literal["episode", "rollout"]
@@ -45,17 +46,28 @@ class SelfPlayVecEnv(VecEnv):
             (the trainer calls it at each rollout start).
         deterministic_opponents: opponents act deterministically (final testing) instead of
             stochastically (training, the thesis default).
+        check_finite: stop with an :class:`~spwrap.errors.EnvError` naming the agent, step and
+            copy when an observation or reward is NaN or infinite (one ``np.isfinite`` per
+            step over the batched observations; rewards in :meth:`Match.step`).
     """
 
     def __init__(self, env_fns: Sequence[Callable[[], ParallelEnv]],
                  teams: TeamSpec | dict[str, list[str]], learner: str, opponents: OpponentPool,
                  outcome: OutcomeRule = higher_return, switch: Switch = "episode",
-                 deterministic_opponents: bool = False) -> None:
+                 deterministic_opponents: bool = False, check_finite: bool = True) -> None:
         if not env_fns:
             raise ConfigError("SelfPlayVecEnv needs at least one env factory")
         if switch not in ("episode", "rollout"):
             raise ConfigError(f"switch must be 'episode' or 'rollout', got {switch!r}")
-        envs = [fn() for fn in env_fns]
+        envs = []
+        for c, fn in enumerate(env_fns):
+            try:
+                envs.append(fn())
+            except SpwrapError:
+                raise
+            except Exception as exc:
+                raise EnvError(f"the env factory of copy {c} raised "
+                               f"{describe_exception(exc)}") from exc
         self.teams = resolve_teams(envs[0], teams)
         if learner not in self.teams:
             raise TeamSpecError(f"unknown learner team {learner!r}; teams: {sorted(self.teams)}")
@@ -64,7 +76,9 @@ class SelfPlayVecEnv(VecEnv):
         self.pool = opponents
         self.switch = switch
         self.deterministic_opponents = deterministic_opponents
-        self.matches = [Match(env, self.teams, learner, outcome) for env in envs]
+        self.check_finite = check_finite
+        self.matches = [Match(env, self.teams, learner, outcome, where=f"copy {c}",
+                              check_finite=check_finite) for c, env in enumerate(envs)]
         self.k = len(self.learner_agents)
         obs_space = team_space(envs[0], self.learner_agents, "observation")
         act_space = team_space(envs[0], self.learner_agents, "action")
@@ -92,6 +106,8 @@ class SelfPlayVecEnv(VecEnv):
         per_copy: list[dict[str, Any]] = [{} for _ in self.matches]
         for opp, members in groups.values():
             obs = np.stack([self.matches[c].obs[a] for c, a in members])
+            if self.check_finite and not all_finite(obs):
+                self._nonfinite(obs, members)
             acts = opp.act(obs, deterministic=self.deterministic_opponents)
             for (c, a), act in zip(members, acts):
                 per_copy[c][a] = act
@@ -130,7 +146,10 @@ class SelfPlayVecEnv(VecEnv):
                     slot = base + j
                     dones[slot] = True
                     info = infos[slot]
-                    info["terminal_observation"] = out.final_obs.get(agent, self._zero_obs)
+                    final = info["terminal_observation"] = out.final_obs.get(agent,
+                                                                             self._zero_obs)
+                    if self.check_finite and not all_finite(np.asarray(final)):
+                        self._nonfinite(np.asarray(final)[None], [(c, agent)])
                     info["TimeLimit.truncated"] = out.truncated.get(agent, False)
                     info["outcome"] = m.outcome_info(agent, out.winner)
                     info["is_success"] = out.winner == self.learner
@@ -147,7 +166,21 @@ class SelfPlayVecEnv(VecEnv):
         for m in self.matches:
             for agent in self.learner_agents:
                 rows.append(m.obs[agent] if agent in m.alive else self._zero_obs)
-        return np.stack(rows).astype(self.observation_space.dtype, copy=False)
+        obs = np.stack(rows).astype(self.observation_space.dtype, copy=False)
+        if self.check_finite and not all_finite(obs):
+            k = self.k
+            self._nonfinite(obs, [(i // k, self.learner_agents[i % k]) for i in range(len(obs))])
+        return obs
+
+    def _nonfinite(self, rows: np.ndarray, members: Sequence[tuple[int, str]]) -> None:
+        """Raise the EnvError naming the first (copy, agent) of ``members`` whose row of
+        ``rows`` is not finite (called only once a check over all of them failed)."""
+        i = first_nonfinite_row(rows)
+        if i is None:
+            return
+        c, agent = members[i]
+        raise EnvError(f"observation of {agent} is {nonfinite_kind(rows[i])} "
+                       f"{self.matches[c].at()}")
 
     def close(self) -> None:
         for m in self.matches:

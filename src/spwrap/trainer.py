@@ -34,7 +34,9 @@ from spwrap.config import ResolvedConfig, dump_yaml
 from spwrap.lock import RunLock
 from spwrap.trust import inside
 from spwrap.evaluation.ratings import OnlineElo
-from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.errors import (ConfigError, EnvError, RunStateError, SpwrapError, TeamSpecError,
+                           nearest)
+from spwrap.match import as_env_error, describe_exception, make_pack_env
 from spwrap.pool import ENSEMBLE_SEP, ArchivePool
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.store import EpisodeRow, RunStore
@@ -243,7 +245,8 @@ class Trainer:
                 path.unlink(missing_ok=True)
 
     def make_env(self, render_mode: str | None = None) -> Any:
-        return self.pack.make_env(self.env_params, render_mode=render_mode)
+        """A new env of the run's pack; a constructor that raises is an EnvError naming it."""
+        return make_pack_env(self.pack, self.env_params, render_mode)
 
     def _resolve_teams(self) -> dict[str, list[str]]:
         cfg_teams = {t: tc.agents for t, tc in self.raw.teams.items() if tc.agents}
@@ -303,14 +306,24 @@ class Trainer:
     def make_venv(self, team: str, pool: ArchivePool) -> SelfPlayVecEnv | BatchedSelfPlayVecEnv:
         """The learner's VecEnv: over the pack's batched core if it has one, else over
         ``n_envs`` env objects."""
-        core = self.pack.make_batched_env(self.env_params, self.raw.n_envs) \
-            if self.raw.batched else None
+        core = None
+        if self.raw.batched:
+            try:
+                core = self.pack.make_batched_env(self.env_params, self.raw.n_envs)
+            except SpwrapError:
+                raise
+            except Exception as exc:
+                raise EnvError(f"env pack {self.pack.name!r} could not make its batched core of "
+                               f"{self.raw.n_envs} copies: it raised "
+                               f"{describe_exception(exc)}") from exc
         if core is not None:
             return BatchedSelfPlayVecEnv(core, self.teams, team, pool, switch=self.raw.switch,
-                                         deterministic_opponents=self.raw.deterministic_opponents)
+                                         deterministic_opponents=self.raw.deterministic_opponents,
+                                         check_finite=self.raw.check_finite)
         return SelfPlayVecEnv([self.make_env] * self.raw.n_envs, self.teams, team, pool,
                               outcome=self.pack.outcome, switch=self.raw.switch,
-                              deterministic_opponents=self.raw.deterministic_opponents)
+                              deterministic_opponents=self.raw.deterministic_opponents,
+                              check_finite=self.raw.check_finite)
 
     def _algo(self, team: str) -> Any:
         return self.cfg.team_algos.get(team, self.cfg.algo)
@@ -550,14 +563,35 @@ class Trainer:
         slot.learner.model.action_space.seed(phase_seed)
         slot.venv.seed(phase_seed)
         slot.learner.model._last_obs = None  # SB3 resets the env at the next learn()
-        slot.pool.prepare(rnd)
+
+        def env_fault(exc: Exception) -> EnvError | None:
+            """An env fault of this phase as one line: the fault, the phase, what to do."""
+            fault = as_env_error(exc)
+            if fault is None:
+                return None
+            who = f"team {team}" + (f" (population {pop})" if self.population_size > 1 else "")
+            return EnvError(f"{fault}; in round {rnd}, {who}: the run is kept up to its last "
+                            f"committed phase; fix the env and continue with spwrap resume "
+                            f"{self.run_dir}")
+
+        try:  # an env fault ends the run; nothing of this phase is committed
+            slot.pool.prepare(rnd)
+        except Exception as exc:
+            if (err := env_fault(exc)) is None:
+                raise
+            raise err from exc
         desc = f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else "")
         cb = PhaseCallback(slot, self.raw.switch, lambda n: self.reporter.advance(n, desc))
         new_versions = []
         name = f"{team}-p{pop}"
         for chunk in self._chunks():
             before = len(cb.outcomes)
-            slot.learner.learn(chunk, callback=cb)
+            try:
+                slot.learner.learn(chunk, callback=cb)
+            except Exception as exc:
+                if (err := env_fault(exc)) is None:
+                    raise
+                raise err from exc
             tensors, arch = slot.learner.export()
             for o in cb.outcomes[before:]:
                 self.elo.record_outcome(name, team, o["opponents"], o["winner"],

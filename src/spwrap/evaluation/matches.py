@@ -35,7 +35,8 @@ from spwrap.archive import Archive, utc_now
 from spwrap.config import ResolvedConfig, load_file, resolve
 from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
-from spwrap.match import FixedOpponents, Match
+from spwrap.errors import EnvError
+from spwrap.match import FixedOpponents, Match, all_finite, make_pack_env, nonfinite_kind
 from spwrap.store import RunStore, VersionInfo
 from spwrap.teams import TeamSpec
 
@@ -127,9 +128,12 @@ class EnvContext:
     pack: EnvPack
     params: Any
     teams: dict[str, list[str]]
+    #: NaN/inf observations and rewards are errors (the run's ``check_finite``); not part of
+    #: the fingerprint: it decides whether a match is played, never its outcome
+    check_finite: bool = True
 
     def make_env(self, render_mode: str | None = None) -> ParallelEnv:
-        return self.pack.make_env(self.params, render_mode=render_mode)
+        return make_pack_env(self.pack, self.params, render_mode)
 
     @property
     def fingerprint(self) -> str:
@@ -165,13 +169,14 @@ def env_context(cfg: ResolvedConfig) -> EnvContext:
     pack, params = cfg.env.item, cfg.env.params
     cfg_teams = {t: tc.agents for t, tc in cfg.raw.teams.items() if tc.agents}
     spec = TeamSpec(cfg_teams) if cfg_teams else pack.team_spec(params)
-    env = pack.make_env(params)
+    check = bool(getattr(cfg.raw, "check_finite", True))
+    env = EnvContext(pack, params, {}, check).make_env()
     try:
         teams = spec.resolve(env.possible_agents)
     finally:
         env.close()
     order = cfg.raw.team_order or list(teams)
-    return EnvContext(pack, params, {t: teams[t] for t in order})
+    return EnvContext(pack, params, {t: teams[t] for t in order}, check)
 
 
 class EvalRun:
@@ -313,6 +318,11 @@ class MatchRunner:
     Args:
         env: the env every match is played on.
         n_envs: env copies stepped together (at most one per pending episode).
+
+    A fault of the env (an exception, the old gym API, a wrong shape, with
+    ``env.check_finite`` a NaN or inf) is an :class:`~spwrap.errors.EnvError` of one line that
+    names the copy, the step, the match's versions and the episode; nothing of the matches in
+    play is stored.
     """
 
     def __init__(self, env: EnvContext, n_envs: int = 64) -> None:
@@ -371,9 +381,29 @@ class MatchRunner:
                 pol = policies[(p.run, p.version)] = by_dir[p.run].policy(p)
             return pol
 
-        copies = [Match(self.env.make_env(), self.env.teams, learner="",
-                        outcome=self.env.outcome) for _ in range(min(self.n_envs, len(queue)))]
+        check = self.env.check_finite
+        copies: list[Match] = []
+        try:
+            for c in range(min(self.n_envs, len(queue))):
+                copies.append(Match(self.env.make_env(), self.env.teams, learner="",
+                                    outcome=self.env.outcome, where=f"copy {c}",
+                                    check_finite=check))
+        except BaseException:
+            for m in copies:
+                m.env.close()
+            raise
         slots: list[tuple[int, int] | None] = [None] * len(copies)
+
+        def in_match(c: int, exc: EnvError) -> EnvError:
+            """``exc`` with the match copy ``c`` was playing: its versions and episode."""
+            sl = slots[c]
+            if sl is None:
+                return exc
+            s = specs[sl[0]]
+            several = len({p.run for p in s.players}) > 1
+            names = " vs ".join(f"{p.team} {Path(p.run).name + '/' if several else ''}"
+                                f"{p.version}" for p in s.players)
+            return EnvError(f"{exc}, in the match {names}, episode {sl[1]} (seed {s.seed + sl[1]})")
 
         def start(c: int) -> None:
             if not queue:
@@ -384,13 +414,16 @@ class MatchRunner:
             m = copies[c]
             m.set_opponents(FixedOpponents({p.team: policy(p) for p in s.players},
                                            {p.team: p.version for p in s.players}))
-            m.reset(seed=s.seed + k)
             slots[c] = (i, k)
+            try:
+                m.reset(seed=s.seed + k)
+            except EnvError as exc:
+                raise in_match(c, exc) from exc
 
-        for c in range(len(copies)):
-            start(c)
         done = 0
         try:
+            for c in range(len(copies)):
+                start(c)
             while any(sl is not None for sl in slots):
                 groups: dict[tuple[int, bool], tuple[Opponent, list[tuple[int, str]]]] = {}
                 for c, m in enumerate(copies):
@@ -403,6 +436,12 @@ class MatchRunner:
                 actions: list[dict[str, Any]] = [{} for _ in copies]
                 for (_, det), (opp, members) in groups.items():
                     obs = np.stack([copies[c].obs[a] for c, a in members])
+                    if check and not all_finite(obs):
+                        for (c, a), row in zip(members, obs):
+                            if not all_finite(row):
+                                raise in_match(c, EnvError(
+                                    f"observation of {a} is {nonfinite_kind(row)} "
+                                    f"{copies[c].at()}"))
                     acts = opp.act(obs, deterministic=det)
                     for (c, a), act in zip(members, acts):
                         actions[c][a] = act
@@ -410,7 +449,10 @@ class MatchRunner:
                     sl = slots[c]
                     if sl is None:
                         continue
-                    out = m.step(actions[c])
+                    try:
+                        out = m.step(actions[c])
+                    except EnvError as exc:
+                        raise in_match(c, exc) from exc
                     self.env_steps += 1
                     if out.done:
                         assert out.result is not None

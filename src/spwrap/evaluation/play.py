@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.errors import ConfigError, SpwrapError
+from spwrap.errors import ConfigError, EnvError, SpwrapError
 from spwrap.evaluation.matches import EvalRun, Player
-from spwrap.match import FixedOpponents, Match
+from spwrap.match import FixedOpponents, Match, all_finite, describe_exception, nonfinite_kind
 
 
 class RenderError(SpwrapError):
@@ -69,30 +69,46 @@ def play_episode(run: EvalRun, versions: Mapping[str, str | int] | None = None, 
         run.check_team(t)
     players = {t: run.resolve_version(t, versions.get(t, "latest")) for t in run.teams}
     env = run.env.make_env(render_mode="rgb_array" if render else None)
+    check = run.env.check_finite
     try:
-        m = Match(env, run.env.teams, learner="", outcome=run.env.outcome)
+        m = Match(env, run.env.teams, learner="", outcome=run.env.outcome, where="the episode",
+                  check_finite=check)
         m.set_opponents(FixedOpponents({t: run.policy(p) for t, p in players.items()},
                                        {t: p.version for t, p in players.items()}))
-        m.reset(seed=seed)
         frames: list[np.ndarray] = []
 
         def grab() -> None:
             if render:
-                frame = env.render()
+                try:
+                    frame = env.render()
+                except SpwrapError:
+                    raise
+                except Exception as exc:
+                    raise EnvError(f"env raised {describe_exception(exc)} in render() "
+                                   f"{m.at()}") from exc
                 if frame is None:
                     raise RenderError(f"env {run.env.pack.name!r} rendered no rgb_array frame; "
                                       f"play without --gif (trajectory only)")
                 frames.append(np.asarray(frame, dtype=np.uint8))
 
-        grab()
-        while True:
-            actions: dict[str, Any] = {}
-            for _, agent, opp in m.opponent_agents():
-                actions[agent] = opp.act(m.obs[agent][None], deterministic=deterministic)[0]
-            out = m.step(actions)
+        try:
+            m.reset(seed=seed)
             grab()
-            if out.done:
-                break
+            while True:
+                actions: dict[str, Any] = {}
+                for _, agent, opp in m.opponent_agents():
+                    obs = np.asarray(m.obs[agent])
+                    if check and not all_finite(obs):
+                        raise EnvError(f"observation of {agent} is {nonfinite_kind(obs)} "
+                                       f"{m.at()}")
+                    actions[agent] = opp.act(obs[None], deterministic=deterministic)[0]
+                out = m.step(actions)
+                grab()
+                if out.done:
+                    break
+        except EnvError as exc:
+            names = " vs ".join(f"{t} {p.version}" for t, p in players.items())
+            raise EnvError(f"{exc}, playing {names} (seed {seed})") from exc
         traj, dims = _trajectory(env)
     finally:
         env.close()
