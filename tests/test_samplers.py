@@ -249,7 +249,8 @@ SAC = ["algo=sac", "env.continuous=true", "algo.learning_starts=16", "algo.buffe
                                             ("uniform", SAC)], ids=["cyclic", "pfsp", "uniform",
                                                                     "uniform-sac"])
 def test_resumed_run_makes_the_same_picks(tmp_path, sampler, extra):
-    args = [*TINY, "rounds=3", f"sampler={sampler}", "sampler.latest_ratio=0.2", *extra]
+    base = [a for a in TINY if not a.startswith("algo.n_epochs")] if extra else TINY
+    args = [*base, "rounds=3", f"sampler={sampler}", "sampler.latest_ratio=0.2", *extra]
     api.run([*args, f"run_dir={tmp_path}/a"])
     with pytest.raises(KeyboardInterrupt):
         api.run([*args, f"run_dir={tmp_path}/b"], reporter=CrashAfter(3, KeyboardInterrupt))
