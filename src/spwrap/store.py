@@ -12,6 +12,13 @@ Tables:
 
 Rows are written in transactions after the files they point to are safely on disk, so a
 killed run never has a row for a half-written file.
+
+A store opens in one of two modes. ``"write"`` (the trainer) creates the schema in a new
+database and records its version in ``meta``. ``"read"`` (tournament, report, play,
+crosstest) never creates a database or a table other than ``matches``, checks that the file
+is a spwrap run database of a version it knows, and may write only the ``matches`` table (an
+SQLite authorizer refuses every other write). Both wait up to ``busy_timeout`` seconds for
+another process's write instead of failing with "database is locked".
 """
 
 from __future__ import annotations
@@ -22,7 +29,9 @@ from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+from spwrap.errors import RunStateError
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS versions(
@@ -50,6 +59,53 @@ CREATE TABLE IF NOT EXISTS matches(
     created_at TEXT NOT NULL, updated_at TEXT NOT NULL);
 """
 
+#: Version of the schema above, kept in ``meta`` as ``schema_version``. Databases written
+#: before it was recorded have the same tables and count as version 1.
+SCHEMA_VERSION = 1
+#: The evaluation cache: the one table a reader may create (when missing) and write.
+CACHE_TABLE = "matches"
+
+
+def _schema_columns() -> dict[str, list[str]]:
+    conn = sqlite3.connect(":memory:")
+    try:
+        conn.executescript(SCHEMA)
+        names = [r[0] for r in conn.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'")]
+        return {n: [r[1] for r in conn.execute(f"PRAGMA table_info({n})")] for n in names}
+    finally:
+        conn.close()
+
+
+#: table -> its columns, in order.
+TABLES = _schema_columns()
+
+# What a reader's connection may do besides reading (sqlite3 authorizer action codes).
+_READER_ALLOWED = {sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_TRANSACTION,
+                   sqlite3.SQLITE_FUNCTION, sqlite3.SQLITE_SAVEPOINT,
+                   getattr(sqlite3, "SQLITE_RECURSIVE", 33)}
+_READER_WRITES = {sqlite3.SQLITE_INSERT, sqlite3.SQLITE_UPDATE, sqlite3.SQLITE_DELETE}
+_READER_PRAGMAS = {"table_info", "table_xinfo", "quick_check", "integrity_check"}
+
+
+def _reader_authorizer(action: int, arg1: str | None, arg2: str | None, db: str | None,
+                       source: str | None) -> int:
+    if action in _READER_ALLOWED:
+        return sqlite3.SQLITE_OK
+    if action in _READER_WRITES and arg1 == CACHE_TABLE:
+        return sqlite3.SQLITE_OK
+    if action == sqlite3.SQLITE_PRAGMA and (arg2 is None or arg1 in _READER_PRAGMAS):
+        return sqlite3.SQLITE_OK
+    return sqlite3.SQLITE_DENY
+
+
+def _loads(text: Any, what: str) -> Any:
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError):
+        raise RunStateError(f"run.db holds a corrupt {what} (not JSON: {str(text)[:40]!r}); "
+                            f"restore run.db from a backup") from None
+
 
 @dataclass(frozen=True)
 class VersionInfo:
@@ -69,7 +125,7 @@ class VersionInfo:
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> VersionInfo:
         d = dict(row)
-        d["metrics"] = json.loads(d["metrics"] or "{}")
+        d["metrics"] = _loads(d["metrics"] or "{}", f"metrics of version {d.get('id')!r}")
         return cls(**d)
 
 
@@ -89,15 +145,113 @@ class EpisodeRow:
 
 
 class RunStore:
-    """Access to ``run.db``. One writer (the trainer); readers may open it at any time."""
+    """Access to ``run.db``. One writer (the trainer); readers may open it at any time.
 
-    def __init__(self, path: str | Path) -> None:
+    Args:
+        path: the database file (``RUN/run.db``).
+        mode: ``"write"`` creates the schema in a new (or empty) database; ``"read"`` only
+            checks it, never creates the file, and may write only the ``matches`` cache.
+        busy_timeout: seconds to wait for another connection's write lock.
+
+    Raises:
+        RunStateError: the file is not a spwrap run database, or one of a newer schema.
+    """
+
+    def __init__(self, path: str | Path, mode: Literal["write", "read"] = "write",
+                 busy_timeout: float = 30.0) -> None:
+        if mode not in ("write", "read"):
+            raise ValueError(f"mode={mode!r}: use 'write' or 'read'")
         self.path = Path(path)
-        self.conn = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
-        self.conn.row_factory = sqlite3.Row
-        self.conn.execute("PRAGMA journal_mode=WAL")
-        self.conn.execute("PRAGMA synchronous=FULL")
-        self.conn.executescript(SCHEMA)
+        self.mode = mode
+        self.conn = self._connect(busy_timeout)
+        try:
+            self._check_schema()
+            if mode == "write":
+                self.conn.execute("PRAGMA journal_mode=WAL")
+                self.conn.execute("PRAGMA synchronous=FULL")
+            else:
+                self.conn.set_authorizer(_reader_authorizer)
+        except sqlite3.OperationalError as exc:  # locked past the timeout, unreadable, ...
+            self.conn.close()
+            raise RunStateError(f"cannot open {self.path}: {exc}") from None
+        except sqlite3.DatabaseError as exc:  # not a database, malformed
+            self.conn.close()
+            raise self._not_ours(str(exc)) from None
+        except BaseException:
+            self.conn.close()
+            raise
+
+    @classmethod
+    def reader(cls, path: str | Path, busy_timeout: float = 30.0) -> RunStore:
+        """Open an existing run database for reading (and for the ``matches`` cache)."""
+        return cls(path, mode="read", busy_timeout=busy_timeout)
+
+    def _not_ours(self, why: str) -> RunStateError:
+        return RunStateError(f"{self.path} is not a spwrap run database: {why}; restore it "
+                             f"from a backup, or start a new run with spwrap run")
+
+    def _connect(self, busy_timeout: float) -> sqlite3.Connection:
+        if self.path.is_dir():
+            raise self._not_ours("it is a directory")
+        if self.mode == "read":
+            if not self.path.exists():
+                raise RunStateError(f"{self.path} does not exist: not a spwrap run (make one "
+                                    f"with spwrap run)")
+            target, uri = self.path.resolve().as_uri() + "?mode=rw", True
+        else:
+            target, uri = str(self.path), False
+        try:
+            conn = sqlite3.connect(target, uri=uri, timeout=busy_timeout,
+                                   isolation_level=None, check_same_thread=False)
+        except sqlite3.Error as exc:
+            raise RunStateError(f"cannot open {self.path}: {exc}") from None
+        conn.row_factory = sqlite3.Row
+        return conn
+
+    def _check_schema(self) -> None:
+        """Check that the database holds spwrap's tables (create them in a new one)."""
+        objects = {(r["type"], r["name"]) for r in self.conn.execute(
+            "SELECT type, name FROM sqlite_master WHERE name NOT LIKE 'sqlite_%'")}
+        tables = {n for t, n in objects if t == "table"}
+        if not tables and not objects:
+            if self.mode == "read":
+                raise self._not_ours("it has no tables" if self.path.stat().st_size
+                                     else "it is empty")
+            with self.transaction() as conn:
+                for stmt in SCHEMA.split(";"):
+                    if stmt.strip():
+                        conn.execute(stmt)
+                self.set_meta("schema_version", SCHEMA_VERSION, conn)
+            return
+        missing = sorted(set(TABLES) - tables - {CACHE_TABLE})
+        if missing:
+            raise self._not_ours(f"it lacks the tables {', '.join(missing)}")
+        foreign = sorted(f"{t} {n}" for t, n in objects
+                         if t in ("view", "trigger") or (t == "table" and n not in TABLES))
+        if foreign:
+            raise self._not_ours(f"it has foreign objects ({', '.join(foreign)})")
+        for name in sorted(tables):
+            cols = [r["name"] for r in self.conn.execute(f"PRAGMA table_info({name})")]
+            if cols != TABLES[name]:
+                raise self._not_ours(f"table {name} has columns ({', '.join(cols)}), "
+                                     f"expected ({', '.join(TABLES[name])})")
+        row = self.conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+        version = 1
+        if row is not None:
+            version = _loads(row["value"], "schema_version in meta")
+            if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+                raise self._not_ours(f"schema_version {row['value']!r} in meta is not a "
+                                     f"positive integer")
+        if version > SCHEMA_VERSION:
+            raise RunStateError(f"{self.path} has schema version {version}, newer than this "
+                                f"spwrap's {SCHEMA_VERSION}: upgrade spwrap to read it")
+        if CACHE_TABLE not in tables:
+            # A run from before the evaluation cache: the cache table is the one a reader
+            # may add, since it is the one it may write.
+            stmt = next(s for s in SCHEMA.split(";") if f" {CACHE_TABLE}(" in s)
+            self.conn.execute(stmt)
+        if self.mode == "write" and row is None:
+            self.set_meta("schema_version", SCHEMA_VERSION)
 
     def close(self) -> None:
         self.conn.close()
@@ -174,7 +328,7 @@ class RunStore:
 
     def phase_state(self, seq: int) -> dict[str, Any]:
         row = self.conn.execute("SELECT state FROM phases WHERE seq = ?", (seq,)).fetchone()
-        return json.loads(row["state"]) if row else {}
+        return _loads(row["state"], f"state of phase {seq}") if row else {}
 
     # meta -------------------------------------------------------------------------------
     def set_meta(self, key: str, value: Any, conn: sqlite3.Connection | None = None) -> None:
@@ -183,4 +337,4 @@ class RunStore:
 
     def meta(self, key: str, default: Any = None) -> Any:
         row = self.conn.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
-        return json.loads(row["value"]) if row else default
+        return _loads(row["value"], f"meta value {key!r}") if row else default
