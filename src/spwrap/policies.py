@@ -9,6 +9,7 @@ that one version plays, across every env copy, cost one call per step.
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -28,6 +29,10 @@ _ACTIVATIONS = {
 }
 
 
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
 class FrozenPolicy:
     """An immutable MLP policy for batched, no-grad CPU inference.
 
@@ -41,14 +46,39 @@ class FrozenPolicy:
 
     def __init__(self, tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
                  seed: int | None = None) -> None:
-        if arch.get("format") != ARCH_FORMAT or arch.get("dist") not in DISTS:
-            raise ArchiveError(f"unsupported policy architecture {dict(arch)!r}")
+        if not isinstance(arch, Mapping):
+            raise ArchiveError(f"policy architecture must be a JSON object, got "
+                               f"{type(arch).__name__}")
+        vid = arch.get("version")
+        where = self._where = (f"version {vid}" if isinstance(vid, str)
+                               and re.fullmatch(r"[\w.-]{1,80}", vid) else "policy file")
+
+        def bad(field: str, problem: str) -> ArchiveError:
+            return ArchiveError(f"{where}: architecture field {field!r} {problem}; the file was "
+                                f"not written by spwrap or was edited (restore it from a copy)")
+
+        if arch.get("format") != ARCH_FORMAT:
+            raise bad("format", f"is {arch.get('format')!r}, expected {ARCH_FORMAT!r}")
+        if arch.get("dist") not in DISTS:
+            raise bad("dist", f"is {arch.get('dist')!r}; accepted: {', '.join(DISTS)}")
+        activation = arch.get("activation", "tanh")
+        if not isinstance(activation, str) or activation not in _ACTIVATIONS:
+            raise bad("activation", f"is {activation!r}; accepted: {', '.join(_ACTIVATIONS)}")
+        n_hidden = arch.get("n_hidden")
+        if not _is_int(n_hidden) or not 0 <= n_hidden <= 64:
+            raise bad("n_hidden", f"is {n_hidden!r}, expected an integer from 0 to 64")
+        obs_shape = arch.get("obs_shape")
+        if (not isinstance(obs_shape, list) or not obs_shape
+                or not all(_is_int(d) and d > 0 for d in obs_shape)):
+            raise bad("obs_shape", f"is {obs_shape!r}, expected a list of positive integers")
         self.arch = dict(arch)
         self.dist: str = arch["dist"]
-        self._act_fn = _ACTIVATIONS[arch.get("activation", "tanh")]
+        self._act_fn = _ACTIVATIONS[activation]
         # Copies: a frozen policy never aliases the learner's live weights.
-        t = {k: np.array(v, dtype=np.float32, copy=True) for k, v in tensors.items()}
-        n_hidden = int(arch["n_hidden"])
+        try:
+            t = {k: np.array(v, dtype=np.float32, copy=True) for k, v in tensors.items()}
+        except (TypeError, ValueError) as exc:
+            raise ArchiveError(f"{where}: policy weights are not numeric arrays: {exc}") from None
         try:
             self._hidden = [(t[f"hidden.{i}.weight"].T.copy(), t[f"hidden.{i}.bias"])
                             for i in range(n_hidden)]
@@ -58,12 +88,64 @@ class FrozenPolicy:
             elif self.dist == "squashed_gaussian":
                 self._log_std_head = (t["log_std_head.weight"].T.copy(), t["log_std_head.bias"])
         except KeyError as exc:
-            raise ArchiveError(f"policy weights lack tensor {exc.args[0]!r}") from None
-        self.obs_shape = tuple(arch["obs_shape"])
-        self.action_shape = tuple(arch.get("action_shape", ()))
-        if self.dist != "categorical":
+            raise ArchiveError(f"{where}: policy weights lack tensor {exc.args[0]!r}") from None
+        for name, x in t.items():
+            if not np.isfinite(x).all():
+                raise ArchiveError(f"{where}: tensor {name!r} holds NaN or infinite values")
+        self.obs_shape = tuple(obs_shape)
+        width = int(np.prod(self.obs_shape))
+        layers = [(f"hidden.{i}", w, b) for i, (w, b) in enumerate(self._hidden)]
+        layers.append(("head", *self._head))
+        source = f"obs_shape {list(self.obs_shape)}"
+        for name, w, b in layers:  # w is (inputs, outputs) here
+            if w.ndim != 2 or w.shape[0] != width:
+                raise ArchiveError(f"{where}: tensor {name}.weight has shape "
+                                   f"{tuple(w.T.shape)}, expected (outputs, {width}) to take "
+                                   f"the {width} inputs of {source}")
+            if b.shape != (w.shape[1],):
+                raise ArchiveError(f"{where}: tensor {name}.bias has shape {tuple(b.shape)}, "
+                                   f"expected ({w.shape[1]},) like {name}.weight's outputs")
+            width, source = w.shape[1], name
+        n_out = self._head[0].shape[1]
+        if self.dist == "categorical":
+            self.action_shape: tuple[int, ...] = ()
+            n_actions = arch.get("n_actions", n_out)
+            if not _is_int(n_actions) or n_actions != n_out or n_out < 1:
+                raise bad("n_actions", f"is {n_actions!r} but the head has {n_out} outputs")
+            self.n_actions: int | None = n_out
+        else:
+            shape = arch.get("action_shape")
+            if not isinstance(shape, list) or not all(_is_int(d) and d > 0 for d in shape):
+                raise bad("action_shape", f"is {shape!r}, expected a list of positive integers")
+            self.action_shape = tuple(shape)
+            self.n_actions = None
+            size = int(np.prod(self.action_shape))
+            if size != n_out:
+                raise bad("action_shape", f"is {shape!r} ({size} values) but the head has "
+                                          f"{n_out} outputs")
+            for key in ("low", "high"):
+                v = arch.get(key)
+                if (not isinstance(v, list) or len(v) != size
+                        or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                   for x in v)):
+                    raise bad(key, f"must be a list of {size} numbers (one per action value), "
+                                   f"got {str(v)[:60]}")
             self._low = np.asarray(arch["low"], dtype=np.float32).reshape(self.action_shape)
             self._high = np.asarray(arch["high"], dtype=np.float32).reshape(self.action_shape)
+            if not (np.isfinite(self._low).all() and np.isfinite(self._high).all()
+                    and (self._low <= self._high).all()):
+                raise bad("low", "and 'high' must be finite with low <= high")
+            if self.dist == "gaussian" and self._log_std.shape != (n_out,):
+                raise ArchiveError(f"{where}: tensor 'log_std' has shape "
+                                   f"{tuple(self._log_std.shape)}, expected ({n_out},)")
+            if self.dist == "squashed_gaussian":
+                lw, lb = self._log_std_head
+                if lw.shape != self._head[0].shape or lb.shape != (n_out,):
+                    raise ArchiveError(
+                        f"{where}: tensor log_std_head.weight has shape {tuple(lw.T.shape)} "
+                        f"and log_std_head.bias {tuple(lb.shape)}, expected "
+                        f"{tuple(self._head[0].T.shape)} and ({n_out},)")
+        self._width = int(np.prod(self.obs_shape))
         self.rng = np.random.default_rng(seed)
 
     def seed(self, seed: int | None) -> None:
@@ -72,6 +154,10 @@ class FrozenPolicy:
 
     def _latent(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32).reshape(len(obs), -1)
+        if x.shape[1] != self._width:
+            raise ArchiveError(f"{self._where} expects observations of shape "
+                               f"{self.obs_shape}, got {tuple(np.shape(obs)[1:])}: the env "
+                               f"does not match the one it was trained on")
         for w, b in self._hidden:
             x = self._act_fn(x @ w + b)
         return x
@@ -119,8 +205,9 @@ class FrozenPolicy:
         """Build from a safetensors file's tensors and metadata."""
         try:
             arch = json.loads(metadata[ARCH_KEY])
-        except (KeyError, TypeError, json.JSONDecodeError):
-            raise ArchiveError("policy file has no spwrap architecture metadata") from None
+        except (KeyError, TypeError, ValueError, RecursionError):
+            raise ArchiveError(f"policy file has no readable spwrap architecture metadata "
+                               f"({ARCH_KEY!r} holding JSON)") from None
         return cls(tensors, arch, seed=seed)
 
 
