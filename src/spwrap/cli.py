@@ -235,9 +235,9 @@ def report(
 @app.command()
 def play(
     run_dir: Path = typer.Argument(..., help="the run directory"),
-    gif: Optional[Path] = typer.Option(None, "--gif", help="write the episode as a GIF"),
+    gif: Optional[Path] = typer.Option(None, "--gif", help="write the episode as a GIF (.gif)"),
     trajectory: Optional[Path] = typer.Option(None, "--trajectory",
-                                              help="write a trajectory plot (PNG)"),
+                                              help="write a trajectory plot (.png, .pdf or .svg)"),
     version: Optional[list[str]] = typer.Option(
         None, "--version", "-v", help="TEAM=VERSION: a version id, an index in training "
                                       "order (-1 latest) or latest; repeat per team"),

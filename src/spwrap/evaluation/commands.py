@@ -3,12 +3,15 @@ directory and ``key=value`` options (the thin layer under :mod:`spwrap.api`)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from contextlib import ExitStack
+import math
+import os
+import sqlite3
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
-from spwrap.errors import ConfigError
+from spwrap.errors import ConfigError, RunStateError
 from spwrap.evaluation.matches import EvalRun
 from spwrap.evaluation.options import (CrosstestOptions, ReportOptions, TournamentOptions,
                                        parse_options)
@@ -17,6 +20,22 @@ Progress = Callable[[int, int], None]
 Options = Sequence[str] | Mapping[str, Any]
 
 __all__ = ["crosstest", "play", "report", "tournament"]
+
+
+@contextmanager
+def _reading(run_dirs: Sequence[str | Path]) -> Iterator[None]:
+    """The edge of a reading command: what the file system or SQLite refuses (a full disk, a
+    read-only folder, run.db locked past its timeout) becomes one line, not a traceback."""
+    try:
+        yield
+    except OSError as exc:
+        what = exc.filename if exc.filename is not None else "a file"
+        raise RunStateError(f"cannot write or read {what}: {exc.strerror or exc}; check the "
+                            f"path, its permissions and the free disk space") from None
+    except sqlite3.Error as exc:
+        runs = ", ".join(str(Path(d) / "run.db") for d in run_dirs)
+        raise RunStateError(f"{runs}: {exc} (another process may hold it for longer than the "
+                            f"30 s timeout; try again)") from None
 
 
 def tournament(run_dir: str | Path, options: Options = (), registry: Any = None,
@@ -34,7 +53,8 @@ def tournament(run_dir: str | Path, options: Options = (), registry: Any = None,
     from spwrap.evaluation.tournament import run_tournament, save_tournament
 
     opts = parse_options(options, TournamentOptions, "tournament")
-    with EvalRun(run_dir, registry) as run:
+    with _reading([run_dir]), EvalRun(run_dir, registry) as run:
+        run.require_versions()
         res = run_tournament(run, opts, progress)
         save_tournament(res)
         res.figures = [p for m in res.matrices for p in tournament_heatmaps(m, run.dir / "figures")]
@@ -56,8 +76,9 @@ def crosstest(run_dirs: Sequence[str | Path], options: Options = (), registry: A
     if len(run_dirs) < 2:
         raise ConfigError(f"crosstest needs at least two runs, got {len(run_dirs)}: "
                           f"{', '.join(map(str, run_dirs)) or 'none'}")
-    with ExitStack() as stack:
-        runs = [stack.enter_context(EvalRun(d, registry)) for d in run_dirs]
+    with _reading(run_dirs), ExitStack() as stack:
+        runs = [stack.enter_context(EvalRun(d, registry)).require_versions()
+                for d in run_dirs]
         res = run_crosstest(runs, opts, progress)
         save_crosstest(res, runs[0].dir)
     return res
@@ -72,13 +93,16 @@ def report(run_dirs: Sequence[str | Path], options: Options = (), registry: Any 
         run_dirs: one run, or several (adds the crosstest and curves over seeds).
         options: tournament and crosstest options, and ``out=FOLDER`` (default: the first run).
     """
-    from spwrap.evaluation.report import build_report
+    from spwrap.evaluation.report import build_report, check_output_folder
 
     opts = parse_options(options, ReportOptions, "report")
     if not run_dirs:
         raise ConfigError("report needs at least one run directory")
-    with ExitStack() as stack:
-        runs = [stack.enter_context(EvalRun(d, registry)) for d in run_dirs]
+    if opts.out:
+        check_output_folder(opts.out, "report: out=")
+    with _reading(run_dirs), ExitStack() as stack:
+        runs = [stack.enter_context(EvalRun(d, registry)).require_versions()
+                for d in run_dirs]
         return build_report(runs, opts, progress)
 
 
@@ -100,19 +124,46 @@ def play(run_dir: str | Path, versions: Mapping[str, str | int] | None = None,
         The :class:`~.play.EpisodeRecording`, with ``gif`` and ``trajectory_plot`` set to the
         files written (or None).
     """
-    from spwrap.evaluation.play import RenderError, play_episode, save_gif
+    from spwrap.evaluation.play import (GIF_SUFFIXES, PLOT_SUFFIXES, RenderError,
+                                        check_output_file, play_episode, save_gif)
     from spwrap.evaluation.plots import trajectory_plot
 
-    with EvalRun(run_dir, registry) as run:
+    # Every argument is checked before the episode is played.
+    if not math.isfinite(fps) or fps <= 0:
+        raise ConfigError(f"--fps {fps}: must be a positive number of frames per second")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"--seed {seed}: must be a non-negative integer")
+    if gif is not None:
+        gif = check_output_file(gif, "--gif", GIF_SUFFIXES)
+    if trajectory is not None:
+        trajectory = check_output_file(trajectory, "--trajectory", PLOT_SUFFIXES)
+        if gif is not None and Path(gif).absolute() == Path(trajectory).absolute():
+            raise ConfigError(f"--gif and --trajectory name the same file {gif}")
+    with _reading([run_dir]), EvalRun(run_dir, registry) as run:
         rec = play_episode(run, versions, seed=seed, deterministic=deterministic,
                            render=gif is not None)
-        rec.gif = save_gif(rec.frames, gif, fps=fps) if gif is not None else None
         rec.trajectory_plot = None
+        if trajectory is not None and rec.trajectory is None:
+            raise RenderError(f"env {run.env.pack.name!r} exposes no trajectory of "
+                              f"positions; play without --trajectory")
+        rec.gif = save_gif(rec.frames, gif, fps=fps) if gif is not None else None
         if trajectory is not None:
-            if rec.trajectory is None:
-                raise RenderError(f"env {run.env.pack.name!r} exposes no trajectory of "
-                                  f"positions; play without --trajectory")
             title = " vs ".join(p.version for p in rec.players.values())
-            rec.trajectory_plot = trajectory_plot(rec.trajectory, run.env.teams,
-                                                  Path(trajectory), rec.trajectory_dims, title)
+            rec.trajectory_plot = _atomic_plot(
+                lambda tmp: trajectory_plot(rec.trajectory, run.env.teams, tmp,
+                                            rec.trajectory_dims, title), Path(trajectory))
     return rec
+
+
+def _atomic_plot(draw: Callable[[Path], Path | None], path: Path) -> Path | None:
+    """Draw a figure into a temporary file next to ``path`` (same suffix, so the same format),
+    then rename it into place: a reader of ``path`` never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    try:
+        if draw(tmp) is None:
+            return None
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path

@@ -34,9 +34,11 @@ from pettingzoo import ParallelEnv
 from spwrap.archive import Archive, utc_now
 from spwrap.config import ResolvedConfig, load_file, resolve
 from spwrap.envpack import EnvPack, Opponent
-from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.errors import (ArchiveError, ConfigError, RunStateError, TeamSpecError,
+                           nearest)
 from spwrap.errors import EnvError
 from spwrap.match import FixedOpponents, Match, all_finite, make_pack_env, nonfinite_kind
+from spwrap.policies import FrozenPolicy
 from spwrap.store import RunStore, VersionInfo
 from spwrap.teams import TeamSpec
 
@@ -157,10 +159,31 @@ def load_config(run_dir: Path, registry: Any = None) -> ResolvedConfig:
     from spwrap.registry import get_registry
 
     path = run_dir / "config.yaml"
-    if not (run_dir / "run.db").exists() or not path.exists():
-        raise RunStateError(f"{run_dir} is not a spwrap run: it needs config.yaml and run.db "
-                            f"(make one with spwrap run)")
-    tree = load_file(path)
+    if not run_dir.exists():
+        raise RunStateError(f"run directory {run_dir} does not exist (make a run with "
+                            f"spwrap run)")
+    if not run_dir.is_dir():
+        raise RunStateError(f"{run_dir} is a file, not a run directory (give the folder "
+                            f"spwrap run printed)")
+    missing = [n for n in ("config.yaml", "run.db") if not (run_dir / n).exists()]
+    if missing:
+        raise RunStateError(f"{run_dir} is not a spwrap run: it has no {' and no '.join(missing)}"
+                            f" (a run holds config.yaml and run.db; make one with spwrap run)")
+    if not path.is_file():
+        raise RunStateError(f"{path} is not a file: the run's config must be the YAML file "
+                            f"spwrap run wrote; restore it")
+    try:
+        path.read_bytes().decode("utf-8")
+        tree = load_file(path)
+    except UnicodeDecodeError as exc:
+        raise RunStateError(f"{path} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at "
+                            f"offset {exc.start}); restore the YAML file spwrap run wrote"
+                            ) from None
+    except OSError as exc:
+        raise RunStateError(f"cannot read {path}: {exc.strerror}") from None
+    except ConfigError as exc:
+        raise RunStateError(" ".join(f"the run's config is broken: {exc}; restore the YAML file "
+                                     f"spwrap run wrote".split())) from None
     tree["run_dir"] = str(run_dir)
     return resolve(tree, registry or get_registry())
 
@@ -191,8 +214,15 @@ class EvalRun:
         self.dir = Path(run_dir).resolve()
         self.cfg = load_config(self.dir, registry)
         self.env = env_context(self.cfg)
-        self.store = RunStore(self.dir / "run.db")
-        self.archive = Archive(self.dir, self.store, cache_size=self.cfg.raw.opponent_cache)
+        # Reader mode: never takes the trainer's run lock, never creates tables beyond the
+        # matches cache, writes only that table (and files under evaluation/ and figures/).
+        self.store = RunStore.reader(self.dir / "run.db")
+        try:
+            self.archive = Archive(self.dir, self.store, cache_size=self.cfg.raw.opponent_cache)
+        except BaseException:
+            self.store.close()
+            raise
+        self._spaces: dict[str, tuple[Any, Any]] | None = None
 
     @classmethod
     def open(cls, run_dir: str | Path, registry: Any = None) -> EvalRun:
@@ -229,10 +259,21 @@ class EvalRun:
     def player(self, v: VersionInfo) -> Player:
         return Player(v.team, v.id, v.sha256, str(self.dir), v.round, v.idx, v.population)
 
+    def _no_versions(self, team: str) -> RunStateError:
+        return RunStateError(f"{self.dir} has no version of team {team!r} yet: its archive is "
+                             f"empty (train it with spwrap resume {self.dir})")
+
+    def require_versions(self) -> EvalRun:
+        """Raise a one-line :class:`RunStateError` if a team has no version to evaluate."""
+        for t in self.teams:
+            if not self.versions(t):
+                raise self._no_versions(t)
+        return self
+
     def latest(self, team: str) -> Player:
         vs = self.versions(team)
         if not vs:
-            raise RunStateError(f"{self.dir} has no version of team {team!r} yet")
+            raise self._no_versions(team)
         return self.player(vs[-1])
 
     def resolve_version(self, team: str, ref: str | int) -> Player:
@@ -240,7 +281,7 @@ class EvalRun:
         ``"latest"``."""
         vs = self.versions(team)
         if not vs:
-            raise RunStateError(f"{self.dir} has no version of team {team!r} yet")
+            raise self._no_versions(team)
         if isinstance(ref, str) and ref == "latest":
             return self.player(vs[-1])
         if isinstance(ref, int) or (isinstance(ref, str) and ref.lstrip("-").isdigit()):
@@ -256,7 +297,36 @@ class EvalRun:
                           + ", ".join(nearest(str(ref), [v.id for v in vs])[:6]) + ", ...")
 
     def policy(self, p: Player) -> Opponent:
-        return self.archive.policy(p.version)
+        pol = self.archive.policy(p.version)
+        self._check_spaces(p, pol)
+        return pol
+
+    def _check_spaces(self, p: Player, pol: Any) -> None:
+        """A version must fit the spaces of its team's agents in the run's env (a config.yaml
+        edited after training would not)."""
+        if self._spaces is None:
+            env = self.env.make_env()
+            try:
+                self._spaces = {t: (env.observation_space(ags[0]), env.action_space(ags[0]))
+                                for t, ags in self.env.teams.items()}
+            finally:
+                env.close()
+        obs_space, act_space = self._spaces[p.team]
+        if not isinstance(pol, FrozenPolicy):
+            return
+        want_obs = tuple(getattr(obs_space, "shape", None) or ())
+        n = getattr(act_space, "n", None)
+        want_act = (f"{int(n)} discrete actions" if n is not None
+                    else f"actions of shape {tuple(getattr(act_space, 'shape', None) or ())}")
+        got_act = (f"{pol.n_actions} discrete actions" if pol.dist == "categorical"
+                   else f"actions of shape {pol.action_shape}")
+        got_obs = pol.obs_shape
+        if got_obs != want_obs or got_act != want_act:
+            raise ArchiveError(
+                f"version {p.version} was trained for observations of shape {got_obs} and "
+                f"{got_act}, but team {p.team!r} of the env in "
+                f"{self.dir / 'config.yaml'} has {want_obs} and {want_act}: the config no "
+                f"longer matches the archive; restore the config.yaml the run was trained with")
 
     def owns(self, p: Player) -> bool:
         return p.run == str(self.dir)

@@ -11,6 +11,9 @@ Example:
 
 from __future__ import annotations
 
+import io
+import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from spwrap.archive import atomic_write
 from spwrap.errors import ConfigError, EnvError, SpwrapError
 from spwrap.evaluation.matches import EvalRun, Player
 from spwrap.match import FixedOpponents, Match, all_finite, describe_exception, nonfinite_kind
@@ -118,17 +122,50 @@ def play_episode(run: EvalRun, versions: Mapping[str, str | int] | None = None, 
     return EpisodeRecording(players, out.winner, m.length, frames, traj, dims)
 
 
+GIF_SUFFIXES = (".gif",)
+#: What ``--trajectory`` writes (matplotlib picks the format from the suffix).
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...]) -> Path:
+    """Check, before any work, that a file can be written at ``path``: a name ending in one
+    of ``suffixes``, not an existing folder, in a folder that exists or can be created
+    (missing parent folders are created on writing, as ``mkdir -p`` would) and is writable.
+
+    Raises:
+        ConfigError: one line saying what is wrong and what would be accepted.
+    """
+    p = Path(path)
+    accepted = (suffixes[0] if len(suffixes) == 1
+                else f"{', '.join(suffixes[:-1])} or {suffixes[-1]}")
+    if p.is_dir():
+        raise ConfigError(f"{option} {p} is a folder; give a file name ending in {accepted}, "
+                          f"e.g. {p / ('episode' + suffixes[0])}")
+    if p.suffix.lower() not in suffixes:
+        got = f"not {p.suffix!r}" if p.suffix else "it has no extension"
+        raise ConfigError(f"{option} {p}: the file name must end in {accepted} ({got})")
+    folder = p.absolute().parent
+    while not folder.exists() and not folder.is_symlink() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ConfigError(f"{option} {p}: {folder} is not a folder; choose a path in a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option} {p}: cannot write in {folder} (permission denied); "
+                          f"choose a writable folder")
+    return p
+
+
 def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 10.0,
              min_width: int = 240) -> Path:
-    """Write frames as an animated GIF; small frames are scaled up (nearest neighbour)."""
+    """Write frames as an animated GIF, atomically; small frames are scaled up (nearest
+    neighbour). Missing parent folders are created."""
     from PIL import Image
 
     if not frames:
         raise RenderError("no frames to write")
-    if fps <= 0:
-        raise ConfigError(f"fps={fps}: must be positive")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if not math.isfinite(fps) or fps <= 0:
+        raise ConfigError(f"fps={fps}: must be a positive number")
+    path = check_output_file(path, "gif", GIF_SUFFIXES)
     h, w = frames[0].shape[:2]
     scale = max(1, int(np.ceil(min_width / max(1, w))))
     images = []
@@ -137,6 +174,8 @@ def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 10.0,
         if scale > 1:
             img = img.resize((w * scale, h * scale), Image.NEAREST)
         images.append(img.convert("P", palette=Image.ADAPTIVE))
-    images[0].save(path, save_all=True, append_images=images[1:], loop=0,
+    buf = io.BytesIO()
+    images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], loop=0,
                    duration=max(20, int(1000 / fps)))
+    atomic_write(path, buf.getvalue())
     return path

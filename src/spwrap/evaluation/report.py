@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from spwrap.archive import atomic_write
+from spwrap.errors import ConfigError
 from spwrap.evaluation import plots
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest, save_crosstest
 from spwrap.evaluation.matches import EvalRun
@@ -64,15 +66,19 @@ def _f(x: float | None, fmt: str = ".2f") -> str:
     return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, fmt)
 
 
-def _run_sections(run: EvalRun, opts: ReportOptions, label: str,
-                  on_episode: Callable[[int, int], None] | None
-                  ) -> tuple[list[Section], TournamentResult, RunRatings, list[Path]]:
+def _tournament_options(opts: ReportOptions) -> TournamentOptions:
+    return TournamentOptions(**{k: v for k, v in opts.model_dump().items()
+                                if k in TournamentOptions.model_fields})
+
+
+def _run_sections(run: EvalRun, opts: ReportOptions, label: str, tres: TournamentResult
+                  ) -> tuple[list[Section], RunRatings, list[Path]]:
     figs = run.dir / "figures"
     figures: list[Path] = []
     head = f" ({label})" if label else ""
     cfg = Section(f"Config{head}")
     cfg.p(f"Run directory: {run.dir}")
-    cfg.pre((run.dir / "config.yaml").read_text())
+    cfg.pre((run.dir / "config.yaml").read_text(encoding="utf-8", errors="replace"))
 
     curves = Section(f"Training curves{head}")
     path = plots.training_curves([run.dir], figs / "curves.png")
@@ -80,9 +86,6 @@ def _run_sections(run: EvalRun, opts: ReportOptions, label: str,
     if path is None:
         curves.p("No metrics.csv yet: the run has finished no training phase.")
 
-    tour_opts = TournamentOptions(**{k: v for k, v in opts.model_dump().items()
-                                     if k in TournamentOptions.model_fields})
-    tres = run_tournament(run, tour_opts, on_episode)
     save_tournament(tres)
     tour = Section(f"Master tournament{head}")
     k = opts.every
@@ -153,7 +156,7 @@ def _run_sections(run: EvalRun, opts: ReportOptions, label: str,
         traj.p("The env exposes no trajectory of positions: no trajectory plot.")
     traj.img(path, "trajectories of the episode")
     figures += [p for p in (figs / "curves.png", figs / "ratings.png", path) if p and p.exists()]
-    return [cfg, curves, tour, rat, samp, traj], tres, ratings, figures
+    return [cfg, curves, tour, rat, samp, traj], ratings, figures
 
 
 def _crosstest_section(res: CrosstestResult) -> Section:
@@ -239,16 +242,46 @@ def _markdown(title: str, sections: list[Section], base: Path) -> str:
     return "\n".join(lines)
 
 
+def check_output_folder(path: str | Path, option: str = "out=") -> Path:
+    """Check, before any work, that the report's folder can be written: an existing folder,
+    or a name whose missing folders can be created (they are, as ``mkdir -p`` would).
+
+    Raises:
+        ConfigError: one line saying what is wrong and what would be accepted.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"{option}{p} is a file; out= names a folder for report.html and "
+                          f"report.md (an existing one or a new one)")
+    folder = p.absolute()
+    while not folder.exists() and not folder.is_symlink() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ConfigError(f"{option}{p}: {folder} is a file, not a folder; choose another "
+                          f"folder for report.html and report.md")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option}{p}: cannot write in {folder} (permission denied); "
+                          f"choose a writable folder")
+    return p
+
+
 def build_report(runs: Sequence[EvalRun], opts: ReportOptions,
                  on_episode: Callable[[int, int], None] | None = None) -> ReportResult:
     """Evaluate ``runs`` (playing only uncached matches) and write the report files."""
-    out = Path(opts.out) if opts.out else runs[0].dir
+    out = check_output_folder(opts.out) if opts.out else runs[0].dir
     sections: list[Section] = []
     figures: list[Path] = []
-    tours, rats = [], []
+    rats: list[RunRatings] = []
     several = len(runs) > 1
     played = 0
+    # Every match first (a version that cannot be loaded fails here, before any file is
+    # written), then the figures and the report.
+    tours = [run_tournament(r, _tournament_options(opts), on_episode) for r in runs]
+    cross = None
     if several:
+        copts = CrosstestOptions(**{k: v for k, v in opts.model_dump().items()
+                                    if k in CrosstestOptions.model_fields})
+        cross = run_crosstest(runs, copts, on_episode)
         s = Section("Training curves of all runs")
         path = plots.training_curves([r.dir for r in runs], out / "figures" / "curves_all.png",
                                      [r.cfg.sampler.name for r in runs])
@@ -257,18 +290,13 @@ def build_report(runs: Sequence[EvalRun], opts: ReportOptions,
         if path:
             figures.append(path)
         sections.append(s)
-    for r in runs:
-        secs, tres, rr, figs = _run_sections(r, opts, r.name if several else "", on_episode)
+    for r, tres in zip(runs, tours):
+        secs, rr, figs = _run_sections(r, opts, r.name if several else "", tres)
         sections += secs
         figures += figs
-        tours.append(tres)
         rats.append(rr)
         played += tres.played
-    cross = None
-    if several:
-        copts = CrosstestOptions(**{k: v for k, v in opts.model_dump().items()
-                                    if k in CrosstestOptions.model_fields})
-        cross = run_crosstest(runs, copts, on_episode)
+    if cross is not None:
         save_crosstest(cross, out)
         played += cross.played
         sections.append(_crosstest_section(cross))
