@@ -53,3 +53,35 @@ def tree_hashes(root: str | Path) -> dict[str, str]:
         if p.is_file() and p.name not in TRANSIENT:
             out[p.relative_to(root).as_posix()] = hashlib.sha256(p.read_bytes()).hexdigest()
     return out
+
+
+def spwrap_inproc(*args: str, cwd: str | Path | None = None) -> Result:
+    """``spwrap ARGS`` through the console script's own entry point, in this process (no
+    interpreter start-up): the same exit code and output as the real command. An exception
+    that escapes it is reported as the traceback the user would see."""
+    import contextlib
+    import io
+    import traceback
+
+    from spwrap import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    argv = sys.argv
+    old_cwd = os.getcwd()
+    code: int = 0
+    try:
+        sys.argv = ["spwrap", *map(str, args)]
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                cli.main()
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 1
+            except BaseException:  # noqa: BLE001 - what a user would see as a crash
+                err.write(traceback.format_exc())
+                code = -1
+    finally:
+        sys.argv = argv
+        os.chdir(old_cwd)
+    return Result(code, out.getvalue(), err.getvalue())

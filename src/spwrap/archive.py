@@ -148,6 +148,16 @@ class Archive:
             self._cache.move_to_end(vid)
         return pol
 
+    def verify(self, ids: set[str] | None = None) -> None:
+        """Check every version (or those in ``ids``) before a run relies on them: its path
+        lies inside the archive, its file matches its hash and its architecture is one
+        spwrap can run. Raises the same one-line errors as :meth:`load` and :meth:`policy`."""
+        for vs in self._index.values():
+            for v in vs:
+                if ids is None or v.id in ids:
+                    tensors, meta = self.load(v.id)
+                    FrozenPolicy.from_metadata(tensors, meta)
+
     def discard_after(self, keep: set[str]) -> list[VersionInfo]:
         """Delete versions not in ``keep`` (those of an interrupted phase); return them."""
         gone = [v for vs in self._index.values() for v in vs if v.id not in keep]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import sqlite3
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
@@ -30,6 +31,8 @@ def _reading(run_dirs: Sequence[str | Path]) -> Iterator[None]:
         yield
     except OSError as exc:
         what = exc.filename if exc.filename is not None else "a file"
+        if isinstance(what, str):  # name the file asked for, not the temp file beside it
+            what = re.sub(r"/\.([^/]+)\.tmp(-\d+)?$", r"/\1", what)
         raise RunStateError(f"cannot write or read {what}: {exc.strerror or exc}; check the "
                             f"path, its permissions and the free disk space") from None
     except sqlite3.Error as exc:

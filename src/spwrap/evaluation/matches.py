@@ -157,7 +157,9 @@ class EnvContext:
 def load_config(run_dir: Path, registry: Any = None) -> ResolvedConfig:
     """The resolved config of a finished or running run (``RUN/config.yaml``)."""
     from spwrap.registry import get_registry
+    from spwrap.trust import no_imports_from
 
+    no_imports_from(run_dir)  # a module shipped inside the run is never imported
     path = run_dir / "config.yaml"
     if not run_dir.exists():
         raise RunStateError(f"run directory {run_dir} does not exist (make a run with "
