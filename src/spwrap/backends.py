@@ -70,7 +70,13 @@ class BackendSpec:
     """A registered backend: ``algo=<name>`` selects it, ``algo.<param>=...`` sets it."""
 
     name: str
+    #: ``make_learner(venv, params, seed, team=, steps_hint=)`` -> a new learner.
     make_learner: Callable[..., "SB3Learner"]
+    #: ``load_learner(path, venv, params, seed, team=, steps_hint=, hashes=)`` -> the learner
+    #: ``make_learner`` made with the same arguments, its state read from the checkpoint
+    #: ``path`` (the state file; ``hashes``: run-relative file name -> sha256 of every file of
+    #: the checkpoint, as ``learner.save`` returned them). Must never unpickle; a missing,
+    #: corrupt or unfitting file raises :class:`~spwrap.errors.RunStateError`.
     load_learner: Callable[..., "SB3Learner"]
     Params: type[PackParams]
     doc: str = ""
@@ -97,11 +103,15 @@ def make_ppo(venv: VecEnv, params: PPOParams, seed: int, team: str = "learner",
     return sb3.make_ppo(venv, params, seed, team=team, steps_hint=steps_hint)
 
 
-def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams) -> SB3Learner:
-    """A PPO learner from its checkpoint, on ``venv``."""
+def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams, seed: int,
+             team: str = "learner", steps_hint: int | None = None,
+             hashes: dict[str, str] | None = None) -> SB3Learner:
+    """A PPO learner made on ``venv`` as ``make_ppo`` made it, with the state saved at
+    ``path`` (no pickle; every file checked against ``hashes`` first)."""
     from spwrap import sb3
 
-    return sb3.load_ppo(path, venv, params)
+    return sb3.load_ppo(path, venv, params, seed, team=team, steps_hint=steps_hint,
+                        hashes=hashes)
 
 
 def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
@@ -112,11 +122,15 @@ def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
     return sb3.make_sac(venv, params, seed, team=team, steps_hint=steps_hint)
 
 
-def load_sac(path: str | Path, venv: VecEnv, params: SACParams) -> SB3Learner:
-    """A SAC learner from its checkpoint, on ``venv``."""
+def load_sac(path: str | Path, venv: VecEnv, params: SACParams, seed: int,
+             team: str = "learner", steps_hint: int | None = None,
+             hashes: dict[str, str] | None = None) -> SB3Learner:
+    """A SAC learner made on ``venv`` as ``make_sac`` made it, with the state saved at
+    ``path`` (no pickle; every file checked against ``hashes`` first)."""
     from spwrap import sb3
 
-    return sb3.load_sac(path, venv, params)
+    return sb3.load_sac(path, venv, params, seed, team=team, steps_hint=steps_hint,
+                        hashes=hashes)
 
 
 BUILTIN_BACKENDS = [

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
-from pathlib import Path
+from collections.abc import Callable
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import safetensors.numpy
+import safetensors.torch
 import torch as th
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -16,7 +21,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 
 from spwrap.backends import PPOParams, SACParams, check_spaces
-from spwrap.errors import ConfigError
+from spwrap.errors import ConfigError, RunStateError
 from spwrap.policies import FrozenPolicy, make_arch
 
 _ACTIVATIONS: dict[str, type[th.nn.Module]] = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU,
@@ -105,52 +110,397 @@ class SB3Learner:
         """An immutable copy of the current acting policy, for batched inference."""
         return FrozenPolicy(*self.export(), seed=seed)
 
-    def save(self, path: str | Path) -> None:
-        """Write the full learner state: the SB3 zip (weights, optimizers, counters) and, for
-        off-policy algorithms, the filled part of the replay buffer as ``.buffer.npz`` (plain
-        arrays, loaded with ``allow_pickle=False``). Each file is replaced atomically."""
-        path = Path(path)
+    # --- checkpoints (no pickle: safetensors + JSON) ------------------------------------
+    def _optimizers(self) -> dict[str, th.optim.Optimizer]:
+        """The optimizers whose state a checkpoint keeps, by name."""
+        m = self.model
+        if self.algo == "ppo":
+            return {"policy": m.policy.optimizer}
+        opts = {"actor": m.actor.optimizer, "critic": m.critic.optimizer}
+        if m.ent_coef_optimizer is not None:
+            opts["ent_coef"] = m.ent_coef_optimizer
+        return opts
+
+    def _extra(self) -> dict[str, th.Tensor]:
+        """Learner tensors outside the policy: SAC's entropy coefficient."""
+        if self.algo != "sac":
+            return {}
+        if self.model.ent_coef_optimizer is not None:
+            return {"sac.log_ent_coef": self.model.log_ent_coef}
+        return {"sac.ent_coef_tensor": self.model.ent_coef_tensor}
+
+    def _sizes(self) -> dict[str, int]:
+        """Model sizes that ``make_*`` derives from the config and ``steps_hint``."""
+        return {k: int(getattr(self.model, k)) for k in SIZES[self.algo]}
+
+    def _counters(self) -> dict[str, int | float]:
+        return {k: t(getattr(self.model, k)) for k, t in COUNTERS.items()
+                if hasattr(self.model, k)}
+
+    def state(self) -> tuple[dict[str, th.Tensor], dict[str, Any]]:
+        """The learner's full state as tensors and a JSON-able document (see :meth:`save`)."""
+        tensors = {f"policy.{k}": v for k, v in self.model.policy.state_dict().items()}
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for name, opt in self._optimizers().items():
+            sd = opt.state_dict()
+            for idx, st in sd["state"].items():
+                for key, value in st.items():
+                    if not isinstance(value, th.Tensor):  # a float step (older torch)
+                        value = th.tensor(value, dtype=th.float32)
+                    tensors[f"optim.{name}.{idx}.{key}"] = value
+            groups[name] = [{k: v for k, v in g.items() if k != "params"}
+                            for g in sd["param_groups"]]
+        tensors |= self._extra()
+        tensors["rng.torch"] = th.get_rng_state()
+        tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
+        doc: dict[str, Any] = {"format": CHECKPOINT_FORMAT, "algo": self.algo,
+                               "sizes": self._sizes(), "counters": self._counters(),
+                               "optimizers": groups}
+        buf = getattr(self.model, "replay_buffer", None)
+        if buf is not None:
+            doc["buffer"] = {"pos": int(buf.pos), "full": bool(buf.full)}
+        return tensors, doc
+
+    def save(self, path: str | Path, root: str | Path | None = None) -> dict[str, str]:
+        """Write the full learner state, without pickle, as files sharing one stem.
+
+        ``<stem>.safetensors`` holds the policy ``state_dict`` (``policy.<key>``, SAC's target
+        critics included), every optimizer's per-parameter state
+        (``optim.<name>.<param_index>.<exp_avg|exp_avg_sq|step>``), SAC's ``sac.log_ent_coef``
+        and torch's RNG state (``rng.torch``, uint8); ``<stem>.json`` the format version,
+        the model sizes (PPO's ``n_steps``, ``batch_size``), the counters and the optimizers'
+        ``param_groups`` scalars; for SAC,
+        ``<stem>.buffer.safetensors`` the filled part of the replay buffer (plain arrays; its
+        ``pos``/``full`` are in the JSON). Each file is replaced atomically.
+
+        Args:
+            path: the ``.safetensors`` file; the others go beside it.
+            root: the folder the returned names are relative to (default: ``path``'s).
+
+        Returns:
+            ``{posix name relative to root: sha256 hex}`` of every file written.
+        """
+        files = checkpoint_files(path, self.algo)
+        root = Path(root) if root is not None else files["state"].parent
+        tensors, doc = self.state()
+        blobs: dict[Path, bytes] = {}
         buf = getattr(self.model, "replay_buffer", None)
         if buf is not None:
             n = buf.buffer_size if buf.full else buf.pos
-            arrays = {f: getattr(buf, f)[:n] for f in BUFFER_FIELDS
+            arrays = {f: np.ascontiguousarray(getattr(buf, f)[:n]) for f in BUFFER_FIELDS
                       if getattr(buf, f, None) is not None}
-            arrays |= {"pos": np.array(buf.pos), "full": np.array(buf.full)}
-            _atomic(buffer_path(path), lambda f: np.savez(f, **arrays))
-        _atomic(path, lambda f: self.model.save(f))
+            blobs[files["buffer"]] = safetensors.numpy.save(arrays, metadata=_FORMAT_META)
+        blobs[files["state"]] = safetensors.torch.save(tensors, metadata=_FORMAT_META)
+        blobs[files["doc"]] = (json.dumps(doc, indent=1, sort_keys=True, allow_nan=False)
+                               + "\n").encode()
+        hashes = {}
+        for f, data in blobs.items():
+            _atomic_bytes(f, data)
+            hashes[f.relative_to(root).as_posix()] = hashlib.sha256(data).hexdigest()
+        return hashes
 
-    def load_buffer(self, path: str | Path) -> None:
-        """Restore the replay buffer saved beside checkpoint ``path`` (if there is one)."""
-        buf = getattr(self.model, "replay_buffer", None)
-        bpath = buffer_path(Path(path))
-        if buf is None or not bpath.exists():
-            return
-        with np.load(bpath, allow_pickle=False) as data:
-            for f in BUFFER_FIELDS:
-                if f in data.files and getattr(buf, f, None) is not None:
-                    n = len(data[f])
-                    getattr(buf, f)[:n] = data[f]
-            buf.pos = int(data["pos"])
-            buf.full = bool(data["full"])
+    def load_state(self, tensors: dict[str, th.Tensor], doc: dict[str, Any],
+                   buffer: dict[str, np.ndarray] | None, shown: dict[str, str]) -> None:
+        """Put a saved state (as :meth:`save` wrote it) into this freshly made learner.
+
+        Raises:
+            RunStateError: the state does not fit the model (keys, shapes, dtypes, types).
+        """
+        st, jd = shown["state"], shown["doc"]
+        _check_doc(doc, self, jd)
+        tensors = dict(tensors)
+        # the policy (actor, critics and SAC's target critics)
+        policy_sd = self.model.policy.state_dict()
+        new_sd = {}
+        for key, ref in policy_sd.items():
+            new_sd[key] = _take(tensors, f"policy.{key}", ref.shape, ref.dtype, st)
+        # optimizers
+        states: dict[str, dict[int, dict[str, th.Tensor]]] = {}
+        opts = self._optimizers()
+        for name, opt in opts.items():
+            params = [p for g in opt.param_groups for p in g["params"]]
+            states[name] = {}
+            for k in [k for k in tensors if k.startswith(f"optim.{name}.")]:
+                parts = k.split(".")
+                if (len(parts) != 4 or not parts[2].isdigit() or int(parts[2]) >= len(params)
+                        or parts[3] not in ADAM_STATE):
+                    raise _bad(st, f"has an unexpected tensor {k!r}")
+                p = params[int(parts[2])]
+                shape, dtype = ((), th.float32) if parts[3] == "step" else (p.shape, p.dtype)
+                states[name].setdefault(int(parts[2]), {})[parts[3]] = _take(tensors, k, shape,
+                                                                             dtype, st)
+        extra = {k: _take(tensors, k, v.shape, v.dtype, st) for k, v in self._extra().items()}
+        ref_rng = th.get_rng_state()
+        rng = _take(tensors, "rng.torch", ref_rng.shape, ref_rng.dtype, st)
+        if tensors:
+            raise _bad(st, f"has unexpected tensors {sorted(tensors)[:3]}")
+        if buffer is not None:
+            self._check_buffer(buffer, doc["buffer"], shown["buffer"])
+        # everything checked: load
+        try:
+            self.model.policy.load_state_dict(new_sd, strict=True)
+            for name, opt in opts.items():
+                sd = opt.state_dict()
+                groups = [_group_from_json(saved, fresh) for saved, fresh in
+                          zip(doc["optimizers"][name], sd["param_groups"])]
+                opt.load_state_dict({"state": states[name], "param_groups": groups})
+            with th.no_grad():
+                for k, v in extra.items():
+                    getattr(self.model, k.removeprefix("sac.")).copy_(v)
+            th.set_rng_state(rng)
+        except (RuntimeError, ValueError, KeyError, TypeError) as exc:
+            raise _bad(st, f"does not fit this run's model ({_line(exc)})") from None
+        for k, v in doc["counters"].items():
+            setattr(self.model, k, v)
+        if buffer is not None:
+            buf = self.model.replay_buffer
+            for f, arr in buffer.items():
+                getattr(buf, f)[: len(arr)] = arr
+            buf.pos = doc["buffer"]["pos"]
+            buf.full = doc["buffer"]["full"]
+
+    def _check_buffer(self, arrays: dict[str, np.ndarray], info: dict[str, Any],
+                      shown: str) -> None:
+        buf = self.model.replay_buffer
+        if not 0 <= info["pos"] < buf.buffer_size:
+            raise _bad(shown, f"records pos {info['pos']} outside the buffer of "
+                              f"{buf.buffer_size}")
+        n = buf.buffer_size if info["full"] else info["pos"]
+        fields = {f for f in BUFFER_FIELDS if getattr(buf, f, None) is not None}
+        if set(arrays) != fields:
+            raise _bad(shown, f"holds arrays {sorted(arrays)}, the buffer has {sorted(fields)}")
+        for f in fields:
+            ref, arr = getattr(buf, f), arrays[f]
+            if arr.dtype != ref.dtype or arr.shape != (n, *ref.shape[1:]):
+                raise _bad(shown, f"array {f!r} is {arr.dtype}{list(arr.shape)}, the buffer "
+                                  f"needs {ref.dtype}{[n, *ref.shape[1:]]}")
 
 
+CHECKPOINT_FORMAT = "spwrap.learner/1"
+_FORMAT_META = {"format": CHECKPOINT_FORMAT}  # one key: the file hash stays reproducible
+SIZES = {"ppo": ("n_steps", "batch_size"), "sac": ()}
+COUNTERS: dict[str, type] = {"num_timesteps": int, "_n_updates": int, "_n_calls": int,
+                             "_episode_num": int, "_current_progress_remaining": float}
+ADAM_STATE = ("step", "exp_avg", "exp_avg_sq", "max_exp_avg_sq")
 BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+STATE_SUFFIX = ".safetensors"
 
 
-def buffer_path(checkpoint: Path) -> Path:
-    """Where the replay buffer of a checkpoint lives: ``<name>.buffer.npz`` beside it."""
-    return checkpoint.with_suffix(".buffer.npz")
+def checkpoint_files(path: str | Path, algo: str) -> dict[str, Path]:
+    """The files of the checkpoint whose state file is ``path`` (``<stem>.safetensors``):
+    ``state``, ``doc`` (``<stem>.json``) and, for SAC, ``buffer``
+    (``<stem>.buffer.safetensors``)."""
+    path = Path(path)
+    stem = path.name.removesuffix(STATE_SUFFIX)
+    files = {"state": path.with_name(stem + STATE_SUFFIX), "doc": path.with_name(stem + ".json")}
+    if algo == "sac":
+        files["buffer"] = path.with_name(stem + ".buffer.safetensors")
+    return files
 
 
-def _atomic(path: Path, write: Any) -> None:
-    """``write(file)`` into a temp file beside ``path``, fsync, then rename over ``path``."""
+def _line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else type(exc).__name__
+
+
+def _bad(shown: str, what: str) -> RunStateError:
+    return RunStateError(f"learner checkpoint {shown} {what}: the run cannot resume from it")
+
+
+def _take(tensors: dict[str, th.Tensor], key: str, shape: Any, dtype: th.dtype,
+          shown: str) -> th.Tensor:
+    """Pop ``key`` from ``tensors``, checking it is there with ``shape`` and ``dtype``."""
+    if key not in tensors:
+        raise _bad(shown, f"does not fit this run's model (it has no tensor {key!r})")
+    t = tensors.pop(key)
+    if t.dtype != dtype or tuple(t.shape) != tuple(shape):
+        raise _bad(shown, f"does not fit this run's model (tensor {key!r} is "
+                          f"{t.dtype}{list(t.shape)}, the model needs {dtype}{list(shape)})")
+    return t
+
+
+def _same_type(saved: Any, fresh: Any) -> bool:
+    if fresh is None or isinstance(fresh, bool):
+        return type(saved) is type(fresh)
+    if isinstance(fresh, (int, float)):
+        return type(saved) in (int, float)
+    if isinstance(fresh, str):
+        return isinstance(saved, str)
+    if isinstance(fresh, (tuple, list)):
+        return (isinstance(saved, list) and len(saved) == len(fresh)
+                and all(_same_type(s, f) for s, f in zip(saved, fresh)))
+    return False
+
+
+def _group_from_json(saved: dict[str, Any], fresh: dict[str, Any]) -> dict[str, Any]:
+    out = {k: tuple(v) if isinstance(fresh[k], tuple) else v for k, v in saved.items()}
+    out["params"] = fresh["params"]
+    return out
+
+
+def _check_doc(doc: Any, learner: SB3Learner, shown: str) -> None:
+    """The JSON document has exactly the keys and value types this learner's would have."""
+    def fail(what: str) -> RunStateError:
+        return _bad(shown, f"is not a valid spwrap learner document ({what})")
+
+    if not isinstance(doc, dict):
+        raise fail("not an object")
+    if doc.get("format") != CHECKPOINT_FORMAT:
+        raise fail(f"format {doc.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
+    keys = {"format", "algo", "sizes", "counters", "optimizers"} | (
+        {"buffer"} if getattr(learner.model, "replay_buffer", None) is not None else set())
+    if set(doc) != keys:
+        raise fail(f"keys {sorted(doc)}, expected {sorted(keys)}")
+    if doc["algo"] != learner.algo:
+        raise fail(f"algo {doc['algo']!r}, this run's team uses {learner.algo!r}")
+    if doc["sizes"] != learner._sizes():
+        raise _bad(shown, f"does not fit this run's config (sizes {doc['sizes']}, the config "
+                          f"makes {learner._sizes()})")
+    counters = learner._counters()
+    if not isinstance(doc["counters"], dict) or set(doc["counters"]) != set(counters):
+        raise fail(f"counters must be exactly {sorted(counters)}")
+    for k, v in doc["counters"].items():
+        if not (type(v) is COUNTERS[k] or (COUNTERS[k] is float and type(v) is int)) or (
+                COUNTERS[k] is int and v < 0):
+            raise fail(f"counter {k} = {v!r}")
+        doc["counters"][k] = COUNTERS[k](v)
+    opts = learner._optimizers()
+    if not isinstance(doc["optimizers"], dict) or set(doc["optimizers"]) != set(opts):
+        raise fail(f"optimizers must be exactly {sorted(opts)}")
+    for name, opt in opts.items():
+        fresh = opt.state_dict()["param_groups"]
+        saved = doc["optimizers"][name]
+        if not isinstance(saved, list) or len(saved) != len(fresh):
+            raise fail(f"optimizer {name} needs {len(fresh)} param groups")
+        for s, f in zip(saved, fresh):
+            want = set(f) - {"params"}
+            if not isinstance(s, dict) or set(s) != want:
+                raise fail(f"optimizer {name} param group keys must be {sorted(want)}")
+            for k, v in s.items():
+                if not _same_type(v, f[k]):
+                    raise fail(f"optimizer {name} {k} = {v!r}")
+    if "buffer" in doc:
+        b = doc["buffer"]
+        if (not isinstance(b, dict) or set(b) != {"pos", "full"} or type(b["pos"]) is not int
+                or type(b["full"]) is not bool):
+            raise fail("buffer must be {pos: int, full: bool}")
+
+
+def _read_checked(files: dict[str, Path], hashes: Any, shown_default: dict[str, str]
+                  ) -> tuple[dict[str, bytes], dict[str, str]]:
+    """Each file's bytes, read once and checked against the sha256 the run recorded."""
+    if not isinstance(hashes, dict) or not all(isinstance(k, str) for k in hashes):
+        raise _bad(shown_default["state"], "has no recorded sha256 in run.db")
+    by_name = {PurePosixPath(k).name: k for k in hashes}
+    wanted = {f.name for f in files.values()}
+    extra = sorted(set(by_name) - wanted)
+    if extra:
+        raise _bad(shown_default["state"], f"lists unexpected files {extra} in run.db")
+    blobs, shown = {}, {}
+    for role, f in files.items():
+        rel = by_name.get(f.name)
+        shown[role] = rel or shown_default[role]
+        if rel is None:
+            raise _bad(shown[role], "has no recorded sha256 in run.db")
+        try:
+            data = f.read_bytes()
+        except FileNotFoundError:
+            raise _bad(shown[role], "is missing") from None
+        except OSError as exc:
+            raise _bad(shown[role], f"cannot be read ({exc.strerror})") from None
+        if hashlib.sha256(data).hexdigest() != hashes[rel]:
+            raise _bad(shown[role], "is corrupt (sha256 mismatch)")
+        blobs[role] = data
+    return blobs, shown
+
+
+def _safetensors(data: bytes, shown: str, parse: Callable[[bytes], dict[str, Any]]
+                 ) -> dict[str, Any]:
+    try:
+        tensors = parse(data)
+        n = int.from_bytes(data[:8], "little")
+        meta = json.loads(data[8: 8 + n]).get("__metadata__") or {}
+    except Exception as exc:  # noqa: BLE001 - any parse failure is a corrupt file
+        raise _bad(shown, f"is not a valid safetensors file ({_line(exc)})") from None
+    if meta != _FORMAT_META:
+        raise _bad(shown, f"has format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
+    return tensors
+
+
+def _no_constants(name: str) -> Any:
+    raise ValueError(f"{name} is not allowed")
+
+
+def load_learner(make: Callable[..., SB3Learner], algo: str, path: str | Path, venv: VecEnv,
+                 params: PPOParams | SACParams, seed: int, team: str = "learner",
+                 steps_hint: int | None = None, hashes: dict[str, str] | None = None
+                 ) -> SB3Learner:
+    """A learner rebuilt by ``make`` (as the run made it) with the state saved at ``path``.
+
+    Nothing is unpickled: the model comes from the run's own config (``make`` with the
+    arguments the run made it with, so PPO's ``n_steps``/``batch_size`` shrink alike), the
+    state from safetensors and JSON, and each file must match ``hashes`` (run-relative name
+    -> sha256, as :meth:`SB3Learner.save` returned it) before it is parsed. Where the
+    written-out config pins a size that ``make`` shrank at creation (``n_steps: 2048`` in a
+    ``config.yaml``), the checkpoint's smaller recorded size is the run's and is used.
+
+    Raises:
+        RunStateError: an old-format checkpoint, or a file missing, corrupt or not fitting.
+    """
+    path = Path(path)
+    shown_state = f"{path.parent.name}/{path.name}"
+    if not path.name.endswith(STATE_SUFFIX):
+        raise RunStateError(f"learner checkpoint {shown_state} was made by an older spwrap (a "
+                            f"pickled SB3 zip, which spwrap no longer loads): the run cannot "
+                            f"resume; start it again with spwrap run")
+    files = checkpoint_files(path, algo)
+    default = {r: f"{f.parent.name}/{f.name}" for r, f in files.items()}
+    blobs, shown = _read_checked(files, hashes, default)
+    tensors = _safetensors(blobs["state"], shown["state"], safetensors.torch.load)
+    buffer = (_safetensors(blobs["buffer"], shown["buffer"], safetensors.numpy.load)
+              if "buffer" in blobs else None)
+    try:
+        doc = json.loads(blobs["doc"].decode("utf-8"), parse_constant=_no_constants)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise _bad(shown["doc"], f"is not valid JSON ({_line(exc)})") from None
+    learner = make(venv, params, seed, team=team, steps_hint=steps_hint)
+    sizes = _recorded_sizes(doc, learner, shown["doc"])
+    if sizes != learner._sizes():
+        learner = make(venv, params.model_copy(update=sizes), seed, team=team,
+                       steps_hint=steps_hint)
+    learner.load_state(tensors, doc, buffer, shown)
+    return learner
+
+
+def _recorded_sizes(doc: Any, learner: SB3Learner, shown: str) -> dict[str, int]:
+    """The model sizes a checkpoint records: ints, none above what the config makes."""
+    made = learner._sizes()
+    sizes = doc.get("sizes") if isinstance(doc, dict) else None
+    if not isinstance(sizes, dict) or set(sizes) != set(made):
+        raise _bad(shown, f"is not a valid spwrap learner document (sizes must be exactly "
+                          f"{sorted(made)})")
+    for k, v in sizes.items():
+        if type(v) is not int or not 1 <= v <= made[k]:
+            raise _bad(shown, f"does not fit this run's config ({k} {v!r}, the config "
+                              f"makes {made[k]})")
+    return dict(sizes)
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temp file beside ``path``, fsync, rename over ``path``, fsync the
+    folder: a crash leaves the old file or the new one."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "wb") as f:
-        write(f)
+        f.write(data)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
 
 
 def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
@@ -173,9 +523,11 @@ def make_ppo(venv: VecEnv, params: PPOParams, seed: int, team: str = "learner",
     return SB3Learner(model)
 
 
-def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams) -> SB3Learner:
-    model = PPO.load(str(path), env=venv, device=params.device)
-    return SB3Learner(model)
+def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams, seed: int,
+             team: str = "learner", steps_hint: int | None = None,
+             hashes: dict[str, str] | None = None) -> SB3Learner:
+    """A PPO learner made as :func:`make_ppo` makes it, with the state saved at ``path``."""
+    return load_learner(make_ppo, "ppo", path, venv, params, seed, team, steps_hint, hashes)
 
 
 def _sac_kwargs(params: SACParams) -> dict[str, Any]:
@@ -195,10 +547,11 @@ def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
     return SB3Learner(model)
 
 
-def load_sac(path: str | Path, venv: VecEnv, params: SACParams) -> SB3Learner:
-    model = SAC.load(str(path), env=venv, device=params.device)
-    learner = SB3Learner(model)
-    learner.load_buffer(path)
-    return learner
+def load_sac(path: str | Path, venv: VecEnv, params: SACParams, seed: int,
+             team: str = "learner", steps_hint: int | None = None,
+             hashes: dict[str, str] | None = None) -> SB3Learner:
+    """A SAC learner made as :func:`make_sac` makes it, with the state (replay buffer
+    included) saved at ``path``."""
+    return load_learner(make_sac, "sac", path, venv, params, seed, team, steps_hint, hashes)
 
 

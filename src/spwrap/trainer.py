@@ -332,12 +332,16 @@ class Trainer:
         n, k = self.raw.steps_per_round, self.raw.save_every
         return [n // k + (1 if i < n % k else 0) for i in range(k)]
 
-    def build(self, checkpoints: dict[str, str] | None = None) -> None:
+    def build(self, checkpoints: dict[str, str] | None = None,
+              hashes: dict[str, dict[str, str]] | None = None) -> None:
         """Create the env copies, opponent pools and learners of every (team, population).
 
         Args:
             checkpoints: ``"<team>-p<pop>"`` -> learner checkpoint (relative to the run) to
                 load instead of making new learners (resume).
+            hashes: ``"<team>-p<pop>"`` -> {file relative to the run: sha256} of every file
+                of that checkpoint, as the phase state recorded them; each file is checked
+                before it is read.
         """
         seed = self.raw.seed
         for ti, team in enumerate(self.team_order):
@@ -361,8 +365,10 @@ class Trainer:
                         learner = algo.item.make_learner(venv, algo.params, seed + pop, team=team,
                                                          steps_hint=min(self._chunks()))
                     else:
-                        learner = algo.item.load_learner(self.run_dir / checkpoints[name], venv,
-                                                         algo.params)
+                        learner = algo.item.load_learner(
+                            self.run_dir / checkpoints[name], venv, algo.params, seed + pop,
+                            team=team, steps_hint=min(self._chunks()),
+                            hashes=(hashes or {}).get(name))
                 except Exception:
                     venv.close()
                     raise
@@ -371,12 +377,19 @@ class Trainer:
 
     # --- checkpoints --------------------------------------------------------------------
     def _checkpoint(self, slot: Slot, seq: int) -> str:
-        rel = Path("learners") / f"{slot.team}-p{slot.population}-s{seq:05d}.zip"
-        slot.learner.save(self.run_dir / rel)  # atomic, with the replay buffer if any
+        """Save the slot's learner as ``learners/<team>-p<pop>-s<seq>.safetensors`` (+ ``.json``,
+        + ``.buffer.safetensors`` for SAC); return that path, relative to the run. The sha256
+        of each file is kept for the next phase state (:meth:`_phase_state`)."""
+        name = f"{slot.team}-p{slot.population}"
+        rel = Path("learners") / f"{name}-s{seq:05d}.safetensors"
+        hashes = slot.learner.save(self.run_dir / rel, root=self.run_dir)  # atomic, no pickle
+        vars(self).setdefault("_learner_hashes", {})[name] = hashes
         return rel.as_posix()
 
     def _prune_checkpoints(self, keep: set[str]) -> None:
-        """Delete every learner file that no committed phase points to."""
+        """Delete every learner file whose stem (``<team>-p<pop>-s<seq>``, shared by the
+        ``.safetensors``, ``.json`` and ``.buffer.safetensors`` of one checkpoint) no
+        committed phase points to; leftovers of older formats and temp files go too."""
         stems = {Path(k).name.split(".")[0] for k in keep}
         for p in (self.run_dir / "learners").iterdir():
             if p.name.split(".")[0] not in stems:
@@ -422,7 +435,10 @@ class Trainer:
         return {vid: res.win_rate(team) for vid, res in zip(version_ids, results)}
 
     def _phase_state(self, learners: dict[str, str], versions: list[str]) -> dict[str, Any]:
-        return {"learners": learners, "versions": versions, "elo": self.elo.state_dict(),
+        files = vars(self).get("_learner_hashes", {})
+        return {"learners": learners,
+                "learner_files": {n: files[n] for n in learners if n in files},
+                "versions": versions, "elo": self.elo.state_dict(),
                 "pools": {f"{t}-p{p}": s.pool.state_dict() for (t, p), s in self.slots.items()}}
 
     # --- the loop -----------------------------------------------------------------------
@@ -468,7 +484,10 @@ class Trainer:
         if state is None:  # a new run, or one killed before its first committed phase
             self.build()
             return self._initial_versions()
-        self.build(state["learners"])
+        self.build(state["learners"], state.get("learner_files"))
+        # build checked every file against these before loading it
+        self._learner_hashes = {f"{t}-p{p}": dict(state["learner_files"][f"{t}-p{p}"])
+                                for t, p in self.slots}
         for (team, pop), slot in self.slots.items():
             slot.pool.load_state_dict(state["pools"][f"{team}-p{pop}"])
         self._learner_ckpts = dict(state["learners"])
