@@ -33,8 +33,8 @@ class PPOParams(PackParams):
     """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
 
     learning_rate: float = Field(3e-4, gt=0)
-    n_steps: int = Field(2048, ge=1, description="rollout length per slot; if left unset it "
-                         "shrinks to fit steps_per_round / save_every")
+    n_steps: int | None = Field(None, ge=1, description="rollout length per slot; null "
+                                "(default): 2048, shrunk to fit steps_per_round / save_every")
     batch_size: int = Field(128, ge=1)
     n_epochs: int = Field(15, ge=1)
     gamma: float = Field(0.95, gt=0, le=1)
@@ -83,6 +83,24 @@ class BackendSpec:
 
     def params(self, values: dict[str, Any] | None = None) -> PackParams:
         return self.Params(**(values or {}))
+
+
+#: PPO's rollout length per slot when ``n_steps`` is left unset (the thesis').
+PPO_N_STEPS = 2048
+
+
+def ppo_n_steps(n_steps: int | None, steps_hint: int | None, slots: int) -> int:
+    """PPO's rollout length per slot: ``n_steps`` if set, else 2048 shrunk so one rollout
+    fits ``steps_hint`` (the steps between two saved versions) over ``slots`` env slots.
+
+    ``null`` is what ``config.yaml`` keeps, so a run rebuilt from its own config (resume)
+    makes the same choice as the run that wrote it.
+    """
+    if n_steps is not None:
+        return n_steps
+    if not steps_hint:
+        return PPO_N_STEPS
+    return max(8, min(PPO_N_STEPS, steps_hint // slots))
 
 
 def check_spaces(algo: str, action_space: gym.Space, team: str) -> None:

@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 
-from spwrap.backends import PPOParams, SACParams, check_spaces
+from spwrap.backends import PPOParams, SACParams, check_spaces, ppo_n_steps
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.policies import FrozenPolicy, make_arch
 
@@ -440,9 +440,9 @@ def load_learner(make: Callable[..., SB3Learner], algo: str, path: str | Path, v
     Nothing is unpickled: the model comes from the run's own config (``make`` with the
     arguments the run made it with, so PPO's ``n_steps``/``batch_size`` shrink alike), the
     state from safetensors and JSON, and each file must match ``hashes`` (run-relative name
-    -> sha256, as :meth:`SB3Learner.save` returned it) before it is parsed. Where the
-    written-out config pins a size that ``make`` shrank at creation (``n_steps: 2048`` in a
-    ``config.yaml``), the checkpoint's smaller recorded size is the run's and is used.
+    -> sha256, as :meth:`SB3Learner.save` returned it) before it is parsed. ``config.yaml``
+    keeps PPO's ``n_steps: null`` when it was left unset, so the rebuilt model has the sizes
+    the run had; a checkpoint whose recorded sizes differ is refused.
 
     Raises:
         RunStateError: an old-format checkpoint, or a file missing, corrupt or not fitting.
@@ -464,26 +464,8 @@ def load_learner(make: Callable[..., SB3Learner], algo: str, path: str | Path, v
     except (UnicodeDecodeError, ValueError) as exc:
         raise _bad(shown["doc"], f"is not valid JSON ({_line(exc)})") from None
     learner = make(venv, params, seed, team=team, steps_hint=steps_hint)
-    sizes = _recorded_sizes(doc, learner, shown["doc"])
-    if sizes != learner._sizes():
-        learner = make(venv, params.model_copy(update=sizes), seed, team=team,
-                       steps_hint=steps_hint)
     learner.load_state(tensors, doc, buffer, shown)
     return learner
-
-
-def _recorded_sizes(doc: Any, learner: SB3Learner, shown: str) -> dict[str, int]:
-    """The model sizes a checkpoint records: ints, none above what the config makes."""
-    made = learner._sizes()
-    sizes = doc.get("sizes") if isinstance(doc, dict) else None
-    if not isinstance(sizes, dict) or set(sizes) != set(made):
-        raise _bad(shown, f"is not a valid spwrap learner document (sizes must be exactly "
-                          f"{sorted(made)})")
-    for k, v in sizes.items():
-        if type(v) is not int or not 1 <= v <= made[k]:
-            raise _bad(shown, f"does not fit this run's config ({k} {v!r}, the config "
-                              f"makes {made[k]})")
-    return dict(sizes)
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
@@ -504,9 +486,8 @@ def _atomic_bytes(path: Path, data: bytes) -> None:
 
 
 def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
-    n_steps, batch = params.n_steps, params.batch_size
-    if steps_hint and "n_steps" not in params.model_fields_set:
-        n_steps = max(8, min(n_steps, steps_hint // venv.num_envs))
+    n_steps = ppo_n_steps(params.n_steps, steps_hint, venv.num_envs)
+    batch = params.batch_size
     batch = min(batch, n_steps * venv.num_envs)
     return dict(learning_rate=params.learning_rate, n_steps=n_steps, batch_size=batch,
                 n_epochs=params.n_epochs, gamma=params.gamma, gae_lambda=params.gae_lambda,

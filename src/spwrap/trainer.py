@@ -47,11 +47,13 @@ METRIC_FIELDS = ["round", "team", "population", "version", "timesteps", "episode
 
 
 def config_identity(cfg: ResolvedConfig) -> dict[str, Any]:
-    """What makes a run this run: the resolved config less ``rounds`` (resume may raise it)
-    and ``run_dir`` (a run may be moved or copied)."""
+    """What makes a run this run: the resolved config less the keys resume may change
+    (``rounds``, ``check_finite``) and ``run_dir`` (a run may be moved or copied)."""
+    from spwrap.api import RESUMABLE_KEYS
+
     d = json.loads(json.dumps(cfg.as_dict()))
-    d.pop("rounds", None)
-    d.pop("run_dir", None)
+    for key in (*RESUMABLE_KEYS, "run_dir"):
+        d.pop(key, None)
     return d
 
 
@@ -167,6 +169,7 @@ class Trainer:
         self.population_size = self._population_size()
         self.sampler_params = self._sampler_params()
         self._learner_ckpts: dict[str, str] = {}
+        self._learner_hashes: dict[str, dict[str, str]] = {}  # name -> {file: sha256}
         self.elo = OnlineElo(k=self.raw.elo_k)
         self._metrics_path = self.run_dir / "metrics.csv"
 
@@ -174,8 +177,9 @@ class Trainer:
     def _prepare_dir(self) -> None:
         """Take the run's write lock, then open (resume) or create (run) its store.
 
-        A new run writes ``run.db`` (with the resolved config in ``meta``) before
-        ``config.yaml``: a folder with a ``run.db`` is a run, resumable from any moment.
+        A new run's ``run.db`` appears (by a rename) only once it holds the schema and the
+        resolved config and ``config.yaml`` is written: a folder with a ``run.db`` is a run,
+        resumable from any moment.
         """
         d = self.run_dir
         if self.resuming:
@@ -184,9 +188,9 @@ class Trainer:
                                     f"spwrap run")
             self.lock.acquire()
             try:
+                RunStore.reader(d / "run.db").close()  # a spwrap database, as a reader sees it
                 self.store = RunStore(d / "run.db")
                 self._check_config()
-                atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
             except BaseException:
                 self.lock.release()
                 raise
@@ -206,9 +210,17 @@ class Trainer:
             raise RunStateError(f"run directory {d} already holds a run; continue it with "
                                 f"'spwrap resume {d}' or choose another run_dir=")
         try:
-            self.store = RunStore(d / "run.db")
-            self.store.set_meta("config", config_identity(self.cfg))
+            # run.db is made under another name and renamed last: a folder that has a
+            # run.db also has its schema, its config in meta and its config.yaml.
+            new = d / ".run.db.new"
+            for leftover in (new, d / ".run.db.new-wal", d / ".run.db.new-shm"):
+                leftover.unlink(missing_ok=True)
+            store = RunStore(new)
+            store.set_meta("config", config_identity(self.cfg))
+            store.close()
             atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
+            os.replace(new, d / "run.db")
+            self.store = RunStore(d / "run.db")
         except BaseException:
             self._abandon()
             raise
@@ -220,10 +232,11 @@ class Trainer:
         if stored is None:  # a run made before spwrap kept its config in run.db
             self.store.set_meta("config", now)
             return
-        changed = sorted(set(_flatten(stored).items()) ^ set(_flatten(now).items()))
-        keys = sorted({k for k, _ in changed})
+        old, new = _flatten(stored), _flatten(now)
+        # A key the stored config lacks was added to spwrap since, with its default: not an
+        # edit. (A key that no longer exists fails validation before this.)
+        keys = sorted(k for k in old if old[k] != new.get(k, old[k]) or k not in new)
         if keys:
-            old, new = _flatten(stored), _flatten(now)
             shown = "; ".join(f"{k}: {old.get(k, '(unset)')} -> {new.get(k, '(unset)')}"
                               for k in keys[:4]) + ("; ..." if len(keys) > 4 else "")
             raise RunStateError(
@@ -328,9 +341,14 @@ class Trainer:
     def _algo(self, team: str) -> Any:
         return self.cfg.team_algos.get(team, self.cfg.algo)
 
-    def _chunks(self) -> list[int]:
+    def _chunks(self) -> Iterator[int]:
+        """The learner steps between two saved versions of a phase (``save_every`` chunks)."""
         n, k = self.raw.steps_per_round, self.raw.save_every
-        return [n // k + (1 if i < n % k else 0) for i in range(k)]
+        return (n // k + (1 if i < n % k else 0) for i in range(k))
+
+    def _steps_hint(self) -> int:
+        """The smallest chunk: a PPO rollout left unset shrinks to fit it."""
+        return self.raw.steps_per_round // self.raw.save_every
 
     def build(self, checkpoints: dict[str, str] | None = None,
               hashes: dict[str, dict[str, str]] | None = None) -> None:
@@ -344,17 +362,19 @@ class Trainer:
                 before it is read.
         """
         seed = self.raw.seed
+        self._check_memory()
         for ti, team in enumerate(self.team_order):
             algo = self._algo(team)
             for pop in range(self.population_size):
                 name = f"{team}-p{pop}"
+                lseed = (seed + pop) % 2**32  # learner i is seeded seed + i
                 opp_teams = [t for t in self.team_order if t != team]
                 spec = self.cfg.sampler.item
                 samplers = {t: spec.make(self.sampler_params) for t in opp_teams}
                 rngs = {t: np.random.default_rng([seed, ti, pop, self.team_order.index(t)])
                         for t in opp_teams}
                 pool = ArchivePool(self.archive, samplers, rngs, learner_team=team,
-                                   population=pop, bots={t: self._bots(t, seed + pop)
+                                   population=pop, bots={t: self._bots(t, lseed)
                                                          for t in opp_teams},
                                    evaluator=self._evaluator(team, pop))
                 pool.win_stats = self._win_stats(team, pop)
@@ -362,18 +382,30 @@ class Trainer:
                 try:
                     check_spaces(algo.name, venv.action_space, team)
                     if checkpoints is None:
-                        learner = algo.item.make_learner(venv, algo.params, seed + pop, team=team,
-                                                         steps_hint=min(self._chunks()))
+                        learner = algo.item.make_learner(venv, algo.params, lseed, team=team,
+                                                         steps_hint=self._steps_hint())
                     else:
                         learner = algo.item.load_learner(
-                            self.run_dir / checkpoints[name], venv, algo.params, seed + pop,
-                            team=team, steps_hint=min(self._chunks()),
+                            self.run_dir / checkpoints[name], venv, algo.params, lseed,
+                            team=team, steps_hint=self._steps_hint(),
                             hashes=(hashes or {}).get(name))
                 except Exception:
                     venv.close()
                     raise
                 learner.set_tensorboard(self.run_dir / "tb" / name)
                 self.slots[(team, pop)] = Slot(team, pop, algo.name, venv, pool, learner)
+
+    def _check_memory(self) -> None:
+        """Refuse a run whose buffers cannot fit in memory, before anything is allocated."""
+        from spwrap.budget import check_memory
+
+        probe = self.make_env()
+        try:
+            obs = {t: probe.observation_space(a[0]).shape for t, a in self.teams.items()}
+            act = {t: probe.action_space(a[0]).shape for t, a in self.teams.items()}
+        finally:
+            probe.close()
+        check_memory(self.cfg, obs, act, {t: len(a) for t, a in self.teams.items()})
 
     # --- checkpoints --------------------------------------------------------------------
     def _checkpoint(self, slot: Slot, seq: int) -> str:
@@ -383,7 +415,7 @@ class Trainer:
         name = f"{slot.team}-p{slot.population}"
         rel = Path("learners") / f"{name}-s{seq:05d}.safetensors"
         hashes = slot.learner.save(self.run_dir / rel, root=self.run_dir)  # atomic, no pickle
-        vars(self).setdefault("_learner_hashes", {})[name] = hashes
+        self._learner_hashes[name] = hashes
         return rel.as_posix()
 
     def _prune_checkpoints(self, keep: set[str]) -> None:
@@ -391,7 +423,10 @@ class Trainer:
         ``.safetensors``, ``.json`` and ``.buffer.safetensors`` of one checkpoint) no
         committed phase points to; leftovers of older formats and temp files go too."""
         stems = {Path(k).name.split(".")[0] for k in keep}
-        for p in (self.run_dir / "learners").iterdir():
+        folder = self.run_dir / "learners"
+        if not folder.is_dir():  # killed before the first checkpoint was written
+            return
+        for p in folder.iterdir():
             if p.name.split(".")[0] not in stems:
                 p.unlink(missing_ok=True)
 
@@ -435,7 +470,7 @@ class Trainer:
         return {vid: res.win_rate(team) for vid, res in zip(version_ids, results)}
 
     def _phase_state(self, learners: dict[str, str], versions: list[str]) -> dict[str, Any]:
-        files = vars(self).get("_learner_hashes", {})
+        files = self._learner_hashes
         return {"learners": learners,
                 "learner_files": {n: files[n] for n in learners if n in files},
                 "versions": versions, "elo": self.elo.state_dict(),
@@ -506,6 +541,8 @@ class Trainer:
             else:
                 self._abandon()
             raise
+        if self.resuming:  # rounds= may have changed: config.yaml says what the run is now
+            atomic_write(self.run_dir / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
         n = self.n_phases()
         self.reporter.start(n * self.raw.steps_per_round, min(done, n) * self.raw.steps_per_round)
         try:
@@ -539,6 +576,7 @@ class Trainer:
         keep: set[str] = set()
         for seq in self.store.phase_seqs():
             keep.update(self.store.phase_state(seq)["versions"])
+        self.archive.verify(keep)  # every committed version, before anything is changed
         self.archive.discard_after(keep)
         if last is None:  # killed before its first phase: it starts again from nothing
             self._prune_checkpoints(set())
@@ -577,7 +615,7 @@ class Trainer:
         slot.pool.context = (rnd, team, pop, start_version.id)
         # Every phase starts from fresh episodes and seeds of its own: a resumed run trains
         # exactly as an uninterrupted one (same picks, same episodes, same weights for PPO).
-        phase_seed = self.raw.seed * 100_003 + seq
+        phase_seed = (self.raw.seed * 100_003 + seq) % 2**32
         set_random_seed(phase_seed)
         slot.learner.model.action_space.seed(phase_seed)
         slot.venv.seed(phase_seed)
