@@ -216,11 +216,12 @@ def crosstest(
 @app.command()
 def report(
     args: list[str] = typer.Argument(
-        ..., help="one or more run directories, then tournament/crosstest options and "
-                  "out=FOLDER"),
+        ..., help="one or more run directories, or one sweep directory, then "
+                  "tournament/crosstest options and out=FOLDER"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
-    """Write a self-contained HTML report and a Markdown summary of runs."""
+    """Write a self-contained HTML report and a Markdown summary of runs or of a sweep
+    (grouped crosstest with 95% intervals over seeds, curves and progress per group)."""
     runs, options = _runs_and_options(args)
     try:
         with EpisodeProgress(err, quiet) as progress:
