@@ -89,24 +89,47 @@ def crosstest(run_dirs: Sequence[str | Path], options: Options = (), registry: A
 
 def report(run_dirs: Sequence[str | Path], options: Options = (), registry: Any = None,
            progress: Progress | None = None) -> Any:
-    """Write ``report.html`` (self-contained) and ``report.md`` for one or several runs.
-    Returns a :class:`~.report.ReportResult`.
+    """Write ``report.html`` (self-contained) and ``report.md`` for one or several runs, or
+    for a sweep. Returns a :class:`~.report.ReportResult`.
 
     Args:
-        run_dirs: one run, or several (adds the crosstest and curves over seeds).
-        options: tournament and crosstest options, and ``out=FOLDER`` (default: the first run).
+        run_dirs: one run, or several (adds the crosstest and curves over seeds), or one
+            sweep directory (``SWEEP/sweep.yaml``: adds the grouped crosstest, curves and
+            progress scores per group; also writes ``SWEEP/crosstest.json``).
+        options: tournament and crosstest options, and ``out=FOLDER`` (default: the first run,
+            or the sweep).
     """
     from spwrap.evaluation.report import build_report, check_output_folder
+    from spwrap.sweep_spec import is_sweep
 
     opts = parse_options(options, ReportOptions, "report")
     if not run_dirs:
         raise ConfigError("report needs at least one run directory")
+    sweeps = [d for d in run_dirs if is_sweep(d)]
+    if sweeps and len(run_dirs) > 1:
+        raise ConfigError(f"report: {sweeps[0]} is a sweep; give a sweep alone (spwrap report "
+                          f"SWEEP), or run directories without one")
     if opts.out:
         check_output_folder(opts.out, "report: out=")
+    if sweeps:
+        return _sweep_report(sweeps[0], opts, registry, progress)
     with _reading(run_dirs), ExitStack() as stack:
         runs = [stack.enter_context(EvalRun(d, registry)).require_versions()
                 for d in run_dirs]
         return build_report(runs, opts, progress)
+
+
+def _sweep_report(sweep_dir: str | Path, opts: ReportOptions, registry: Any,
+                  progress: Progress | None) -> Any:
+    """The report of a sweep's finished runs (those left out are noted in it)."""
+    from spwrap.evaluation.grouped import finished_runs, open_runs
+    from spwrap.evaluation.report import build_sweep_report
+    from spwrap.sweep_spec import load_sweep
+
+    sweep = load_sweep(sweep_dir)
+    members, notes = finished_runs(sweep)
+    with _reading([m.dir for m in members]), open_runs(members, registry) as runs:
+        return build_sweep_report(sweep, members, runs, opts, notes, progress)
 
 
 def play(run_dir: str | Path, versions: Mapping[str, str | int] | None = None,

@@ -2,6 +2,8 @@
 
 - training curves from ``metrics.csv`` (win rate, mean reward, mean episode length, and Elo
   when the trainer logs an ``elo`` column), mean +- std over the seeds of each sampler;
+- a sweep's curves per group (win rate, mean episode length): one figure per metric, a line
+  and a +- std band per group;
 - tournament heatmaps of the win rate and of the mean episode length (team A, the
   predators, on the x-axis, as in the thesis);
 - sampling-frequency heatmaps from the ``picks`` table (opponent version x round, the
@@ -104,6 +106,47 @@ def training_curves(run_dirs: Sequence[Path], path: Path,
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
+
+
+#: The curves of a sweep report: one figure each, one axis per team, one line per group.
+GROUP_CURVES = (("win_rate", "win rate"), ("mean_ep_length", "mean episode length"))
+
+
+def group_curves(run_dirs: Sequence[Path], groups: Sequence[str], folder: Path,
+                 metrics: Sequence[tuple[str, str]] = GROUP_CURVES, prefix: str = "sweep"
+                 ) -> list[Path]:
+    """One figure per metric (``folder/<prefix>_<metric>.png``), one axis per team, and in it
+    per group (``groups[i]`` names run i's group) the mean over its runs (seeds) per round
+    with a band of +- one standard deviation (no band for a group of one run). Metrics
+    that no ``metrics.csv`` has are skipped; [] when no run has metrics."""
+    data = [read_metrics(d) for d in run_dirs]
+    if not any(data):
+        return []
+    teams = list(dict.fromkeys(r["team"] for rows in data for r in rows))
+    paths = []
+    for key, title in metrics:
+        if not any(key in r for rows in data for r in rows):
+            continue
+        fig = Figure(figsize=(4.6 * len(teams), 3.6))
+        axes = fig.subplots(1, len(teams), squeeze=False)[0]
+        for ax, team in zip(axes, teams):
+            for g in dict.fromkeys(groups):
+                sel = [rows for rows, gg in zip(data, groups) if gg == g]
+                x, m, s = curve_stats(sel, team, key)
+                if not len(x):
+                    continue
+                (line,) = ax.plot(x, m, marker="o", ms=3, label=f"{g} (n={len(sel)})")
+                if len(sel) > 1:
+                    ax.fill_between(x, m - s, m + s, alpha=0.2, color=line.get_color())
+            ax.set_title(f"{team}: {title}", fontsize=9)
+            ax.set_xlabel("round")
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"{title} per group, mean +- std over seeds", fontsize=10)
+        fig.tight_layout()
+        paths.append(_save(fig, Path(folder) / f"{prefix}_{key}.png"))
+    return paths
 
 
 def _heatmap(ax: Any, data: np.ndarray, xlabels: list[str], ylabels: list[str], cmap: str,
