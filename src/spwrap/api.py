@@ -121,3 +121,15 @@ def play(run_dir: str | Path, versions: dict[str, str | int] | None = None,
     from spwrap.evaluation import commands
 
     return commands.play(run_dir, versions, gif, trajectory, seed, deterministic, fps, registry)
+
+
+def export(run_dir: str | Path, options: Sequence[str] | dict[str, Any] = (),
+           registry: Registry | None = None) -> Any:
+    """A version's deterministic policy as an ONNX model (``spwrap export RUN team=prey``);
+    needs the ``onnx`` extra. Returns the written :class:`~spwrap.export.ExportedModel` list.
+
+    See :func:`spwrap.export.export`.
+    """
+    from spwrap import export as onnx_export
+
+    return onnx_export.export(run_dir, options, registry)

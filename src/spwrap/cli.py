@@ -268,6 +268,23 @@ def play(
         out.print(f"trajectory: {rec.trajectory_plot}", markup=False, highlight=False)
 
 
+@app.command()
+def export(
+    run_dir: Path = typer.Argument(..., help="the run directory"),
+    options: Optional[list[str]] = typer.Argument(
+        None, help="team=TEAM (default: every team) version=latest|INDEX|ID "
+                   "out=FILE.onnx (default: RUN/export/VERSION.onnx)"),
+) -> None:
+    """Write a version's deterministic policy as an ONNX model (needs spwrap[onnx])."""
+    try:
+        models = api.export(run_dir, options or [])
+    except SpwrapError as exc:
+        _fail(exc)
+    for m in models:
+        out.print(f"{m.team} {m.version}: {m.path} ({m.size / 1024:.1f} KiB; obs -> "
+                  f"{m.output})", markup=False, highlight=False, soft_wrap=True)
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
     err.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
 
