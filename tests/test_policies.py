@@ -66,3 +66,17 @@ def test_random_opponent_stays_in_space():
     assert acts.shape == (100, 2) and acts.min() >= -2 and acts.max() <= 3
     d = RandomOpponent(gym.spaces.Discrete(4), seed=0).act(np.zeros((100, 1)))
     assert set(d.tolist()) == {0, 1, 2, 3}
+
+
+def test_an_empty_batch_gives_no_actions():
+    from spwrap.policies import make_arch
+
+    obs_space = gym.spaces.Box(-1, 1, (3,))
+    for act_space, dist in ((gym.spaces.Discrete(4), "categorical"),
+                            (gym.spaces.Box(-1, 1, (2,)), "gaussian")):
+        n_out = 4 if dist == "categorical" else 2
+        tensors = {"hidden.0.weight": np.ones((5, 3)), "hidden.0.bias": np.zeros(5),
+                   "head.weight": np.ones((n_out, 5)), "head.bias": np.zeros(n_out),
+                   "log_std": np.zeros(2)}
+        pol = FrozenPolicy(tensors, make_arch(obs_space, act_space, dist, 1, "tanh"))
+        assert len(pol.act(np.zeros((0, 3), dtype=np.float32))) == 0
