@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from spwrap.envpack import EnvPack, Opponent, PackParams
+from spwrap.envpack import BatchedEnv, EnvPack, Opponent, PackParams, ScriptedFactory
 from spwrap.errors import SpwrapError
 from spwrap.hookspecs import hookimpl
 from spwrap.teams import EpisodeResult, TeamSpec
@@ -24,11 +24,16 @@ _LAZY = {
     "Archive": "spwrap.archive",
     "build_registry": "spwrap.registry",
     "get_registry": "spwrap.registry",
+    # what a plugin's sampler subclasses, registers and picks from
+    "Sampler": "spwrap.samplers",
+    "SamplerParams": "spwrap.samplers",
+    "SamplerSpec": "spwrap.samplers",
+    "VersionInfo": "spwrap.store",
 }
 
 __all__ = [
-    "EnvPack", "EpisodeResult", "Opponent", "PackParams", "SpwrapError", "TeamSpec",
-    "hookimpl", *_LAZY,
+    "BatchedEnv", "EnvPack", "EpisodeResult", "Opponent", "PackParams", "ScriptedFactory",
+    "SpwrapError", "TeamSpec", "hookimpl", *_LAZY,
 ]
 
 

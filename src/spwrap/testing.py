@@ -2,10 +2,13 @@
 
 Run your env pack or sampler through the same checks spwrap runs on its own::
 
-    from spwrap.testing import check_env_pack, check_sampler
+    from spwrap.testing import check_batched_env, check_env_pack, check_sampler
 
     def test_my_pack():
         check_env_pack(MyPack())
+
+    def test_my_batched_core():  # a pack with make_batched_env
+        check_batched_env(MyPack())
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from pettingzoo.test import parallel_api_test
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
+from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.envpack import EnvPack
 from spwrap.gym_view import SelfPlayEnv
 from spwrap.match import FixedOpponents
@@ -89,6 +93,95 @@ def check_env_pack(pack: EnvPack, params: Any = None, steps: int = 200, num_cycl
                 value = value.item() if value.ndim == 0 else value
                 assert space.contains(value), f"bot {name!r}: action {act} not in {space}"
         env.close()
+
+
+def check_batched_env(pack: EnvPack, params: Any = None, copies: int = 4, steps: int = 300,
+                      seed: int = 0, atol: float = 1e-5) -> None:
+    """Check an env pack's batched core against its ParallelEnv, step by step.
+
+    With each team as the learner, spwrap's batched path (``make_batched_env`` of ``copies``
+    copies) and its per-copy path (``copies`` envs from ``make_env``, the pack's ``outcome``)
+    get the same seed, the same learner actions and the same seeded random opponents; their
+    observations, rewards and dones must agree at every step, and so must each finished
+    episode's final observation, truncation flag and outcome (winner, length, returns). At
+    least one episode must end. The core's agents and spaces must be the env's.
+
+    Opponents draw their random actions in row order, so the check assumes that agents stay
+    in a copy until its episode ends (as the batched-env protocol lays them out).
+
+    Args:
+        pack: the env pack instance.
+        params: its parameters (the defaults if omitted); a dict or a ``pack.Params``.
+        copies: env copies of each path.
+        steps: vectorised steps per learner team.
+        seed: seed of the envs, the learner actions and the opponents.
+        atol: tolerance on observations and rewards (the two paths may round differently).
+    """
+    if params is None or isinstance(params, dict):
+        params = pack.params(params)
+    probe = pack.make_env(params)
+    core = pack.make_batched_env(params, copies)
+    assert core is not None, f"env pack {pack.name!r} has no batched core (make_batched_env)"
+    assert core.n_copies == copies, f"the core has {core.n_copies} copies, not {copies}"
+    assert list(core.agents) == list(probe.possible_agents), (
+        f"the core's agents {list(core.agents)} are not the env's {probe.possible_agents}")
+    for a in probe.possible_agents:
+        assert probe.observation_space(a) == core.observation_space, (
+            f"observation space of {a}: env {probe.observation_space(a)}, "
+            f"core {core.observation_space}")
+        assert probe.action_space(a) == core.action_space, (
+            f"action space of {a}: env {probe.action_space(a)}, core {core.action_space}")
+    teams = pack.team_spec(params).resolve(probe.possible_agents)
+    probe.close()
+    finished = 0
+    for learner in teams:
+        def pool() -> FixedOpponents:
+            return FixedOpponents({t: RandomOpponent(core.action_space, seed=seed + 1 + i)
+                                   for i, t in enumerate(teams) if t != learner})
+
+        single = SelfPlayVecEnv([lambda: pack.make_env(params)] * copies, teams, learner, pool(),
+                                outcome=pack.outcome)
+        batched = BatchedSelfPlayVecEnv(core, teams, learner, pool())
+        single.seed(seed)
+        batched.seed(seed)
+        np.testing.assert_allclose(single.reset(), batched.reset(), atol=atol,
+                                   err_msg=f"learner {learner!r}: observations after reset()")
+        actor = RandomOpponent(single.action_space, seed=seed)
+        for step in range(steps):
+            actions = actor.act(np.zeros(single.num_envs))
+            o1, r1, d1, i1 = single.step(actions)
+            o2, r2, d2, i2 = batched.step(actions)
+            at = f"learner {learner!r}, step {step}"
+            np.testing.assert_allclose(o1, o2, atol=atol, err_msg=f"{at}: observations")
+            np.testing.assert_allclose(r1, r2, atol=atol, err_msg=f"{at}: rewards")
+            np.testing.assert_array_equal(d1, d2, err_msg=f"{at}: dones")
+            for slot in np.flatnonzero(d1):
+                finished += 1
+                a, b = i1[slot], i2[slot]
+                where = f"{at}, slot {slot}"
+                np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"],
+                                           atol=atol, err_msg=f"{where}: final observation")
+                assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"], (
+                    f"{where}: truncated {a['TimeLimit.truncated']} (env) != "
+                    f"{b['TimeLimit.truncated']} (core)")
+                for key in ("winner", "length"):
+                    assert a["outcome"][key] == b["outcome"][key], (
+                        f"{where}: {key} {a['outcome'][key]!r} (env, pack.outcome) != "
+                        f"{b['outcome'][key]!r} (core, winner_names)")
+                for key in ("agent_return", "returns"):
+                    np.testing.assert_allclose(
+                        np.asarray(_numbers(a["outcome"][key])),
+                        np.asarray(_numbers(b["outcome"][key])), atol=atol * max(1, steps),
+                        err_msg=f"{where}: {key}")
+        single.close()
+        batched.close()
+        core = pack.make_batched_env(params, copies)
+    assert finished, f"no episode ended in {steps} steps: raise steps or lower the episode length"
+
+
+def _numbers(x: Any) -> list[float]:
+    """The numbers of a return or a team -> return dict, in key order."""
+    return [float(x[k]) for k in sorted(x)] if isinstance(x, dict) else [float(x)]
 
 
 def synthetic_versions(n: int, team: str = "prey", populations: int = 1) -> list[VersionInfo]:
