@@ -72,6 +72,23 @@ def resume(run_dir: str | Path, overrides: Sequence[str] = (), reporter: Reporte
     return Trainer(cfg, reporter=reporter, resume=True).run()
 
 
+def sweep(args: Sequence[str] = (), config_file: str | Path | None = None, display: Any = None,
+          registry: Registry | None = None, progress: Any = None) -> Any:
+    """Train a grid of runs, or continue one (``spwrap sweep env=arena seed=0,1,2``).
+
+    Every run is a normal run directory under the sweep's folder; finished runs are skipped,
+    interrupted ones resumed. A failed run does not raise: it is in the result's ``failed``.
+    See :func:`spwrap.sweep.run_sweep` and ``docs/scale.md``.
+
+    Example:
+        >>> res = sweep(["env=toy", "seed=0,1", "rounds=2", "sweep_dir=/tmp/s"])  # doctest: +SKIP
+        >>> [(r.name, r.status) for r in res.rows]  # doctest: +SKIP
+    """
+    from spwrap import sweep as sweeps
+
+    return sweeps.sweep(args, config_file, display, registry, progress)
+
+
 def plugins(registry: Registry | None = None) -> dict[str, list[dict[str, str]]]:
     """Every registered sampler, backend and env pack with its package and version."""
     return (registry or get_registry()).as_json()
