@@ -19,5 +19,5 @@ $pip install --upgrade pip >/dev/null
 $pip install "torch==2.13.0"
 plugins=()
 for p in plugins/*/; do plugins+=(-e "$p"); done
-$pip install -e ".[dev,ray,onnx]" "${plugins[@]}"
+$pip install -e ".[dev,ray,onnx,docs]" "${plugins[@]}"
 echo "$want" > "$stamp"
