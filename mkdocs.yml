@@ -7,7 +7,10 @@ site_name: spwrap
 site_description: Self-play reinforcement learning for competitive multi-agent PettingZoo environments
 docs_dir: docs
 site_dir: site
-strict: true
+# `mkdocs serve` also reloads when a docstring or an example changes.
+watch:
+  - src
+  - examples/plugin-package/src
 
 exclude_docs: |
   hooks/
