@@ -32,37 +32,40 @@ Activation = Literal["tanh", "relu", "elu"]
 class PPOParams(PackParams):
     """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
 
-    learning_rate: float = Field(3e-4, gt=0)
+    learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
     n_steps: int | None = Field(None, ge=1, description="rollout length per slot; null "
                                 "(default): 2048, shrunk to fit steps_per_round / save_every")
-    batch_size: int = Field(128, ge=1)
-    n_epochs: int = Field(15, ge=1)
-    gamma: float = Field(0.95, gt=0, le=1)
-    gae_lambda: float = Field(0.95, gt=0, le=1)
-    clip_range: float = Field(0.25, gt=0)
-    ent_coef: float = Field(1e-5, ge=0)
-    vf_coef: float = Field(0.5, ge=0)
-    max_grad_norm: float = Field(0.5, gt=0)
-    net_arch: list[int] = Field(default_factory=lambda: [64, 64])
-    activation: Activation = "tanh"
-    device: str = "cpu"
+    batch_size: int = Field(128, ge=1, description="minibatch size (capped at the rollout)")
+    n_epochs: int = Field(15, ge=1, description="passes over each rollout")
+    gamma: float = Field(0.95, gt=0, le=1, description="discount factor")
+    gae_lambda: float = Field(0.95, gt=0, le=1, description="GAE bias/variance trade-off")
+    clip_range: float = Field(0.25, gt=0, description="PPO's policy ratio clip")
+    ent_coef: float = Field(1e-5, ge=0, description="entropy bonus weight")
+    vf_coef: float = Field(0.5, ge=0, description="value loss weight")
+    max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
+    net_arch: list[int] = Field(default_factory=lambda: [64, 64],
+                                description="hidden layer sizes of the policy and value MLPs")
+    activation: Activation = Field("tanh", description="hidden activation: tanh, relu or elu")
+    device: str = Field("cpu", description="torch device of the learner")
 
 
 class SACParams(PackParams):
     """SAC hyperparameters; defaults are the thesis' (batch 256, gamma 0.99, buffer 1e6)."""
 
-    learning_rate: float = Field(3e-4, gt=0)
-    buffer_size: int = Field(1_000_000, ge=1)
-    batch_size: int = Field(256, ge=1)
-    gamma: float = Field(0.99, gt=0, le=1)
-    tau: float = Field(0.005, gt=0, le=1)
-    learning_starts: int = Field(100, ge=0)
-    train_freq: int = Field(1, ge=1)
-    gradient_steps: int = Field(1, ge=-1)
-    ent_coef: str | float = "auto"
-    net_arch: list[int] = Field(default_factory=lambda: [256, 256])
-    activation: Activation = "relu"
-    device: str = "cpu"
+    learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
+    buffer_size: int = Field(1_000_000, ge=1, description="replay buffer transitions")
+    batch_size: int = Field(256, ge=1, description="minibatch size")
+    gamma: float = Field(0.99, gt=0, le=1, description="discount factor")
+    tau: float = Field(0.005, gt=0, le=1, description="target network soft update rate")
+    learning_starts: int = Field(100, ge=0, description="steps collected before learning")
+    train_freq: int = Field(1, ge=1, description="env steps between updates")
+    gradient_steps: int = Field(1, ge=-1, description="gradient steps per update (-1: as many "
+                                "as env steps)")
+    ent_coef: str | float = Field("auto", description="entropy coefficient, or auto (learned)")
+    net_arch: list[int] = Field(default_factory=lambda: [256, 256],
+                                description="hidden layer sizes of the actor and critic MLPs")
+    activation: Activation = Field("relu", description="hidden activation: tanh, relu or elu")
+    device: str = Field("cpu", description="torch device of the learner")
 
 
 @dataclass(frozen=True)
