@@ -95,7 +95,18 @@ class Archive:
             tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
             metrics: Mapping[str, Any] | None = None) -> VersionInfo:
         """Store a new immutable version and return its metadata."""
-        idx = len(self.versions(team, population))
+        info = self.write(team, population, len(self.versions(team, population)), round,
+                          timesteps, tensors, arch, metrics)
+        self.register(info)
+        return info
+
+    def write(self, team: str, population: int, idx: int, round: int, timesteps: int,
+              tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
+              metrics: Mapping[str, Any] | None = None) -> VersionInfo:
+        """Write the file of version ``idx`` of ``(team, population)`` and return its
+        metadata, without a row: a worker writes files, the run's one writer
+        :meth:`register`s them. The file depends only on the tensors, the architecture and
+        the id, so the same training writes the same bytes in any process."""
         vid = version_id(team, population, idx)
         rel = Path("archive") / team / f"{vid}.safetensors"
         arrays = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
@@ -104,13 +115,15 @@ class Archive:
         meta = arch_metadata({**arch, "version": vid, "team": team})
         data = safetensors.numpy.save(arrays, metadata=meta)
         atomic_write(self.root / rel, data)
-        info = VersionInfo(id=vid, team=team, population=population, idx=idx, round=round,
+        return VersionInfo(id=vid, team=team, population=population, idx=idx, round=round,
                            timesteps=timesteps, sha256=hashlib.sha256(data).hexdigest(),
                            path=rel.as_posix(), created_at=utc_now(), metrics=dict(metrics or {}))
+
+    def register(self, info: VersionInfo) -> None:
+        """Give a written version its row (in a transaction of its own) and index it."""
         with self.store.transaction() as conn:
             self.store.insert_version(info, conn)
-        self._index.setdefault(team, []).append(info)
-        return info
+        self._index.setdefault(info.team, []).append(info)
 
     def load(self, vid: str) -> tuple[dict[str, np.ndarray], dict[str, str]]:
         """Tensors and metadata of a version, after checking its hash."""
@@ -171,4 +184,24 @@ class Archive:
             self._cache.pop(v.id, None)
         for team in self._index:
             self._index[team] = [v for v in self._index[team] if v.id in keep]
+        return gone
+
+    def discard_orphans(self) -> list[Path]:
+        """Delete version files no row points to (written by a phase that was never
+        committed: a killed run, a failed worker) and leftover temp files; return them.
+        Only ``RUN/archive/<team>/*.safetensors`` and their temp files are touched."""
+        folder = self.root / "archive"
+        if not folder.is_dir():
+            return []
+        known = {Path(v.path).as_posix() for vs in self._index.values() for v in vs}
+        gone = []
+        for team_dir in folder.iterdir():
+            if not team_dir.is_dir() or team_dir.is_symlink():
+                continue
+            for f in team_dir.iterdir():
+                rel = f"archive/{team_dir.name}/{f.name}"
+                ours = f.name.endswith(".safetensors") or ".safetensors.tmp-" in f.name
+                if ours and rel not in known and f.is_file() and not f.is_symlink():
+                    f.unlink(missing_ok=True)
+                    gone.append(f)
         return gone
