@@ -22,7 +22,7 @@ if TYPE_CHECKING:  # the trainer imports torch: load it only when training start
     from spwrap.trainer import Reporter
 
 #: Keys that ``resume`` may change: everything else would make the run a different run.
-RESUMABLE_KEYS = ("rounds", "check_finite")
+RESUMABLE_KEYS = ("rounds", "check_finite", "executor", "max_parallel", "ray")
 
 
 def run(overrides: Sequence[str] | ResolvedConfig = (), config_file: str | Path | None = None,

@@ -65,6 +65,17 @@ class TeamConfig(BaseModel):
     algo: dict[str, Any] | None = Field(None, description="this team's backend and parameters")
 
 
+class RayConfig(BaseModel):
+    """``ray.*``: where the tasks of ``executor=ray`` run."""
+
+    model_config = ConfigDict(extra="forbid")
+    address: str | None = Field(None, description="a running Ray cluster to join (auto, "
+                                "ray://host:10001); default: start Ray on this machine")
+    num_cpus_per_task: float = Field(1.0, gt=0, le=MAX_COUNT, description="CPUs Ray reserves "
+                                     "for each task (one learner's phase), also its torch "
+                                     "threads")
+
+
 class RunConfig(BaseModel):
     """Every top-level key of a run's config."""
 
@@ -93,6 +104,14 @@ class RunConfig(BaseModel):
     check_finite: bool = Field(True, description="stop with an error naming the agent, step and "
                                "env copy when the env returns a NaN or infinite observation or "
                                "reward (false lets them through)")
+    executor: Literal["local", "ray", None] = Field(
+        None, description="where the learners of a team train in one phase: null (this "
+        "process, one after another), local (a pool of processes), ray (Ray tasks); the "
+        "result is the same")
+    max_parallel: int | None = Field(None, ge=1, le=MAX_COUNT, description="learners "
+                                     "training at once with an executor (default: the cores, "
+                                     "or Ray's CPUs / ray.num_cpus_per_task)")
+    ray: RayConfig = Field(default_factory=RayConfig, description="executor=ray settings")
 
 
 # --- parsing ----------------------------------------------------------------------------
