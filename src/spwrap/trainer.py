@@ -4,21 +4,36 @@ For each round, for each team in ``team_order``, for each population: train
 ``steps_per_round`` learner timesteps against opponents drawn from the archive, save
 ``save_every`` versions, and commit the phase (episodes, picks, sampler state, learner
 checkpoint) in one transaction. A killed run resumes after its last committed phase.
+
+**Where a phase runs.** One phase is one learner's training: :func:`train_phase`, a
+top-level function given a :class:`PhaseTask` (the run directory, the resolved config as
+plain data, the phase, and the checkpoint, pool state and win statistics it starts from).
+It trains, writes the phase's version files and learner checkpoint (files only) and returns
+a :class:`PhaseResult`: outcomes, picks, the pool's new state, the versions' metadata and
+the checkpoint's hashes. The driver (:class:`Trainer`, the run's one writer) commits each
+result: version rows, episodes, picks, the online Elo replayed outcome by outcome, the phase
+state. The P phases of one team in one round start from committed state only (a learner's
+opponents are other teams' versions), so with ``executor=local|ray`` they train at once on
+workers, each loading its learner from its checkpoint (hash-checked, no pickle), and the
+driver commits them in population order: the run is bit for bit the one ``executor=null``
+trains in this process, one phase after another, through the same function.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import errno
 import io
+import itertools
 import json
 import os
 import shutil
 import sqlite3
 import time
 import warnings
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -30,16 +45,17 @@ from spwrap.archive import Archive, atomic_write, utc_now
 from spwrap.backends import check_spaces
 from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.sb3 import SB3Learner
-from spwrap.config import ResolvedConfig, dump_yaml
+from spwrap.config import ResolvedConfig, dump_yaml, normalize, resolve
 from spwrap.lock import RunLock
-from spwrap.trust import inside
+from spwrap.trust import inside, no_imports_from
+from spwrap.evaluation.matches import TaskFault
 from spwrap.evaluation.ratings import OnlineElo
 from spwrap.errors import (ConfigError, EnvError, RunStateError, SpwrapError, TeamSpecError,
                            nearest)
 from spwrap.match import as_env_error, describe_exception, make_pack_env
-from spwrap.pool import ENSEMBLE_SEP, ArchivePool
+from spwrap.pool import ENSEMBLE_SEP, ArchivePool, Pick
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.store import EpisodeRow, RunStore
+from spwrap.store import EpisodeRow, RunStore, VersionInfo
 from spwrap.teams import TeamSpec
 
 METRIC_FIELDS = ["round", "team", "population", "version", "timesteps", "episodes", "win_rate",
@@ -48,7 +64,8 @@ METRIC_FIELDS = ["round", "team", "population", "version", "timesteps", "episode
 
 def config_identity(cfg: ResolvedConfig) -> dict[str, Any]:
     """What makes a run this run: the resolved config less the keys resume may change
-    (``rounds``, ``check_finite``) and ``run_dir`` (a run may be moved or copied)."""
+    (``rounds``, ``check_finite``, where phases run: ``executor``, ``max_parallel``,
+    ``ray``) and ``run_dir`` (a run may be moved or copied)."""
     from spwrap.api import RESUMABLE_KEYS
 
     d = json.loads(json.dumps(cfg.as_dict()))
@@ -140,122 +157,36 @@ def summarize(outcomes: list[dict[str, Any]], team: str) -> dict[str, float]:
     }
 
 
-class Trainer:
-    """Builds every learner of a run and trains them in turn.
+WinStats = dict[str, dict[str, tuple[int, int]]]
+
+
+def count_outcome(stats: WinStats, opponents: dict[str, str], won: bool) -> None:
+    """Add one episode to a learner's wins and games against each opponent version."""
+    for team, label in opponents.items():
+        for vid in label.split(ENSEMBLE_SEP):
+            wins, games = stats.setdefault(team, {}).get(vid, (0, 0))
+            stats[team][vid] = (wins + int(won), games + 1)
+
+
+class RunParts:
+    """What a run is made of, from its resolved config: the pack, its teams and their order,
+    the population, the sampler's parameters, and how to make one learner (env copies,
+    opponent pool, model). The driver and every worker make learners through it.
 
     Args:
-        cfg: the resolved config.
-        reporter: where progress goes.
-        resume: continue the run in ``cfg.run_dir`` instead of starting one.
+        cfg: the resolved config (``cfg.run_dir`` is the run directory).
     """
 
-    def __init__(self, cfg: ResolvedConfig, reporter: Reporter | None = None,
-                 resume: bool = False) -> None:
+    def __init__(self, cfg: ResolvedConfig) -> None:
         self.cfg = cfg
         self.raw = cfg.raw
-        self.reporter = reporter or SilentReporter()
         self.run_dir = Path(cfg.run_dir)
-        self.resuming = resume
-        self._created_dir = False
-        self._existing: set[str] = set()
         self.pack = cfg.env.item
         self.env_params = cfg.env.params
         self.teams = self._resolve_teams()
         self.team_order = self._team_order()
-        self.lock = RunLock(self.run_dir)
-        self._prepare_dir()  # takes the lock and opens the store
-        self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)
-        self.slots: dict[tuple[str, int], Slot] = {}
         self.population_size = self._population_size()
         self.sampler_params = self._sampler_params()
-        self._learner_ckpts: dict[str, str] = {}
-        self._learner_hashes: dict[str, dict[str, str]] = {}  # name -> {file: sha256}
-        self.elo = OnlineElo(k=self.raw.elo_k)
-        self._metrics_path = self.run_dir / "metrics.csv"
-
-    # --- setup --------------------------------------------------------------------------
-    def _prepare_dir(self) -> None:
-        """Take the run's write lock, then open (resume) or create (run) its store.
-
-        A new run's ``run.db`` appears (by a rename) only once it holds the schema and the
-        resolved config and ``config.yaml`` is written: a folder with a ``run.db`` is a run,
-        resumable from any moment.
-        """
-        d = self.run_dir
-        if self.resuming:
-            if not (d / "run.db").is_file():
-                raise RunStateError(f"{d} is not a spwrap run (no run.db); start one with "
-                                    f"spwrap run")
-            self.lock.acquire()
-            try:
-                RunStore.reader(d / "run.db").close()  # a spwrap database, as a reader sees it
-                self.store = RunStore(d / "run.db")
-                self._check_config()
-            except BaseException:
-                self.lock.release()
-                raise
-            return
-        if (d / "run.db").exists():
-            raise RunStateError(f"run directory {d} already holds a run; continue it with "
-                                f"'spwrap resume {d}' or choose another run_dir=")
-        self._created_dir = not d.exists()
-        self._existing = set(os.listdir(d)) if d.is_dir() else set()
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise RunStateError(f"cannot create run directory {d}: {exc.strerror}") from None
-        self.lock.acquire()
-        if (d / "run.db").exists():  # another process made it between our check and the lock
-            self.lock.release()
-            raise RunStateError(f"run directory {d} already holds a run; continue it with "
-                                f"'spwrap resume {d}' or choose another run_dir=")
-        try:
-            # run.db is made under another name and renamed last: a folder that has a
-            # run.db also has its schema, its config in meta and its config.yaml.
-            new = d / ".run.db.new"
-            for leftover in (new, d / ".run.db.new-wal", d / ".run.db.new-shm"):
-                leftover.unlink(missing_ok=True)
-            store = RunStore(new)
-            store.set_meta("config", config_identity(self.cfg))
-            store.close()
-            atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
-            os.replace(new, d / "run.db")
-            self.store = RunStore(d / "run.db")
-        except BaseException:
-            self._abandon()
-            raise
-
-    def _check_config(self) -> None:
-        """Refuse to resume with a ``config.yaml`` edited since the run started."""
-        stored = self.store.meta("config")
-        now = config_identity(self.cfg)
-        if stored is None:  # a run made before spwrap kept its config in run.db
-            self.store.set_meta("config", now)
-            return
-        old, new = _flatten(stored), _flatten(now)
-        # A key the stored config lacks was added to spwrap since, with its default: not an
-        # edit. (A key that no longer exists fails validation before this.)
-        keys = sorted(k for k in old if old[k] != new.get(k, old[k]) or k not in new)
-        if keys:
-            shown = "; ".join(f"{k}: {old.get(k, '(unset)')} -> {new.get(k, '(unset)')}"
-                              for k in keys[:4]) + ("; ..." if len(keys) > 4 else "")
-            raise RunStateError(
-                f"{self.run_dir}/config.yaml differs from the config the run was started with "
-                f"({shown}); resume refuses, since only rounds= may change (spwrap resume RUN "
-                f"rounds=N): restore config.yaml, or start a new run with the new settings")
-
-    def _abandon(self) -> None:
-        """A new run that failed before its first phase leaves nothing behind."""
-        self.close()
-        if self._created_dir:
-            shutil.rmtree(self.run_dir, ignore_errors=True)
-            return
-        for name in set(os.listdir(self.run_dir)) - self._existing:  # only what we made
-            path = self.run_dir / name
-            if path.is_dir():
-                shutil.rmtree(path, ignore_errors=True)
-            else:
-                path.unlink(missing_ok=True)
 
     def make_env(self, render_mode: str | None = None) -> Any:
         """A new env of the run's pack; a constructor that raises is an EnvError naming it."""
@@ -350,6 +281,376 @@ class Trainer:
         """The smallest chunk: a PPO rollout left unset shrinks to fit it."""
         return self.raw.steps_per_round // self.raw.save_every
 
+    def make_slot(self, archive: Archive, team: str, pop: int, checkpoint: str | None = None,
+                  hashes: dict[str, str] | None = None) -> Slot:
+        """The learner ``(team, pop)``: its opponent pool (samplers and generators seeded from
+        ``seed``, the team and the population), env copies and model, new or loaded from
+        ``checkpoint`` (relative to the run) after checking every file against ``hashes``."""
+        seed = self.raw.seed
+        ti = self.team_order.index(team)
+        algo = self._algo(team)
+        lseed = (seed + pop) % 2**32  # learner i is seeded seed + i
+        opp_teams = [t for t in self.team_order if t != team]
+        spec = self.cfg.sampler.item
+        samplers = {t: spec.make(self.sampler_params) for t in opp_teams}
+        rngs = {t: np.random.default_rng([seed, ti, pop, self.team_order.index(t)])
+                for t in opp_teams}
+        pool = ArchivePool(archive, samplers, rngs, learner_team=team, population=pop,
+                           bots={t: self._bots(t, lseed) for t in opp_teams})
+        venv = self.make_venv(team, pool)
+        try:
+            check_spaces(algo.name, venv.action_space, team)
+            if checkpoint is None:
+                learner = algo.item.make_learner(venv, algo.params, lseed, team=team,
+                                                 steps_hint=self._steps_hint())
+            else:
+                learner = algo.item.load_learner(
+                    self.run_dir / checkpoint, venv, algo.params, lseed, team=team,
+                    steps_hint=self._steps_hint(), hashes=hashes)
+        except Exception:
+            venv.close()
+            raise
+        learner.set_tensorboard(self.run_dir / "tb" / f"{team}-p{pop}")
+        return Slot(team, pop, algo.name, venv, pool, learner)
+
+    def checkpoint(self, slot: Slot, seq: int) -> tuple[str, dict[str, str]]:
+        """Save the slot's learner as ``learners/<team>-p<pop>-s<seq>.safetensors`` (+
+        ``.json``, + ``.buffer.safetensors`` for SAC); return that path, relative to the
+        run, and the sha256 of each file (for the phase state)."""
+        name = f"{slot.team}-p{slot.population}"
+        rel = Path("learners") / f"{name}-s{seq:05d}.safetensors"
+        hashes = slot.learner.save(self.run_dir / rel, root=self.run_dir)  # atomic, no pickle
+        return rel.as_posix(), hashes
+
+
+# --- one phase: runs in the driver (executor=null) or on a worker -------------------------
+@dataclass
+class PhaseTask:
+    """What one learner's phase starts from (plain data a worker can be sent).
+
+    ``live`` (only in the driver's own process) is the :class:`RunParts` and the
+    :class:`Slot` of a learner already in memory, in the state its checkpoint holds;
+    ``progress`` (only there too) receives the timesteps done.
+    """
+
+    run_dir: str  # absolute
+    shown_dir: str  # as the user gave it, for messages
+    config: dict[str, Any]
+    seq: int
+    round: int
+    team: str
+    population: int
+    checkpoint: str
+    hashes: dict[str, str]
+    pool_state: dict[str, Any]
+    win_stats: WinStats
+    live: tuple[RunParts, Slot] | None = None
+    progress: Callable[[int], None] | None = None
+
+    @property
+    def name(self) -> str:
+        return f"{self.team}-p{self.population}"
+
+    def __getstate__(self) -> dict[str, Any]:  # what a worker is sent: never a live learner
+        return {**self.__dict__, "live": None, "progress": None}
+
+
+@dataclass
+class PhaseResult:
+    """What one phase produced: the files it wrote and the facts for the driver to commit.
+
+    ``versions`` holds each new version's metadata (its row, less the Elo the driver adds)
+    with the slice of ``outcomes`` of the chunk it ends.
+    """
+
+    seq: int
+    start_version: str
+    outcomes: list[dict[str, Any]]
+    versions: list[tuple[VersionInfo, int, int]]
+    picks: list[Pick]
+    pool_state: dict[str, Any]
+    checkpoint: str
+    hashes: dict[str, str]
+    timesteps: int
+    n_envs: int
+    seconds: float
+    match_rows: list[tuple[str, str, Any, list[Any]]] = field(default_factory=list)
+    match_env: str = ""
+
+
+class PhaseEvaluator:
+    """The competitive sampler's online master tournament during one phase: the learner's
+    newest version against each of ``version_ids`` (the other teams by their newest),
+    played as matches of the evaluation engine in this process, read from the cache but
+    never written to it: the new rows go back to the driver (:attr:`rows`), which stores
+    them with the phase."""
+
+    def __init__(self, run_dir: Path, archive: Archive, team: str, pop: int,
+                 team_order: Sequence[str], seed: int) -> None:
+        self.run_dir = run_dir
+        self.archive = archive
+        self.team = team
+        self.pop = pop
+        self.team_order = list(team_order)
+        self.seed = seed
+        self.rows: list[tuple[str, str, Any, list[Any]]] = []
+        self.env = ""
+
+    def __call__(self, opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
+        from spwrap.evaluation.matches import EvalRun, MatchRunner, MatchSpec
+
+        team, archive = self.team, self.archive
+        with EvalRun.open(self.run_dir) as run:
+            others = {t: run.player(archive.latest(t)) for t in self.team_order
+                      if t not in (team, opp_team)}
+            me = run.player(archive.latest(team, self.pop))
+            specs = [MatchSpec((me, run.player(archive.get(vid)), *others.values()),
+                               episodes=episodes, seed=self.seed) for vid in version_ids]
+            runner = MatchRunner(run.env, n_envs=min(64, episodes * len(specs)))
+            runner.workers = None  # the matches of a phase are played where the phase runs
+            results = runner.play(specs, [run], save=False)
+            self.rows.extend(runner.unsaved)
+            self.env = run.env.fingerprint
+        return {vid: res.win_rate(team) for vid, res in zip(version_ids, results)}
+
+
+def _open_parts(task: PhaseTask) -> RunParts:
+    """A worker's view of the run: the driver's resolved config, resolved again here."""
+    no_imports_from(task.run_dir)  # a module shipped inside the run is never imported
+    from spwrap.registry import get_registry
+
+    return RunParts(resolve(normalize(task.config), get_registry()))
+
+
+def train_phase(task: PhaseTask) -> PhaseResult:
+    """Train one learner for one phase and write its files; return what to commit.
+
+    In the driver's process the task may carry the learner in memory (``task.live``); on a
+    worker the learner is made from the run's config and loaded from ``task.checkpoint``,
+    which gives the same training (the checkpoint holds the learner's whole state). Every
+    phase seeds SB3, the action space and the env copies from ``seed`` and ``seq`` and
+    starts fresh episodes. Nothing is written to ``run.db``: a worker opens it read-only.
+    """
+    t0 = time.time()
+    if task.live is not None:
+        parts, slot = task.live
+        return _train(parts, slot, slot.pool.archive, task, t0)
+    parts = _open_parts(task)
+    store = RunStore.reader(parts.run_dir / "run.db")
+    try:
+        archive = Archive(parts.run_dir, store, cache_size=parts.raw.opponent_cache)
+        slot = parts.make_slot(archive, task.team, task.population, task.checkpoint,
+                               task.hashes)
+        try:
+            return _train(parts, slot, archive, task, t0)
+        finally:
+            slot.venv.close()
+            slot.learner.model.logger.close()
+    finally:
+        store.close()
+
+
+def run_phase_task(task: PhaseTask) -> PhaseResult | TaskFault:
+    """A worker's entry point: :func:`train_phase`, any exception returned as a
+    :class:`~spwrap.evaluation.matches.TaskFault` for the driver to raise again."""
+    try:
+        return train_phase(task)
+    except Exception as exc:  # noqa: BLE001 - the driver raises it, with where it happened
+        return TaskFault.of(exc)
+
+
+def _train(parts: RunParts, slot: Slot, archive: Archive, task: PhaseTask,
+           t0: float) -> PhaseResult:
+    seq, rnd, team, pop = task.seq, task.round, task.team, task.population
+    pool = slot.pool
+    pool.load_state_dict(task.pool_state)
+    pool.win_stats = {t: dict(v) for t, v in task.win_stats.items()}
+    evaluator = PhaseEvaluator(parts.run_dir, archive, team, pop, parts.team_order,
+                               parts.raw.seed)
+    pool.evaluator = evaluator
+    pool.picks = []
+    if any(pool.bots.values()):  # made anew: a bot's own noise restarts with each phase
+        bot_seed = ((parts.raw.seed + pop) * 100_003 + seq) % 2**32
+        pool.bots = {t: parts._bots(t, bot_seed) for t in pool.bots}
+    start_version = archive.latest(team, pop)
+    assert start_version is not None
+    pool.context = (rnd, team, pop, start_version.id)
+    # Every phase starts from fresh episodes and seeds of its own: a resumed run trains
+    # exactly as an uninterrupted one (same picks, same episodes, same weights for PPO).
+    phase_seed = (parts.raw.seed * 100_003 + seq) % 2**32
+    set_random_seed(phase_seed)
+    slot.learner.model.action_space.seed(phase_seed)
+    slot.venv.seed(phase_seed)
+    slot.learner.model._last_obs = None  # SB3 resets the env at the next learn()
+
+    def env_fault(exc: Exception) -> EnvError | None:
+        """An env fault of this phase as one line: the fault, the phase, what to do."""
+        fault = as_env_error(exc)
+        if fault is None:
+            return None
+        who = f"team {team}" + (f" (population {pop})" if parts.population_size > 1 else "")
+        return EnvError(f"{fault}; in round {rnd}, {who}: the run is kept up to its last "
+                        f"committed phase; fix the env and continue with spwrap resume "
+                        f"{task.shown_dir}")
+
+    try:  # an env fault ends the run; nothing of this phase is committed
+        pool.prepare(rnd)
+    except Exception as exc:
+        if (err := env_fault(exc)) is None:
+            raise
+        raise err from exc
+    cb = PhaseCallback(slot, parts.raw.switch, task.progress or (lambda n: None))
+    versions: list[tuple[VersionInfo, int, int]] = []
+    first_idx = len(archive.versions(team, pop))
+    for j, chunk in enumerate(parts._chunks()):
+        before = len(cb.outcomes)
+        try:
+            slot.learner.learn(chunk, callback=cb)
+        except Exception as exc:
+            if (err := env_fault(exc)) is None:
+                raise
+            raise err from exc
+        tensors, arch = slot.learner.export()
+        info = archive.write(team, pop, first_idx + j, rnd, slot.learner.num_timesteps,
+                             tensors, arch)
+        versions.append((info, before, len(cb.outcomes)))
+    checkpoint, hashes = parts.checkpoint(slot, seq)
+    return PhaseResult(seq, start_version.id, cb.outcomes, versions, pool.take_picks(),
+                       pool.state_dict(), checkpoint, hashes, slot.learner.num_timesteps,
+                       slot.venv.num_envs, round(time.time() - t0, 3), evaluator.rows,
+                       evaluator.env)
+
+
+class InProcess:
+    """``executor=null``: each task in this process, when the driver asks for the next
+    result (so it commits a phase before the next one starts), exceptions as raised."""
+
+    name = "in-process"
+    max_parallel = 1
+    in_process = True
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        for i, item in enumerate(items):
+            yield i, fn(item)
+
+    def close(self) -> None:
+        pass
+
+
+class Trainer(RunParts):
+    """Builds every learner of a run and trains them in turn.
+
+    Args:
+        cfg: the resolved config.
+        reporter: where progress goes.
+        resume: continue the run in ``cfg.run_dir`` instead of starting one.
+    """
+
+    def __init__(self, cfg: ResolvedConfig, reporter: Reporter | None = None,
+                 resume: bool = False) -> None:
+        self.reporter = reporter or SilentReporter()
+        self.resuming = resume
+        self._created_dir = False
+        self._existing: set[str] = set()
+        super().__init__(cfg)
+        self.lock = RunLock(self.run_dir)
+        self._prepare_dir()  # takes the lock and opens the store
+        self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)
+        self.slots: dict[tuple[str, int], Slot] = {}
+        self._learner_ckpts: dict[str, str] = {}
+        self._learner_hashes: dict[str, dict[str, str]] = {}  # name -> {file: sha256}
+        #: name -> the pool state and win statistics of its last committed phase
+        self._pool_states: dict[str, dict[str, Any]] = {}
+        self._win: dict[str, WinStats] = {}
+        self._tb: dict[str, Any] = {}
+        self.elo = OnlineElo(k=self.raw.elo_k)
+        self._metrics_path = self.run_dir / "metrics.csv"
+
+
+    # --- setup --------------------------------------------------------------------------
+    def _prepare_dir(self) -> None:
+        """Take the run's write lock, then open (resume) or create (run) its store.
+
+        A new run's ``run.db`` appears (by a rename) only once it holds the schema and the
+        resolved config and ``config.yaml`` is written: a folder with a ``run.db`` is a run,
+        resumable from any moment.
+        """
+        d = self.run_dir
+        if self.resuming:
+            if not (d / "run.db").is_file():
+                raise RunStateError(f"{d} is not a spwrap run (no run.db); start one with "
+                                    f"spwrap run")
+            self.lock.acquire()
+            try:
+                RunStore.reader(d / "run.db").close()  # a spwrap database, as a reader sees it
+                self.store = RunStore(d / "run.db")
+                self._check_config()
+            except BaseException:
+                self.lock.release()
+                raise
+            return
+        if (d / "run.db").exists():
+            raise RunStateError(f"run directory {d} already holds a run; continue it with "
+                                f"'spwrap resume {d}' or choose another run_dir=")
+        self._created_dir = not d.exists()
+        self._existing = set(os.listdir(d)) if d.is_dir() else set()
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunStateError(f"cannot create run directory {d}: {exc.strerror}") from None
+        self.lock.acquire()
+        if (d / "run.db").exists():  # another process made it between our check and the lock
+            self.lock.release()
+            raise RunStateError(f"run directory {d} already holds a run; continue it with "
+                                f"'spwrap resume {d}' or choose another run_dir=")
+        try:
+            # run.db is made under another name and renamed last: a folder that has a
+            # run.db also has its schema, its config in meta and its config.yaml.
+            new = d / ".run.db.new"
+            for leftover in (new, d / ".run.db.new-wal", d / ".run.db.new-shm"):
+                leftover.unlink(missing_ok=True)
+            store = RunStore(new)
+            store.set_meta("config", config_identity(self.cfg))
+            store.close()
+            atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
+            os.replace(new, d / "run.db")
+            self.store = RunStore(d / "run.db")
+        except BaseException:
+            self._abandon()
+            raise
+
+    def _check_config(self) -> None:
+        """Refuse to resume with a ``config.yaml`` edited since the run started."""
+        stored = self.store.meta("config")
+        now = config_identity(self.cfg)
+        if stored is None:  # a run made before spwrap kept its config in run.db
+            self.store.set_meta("config", now)
+            return
+        old, new = _flatten(stored), _flatten(now)
+        # A key the stored config lacks was added to spwrap since, with its default: not an
+        # edit. (A key that no longer exists fails validation before this.)
+        keys = sorted(k for k in old if old[k] != new.get(k, old[k]) or k not in new)
+        if keys:
+            shown = "; ".join(f"{k}: {old.get(k, '(unset)')} -> {new.get(k, '(unset)')}"
+                              for k in keys[:4]) + ("; ..." if len(keys) > 4 else "")
+            raise RunStateError(
+                f"{self.run_dir}/config.yaml differs from the config the run was started with "
+                f"({shown}); resume refuses, since only rounds= may change (spwrap resume RUN "
+                f"rounds=N): restore config.yaml, or start a new run with the new settings")
+
+    def _abandon(self) -> None:
+        """A new run that failed before its first phase leaves nothing behind."""
+        self.close()
+        if self._created_dir:
+            shutil.rmtree(self.run_dir, ignore_errors=True)
+            return
+        for name in set(os.listdir(self.run_dir)) - self._existing:  # only what we made
+            path = self.run_dir / name
+            if path.is_dir():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+
     def build(self, checkpoints: dict[str, str] | None = None,
               hashes: dict[str, dict[str, str]] | None = None) -> None:
         """Create the env copies, opponent pools and learners of every (team, population).
@@ -361,39 +662,15 @@ class Trainer:
                 of that checkpoint, as the phase state recorded them; each file is checked
                 before it is read.
         """
-        seed = self.raw.seed
         self._check_memory()
-        for ti, team in enumerate(self.team_order):
-            algo = self._algo(team)
+        for team in self.team_order:
             for pop in range(self.population_size):
                 name = f"{team}-p{pop}"
-                lseed = (seed + pop) % 2**32  # learner i is seeded seed + i
-                opp_teams = [t for t in self.team_order if t != team]
-                spec = self.cfg.sampler.item
-                samplers = {t: spec.make(self.sampler_params) for t in opp_teams}
-                rngs = {t: np.random.default_rng([seed, ti, pop, self.team_order.index(t)])
-                        for t in opp_teams}
-                pool = ArchivePool(self.archive, samplers, rngs, learner_team=team,
-                                   population=pop, bots={t: self._bots(t, lseed)
-                                                         for t in opp_teams},
-                                   evaluator=self._evaluator(team, pop))
-                pool.win_stats = self._win_stats(team, pop)
-                venv = self.make_venv(team, pool)
-                try:
-                    check_spaces(algo.name, venv.action_space, team)
-                    if checkpoints is None:
-                        learner = algo.item.make_learner(venv, algo.params, lseed, team=team,
-                                                         steps_hint=self._steps_hint())
-                    else:
-                        learner = algo.item.load_learner(
-                            self.run_dir / checkpoints[name], venv, algo.params, lseed,
-                            team=team, steps_hint=self._steps_hint(),
-                            hashes=(hashes or {}).get(name))
-                except Exception:
-                    venv.close()
-                    raise
-                learner.set_tensorboard(self.run_dir / "tb" / name)
-                self.slots[(team, pop)] = Slot(team, pop, algo.name, venv, pool, learner)
+                slot = self.make_slot(self.archive, team, pop,
+                                      None if checkpoints is None else checkpoints[name],
+                                      None if checkpoints is None else (hashes or {}).get(name))
+                slot.pool.win_stats = self._win_stats(team, pop)
+                self.slots[(team, pop)] = slot
 
     def _check_memory(self) -> None:
         """Refuse a run whose buffers cannot fit in memory, before anything is allocated."""
@@ -409,19 +686,16 @@ class Trainer:
 
     # --- checkpoints --------------------------------------------------------------------
     def _checkpoint(self, slot: Slot, seq: int) -> str:
-        """Save the slot's learner as ``learners/<team>-p<pop>-s<seq>.safetensors`` (+ ``.json``,
-        + ``.buffer.safetensors`` for SAC); return that path, relative to the run. The sha256
-        of each file is kept for the next phase state (:meth:`_phase_state`)."""
-        name = f"{slot.team}-p{slot.population}"
-        rel = Path("learners") / f"{name}-s{seq:05d}.safetensors"
-        hashes = slot.learner.save(self.run_dir / rel, root=self.run_dir)  # atomic, no pickle
-        self._learner_hashes[name] = hashes
-        return rel.as_posix()
+        """:meth:`RunParts.checkpoint`, its hashes kept for the next phase state."""
+        rel, hashes = self.checkpoint(slot, seq)
+        self._learner_hashes[f"{slot.team}-p{slot.population}"] = hashes
+        return rel
 
     def _prune_checkpoints(self, keep: set[str]) -> None:
         """Delete every learner file whose stem (``<team>-p<pop>-s<seq>``, shared by the
         ``.safetensors``, ``.json`` and ``.buffer.safetensors`` of one checkpoint) no
-        committed phase points to; leftovers of older formats and temp files go too."""
+        committed phase points to; leftovers of older formats and temp files go too.
+        Called only while no phase is training (a worker may be writing its files)."""
         stems = {Path(k).name.split(".")[0] for k in keep}
         folder = self.run_dir / "learners"
         if not folder.is_dir():  # killed before the first checkpoint was written
@@ -430,51 +704,21 @@ class Trainer:
             if p.name.split(".")[0] not in stems:
                 p.unlink(missing_ok=True)
 
-    @staticmethod
-    def _count(stats: dict[str, dict[str, tuple[int, int]]], opponents: dict[str, str],
-               won: bool) -> None:
-        for team, label in opponents.items():
-            for vid in label.split(ENSEMBLE_SEP):
-                wins, games = stats.setdefault(team, {}).get(vid, (0, 0))
-                stats[team][vid] = (wins + int(won), games + 1)
-
-    def _win_stats(self, team: str, pop: int) -> dict[str, dict[str, tuple[int, int]]]:
+    def _win_stats(self, team: str, pop: int) -> WinStats:
         """Learner wins and games against each opponent version, from committed episodes."""
-        stats: dict[str, dict[str, tuple[int, int]]] = {}
+        stats: WinStats = {}
         for row in self.store.conn.execute(
                 "SELECT opponents, winner FROM episodes WHERE team = ? AND population = ?",
                 (team, pop)):
-            self._count(stats, json.loads(row["opponents"]), row["winner"] == team)
+            count_outcome(stats, json.loads(row["opponents"]), row["winner"] == team)
         return stats
-
-    def _evaluator(self, team: str, pop: int) -> Callable[[str, list[str], int], dict[str, float]]:
-        def evaluate(opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
-            return self.evaluate_learner(team, pop, opp_team, version_ids, episodes)
-
-        return evaluate
-
-    def evaluate_learner(self, team: str, pop: int, opp_team: str, version_ids: list[str],
-                         episodes: int) -> dict[str, float]:
-        """The online master tournament of the competitive sampler: the learner's newest
-        version against each of ``version_ids`` (the other teams by their newest), played as
-        cached matches of the evaluation engine; version id -> the learner's win rate."""
-        from spwrap.evaluation.matches import EvalRun, MatchRunner, MatchSpec
-
-        with EvalRun.open(self.run_dir) as run:
-            others = {t: run.player(self.archive.latest(t)) for t in self.team_order
-                      if t not in (team, opp_team)}
-            me = run.player(self.archive.latest(team, pop))
-            specs = [MatchSpec((me, run.player(self.archive.get(vid)), *others.values()),
-                               episodes=episodes, seed=self.raw.seed) for vid in version_ids]
-            results = MatchRunner(run.env, n_envs=min(64, episodes * len(specs))).play(specs, [run])
-        return {vid: res.win_rate(team) for vid, res in zip(version_ids, results)}
 
     def _phase_state(self, learners: dict[str, str], versions: list[str]) -> dict[str, Any]:
         files = self._learner_hashes
         return {"learners": learners,
                 "learner_files": {n: files[n] for n in learners if n in files},
                 "versions": versions, "elo": self.elo.state_dict(),
-                "pools": {f"{t}-p{p}": s.pool.state_dict() for (t, p), s in self.slots.items()}}
+                "pools": dict(self._pool_states)}
 
     # --- the loop -----------------------------------------------------------------------
     def n_phases(self) -> int:
@@ -487,6 +731,14 @@ class Trainer:
             rnd, rest = divmod(i, per_round)
             team, pop = divmod(rest, self.population_size)
             yield rnd, self.team_order[team], pop
+
+    def batches(self, start: int = 0) -> Iterator[list[tuple[int, int, str, int]]]:
+        """``(seq, round, team, population)`` of every phase after ``start``, grouped: the
+        populations of one team in one round (or the rest of them, on resume), which train
+        at once with an executor. Made lazily."""
+        numbered = ((seq, *ph) for seq, ph in enumerate(self.phases(start), start=start + 1))
+        for _, group in itertools.groupby(numbered, key=lambda p: (p[1], p[2])):
+            yield list(group)
 
     def run(self) -> dict[str, Any]:
         """Train every phase not yet committed; return the run's summary.
@@ -512,30 +764,63 @@ class Trainer:
                              f"every phase committed before; free some space and continue "
                              f"with spwrap resume {self.run_dir}")
 
-    def _start(self) -> int:
+    def _open_executor(self) -> Any:
+        """Where phases run: :class:`InProcess` (``executor=null``), else the executor of
+        :mod:`spwrap.executors`, at most one task per learner of a team."""
+        if self.raw.executor is None:
+            return InProcess()
+        from spwrap.executors import cpu_count, make_executor
+
+        name, most = self.raw.executor, self.raw.max_parallel
+        if name == "local":  # the cores shared by the learners that train at once
+            most = min(most or cpu_count(), self.population_size)
+        ex = make_executor(name, most, self.raw.ray.address, self.raw.ray.num_cpus_per_task)
+        ex.max_parallel = min(ex.max_parallel, self.population_size)
+        return ex
+
+    def _start(self, in_process: bool = True) -> int:
         """Build every learner, from the last committed phase when resuming; return the
-        number of phases done."""
+        number of phases done. Each learner's checkpoint is loaded (and so checked) here;
+        when phases run on workers the learners are then let go."""
         state = self._resume_point() if self.resuming else None
         if state is None:  # a new run, or one killed before its first committed phase
             self.build()
-            return self._initial_versions()
-        self.build(state["learners"], state.get("learner_files"))
-        # build checked every file against these before loading it
-        self._learner_hashes = {f"{t}-p{p}": dict(state["learner_files"][f"{t}-p{p}"])
-                                for t, p in self.slots}
+            done = self._initial_versions()
+        else:
+            self.build(state["learners"], state.get("learner_files"))
+            # build checked every file against these before loading it
+            self._learner_hashes = {f"{t}-p{p}": dict(state["learner_files"][f"{t}-p{p}"])
+                                    for t, p in self.slots}
+            for (team, pop), slot in self.slots.items():
+                slot.pool.load_state_dict(state["pools"][f"{team}-p{pop}"])
+            self._learner_ckpts = dict(state["learners"])
+            self.elo.load_state_dict(state.get("elo", {}))
+            self.archive.discard_orphans()  # files of a phase never committed
+            self.store.set_meta("status", "running")
+            self._rebuild_metrics()
+            done = int(state["seq"])
         for (team, pop), slot in self.slots.items():
-            slot.pool.load_state_dict(state["pools"][f"{team}-p{pop}"])
-        self._learner_ckpts = dict(state["learners"])
-        self.elo.load_state_dict(state.get("elo", {}))
-        self.store.set_meta("status", "running")
-        self._rebuild_metrics()
-        return int(state["seq"])
+            self._pool_states[f"{team}-p{pop}"] = slot.pool.state_dict()
+            self._win[f"{team}-p{pop}"] = slot.pool.win_stats
+        if not in_process:
+            self._release_slots()
+        return done
+
+    def _release_slots(self) -> None:
+        for slot in self.slots.values():
+            slot.venv.close()
+            slot.learner.model.logger.close()
+        self.slots = {}
 
     def _run(self) -> dict[str, Any]:
         t0 = time.time()
+        executor = None
         try:
-            done = self._start()
+            executor = self._open_executor()
+            done = self._start(in_process=getattr(executor, "in_process", False))
         except BaseException:
+            if executor is not None:
+                executor.close()
             if self.resuming:
                 self.close()  # the run stays as it was: resume it once the fault is fixed
             else:
@@ -546,13 +831,118 @@ class Trainer:
         n = self.n_phases()
         self.reporter.start(n * self.raw.steps_per_round, min(done, n) * self.raw.steps_per_round)
         try:
-            for seq, (rnd, team, pop) in enumerate(self.phases(done), start=done + 1):
-                self._phase(seq, rnd, self.slots[(team, pop)])
+            for batch in self.batches(done):
+                self._run_batch(executor, batch)
             self.store.set_meta("status", "complete")
         finally:
-            self.reporter.stop()
-            self.close()
+            try:
+                executor.close()
+            finally:
+                self.reporter.stop()
+                self.close()
         return self.summary(time.time() - t0)
+
+    def _task(self, seq: int, rnd: int, team: str, pop: int, in_process: bool) -> PhaseTask:
+        name = f"{team}-p{pop}"
+        config = self.cfg.as_dict()
+        config["run_dir"] = str(self.run_dir.resolve())
+        task = PhaseTask(str(self.run_dir.resolve()), str(self.run_dir),
+                         json.loads(json.dumps(config)), seq, rnd, team, pop,
+                         self._learner_ckpts[name], dict(self._learner_hashes[name]),
+                         self._pool_states[name], self._win[name])
+        if in_process:
+            desc = f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else "")
+            task.live = (self, self.slots[(team, pop)])
+            task.progress = lambda n: self.reporter.advance(n, desc)
+        return task
+
+    def _run_batch(self, executor: Any, batch: list[tuple[int, int, str, int]]) -> None:
+        """Train the phases of ``batch`` (at once on workers, else one after another) and
+        commit each in order as soon as it and those before it are done. A phase that
+        failed is not committed, nor any after it; the run then ends with its error."""
+        in_process = getattr(executor, "in_process", False)
+        tasks = [self._task(*phase, in_process) for phase in batch]
+        fn = train_phase if in_process else run_phase_task
+        done: dict[int, PhaseResult] = {}
+        failed: dict[int, Any] = {}
+        nxt = 0
+        # closed on the way out: an interrupted driver stops the phases still training
+        with contextlib.closing(executor.map(fn, tasks)) as results:
+            for i, res in results:
+                if isinstance(res, PhaseResult):
+                    done[i] = res
+                else:
+                    failed[i] = res
+                while nxt in done and not (failed and min(failed) <= nxt):
+                    self._commit(tasks[nxt], done.pop(nxt))
+                    nxt += 1
+        self._prune_checkpoints(set(self._learner_ckpts.values()))  # no phase is training
+        if failed:
+            first = min(failed)
+            raise self._fault(tasks[first], failed[first])
+
+    def _fault(self, task: PhaseTask, res: Any) -> BaseException:
+        """A worker's failure as the error the same fault raises in this process."""
+        who = f"team {task.team}" + (f" (population {task.population})"
+                                     if self.population_size > 1 else "")
+        keep = (f"in round {task.round}, {who}: the run is kept up to its last committed "
+                f"phase; continue with spwrap resume {self.run_dir}")
+        if isinstance(res, TaskFault):
+            return res.error(f"on a worker, {keep}")
+        return RunStateError(f"{str(getattr(res, 'message', res)).rstrip('.')}; {keep}")
+
+    def _commit(self, task: PhaseTask, res: PhaseResult) -> None:
+        """Commit one phase as the sequential loop always did: version rows (with the Elo
+        replayed up to each version), then episodes, picks, match rows and the phase state
+        in one transaction; the learner's win statistics after."""
+        team, pop, rnd, seq = task.team, task.population, task.round, task.seq
+        name = task.name
+        outcomes = res.outcomes
+        new_versions = []
+        for info, a, b in res.versions:
+            for o in outcomes[a:b]:
+                self.elo.record_outcome(name, team, o["opponents"], o["winner"],
+                                        sep=ENSEMBLE_SEP)
+            m = summarize(outcomes[a:b], team) | {"elo": self.elo.rating(name)}
+            v = replace(info, metrics=m)
+            self.archive.register(v)
+            self.elo.add_version(name, v.id)
+            new_versions.append(v.id)
+        metrics = summarize(outcomes, team)
+        if not outcomes:
+            per_copy = self.raw.steps_per_round // res.n_envs
+            warnings.warn(
+                f"round {rnd} {team}: no episode finished. Each phase starts fresh episodes "
+                f"(as SB3's learn() does), so steps_per_round / (n_envs x team size) = "
+                f"{per_copy} steps per copy must exceed the episode length; raise "
+                f"steps_per_round or lower n_envs", RuntimeWarning, stacklevel=4)
+        metrics.update(elo=round(self.elo.rating(name), 3))
+        metrics.update(round=rnd, team=team, population=pop, version=new_versions[-1],
+                       timesteps=res.timesteps, seconds=res.seconds)
+        learners = dict(self._learner_ckpts)
+        learners[name] = res.checkpoint
+        self._learner_ckpts = learners
+        self._learner_hashes[name] = res.hashes
+        self._pool_states[name] = res.pool_state
+        episodes = [EpisodeRow(rnd, team, pop, res.start_version, o["opponents"], o["winner"],
+                               o["length"], o["returns"], o["timesteps"]) for o in outcomes]
+        if res.match_rows:  # the online tournament's matches, into the evaluation cache
+            from spwrap.evaluation.matches import save_results
+
+            save_results(self.store, res.match_env, [row[1:] for row in res.match_rows])
+        with self.store.transaction() as conn:
+            self.store.add_episodes(episodes, conn)
+            self.store.add_picks(res.picks, conn)
+            self.store.complete_phase(rnd, team, pop, seq, utc_now(),
+                                      self._phase_state(learners, new_versions)
+                                      | {"metrics": metrics}, conn)
+        for o in outcomes:
+            count_outcome(self._win[name], o["opponents"], o["winner"] == team)
+        if task.live is None:
+            self.reporter.advance(self.raw.steps_per_round,
+                                  f"round {rnd + 1}/{self.raw.rounds} {team}"
+                                  + (f" p{pop}" if pop else ""))
+        self._log(name, metrics)
 
     def _initial_versions(self) -> int:
         learners, versions = {}, []
@@ -562,6 +952,7 @@ class Trainer:
             self.elo.add_version(f"{team}-p{pop}", v.id)
             versions.append(v.id)
             learners[f"{team}-p{pop}"] = self._checkpoint(slot, 0)
+        self._pool_states = {f"{t}-p{p}": s.pool.state_dict() for (t, p), s in self.slots.items()}
         with self.store.transaction() as conn:
             self.store.complete_phase(-1, "*", 0, 0, utc_now(),
                                       self._phase_state(learners, versions), conn)
@@ -607,89 +998,19 @@ class Trainer:
             w.writerow({k: m.get(k) for k in METRIC_FIELDS})
         atomic_write(self._metrics_path, buf.getvalue().encode())
 
-    def _phase(self, seq: int, rnd: int, slot: Slot) -> None:
-        t0 = time.time()
-        team, pop = slot.team, slot.population
-        start_version = self.archive.latest(team, pop)
-        assert start_version is not None
-        slot.pool.context = (rnd, team, pop, start_version.id)
-        # Every phase starts from fresh episodes and seeds of its own: a resumed run trains
-        # exactly as an uninterrupted one (same picks, same episodes, same weights for PPO).
-        phase_seed = (self.raw.seed * 100_003 + seq) % 2**32
-        set_random_seed(phase_seed)
-        slot.learner.model.action_space.seed(phase_seed)
-        slot.venv.seed(phase_seed)
-        slot.learner.model._last_obs = None  # SB3 resets the env at the next learn()
+    def _log(self, name: str, metrics: dict[str, Any]) -> None:
+        """The phase's metrics: to TensorBoard (``selfplay/*``, at the learner's timesteps),
+        a row of ``metrics.csv`` and the reporter."""
+        logger = self._tb.get(name)
+        if logger is None:
+            from stable_baselines3.common.logger import configure
 
-        def env_fault(exc: Exception) -> EnvError | None:
-            """An env fault of this phase as one line: the fault, the phase, what to do."""
-            fault = as_env_error(exc)
-            if fault is None:
-                return None
-            who = f"team {team}" + (f" (population {pop})" if self.population_size > 1 else "")
-            return EnvError(f"{fault}; in round {rnd}, {who}: the run is kept up to its last "
-                            f"committed phase; fix the env and continue with spwrap resume "
-                            f"{self.run_dir}")
-
-        try:  # an env fault ends the run; nothing of this phase is committed
-            slot.pool.prepare(rnd)
-        except Exception as exc:
-            if (err := env_fault(exc)) is None:
-                raise
-            raise err from exc
-        desc = f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else "")
-        cb = PhaseCallback(slot, self.raw.switch, lambda n: self.reporter.advance(n, desc))
-        new_versions = []
-        name = f"{team}-p{pop}"
-        for chunk in self._chunks():
-            before = len(cb.outcomes)
-            try:
-                slot.learner.learn(chunk, callback=cb)
-            except Exception as exc:
-                if (err := env_fault(exc)) is None:
-                    raise
-                raise err from exc
-            tensors, arch = slot.learner.export()
-            for o in cb.outcomes[before:]:
-                self.elo.record_outcome(name, team, o["opponents"], o["winner"],
-                                        sep=ENSEMBLE_SEP)
-            m = summarize(cb.outcomes[before:], team) | {"elo": self.elo.rating(name)}
-            v = self.archive.add(team, pop, rnd, slot.learner.num_timesteps, tensors, arch, m)
-            self.elo.add_version(name, v.id)
-            new_versions.append(v.id)
-        metrics = summarize(cb.outcomes, team)
-        if not cb.outcomes:
-            per_copy = self.raw.steps_per_round // slot.venv.num_envs
-            warnings.warn(
-                f"round {rnd} {team}: no episode finished. Each phase starts fresh episodes "
-                f"(as SB3's learn() does), so steps_per_round / (n_envs x team size) = "
-                f"{per_copy} steps per copy must exceed the episode length; raise "
-                f"steps_per_round or lower n_envs", RuntimeWarning, stacklevel=2)
-        metrics.update(elo=round(self.elo.rating(name), 3))
-        metrics.update(round=rnd, team=team, population=pop, version=new_versions[-1],
-                       timesteps=slot.learner.num_timesteps, seconds=round(time.time() - t0, 3))
-        learners = dict(self._learner_ckpts)
-        learners[f"{team}-p{pop}"] = self._checkpoint(slot, seq)
-        self._learner_ckpts = learners
-        episodes = [EpisodeRow(rnd, team, pop, start_version.id, o["opponents"], o["winner"],
-                               o["length"], o["returns"], o["timesteps"]) for o in cb.outcomes]
-        with self.store.transaction() as conn:
-            self.store.add_episodes(episodes, conn)
-            self.store.add_picks(slot.pool.take_picks(), conn)
-            self.store.complete_phase(rnd, team, pop, seq, utc_now(),
-                                      self._phase_state(learners, new_versions)
-                                      | {"metrics": metrics}, conn)
-        self._prune_checkpoints(set(learners.values()))
-        for o in cb.outcomes:
-            self._count(slot.pool.win_stats, o["opponents"], o["winner"] == team)
-        self._log(slot, metrics)
-
-    def _log(self, slot: Slot, metrics: dict[str, Any]) -> None:
-        logger = slot.learner.model.logger
+            logger = self._tb[name] = configure(str(self.run_dir / "tb" / name),
+                                                ["tensorboard"])
         for key in ("win_rate", "draw_rate", "mean_reward", "mean_ep_length", "episodes", "elo"):
             logger.record(f"selfplay/{key}", metrics[key])
         logger.record("selfplay/round", metrics["round"])
-        logger.dump(step=slot.learner.num_timesteps)
+        logger.dump(step=metrics["timesteps"])
         new = not self._metrics_path.exists()
         with open(self._metrics_path, "a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
@@ -701,6 +1022,8 @@ class Trainer:
     def close(self) -> None:
         for slot in getattr(self, "slots", {}).values():
             slot.venv.close()
+        for logger in getattr(self, "_tb", {}).values():
+            logger.close()
         store = getattr(self, "store", None)
         if store is not None:
             store.close()
