@@ -339,7 +339,8 @@ def _runs_and_options(args: list[str]) -> tuple[list[str], list[str]]:
 def tournament(
     run_dir: Path = typer.Argument(..., help="the run directory"),
     options: Optional[list[str]] = typer.Argument(
-        None, help="every=3 episodes=3 seed=0 deterministic=true metric=win|length n_envs=64"),
+        None, help="every=3 episodes=3 seed=0 deterministic=true metric=win|length n_envs=64 "
+                   "executor=local|ray max_parallel=N ray.address=auto (play on workers)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Master tournament: every k-th version of each team against the other team's."""
@@ -365,7 +366,8 @@ def tournament(
 def crosstest(
     args: list[str] = typer.Argument(
         ..., help="two or more run directories, then episodes=3 search_radius=3 seed=0 "
-                  "deterministic=true metric=win|length"),
+                  "deterministic=true metric=win|length executor=local|ray max_parallel=N "
+                  "ray.address=auto"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Best version of each team of each run against the others: gains and a ranking."""

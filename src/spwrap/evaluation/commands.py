@@ -41,6 +41,20 @@ def _reading(run_dirs: Sequence[str | Path]) -> Iterator[None]:
                             f"30 s timeout; try again)") from None
 
 
+@contextmanager
+def _workers(opts: Any) -> Iterator[None]:
+    """The matches played inside go to the workers ``opts`` names (``executor=``), started
+    when the first episode is to be played and stopped on the way out."""
+    from spwrap.evaluation.matches import Workers, playing_on
+
+    workers = Workers.of(opts)
+    with ExitStack() as stack:
+        if workers is not None:
+            stack.enter_context(workers)
+        stack.enter_context(playing_on(workers))
+        yield
+
+
 def tournament(run_dir: str | Path, options: Options = (), registry: Any = None,
                progress: Progress | None = None) -> Any:
     """The master tournament of a run: matrices saved to ``RUN/evaluation/tournament.json``,
@@ -48,15 +62,17 @@ def tournament(run_dir: str | Path, options: Options = (), registry: Any = None,
 
     Args:
         run_dir: the run.
-        options: ``every=3 episodes=3 seed=0 deterministic=true n_envs=64 metric=win``.
-        registry: plugins (the process-wide registry by default).
+        options: ``every=3 episodes=3 seed=0 deterministic=true n_envs=64 metric=win``;
+            ``executor=local|ray max_parallel=N ray.address=...`` play the matches on
+            workers (the same results, stored in the same cache, by this process).
+        registry: plugins (the process-wide registry by default; workers use theirs).
         progress: called with (episodes done, episodes to play).
     """
     from spwrap.evaluation.plots import tournament_heatmaps
     from spwrap.evaluation.tournament import run_tournament, save_tournament
 
     opts = parse_options(options, TournamentOptions, "tournament")
-    with _reading([run_dir]), EvalRun(run_dir, registry) as run:
+    with _reading([run_dir]), EvalRun(run_dir, registry) as run, _workers(opts):
         run.require_versions()
         res = run_tournament(run, opts, progress)
         save_tournament(res)
@@ -71,7 +87,8 @@ def crosstest(run_dirs: Sequence[str | Path], options: Options = (), registry: A
 
     Args:
         run_dirs: two or more runs trained on the same env.
-        options: ``episodes=3 search_radius=3 seed=0 deterministic=true metric=win``.
+        options: ``episodes=3 search_radius=3 seed=0 deterministic=true metric=win``;
+            ``executor=local|ray max_parallel=N ray.address=...`` as for :func:`tournament`.
     """
     from spwrap.evaluation.crosstest import run_crosstest, save_crosstest
 
@@ -82,6 +99,7 @@ def crosstest(run_dirs: Sequence[str | Path], options: Options = (), registry: A
     with _reading(run_dirs), ExitStack() as stack:
         runs = [stack.enter_context(EvalRun(d, registry)).require_versions()
                 for d in run_dirs]
+        stack.enter_context(_workers(opts))
         res = run_crosstest(runs, opts, progress)
         save_crosstest(res, runs[0].dir)
     return res

@@ -9,7 +9,10 @@ played again, and asking for more episodes than are stored plays only the missin
 :class:`MatchRunner` plays many matches at once in one batched set of env copies: a
 :class:`~spwrap.match.Match` per copy, all copies stepped together, and ONE ``act()`` call per
 distinct version per step across every copy, as :class:`~spwrap.selfplay.SelfPlayVecEnv` does
-in training.
+in training. With ``workers`` (``executor=local|ray``) the episodes still to play are split
+into one share per worker; each worker opens the run(s) read-only (:class:`EvalRun`), plays
+its share and returns the outcomes, and this process, the one writer, stores them in the
+cache: the same rows, under the same keys, as when every episode is played here.
 
 Example:
     >>> run = EvalRun.open("runs/toy")  # doctest: +SKIP
@@ -22,8 +25,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import traceback
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack, closing, contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,8 +40,9 @@ from pettingzoo import ParallelEnv
 from spwrap.archive import Archive, utc_now
 from spwrap.config import ResolvedConfig, load_file, resolve
 from spwrap.envpack import EnvPack, Opponent
-from spwrap.errors import (ArchiveError, ConfigError, RunStateError, TeamSpecError,
-                           nearest)
+from spwrap import errors as _errors
+from spwrap.errors import (ArchiveError, ConfigError, RunStateError, SpwrapError,
+                           TeamSpecError, nearest)
 from spwrap.errors import EnvError
 from spwrap.match import FixedOpponents, Match, all_finite, make_pack_env, nonfinite_kind
 from spwrap.policies import FrozenPolicy
@@ -383,13 +390,245 @@ def all_matches(store: RunStore) -> list[StoredMatch]:
                         _load_results(r["results"]), r["created_at"]) for r in rows]
 
 
+# --- faults of a worker ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class TaskFault:
+    """An exception raised on a worker, as plain data; :meth:`error` raises it again here.
+
+    A spwrap error keeps its class and one-line message, an OS error its errno and file (a
+    full disk stays a full disk); anything else becomes a :class:`RunStateError` that names
+    it, with the worker's traceback as its cause.
+    """
+
+    kind: str
+    message: str
+    errno: int | None = None
+    filename: str | None = None
+    traceback: str = ""
+
+    @classmethod
+    def of(cls, exc: BaseException) -> TaskFault:
+        if isinstance(exc, SpwrapError):
+            return cls(type(exc).__name__, str(exc))
+        if isinstance(exc, OSError):
+            return cls("OSError", exc.strerror or str(exc), exc.errno,
+                       None if exc.filename is None else str(exc.filename))
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        return cls(type(exc).__name__, first, traceback=traceback.format_exc())
+
+    def error(self, where: str = "on a worker") -> BaseException:
+        cls = getattr(_errors, self.kind, None)
+        if isinstance(cls, type) and issubclass(cls, SpwrapError):
+            return cls(self.message)
+        if self.kind == "OSError":
+            return OSError(self.errno, self.message, self.filename)
+        exc = RunStateError(f"{self.kind}: {self.message} ({where})".replace(":  (", " ("))
+        exc.__cause__ = RuntimeError(self.traceback) if self.traceback else None
+        return exc
+
+
+class Workers:
+    """The executor of ``executor=local|ray`` (options of a command that plays matches),
+    started only when there is an episode to play: a tournament read from the cache starts
+    no worker. A context manager; :meth:`close` stops what it started."""
+
+    def __init__(self, name: str, max_parallel: int | None = None, address: str | None = None,
+                 num_cpus_per_task: float = 1.0) -> None:
+        self.name = name
+        self.max_parallel = max_parallel
+        self.address = address
+        self.num_cpus_per_task = num_cpus_per_task
+        self._executor: Any = None
+
+    @classmethod
+    def of(cls, opts: Any) -> Workers | None:
+        """The workers ``opts`` asks for (``executor=``, ``max_parallel=``, ``ray.*``), or
+        ``None`` for this process."""
+        name = getattr(opts, "executor", None)
+        if name is None:
+            return None
+        ray = getattr(opts, "ray", None)
+        return cls(name, getattr(opts, "max_parallel", None), getattr(ray, "address", None),
+                   float(getattr(ray, "num_cpus_per_task", 1.0)))
+
+    @property
+    def executor(self) -> Any:
+        if self._executor is None:
+            from spwrap.executors import make_executor
+
+            self._executor = make_executor(self.name, self.max_parallel, self.address,
+                                           self.num_cpus_per_task)
+        return self._executor
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.close()
+            self._executor = None
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+_WORKERS: ContextVar[Any] = ContextVar("spwrap_match_workers", default=None)
+
+
+@contextmanager
+def playing_on(workers: Any) -> Iterator[None]:
+    """Every :class:`MatchRunner` made inside (without ``workers=``) plays on ``workers``
+    (``None``: in this process); the commands wrap their work in it, so the tournament and
+    crosstest engines need no executor argument."""
+    token = _WORKERS.set(workers)
+    try:
+        yield
+    finally:
+        _WORKERS.reset(token)
+
+
 # --- the batched runner --------------------------------------------------------------------
+def play_episodes(env: EnvContext, specs: Sequence[MatchSpec], episodes: Sequence[tuple[int, int]],
+                  policy: Callable[[Player], Opponent], n_envs: int,
+                  on_episode: Callable[[int], None] | None = None
+                  ) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
+    """Play ``episodes`` (``(spec index, episode index)``, episode ``k`` reset with
+    ``seed + k``) of ``specs`` in ``n_envs`` batched env copies; return spec index ->
+    episode index -> outcome, and the env steps taken. Nothing is stored."""
+    queue = deque(episodes)
+    new: dict[int, dict[int, EpisodeOutcome]] = {}
+    check = env.check_finite
+    copies: list[Match] = []
+    try:
+        for c in range(min(n_envs, len(queue))):
+            copies.append(Match(env.make_env(), env.teams, learner="",
+                                outcome=env.outcome, where=f"copy {c}",
+                                check_finite=check))
+    except BaseException:
+        for m in copies:
+            m.env.close()
+        raise
+    slots: list[tuple[int, int] | None] = [None] * len(copies)
+
+    def in_match(c: int, exc: EnvError) -> EnvError:
+        """``exc`` with the match copy ``c`` was playing: its versions and episode."""
+        sl = slots[c]
+        if sl is None:
+            return exc
+        s = specs[sl[0]]
+        several = len({p.run for p in s.players}) > 1
+        names = " vs ".join(f"{p.team} {Path(p.run).name + '/' if several else ''}"
+                            f"{p.version}" for p in s.players)
+        return EnvError(f"{exc}, in the match {names}, episode {sl[1]} (seed {s.seed + sl[1]})")
+
+    def start(c: int) -> None:
+        if not queue:
+            slots[c] = None
+            return
+        i, k = queue.popleft()
+        s = specs[i]
+        m = copies[c]
+        m.set_opponents(FixedOpponents({p.team: policy(p) for p in s.players},
+                                       {p.team: p.version for p in s.players}))
+        slots[c] = (i, k)
+        try:
+            m.reset(seed=s.seed + k)
+        except EnvError as exc:
+            raise in_match(c, exc) from exc
+
+    done = steps = 0
+    try:
+        for c in range(len(copies)):
+            start(c)
+        while any(sl is not None for sl in slots):
+            groups: dict[tuple[int, bool], tuple[Opponent, list[tuple[int, str]]]] = {}
+            for c, m in enumerate(copies):
+                sl = slots[c]
+                if sl is None:
+                    continue
+                det = specs[sl[0]].deterministic
+                for _, agent, opp in m.opponent_agents():
+                    groups.setdefault((id(opp), det), (opp, []))[1].append((c, agent))
+            actions: list[dict[str, Any]] = [{} for _ in copies]
+            for (_, det), (opp, members) in groups.items():
+                obs = np.stack([copies[c].obs[a] for c, a in members])
+                if check and not all_finite(obs):
+                    for (c, a), row in zip(members, obs):
+                        if not all_finite(row):
+                            raise in_match(c, EnvError(
+                                f"observation of {a} is {nonfinite_kind(row)} "
+                                f"{copies[c].at()}"))
+                acts = opp.act(obs, deterministic=det)
+                for (c, a), act in zip(members, acts):
+                    actions[c][a] = act
+            for c, m in enumerate(copies):
+                sl = slots[c]
+                if sl is None:
+                    continue
+                try:
+                    out = m.step(actions[c])
+                except EnvError as exc:
+                    raise in_match(c, exc) from exc
+                steps += 1
+                if out.done:
+                    assert out.result is not None
+                    new.setdefault(sl[0], {})[sl[1]] = EpisodeOutcome(
+                        out.winner, out.result.length, out.result.team_returns())
+                    done += 1
+                    if on_episode is not None:
+                        on_episode(done)
+                    start(c)
+    finally:
+        for m in copies:
+            m.env.close()
+    return new, steps
+
+
+@dataclass(frozen=True)
+class MatchShare:
+    """One worker's share of the episodes of a :meth:`MatchRunner.play` (plain data)."""
+
+    env_dir: str
+    fingerprint: str
+    run_dirs: tuple[str, ...]
+    specs: tuple[MatchSpec, ...]
+    episodes: tuple[tuple[int, int], ...]
+    n_envs: int
+
+
+def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome], int] | TaskFault:
+    """On a worker: open the runs read-only, play the share, return its outcomes by
+    ``(spec index, episode index)`` and the env steps; store nothing."""
+    try:
+        with ExitStack() as stack:
+            runs = {d: stack.enter_context(EvalRun(d)) for d in share.run_dirs}
+            env = runs[share.env_dir].env
+            if env.fingerprint != share.fingerprint:
+                raise RunStateError(f"{share.env_dir}/config.yaml changed while the matches "
+                                    f"were played; run the command again")
+            policies: dict[tuple[str, str], Opponent] = {}
+
+            def policy(p: Player) -> Opponent:
+                pol = policies.get((p.run, p.version))
+                if pol is None:
+                    pol = policies[(p.run, p.version)] = runs[p.run].policy(p)
+                return pol
+
+            new, steps = play_episodes(env, share.specs, share.episodes, policy, share.n_envs)
+        return {(i, k): o for i, eps in new.items() for k, o in eps.items()}, steps
+    except Exception as exc:  # noqa: BLE001 - raised again by the driver
+        return TaskFault.of(exc)
+
+
 class MatchRunner:
     """Plays matches in one batched set of env copies.
 
     Args:
         env: the env every match is played on.
         n_envs: env copies stepped together (at most one per pending episode).
+        workers: play the episodes on these workers (:class:`Workers` or an executor of
+            :mod:`spwrap.executors`) instead of in this process; results and cache rows are
+            the same. Default: those of the enclosing :func:`playing_on`, else none.
 
     A fault of the env (an exception, the old gym API, a wrong shape, with
     ``env.check_finite`` a NaN or inf) is an :class:`~spwrap.errors.EnvError` of one line that
@@ -397,16 +636,20 @@ class MatchRunner:
     play is stored.
     """
 
-    def __init__(self, env: EnvContext, n_envs: int = 64) -> None:
+    def __init__(self, env: EnvContext, n_envs: int = 64, workers: Any = None) -> None:
         if n_envs < 1:
             raise ConfigError(f"n_envs={n_envs}: must be at least 1")
         self.env = env
         self.n_envs = n_envs
+        self.workers = workers if workers is not None else _WORKERS.get()
         self.env_steps = 0
         self.episodes_played = 0
+        #: ``(run dir, key, spec, outcomes)`` of the rows ``play(save=False)`` did not store
+        self.unsaved: list[tuple[str, str, MatchSpec, list[EpisodeOutcome]]] = []
 
     def play(self, specs: Sequence[MatchSpec], runs: Sequence[EvalRun],
-             on_episode: Callable[[int], None] | None = None) -> list[MatchResult]:
+             on_episode: Callable[[int], None] | None = None,
+             save: bool = True) -> list[MatchResult]:
         """Play (or read from the cache) every match in ``specs``.
 
         Args:
@@ -414,6 +657,9 @@ class MatchRunner:
             runs: the runs whose versions play; a match is looked up in, and written to, the
                 ``run.db`` of every run that owns one of its players.
             on_episode: called with the number of episodes finished so far (progress).
+            save: store the new episodes in the cache; with ``False`` they are kept in
+                :attr:`unsaved` for the caller to store (a training worker, whose driver
+                is the run's one writer).
         """
         fp = self.env.fingerprint
         by_dir = {str(r.dir): r for r in runs}
@@ -443,101 +689,23 @@ class MatchRunner:
                 if len(got) > len(best):
                     best = got
             have.append(best)
-        queue = deque((i, k) for i, s in enumerate(specs) for k in range(len(have[i]), s.episodes))
-        new: dict[int, dict[int, EpisodeOutcome]] = {}
-        policies: dict[tuple[str, str], Opponent] = {}
+        queue = [(i, k) for i, s in enumerate(specs) for k in range(len(have[i]), s.episodes)]
+        env_dir = next((d for d, r in by_dir.items() if r.env is self.env), None) or next(
+            (d for d, r in by_dir.items() if r.env.fingerprint == fp), None)
+        if queue and self.workers is not None and env_dir is not None:
+            new = self._play_on_workers(specs, queue, by_dir, env_dir, on_episode)
+        else:
+            policies: dict[tuple[str, str], Opponent] = {}
 
-        def policy(p: Player) -> Opponent:
-            pol = policies.get((p.run, p.version))
-            if pol is None:
-                pol = policies[(p.run, p.version)] = by_dir[p.run].policy(p)
-            return pol
+            def policy(p: Player) -> Opponent:
+                pol = policies.get((p.run, p.version))
+                if pol is None:
+                    pol = policies[(p.run, p.version)] = by_dir[p.run].policy(p)
+                return pol
 
-        check = self.env.check_finite
-        copies: list[Match] = []
-        try:
-            for c in range(min(self.n_envs, len(queue))):
-                copies.append(Match(self.env.make_env(), self.env.teams, learner="",
-                                    outcome=self.env.outcome, where=f"copy {c}",
-                                    check_finite=check))
-        except BaseException:
-            for m in copies:
-                m.env.close()
-            raise
-        slots: list[tuple[int, int] | None] = [None] * len(copies)
-
-        def in_match(c: int, exc: EnvError) -> EnvError:
-            """``exc`` with the match copy ``c`` was playing: its versions and episode."""
-            sl = slots[c]
-            if sl is None:
-                return exc
-            s = specs[sl[0]]
-            several = len({p.run for p in s.players}) > 1
-            names = " vs ".join(f"{p.team} {Path(p.run).name + '/' if several else ''}"
-                                f"{p.version}" for p in s.players)
-            return EnvError(f"{exc}, in the match {names}, episode {sl[1]} (seed {s.seed + sl[1]})")
-
-        def start(c: int) -> None:
-            if not queue:
-                slots[c] = None
-                return
-            i, k = queue.popleft()
-            s = specs[i]
-            m = copies[c]
-            m.set_opponents(FixedOpponents({p.team: policy(p) for p in s.players},
-                                           {p.team: p.version for p in s.players}))
-            slots[c] = (i, k)
-            try:
-                m.reset(seed=s.seed + k)
-            except EnvError as exc:
-                raise in_match(c, exc) from exc
-
-        done = 0
-        try:
-            for c in range(len(copies)):
-                start(c)
-            while any(sl is not None for sl in slots):
-                groups: dict[tuple[int, bool], tuple[Opponent, list[tuple[int, str]]]] = {}
-                for c, m in enumerate(copies):
-                    sl = slots[c]
-                    if sl is None:
-                        continue
-                    det = specs[sl[0]].deterministic
-                    for _, agent, opp in m.opponent_agents():
-                        groups.setdefault((id(opp), det), (opp, []))[1].append((c, agent))
-                actions: list[dict[str, Any]] = [{} for _ in copies]
-                for (_, det), (opp, members) in groups.items():
-                    obs = np.stack([copies[c].obs[a] for c, a in members])
-                    if check and not all_finite(obs):
-                        for (c, a), row in zip(members, obs):
-                            if not all_finite(row):
-                                raise in_match(c, EnvError(
-                                    f"observation of {a} is {nonfinite_kind(row)} "
-                                    f"{copies[c].at()}"))
-                    acts = opp.act(obs, deterministic=det)
-                    for (c, a), act in zip(members, acts):
-                        actions[c][a] = act
-                for c, m in enumerate(copies):
-                    sl = slots[c]
-                    if sl is None:
-                        continue
-                    try:
-                        out = m.step(actions[c])
-                    except EnvError as exc:
-                        raise in_match(c, exc) from exc
-                    self.env_steps += 1
-                    if out.done:
-                        assert out.result is not None
-                        new.setdefault(sl[0], {})[sl[1]] = EpisodeOutcome(
-                            out.winner, out.result.length, out.result.team_returns())
-                        done += 1
-                        self.episodes_played += 1
-                        if on_episode is not None:
-                            on_episode(done)
-                        start(c)
-        finally:
-            for m in copies:
-                m.env.close()
+            new, steps = play_episodes(self.env, specs, queue, policy, self.n_envs, on_episode)
+            self.env_steps += steps
+        self.episodes_played += sum(len(eps) for eps in new.values())
         stored: dict[str, tuple[list[EpisodeOutcome], int]] = {}
         writes: dict[str, list[tuple[str, MatchSpec, list[EpisodeOutcome]]]] = {}
         for i, (s, key) in enumerate(zip(specs, keys)):
@@ -548,7 +716,10 @@ class MatchRunner:
                     writes.setdefault(run_dir, []).append((key, s, outcomes))
             stored[key] = (outcomes, len(extra))
         for run_dir, rows in writes.items():
-            save_results(by_dir[run_dir].store, fp, rows)
+            if save:
+                save_results(by_dir[run_dir].store, fp, rows)
+            else:
+                self.unsaved.extend((run_dir, *row) for row in rows)
         results, counted = [], set()
         for s, key in zip(all_specs, all_keys):
             outcomes, played = stored[key]
@@ -556,6 +727,48 @@ class MatchRunner:
                                        played=0 if key in counted else played))
             counted.add(key)
         return results
+
+    def _play_on_workers(self, specs: Sequence[MatchSpec], queue: Sequence[tuple[int, int]],
+                         by_dir: dict[str, EvalRun], env_dir: str,
+                         on_episode: Callable[[int], None] | None
+                         ) -> dict[int, dict[int, EpisodeOutcome]]:
+        """Split ``queue`` into one contiguous share per worker, play the shares there and
+        gather the outcomes (each episode's outcome depends only on its match and index)."""
+        ex = self.workers.executor if isinstance(self.workers, Workers) else self.workers
+        n = max(1, min(len(queue), int(ex.max_parallel)))
+        bounds = [len(queue) * j // n for j in range(n + 1)]
+        shares, maps = [], []
+        for j in range(n):
+            part = queue[bounds[j]:bounds[j + 1]]
+            local = list(dict.fromkeys(i for i, _ in part))  # spec indices, in order
+            index = {i: li for li, i in enumerate(local)}
+            share_specs = tuple(specs[i] for i in local)
+            runs = tuple(dict.fromkeys([env_dir, *(p.run for s in share_specs
+                                                   for p in s.players)]))
+            shares.append(MatchShare(env_dir, self.env.fingerprint, runs, share_specs,
+                                     tuple((index[i], k) for i, k in part),
+                                     min(self.n_envs, len(part))))
+            maps.append(local)
+        new: dict[int, dict[int, EpisodeOutcome]] = {}
+        done = 0
+        from spwrap.executors import TaskFailed
+
+        with closing(ex.map(play_share, shares)) as results:  # a failure stops the others
+            for j, res in results:
+                if isinstance(res, TaskFault):
+                    raise res.error("on a match worker")
+                if isinstance(res, TaskFailed):
+                    raise RunStateError(f"a match worker failed: {res.message.rstrip('.')}; "
+                                        f"run the command again (nothing of these matches "
+                                        f"was stored)")
+                outcomes, steps = res
+                for (li, k), o in outcomes.items():
+                    new.setdefault(maps[j][li], {})[k] = o
+                self.env_steps += steps
+                done += len(outcomes)
+                if on_episode is not None:
+                    on_episode(done)
+        return new
 
 
 def check_same_env(runs: Sequence[EvalRun]) -> EnvContext:

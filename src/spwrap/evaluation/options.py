@@ -12,7 +12,7 @@ from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from spwrap.config import parse_value, validate_model
+from spwrap.config import parse_value, set_dotted, validate_model
 from spwrap.errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)
@@ -22,6 +22,15 @@ Metric = Literal["win", "length"]
 
 class _Options(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class RayOptions(_Options):
+    """``ray.*``: where the match workers of ``executor=ray`` run."""
+
+    address: str | None = Field(None, description="a running Ray cluster to join (auto, "
+                                "ray://host:10001); default: start Ray on this machine")
+    num_cpus_per_task: float = Field(1.0, gt=0, description="CPUs Ray reserves for each "
+                                     "share of the matches")
 
 
 class MatchOptions(_Options):
@@ -36,16 +45,36 @@ class MatchOptions(_Options):
                                                     "episodes (default: prey)")
 
 
-class TournamentOptions(MatchOptions):
+class ExecutorOptions(_Options):
+    """Where the matches are played (``tournament``, ``crosstest``); the command opens
+    :meth:`spwrap.evaluation.matches.Workers.of` these and plays inside ``playing_on``."""
+
+    executor: Literal["local", "ray", None] = Field(
+        None, description="play the matches on workers: local (a pool of processes) or ray; "
+        "the same results and cache rows as in this process (the default)")
+    max_parallel: int | None = Field(None, ge=1, description="workers at once (default: the "
+                                     "cores, or Ray's CPUs / ray.num_cpus_per_task)")
+    ray: RayOptions = Field(default_factory=RayOptions, description="executor=ray settings")
+
+
+class _TournamentKeys(MatchOptions):
     every: int = Field(3, ge=1, description="every k-th version of each team, plus the last")
 
 
-class CrosstestOptions(MatchOptions):
+class _CrosstestKeys(MatchOptions):
     search_radius: int = Field(3, ge=1, description="the best version is searched in the "
                                                     "last r rounds")
 
 
-class ReportOptions(TournamentOptions):
+class TournamentOptions(ExecutorOptions, _TournamentKeys):
+    pass
+
+
+class CrosstestOptions(ExecutorOptions, _CrosstestKeys):
+    pass
+
+
+class ReportOptions(_TournamentKeys):
     search_radius: int = Field(3, ge=1)
     out: str | None = Field(None, description="folder of report.html and report.md "
                                               "(default: the first run)")
@@ -54,16 +83,22 @@ class ReportOptions(TournamentOptions):
 def parse_options(args: Sequence[str] | Mapping[str, Any], model: type[M], command: str) -> M:
     """``["every=2"]`` (or a mapping) -> a validated ``model``; a bad key or value raises a
     :class:`~spwrap.errors.ConfigError` naming it and what is accepted."""
+    values: dict[str, Any] = {}
     if isinstance(args, Mapping):
-        values = dict(args)
+        pairs = [(str(k), v) for k, v in args.items()]
     else:
-        values = {}
+        pairs = []
         for arg in args:
             key, sep, value = str(arg).partition("=")
             if not sep or not key.strip():
                 raise ConfigError(f"{command}: expected key=value, got {arg!r}; keys: "
                                   + ", ".join(model.model_fields))
-            values[key.strip()] = parse_value(value)
+            pairs.append((key.strip(), parse_value(value)))
+    for key, value in pairs:  # ray.address=auto -> {"ray": {"address": "auto"}}
+        try:
+            set_dotted(values, key, value)
+        except ConfigError as exc:
+            raise ConfigError(f"{command}: {exc}") from None
     try:
         return validate_model(model, values, "")
     except ConfigError as exc:
@@ -76,5 +111,6 @@ def split_runs_and_options(args: Sequence[str]) -> tuple[list[str], list[str]]:
     runs, opts = [], []
     for a in args:
         key, sep, _ = a.partition("=")
-        (opts if sep and key.isidentifier() else runs).append(a)
+        dotted = all(part.isidentifier() for part in key.split("."))
+        (opts if sep and dotted else runs).append(a)
     return runs, opts
