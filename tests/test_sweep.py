@@ -388,3 +388,51 @@ def test_a_failing_run_and_a_run_in_use_leave_the_others_done(tmp_path):
     assert "ValueError('boom')" in status["env.kwargs.fault-step"]["error"]
     assert len(phases(out / "env.kwargs.fault-ok")) == 5
     assert not (held / "run.db").exists()  # a run in use is not touched
+
+
+@pytest.mark.slow
+def test_a_sweep_joins_a_running_ray_cluster_and_leaves_it_running(tmp_path, plain):
+    """A cluster on one machine: ``ray start --head`` in its own process group (so nothing
+    else's Ray is touched), the sweep joins it by address, its runs are written by the
+    cluster's workers into a folder every "node" sees at the same path, the driver polls
+    them, and the cluster outlives the sweep."""
+    ray = pytest.importorskip("ray")
+    import shutil
+    import tempfile
+
+    port = 6300 + os.getpid() % 500
+    temp = tempfile.mkdtemp(prefix="spr-", dir="/tmp")  # Ray's socket paths must be short
+    head = subprocess.Popen(
+        [str(Path(sys.executable).parent / "ray"), "start", "--head", f"--port={port}",
+         "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats", "--block",
+         f"--temp-dir={temp}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out = tmp_path / "shared" / "s"
+        args = [*BASE, "sampler=uniform,latest", "seed=0", f"sweep_dir={out}", "executor=ray",
+                f"ray.address=127.0.0.1:{port}"]
+        deadline = time.time() + 60
+        while True:  # the head takes a few seconds to accept drivers
+            try:
+                res = api.sweep(args)
+                break
+            except ConfigError:
+                if time.time() > deadline or head.poll() is not None:
+                    raise
+                time.sleep(1)
+        assert [r.status for r in res.rows] == ["done", "done"]
+        assert versions(out / "sampler-uniform") == plain[NAMES[0]]
+        assert versions(out / "sampler-latest") == plain[NAMES[2]]
+        assert not ray.is_initialized() and head.poll() is None  # disconnected, not stopped
+    finally:  # the head and what it started: its own process group, nothing else
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(10)
+        except subprocess.TimeoutExpired:
+            pass
+        try:
+            os.killpg(head.pid, signal.SIGKILL)  # `ray start --block` leaves gcs_server up
+        except ProcessLookupError:
+            pass
+        head.wait(10)
+        shutil.rmtree(temp, ignore_errors=True)

@@ -205,19 +205,25 @@ def inspect_run(cell: Cell) -> tuple[Literal["new", "resume", "done", "failed"],
     return "resume", None
 
 
-def last_win_rates(metrics: Path) -> dict[str, float]:
-    """Each team's win rate in the last round of ``metrics.csv`` (mean over populations)."""
+def _metrics(metrics: Path) -> list[tuple[int, str, float]]:
+    """``(round, team, win rate)`` of every complete row of ``metrics.csv`` (one a phase)."""
     try:
         with open(metrics, newline="") as f:
             rows = list(csv.DictReader(f))
     except OSError:
-        return {}
+        return []
     parsed = []
     for r in rows:  # the last line may be half written
         try:
-            parsed.append((int(r["round"]), r["team"], float(r["win_rate"])))
+            parsed.append((int(r["round"]), str(r["team"]), float(r["win_rate"])))
         except (KeyError, TypeError, ValueError):
             continue
+    return parsed
+
+
+def last_win_rates(parsed: Sequence[tuple[int, str, float]]) -> dict[str, float]:
+    """Each team's win rate in the last round of ``metrics.csv`` rows (mean over
+    populations)."""
     if not parsed:
         return {}
     last = max(p[0] for p in parsed)
@@ -228,8 +234,18 @@ def last_win_rates(metrics: Path) -> dict[str, float]:
     return {t: sum(v) / len(v) for t, v in teams.items()}
 
 
-def refresh(row: RunRow) -> None:
-    """Read a run's progress from its directory (reader mode; never blocks a writer)."""
+def refresh(row: RunRow, live_db: bool = True) -> None:
+    """Read a run's progress from its directory: ``run.db`` in reader mode (never blocks a
+    writer) and ``metrics.csv``. ``live_db=False`` (a cluster, where the run's writer may be
+    another host: SQLite's WAL mode works only between processes of one host, so a network
+    filesystem must not carry a live run.db to a reader) counts the phases in
+    ``metrics.csv`` only, a plain file the trainer appends to after each commit."""
+    parsed = _metrics(row.dir / "metrics.csv")
+    row.win_rates = last_win_rates(parsed)
+    if not live_db:
+        row.phases = len(parsed)
+        row.round = max((p[0] for p in parsed), default=-1) + 1
+        return
     db = row.dir / "run.db"
     if not db.is_file():
         return
@@ -247,7 +263,6 @@ def refresh(row: RunRow) -> None:
         return
     row.phases = int(n)
     row.round = 0 if last is None else int(last) + 1
-    row.win_rates = last_win_rates(row.dir / "metrics.csv")
 
 
 # --- the driver -----------------------------------------------------------------------------
@@ -374,7 +389,8 @@ def run_sweep(plan: SweepPlan, display: SweepDisplay | None = None, registry: An
         if todo and executor is None:
             executor = _executor(plan.settings, len(todo))
         if todo:
-            _drive(executor, cells, rows, todo, states, spec, display, poll)
+            live_db = plan.settings.ray.address is None or plan.settings.executor != "ray"
+            _drive(executor, cells, rows, todo, states, spec, display, poll, live_db)
         for row in rows:
             refresh(row)
         _write_status(spec, rows)
@@ -399,7 +415,7 @@ def run_sweep(plan: SweepPlan, display: SweepDisplay | None = None, registry: An
 
 def _drive(executor: Any, cells: Sequence[Cell], rows: list[RunRow], todo: list[int],
            states: Sequence[tuple[str, str | None]], spec: Sweep, display: SweepDisplay,
-           poll: float) -> None:
+           poll: float, live_db: bool) -> None:
     tasks = []
     for i in todo:
         c, resume = cells[i], states[i][0] == "resume"
@@ -419,7 +435,7 @@ def _drive(executor: Any, cells: Sequence[Cell], rows: list[RunRow], todo: list[
         for row in rows:
             if row.status == "running":
                 before = row.phases
-                refresh(row)
+                refresh(row, live_db)
                 changed |= row.phases != before
         if changed:
             _write_status(spec, rows)
