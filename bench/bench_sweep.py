@@ -54,6 +54,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--steps", type=int, default=4096)
     ap.add_argument("--reps", type=int, default=1)
+    ap.add_argument("--cases", default="sequential,sequential 2 threads,local,ray",
+                    help="which cases, comma-separated")
     a = ap.parse_args()
     grid = ["env=arena", "sampler=uniform,latest", "seed=0,1", f"rounds={a.rounds}",
             f"steps_per_round={a.steps}", "crosstest=false"]
@@ -63,6 +65,8 @@ def main() -> None:
         "local": ["executor=local", "max_parallel=2"],
         "ray": ["executor=ray", "max_parallel=2", "ray.num_cpus=2"],
     }
+    chosen = {c.strip() for c in a.cases.split(",")}
+    cases = {k: v for k, v in cases.items() if k.replace(",", "") in chosen}
     walls: dict[str, float] = {}
     bits: dict[str, dict[str, list[tuple]]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_sweep-") as tmp:
@@ -72,16 +76,19 @@ def main() -> None:
                 walls[label] = min(walls.get(label, float("inf")), wall)
                 print(f"  {label:<22} {wall:6.1f} s", flush=True)
     for label in ("sequential", "ray"):
-        assert bits[label] == bits["local"], f"{label} trained other bits than local"
+        if label in bits and "local" in bits:
+            assert bits[label] == bits["local"], f"{label} trained other bits than local"
     print(f"4 runs of arena, {a.rounds} rounds x {a.steps} steps (fastest of {a.reps}):")
     for label, wall in walls.items():
         print(f"  {label:<22} {wall:6.1f} s")
-    print(f"local max_parallel=2 vs sequential:            {walls['sequential'] / walls['local']:.2f}x"
-          " (target >= 1.7)")
-    print(f"local max_parallel=2 vs sequential, 2 threads: "
-          f"{walls['sequential, 2 threads'] / walls['local']:.2f}x")
-    print(f"ray vs local:                                  {walls['ray'] / walls['local']:.2f}"
-          " (target <= 1.15)")
+    if "local" not in walls:
+        return
+    for label, target in (("sequential", " (target >= 1.7)"), ("sequential, 2 threads", "")):
+        if label in walls:
+            print(f"local max_parallel=2 vs {label + ':':<22} "
+                  f"{walls[label] / walls['local']:.2f}x{target}")
+    if "ray" in walls:
+        print(f"ray vs local:{'':<24} {walls['ray'] / walls['local']:.2f} (target <= 1.15)")
 
 
 if __name__ == "__main__":

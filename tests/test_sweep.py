@@ -21,8 +21,10 @@ from spwrap import api
 from spwrap.config import load_config
 from spwrap.errors import ConfigError
 from spwrap.lock import RunLock
-from spwrap.sweep_spec import (expand, load_sweep, parse_args, plan_sweep, read_sweep_file,
-                               run_identity, run_name, run_names, split_values)
+from spwrap.executors import ProcessExecutor, TaskFailed
+from spwrap.sweep_spec import (Sweep, check_same_sweep, expand, load_sweep, parse_args,
+                               plan_sweep, read_sweep_file, run_identity, run_name, run_names,
+                               split_values)
 from faultkit import error_line, spwrap, spwrap_inproc, tree_hashes
 
 BASE = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "crosstest=false"]
@@ -174,6 +176,33 @@ def test_one_bad_value_fails_the_whole_sweep_and_creates_nothing(tmp_path, args,
     assert not out.exists()
 
 
+def test_a_sweep_may_grow_its_rounds_but_not_change_its_grid(tmp_path):
+    old = Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 2}, {"seed": [0, 1]})
+    check_same_sweep(old, Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 5,
+                                           "check_finite": False}, {"seed": [0, 1]}))
+    for new, message in [
+        (Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 1}, {"seed": [0, 1]}), "shrink"),
+        (Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 2}, {"seed": [1, 0]}), "grid seed"),
+        (Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 2}, {"seed": [0, 1]}, [], 2),
+         "threads: 1 -> 2"),
+    ]:
+        with pytest.raises(ConfigError, match=message):
+            check_same_sweep(old, new)
+
+
+def suicide(i: int) -> int:
+    """A task for the executor test: task 1 kills its own process."""
+    if i == 1:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return i * 10
+
+
+def test_a_worker_that_dies_fails_only_its_own_task():
+    results = dict(ProcessExecutor(2, threads=1).map(suicide, [0, 1, 2]))
+    assert results[0] == 0 and results[2] == 20
+    assert results[1] == TaskFailed("worker process died (killed by SIGKILL)")
+
+
 # --- real sweeps -----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def plain(tmp_path_factory):
@@ -255,6 +284,19 @@ def test_a_sweep_dir_holding_another_sweep_is_refused(local_sweep):
     res = spwrap_inproc("sweep", *GRID, *BASE, "env.size=7", f"sweep_dir={out}")
     assert "base env.size: (unset) -> 7" in error_line(res)
     assert tree_hashes(out) == files
+
+
+def test_a_folder_holding_another_run_is_reported_not_trained(tmp_path, local_sweep):
+    import shutil
+
+    out = tmp_path / "s"
+    shutil.copytree(local_sweep[0] / NAMES[1], out / "run")  # trained with seed=1
+    files = tree_hashes(out)
+    res = api.sweep([*BASE, "sampler=uniform", "seed=0", f"sweep_dir={out}"])
+    [row] = res.rows
+    assert row.status == "failed" and "holds another run than the sweep's run" in row.error
+    assert "seed: 1 -> 0" in row.error
+    assert {k: v for k, v in tree_hashes(out).items() if k.startswith("run/")} == files
 
 
 def _children(pid: int) -> list[int]:

@@ -9,8 +9,8 @@ the names, ``sweep.yaml``). The driver (this module, in the ``spwrap sweep`` pro
 2. looks at each run directory, the truth about a run (``status.json`` is only the
    driver's last word): a finished run (``run.db`` meta ``status`` ``complete``, its
    ``rounds`` the sweep's) is skipped, an interrupted one resumed, a missing one started;
-3. hands the rest to an executor (:mod:`spwrap.executors`, one fresh process or Ray task
-   per run, ``threads`` torch threads each) and polls the run directories for progress
+3. hands the rest to an executor (:mod:`spwrap.executors`: one fresh process per run, or
+   one Ray task per run on Ray's reused workers; ``threads`` torch threads each) and polls the run directories for progress
    (``run.db`` in reader mode, ``metrics.csv``): no messages between driver and workers;
 4. keeps ``SWEEP/status.json`` (pending, running, done, failed with its one-line error,
    in use), written atomically, and ends with a summary and the grouped crosstest.
@@ -343,7 +343,7 @@ def _executor(settings: SweepSettings, n_tasks: int) -> Any:
     if settings.executor == "ray":
         cpus = settings.ray.num_cpus_per_run or float(threads)
         return make_executor("ray", settings.max_parallel, settings.ray.address, cpus,
-                             settings.ray.num_cpus, threads=threads, fresh=True)
+                             settings.ray.num_cpus, threads=threads, fresh=False)
     n = settings.max_parallel or max(1, cpu_count() // threads)
     return make_executor("local", min(n, max(1, n_tasks)), threads=threads, fresh=True)
 
