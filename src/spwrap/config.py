@@ -72,8 +72,7 @@ class RayConfig(BaseModel):
     address: str | None = Field(None, description="a running Ray cluster to join (auto, "
                                 "ray://host:10001); default: start Ray on this machine")
     num_cpus_per_task: float = Field(1.0, gt=0, le=MAX_COUNT, description="CPUs Ray reserves "
-                                     "for each task (one learner's phase), also its torch "
-                                     "threads")
+                                     "for each task (one learner's phase)")
 
 
 class RunConfig(BaseModel):
@@ -101,6 +100,9 @@ class RunConfig(BaseModel):
                                 description="frozen policies kept in memory")
     elo_k: float = Field(16.0, gt=0, description="K factor of the learners' online Elo")
     deterministic_opponents: bool = False
+    threads: int = Field(1, ge=1, le=4096, description="torch threads of each learner; the "
+                         "trained weights depend on the thread count, so it is part of the run "
+                         "(the same on every machine, in a sweep and on workers)")
     check_finite: bool = Field(True, description="stop with an error naming the agent, step and "
                                "env copy when the env returns a NaN or infinite observation or "
                                "reward (false lets them through)")

@@ -475,6 +475,7 @@ def plan_sweep(args: Sequence[str] = (), config_file: str | Path | None = None,
             set_dotted(tree, k, copy.deepcopy(v))
         tree = normalize(tree)
         tree["run_dir"] = str((sweep_dir / name).absolute())
+        tree["threads"] = settings.threads  # the runs' own key: their bits depend on it
         try:
             cfg = resolve(tree, registry, sources)
         except ConfigError as exc:

@@ -774,7 +774,8 @@ class Trainer(RunParts):
         name, most = self.raw.executor, self.raw.max_parallel
         if name == "local":  # the cores shared by the learners that train at once
             most = min(most or cpu_count(), self.population_size)
-        ex = make_executor(name, most, self.raw.ray.address, self.raw.ray.num_cpus_per_task)
+        ex = make_executor(name, most, self.raw.ray.address, self.raw.ray.num_cpus_per_task,
+                           threads=self.raw.threads)
         ex.max_parallel = min(ex.max_parallel, self.population_size)
         return ex
 
@@ -813,6 +814,16 @@ class Trainer(RunParts):
         self.slots = {}
 
     def _run(self) -> dict[str, Any]:
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(self.raw.threads)  # the weights depend on it: the run's own
+        try:
+            return self._run_phases()
+        finally:
+            torch.set_num_threads(threads)
+
+    def _run_phases(self) -> dict[str, Any]:
         t0 = time.time()
         executor = None
         try:
