@@ -290,6 +290,20 @@ CASES = [
     ("report-out-is-a-file", a_file, ["report", R, "out={tmp}/afile"], "afile"),
     ("crosstest-one-run", nothing, ["crosstest", R], "two"),
     ("crosstest-not-a-run", nothing, ["crosstest", R, "{tmp}"], "not a spwrap run"),
+    # sweeps and export
+    ("sweep-one-bad-cell", nothing, ["sweep", "env=toy", "sampler=uniform,unifrom",
+                                     "sweep_dir={tmp}/new"], "in run sampler-unifrom"),
+    ("sweep-setting-as-axis", nothing, ["sweep", "env=toy", "max_parallel=1,2",
+                                        "sweep_dir={tmp}/new"], "setting of the sweep"),
+    ("sweep-bad-executor", nothing, ["sweep", "env=toy", "executor=bogus",
+                                     "sweep_dir={tmp}/new"], "executor"),
+    ("sweep-threads-zero", nothing, ["sweep", "env=toy", "seed=0,1", "threads=0",
+                                     "sweep_dir={tmp}/new"], "threads"),
+    ("report-not-a-sweep", write("sweep.yaml", "grid: {{}}\nruns: [{{name: ../x}}]\n"),
+     ["report", R], "sweep"),
+    ("export-unknown-team", nothing, ["export", R, "team=wolf"], "wolf"),
+    ("export-out-folder", nothing, ["export", R, "team=prey", "out={tmp}"], ".onnx"),
+    ("export-unknown-version", nothing, ["export", R, "team=prey", "version=99"], "99"),
 ]
 
 
