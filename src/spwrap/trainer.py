@@ -774,6 +774,8 @@ class Trainer(RunParts):
         name, most = self.raw.executor, self.raw.max_parallel
         if name == "local":  # the cores shared by the learners that train at once
             most = min(most or cpu_count(), self.population_size)
+            if most == 1:  # nothing trains at once: here, as executor=null (the same run)
+                return InProcess()
         ex = make_executor(name, most, self.raw.ray.address, self.raw.ray.num_cpus_per_task,
                            threads=self.raw.threads)
         ex.max_parallel = min(ex.max_parallel, self.population_size)
