@@ -94,7 +94,6 @@ class FrozenPolicy:
                 raise ArchiveError(f"{where}: tensor {name!r} holds NaN or infinite values")
         self.obs_shape = tuple(obs_shape)
         width = int(np.prod(self.obs_shape))
-        self._obs_size = width
         layers = [(f"hidden.{i}", w, b) for i, (w, b) in enumerate(self._hidden)]
         layers.append(("head", *self._head))
         source = f"obs_shape {list(self.obs_shape)}"
@@ -154,7 +153,8 @@ class FrozenPolicy:
         self.rng = np.random.default_rng(seed)
 
     def _latent(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float32).reshape(len(obs), self._obs_size)
+        x = np.asarray(obs, dtype=np.float32)
+        x = x.reshape(len(x), int(np.prod(x.shape[1:])))  # also for an empty batch
         if x.shape[1] != self._width:
             raise ArchiveError(f"{self._where} expects observations of shape "
                                f"{self.obs_shape}, got {tuple(np.shape(obs)[1:])}: the env "
