@@ -94,6 +94,7 @@ nav:
       - toy: env-packs/toy.md
   - Samplers: samplers.md
   - Evaluation: evaluation.md
+  - "Scale: sweeps and Ray": scale.md
   - Security and trust: security.md
   - Plugin author guide: plugin-guide.md
   - Reference:
