@@ -15,7 +15,7 @@ import pytest
 from spwrap import api
 from spwrap.config import load_config
 from spwrap.errors import ConfigError, EnvError
-from spwrap.trainer import config_identity
+from spwrap.config import run_identity as config_identity
 from runkit import Crash, CrashAfter, rows
 
 # The competitive sampler reads committed data through its online tournament (the matches

@@ -23,7 +23,7 @@ from spwrap.errors import ConfigError
 from spwrap.lock import RunLock
 from spwrap.executors import ProcessExecutor, TaskFailed
 from spwrap.sweep_spec import (Sweep, check_same_sweep, expand, load_sweep, parse_args,
-                               plan_sweep, read_sweep_file, run_identity, run_name, run_names,
+                               plan_sweep, read_sweep_file, run_name, run_names,
                                split_values)
 from faultkit import error_line, spwrap, spwrap_inproc, tree_hashes
 
@@ -155,9 +155,6 @@ def test_each_run_has_the_config_of_the_same_plain_run(tmp_path):
         plain = load_config([*BASE[:-1], *extra, f"run_dir={cell.cfg.run_dir}"])
         assert cell.cfg.as_dict() == plain.as_dict()
         assert cell.cfg.run_dir == (tmp_path / "s" / cell.name).absolute()
-    from spwrap.trainer import config_identity
-
-    assert run_identity(plan.cells[0].cfg) == config_identity(plan.cells[0].cfg)
 
 
 @pytest.mark.parametrize("args, message", [

@@ -12,8 +12,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from spwrap.config import (ResolvedConfig, load_config, load_file, merge, parse_overrides,
-                           resolve)
+from spwrap.config import (RESUMABLE_KEYS, ResolvedConfig, load_config, load_file, merge,
+                           parse_overrides, resolve)
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry, get_registry
 from spwrap.trust import no_imports_from
@@ -21,8 +21,6 @@ from spwrap.trust import no_imports_from
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
     from spwrap.trainer import Reporter
 
-#: Keys that ``resume`` may change: everything else would make the run a different run.
-RESUMABLE_KEYS = ("rounds", "check_finite", "executor", "max_parallel", "ray")
 
 
 def run(overrides: Sequence[str] | ResolvedConfig = (), config_file: str | Path | None = None,

@@ -587,5 +587,29 @@ def load_config(overrides: Sequence[str] = (), file: str | Path | None = None,
     return resolve(tree, registry or get_registry(), sources)
 
 
+#: Keys that ``resume`` may change: everything else would make the run a different run.
+RESUMABLE_KEYS = ("rounds", "check_finite", "executor", "max_parallel", "ray")
+
+
+def run_identity(cfg: ResolvedConfig) -> dict[str, Any]:
+    """What makes a run this run (kept in ``run.db``): the resolved config less the keys
+    resume may change (:data:`RESUMABLE_KEYS`) and ``run_dir`` (a run may be moved)."""
+    d = json.loads(json.dumps(cfg.as_dict()))
+    for key in (*RESUMABLE_KEYS, "run_dir"):
+        d.pop(key, None)
+    return d
+
+
+def flatten(tree: Any, prefix: str = "") -> dict[str, str]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": "1"}`` (leaf values as JSON): configs compared key
+    by key."""
+    if isinstance(tree, Mapping):
+        out: dict[str, str] = {}
+        for k, v in tree.items():
+            out |= flatten(v, f"{prefix}.{k}" if prefix else str(k))
+        return out
+    return {prefix: json.dumps(tree, sort_keys=True)}
+
+
 def dump_yaml(data: Mapping[str, Any]) -> str:
     return yaml.safe_dump(dict(data), sort_keys=False)

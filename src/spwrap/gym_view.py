@@ -6,7 +6,6 @@ pool, picked anew at each ``reset``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym

@@ -36,13 +36,12 @@ from pathlib import Path
 from typing import Any, Literal, Protocol
 
 from spwrap.archive import atomic_write, utc_now
-from spwrap.config import dump_yaml, load_file, resolve
+from spwrap.config import dump_yaml, flatten, load_file, resolve, run_identity
 from spwrap.errors import RunLockedError, RunStateError, SpwrapError
 from spwrap.executors import TaskFailed, cpu_count, make_executor
 from spwrap.store import RunStore
 from spwrap.sweep_spec import (SWEEP_FILE, Cell, Sweep, SweepPlan, SweepSettings,
-                               check_same_sweep, flatten, is_sweep, load_sweep, plan_sweep,
-                               run_identity)
+                               check_same_sweep, is_sweep, load_sweep, plan_sweep)
 
 STATUS_FILE = "status.json"
 LOCK_FILE = "sweep.lock"

@@ -37,7 +37,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
-from spwrap.config import (MAX_COUNT, ResolvedConfig, load_file, merge, normalize,
+from spwrap.config import (MAX_COUNT, ResolvedConfig, flatten, load_file, merge, normalize,
                            parse_overrides, parse_value, resolve, set_dotted, validate_model)
 from spwrap.errors import ConfigError, RunStateError
 
@@ -386,16 +386,6 @@ def parse_args(args: Sequence[str]) -> CommandLine:
     return CommandLine(normalize(tree), axes, settings, keys)
 
 
-def flatten(tree: Any, prefix: str = "") -> dict[str, str]:
-    """``{"a": {"b": 1}}`` -> ``{"a.b": "1"}`` (leaf values as JSON)."""
-    if isinstance(tree, Mapping):
-        out: dict[str, str] = {}
-        for k, v in tree.items():
-            out |= flatten(v, f"{prefix}.{k}" if prefix else str(k))
-        return out
-    return {prefix: json.dumps(tree, sort_keys=True)}
-
-
 def differences(old: Mapping[str, Any], new: Mapping[str, Any],
                 skip: Sequence[str] = ()) -> list[str]:
     """``key: old -> new`` for every leaf that differs (top-level keys in ``skip`` aside)."""
@@ -403,16 +393,6 @@ def differences(old: Mapping[str, Any], new: Mapping[str, Any],
     keys = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k)
                   and k.split(".")[0] not in skip)
     return [f"{k}: {a.get(k, '(unset)')} -> {b.get(k, '(unset)')}" for k in keys]
-
-
-def run_identity(cfg: ResolvedConfig) -> dict[str, Any]:
-    """:func:`spwrap.trainer.config_identity` (what ``run.db`` keeps), without torch."""
-    from spwrap.api import RESUMABLE_KEYS
-
-    d = json.loads(json.dumps(cfg.as_dict()))
-    for key in (*RESUMABLE_KEYS, "run_dir"):
-        d.pop(key, None)
-    return d
 
 
 def _default_dir(base: Mapping[str, Any], grid: Mapping[str, Any]) -> Path:

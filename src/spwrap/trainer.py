@@ -45,7 +45,7 @@ from spwrap.archive import Archive, atomic_write, utc_now
 from spwrap.backends import check_spaces
 from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.sb3 import SB3Learner
-from spwrap.config import ResolvedConfig, dump_yaml, normalize, resolve
+from spwrap.config import ResolvedConfig, dump_yaml, flatten, normalize, resolve, run_identity
 from spwrap.lock import RunLock
 from spwrap.trust import inside, no_imports_from
 from spwrap.evaluation.matches import TaskFault
@@ -60,27 +60,6 @@ from spwrap.teams import TeamSpec
 
 METRIC_FIELDS = ["round", "team", "population", "version", "timesteps", "episodes", "win_rate",
                  "draw_rate", "mean_reward", "mean_ep_length", "elo", "seconds"]
-
-
-def config_identity(cfg: ResolvedConfig) -> dict[str, Any]:
-    """What makes a run this run: the resolved config less the keys resume may change
-    (``rounds``, ``check_finite``, where phases run: ``executor``, ``max_parallel``,
-    ``ray``) and ``run_dir`` (a run may be moved or copied)."""
-    from spwrap.api import RESUMABLE_KEYS
-
-    d = json.loads(json.dumps(cfg.as_dict()))
-    for key in (*RESUMABLE_KEYS, "run_dir"):
-        d.pop(key, None)
-    return d
-
-
-def _flatten(tree: Any, prefix: str = "") -> dict[str, str]:
-    if isinstance(tree, dict):
-        out: dict[str, str] = {}
-        for k, v in tree.items():
-            out |= _flatten(v, f"{prefix}.{k}" if prefix else str(k))
-        return out
-    return {prefix: json.dumps(tree, sort_keys=True)}
 
 
 class Reporter(Protocol):
@@ -610,7 +589,7 @@ class Trainer(RunParts):
             for leftover in (new, d / ".run.db.new-wal", d / ".run.db.new-shm"):
                 leftover.unlink(missing_ok=True)
             store = RunStore(new)
-            store.set_meta("config", config_identity(self.cfg))
+            store.set_meta("config", run_identity(self.cfg))
             store.close()
             atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
             os.replace(new, d / "run.db")
@@ -622,11 +601,11 @@ class Trainer(RunParts):
     def _check_config(self) -> None:
         """Refuse to resume with a ``config.yaml`` edited since the run started."""
         stored = self.store.meta("config")
-        now = config_identity(self.cfg)
+        now = run_identity(self.cfg)
         if stored is None:  # a run made before spwrap kept its config in run.db
             self.store.set_meta("config", now)
             return
-        old, new = _flatten(stored), _flatten(now)
+        old, new = flatten(stored), flatten(now)
         # A key the stored config lacks was added to spwrap since, with its default: not an
         # edit. (A key that no longer exists fails validation before this.)
         keys = sorted(k for k in old if old[k] != new.get(k, old[k]) or k not in new)
