@@ -2,15 +2,16 @@
 
 The same run (``arena`` with 250-step episodes, PPO with the thesis' defaults, a budget
 where training dominates: a few seconds per phase) is trained in this one process with
-``executor=null`` (each learner's phase here, one after another: today's loop), once with
-torch's default threads and once with one torch thread (what each worker gets on 2 cores,
-so that the ratio is the parallelism alone), and with ``executor=local`` (the two learners
-of a team train at once in two worker processes, one torch thread each; the driver commits
-their phases in order). Printed: wall time, seconds per phase, the speed-up over each
-sequential run, and whether each run is the same run as the first (every version's sha256,
-the picks, the episodes). ``--ray`` adds ``executor=ray`` (a local Ray of ``--workers``
-CPUs, started first and not timed). Each mode runs ``--reps`` times in alternating order and
-the best time counts (the load of a shared machine comes and goes).
+``executor=null`` (each learner's phase here, one after another, on the run's ``threads=1``
+torch thread) and with ``executor=local`` (the two learners of a team train at once in two
+worker processes, one torch thread each; the driver commits their phases in order); for
+reference also ``executor=null threads=2`` (one learner at a time on both cores: a
+different run, since the thread count changes the weights). Printed: wall time, seconds per
+phase, the speed-up over each sequential run, and whether each run is the same run as the
+first (every version's sha256, the picks, the episodes). ``--ray`` adds ``executor=ray`` (a
+local Ray of ``--workers`` CPUs, started first and not timed). Each mode runs ``--reps``
+times in alternating order and the best time counts (the load of a shared machine comes and
+goes).
 
     .venv/bin/python bench/bench_populations.py [--rounds 2] [--steps 16384] [--reps 2] [--ray]
 """
@@ -24,8 +25,6 @@ import sqlite3
 import tempfile
 import time
 from pathlib import Path
-
-import torch
 
 from spwrap import api
 
@@ -61,36 +60,33 @@ def main() -> None:
             f"steps_per_round={opts.steps}", f"n_envs={opts.n_envs}", "seed=0"]
     phases = opts.rounds * 2 * 2
     tmp = Path(tempfile.mkdtemp(prefix="bench-populations-"))
-    threads = torch.get_num_threads()
-    modes: list[tuple[str, list[str], int]] = [
-        (f"null, {threads} thr", [], threads), ("null, 1 thr", [], 1),
-        ("local", ["executor=local", f"max_parallel={opts.workers}"], threads)]
+    modes: list[tuple[str, list[str]]] = [
+        ("null", []), ("null, 2 thr", ["threads=2"]),
+        ("local", ["executor=local", f"max_parallel={opts.workers}"])]
     if opts.ray:
         import ray
 
         ray.init(num_cpus=opts.workers, include_dashboard=False, log_to_driver=False)
-        modes.append(("ray", ["executor=ray", f"max_parallel={opts.workers}"], threads))
-    best = {name: float("inf") for name, _, _ in modes}
+        modes.append(("ray", ["executor=ray", f"max_parallel={opts.workers}"]))
+    best = {name: float("inf") for name, _ in modes}
     load = os.getloadavg()[0]
     try:
         for rep in range(opts.reps):  # alternating order, the best of each: a shared machine
             for k in (range(len(modes)) if rep % 2 == 0 else reversed(range(len(modes)))):
-                name, extra, n = modes[k]
-                torch.set_num_threads(n)
+                name, extra = modes[k]
                 wall = timed([*base, *extra, f"run_dir={tmp / f'{k}-{rep}'}"])
                 best[name] = min(best[name], wall)
-        torch.set_num_threads(threads)
         first = facts(tmp / "0-0")
         print(f"arena, population_size=2, {opts.rounds} rounds x 2 teams x 2 learners = "
               f"{phases} phases of {opts.steps} steps (n_envs {opts.n_envs}); best of "
               f"{opts.reps}; load average {load:.1f} before, {os.getloadavg()[0]:.1f} after")
         print(f"{'executor':>12} {'wall s':>8} {'s/phase':>8} {'vs null':>8} "
-              f"{'vs null 1 thr':>13}  same run")
-        ref, ref1 = best[modes[0][0]], best[modes[1][0]]
-        for k, (name, _, _) in enumerate(modes):
+              f"{'vs null 2 thr':>13}  same run")
+        ref, ref2 = best[modes[0][0]], best[modes[1][0]]
+        for k, (name, _) in enumerate(modes):
             wall = best[name]
             print(f"{name:>12} {wall:>8.1f} {wall / phases:>8.2f} {ref / wall:>8.2f} "
-                  f"{ref1 / wall:>13.2f}  {facts(tmp / f'{k}-0') == first}")
+                  f"{ref2 / wall:>13.2f}  {facts(tmp / f'{k}-0') == first}")
     finally:
         if opts.ray:
             ray.shutdown()
