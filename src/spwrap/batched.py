@@ -17,8 +17,9 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from spwrap.envpack import BatchedEnv, Opponent
-from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
-from spwrap.match import OpponentPool, all_finite, describe_exception, nonfinite_kind
+from spwrap.errors import ConfigError, EnvError, TeamSpecError
+from spwrap.match import (OpponentPool, all_finite, call_env, describe_exception,
+                          nonfinite_kind)
 from spwrap.selfplay import Switch
 from spwrap.teams import TeamSpec
 
@@ -170,13 +171,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
 
     # --- env faults -----------------------------------------------------------------------
     def _call(self, what: str, fn: Any, *args: Any, **kwargs: Any) -> Any:
-        try:
-            return fn(*args, **kwargs)
-        except SpwrapError:
-            raise
-        except Exception as exc:
-            raise EnvError(f"env raised {describe_exception(exc)} in {what} of its batched core "
-                           f"of {self.B} copies") from exc
+        return call_env(f"{what} of its batched core of {self.B} copies", fn, *args, **kwargs)
 
     def _checked_obs(self, obs: Any, what: str) -> np.ndarray:
         """``obs`` as float32 ``(B, N, *obs)``, its shape checked, and (with ``check_finite``)

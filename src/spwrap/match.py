@@ -164,6 +164,17 @@ class StepOutcome:
     truncated: dict[str, bool] = field(default_factory=dict)
 
 
+
+def call_env(where: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """``fn(*args, **kwargs)``, an env's method; what it raises becomes one :class:`EnvError`
+    line naming ``where`` (``"step() at step 5 of copy 3"``)."""
+    try:
+        return fn(*args, **kwargs)
+    except SpwrapError:
+        raise
+    except Exception as exc:
+        raise EnvError(f"env raised {describe_exception(exc)} in {where}") from exc
+
 class Match:
     """One env copy during an episode.
 
@@ -205,13 +216,7 @@ class Match:
         return f"at step {self.length} of {self.where}"
 
     def _call(self, what: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-        try:
-            return fn(*args, **kwargs)
-        except SpwrapError:
-            raise
-        except Exception as exc:
-            raise EnvError(f"env raised {describe_exception(exc)} in {what} of "
-                           f"{self.where}") from exc
+        return call_env(f"{what} of {self.where}", fn, *args, **kwargs)
 
     def _check_shapes(self, obs: dict[str, Any]) -> None:
         shapes = self._shapes
