@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+
 from spwrap_arena import ArenaEnv, BatchedArena
 
 

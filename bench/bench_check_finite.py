@@ -61,14 +61,18 @@ def ratio(venv, steps: int, reps: int) -> tuple[float, float, float, float]:
     ratios, times = [], {True: [], False: []}
     for i in range(reps):
         pair = {}
-        for on in ((True, False) if i % 2 == 0 else (False, True)):
+        for on in (True, False) if i % 2 == 0 else (False, True):
             set_check(venv, on)
             pair[on] = block(venv, actions)
             times[on].append(pair[on])
         ratios.append(pair[True] / pair[False])
     set_check(venv, True)
-    return (float(np.median(ratios)), min(times[True]) / min(times[False]),
-            steps * venv.num_envs / float(np.median(times[True])), min(times[False]) / steps)
+    return (
+        float(np.median(ratios)),
+        min(times[True]) / min(times[False]),
+        steps * venv.num_envs / float(np.median(times[True])),
+        min(times[False]) / steps,
+    )
 
 
 def direct(venv, per_step_off: float) -> float:
@@ -89,6 +93,7 @@ def direct(venv, per_step_off: float) -> float:
             all_finite(opp)
             for r in rewards:  # Match.step: one isfinite of a float sum per copy
                 math.isfinite(r)
+
     n = 2000
     best = min(timeit.repeat(work, number=n, repeat=5, timer=time.process_time)) / n
     return best / per_step_off
@@ -105,14 +110,18 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     reg = build_registry()
-    print(f"{'case':<32} {'slots':>6} {'steps/s (on)':>13} {'on/off median':>14} "
-          f"{'on/off fastest':>15} {'check/step direct':>18}")
+    print(
+        f"{'case':<32} {'slots':>6} {'steps/s (on)':>13} {'on/off median':>14} "
+        f"{'on/off fastest':>15} {'check/step direct':>18}"
+    )
 
     def report(name: str, venv) -> None:
         med, fastest, rate, per_step = ratio(venv, args.steps, args.reps)
         share = direct(venv, per_step)
-        print(f"{name:<32} {venv.num_envs:>6} {rate:>13,.0f} {med:>14.3f} {fastest:>15.3f} "
-              f"{share:>17.2%}")
+        print(
+            f"{name:<32} {venv.num_envs:>6} {rate:>13,.0f} {med:>14.3f} {fastest:>15.3f} "
+            f"{share:>17.2%}"
+        )
         venv.close()
 
     for pack_name, sizes in (("toy", (8, 32)), ("mpe_tag", (8, 32))):
@@ -122,22 +131,34 @@ def main() -> None:
         probe = make()
         teams = pack.team_spec(params).resolve(probe.possible_agents)
         bot = RandomOpponent(probe.action_space(teams["predator"][0]), seed=0)
-        frozen = frozen_opponent(lambda: SelfPlayVecEnv([make], teams, "prey", FixedOpponents(
-            {"predator": bot})))
+        frozen = frozen_opponent(
+            lambda: SelfPlayVecEnv([make], teams, "prey", FixedOpponents({"predator": bot}))
+        )
         for e in sizes:
-            report(f"{pack_name} SelfPlayVecEnv E={e}",
-                   SelfPlayVecEnv([make] * e, teams, "predator", FixedOpponents({"prey": frozen})))
+            report(
+                f"{pack_name} SelfPlayVecEnv E={e}",
+                SelfPlayVecEnv([make] * e, teams, "predator", FixedOpponents({"prey": frozen})),
+            )
     pack = reg.env_pack("arena")
     params = pack.params({})
     probe = pack.make_env(params)
     teams = pack.team_spec(params).resolve(probe.possible_agents)
     bot = RandomOpponent(probe.action_space(teams["predator"][0]), seed=0)
-    frozen = frozen_opponent(lambda: BatchedSelfPlayVecEnv(
-        pack.make_batched_env(params, 1), teams, "prey", FixedOpponents({"predator": bot})))
+    frozen = frozen_opponent(
+        lambda: BatchedSelfPlayVecEnv(
+            pack.make_batched_env(params, 1), teams, "prey", FixedOpponents({"predator": bot})
+        )
+    )
     for b in (32, 128):
-        report(f"arena BatchedSelfPlayVecEnv B={b}",
-               BatchedSelfPlayVecEnv(pack.make_batched_env(params, b), teams, "predator",
-                                     FixedOpponents({"prey": frozen})))
+        report(
+            f"arena BatchedSelfPlayVecEnv B={b}",
+            BatchedSelfPlayVecEnv(
+                pack.make_batched_env(params, b),
+                teams,
+                "predator",
+                FixedOpponents({"prey": frozen}),
+            ),
+        )
 
 
 if __name__ == "__main__":

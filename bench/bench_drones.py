@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 import pybullet as p
+
 from spwrap_drones.crazyflie import CF2X, build_drone, step_physics
 from spwrap_drones.env import DronesParallelEnv
 

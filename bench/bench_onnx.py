@@ -54,9 +54,11 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
-    print(f"python {platform.python_version()}, numpy {np.__version__}, onnxruntime "
-          f"{ort.__version__}, {platform.machine()}; batch 1, {args.steps} steps, best of "
-          f"{args.repeat}, onnxruntime intra-op threads {args.threads}")
+    print(
+        f"python {platform.python_version()}, numpy {np.__version__}, onnxruntime "
+        f"{ort.__version__}, {platform.machine()}; batch 1, {args.steps} steps, best of "
+        f"{args.repeat}, onnxruntime intra-op threads {args.threads}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for label, overrides in CASES.items():
             run = Path(tmp) / label.split(",")[0].replace(" ", "-")
@@ -70,8 +72,11 @@ def main() -> None:
             opts.intra_op_num_threads = args.threads
             opts.inter_op_num_threads = 1
             sess = ort.InferenceSession(str(m.path), opts, providers=["CPUExecutionProvider"])
-            obs = np.random.default_rng(0).uniform(
-                0, 1, (args.steps, *pol.obs_shape)).astype(np.float32)
+            obs = (
+                np.random.default_rng(0)
+                .uniform(0, 1, (args.steps, *pol.obs_shape))
+                .astype(np.float32)
+            )
             (got,) = sess.run(["action"], {"obs": obs})
             assert np.allclose(got, pol.act(obs, deterministic=True), atol=1e-5), label
 
@@ -83,8 +88,10 @@ def main() -> None:
 
             onnx_s = best_loop(onnx_step, obs, args.repeat)
             frozen_s = best_loop(frozen_step, obs, args.repeat)
-            print(f"{label}: onnx {onnx_s * 1e6:.1f} us/step, frozen {frozen_s * 1e6:.1f} "
-                  f"us/step, onnx/frozen {onnx_s / frozen_s:.2f} ({m.size / 1024:.0f} KiB)")
+            print(
+                f"{label}: onnx {onnx_s * 1e6:.1f} us/step, frozen {frozen_s * 1e6:.1f} "
+                f"us/step, onnx/frozen {onnx_s / frozen_s:.2f} ({m.size / 1024:.0f} KiB)"
+            )
 
 
 if __name__ == "__main__":

@@ -28,9 +28,11 @@ from pathlib import Path
 
 from spwrap import api
 
-FACTS = ("SELECT id, sha256 FROM versions ORDER BY id",
-         "SELECT round, team, population, opponent_team, opponent_version FROM picks ORDER BY id",
-         "SELECT round, team, population, opponents, winner, length FROM episodes ORDER BY id")
+FACTS = (
+    "SELECT id, sha256 FROM versions ORDER BY id",
+    "SELECT round, team, population, opponent_team, opponent_version FROM picks ORDER BY id",
+    "SELECT round, team, population, opponents, winner, length FROM episodes ORDER BY id",
+)
 
 
 def facts(run_dir: Path) -> list[list[tuple]]:
@@ -56,13 +58,22 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=2, help="runs of each mode (best kept)")
     ap.add_argument("--ray", action="store_true", help="also time executor=ray")
     opts = ap.parse_args()
-    base = ["env=arena", "env.max_cycles=250", "population_size=2", f"rounds={opts.rounds}",
-            f"steps_per_round={opts.steps}", f"n_envs={opts.n_envs}", "seed=0"]
+    base = [
+        "env=arena",
+        "env.max_cycles=250",
+        "population_size=2",
+        f"rounds={opts.rounds}",
+        f"steps_per_round={opts.steps}",
+        f"n_envs={opts.n_envs}",
+        "seed=0",
+    ]
     phases = opts.rounds * 2 * 2
     tmp = Path(tempfile.mkdtemp(prefix="bench-populations-"))
     modes: list[tuple[str, list[str]]] = [
-        ("null", []), ("null, 2 thr", ["threads=2"]),
-        ("local", ["executor=local", f"max_parallel={opts.workers}"])]
+        ("null", []),
+        ("null, 2 thr", ["threads=2"]),
+        ("local", ["executor=local", f"max_parallel={opts.workers}"]),
+    ]
     if opts.ray:
         import ray
 
@@ -72,21 +83,27 @@ def main() -> None:
     load = os.getloadavg()[0]
     try:
         for rep in range(opts.reps):  # alternating order, the best of each: a shared machine
-            for k in (range(len(modes)) if rep % 2 == 0 else reversed(range(len(modes)))):
+            for k in range(len(modes)) if rep % 2 == 0 else reversed(range(len(modes))):
                 name, extra = modes[k]
                 wall = timed([*base, *extra, f"run_dir={tmp / f'{k}-{rep}'}"])
                 best[name] = min(best[name], wall)
         first = facts(tmp / "0-0")
-        print(f"arena, population_size=2, {opts.rounds} rounds x 2 teams x 2 learners = "
-              f"{phases} phases of {opts.steps} steps (n_envs {opts.n_envs}); best of "
-              f"{opts.reps}; load average {load:.1f} before, {os.getloadavg()[0]:.1f} after")
-        print(f"{'executor':>12} {'wall s':>8} {'s/phase':>8} {'vs null':>8} "
-              f"{'vs null 2 thr':>13}  same run")
+        print(
+            f"arena, population_size=2, {opts.rounds} rounds x 2 teams x 2 learners = "
+            f"{phases} phases of {opts.steps} steps (n_envs {opts.n_envs}); best of "
+            f"{opts.reps}; load average {load:.1f} before, {os.getloadavg()[0]:.1f} after"
+        )
+        print(
+            f"{'executor':>12} {'wall s':>8} {'s/phase':>8} {'vs null':>8} "
+            f"{'vs null 2 thr':>13}  same run"
+        )
         ref, ref2 = best[modes[0][0]], best[modes[1][0]]
         for k, (name, _) in enumerate(modes):
             wall = best[name]
-            print(f"{name:>12} {wall:>8.1f} {wall / phases:>8.2f} {ref / wall:>8.2f} "
-                  f"{ref2 / wall:>13.2f}  {facts(tmp / f'{k}-0') == first}")
+            print(
+                f"{name:>12} {wall:>8.1f} {wall / phases:>8.2f} {ref / wall:>8.2f} "
+                f"{ref2 / wall:>13.2f}  {facts(tmp / f'{k}-0') == first}"
+            )
     finally:
         if opts.ray:
             ray.shutdown()

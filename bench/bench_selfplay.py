@@ -47,8 +47,9 @@ def raw_rate(env, seconds: float) -> float:
     while time.perf_counter() - t0 < seconds:
         if not env.agents:
             env.reset()
-        env.step({a: rng.uniform(spaces[a].low, spaces[a].high).astype(np.float32)
-                  for a in env.agents})
+        env.step(
+            {a: rng.uniform(spaces[a].low, spaces[a].high).astype(np.float32) for a in env.agents}
+        )
         n += 1
     return n / (time.perf_counter() - t0)
 
@@ -65,8 +66,12 @@ def main() -> None:
     probe = make()
     random_prey = RandomOpponent(probe.action_space("agent_0"), seed=0)
     # A real frozen prey: the export of a PPO learner's policy.
-    venv = SelfPlayVecEnv([make], teams, "prey", FixedOpponents({"predator": RandomOpponent(
-        probe.action_space("adversary_0"), seed=0)}))
+    venv = SelfPlayVecEnv(
+        [make],
+        teams,
+        "prey",
+        FixedOpponents({"predator": RandomOpponent(probe.action_space("adversary_0"), seed=0)}),
+    )
     frozen_prey = make_ppo(venv, PPOParams(), seed=0).frozen(seed=0)
     raw = float(np.median([raw_rate(make(), args.seconds) for _ in range(args.reps)]))
     print(f"raw mpe_tag ParallelEnv, 1 copy: {raw:,.0f} env steps/s")
@@ -80,6 +85,7 @@ def main() -> None:
                 v.close()
         r, f = float(np.median(rates["random"])), float(np.median(rates["frozen"]))
         print(f"{e:>4} {r:>20,.0f} {f:>20,.0f} {f / r:>14.3f}")
+
 
 if __name__ == "__main__":
     main()

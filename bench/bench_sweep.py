@@ -54,11 +54,20 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--steps", type=int, default=4096)
     ap.add_argument("--reps", type=int, default=1)
-    ap.add_argument("--cases", default="sequential,sequential 2 threads,local,ray",
-                    help="which cases, comma-separated")
+    ap.add_argument(
+        "--cases",
+        default="sequential,sequential 2 threads,local,ray",
+        help="which cases, comma-separated",
+    )
     a = ap.parse_args()
-    grid = ["env=arena", "sampler=uniform,latest", "seed=0,1", f"rounds={a.rounds}",
-            f"steps_per_round={a.steps}", "crosstest=false"]
+    grid = [
+        "env=arena",
+        "sampler=uniform,latest",
+        "seed=0,1",
+        f"rounds={a.rounds}",
+        f"steps_per_round={a.steps}",
+        "crosstest=false",
+    ]
     cases = {
         "sequential": ["max_parallel=1"],
         "sequential, 2 threads": ["max_parallel=1", "threads=2"],
@@ -85,8 +94,10 @@ def main() -> None:
         return
     for label, target in (("sequential", " (target >= 1.7)"), ("sequential, 2 threads", "")):
         if label in walls:
-            print(f"local max_parallel=2 vs {label + ':':<22} "
-                  f"{walls[label] / walls['local']:.2f}x{target}")
+            print(
+                f"local max_parallel=2 vs {label + ':':<22} "
+                f"{walls[label] / walls['local']:.2f}x{target}"
+            )
     if "ray" in walls:
         print(f"ray vs local:{'':<24} {walls['ray'] / walls['local']:.2f} (target <= 1.15)")
 

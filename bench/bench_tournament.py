@@ -89,17 +89,28 @@ def main() -> None:
     ap.add_argument("--copies", type=int, default=64, help="env copies stepped together")
     ap.add_argument("--episodes", type=int, default=3, help="episodes a cell")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--env-arg", action="append", default=[],
-                    help="extra env.KEY=VALUE settings, e.g. env.max_cycles=200")
+    ap.add_argument(
+        "--env-arg",
+        action="append",
+        default=[],
+        help="extra env.KEY=VALUE settings, e.g. env.max_cycles=200",
+    )
     args = ap.parse_args()
     if args.env == "toy" and not args.env_arg:
         args.env_arg = ["env.randomize=true", "env.size=30", "env.max_cycles=100"]
 
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
-        overrides = [f"env={args.env}", f"rounds={args.rounds}", "steps_per_round=64",
-                     "algo.n_epochs=1", "algo.n_steps=64", "algo.batch_size=64",
-                     f"run_dir={run_dir}", *args.env_arg]
+        overrides = [
+            f"env={args.env}",
+            f"rounds={args.rounds}",
+            "steps_per_round=64",
+            "algo.n_epochs=1",
+            "algo.n_steps=64",
+            "algo.batch_size=64",
+            f"run_dir={run_dir}",
+            *args.env_arg,
+        ]
         with warnings.catch_warnings():  # tiny phases may finish no episode: fine here
             warnings.simplefilter("ignore", RuntimeWarning)
             api.run(overrides)
@@ -126,14 +137,18 @@ def main() -> None:
                 assert steps_r == steps_t, (steps_r, steps_t)
                 best_t, best_r = min(best_t, t_tour), min(best_r, t_raw)
     sps_t, sps_r = steps_t / best_t, steps_r / best_r
-    print(f"# {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"env={args.env} {' '.join(args.env_arg)}, {len(pairs)} cells x {args.episodes} episodes, "
-          f"{steps_t} env steps, {args.copies} copies")
+    print(
+        f"# {platform.processor() or platform.machine()}, python {platform.python_version()}, "
+        f"env={args.env} {' '.join(args.env_arg)}, {len(pairs)} cells x {args.episodes} episodes, "
+        f"{steps_t} env steps, {args.copies} copies"
+    )
     print(f"{'':<12}{'env steps/s':>14}{'seconds':>10}")
     print(f"{'tournament':<12}{sps_t:>14,.0f}{best_t:>10.3f}")
     print(f"{'raw':<12}{sps_r:>14,.0f}{best_r:>10.3f}")
-    print(f"loading {len(picks[ta]) + len(picks[tb])} versions from the archive: "
-          f"{t_load:.3f} s (once per version, not in either figure)")
+    print(
+        f"loading {len(picks[ta]) + len(picks[tb])} versions from the archive: "
+        f"{t_load:.3f} s (once per version, not in either figure)"
+    )
     print(f"ratio tournament/raw: {sps_t / sps_r:.2f} (target >= 0.7)")
 
 

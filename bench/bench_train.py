@@ -39,11 +39,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=16384)
     ap.add_argument("--reps", type=int, default=2)
     args = ap.parse_args()
-    print(f"{'n_envs':>6} {'per-copy steps/s':>17} {'batched steps/s':>16} {'batched/per-copy':>17}")
+    print(
+        f"{'n_envs':>6} {'per-copy steps/s':>17} {'batched steps/s':>16} {'batched/per-copy':>17}"
+    )
     for n in (8, 32, 128):
         # the opponent: a frozen (untrained) PPO predator, the same on both sides
-        frozen = make_ppo(SelfPlayVecEnv([ArenaEnv], TEAMS, "predator", FixedOpponents(
-            {"prey": _Still()})), PPOParams(), seed=1).frozen(seed=0)
+        frozen = make_ppo(
+            SelfPlayVecEnv([ArenaEnv], TEAMS, "predator", FixedOpponents({"prey": _Still()})),
+            PPOParams(),
+            seed=1,
+        ).frozen(seed=0)
         pool = FixedOpponents({"predator": frozen})
         best = {"single": 0.0, "batched": 0.0}
         for _ in range(args.reps):
@@ -52,8 +57,10 @@ def main() -> None:
             v.close()
             b = BatchedSelfPlayVecEnv(BatchedArena(n), TEAMS, "prey", pool)
             best["batched"] = max(best["batched"], rate(b, args.steps))
-        print(f"{n:>6} {best['single']:>17,.0f} {best['batched']:>16,.0f} "
-              f"{best['batched'] / best['single']:>17.2f}")
+        print(
+            f"{n:>6} {best['single']:>17,.0f} {best['batched']:>16,.0f} "
+            f"{best['batched'] / best['single']:>17.2f}"
+        )
 
 
 class _Still:

@@ -86,8 +86,10 @@ def main(args: Args) -> dict[str, float]:
     session = ort.InferenceSession(args.model, opts, providers=["CPUExecutionProvider"])
     meta = session.get_modelmeta().custom_metadata_map
     obs_space, act_space = json.loads(meta["observation_space"]), json.loads(meta["action_space"])
-    print(f"{meta['team']} {meta['version_id']} (sha256 {meta['sha256'][:12]}..., spwrap "
-          f"{meta['spwrap_version']}): obs {obs_space['shape']} -> {act_space['type']}")
+    print(
+        f"{meta['team']} {meta['version_id']} (sha256 {meta['sha256'][:12]}..., spwrap "
+        f"{meta['spwrap_version']}): obs {obs_space['shape']} -> {act_space['type']}"
+    )
     sensors, motors = Sensors(obs_space, args.seed), Actuators(act_space)
     period = 1.0 / args.hz if args.hz > 0 else 0.0
     latencies = []
@@ -103,9 +105,11 @@ def main(args: Args) -> dict[str, float]:
             time.sleep(max(0.0, next_tick - time.perf_counter()))
     us = np.array(latencies) * 1e6
     sent = np.array(motors.sent, dtype=np.float64)
-    print(f"{args.steps} ticks: policy latency median {np.median(us):.1f} us, "
-          f"p99 {np.percentile(us, 99):.1f} us; actions mean {sent.mean():.3f}, "
-          f"min {sent.min():.3f}, max {sent.max():.3f}")
+    print(
+        f"{args.steps} ticks: policy latency median {np.median(us):.1f} us, "
+        f"p99 {np.percentile(us, 99):.1f} us; actions mean {sent.mean():.3f}, "
+        f"min {sent.min():.3f}, max {sent.max():.3f}"
+    )
     if args.print_modules:
         print("modules: " + json.dumps(sorted({m.split(".")[0] for m in sys.modules})))
     return {"median_us": float(np.median(us)), "ticks": float(args.steps)}

@@ -21,12 +21,21 @@ class Result:
     stderr: str
 
 
-def spwrap(*args: str, timeout: float = 300, cwd: str | Path | None = None,
-           env: dict[str, str] | None = None) -> Result:
+def spwrap(
+    *args: str,
+    timeout: float = 300,
+    cwd: str | Path | None = None,
+    env: dict[str, str] | None = None,
+) -> Result:
     """The real ``spwrap`` command in a subprocess."""
-    res = subprocess.run([sys.executable, "-m", "spwrap.cli", *map(str, args)],
-                         capture_output=True, text=True, timeout=timeout, cwd=cwd,
-                         env={**os.environ, "COLUMNS": "200", **(env or {})})
+    res = subprocess.run(
+        [sys.executable, "-m", "spwrap.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        env={**os.environ, "COLUMNS": "200", **(env or {})},
+    )
     return Result(res.returncode, res.stdout, res.stderr)
 
 
@@ -34,8 +43,11 @@ def error_line(res: Result) -> str:
     """The single ``error:`` line of a failed command; fails the test otherwise."""
     assert "Traceback" not in res.stderr + res.stdout, res.stderr[-3000:]
     assert res.code == 1, f"exit {res.code}: {res.stderr[-2000:]}"
-    lines = [ln for ln in res.stderr.splitlines()
-             if ln.strip() and not any(n in ln for n in NOISE) and not ln.startswith("warning:")]
+    lines = [
+        ln
+        for ln in res.stderr.splitlines()
+        if ln.strip() and not any(n in ln for n in NOISE) and not ln.startswith("warning:")
+    ]
     assert len(lines) == 1, res.stderr[-2000:]
     assert lines[0].startswith("error: "), lines[0]
     return lines[0]
@@ -78,7 +90,7 @@ def spwrap_inproc(*args: str, cwd: str | Path | None = None) -> Result:
                 cli.main()
             except SystemExit as exc:
                 code = exc.code if isinstance(exc.code, int) else 1
-            except BaseException:  # noqa: BLE001 - what a user would see as a crash
+            except BaseException:
                 err.write(traceback.format_exc())
                 code = -1
     finally:

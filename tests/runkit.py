@@ -17,9 +17,14 @@ class CrashAfter:
         self.n = n
         self.exc = exc
 
-    def start(self, total, done): pass
-    def advance(self, steps, description): pass
-    def stop(self): pass
+    def start(self, total, done):
+        pass
+
+    def advance(self, steps, description):
+        pass
+
+    def stop(self):
+        pass
 
     def phase_done(self, metrics):
         self.n -= 1

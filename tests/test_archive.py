@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import safetensors.numpy
@@ -8,7 +9,6 @@ from spwrap.archive import Archive, atomic_write
 from spwrap.errors import ArchiveError
 from spwrap.policies import ARCH_KEY, make_arch
 from spwrap.store import RunStore
-import gymnasium as gym
 
 OBS = gym.spaces.Box(-1, 1, (3,), np.float32)
 ACT = gym.spaces.Discrete(2)
@@ -16,8 +16,12 @@ ACT = gym.spaces.Discrete(2)
 
 def _weights(seed=0):
     rng = np.random.default_rng(seed)
-    return {"hidden.0.weight": rng.normal(size=(4, 3)), "hidden.0.bias": np.zeros(4),
-            "head.weight": rng.normal(size=(2, 4)), "head.bias": np.zeros(2)}
+    return {
+        "hidden.0.weight": rng.normal(size=(4, 3)),
+        "hidden.0.bias": np.zeros(4),
+        "head.weight": rng.normal(size=(2, 4)),
+        "head.bias": np.zeros(2),
+    }
 
 
 @pytest.fixture
@@ -28,8 +32,15 @@ def archive(tmp_path):
 
 
 def _add(archive, team="prey", seed=0):
-    return archive.add(team, 0, 0, 100, _weights(seed), make_arch(OBS, ACT, "categorical", 1, "tanh"),
-                       {"win_rate": 0.5})
+    return archive.add(
+        team,
+        0,
+        0,
+        100,
+        _weights(seed),
+        make_arch(OBS, ACT, "categorical", 1, "tanh"),
+        {"win_rate": 0.5},
+    )
 
 
 def test_add_writes_safetensors_and_row(archive, tmp_path):

@@ -17,8 +17,8 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-
 from faultkit import error_line, spwrap_inproc, tree_hashes
+
 from spwrap import api
 
 BASE = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "seed=0"]
@@ -46,6 +46,7 @@ def write(rel: str, data: bytes | str):
             p.write_text(data.format(tmp=tmp, run=run))
         else:
             p.write_bytes(data)
+
     setup.__name__ = f"write_{rel}"
     return setup
 
@@ -56,6 +57,7 @@ def edit_config(old: str, new: str):
         text = p.read_text()
         assert old in text
         p.write_text(text.replace(old, new, 1))
+
     return setup
 
 
@@ -65,6 +67,7 @@ def remove(pattern: str):
         assert found, pattern
         for p in found:
             shutil.rmtree(p) if p.is_dir() else p.unlink()
+
     return setup
 
 
@@ -72,6 +75,7 @@ def truncate(pattern: str):
     def setup(run: Path, tmp: Path) -> None:
         for p in run.glob(pattern):
             p.write_bytes(p.read_bytes()[:40])
+
     return setup
 
 
@@ -79,6 +83,7 @@ def pickle_in_place(pattern: str):
     def setup(run: Path, tmp: Path) -> None:
         for p in run.glob(pattern):
             p.write_bytes(pickle.dumps(Payload(tmp / "pwned")))
+
     return setup
 
 
@@ -89,6 +94,7 @@ def sql(*statements: str):
             conn.execute(s.format(tmp=tmp))
         conn.commit()
         conn.close()
+
     return setup
 
 
@@ -103,6 +109,7 @@ def foreign_db(run: Path, tmp: Path) -> None:
 
 def crafted_metadata(field: str, value):
     """A version file whose architecture metadata is crafted, with a matching row hash."""
+
     def setup(run: Path, tmp: Path) -> None:
         import safetensors.numpy
 
@@ -111,14 +118,17 @@ def crafted_metadata(field: str, value):
         rel = "archive/prey/prey-p0-v0002.safetensors"
         data = (run / rel).read_bytes()
         n = int.from_bytes(data[:8], "little")
-        meta = json.loads(data[8:8 + n])["__metadata__"]
+        meta = json.loads(data[8 : 8 + n])["__metadata__"]
         arch = json.loads(meta[ARCH_KEY])
         arch[field] = value
         tensors = safetensors.numpy.load(data)
         new = safetensors.numpy.save(tensors, metadata={ARCH_KEY: json.dumps(arch)})
         (run / rel).write_bytes(new)
-        sql(f"UPDATE versions SET sha256 = '{hashlib.sha256(new).hexdigest()}' "
-            f"WHERE id = 'prey-p0-v0002'")(run, tmp)
+        sql(
+            f"UPDATE versions SET sha256 = '{hashlib.sha256(new).hexdigest()}' "
+            f"WHERE id = 'prey-p0-v0002'"
+        )(run, tmp)
+
     return setup
 
 
@@ -128,11 +138,17 @@ def env_factory(module: str, **kwargs):
 
         p = run / "config.yaml"
         data = yaml.safe_load(p.read_text())
-        data["env"] = {"name": "pettingzoo", "module": module,
-                       "kwargs": {k: v.format(tmp=tmp) for k, v in kwargs.items()}}
-        data["teams"] = {"predator": {"agents": ["predator_*"], "algo": None},
-                         "prey": {"agents": ["prey_*"], "algo": None}}
+        data["env"] = {
+            "name": "pettingzoo",
+            "module": module,
+            "kwargs": {k: v.format(tmp=tmp) for k, v in kwargs.items()},
+        }
+        data["teams"] = {
+            "predator": {"agents": ["predator_*"], "algo": None},
+            "prey": {"agents": ["prey_*"], "algo": None},
+        }
         p.write_text(yaml.safe_dump(data))
+
     return setup
 
 
@@ -152,6 +168,7 @@ def config_file(name: str, text: str | bytes):
             p.write_bytes(text)
         else:
             p.write_text(text)
+
     return setup
 
 
@@ -173,24 +190,51 @@ CASES = [
     ("wrong-type", nothing, ["run", "env=toy", "rounds=two", NEW], "expected int"),
     ("seed-negative", nothing, ["run", "env=toy", "seed=-1", NEW], "0 to 4294967295"),
     ("seed-huge", nothing, ["run", "env=toy", f"seed={2**70}", NEW], "0 to 4294967295"),
-    ("key-into-scalar", nothing, ["run", "env=toy", "rounds=1", "rounds.x=1", NEW],
-     "single value"),
+    ("key-into-scalar", nothing, ["run", "env=toy", "rounds=1", "rounds.x=1", NEW], "single value"),
     ("key-into-scalar-first", nothing, ["run", "env=toy", "seed.a=2", NEW], "single value"),
     ("env-empty", nothing, ["run", "env=", NEW], "env=NAME"),
     ("env-missing", nothing, ["run", "rounds=2", NEW], "env=NAME"),
     ("env-unknown", nothing, ["run", "env=arnea", NEW], "'arena'"),
     ("team-empty", nothing, ["run", "env=toy", "teams.predator=", NEW], "pattern"),
     ("team-unknown", nothing, ["run", "env=toy", "teams.wolf.algo=sac", NEW], "wolf"),
-    ("one-team-only", nothing, ["run", "env=pettingzoo", "env.module=mpe2.simple_tag_v3",
-                                "teams.predator=adversary_*", NEW], "agent_0"),
-    ("pattern-matches-none", nothing, ["run", "env=pettingzoo", "env.module=mpe2.simple_tag_v3",
-                                       "teams.predator=adversary_*", "teams.prey=agnt_*", NEW],
-     "'agnt_*' matches no agent"),
+    (
+        "one-team-only",
+        nothing,
+        [
+            "run",
+            "env=pettingzoo",
+            "env.module=mpe2.simple_tag_v3",
+            "teams.predator=adversary_*",
+            NEW,
+        ],
+        "agent_0",
+    ),
+    (
+        "pattern-matches-none",
+        nothing,
+        [
+            "run",
+            "env=pettingzoo",
+            "env.module=mpe2.simple_tag_v3",
+            "teams.predator=adversary_*",
+            "teams.prey=agnt_*",
+            NEW,
+        ],
+        "'agnt_*' matches no agent",
+    ),
     ("plugin-param-unknown", nothing, ["run", "env=toy", "env.max_cyclez=5", NEW], "env."),
-    ("plugin-param-other-plugin", nothing, ["run", "env=toy", "sampler=uniform",
-                                            "sampler.delta=3", NEW], "sampler.delta"),
-    ("plugin-param-before-name", nothing, ["run", "sampler.delta=3", "sampler=uniform",
-                                           "env=toy", NEW], "sampler.delta"),
+    (
+        "plugin-param-other-plugin",
+        nothing,
+        ["run", "env=toy", "sampler=uniform", "sampler.delta=3", NEW],
+        "sampler.delta",
+    ),
+    (
+        "plugin-param-before-name",
+        nothing,
+        ["run", "sampler.delta=3", "sampler=uniform", "env=toy", NEW],
+        "sampler.delta",
+    ),
     ("bad-range", nothing, ["run", "env=toy", "sampler.latest_ratio=5", NEW], "latest_ratio"),
     ("switch-bad", nothing, ["run", "env=toy", "switch=sometimes", NEW], "switch"),
     ("bool-bad", nothing, ["run", "env=toy", "batched=maybe", NEW], "batched"),
@@ -201,28 +245,60 @@ CASES = [
     ("n-envs-huge", nothing, ["run", "env=toy", "n_envs=1000000000", NEW], "memory"),
     ("rounds-huge", nothing, ["run", "env=toy", f"rounds={10**23}", NEW], "rounds"),
     ("n-steps-huge", nothing, ["run", "env=toy", f"algo.n_steps={10**9}", NEW], "memory"),
-    ("buffer-huge", nothing, ["run", "env=toy", "env.continuous=true", "algo=sac",
-                              f"algo.buffer_size={10**10}", NEW], "buffer"),
+    (
+        "buffer-huge",
+        nothing,
+        ["run", "env=toy", "env.continuous=true", "algo=sac", f"algo.buffer_size={10**10}", NEW],
+        "buffer",
+    ),
     ("not-key-value", nothing, ["run", "env=toy", "rounds", NEW], "key=value"),
-    ("os-system-factory", nothing, ["run", "env=pettingzoo", "env.module=os:system",
-                                    "teams.a=x", NEW], "not an env factory"),
-    ("factory-not-importable", nothing, ["run", "env=pettingzoo", "env.module=no_such_xyz",
-                                         "teams.a=x", NEW], "cannot be imported"),
+    (
+        "os-system-factory",
+        nothing,
+        ["run", "env=pettingzoo", "env.module=os:system", "teams.a=x", NEW],
+        "not an env factory",
+    ),
+    (
+        "factory-not-importable",
+        nothing,
+        ["run", "env=pettingzoo", "env.module=no_such_xyz", "teams.a=x", NEW],
+        "cannot be imported",
+    ),
     ("existing-run", nothing, ["run", *BASE, "run_dir={run}"], "spwrap resume"),
     ("run-dir-is-a-file", a_file, ["run", "env=toy", "run_dir={tmp}/afile"], "afile"),
     # config files
     ("file-missing", nothing, ["run", "--config", "{tmp}/nope.yaml", NEW], "nope.yaml"),
-    ("file-duplicate-key", config_file("dup.yaml", "env: toy\nrounds: 2\nrounds: 3\n"),
-     ["run", "--config", "{tmp}/dup.yaml", NEW], "rounds"),
-    ("file-not-utf8", config_file("latin.yaml", "env: toy\n# caf\xe9\n".encode("latin-1")),
-     ["run", "--config", "{tmp}/latin.yaml", NEW], "UTF-8"),
+    (
+        "file-duplicate-key",
+        config_file("dup.yaml", "env: toy\nrounds: 2\nrounds: 3\n"),
+        ["run", "--config", "{tmp}/dup.yaml", NEW],
+        "rounds",
+    ),
+    (
+        "file-not-utf8",
+        config_file("latin.yaml", "env: toy\n# caf\xe9\n".encode("latin-1")),
+        ["run", "--config", "{tmp}/latin.yaml", NEW],
+        "UTF-8",
+    ),
     ("file-is-folder", nothing, ["run", "--config", "{tmp}", NEW], "config"),
-    ("file-invalid-yaml", config_file("bad.yaml", "env: [toy\n"),
-     ["run", "--config", "{tmp}/bad.yaml", NEW], "not valid"),
-    ("file-not-mapping", config_file("list.yaml", "- env\n- toy\n"),
-     ["run", "--config", "{tmp}/list.yaml", NEW], "mapping"),
-    ("file-wrong-suffix", config_file("c.json", "{}"),
-     ["run", "--config", "{tmp}/c.json", NEW], ".toml"),
+    (
+        "file-invalid-yaml",
+        config_file("bad.yaml", "env: [toy\n"),
+        ["run", "--config", "{tmp}/bad.yaml", NEW],
+        "not valid",
+    ),
+    (
+        "file-not-mapping",
+        config_file("list.yaml", "- env\n- toy\n"),
+        ["run", "--config", "{tmp}/list.yaml", NEW],
+        "mapping",
+    ),
+    (
+        "file-wrong-suffix",
+        config_file("c.json", "{}"),
+        ["run", "--config", "{tmp}/c.json", NEW],
+        ".toml",
+    ),
     # the command line itself
     ("usage-missing-argument", nothing, ["resume"], "Missing argument"),
     ("usage-unknown-command", nothing, ["trian"], "No such command"),
@@ -233,51 +309,107 @@ CASES = [
     ("resume-a-file", a_file, ["resume", "{tmp}/afile"], "afile"),
     ("resume-changes-a-key", nothing, ["resume", R, "seed=3"], "rounds"),
     ("resume-rounds-not-int", nothing, ["resume", R, "rounds=abc"], "rounds"),
-    ("resume-edited-config", edit_config("steps_per_round: 64", "steps_per_round: 99"),
-     ["resume", R, "rounds=3"], "steps_per_round: 64 -> 99"),
-    ("resume-config-not-utf8", write("config.yaml", b"env: toy\n\xff\xfe\n"),
-     ["resume", R, "rounds=3"], "UTF-8"),
+    (
+        "resume-edited-config",
+        edit_config("steps_per_round: 64", "steps_per_round: 99"),
+        ["resume", R, "rounds=3"],
+        "steps_per_round: 64 -> 99",
+    ),
+    (
+        "resume-config-not-utf8",
+        write("config.yaml", b"env: toy\n\xff\xfe\n"),
+        ["resume", R, "rounds=3"],
+        "UTF-8",
+    ),
     ("resume-config-missing", remove("config.yaml"), ["resume", R, "rounds=3"], "config.yaml"),
-    ("resume-db-garbage", write("run.db", b"\x00garbage" * 100), ["resume", R, "rounds=3"],
-     "run.db"),
+    (
+        "resume-db-garbage",
+        write("run.db", b"\x00garbage" * 100),
+        ["resume", R, "rounds=3"],
+        "run.db",
+    ),
     ("resume-db-foreign", foreign_db, ["resume", R, "rounds=3"], "run.db"),
     ("resume-db-empty-file", write("run.db", b""), ["resume", R, "rounds=3"], "run.db"),
-    ("resume-learner-missing", remove("learners/*.safetensors"), ["resume", R, "rounds=3"],
-     "learners/"),
-    ("resume-learner-truncated", truncate("learners/*.safetensors"), ["resume", R, "rounds=3"],
-     "learners/"),
-    ("resume-learner-pickle", pickle_in_place("learners/*.json"), ["resume", R, "rounds=3"],
-     "learners/"),
-    ("resume-archive-pickle", pickle_in_place("archive/prey/*.safetensors"),
-     ["resume", R, "rounds=3"], "prey-p0-v000"),
-    ("resume-row-outside", sql("UPDATE versions SET path = '/etc/passwd' "
-                               "WHERE id = 'prey-p0-v0001'"), ["resume", R, "rounds=3"],
-     "outside the run"),
-    ("resume-row-climbs-out", sql("UPDATE versions SET path = '../../x' "
-                                  "WHERE id = 'prey-p0-v0002'"), ["resume", R, "rounds=3"],
-     "outside the run"),
+    (
+        "resume-learner-missing",
+        remove("learners/*.safetensors"),
+        ["resume", R, "rounds=3"],
+        "learners/",
+    ),
+    (
+        "resume-learner-truncated",
+        truncate("learners/*.safetensors"),
+        ["resume", R, "rounds=3"],
+        "learners/",
+    ),
+    (
+        "resume-learner-pickle",
+        pickle_in_place("learners/*.json"),
+        ["resume", R, "rounds=3"],
+        "learners/",
+    ),
+    (
+        "resume-archive-pickle",
+        pickle_in_place("archive/prey/*.safetensors"),
+        ["resume", R, "rounds=3"],
+        "prey-p0-v000",
+    ),
+    (
+        "resume-row-outside",
+        sql("UPDATE versions SET path = '/etc/passwd' WHERE id = 'prey-p0-v0001'"),
+        ["resume", R, "rounds=3"],
+        "outside the run",
+    ),
+    (
+        "resume-row-climbs-out",
+        sql("UPDATE versions SET path = '../../x' WHERE id = 'prey-p0-v0002'"),
+        ["resume", R, "rounds=3"],
+        "outside the run",
+    ),
     ("resume-locked", locked, ["resume", R, "rounds=3"], "in use by pid"),
-    ("resume-os-system", env_factory("os:system", command="touch {tmp}/pwned"),
-     ["resume", R, "rounds=3"], "not an env factory"),
+    (
+        "resume-os-system",
+        env_factory("os:system", command="touch {tmp}/pwned"),
+        ["resume", R, "rounds=3"],
+        "not an env factory",
+    ),
     # evaluation commands
     ("tournament-not-a-run", nothing, ["tournament", "{tmp}"], "not a spwrap run"),
     ("tournament-every-zero", nothing, ["tournament", R, "every=0"], "every"),
     ("tournament-episodes-text", nothing, ["tournament", R, "episodes=x"], "episodes"),
     ("tournament-unknown-option", nothing, ["tournament", R, "evry=2"], "every"),
-    ("tournament-db-garbage", write("run.db", b"\x00garbage" * 100), ["tournament", R],
-     "run.db"),
-    ("tournament-archive-pickle", pickle_in_place("archive/prey/*.safetensors"),
-     ["tournament", R], "prey-p0-v000"),
-    ("tournament-activation", crafted_metadata("activation", "os.system"),
-     ["tournament", R, "every=1"], "activation"),
-    ("tournament-dist", crafted_metadata("dist", "pickle"), ["tournament", R, "every=1"],
-     "dist"),
-    ("tournament-n-hidden", crafted_metadata("n_hidden", -3), ["tournament", R, "every=1"],
-     "n_hidden"),
-    ("tournament-os-system", env_factory("os:system", command="touch {tmp}/pwned"),
-     ["tournament", R], "not an env factory"),
-    ("tournament-config-invalid", write("config.yaml", "env: [toy\n"), ["tournament", R],
-     "config.yaml"),
+    ("tournament-db-garbage", write("run.db", b"\x00garbage" * 100), ["tournament", R], "run.db"),
+    (
+        "tournament-archive-pickle",
+        pickle_in_place("archive/prey/*.safetensors"),
+        ["tournament", R],
+        "prey-p0-v000",
+    ),
+    (
+        "tournament-activation",
+        crafted_metadata("activation", "os.system"),
+        ["tournament", R, "every=1"],
+        "activation",
+    ),
+    ("tournament-dist", crafted_metadata("dist", "pickle"), ["tournament", R, "every=1"], "dist"),
+    (
+        "tournament-n-hidden",
+        crafted_metadata("n_hidden", -3),
+        ["tournament", R, "every=1"],
+        "n_hidden",
+    ),
+    (
+        "tournament-os-system",
+        env_factory("os:system", command="touch {tmp}/pwned"),
+        ["tournament", R],
+        "not an env factory",
+    ),
+    (
+        "tournament-config-invalid",
+        write("config.yaml", "env: [toy\n"),
+        ["tournament", R],
+        "config.yaml",
+    ),
     ("play-gif-folder", gif_folder, ["play", R, "--gif", "{tmp}/out.gif"], "out.gif"),
     ("play-gif-no-suffix", nothing, ["play", R, "--gif", "{tmp}/out"], ".gif"),
     ("play-gif-read-only", nothing, ["play", R, "--gif", "/proc/out.gif"], "/proc/out.gif"),
@@ -285,22 +417,46 @@ CASES = [
     ("play-unknown-team", nothing, ["play", R, "-v", "wolf=1"], "wolf"),
     ("play-version-syntax", nothing, ["play", R, "-v", "prey"], "TEAM=VERSION"),
     ("play-db-foreign", foreign_db, ["play", R], "run.db"),
-    ("play-os-system", env_factory("os:system", command="touch {tmp}/pwned"), ["play", R],
-     "not an env factory"),
+    (
+        "play-os-system",
+        env_factory("os:system", command="touch {tmp}/pwned"),
+        ["play", R],
+        "not an env factory",
+    ),
     ("report-out-is-a-file", a_file, ["report", R, "out={tmp}/afile"], "afile"),
     ("crosstest-one-run", nothing, ["crosstest", R], "two"),
     ("crosstest-not-a-run", nothing, ["crosstest", R, "{tmp}"], "not a spwrap run"),
     # sweeps and export
-    ("sweep-one-bad-cell", nothing, ["sweep", "env=toy", "sampler=uniform,unifrom",
-                                     "sweep_dir={tmp}/new"], "in run sampler-unifrom"),
-    ("sweep-setting-as-axis", nothing, ["sweep", "env=toy", "max_parallel=1,2",
-                                        "sweep_dir={tmp}/new"], "setting of the sweep"),
-    ("sweep-bad-executor", nothing, ["sweep", "env=toy", "executor=bogus",
-                                     "sweep_dir={tmp}/new"], "executor"),
-    ("sweep-threads-zero", nothing, ["sweep", "env=toy", "seed=0,1", "threads=0",
-                                     "sweep_dir={tmp}/new"], "threads"),
-    ("report-not-a-sweep", write("sweep.yaml", "grid: {{}}\nruns: [{{name: ../x}}]\n"),
-     ["report", R], "sweep"),
+    (
+        "sweep-one-bad-cell",
+        nothing,
+        ["sweep", "env=toy", "sampler=uniform,unifrom", "sweep_dir={tmp}/new"],
+        "in run sampler-unifrom",
+    ),
+    (
+        "sweep-setting-as-axis",
+        nothing,
+        ["sweep", "env=toy", "max_parallel=1,2", "sweep_dir={tmp}/new"],
+        "setting of the sweep",
+    ),
+    (
+        "sweep-bad-executor",
+        nothing,
+        ["sweep", "env=toy", "executor=bogus", "sweep_dir={tmp}/new"],
+        "executor",
+    ),
+    (
+        "sweep-threads-zero",
+        nothing,
+        ["sweep", "env=toy", "seed=0,1", "threads=0", "sweep_dir={tmp}/new"],
+        "threads",
+    ),
+    (
+        "report-not-a-sweep",
+        write("sweep.yaml", "grid: {{}}\nruns: [{{name: ../x}}]\n"),
+        ["report", R],
+        "sweep",
+    ),
     ("export-unknown-team", nothing, ["export", R, "team=wolf"], "wolf"),
     ("export-out-folder", nothing, ["export", R, "team=prey", "out={tmp}"], ".onnx"),
     ("export-unknown-version", nothing, ["export", R, "team=prey", "version=99"], "99"),
@@ -320,8 +476,9 @@ def test_the_table_is_large_and_its_ids_unique():
 
 
 @pytest.mark.parametrize("name, setup, args, fragment", CASES, ids=[c[0] for c in CASES])
-def test_bad_input_is_one_line_exit_1_and_the_run_is_unchanged(base_run, tmp_path, name,
-                                                                setup, args, fragment):
+def test_bad_input_is_one_line_exit_1_and_the_run_is_unchanged(
+    base_run, tmp_path, name, setup, args, fragment
+):
     run = tmp_path / "run"
     shutil.copytree(base_run, run)
     scratch = tmp_path / "scratch"

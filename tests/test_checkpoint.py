@@ -62,8 +62,11 @@ CASES = [("ppo", False), ("ppo", True), ("sac", True)]
 
 @pytest.mark.parametrize("algo, continuous", CASES, ids=["ppo-discrete", "ppo-box", "sac"])
 def test_save_load_roundtrip_is_exact(tmp_path, algo, continuous):
-    make, load, params = ((make_ppo, load_ppo, PPOParams(n_epochs=1)) if algo == "ppo"
-                          else (make_sac, load_sac, SAC_PARAMS))
+    make, load, params = (
+        (make_ppo, load_ppo, PPOParams(n_epochs=1))
+        if algo == "ppo"
+        else (make_sac, load_sac, SAC_PARAMS)
+    )
     learner = make(_venv(continuous), params, seed=0, steps_hint=64)
     learner.learn(64)
     path = tmp_path / "learners" / "prey-p0-s00001.safetensors"
@@ -88,13 +91,18 @@ def test_save_load_roundtrip_is_exact(tmp_path, algo, continuous):
         assert th.equal(loaded.model.log_ent_coef, learner.model.log_ent_coef)
         for f in ("observations", "actions", "rewards", "dones"):
             n = learner.model.replay_buffer.pos
-            np.testing.assert_array_equal(getattr(loaded.model.replay_buffer, f)[:n],
-                                          getattr(learner.model.replay_buffer, f)[:n])
+            np.testing.assert_array_equal(
+                getattr(loaded.model.replay_buffer, f)[:n],
+                getattr(learner.model.replay_buffer, f)[:n],
+            )
         assert loaded.model.replay_buffer.pos == learner.model.replay_buffer.pos
-    obs = np.random.default_rng(1).random((16, *loaded.model.observation_space.shape),
-                                          dtype=np.float32)
-    np.testing.assert_array_equal(loaded.model.predict(obs, deterministic=True)[0],
-                                  learner.model.predict(obs, deterministic=True)[0])
+    obs = np.random.default_rng(1).random(
+        (16, *loaded.model.observation_space.shape), dtype=np.float32
+    )
+    np.testing.assert_array_equal(
+        loaded.model.predict(obs, deterministic=True)[0],
+        learner.model.predict(obs, deterministic=True)[0],
+    )
     # and both train on identically, bit for bit
     _continue(learner, _venv(continuous))
     _continue(loaded, _venv(continuous))
@@ -123,8 +131,9 @@ def test_load_checks_every_file(tmp_path):
     assert "learners/prey-p0-s00001.buffer.safetensors is missing" in load()
     assert "no recorded sha256" in load(None)
     # a checkpoint of another architecture: every hash right, the shapes wrong
-    other = make_sac(_venv(True), SACParams(learning_starts=8, buffer_size=500, net_arch=[8]),
-                     seed=0)
+    other = make_sac(
+        _venv(True), SACParams(learning_starts=8, buffer_size=500, net_arch=[8]), seed=0
+    )
     hashes = other.save(path, root=tmp_path)
     assert "does not fit" in load(hashes) and "policy.actor.latent_pi.0.weight" in load(hashes)
 
@@ -137,9 +146,18 @@ TINY = ["env=toy", "rounds=1", "steps_per_round=64", "seed=0"]
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("runs")
     api.run([*TINY, "algo.n_epochs=1", f"run_dir={base}/ppo"])
-    api.run([*TINY, "algo=sac", "env.continuous=true", "algo.learning_starts=16",
-             "algo.buffer_size=500", "algo.batch_size=16", "algo.net_arch=[32,32]",
-             f"run_dir={base}/sac"])
+    api.run(
+        [
+            *TINY,
+            "algo=sac",
+            "env.continuous=true",
+            "algo.learning_starts=16",
+            "algo.buffer_size=500",
+            "algo.batch_size=16",
+            "algo.net_arch=[32,32]",
+            f"run_dir={base}/sac",
+        ]
+    )
     return base
 
 
@@ -152,8 +170,9 @@ def _copy(runs: Path, algo: str, dest: Path) -> Path:
 def _state(run: Path) -> dict:
     conn = sqlite3.connect(run / "run.db")
     try:
-        return json.loads(conn.execute(
-            "SELECT state FROM phases ORDER BY seq DESC LIMIT 1").fetchone()[0])
+        return json.loads(
+            conn.execute("SELECT state FROM phases ORDER BY seq DESC LIMIT 1").fetchone()[0]
+        )
     finally:
         conn.close()
 
@@ -199,10 +218,16 @@ def _payload(marker: Path) -> bytes:
 
 def _sb3_zip(marker: Path) -> bytes:
     """An SB3-style checkpoint zip whose ``data`` holds a ``:serialized:`` pickle."""
-    data = {"policy_class": {":type:": "<class 'abc.ABCMeta'>",
-                             ":serialized:": base64.b64encode(_payload(marker)).decode()},
-            "lr_schedule": {":type:": "<class 'function'>",
-                            ":serialized:": base64.b64encode(_payload(marker)).decode()}}
+    data = {
+        "policy_class": {
+            ":type:": "<class 'abc.ABCMeta'>",
+            ":serialized:": base64.b64encode(_payload(marker)).decode(),
+        },
+        "lr_schedule": {
+            ":type:": "<class 'function'>",
+            ":serialized:": base64.b64encode(_payload(marker)).decode(),
+        },
+    }
     out = io.BytesIO()
     with zipfile.ZipFile(out, "w") as z:
         z.writestr("data", json.dumps(data))
@@ -238,8 +263,9 @@ def test_crafted_json_is_refused(runs, tmp_path, rehash):
     doc_path.write_text(json.dumps(doc))
     if rehash:
         _rehash(run)
-        msg = _refused(run, marker, doc_path.relative_to(run).as_posix(),
-                       "not a valid spwrap learner document")
+        msg = _refused(
+            run, marker, doc_path.relative_to(run).as_posix(), "not a valid spwrap learner document"
+        )
         assert "lr_schedule" in msg
         # one key at a time: a payload where a number belongs
         del doc["lr_schedule"]
@@ -293,10 +319,17 @@ def test_resume_of_an_untouched_copy_works(runs, tmp_path):
 
 # --- the guard ----------------------------------------------------------------------------
 FORBIDDEN = [
-    r"^\s*(import|from)\s+(cloud)?pickle\b", r"\b(cloud)?pickle\.loads?\(",
-    r"\b(PPO|SAC|A2C|DQN|TD3|DDPG|BaseAlgorithm)\.load\(", r"\bload_from_zip_file\b",
-    r"allow_pickle\s*=\s*True", r"\bdill\b", r"\bjoblib\.load\(", r"\bshelve\b",
-    r"\bmarshal\.loads?\(", r"yaml\.unsafe_load\(", r"yaml\.(Unsafe|Full)?Loader\b",
+    r"^\s*(import|from)\s+(cloud)?pickle\b",
+    r"\b(cloud)?pickle\.loads?\(",
+    r"\b(PPO|SAC|A2C|DQN|TD3|DDPG|BaseAlgorithm)\.load\(",
+    r"\bload_from_zip_file\b",
+    r"allow_pickle\s*=\s*True",
+    r"\bdill\b",
+    r"\bjoblib\.load\(",
+    r"\bshelve\b",
+    r"\bmarshal\.loads?\(",
+    r"yaml\.unsafe_load\(",
+    r"yaml\.(Unsafe|Full)?Loader\b",
     r"\bnp\.load\((?![^)]*allow_pickle\s*=\s*False)",
 ]
 TORCH_LOAD = re.compile(r"\b(torch|th)\.load\(")
@@ -312,21 +345,27 @@ def _safe_yaml_loader(path: Path, name: str | None) -> bool:
     if name is None:
         return False
     parts = path.with_suffix("").parts
-    module = importlib.import_module(".".join(parts[parts.index("src") + 1:]))
+    module = importlib.import_module(".".join(parts[parts.index("src") + 1 :]))
     loader = getattr(module, name, None) or getattr(yaml, name, None)
     return isinstance(loader, type) and issubclass(loader, yaml.SafeLoader)
 
 
 def test_no_code_path_can_unpickle():
-    files = [p for d in ("src", "plugins") for p in (ROOT / d).rglob("*.py")
-             if "tests" not in p.relative_to(ROOT).parts]
+    files = [
+        p
+        for d in ("src", "plugins")
+        for p in (ROOT / d).rglob("*.py")
+        if "tests" not in p.relative_to(ROOT).parts
+    ]
     assert any(p.name == "sb3.py" for p in files)
     hits = []
     for p in files:
         for n, line in enumerate(p.read_text().splitlines(), 1):
             yaml_load = YAML_LOAD.search(line)
-            if (any(re.search(rx, line) for rx in FORBIDDEN)
-                    or (TORCH_LOAD.search(line) and "weights_only=True" not in line)
-                    or (yaml_load and not _safe_yaml_loader(p, yaml_load.group(1)))):
+            if (
+                any(re.search(rx, line) for rx in FORBIDDEN)
+                or (TORCH_LOAD.search(line) and "weights_only=True" not in line)
+                or (yaml_load and not _safe_yaml_loader(p, yaml_load.group(1)))
+            ):
                 hits.append(f"{p.relative_to(ROOT)}:{n}: {line.strip()}")
     assert not hits, "\n".join(hits)

@@ -16,8 +16,13 @@ runner = CliRunner()
 
 def spwrap(*args, timeout=120):
     """Run the real command in a subprocess, as a user would."""
-    return subprocess.run([sys.executable, "-m", "spwrap.cli", *args], capture_output=True,
-                          text=True, timeout=timeout, env={**os.environ, "COLUMNS": "200"})
+    return subprocess.run(
+        [sys.executable, "-m", "spwrap.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "COLUMNS": "200"},
+    )
 
 
 def test_plugins_table_and_json():
@@ -38,13 +43,23 @@ def test_plugins_json_stdout_is_pure_json():
     assert "drones" in {i["name"] for i in json.loads(res.stdout)["env_packs"]}
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (["env=mpe_tag", "sampler=unifrom"], "'uniform'"),
-    (["env=mpe_tag", "roudns=2"], "rounds"),
-    (["env=mpe_tag", "rounds=two"], "expected int"),
-    (["env=pettingzoo", "env.module=mpe2.simple_tag_v3", "teams.predator=adversary_*",
-      "teams.prey=agnt_*"], "'agnt_*' matches no agent"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["env=mpe_tag", "sampler=unifrom"], "'uniform'"),
+        (["env=mpe_tag", "roudns=2"], "rounds"),
+        (["env=mpe_tag", "rounds=two"], "expected int"),
+        (
+            [
+                "env=pettingzoo",
+                "env.module=mpe2.simple_tag_v3",
+                "teams.predator=adversary_*",
+                "teams.prey=agnt_*",
+            ],
+            "'agnt_*' matches no agent",
+        ),
+    ],
+)
 def test_bad_input_is_one_line_exit_1_no_traceback(args, fragment):
     res = spwrap("run", *args)
     assert res.returncode == 1
@@ -55,8 +70,16 @@ def test_bad_input_is_one_line_exit_1_no_traceback(args, fragment):
 
 def test_mpe_tag_run_end_to_end(tmp_path):
     run_dir = tmp_path / "mpe"
-    res = spwrap("run", "env=mpe_tag", "sampler=uniform", "rounds=2", "steps_per_round=2048",
-                 "seed=0", f"run_dir={run_dir}", timeout=300)
+    res = spwrap(
+        "run",
+        "env=mpe_tag",
+        "sampler=uniform",
+        "rounds=2",
+        "steps_per_round=2048",
+        "seed=0",
+        f"run_dir={run_dir}",
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     assert f"run: {run_dir}" in res.stdout and "6 versions" in res.stdout
     conn = sqlite3.connect(run_dir / "run.db")
@@ -68,8 +91,9 @@ def test_mpe_tag_run_end_to_end(tmp_path):
 
 def test_resume_command(tmp_path):
     run_dir = tmp_path / "r"
-    res = runner.invoke(app, ["run", "-q", "env=toy", "rounds=1", "steps_per_round=64",
-                              f"run_dir={run_dir}"])
+    res = runner.invoke(
+        app, ["run", "-q", "env=toy", "rounds=1", "steps_per_round=64", f"run_dir={run_dir}"]
+    )
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["resume", "-q", str(run_dir), "rounds=2"])
     assert res.exit_code == 0, res.output
@@ -85,9 +109,21 @@ def test_sigkill_mid_run_then_resume_loses_no_committed_phase(tmp_path):
 
     run_dir = tmp_path / "killed"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "spwrap.cli", "run", "-q", "env=toy", "rounds=10",
-         "steps_per_round=512", "algo.n_epochs=2", f"run_dir={run_dir}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "spwrap.cli",
+            "run",
+            "-q",
+            "env=toy",
+            "rounds=10",
+            "steps_per_round=512",
+            "algo.n_epochs=2",
+            f"run_dir={run_dir}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 120
     committed = 0
     while time.time() < deadline and committed < 4:

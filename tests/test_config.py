@@ -8,21 +8,43 @@ from spwrap.config import load_config, load_file, parse_overrides, parse_value
 from spwrap.errors import ConfigError
 
 
-@pytest.mark.parametrize("text, value", [
-    ("3", 3), ("3e-4", 3e-4), ("0.5", 0.5), ("true", True), ("False", False), ("null", None),
-    ("adversary_*", "adversary_*"), ("[64, 64]", [64, 64]), ('{"a": 1}', {"a": 1}),
-    ("uniform", "uniform")])
+@pytest.mark.parametrize(
+    "text, value",
+    [
+        ("3", 3),
+        ("3e-4", 3e-4),
+        ("0.5", 0.5),
+        ("true", True),
+        ("False", False),
+        ("null", None),
+        ("adversary_*", "adversary_*"),
+        ("[64, 64]", [64, 64]),
+        ('{"a": 1}', {"a": 1}),
+        ("uniform", "uniform"),
+    ],
+)
 def test_parse_value(text, value):
     assert parse_value(text) == value
 
 
 def test_parse_overrides_shorthands():
-    tree = parse_overrides(["env=pettingzoo", "env.module=mpe2.simple_tag_v3",
-                            "env.kwargs.num_obstacles=0", "teams.predator=adversary_*",
-                            "teams.predator.algo=sac", "teams.prey=agent_0,agent_1",
-                            "sampler=uniform", "algo.learning_rate=3e-4"])
-    assert tree["env"] == {"name": "pettingzoo", "module": "mpe2.simple_tag_v3",
-                           "kwargs": {"num_obstacles": 0}}
+    tree = parse_overrides(
+        [
+            "env=pettingzoo",
+            "env.module=mpe2.simple_tag_v3",
+            "env.kwargs.num_obstacles=0",
+            "teams.predator=adversary_*",
+            "teams.predator.algo=sac",
+            "teams.prey=agent_0,agent_1",
+            "sampler=uniform",
+            "algo.learning_rate=3e-4",
+        ]
+    )
+    assert tree["env"] == {
+        "name": "pettingzoo",
+        "module": "mpe2.simple_tag_v3",
+        "kwargs": {"num_obstacles": 0},
+    }
     assert tree["teams"]["predator"] == {"agents": ["adversary_*"], "algo": {"name": "sac"}}
     assert tree["teams"]["prey"] == {"agents": ["agent_0", "agent_1"]}
     assert tree["sampler"] == {"name": "uniform"}
@@ -45,19 +67,22 @@ def test_defaults_and_plugin_params(registry):
     assert str(cfg.run_dir).startswith("runs/toy-uniform-")
 
 
-@pytest.mark.parametrize("args, fragments", [
-    (["env=toy", "sampler=unifrom"], ["unknown sampler 'unifrom'", "did you mean 'uniform'"]),
-    (["env=toy", "roudns=3"], ["unknown config key 'roudns'", "did you mean rounds"]),
-    (["env=toy", "rounds=abc"], ["rounds", "'abc'", "expected int"]),
-    (["env=toy", "rounds=0"], ["rounds", "greater than or equal to 1"]),
-    (["env=toy", "env.n_pery=2"], ["'env.n_pery'", "did you mean env.n_prey"]),
-    (["env=toy", "algo.learnig_rate=1"], ["'algo.learnig_rate'", "algo.learning_rate"]),
-    (["env=toy", "sampler.delta=3"], ["'sampler.delta'"]),
-    (["env=toy", "switch=sometimes"], ["switch", "'sometimes'"]),
-    (["env=tyo"], ["unknown env pack 'tyo'", "'toy'"]),
-    ([], ["no env given", "toy"]),
-    (["env=toy", "teams.prey.algo=sca"], ["teams.prey.algo", "unknown backend 'sca'", "'sac'"]),
-])
+@pytest.mark.parametrize(
+    "args, fragments",
+    [
+        (["env=toy", "sampler=unifrom"], ["unknown sampler 'unifrom'", "did you mean 'uniform'"]),
+        (["env=toy", "roudns=3"], ["unknown config key 'roudns'", "did you mean rounds"]),
+        (["env=toy", "rounds=abc"], ["rounds", "'abc'", "expected int"]),
+        (["env=toy", "rounds=0"], ["rounds", "greater than or equal to 1"]),
+        (["env=toy", "env.n_pery=2"], ["'env.n_pery'", "did you mean env.n_prey"]),
+        (["env=toy", "algo.learnig_rate=1"], ["'algo.learnig_rate'", "algo.learning_rate"]),
+        (["env=toy", "sampler.delta=3"], ["'sampler.delta'"]),
+        (["env=toy", "switch=sometimes"], ["switch", "'sometimes'"]),
+        (["env=tyo"], ["unknown env pack 'tyo'", "'toy'"]),
+        ([], ["no env given", "toy"]),
+        (["env=toy", "teams.prey.algo=sca"], ["teams.prey.algo", "unknown backend 'sca'", "'sac'"]),
+    ],
+)
 def test_errors_are_one_line_and_name_the_fix(registry, args, fragments):
     with pytest.raises(ConfigError) as exc:
         load_config(args, registry=registry)
@@ -68,18 +93,23 @@ def test_errors_are_one_line_and_name_the_fix(registry, args, fragments):
 
 
 def test_team_algo_inherits_global_params_of_the_same_backend(registry):
-    cfg = load_config(["env=toy", "algo.n_epochs=2", "teams.prey.algo.gamma=0.5",
-                       "teams.predator.algo=sac"], registry=registry)
+    cfg = load_config(
+        ["env=toy", "algo.n_epochs=2", "teams.prey.algo.gamma=0.5", "teams.predator.algo=sac"],
+        registry=registry,
+    )
     assert cfg.team_algos["prey"].params.n_epochs == 2
     assert cfg.team_algos["prey"].params.gamma == 0.5
     assert cfg.team_algos["predator"].name == "sac"
     assert cfg.team_algos["predator"].params.gamma == 0.99
 
 
-@pytest.mark.parametrize("name, text", [
-    ("c.yaml", "env: toy\nrounds: 7\nsampler:\n  name: latest\nalgo:\n  n_epochs: 2\n"),
-    ("c.toml", 'env = "toy"\nrounds = 7\n[sampler]\nname = "latest"\n[algo]\nn_epochs = 2\n'),
-])
+@pytest.mark.parametrize(
+    "name, text",
+    [
+        ("c.yaml", "env: toy\nrounds: 7\nsampler:\n  name: latest\nalgo:\n  n_epochs: 2\n"),
+        ("c.toml", 'env = "toy"\nrounds = 7\n[sampler]\nname = "latest"\n[algo]\nn_epochs = 2\n'),
+    ],
+)
 def test_config_file_then_overrides(registry, tmp_path: Path, name, text):
     path = tmp_path / name
     path.write_text(text)

@@ -24,16 +24,25 @@ def resolved(args, registry, file=None):
 
 
 # --- order independence -------------------------------------------------------------------
-@pytest.mark.parametrize("first, second", [
-    (["env.max_cycles=77", "env=mpe_tag"], ["env=mpe_tag", "env.max_cycles=77"]),
-    (["env=toy", "sampler.latest_ratio=0.5", "sampler=latest"],
-     ["env=toy", "sampler=latest", "sampler.latest_ratio=0.5"]),
-    (["env=toy", "algo.n_epochs=3", "algo=ppo"], ["env=toy", "algo=ppo", "algo.n_epochs=3"]),
-    (["env=toy", "teams.prey.algo.gamma=0.5", "teams.prey.algo=sac"],
-     ["env=toy", "teams.prey.algo=sac", "teams.prey.algo.gamma=0.5"]),
-    (["env=toy", "teams.prey.algo=sac", "teams.prey=prey_*", "teams.predator=predator_*"],
-     ["env=toy", "teams.predator=predator_*", "teams.prey=prey_*", "teams.prey.algo=sac"]),
-])
+@pytest.mark.parametrize(
+    "first, second",
+    [
+        (["env.max_cycles=77", "env=mpe_tag"], ["env=mpe_tag", "env.max_cycles=77"]),
+        (
+            ["env=toy", "sampler.latest_ratio=0.5", "sampler=latest"],
+            ["env=toy", "sampler=latest", "sampler.latest_ratio=0.5"],
+        ),
+        (["env=toy", "algo.n_epochs=3", "algo=ppo"], ["env=toy", "algo=ppo", "algo.n_epochs=3"]),
+        (
+            ["env=toy", "teams.prey.algo.gamma=0.5", "teams.prey.algo=sac"],
+            ["env=toy", "teams.prey.algo=sac", "teams.prey.algo.gamma=0.5"],
+        ),
+        (
+            ["env=toy", "teams.prey.algo=sac", "teams.prey=prey_*", "teams.predator=predator_*"],
+            ["env=toy", "teams.predator=predator_*", "teams.prey=prey_*", "teams.prey.algo=sac"],
+        ),
+    ],
+)
 def test_order_of_arguments_does_not_matter(registry, first, second):
     assert resolved(first, registry) == resolved(second, registry)
 
@@ -64,22 +73,30 @@ def test_file_params_apply_to_the_plugin_the_overrides_choose(registry, tmp_path
 # --- bad key=value input ------------------------------------------------------------------
 BAD_ARGS = [
     # a parameter the chosen plugin does not have is refused, whatever the order
-    (["env=toy", "sampler=uniform", "sampler.weighting=hard"],
-     ["'sampler.weighting'", "valid keys here"]),
-    (["env=toy", "sampler.weighting=hard", "sampler=uniform"],
-     ["'sampler.weighting'", "valid keys here"]),
+    (
+        ["env=toy", "sampler=uniform", "sampler.weighting=hard"],
+        ["'sampler.weighting'", "valid keys here"],
+    ),
+    (
+        ["env=toy", "sampler.weighting=hard", "sampler=uniform"],
+        ["'sampler.weighting'", "valid keys here"],
+    ),
     (["env.max_cycle=77", "env=mpe_tag"], ["'env.max_cycle'", "did you mean env.max_cycles"]),
     (["env=toy", "algo.buffer_size=10"], ["'algo.buffer_size'", "valid keys here"]),
     (["env=toy", "algo.buffer_size=10", "algo=ppo"], ["'algo.buffer_size'"]),
     (["env=toy", "teams.prey.algo.buffer_size=5"], ["'teams.prey.algo.buffer_size'"]),
-    (["env=toy", "teams.prey.algo.n_epochs=3", "teams.prey.algo=sac"],
-     ["'teams.prey.algo.n_epochs'"]),
+    (
+        ["env=toy", "teams.prey.algo.n_epochs=3", "teams.prey.algo=sac"],
+        ["'teams.prey.algo.n_epochs'"],
+    ),
     # a key path into a single value
     (["env=toy", "rounds=1", "rounds.x=1"], ["rounds.x", "rounds is a single value"]),
     (["env=toy", "rounds.x=1", "rounds=1"], ["rounds.x", "rounds is a single value"]),
     (["env=toy", "seed.a=2"], ["seed.a", "seed is a single value"]),
-    (["env=toy", "sampler=latest", "sampler.latest_ratio.x=1"],
-     ["sampler.latest_ratio.x", "sampler.latest_ratio is a single value"]),
+    (
+        ["env=toy", "sampler=latest", "sampler.latest_ratio.x=1"],
+        ["sampler.latest_ratio.x", "sampler.latest_ratio is a single value"],
+    ),
     # seeds
     (["env=toy", "seed=-1"], ["seed", "-1", "0 to 4294967295"]),
     (["env=toy", f"seed={2**70}"], ["seed", str(2**70), "0 to 4294967295"]),
@@ -97,12 +114,18 @@ BAD_ARGS = [
     (["env=toy", f"rounds={10**23}"], ["rounds", "1 to 2147483647"]),
     (["env=toy", f"n_envs={10**12}"], ["n_envs", "1 to 2147483647"]),
     (["env=toy", f"steps_per_round={2**40}"], ["steps_per_round", "1 to 2147483647"]),
-    (["env=toy", f"rounds={2**29}", "population_size=4"],
-     ["phases", "rounds=536870912", "2 teams", "population_size=4", "lower rounds"]),
-    (["env=toy", "rounds=2", "steps_per_round=64", "save_every=100"],
-     ["save_every=100", "steps_per_round=64"]),
-    (["env=toy", f"rounds={2**25}", "save_every=128", "steps_per_round=128"],
-     ["versions", "save_every=128"]),
+    (
+        ["env=toy", f"rounds={2**29}", "population_size=4"],
+        ["phases", "rounds=536870912", "2 teams", "population_size=4", "lower rounds"],
+    ),
+    (
+        ["env=toy", "rounds=2", "steps_per_round=64", "save_every=100"],
+        ["save_every=100", "steps_per_round=64"],
+    ),
+    (
+        ["env=toy", f"rounds={2**25}", "save_every=128", "steps_per_round=128"],
+        ["versions", "save_every=128"],
+    ),
 ]
 
 
@@ -128,15 +151,26 @@ def test_file_param_for_another_plugin_names_its_source(registry, tmp_path: Path
         assert frag in msg, msg
 
 
-@pytest.mark.parametrize("name, content, fragments", [
-    ("dup.yaml", "rounds: 1\nseed: 2\nrounds: 3\n", ["'rounds'", "twice", "lines 1 and 3"]),
-    ("dup.yml", "sampler:\n  name: pfsp\n  name: uniform\n", ["'sampler.name'", "lines 2 and 3"]),
-    ("dup.toml", "rounds = 1\nrounds = 2\n", ["is not valid", "line 2"]),
-    ("latin1.yaml", "env: toy\n# caf\xe9\n".encode("latin-1"), ["is not UTF-8", "line 2"]),
-    ("latin1.toml", 'env = "caf\xe9"\n'.encode("latin-1"), ["is not UTF-8"]),
-    ("seed.yaml", "env: toy\nseed:\n  a: 2\n", ["seed is a single value"]),
-    ("roudns.yaml", "env: toy\nroudns: 2\n", ["'roudns'", "did you mean rounds", "config file"]),
-])
+@pytest.mark.parametrize(
+    "name, content, fragments",
+    [
+        ("dup.yaml", "rounds: 1\nseed: 2\nrounds: 3\n", ["'rounds'", "twice", "lines 1 and 3"]),
+        (
+            "dup.yml",
+            "sampler:\n  name: pfsp\n  name: uniform\n",
+            ["'sampler.name'", "lines 2 and 3"],
+        ),
+        ("dup.toml", "rounds = 1\nrounds = 2\n", ["is not valid", "line 2"]),
+        ("latin1.yaml", "env: toy\n# caf\xe9\n".encode("latin-1"), ["is not UTF-8", "line 2"]),
+        ("latin1.toml", 'env = "caf\xe9"\n'.encode("latin-1"), ["is not UTF-8"]),
+        ("seed.yaml", "env: toy\nseed:\n  a: 2\n", ["seed is a single value"]),
+        (
+            "roudns.yaml",
+            "env: toy\nroudns: 2\n",
+            ["'roudns'", "did you mean rounds", "config file"],
+        ),
+    ],
+)
 def test_bad_config_files(registry, tmp_path: Path, name, content, fragments):
     f = tmp_path / name
     f.write_bytes(content if isinstance(content, bytes) else content.encode())
@@ -172,13 +206,22 @@ def test_nothing_is_built_from_rounds(registry):
 MPE = ["adversary_0", "adversary_1", "adversary_2", "agent_0"]
 
 
-@pytest.mark.parametrize("teams, fragments", [
-    ({"predator": "adversary_*"},
-     ["every agent must be in a team", "agent_0", "predator: adversary_0, adversary_1",
-      "teams.NAME='agent_*'"]),
-    ({"all": "*"}, ["at least two teams", "'all'"]),
-    ({"predator": [], "prey": "agent_*"}, ["has no agent pattern", "'adversary_*'"]),
-])
+@pytest.mark.parametrize(
+    "teams, fragments",
+    [
+        (
+            {"predator": "adversary_*"},
+            [
+                "every agent must be in a team",
+                "agent_0",
+                "predator: adversary_0, adversary_1",
+                "teams.NAME='agent_*'",
+            ],
+        ),
+        ({"all": "*"}, ["at least two teams", "'all'"]),
+        ({"predator": [], "prey": "agent_*"}, ["has no agent pattern", "'adversary_*'"]),
+    ],
+)
 def test_team_errors_say_what_to_do(teams, fragments):
     with pytest.raises(TeamSpecError) as exc:
         TeamSpec(teams).resolve(MPE)
@@ -189,13 +232,17 @@ def test_team_errors_say_what_to_do(teams, fragments):
 
 
 # --- memory budget ------------------------------------------------------------------------
-SHAPES = ({"predator": (10,), "prey": (10,)}, {"predator": (2,), "prey": ()},
-          {"predator": 1, "prey": 1})
+SHAPES = (
+    {"predator": (10,), "prey": (10,)},
+    {"predator": (2,), "prey": ()},
+    {"predator": 1, "prey": 1},
+)
 
 
 def test_memory_estimate_counts_buffers_learners_and_env_copies(registry):
-    cfg = load_config(["env=toy", "algo.n_steps=100", "n_envs=4", "population_size=3"],
-                      registry=registry)
+    cfg = load_config(
+        ["env=toy", "algo.n_steps=100", "n_envs=4", "population_size=3"], registry=registry
+    )
     est = estimate_memory(cfg, *SHAPES)
     rollout = 100 * 4 * (10 + 2 + 6) * 4 + 100 * 4 * (10 + 1 + 6) * 4
     envs = 2 * 3 * 4 * budget.ENV_COPY_BYTES
@@ -211,19 +258,21 @@ def test_ppo_rollout_shrinks_like_sb3_when_n_steps_is_unset(registry):
 
 
 def test_sac_replay_buffer_counts_only_what_the_run_fills(registry):
-    cfg = load_config(["env=toy", "algo=sac", "rounds=2", "steps_per_round=100"],
-                      registry=registry)
+    cfg = load_config(["env=toy", "algo=sac", "rounds=2", "steps_per_round=100"], registry=registry)
     est = estimate_memory(cfg, *SHAPES)
     assert est.parts["predator replay buffer"] == 200 * (2 * 10 + 2 + 3) * 4
     assert est.allocation == 1_000_000 * (2 * 10 + 2 + 3) * 4
 
 
-@pytest.mark.parametrize("args, fragments", [
-    ([f"n_envs={10**9}"], ["n_envs"]),
-    ([f"algo.n_steps={10**9}"], ["algo.n_steps"]),
-    (["teams.prey.algo=ppo", f"teams.prey.algo.n_steps={10**9}"], ["teams.prey.algo.n_steps"]),
-    (["population_size=2000", "algo.n_steps=100000"], ["population_size"]),
-])
+@pytest.mark.parametrize(
+    "args, fragments",
+    [
+        ([f"n_envs={10**9}"], ["n_envs"]),
+        ([f"algo.n_steps={10**9}"], ["algo.n_steps"]),
+        (["teams.prey.algo=ppo", f"teams.prey.algo.n_steps={10**9}"], ["teams.prey.algo.n_steps"]),
+        (["population_size=2000", "algo.n_steps=100000"], ["population_size"]),
+    ],
+)
 def test_runs_that_cannot_fit_are_refused(registry, args, fragments):
     cfg = load_config(["env=toy", *args], registry=registry)
     with pytest.raises(ConfigError) as exc:
@@ -253,12 +302,15 @@ def test_machine_memory_is_read():
 
 
 # --- through the real command -------------------------------------------------------------
-@pytest.mark.parametrize("args, fragment", [
-    (["env.max_cycle=77", "env=mpe_tag"], "did you mean env.max_cycles"),
-    (["env="], "env needs a pack name: env=NAME; available:"),
-    (["env=toy", "seed=-1"], "0 to 4294967295"),
-    (["env=toy", "rounds=1", "rounds.x=1"], "rounds is a single value"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["env.max_cycle=77", "env=mpe_tag"], "did you mean env.max_cycles"),
+        (["env="], "env needs a pack name: env=NAME; available:"),
+        (["env=toy", "seed=-1"], "0 to 4294967295"),
+        (["env=toy", "rounds=1", "rounds.x=1"], "rounds is a single value"),
+    ],
+)
 def test_cli_prints_one_error_line(tmp_path: Path, args, fragment):
     assert fragment in error_line(spwrap("run", *args, cwd=tmp_path))
 
@@ -271,13 +323,21 @@ def test_cli_duplicate_key_and_directory_config(tmp_path: Path):
 
 
 def test_cli_single_team_names_the_agents_left_out(tmp_path: Path):
-    line = error_line(spwrap("run", "env=pettingzoo", "env.module=mpe2.simple_tag_v3",
-                             "teams.predator=adversary_*", f"run_dir={tmp_path / 'r'}",
-                             cwd=tmp_path))
+    line = error_line(
+        spwrap(
+            "run",
+            "env=pettingzoo",
+            "env.module=mpe2.simple_tag_v3",
+            "teams.predator=adversary_*",
+            f"run_dir={tmp_path / 'r'}",
+            cwd=tmp_path,
+        )
+    )
     assert "every agent must be in a team" in line and "agent_0" in line
     assert not (tmp_path / "r").exists()
 
 
 def test_parse_overrides_merges_a_plugin_name_into_its_params():
     assert parse_overrides(["env.max_cycles=77", "env=mpe_tag"]) == {
-        "env": {"max_cycles": 77, "name": "mpe_tag"}}
+        "env": {"max_cycles": 77, "name": "mpe_tag"}
+    }

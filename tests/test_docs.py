@@ -22,7 +22,7 @@ pytest.importorskip("mkdocs", reason="the docs extra: pip install -e '.[docs]'")
 pytest.importorskip("material", reason="the docs extra: pip install -e '.[docs]'")
 pytest.importorskip("mkdocstrings_handlers.python", reason="the docs extra")
 
-from pydantic import BaseModel  # noqa: E402
+from pydantic import BaseModel
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_PACKS = ("arena", "drones", "mpe_tag", "pettingzoo", "toy")
@@ -42,7 +42,12 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "NO_MKDOCS_2_WARNING": "1"}
     proc = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, f"mkdocs build --strict failed:\n{proc.stdout}\n{proc.stderr}"
     assert _snapshot(ROOT / "docs") == docs_before, "the build wrote into docs/"
     assert (ROOT / "site").exists() == had_site, "the build wrote site/ into the repository"
@@ -59,7 +64,7 @@ def section(text: str, anchor: str) -> str:
     start = re.search(rf'<h[1-6][^>]* id="{re.escape(anchor)}"', text)
     assert start, f"no heading with id {anchor!r}"
     end = re.compile(r"<h[23][ >]").search(text, start.end())
-    return html.unescape(text[start.start(): end.start() if end else len(text)])
+    return html.unescape(text[start.start() : end.start() if end else len(text)])
 
 
 def codes(text: str) -> set[str]:
@@ -87,8 +92,15 @@ def run_keys() -> list[str]:
 
 
 def test_the_site_builds_strict_and_renders_the_python_api(site):
-    for uri in ("getting-started", "concepts", "evaluation", "samplers", "security",
-                "plugin-guide", *(f"env-packs/{p}" for p in SHIPPED_PACKS)):
+    for uri in (
+        "getting-started",
+        "concepts",
+        "evaluation",
+        "samplers",
+        "security",
+        "plugin-guide",
+        *(f"env-packs/{p}" for p in SHIPPED_PACKS),
+    ):
         assert (site / uri / "index.html").exists(), uri
     api = page(site, "reference/python/api")
     assert 'id="spwrap.api.run"' in api and 'id="spwrap.api.tournament"' in api
@@ -117,8 +129,11 @@ def test_config_reference_lists_every_key_of_the_run_and_of_the_shipped_plugins(
                 missing.append(f"{key} (sampler={name})")
     for name in registry.backends.names():
         here = codes(section(text, f"algo-{name}"))
-        missing += [f"algo.{f} (algo={name})" for f in registry.backend(name).Params.model_fields
-                    if f"algo.{f}" not in here]
+        missing += [
+            f"algo.{f} (algo={name})"
+            for f in registry.backend(name).Params.model_fields
+            if f"algo.{f}" not in here
+        ]
     assert not missing, f"keys missing from the config reference: {missing}"
 
 

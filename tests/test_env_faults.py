@@ -12,6 +12,8 @@ from functools import partial
 import gymnasium as gym
 import numpy as np
 import pytest
+from faultkit import error_line, spwrap
+from runkit import rows
 
 from spwrap import api
 from spwrap.batched import BatchedSelfPlayVecEnv
@@ -22,14 +24,12 @@ from spwrap.gym_view import SelfPlayEnv
 from spwrap.match import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
-from faultkit import error_line, spwrap
-from runkit import rows
 
 TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
 
 # A module the pettingzoo pack imports (env.module=faulty_env_mod): two agents, episodes of
 # 10 steps, misbehaving as ``fault`` (or the module's FAULT) says at step ``at``.
-FAULTY_ENV = '''
+FAULTY_ENV = """
 import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
@@ -99,7 +99,7 @@ class Faulty(ParallelEnv):
 
 def parallel_env(**kwargs):
     return Faulty(**kwargs)
-'''
+"""
 
 MOD = "faulty_env_mod"
 
@@ -118,8 +118,9 @@ def faulty(tmp_path, monkeypatch):
     sys.modules.pop(MOD, None)
 
 
-def venv(faulty, bad: dict, copies: int = 4, bad_copy: int = 3, learner: str = "predator",
-         **kw) -> SelfPlayVecEnv:
+def venv(
+    faulty, bad: dict, copies: int = 4, bad_copy: int = 3, learner: str = "predator", **kw
+) -> SelfPlayVecEnv:
     fns = [partial(faulty.Faulty, fault="none")] * copies
     fns[bad_copy] = partial(faulty.Faulty, **bad)
     other = "prey" if learner == "predator" else "predator"
@@ -136,23 +137,48 @@ def steps(v, n: int):
 
 
 # --- SelfPlayVecEnv -------------------------------------------------------------------------
-@pytest.mark.parametrize("bad, n, message", [
-    ({"fault": "step"}, 5, "env raised ValueError('boom') in step() at step 5 of copy 3"),
-    ({"fault": "reset"}, 0, "env raised RuntimeError('boom in reset') in reset() of copy 3"),
-    ({"fault": "nan_obs"}, 5, "observation of predator_0 is NaN at step 5 of copy 3"),
-    ({"fault": "nan_obs", "agent": "prey_0"}, 6,  # the opponent's: seen when it acts
-     "observation of prey_0 is NaN at step 5 of copy 3"),
-    ({"fault": "inf_reward"}, 5, "reward of predator_0 is inf at step 5 of copy 3"),
-    ({"fault": "inf_reward", "agent": "prey_0"}, 5, "reward of prey_0 is inf at step 5 of copy 3"),
-    ({"fault": "shape"}, 5, "observation of predator_0 has shape (2,), not (3,) of its "
-                            "observation_space, at step 5 of copy 3"),
-    ({"fault": "old_reset"}, 0, "env.reset() of copy 3 returned only the observations, not "
-                                "(observations, infos): the old gym API"),
-    ({"fault": "old_step"}, 1, "env.step() at step 1 of copy 3 returned 4 values: the old gym "
-                               "API (one done flag)"),
-    ({"fault": "list_rewards"}, 1, "env.step() at step 1 of copy 3 returned its rewards as 2 "
-                                   "values, not a dict keyed by agent"),
-])
+@pytest.mark.parametrize(
+    "bad, n, message",
+    [
+        ({"fault": "step"}, 5, "env raised ValueError('boom') in step() at step 5 of copy 3"),
+        ({"fault": "reset"}, 0, "env raised RuntimeError('boom in reset') in reset() of copy 3"),
+        ({"fault": "nan_obs"}, 5, "observation of predator_0 is NaN at step 5 of copy 3"),
+        (
+            {"fault": "nan_obs", "agent": "prey_0"},
+            6,  # the opponent's: seen when it acts
+            "observation of prey_0 is NaN at step 5 of copy 3",
+        ),
+        ({"fault": "inf_reward"}, 5, "reward of predator_0 is inf at step 5 of copy 3"),
+        (
+            {"fault": "inf_reward", "agent": "prey_0"},
+            5,
+            "reward of prey_0 is inf at step 5 of copy 3",
+        ),
+        (
+            {"fault": "shape"},
+            5,
+            "observation of predator_0 has shape (2,), not (3,) of its "
+            "observation_space, at step 5 of copy 3",
+        ),
+        (
+            {"fault": "old_reset"},
+            0,
+            "env.reset() of copy 3 returned only the observations, not "
+            "(observations, infos): the old gym API",
+        ),
+        (
+            {"fault": "old_step"},
+            1,
+            "env.step() at step 1 of copy 3 returned 4 values: the old gym API (one done flag)",
+        ),
+        (
+            {"fault": "list_rewards"},
+            1,
+            "env.step() at step 1 of copy 3 returned its rewards as 2 "
+            "values, not a dict keyed by agent",
+        ),
+    ],
+)
 def test_selfplay_vecenv_names_the_fault(faulty, bad, n, message):
     v = venv(faulty, bad)
     with pytest.raises(EnvError) as err:
@@ -162,16 +188,18 @@ def test_selfplay_vecenv_names_the_fault(faulty, bad, n, message):
 
 
 def test_an_env_factory_that_raises_names_the_copy(faulty):
-    with pytest.raises(EnvError, match=re.escape(
-            "the env factory of copy 3 raised ValueError('boom in init')")):
+    with pytest.raises(
+        EnvError, match=re.escape("the env factory of copy 3 raised ValueError('boom in init')")
+    ):
         venv(faulty, {"fault": "init"})
 
 
 def test_nan_after_the_auto_reset_says_so(faulty):
     # at=0: the observation that reset() returns is NaN
     v = venv(faulty, {"fault": "nan_obs", "at": 0})
-    with pytest.raises(EnvError, match=re.escape(
-            "observation of predator_0 is NaN after reset() of copy 3")):
+    with pytest.raises(
+        EnvError, match=re.escape("observation of predator_0 is NaN after reset() of copy 3")
+    ):
         v.reset()
 
 
@@ -189,11 +217,13 @@ def test_gym_view_names_the_fault(faulty):
     view = SelfPlayEnv(faulty.Faulty(fault="nan_obs", at=2), TEAMS, "predator", pool)
     view.reset(seed=0)
     view.step(0)
-    with pytest.raises(EnvError, match=re.escape(
-            "observation of predator_0 is NaN at step 2 of copy 0")):
+    with pytest.raises(
+        EnvError, match=re.escape("observation of predator_0 is NaN at step 2 of copy 0")
+    ):
         view.step(0)
-    view = SelfPlayEnv(faulty.Faulty(fault="nan_obs", at=2), TEAMS, "predator", pool,
-                       check_finite=False)
+    view = SelfPlayEnv(
+        faulty.Faulty(fault="nan_obs", at=2), TEAMS, "predator", pool, check_finite=False
+    )
     view.reset(seed=0)
     view.step(0)
     assert np.isnan(view.step(0)[0][1])
@@ -240,17 +270,26 @@ class TinyCore:
         return out[:4] if self.fault == "four" else out
 
 
-@pytest.mark.parametrize("core, message", [
-    (TinyCore(fault="nan_obs"), "observation of prey_0 is NaN at step 5 of copy 2"),
-    (TinyCore(fault="nan_obs", agent=0, copy=1), "observation of predator_0 is NaN at step 5 "
-                                                 "of copy 1"),
-    (TinyCore(fault="inf_reward"), "reward of prey_0 is -inf at step 5 of copy 2"),
-    (TinyCore(fault="step"), "env raised ValueError('boom') in step() of its batched core of 4 "
-                             "copies"),
-    (TinyCore(fault="shape"), "the batched core's step() returned observations of shape "
-                              "(4, 2, 2), not (4, 2, 3)"),
-    (TinyCore(fault="four"), "the batched core's step() returned 4 values, not the 5"),
-])
+@pytest.mark.parametrize(
+    "core, message",
+    [
+        (TinyCore(fault="nan_obs"), "observation of prey_0 is NaN at step 5 of copy 2"),
+        (
+            TinyCore(fault="nan_obs", agent=0, copy=1),
+            "observation of predator_0 is NaN at step 5 of copy 1",
+        ),
+        (TinyCore(fault="inf_reward"), "reward of prey_0 is -inf at step 5 of copy 2"),
+        (
+            TinyCore(fault="step"),
+            "env raised ValueError('boom') in step() of its batched core of 4 copies",
+        ),
+        (
+            TinyCore(fault="shape"),
+            "the batched core's step() returned observations of shape (4, 2, 2), not (4, 2, 3)",
+        ),
+        (TinyCore(fault="four"), "the batched core's step() returned 4 values, not the 5"),
+    ],
+)
 def test_batched_vecenv_names_the_fault(core, message):
     pool = FixedOpponents({"prey": RandomOpponent(gym.spaces.Discrete(2), seed=0)})
     v = BatchedSelfPlayVecEnv(core, TEAMS, "predator", pool)
@@ -261,26 +300,40 @@ def test_batched_vecenv_names_the_fault(core, message):
 
 def test_batched_check_finite_false_lets_nan_through():
     pool = FixedOpponents({"prey": RandomOpponent(gym.spaces.Discrete(2), seed=0)})
-    v = BatchedSelfPlayVecEnv(TinyCore(fault="nan_obs", agent=0), TEAMS, "predator", pool,
-                              check_finite=False)
+    v = BatchedSelfPlayVecEnv(
+        TinyCore(fault="nan_obs", agent=0), TEAMS, "predator", pool, check_finite=False
+    )
     obs, *_ = steps(v, 5)
     assert np.isnan(obs[2, 2]) and np.isfinite(np.delete(obs, 2, axis=0)).all()
 
 
 # --- the trainer ---------------------------------------------------------------------------------
 def run_args(run_dir, *extra):
-    return ["env=pettingzoo", f"env.module={MOD}", "teams.predator=predator_0",
-            "teams.prey=prey_0", "rounds=1", "steps_per_round=64", "algo.n_epochs=1",
-            "n_envs=2", f"run_dir={run_dir}", *extra]
+    return [
+        "env=pettingzoo",
+        f"env.module={MOD}",
+        "teams.predator=predator_0",
+        "teams.prey=prey_0",
+        "rounds=1",
+        "steps_per_round=64",
+        "algo.n_epochs=1",
+        "n_envs=2",
+        f"run_dir={run_dir}",
+        *extra,
+    ]
 
 
-@pytest.mark.parametrize("fault, team, start", [
-    ("step", "predator", "env raised ValueError('boom') in step() at step 5 of copy 0"),
-    ("nan_obs", "predator", "observation of predator_0 is NaN at step 5 of copy 0"),
-    ("inf_reward", "prey", "reward of prey_0 is inf at step 5 of copy 0"),
-])
-def test_a_fault_during_training_ends_the_run_keeping_its_committed_phases(faulty, tmp_path,
-                                                                           fault, team, start):
+@pytest.mark.parametrize(
+    "fault, team, start",
+    [
+        ("step", "predator", "env raised ValueError('boom') in step() at step 5 of copy 0"),
+        ("nan_obs", "predator", "observation of predator_0 is NaN at step 5 of copy 0"),
+        ("inf_reward", "prey", "reward of prey_0 is inf at step 5 of copy 0"),
+    ],
+)
+def test_a_fault_during_training_ends_the_run_keeping_its_committed_phases(
+    faulty, tmp_path, fault, team, start
+):
     run_dir = tmp_path / "r"
     agent = f"{team}_0"
     # the fault hits from the phase of `team` on (prey trains second: the predator's is kept)
@@ -292,8 +345,10 @@ def test_a_fault_during_training_ends_the_run_keeping_its_committed_phases(fault
         api.run(args)
     msg = str(err.value)
     assert msg.startswith(start), msg
-    assert msg.endswith(f"; in round 0, team {team}: the run is kept up to its last committed "
-                        f"phase; fix the env and continue with spwrap resume {run_dir}"), msg
+    assert msg.endswith(
+        f"; in round 0, team {team}: the run is kept up to its last committed "
+        f"phase; fix the env and continue with spwrap resume {run_dir}"
+    ), msg
     assert "\n" not in msg
     # nothing of the failed phase is committed: only the initial versions' phase
     assert rows(run_dir, "SELECT seq FROM phases") == [(0,)]
@@ -306,17 +361,26 @@ def test_any_other_exception_out_of_the_env_is_converted(faulty, tmp_path):
     with pytest.raises(EnvError) as err:
         api.run(run_args(run_dir, "env.kwargs.fault=array_flags"))
     msg = str(err.value)
-    assert msg.startswith("stepping the env failed with ValueError('The truth value of an "
-                          "array"), msg
-    assert re.search(r"\(at match\.py:\d+ in step\(\)\); in round 0, team predator: the run is "
-                     r"kept", msg), msg
+    assert msg.startswith("stepping the env failed with ValueError('The truth value of an array"), (
+        msg
+    )
+    assert re.search(
+        r"\(at match\.py:\d+ in step\(\)\); in round 0, team predator: the run is "
+        r"kept",
+        msg,
+    ), msg
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the prey trains on inf rewards
 def test_check_finite_false_is_passed_to_the_learners_env(faulty, tmp_path):
     # the prey's inf reward reaches only its return while the predator trains
-    args = run_args(tmp_path / "r", "env.kwargs.fault=inf_reward", "env.kwargs.agent=prey_0",
-                    "team_order=[predator,prey]", "rounds=1")
+    args = run_args(
+        tmp_path / "r",
+        "env.kwargs.fault=inf_reward",
+        "env.kwargs.agent=prey_0",
+        "team_order=[predator,prey]",
+        "rounds=1",
+    )
     with pytest.raises(EnvError, match=re.escape("reward of prey_0 is inf at step 5 of copy 0")):
         api.run(args)
     api.run(args[:-1] + ["check_finite=false", f"run_dir={tmp_path}/r2"])
@@ -325,8 +389,12 @@ def test_check_finite_false_is_passed_to_the_learners_env(faulty, tmp_path):
 
 
 def test_env_constructor_that_raises_names_the_pack(faulty, tmp_path):
-    with pytest.raises(EnvError, match=re.escape(
-            "env pack 'pettingzoo' could not make its env: it raised ValueError('boom in init')")):
+    with pytest.raises(
+        EnvError,
+        match=re.escape(
+            "env pack 'pettingzoo' could not make its env: it raised ValueError('boom in init')"
+        ),
+    ):
         api.run(run_args(tmp_path / "r", "env.kwargs.fault=init"))
     assert not (tmp_path / "r").exists()
 
@@ -347,13 +415,19 @@ def test_match_runner_names_the_match_and_stores_nothing(faulty, trained):
         spec = MatchSpec((pred, prey), episodes=3, seed=7)
         with pytest.raises(EnvError) as err:
             MatchRunner(run.env, n_envs=2).play([spec], [run])
-    assert str(err.value) == (f"observation of predator_0 is NaN at step 5 of copy 0, in the "
-                              f"match predator {pred.version} vs prey {prey.version}, episode 0 "
-                              f"(seed 7)")
+    assert str(err.value) == (
+        f"observation of predator_0 is NaN at step 5 of copy 0, in the "
+        f"match predator {pred.version} vs prey {prey.version}, episode 0 "
+        f"(seed 7)"
+    )
     assert rows(trained, "SELECT COUNT(*) FROM matches") == [(0,)]
     faulty.FAULT = "step"
-    with pytest.raises(EnvError, match=re.escape(
-            "env raised ValueError('boom') in step() at step 5 of copy 0, in the match")):
+    with pytest.raises(
+        EnvError,
+        match=re.escape(
+            "env raised ValueError('boom') in step() at step 5 of copy 0, in the match"
+        ),
+    ):
         api.tournament(trained, ["every=1", "episodes=1"])
 
 
@@ -362,8 +436,9 @@ def test_play_names_the_fault_and_the_versions(faulty, trained):
     with EvalRun.open(trained) as run:
         with pytest.raises(EnvError) as err:
             play_episode(run, render=False, seed=3)
-    assert str(err.value).startswith("reward of predator_0 is inf at step 5 of the episode, "
-                                     "playing predator predator-p0-v"), str(err.value)
+    assert str(err.value).startswith(
+        "reward of predator_0 is inf at step 5 of the episode, playing predator predator-p0-v"
+    ), str(err.value)
     assert str(err.value).endswith("(seed 3)")
 
 
@@ -374,8 +449,10 @@ def test_cli_fault_is_one_line_and_the_fixed_env_resumes(faulty, tmp_path):
     env = {"PYTHONPATH": str(faulty.DIR)}
     run_dir = tmp_path / "cli"
     line = error_line(spwrap("run", *run_args(run_dir), "-q", env=env, cwd=tmp_path))
-    assert line.startswith("error: env raised ValueError('boom') in step() at step 5 of copy 0; "
-                           "in round 0, team predator: the run is kept"), line
+    assert line.startswith(
+        "error: env raised ValueError('boom') in step() at step 5 of copy 0; "
+        "in round 0, team predator: the run is kept"
+    ), line
     assert line.endswith(f"continue with spwrap resume {run_dir}")
     mod_file.write_text(FAULTY_ENV)  # the env fixed
     res = spwrap("resume", run_dir, "-q", env=env, cwd=tmp_path)
@@ -385,6 +462,13 @@ def test_cli_fault_is_one_line_and_the_fixed_env_resumes(faulty, tmp_path):
 
 def test_cli_old_gym_api_is_one_line(faulty, tmp_path):
     env = {"PYTHONPATH": str(faulty.DIR)}
-    line = error_line(spwrap("run", *run_args(tmp_path / "r", "env.kwargs.fault=old_step"), "-q",
-                             env=env, cwd=tmp_path))
+    line = error_line(
+        spwrap(
+            "run",
+            *run_args(tmp_path / "r", "env.kwargs.fault=old_step"),
+            "-q",
+            env=env,
+            cwd=tmp_path,
+        )
+    )
     assert "env.step() at step 1 of copy 0 returned 4 values: the old gym API" in line

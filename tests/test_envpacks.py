@@ -12,8 +12,12 @@ from spwrap.registry import build_registry
 from spwrap.testing import check_env_pack
 
 # Short episodes keep the suite fast; packs not listed run with their defaults.
-FAST = {"mpe_tag": {"max_cycles": 50}, "arena": {"max_cycles": 50}, "drones": {"max_cycles": 50},
-        "toy": {"n_prey": 2, "leave": True}}
+FAST = {
+    "mpe_tag": {"max_cycles": 50},
+    "arena": {"max_cycles": 50},
+    "drones": {"max_cycles": 50},
+    "toy": {"n_prey": 2, "leave": True},
+}
 NEEDS_SETUP = {"pettingzoo"}  # needs env.module and teams; tested below
 
 PACKS = [n for n in build_registry().env_packs.names() if n not in NEEDS_SETUP]
@@ -31,8 +35,9 @@ def test_mpe_tag_catch_ends_episode_with_thesis_reward(registry):
     world = env.unwrapped.world
     pred, prey = world.agents
     pred.state.p_pos = prey.state.p_pos.copy()  # put the predator on the prey
-    _, rewards, terms, truncs, infos = env.step({a: env.action_space(a).sample() * 0
-                                                 for a in env.agents})
+    _, rewards, terms, truncs, infos = env.step(
+        {a: env.action_space(a).sample() * 0 for a in env.agents}
+    )
     assert terms == {"adversary_0": True, "agent_0": True}
     assert rewards == {"adversary_0": 10.0, "agent_0": -10.0}
     assert infos["agent_0"]["winner"] == "predator" and env.agents == []
@@ -58,8 +63,14 @@ def test_mpe_tag_time_limit_gives_prey_the_win(registry):
 @pytest.mark.parametrize("n_pred, n_prey, continuous", [(1, 1, True), (3, 2, False)])
 def test_mpe_tag_n_vs_m(registry, n_pred, n_prey, continuous):
     pack = registry.env_pack("mpe_tag")
-    params = pack.params({"n_predators": n_pred, "n_prey": n_prey,
-                          "continuous_actions": continuous, "max_cycles": 30})
+    params = pack.params(
+        {
+            "n_predators": n_pred,
+            "n_prey": n_prey,
+            "continuous_actions": continuous,
+            "max_cycles": 30,
+        }
+    )
     env = pack.make_env(params)
     teams = pack.team_spec(params).resolve(env.possible_agents)
     assert len(teams["predator"]) == n_pred and len(teams["prey"]) == n_prey
@@ -67,23 +78,26 @@ def test_mpe_tag_n_vs_m(registry, n_pred, n_prey, continuous):
 
 def test_pettingzoo_pack_wraps_any_parallel_env(registry):
     pack = registry.env_pack("pettingzoo")
-    params = pack.params({"module": "mpe2.simple_tag_v3",
-                          "kwargs": {"num_obstacles": 0, "max_cycles": 25}})
+    params = pack.params(
+        {"module": "mpe2.simple_tag_v3", "kwargs": {"num_obstacles": 0, "max_cycles": 25}}
+    )
     env = pack.make_env(params)
     assert TeamSpec({"predator": "adversary_*", "prey": "agent_*"}).resolve(env.possible_agents)
     parallel_api_test(pack.make_env(params), num_cycles=30)
     with pytest.raises(ConfigError, match="teams.<team>=PATTERNS"):
         pack.team_spec(params)
-    for bad, msg in [({"module": ""}, "needs env.module"),
-                     ({"module": "no_such_module_xyz"}, "cannot be imported"),
-                     ({"module": "json:nothing"}, "has no 'nothing'"),
-                     ({"module": "os:system"}, "not an env factory"),
-                     ({"module": "builtins:eval"}, "not an env factory"),
-                     ({"module": "json:loads"}, "not an env factory"),
-                     ({"module": "os:"}, "not a module path"),
-                     ({"module": "../evil"}, "not a module path"),
-                     ({"module": "json:a.b"}, "is not a name"),
-                     ({"module": "mpe2.simple_tag_v3", "kwargs": {"bogus": 1}}, "rejected")]:
+    for bad, msg in [
+        ({"module": ""}, "needs env.module"),
+        ({"module": "no_such_module_xyz"}, "cannot be imported"),
+        ({"module": "json:nothing"}, "has no 'nothing'"),
+        ({"module": "os:system"}, "not an env factory"),
+        ({"module": "builtins:eval"}, "not an env factory"),
+        ({"module": "json:loads"}, "not an env factory"),
+        ({"module": "os:"}, "not a module path"),
+        ({"module": "../evil"}, "not a module path"),
+        ({"module": "json:a.b"}, "is not a name"),
+        ({"module": "mpe2.simple_tag_v3", "kwargs": {"bogus": 1}}, "rejected"),
+    ]:
         with pytest.raises(ConfigError, match=msg):
             pack.make_env(pack.params(bad))
 
@@ -92,6 +106,7 @@ def test_pettingzoo_pack_accepts_a_parallel_env_class_and_env_function(registry)
     pack = registry.env_pack("pettingzoo")
     env = pack.make_env(pack.params({"module": "spwrap.toy:ToyTag"}))
     assert env.possible_agents
-    env = pack.make_env(pack.params({"module": "mpe2.simple_tag_v3:parallel_env",
-                                     "kwargs": {"num_obstacles": 0}}))
+    env = pack.make_env(
+        pack.params({"module": "mpe2.simple_tag_v3:parallel_env", "kwargs": {"num_obstacles": 0}})
+    )
     assert "adversary_0" in env.possible_agents

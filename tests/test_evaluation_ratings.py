@@ -4,9 +4,17 @@ import numpy as np
 import pytest
 
 from spwrap.errors import ConfigError
-from spwrap.evaluation.ratings import (OnlineElo, alpha_rank, alpha_rank_single, elo_expected,
-                                       elo_ratings, elo_update, nash_averaging,
-                                       openskill_ratings, zero_sum_nash)
+from spwrap.evaluation.ratings import (
+    OnlineElo,
+    alpha_rank,
+    alpha_rank_single,
+    elo_expected,
+    elo_ratings,
+    elo_update,
+    nash_averaging,
+    openskill_ratings,
+    zero_sum_nash,
+)
 
 RPS = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
 

@@ -80,14 +80,17 @@ def test_play_writes_a_gif_of_the_whole_episode(runs, tmp_path):
     assert len(rec.frames) == rec.length + 1  # the start and every step
     with Image.open(gif) as img:
         assert img.n_frames >= 2 and img.size[0] >= 240
-    res = runner.invoke(app, ["play", str(runs[0]), "--gif", str(tmp_path / "b.gif"),
-                              "-v", "predator=0"])
+    res = runner.invoke(
+        app, ["play", str(runs[0]), "--gif", str(tmp_path / "b.gif"), "-v", "predator=0"]
+    )
     assert res.exit_code == 0, res.output
     assert "predator=predator-p0-v0000" in res.stdout and "gif:" in res.stdout
-    for args, fragment in ((["-v", "wolf=1"], "unknown team 'wolf'"),
-                           (["-v", "prey"], "TEAM=VERSION"),
-                           (["-v", "prey=v9"], "unknown version 'v9'"),
-                           (["--trajectory", str(tmp_path / "t.png")], "no trajectory")):
+    for args, fragment in (
+        (["-v", "wolf=1"], "unknown team 'wolf'"),
+        (["-v", "prey"], "TEAM=VERSION"),
+        (["-v", "prey=v9"], "unknown version 'v9'"),
+        (["--trajectory", str(tmp_path / "t.png")], "no trajectory"),
+    ):
         res = runner.invoke(app, ["play", str(runs[0]), *args])
         assert res.exit_code == 1 and fragment in res.output, (args, res.output)
     with pytest.raises(SpwrapError):
@@ -100,8 +103,14 @@ def test_report_of_one_run_is_self_contained(runs):
     imgs = re.findall(r"<img [^>]*src='([^']*)'", html)
     assert len(imgs) >= 6 and all(s.startswith("data:image/png;base64,") for s in imgs)
     assert not re.search(r"(src|href)=['\"]?(https?:|file:|/)", html)  # nothing external
-    for title in ("Config", "Training curves", "Master tournament", "Ratings",
-                  "Opponent sampling", "An episode"):
+    for title in (
+        "Config",
+        "Training curves",
+        "Master tournament",
+        "Ratings",
+        "Opponent sampling",
+        "An episode",
+    ):
         assert f"<h2>{title}" in html
     md = res.markdown.read_text()
     links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", md)
@@ -115,8 +124,9 @@ def test_report_of_one_run_is_self_contained(runs):
 
 
 def test_report_of_several_runs_has_the_crosstest(runs, tmp_path):
-    res = runner.invoke(app, ["report", "-q", *map(str, runs), "episodes=1", "search_radius=2",
-                              f"out={tmp_path}"])
+    res = runner.invoke(
+        app, ["report", "-q", *map(str, runs), "episodes=1", "search_radius=2", f"out={tmp_path}"]
+    )
     assert res.exit_code == 0, res.output
     html = (tmp_path / "report.html").read_text()
     assert "<h2>Crosstest</h2>" in html and "<h2>Training curves of all runs</h2>" in html
@@ -143,14 +153,29 @@ def chromium(*args):
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     with tempfile.TemporaryDirectory() as profile:
         return subprocess.run(
-            [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", "--no-first-run",
-             f"--user-data-dir={profile}", "--virtual-time-budget=10000", *args],
-            capture_output=True, text=True, timeout=120)
+            [
+                exe,
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--no-first-run",
+                f"--user-data-dir={profile}",
+                "--virtual-time-budget=10000",
+                *args,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
 
 
-@pytest.mark.skipif(not (shutil.which("chromium") or shutil.which("chromium-browser")),
-                    reason="headless Chromium is not installed (apt-get install chromium)")
+@pytest.mark.skipif(
+    not (shutil.which("chromium") or shutil.which("chromium-browser")),
+    reason="headless Chromium is not installed (apt-get install chromium)",
+)
 def test_report_opens_in_headless_chromium_with_every_figure(runs, tmp_path):
     res = api.report([runs[1]], ["every=2", "episodes=1", f"out={tmp_path}"])
     html = res.html.read_text()

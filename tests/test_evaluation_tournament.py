@@ -25,8 +25,7 @@ def runs(tmp_path_factory):
     dirs = []
     for name, sampler, seed in (("u0", "uniform", 0), ("u1", "uniform", 1), ("l0", "latest", 0)):
         d = base / name
-        api.run([*TINY, f"sampler={sampler}", f"seed={seed}", "env.randomize=true",
-                 f"run_dir={d}"])
+        api.run([*TINY, f"sampler={sampler}", f"seed={seed}", "env.randomize=true", f"run_dir={d}"])
         dirs.append(d)
     return dirs
 
@@ -69,8 +68,7 @@ def test_progress_score_of_ideal_reversed_and_flat_matrices():
 
 def test_crosstest_gains_by_hand():
     # P(pred_i vs prey_j) and P(prey_i vs pred_j) for two runs
-    perf = {"pred": np.array([[0.5, 0.9], [0.2, 0.4]]),
-            "prey": np.array([[0.5, 0.6], [0.3, 0.6]])}
+    perf = {"pred": np.array([[0.5, 0.9], [0.2, 0.4]]), "prey": np.array([[0.5, 0.6], [0.3, 0.6]])}
     per_team, total = gains(perf)
     # predator gain(0, 1) = P(pred0 vs prey1) - P(pred0 vs prey0) = 0.9 - 0.5
     assert per_team["pred"][0, 1] == pytest.approx(0.4)
@@ -79,8 +77,9 @@ def test_crosstest_gains_by_hand():
     assert per_team["prey"][1, 0] == pytest.approx(0.3 - 0.6)
     np.testing.assert_allclose(total, [[0.0, 0.5], [-0.5, 0.0]])
     np.testing.assert_allclose(run_scores(total), [0.5, -0.5])
-    g = group_summary(["a", "b", "c"], ["s", "s", "t"],
-                      np.array([[0, 1.0, 0.2], [-1, 0, 0.4], [-0.2, -0.4, 0]]))
+    g = group_summary(
+        ["a", "b", "c"], ["s", "s", "t"], np.array([[0, 1.0, 0.2], [-1, 0, 0.4], [-0.2, -0.4, 0]])
+    )
     assert g["s"]["n"] == 2 and g["s"]["mean"] == pytest.approx((0.6 - 0.3) / 2)
     assert g["s"]["std"] == pytest.approx(0.45)
     assert g["s"]["vs"]["t"]["mean"] == pytest.approx(0.3)
@@ -148,13 +147,16 @@ def test_tournament_stores_matrix_and_second_run_plays_nothing(runs):
     np.testing.assert_allclose(length.matrices[0].perf, 1 - length.matrices[0].length / 20)
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (["every=0"], "every"),
-    (["evry=2"], "did you mean every"),
-    (["metric=elo"], "'win' or 'length'"),
-    (["episodes"], "expected key=value"),
-    (["metric=length", "long_team=wolf"], "long_team"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["every=0"], "every"),
+        (["evry=2"], "did you mean every"),
+        (["metric=elo"], "'win' or 'length'"),
+        (["episodes"], "expected key=value"),
+        (["metric=length", "long_team=wolf"], "long_team"),
+    ],
+)
 def test_tournament_bad_options_are_one_line_errors(runs, args, fragment):
     with pytest.raises(ConfigError, match=fragment):
         api.tournament(runs[0], args)
@@ -178,13 +180,14 @@ def test_crosstest_of_three_runs(runs):
     np.testing.assert_allclose(res.total, res.perf["predator"] - res.perf["predator"].T)
     for b in res.best:  # best versions come from the last 2 rounds
         assert all(p.round >= 1 for p in b.values())
-    assert [lab for lab, _ in res.ranking] == [res.labels[i] for i in np.argsort(-res.scores,
-                                                                               kind="stable")]
+    assert [lab for lab, _ in res.ranking] == [
+        res.labels[i] for i in np.argsort(-res.scores, kind="stable")
+    ]
     assert res.has_seeds and res.groups["uniform"]["n"] == 2
-    assert json.loads((runs[0] / "evaluation" / "crosstest.json").read_text())["labels"] == \
-        res.labels
-    out = runner.invoke(app, ["crosstest", "-q", *map(str, runs), "episodes=2",
-                              "search_radius=2"])
+    assert (
+        json.loads((runs[0] / "evaluation" / "crosstest.json").read_text())["labels"] == res.labels
+    )
+    out = runner.invoke(app, ["crosstest", "-q", *map(str, runs), "episodes=2", "search_radius=2"])
     assert out.exit_code == 0, out.output
     assert "0 episodes played" in out.stdout and "samplers over seeds" in out.stdout
 
@@ -195,7 +198,15 @@ def test_crosstest_needs_two_distinct_runs_on_one_env(runs, tmp_path):
     with pytest.raises(ConfigError, match="given twice"):
         api.crosstest([runs[0], runs[0]])
     other = tmp_path / "other"
-    api.run([*TINY[:1], "rounds=1", "steps_per_round=64", "algo.n_epochs=1",
-             "env.max_cycles=10", f"run_dir={other}"])
+    api.run(
+        [
+            *TINY[:1],
+            "rounds=1",
+            "steps_per_round=64",
+            "algo.n_epochs=1",
+            "env.max_cycles=10",
+            f"run_dir={other}",
+        ]
+    )
     with pytest.raises(ConfigError, match="different envs"):
         api.crosstest([runs[0], other])

@@ -25,8 +25,9 @@ from spwrap.policies import ARCH_FORMAT, FrozenPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
 HAVE_ONNX = all(importlib.util.find_spec(m) for m in ("onnx", "onnxruntime"))
-needs_onnx = pytest.mark.skipif(not HAVE_ONNX, reason="needs the onnx extra: pip install "
-                                                      "'spwrap[onnx]'")
+needs_onnx = pytest.mark.skipif(
+    not HAVE_ONNX, reason="needs the onnx extra: pip install 'spwrap[onnx]'"
+)
 runner = CliRunner()
 
 TINY = ["env=toy", "rounds=1", "steps_per_round=64"]
@@ -36,10 +37,21 @@ RUNS = {  # name -> overrides
     "ppo-discrete-relu": ["algo.n_epochs=1", "algo.activation=relu"],
     "ppo-box-tanh": ["algo.n_epochs=1", "env.continuous=true"],
     "ppo-box-elu": ["algo.n_epochs=1", "env.continuous=true", "algo.activation=elu"],
-    "sac-box-relu": ["algo=sac", "env.continuous=true", "algo.learning_starts=16",
-                     "algo.buffer_size=500", "algo.batch_size=16"],
-    "sac-box-tanh": ["algo=sac", "env.continuous=true", "algo.learning_starts=16",
-                     "algo.buffer_size=500", "algo.batch_size=16", "algo.activation=tanh"],
+    "sac-box-relu": [
+        "algo=sac",
+        "env.continuous=true",
+        "algo.learning_starts=16",
+        "algo.buffer_size=500",
+        "algo.batch_size=16",
+    ],
+    "sac-box-tanh": [
+        "algo=sac",
+        "env.continuous=true",
+        "algo.learning_starts=16",
+        "algo.buffer_size=500",
+        "algo.batch_size=16",
+        "algo.activation=tanh",
+    ],
 }
 DIST = {"ppo-discrete": "categorical", "ppo-box": "gaussian", "sac-box": "squashed_gaussian"}
 
@@ -56,6 +68,7 @@ def runs(tmp_path_factory):
             api.run([*TINY, *RUNS[name], f"run_dir={d}"])
             made[name] = d
         return made[name]
+
     return get
 
 
@@ -101,21 +114,33 @@ def test_onnx_actions_equal_frozen_policy_on_trained_versions(runs, name):
         assert_same_actions(pol, session(m.path), obs)
 
 
-def _random_policy(dist: str, activation: str, obs_shape: list[int], action_shape: list[int],
-                   n_hidden: int, seed: int) -> tuple[dict, dict]:
+def _random_policy(
+    dist: str,
+    activation: str,
+    obs_shape: list[int],
+    action_shape: list[int],
+    n_hidden: int,
+    seed: int,
+) -> tuple[dict, dict]:
     """Weights that keep pre-activations of order 1 (float32 error well under 1e-5) but reach
     the action bounds and keep logits apart."""
     rng = np.random.default_rng(seed)
     width, tensors = int(np.prod(obs_shape)), {}
     for i in range(n_hidden):
-        tensors[f"hidden.{i}.weight"] = rng.normal(0, width ** -0.5, (16, width))
+        tensors[f"hidden.{i}.weight"] = rng.normal(0, width**-0.5, (16, width))
         tensors[f"hidden.{i}.bias"] = rng.normal(0, 0.5, 16)
         width = 16
     n_out = 5 if dist == "categorical" else int(np.prod(action_shape))
-    tensors["head.weight"] = rng.normal(0, 2 * width ** -0.5, (n_out, width))
+    tensors["head.weight"] = rng.normal(0, 2 * width**-0.5, (n_out, width))
     tensors["head.bias"] = rng.normal(0, 0.5, n_out)
-    arch = {"format": ARCH_FORMAT, "dist": dist, "n_hidden": n_hidden, "activation": activation,
-            "obs_shape": obs_shape, "version": "test-p0-v0007"}
+    arch = {
+        "format": ARCH_FORMAT,
+        "dist": dist,
+        "n_hidden": n_hidden,
+        "activation": activation,
+        "obs_shape": obs_shape,
+        "version": "test-p0-v0007",
+    }
     if dist == "categorical":
         arch["n_actions"] = n_out
     else:
@@ -133,10 +158,12 @@ def _random_policy(dist: str, activation: str, obs_shape: list[int], action_shap
 @needs_onnx
 @pytest.mark.parametrize("activation", ["tanh", "relu", "elu", "identity"])
 @pytest.mark.parametrize("dist", ["categorical", "gaussian", "squashed_gaussian"])
-@pytest.mark.parametrize("obs_shape, action_shape, n_hidden", [
-    ([6], [2], 2), ([2, 3], [2, 2], 1), ([4], [1], 0)])
-def test_onnx_graph_equals_frozen_policy_on_random_weights(tmp_path, activation, dist,
-                                                           obs_shape, action_shape, n_hidden):
+@pytest.mark.parametrize(
+    "obs_shape, action_shape, n_hidden", [([6], [2], 2), ([2, 3], [2, 2], 1), ([4], [1], 0)]
+)
+def test_onnx_graph_equals_frozen_policy_on_random_weights(
+    tmp_path, activation, dist, obs_shape, action_shape, n_hidden
+):
     from spwrap.export import build_model
 
     tensors, arch = _random_policy(dist, activation, obs_shape, action_shape, n_hidden, seed=3)
@@ -174,9 +201,19 @@ def test_model_metadata_names_and_spaces(runs, tmp_path):
     assert props["spwrap_version"] == spwrap.__version__ and props["dist"] == "gaussian"
     assert props["round"] == "-1" and props["timesteps"] == "0"
     assert json.loads(props["observation_space"]) == {
-        "type": "Box", "shape": [3], "dtype": "float32", "low": [0.0] * 3, "high": [1.0] * 3}
+        "type": "Box",
+        "shape": [3],
+        "dtype": "float32",
+        "low": [0.0] * 3,
+        "high": [1.0] * 3,
+    }
     assert json.loads(props["action_space"]) == {
-        "type": "Box", "shape": [1], "dtype": "float32", "low": [-1.0], "high": [1.0]}
+        "type": "Box",
+        "shape": [1],
+        "dtype": "float32",
+        "low": [-1.0],
+        "high": [1.0],
+    }
     assert [o.version for o in model.opset_import if o.domain in ("", "ai.onnx")] == [17]
     [inp], [out] = model.graph.input, model.graph.output
     assert inp.name == "obs" and out.name == "action"
@@ -199,8 +236,13 @@ def test_version_id_exports_its_own_team(runs):
 
 
 def _spwrap(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "spwrap.cli", *args], capture_output=True,
-                          text=True, timeout=timeout, env={**os.environ, "COLUMNS": "200"})
+    return subprocess.run(
+        [sys.executable, "-m", "spwrap.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "COLUMNS": "200"},
+    )
 
 
 @needs_onnx
@@ -219,18 +261,21 @@ def test_cli_export_every_team_one_line_each(runs, tmp_path):
 
 
 @needs_onnx
-@pytest.mark.parametrize("args, fragment", [
-    (["team=prye"], "unknown team 'prye'"),
-    (["version=nope"], "unknown version 'nope' of team 'predator'"),
-    (["team=prey", "version=9"], "version index 9 out of range for team 'prey'"),
-    (["team=prey", "version=true"], "version=True is not a version"),
-    (["team=prey", "out={tmp}"], "is a folder; give a file name ending in .onnx"),
-    (["team=prey", "out={tmp}/model.onx"], "must end in .onnx (not '.onx')"),
-    (["team=prey", "out={tmp}/model"], "must end in .onnx (it has no extension)"),
-    (["out={tmp}/model.onnx"], "names one file; add team=TEAM"),
-    (["teams=prey"], "unknown option 'teams'"),
-    (["prey"], "expected key=value, got 'prey'"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["team=prye"], "unknown team 'prye'"),
+        (["version=nope"], "unknown version 'nope' of team 'predator'"),
+        (["team=prey", "version=9"], "version index 9 out of range for team 'prey'"),
+        (["team=prey", "version=true"], "version=True is not a version"),
+        (["team=prey", "out={tmp}"], "is a folder; give a file name ending in .onnx"),
+        (["team=prey", "out={tmp}/model.onx"], "must end in .onnx (not '.onx')"),
+        (["team=prey", "out={tmp}/model"], "must end in .onnx (it has no extension)"),
+        (["out={tmp}/model.onnx"], "names one file; add team=TEAM"),
+        (["teams=prey"], "unknown option 'teams'"),
+        (["prey"], "expected key=value, got 'prey'"),
+    ],
+)
 def test_bad_input_is_one_line_and_writes_nothing(runs, tmp_path, args, fragment):
     run = runs("ppo-discrete-tanh")
     shutil.rmtree(run / "export", ignore_errors=True)
@@ -274,9 +319,21 @@ def test_without_onnx_one_line_names_the_extra(monkeypatch, tmp_path):
 def test_deploy_example_runs_on_numpy_and_onnxruntime_only(runs, tmp_path, name):
     out = tmp_path / "policy.onnx"
     api.export(runs(name), ["team=predator", f"out={out}"])
-    res = subprocess.run([sys.executable, str(ROOT / "examples" / "deploy_onnx.py"),
-                          "--model", str(out), "--steps", "50", "--print-modules"],
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    res = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "deploy_onnx.py"),
+            "--model",
+            str(out),
+            "--steps",
+            "50",
+            "--print-modules",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert res.returncode == 0, res.stderr
     assert "predator predator-p0-v0001" in res.stdout and "50 ticks: policy latency" in res.stdout
     [line] = [ln for ln in res.stdout.splitlines() if ln.startswith("modules: ")]

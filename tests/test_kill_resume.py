@@ -17,9 +17,9 @@ FACTS = {
     "versions": "SELECT id, sha256 FROM versions ORDER BY id",
     "phases": "SELECT seq, round, team, population FROM phases ORDER BY seq",
     "episodes": "SELECT round, team, learner_version, opponents, winner, length, timesteps "
-                "FROM episodes ORDER BY id",
+    "FROM episodes ORDER BY id",
     "picks": "SELECT round, team, learner_version, opponent_team, opponent_version "
-             "FROM picks ORDER BY id",
+    "FROM picks ORDER BY id",
 }
 
 
@@ -53,10 +53,17 @@ def test_kill_9_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_pa
     rng = random.Random(7)
     kills = 0
     for attempt in range(12):
-        cmd = (["run", "-q", *ARGS, f"run_dir={run_dir}"] if attempt == 0
-               else ["resume", "-q", str(run_dir)])
-        proc = subprocess.Popen([sys.executable, "-m", "spwrap.cli", *cmd],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        cmd = (
+            ["run", "-q", *ARGS, f"run_dir={run_dir}"]
+            if attempt == 0
+            else ["resume", "-q", str(run_dir)]
+        )
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "spwrap.cli", *cmd],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         if attempt == 0:  # before its first phase: as soon as the run exists
             while not (run_dir / "run.db").exists() and proc.poll() is None:
                 time.sleep(0.005)
@@ -74,16 +81,21 @@ def test_kill_9_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_pa
         if attempt == 0:
             assert _committed(run_dir) <= 0, "killed after a committed phase, not before"
         got = facts(run_dir) if (run_dir / "run.db").exists() else {"versions": []}
-        committed_ids = {v for (v,) in sqlite3.connect(run_dir / "run.db").execute(
-            "SELECT id FROM versions")}
+        committed_ids = {
+            v for (v,) in sqlite3.connect(run_dir / "run.db").execute("SELECT id FROM versions")
+        }
         for vid, sha in got["versions"]:  # versions of committed phases keep their hash
             if vid in committed_ids:
                 assert ref_hash.get(vid) in (sha, None)
         if proc.returncode == 0:
             break
     else:
-        res = subprocess.run([sys.executable, "-m", "spwrap.cli", "resume", "-q", str(run_dir)],
-                             capture_output=True, text=True, timeout=300)
+        res = subprocess.run(
+            [sys.executable, "-m", "spwrap.cli", "resume", "-q", str(run_dir)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert res.returncode == 0, res.stderr
     assert kills >= 3
     final = facts(run_dir)

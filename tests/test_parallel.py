@@ -11,28 +11,33 @@ import textwrap
 
 import numpy as np
 import pytest
+from runkit import Crash, CrashAfter, rows
 
 from spwrap import api
 from spwrap.config import load_config
-from spwrap.errors import ConfigError, EnvError
 from spwrap.config import run_identity as config_identity
-from runkit import Crash, CrashAfter, rows
+from spwrap.errors import ConfigError, EnvError
 
 # The competitive sampler reads committed data through its online tournament (the matches
 # cache), pfsp through the learner's win statistics: both must see the same in both modes.
-TINY = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "population_size=2",
-        "seed=0"]
+TINY = [
+    "env=toy",
+    "rounds=2",
+    "steps_per_round=64",
+    "algo.n_epochs=1",
+    "population_size=2",
+    "seed=0",
+]
 COMPETITIVE = [*TINY, "sampler=competitive", "sampler.eval_episodes=2"]
 
 FACTS = {
     "versions": "SELECT id, team, population, idx, round, timesteps, sha256, path, metrics "
-                "FROM versions ORDER BY id",
+    "FROM versions ORDER BY id",
     "episodes": "SELECT round, team, population, learner_version, opponents, winner, length, "
-                "returns, timesteps FROM episodes ORDER BY id",
+    "returns, timesteps FROM episodes ORDER BY id",
     "picks": "SELECT round, team, population, learner_version, opponent_team, opponent_version "
-             "FROM picks ORDER BY id",
-    "matches": "SELECT key, env, seed, deterministic, episodes, results FROM matches "
-               "ORDER BY key",
+    "FROM picks ORDER BY id",
+    "matches": "SELECT key, env, seed, deterministic, episodes, results FROM matches ORDER BY key",
 }
 
 
@@ -41,14 +46,16 @@ def facts(run_dir) -> dict[str, list]:
     out = {k: rows(run_dir, q) for k, q in FACTS.items()}
     phases = []
     for seq, rnd, team, pop, state in rows(
-            run_dir, "SELECT seq, round, team, population, state FROM phases ORDER BY seq"):
+        run_dir, "SELECT seq, round, team, population, state FROM phases ORDER BY seq"
+    ):
         state = json.loads(state)
         state.get("metrics", {}).pop("seconds", None)
         phases.append((seq, rnd, team, pop, state))
     out["phases"] = phases
     with open(run_dir / "metrics.csv") as f:
-        out["metrics.csv"] = [{k: v for k, v in r.items() if k != "seconds"}
-                              for r in csv.DictReader(f)]
+        out["metrics.csv"] = [
+            {k: v for k, v in r.items() if k != "seconds"} for r in csv.DictReader(f)
+        ]
     return out
 
 
@@ -72,8 +79,7 @@ def reference(tmp_path_factory):
 def ray_cluster():
     """A real local Ray of 2 CPUs for this module (the executors join it, never stop it)."""
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             configure_logging=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     yield ray
     ray.shutdown()
 
@@ -101,8 +107,15 @@ def test_a_parallel_run_killed_mid_way_resumes_to_the_same_run(reference, tmp_pa
 
 def test_executor_keys_are_resumable_and_not_part_of_the_run(reference, tmp_path):
     plain = load_config(COMPETITIVE)
-    ray = load_config([*COMPETITIVE, "executor=ray", "max_parallel=3", "ray.address=auto",
-                       "ray.num_cpus_per_task=2"])
+    ray = load_config(
+        [
+            *COMPETITIVE,
+            "executor=ray",
+            "max_parallel=3",
+            "ray.address=auto",
+            "ray.num_cpus_per_task=2",
+        ]
+    )
     assert config_identity(plain) == config_identity(ray)
     assert ray.raw.ray.num_cpus_per_task == 2.0 and ray.as_dict()["executor"] == "ray"
     d = tmp_path / "r"
@@ -119,8 +132,9 @@ def _cache(run_dir):
 
 
 @pytest.mark.parametrize("executor", ["local", "ray"])
-def test_a_tournament_on_workers_fills_the_cache_identically(reference, tmp_path, executor,
-                                                             request):
+def test_a_tournament_on_workers_fills_the_cache_identically(
+    reference, tmp_path, executor, request
+):
     if executor == "ray":
         request.getfixturevalue("ray_cluster")
     here, there = tmp_path / "here", tmp_path / "there"
@@ -158,7 +172,7 @@ def test_a_crosstest_on_workers_gives_the_same_table(reference, tmp_path):
         assert _cache(a) == _cache(b)
 
 
-FAULTY = '''
+FAULTY = """
 import os
 from spwrap.toy import ToyTag
 
@@ -170,20 +184,26 @@ class Faulty(ToyTag):
 
 def parallel_env(**kwargs):
     return Faulty(**kwargs)
-'''
+"""
 
 
 @pytest.mark.slow
-def test_a_failing_worker_commits_nothing_of_its_phase_and_the_run_resumes(tmp_path,
-                                                                          monkeypatch):
+def test_a_failing_worker_commits_nothing_of_its_phase_and_the_run_resumes(tmp_path, monkeypatch):
     mods = tmp_path / "mods"
     mods.mkdir()
     (mods / "spwrap_faulty_toy.py").write_text(textwrap.dedent(FAULTY))
     monkeypatch.syspath_prepend(str(mods))  # spawned workers inherit sys.path
     monkeypatch.setenv("SPWRAP_TEST_FAULT", "1")  # the driver never steps an env
     d = tmp_path / "r"
-    args = ["env=pettingzoo", "env.module=spwrap_faulty_toy", "teams.predator=predator_*",
-            "teams.prey=prey_*", *TINY[1:], "executor=local", f"run_dir={d}"]
+    args = [
+        "env=pettingzoo",
+        "env.module=spwrap_faulty_toy",
+        "teams.predator=predator_*",
+        "teams.prey=prey_*",
+        *TINY[1:],
+        "executor=local",
+        f"run_dir={d}",
+    ]
     with pytest.raises(EnvError) as err:
         api.run(args)
     line = str(err.value)
@@ -196,13 +216,26 @@ def test_a_failing_worker_commits_nothing_of_its_phase_and_the_run_resumes(tmp_p
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("extra", [
-    ["sampler=pfsp", "switch=rollout", "n_envs=2", "sampler.latest_ratio=0.3", "save_every=2"],
-    ["algo=sac", "env.continuous=true", "algo.learning_starts=16", "algo.buffer_size=5000",
-     "algo.batch_size=32"],
-    ["sampler=population", "sampler.scripted=still", "sampler.scripted_ratio=0.5",
-     "population_size=3"],
-], ids=["pfsp-rollout", "sac", "population-scripted"])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["sampler=pfsp", "switch=rollout", "n_envs=2", "sampler.latest_ratio=0.3", "save_every=2"],
+        [
+            "algo=sac",
+            "env.continuous=true",
+            "algo.learning_starts=16",
+            "algo.buffer_size=5000",
+            "algo.batch_size=32",
+        ],
+        [
+            "sampler=population",
+            "sampler.scripted=still",
+            "sampler.scripted_ratio=0.5",
+            "population_size=3",
+        ],
+    ],
+    ids=["pfsp-rollout", "sac", "population-scripted"],
+)
 def test_more_configs_train_the_same_in_parallel(tmp_path, extra):
     base = [a for a in TINY if not (a.startswith("algo.") and "algo=sac" in extra)]
     args = [*base, "rounds=3", *extra]
@@ -221,4 +254,6 @@ def test_options_of_evaluation_workers_are_checked(reference):
     from spwrap.evaluation.options import split_runs_and_options
 
     assert split_runs_and_options(["r1", "r2", "ray.address=auto", "episodes=2"]) == (
-        ["r1", "r2"], ["ray.address=auto", "episodes=2"])
+        ["r1", "r2"],
+        ["ray.address=auto", "episodes=2"],
+    )

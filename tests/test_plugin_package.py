@@ -38,12 +38,15 @@ META = tomllib.loads((PACKAGE / "pyproject.toml").read_text())["project"]
 
 
 def sh(*cmd: str | Path, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("PYTHONPATH", "SPWRAP_DISABLE_PLUGIN_AUTOLOAD", "PIP_USER")}
-    env.update(PYTHONDONTWRITEBYTECODE="1", PIP_DISABLE_PIP_VERSION_CHECK="1",
-               PIP_NO_INPUT="1")
-    res = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True,
-                         text=True, timeout=timeout)
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("PYTHONPATH", "SPWRAP_DISABLE_PLUGIN_AUTOLOAD", "PIP_USER")
+    }
+    env.update(PYTHONDONTWRITEBYTECODE="1", PIP_DISABLE_PIP_VERSION_CHECK="1", PIP_NO_INPUT="1")
+    res = subprocess.run(
+        [str(c) for c in cmd], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
+    )
     assert res.returncode == 0, f"{cmd} failed ({res.returncode}):\n{res.stdout}\n{res.stderr}"
     return res
 
@@ -53,33 +56,67 @@ def fresh_env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A fresh venv with the package's wheel installed; its python, site-packages and a tmp."""
     tmp = tmp_path_factory.mktemp("plugin-package")
     src = tmp / "src-copy"
-    shutil.copytree(PACKAGE, src, ignore=shutil.ignore_patterns(
-        "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache"))
-    sh(sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
-       "--no-cache-dir", "-w", tmp / "dist", src, cwd=tmp)
+    shutil.copytree(
+        PACKAGE,
+        src,
+        ignore=shutil.ignore_patterns(
+            "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache"
+        ),
+    )
+    sh(
+        sys.executable,
+        "-m",
+        "pip",
+        "wheel",
+        "--no-deps",
+        "--no-build-isolation",
+        "--no-index",
+        "--no-cache-dir",
+        "-w",
+        tmp / "dist",
+        src,
+        cwd=tmp,
+    )
     wheels = list((tmp / "dist").glob("*.whl"))
     assert [w.name for w in wheels] == [f"spwrap_capture-{META['version']}-py3-none-any.whl"]
     venv = tmp / "venv"
     sh(sys.executable, "-m", "venv", "--without-pip", venv, cwd=tmp)
     python = venv / "bin" / "python"
-    site = Path(sh(python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))",
-                   cwd=tmp).stdout.strip())
+    site = Path(
+        sh(
+            python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))", cwd=tmp
+        ).stdout.strip()
+    )
     here = sysconfig.get_path("purelib")
     (site / "_spwrap_dev.pth").write_text(f"import site; site.addsitedir({here!r})\n")
-    sh(python, "-m", "pip", "install", "--no-deps", "--no-index", "--no-cache-dir", wheels[0],
-       cwd=tmp)
+    sh(
+        python,
+        "-m",
+        "pip",
+        "install",
+        "--no-deps",
+        "--no-index",
+        "--no-cache-dir",
+        wheels[0],
+        cwd=tmp,
+    )
     return {"python": python, "site": site, "tmp": tmp}
 
 
 def test_the_wheel_registers_the_pack_and_the_sampler_in_a_fresh_env(fresh_env):
     python, site = fresh_env["python"], fresh_env["site"]
-    where = sh(python, "-c", "import spwrap_capture, spwrap; print(spwrap_capture.__file__); "
-               "print(spwrap.__file__)", cwd=fresh_env["tmp"]).stdout.split()
+    where = sh(
+        python,
+        "-c",
+        "import spwrap_capture, spwrap; print(spwrap_capture.__file__); print(spwrap.__file__)",
+        cwd=fresh_env["tmp"],
+    ).stdout.split()
     assert Path(where[0]).is_relative_to(site)  # the wheel's copy, not the source tree
     assert Path(where[1]).is_relative_to(ROOT / "src")  # spwrap seen, not reinstalled
     assert not list(site.glob("spwrap-*.dist-info")) and list(site.glob("spwrap_capture-*"))
-    listed = json.loads(sh(python, "-m", "spwrap.cli", "plugins", "--json",
-                           cwd=fresh_env["tmp"]).stdout)
+    listed = json.loads(
+        sh(python, "-m", "spwrap.cli", "plugins", "--json", cwd=fresh_env["tmp"]).stdout
+    )
     row = {"package": META["name"], "version": META["version"]}
     assert {"name": "capture", **row} in listed["env_packs"]
     assert {"name": "recent_weighted", **row} in listed["samplers"]
@@ -88,17 +125,37 @@ def test_the_wheel_registers_the_pack_and_the_sampler_in_a_fresh_env(fresh_env):
 
 def test_spwrap_run_trains_on_the_plugin_in_a_fresh_env(fresh_env):
     run = fresh_env["tmp"] / "run"
-    res = sh(fresh_env["python"], "-m", "spwrap.cli", "run", "env=capture",
-             "sampler=recent_weighted", "rounds=1", "steps_per_round=64", "env.max_cycles=8",
-             "n_envs=2", "algo.n_epochs=1", f"run_dir={run}", cwd=fresh_env["tmp"])
+    res = sh(
+        fresh_env["python"],
+        "-m",
+        "spwrap.cli",
+        "run",
+        "env=capture",
+        "sampler=recent_weighted",
+        "rounds=1",
+        "steps_per_round=64",
+        "env.max_cycles=8",
+        "n_envs=2",
+        "algo.n_epochs=1",
+        f"run_dir={run}",
+        cwd=fresh_env["tmp"],
+    )
     assert (run / "config.yaml").exists() and (run / "run.db").exists(), res.stdout
     assert len(list((run / "archive" / "red").glob("*.safetensors"))) == 2
     assert len(list((run / "archive" / "blue").glob("*.safetensors"))) == 2
 
 
 def test_the_package_tests_pass_in_the_fresh_env(fresh_env):
-    res = sh(fresh_env["python"], "-m", "pytest", "-q", "-p", "no:cacheprovider",
-             PACKAGE / "tests", cwd=fresh_env["tmp"])
+    res = sh(
+        fresh_env["python"],
+        "-m",
+        "pytest",
+        "-q",
+        "-p",
+        "no:cacheprovider",
+        PACKAGE / "tests",
+        cwd=fresh_env["tmp"],
+    )
     summary = res.stdout.strip().splitlines()[-1]
     assert re.search(r"\b\d{2,} passed", summary) and "failed" not in summary, res.stdout
 
@@ -121,8 +178,9 @@ def test_check_batched_env_passes_a_faithful_core_and_catches_a_drifting_one(reg
 
     class Drifting(type(arena)):  # the core's episodes are one step shorter
         def make_batched_env(self, params, n):
-            return super().make_batched_env(params.model_copy(
-                update={"max_cycles": params.max_cycles - 1}), n)
+            return super().make_batched_env(
+                params.model_copy(update={"max_cycles": params.max_cycles - 1}), n
+            )
 
     # the arena observes the elapsed time: the first step already differs
     with pytest.raises(AssertionError, match="learner 'predator', step 0: observations"):

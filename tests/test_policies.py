@@ -51,10 +51,17 @@ def test_batched_inference_equals_per_agent(continuous):
 
 
 def test_stochastic_actions_follow_the_distribution():
-    arch = {"format": "spwrap.mlp/1", "dist": "categorical", "n_hidden": 0, "activation": "tanh",
-            "obs_shape": [1], "n_actions": 2}
-    pol = FrozenPolicy({"head.weight": np.zeros((2, 1)), "head.bias": np.log([0.2, 0.8])}, arch,
-                       seed=0)
+    arch = {
+        "format": "spwrap.mlp/1",
+        "dist": "categorical",
+        "n_hidden": 0,
+        "activation": "tanh",
+        "obs_shape": [1],
+        "n_actions": 2,
+    }
+    pol = FrozenPolicy(
+        {"head.weight": np.zeros((2, 1)), "head.bias": np.log([0.2, 0.8])}, arch, seed=0
+    )
     acts = pol.act(np.zeros((20000, 1), np.float32))
     assert abs(acts.mean() - 0.8) < 0.02
     np.testing.assert_allclose(pol.action_probs(np.zeros((1, 1))), [[0.2, 0.8]], atol=1e-6)
@@ -72,11 +79,17 @@ def test_an_empty_batch_gives_no_actions():
     from spwrap.policies import make_arch
 
     obs_space = gym.spaces.Box(-1, 1, (3,))
-    for act_space, dist in ((gym.spaces.Discrete(4), "categorical"),
-                            (gym.spaces.Box(-1, 1, (2,)), "gaussian")):
+    for act_space, dist in (
+        (gym.spaces.Discrete(4), "categorical"),
+        (gym.spaces.Box(-1, 1, (2,)), "gaussian"),
+    ):
         n_out = 4 if dist == "categorical" else 2
-        tensors = {"hidden.0.weight": np.ones((5, 3)), "hidden.0.bias": np.zeros(5),
-                   "head.weight": np.ones((n_out, 5)), "head.bias": np.zeros(n_out),
-                   "log_std": np.zeros(2)}
+        tensors = {
+            "hidden.0.weight": np.ones((5, 3)),
+            "hidden.0.bias": np.zeros(5),
+            "head.weight": np.ones((n_out, 5)),
+            "head.bias": np.zeros(n_out),
+            "log_std": np.zeros(2),
+        }
         pol = FrozenPolicy(tensors, make_arch(obs_space, act_space, dist, 1, "tanh"))
         assert len(pol.act(np.zeros((0, 3), dtype=np.float32))) == 0

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faultkit import Result, error_line, tree_hashes
 from typer.testing import CliRunner
 
 from spwrap import api
@@ -27,7 +28,6 @@ from spwrap.errors import ArchiveError, ConfigError, RunStateError
 from spwrap.evaluation.matches import EvalRun, stored_results
 from spwrap.policies import ARCH_KEY, FrozenPolicy
 from spwrap.store import SCHEMA_VERSION, TABLES, RunStore
-from faultkit import Result, error_line, tree_hashes
 
 runner = CliRunner()
 
@@ -182,6 +182,7 @@ def crafted(arch_edit=None, tensor_edit=None):
             arc.add("predator", 0, last.round + 1, last.timesteps, tensors, arch)
         finally:
             store.close()
+
     return setup
 
 
@@ -224,8 +225,10 @@ NOT_OURS = "is not a spwrap run database"
 
 CASES = [
     # run.db that is not a spwrap database, on every reading command
-    *[pytest.param(db_random, c, NOT_OURS + ": file is not a database", id=f"db_random-{c[0]}")
-      for c in (T, P, R, X)],
+    *[
+        pytest.param(db_random, c, NOT_OURS + ": file is not a database", id=f"db_random-{c[0]}")
+        for c in (T, P, R, X)
+    ],
     pytest.param(db_text, T, "file is not a database", id="db_text"),
     pytest.param(db_empty, P, NOT_OURS + ": it is empty", id="db_empty"),
     pytest.param(db_folder, T, NOT_OURS + ": it is a directory", id="db_folder"),
@@ -235,29 +238,50 @@ CASES = [
     pytest.param(db_extra_column, R, "table versions has columns", id="db_extra_column"),
     pytest.param(db_trigger, T, "foreign objects (trigger wipe)", id="db_trigger"),
     pytest.param(db_lacks_versions, X, "lacks the tables versions", id="db_lacks_versions"),
-    pytest.param(db_newer_schema, P, "schema version 99, newer than this spwrap's",
-                 id="db_newer_schema"),
+    pytest.param(
+        db_newer_schema, P, "schema version 99, newer than this spwrap's", id="db_newer_schema"
+    ),
     pytest.param(db_bad_schema_version, T, "is not a positive integer", id="db_bad_version"),
     pytest.param(db_bad_metrics_json, T, "corrupt metrics of version", id="db_bad_json"),
     # config.yaml, on every reading command
-    *[pytest.param(cfg_missing, c, "has no config.yaml", id=f"cfg_missing-{c[0]}")
-      for c in (T, P, R, X)],
-    *[pytest.param(cfg_bad_yaml, c, "config.yaml is not valid", id=f"cfg_bad_yaml-{c[0]}")
-      for c in (T, P, R, X)],
-    *[pytest.param(cfg_not_utf8, c, "config.yaml is not UTF-8", id=f"cfg_not_utf8-{c[0]}")
-      for c in (T, P, R, X)],
+    *[
+        pytest.param(cfg_missing, c, "has no config.yaml", id=f"cfg_missing-{c[0]}")
+        for c in (T, P, R, X)
+    ],
+    *[
+        pytest.param(cfg_bad_yaml, c, "config.yaml is not valid", id=f"cfg_bad_yaml-{c[0]}")
+        for c in (T, P, R, X)
+    ],
+    *[
+        pytest.param(cfg_not_utf8, c, "config.yaml is not UTF-8", id=f"cfg_not_utf8-{c[0]}")
+        for c in (T, P, R, X)
+    ],
     pytest.param(cfg_a_list, P, "must hold a mapping", id="cfg_a_list"),
     pytest.param(cfg_unknown_env, T, "'toyy'", id="cfg_unknown_env"),
-    pytest.param(cfg_other_actions, P, "the config no longer matches the archive",
-                 id="cfg_other_actions"),
+    pytest.param(
+        cfg_other_actions, P, "the config no longer matches the archive", id="cfg_other_actions"
+    ),
     # not a run, an empty archive
-    *[pytest.param(not_a_run, c, "is not a spwrap run: it has no config.yaml and no run.db",
-                   id=f"not_a_run-{c[0]}") for c in (T, P, R, X)],
-    *[pytest.param(empty_archive, c, "its archive is empty", id=f"empty_archive-{c[0]}")
-      for c in (T, P, R, X)],
+    *[
+        pytest.param(
+            not_a_run,
+            c,
+            "is not a spwrap run: it has no config.yaml and no run.db",
+            id=f"not_a_run-{c[0]}",
+        )
+        for c in (T, P, R, X)
+    ],
+    *[
+        pytest.param(empty_archive, c, "its archive is empty", id=f"empty_archive-{c[0]}")
+        for c in (T, P, R, X)
+    ],
     pytest.param(noop, ["play", "{tmp}/nowhere"], "does not exist", id="run_missing"),
-    pytest.param(noop, ["tournament", "{run}/config.yaml"], "is a file, not a run directory",
-                 id="run_is_a_file"),
+    pytest.param(
+        noop,
+        ["tournament", "{run}/config.yaml"],
+        "is a file, not a run directory",
+        id="run_is_a_file",
+    ),
     # the archive: an edited file, crafted metadata and tensors with a matching row
     pytest.param(edited_weights, P, "hash mismatch", id="arch_edited_file"),
     pytest.param(A_SWISH, P, "field 'activation' is 'swish'; accepted: tanh", id="arch_activation"),
@@ -267,39 +291,67 @@ CASES = [
     pytest.param(A_OBS_STR, P, "field 'obs_shape' is '4'", id="arch_obs_shape_str"),
     pytest.param(A_OBS_FLOAT, X, "field 'obs_shape' is [4.5]", id="arch_obs_shape_float"),
     pytest.param(A_LOW_LEN, P, "field 'low' must be a list of 3 numbers", id="arch_low_len"),
-    pytest.param(A_W_SHAPE, P, "hidden.0.weight has shape (64, 5), expected (outputs, 4)",
-                 id="arch_hidden_shape"),
+    pytest.param(
+        A_W_SHAPE,
+        P,
+        "hidden.0.weight has shape (64, 5), expected (outputs, 4)",
+        id="arch_hidden_shape",
+    ),
     pytest.param(A_B_SHAPE, T, "head.bias has shape (4,), expected (3,)", id="arch_bias_shape"),
     pytest.param(A_NAN, P, "tensor 'head.bias' holds NaN", id="arch_nan"),
     pytest.param(A_NO_TENSOR, P, "lack tensor 'head.weight'", id="arch_missing_tensor"),
     pytest.param(A_N_ACTIONS, P, "field 'n_actions' is 7 but the head has 3", id="arch_n_actions"),
     # output paths
-    pytest.param(noop, [*P, "--gif", "{tmp}"], "is a folder; give a file name ending in .gif",
-                 id="gif_folder"),
-    pytest.param(noop, [*P, "--gif", "{tmp}/episode"], "must end in .gif (it has no extension)",
-                 id="gif_no_ext"),
-    pytest.param(noop, [*P, "--gif", "{tmp}/episode.png"], "must end in .gif (not '.png')",
-                 id="gif_png"),
-    pytest.param(file_in_tmp, [*P, "--gif", "{tmp}/afile/x.gif"], "is not a folder",
-                 id="gif_parent_is_file"),
+    pytest.param(
+        noop,
+        [*P, "--gif", "{tmp}"],
+        "is a folder; give a file name ending in .gif",
+        id="gif_folder",
+    ),
+    pytest.param(
+        noop,
+        [*P, "--gif", "{tmp}/episode"],
+        "must end in .gif (it has no extension)",
+        id="gif_no_ext",
+    ),
+    pytest.param(
+        noop, [*P, "--gif", "{tmp}/episode.png"], "must end in .gif (not '.png')", id="gif_png"
+    ),
+    pytest.param(
+        file_in_tmp, [*P, "--gif", "{tmp}/afile/x.gif"], "is not a folder", id="gif_parent_is_file"
+    ),
     pytest.param(noop, [*P, "--gif", "/proc/spwrap-episode.gif"], "/proc", id="gif_read_only"),
-    pytest.param(noop, [*P, "--trajectory", "{tmp}/t.jpg"], "end in .png, .pdf or .svg",
-                 id="trajectory_jpg"),
+    pytest.param(
+        noop, [*P, "--trajectory", "{tmp}/t.jpg"], "end in .png, .pdf or .svg", id="trajectory_jpg"
+    ),
     pytest.param(noop, [*P, "--trajectory", "{tmp}"], "is a folder", id="trajectory_folder"),
-    pytest.param(noop, [*P, "--trajectory", "{tmp}/t.svg"], "exposes no trajectory",
-                 id="trajectory_unsupported_env"),
+    pytest.param(
+        noop,
+        [*P, "--trajectory", "{tmp}/t.svg"],
+        "exposes no trajectory",
+        id="trajectory_unsupported_env",
+    ),
     pytest.param(noop, [*P, "--fps", "0"], "--fps 0.0: must be a positive", id="fps_zero"),
     pytest.param(noop, [*P, "--seed", "-1"], "--seed -1: must be a non-negative", id="seed"),
-    pytest.param(file_in_tmp, ["report", "{run}", "out={tmp}/afile"],
-                 "out={tmp}/afile is a file; out= names a folder", id="report_out_file"),
-    pytest.param(file_in_tmp, ["report", "{run}", "out={tmp}/afile/sub"],
-                 "is a file, not a folder", id="report_out_under_file"),
+    pytest.param(
+        file_in_tmp,
+        ["report", "{run}", "out={tmp}/afile"],
+        "out={tmp}/afile is a file; out= names a folder",
+        id="report_out_file",
+    ),
+    pytest.param(
+        file_in_tmp,
+        ["report", "{run}", "out={tmp}/afile/sub"],
+        "is a file, not a folder",
+        id="report_out_under_file",
+    ),
 ]
 
 
 @pytest.mark.parametrize("setup, args, fragment", CASES)
-def test_reader_fault_is_one_line_and_changes_nothing(setup, args, fragment, run_copy, base_run,
-                                                      tmp_path):
+def test_reader_fault_is_one_line_and_changes_nothing(
+    setup, args, fragment, run_copy, base_run, tmp_path
+):
     other = tmp_path / "other"
     shutil.copytree(base_run, other)
     out = tmp_path / "out"
@@ -350,9 +402,14 @@ def test_reader_writes_only_the_matches_cache(run_copy):
     r = RunStore.reader(run_copy / "run.db")
     with pytest.raises(sqlite3.DatabaseError, match="not authorized"):
         r.set_meta("status", "hacked")
-    for stmt in ("DELETE FROM versions", "DROP TABLE episodes", "CREATE TABLE x(y)",
-                 "UPDATE phases SET state = '{}'", "PRAGMA journal_mode=DELETE",
-                 f"ATTACH DATABASE '{run_copy / 'other.db'}' AS o"):
+    for stmt in (
+        "DELETE FROM versions",
+        "DROP TABLE episodes",
+        "CREATE TABLE x(y)",
+        "UPDATE phases SET state = '{}'",
+        "PRAGMA journal_mode=DELETE",
+        f"ATTACH DATABASE '{run_copy / 'other.db'}' AS o",
+    ):
         with pytest.raises(sqlite3.DatabaseError, match="not authorized"):
             r.conn.execute(stmt)
     r.conn.execute("INSERT INTO matches VALUES ('k', '{}', 'env', 0, 1, 0, '[]', 't', 't')")
@@ -393,11 +450,22 @@ def test_reader_waits_for_a_writer_instead_of_failing(run_copy):
 
 # --- readers beside a writer ------------------------------------------------------------------
 def test_two_tournaments_at_once_both_finish_and_run_db_stays_sound(run_copy):
-    cmd = [sys.executable, "-m", "spwrap.cli", "tournament", "-q", str(run_copy), "every=1",
-           "episodes=4", "n_envs=2"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "spwrap.cli",
+        "tournament",
+        "-q",
+        str(run_copy),
+        "every=1",
+        "episodes=4",
+        "n_envs=2",
+    ]
     env = {**os.environ, "COLUMNS": "200"}
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              env=env) for _ in range(2)]
+    procs = [
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
     conn = sqlite3.connect(run_copy / "run.db")
@@ -415,9 +483,13 @@ def test_two_tournaments_at_once_both_finish_and_run_db_stays_sound(run_copy):
 def test_readers_work_while_the_run_trains(run_copy):
     """``spwrap resume`` holds the run's lock and writes run.db; every reader works meanwhile
     and writes nothing but the matches cache and files under evaluation/ and figures/."""
-    train = subprocess.Popen([sys.executable, "-m", "spwrap.cli", "resume", "-q", str(run_copy),
-                              "rounds=3"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True, env={**os.environ, "COLUMNS": "200"})
+    train = subprocess.Popen(
+        [sys.executable, "-m", "spwrap.cli", "resume", "-q", str(run_copy), "rounds=3"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "COLUMNS": "200"},
+    )
     try:
         deadline = time.monotonic() + 120
         while not (run_copy / "run.lock").exists() or not _locked(run_copy):
@@ -425,8 +497,10 @@ def test_readers_work_while_the_run_trains(run_copy):
             time.sleep(0.05)
         rounds = 0
         while train.poll() is None:
-            readers = [["tournament", "-q", run_copy, "every=1", "episodes=1"],
-                       ["play", run_copy, "--gif", run_copy / "evaluation" / "e.gif"]]
+            readers = [
+                ["tournament", "-q", run_copy, "every=1", "episodes=1"],
+                ["play", run_copy, "--gif", run_copy / "evaluation" / "e.gif"],
+            ]
             if rounds == 0:
                 readers.append(["report", "-q", run_copy, "episodes=1"])
             for args in readers:
@@ -460,17 +534,23 @@ def test_evaluation_writes_only_the_cache_evaluation_and_figures(run_copy):
     def snapshot():
         conn = sqlite3.connect(run_copy / "run.db")
         try:
-            return {t: conn.execute(f"SELECT * FROM {t} ORDER BY 1").fetchall()
-                    for t in TABLES if t != "matches"}
+            return {
+                t: conn.execute(f"SELECT * FROM {t} ORDER BY 1").fetchall()
+                for t in TABLES
+                if t != "matches"
+            }
         finally:
             conn.close()
 
     other = run_copy.parent / "other"
     shutil.copytree(run_copy, other)
     before_rows, before_files = snapshot(), tree_hashes(run_copy)
-    for args in (["tournament", "-q", run_copy, "every=1", "episodes=1"],
-                 ["play", run_copy], ["crosstest", "-q", run_copy, other, "episodes=1"],
-                 ["report", "-q", run_copy, "episodes=1", f"out={run_copy.parent / 'rep'}"]):
+    for args in (
+        ["tournament", "-q", run_copy, "every=1", "episodes=1"],
+        ["play", run_copy],
+        ["crosstest", "-q", run_copy, other, "episodes=1"],
+        ["report", "-q", run_copy, "episodes=1", f"out={run_copy.parent / 'rep'}"],
+    ):
         res = cli(*args)
         assert res.code == 0, res.stderr
     assert snapshot() == before_rows
@@ -504,36 +584,67 @@ def test_output_files_accepted(tmp_path):
         save_gif([frame], tmp_path / "x.gif", fps=float("nan"))
 
 
-ARCH = {"format": "spwrap.mlp/1", "dist": "categorical", "n_hidden": 1, "activation": "tanh",
-        "obs_shape": [3], "n_actions": 2, "version": "prey-p0-v0007"}
+ARCH = {
+    "format": "spwrap.mlp/1",
+    "dist": "categorical",
+    "n_hidden": 1,
+    "activation": "tanh",
+    "obs_shape": [3],
+    "n_actions": 2,
+    "version": "prey-p0-v0007",
+}
 
 
 def _tensors():
-    return {"hidden.0.weight": np.zeros((4, 3)), "hidden.0.bias": np.zeros(4),
-            "head.weight": np.zeros((2, 4)), "head.bias": np.zeros(2)}
+    return {
+        "hidden.0.weight": np.zeros((4, 3)),
+        "hidden.0.bias": np.zeros(4),
+        "head.weight": np.zeros((2, 4)),
+        "head.bias": np.zeros(2),
+    }
 
 
-@pytest.mark.parametrize("arch, tensors, fragment", [
-    ([1, 2], {}, "must be a JSON object"),
-    ({**ARCH, "activation": None}, None, "'activation' is None"),
-    ({**ARCH, "n_hidden": True}, None, "'n_hidden' is True"),
-    ({**ARCH, "n_hidden": 10**9}, None, "'n_hidden' is 1000000000"),
-    ({**ARCH, "obs_shape": []}, None, "'obs_shape' is []"),
-    ({**ARCH, "obs_shape": [0]}, None, "'obs_shape' is [0]"),
-    ({**ARCH, "n_hidden": 2}, None, "lack tensor 'hidden.1.weight'"),
-    ({**ARCH, "version": "x\ny"}, {"head.weight": np.zeros((2, 3))}, "policy file: "),
-    ({**ARCH, "dist": "gaussian", "action_shape": [2], "low": [0, 0], "high": [1, "a"]},
-     {"log_std": np.zeros(2)}, "'high' must be a list of 2 numbers"),
-    ({**ARCH, "dist": "gaussian", "action_shape": [2], "low": [1, 1], "high": [0, 0]},
-     {"log_std": np.zeros(2)}, "low <= high"),
-    ({**ARCH, "dist": "gaussian", "action_shape": [2], "low": [0, 0], "high": [1, 1]},
-     {"log_std": np.zeros(3)}, "'log_std' has shape (3,), expected (2,)"),
-    ({**ARCH, "dist": "squashed_gaussian", "action_shape": [2], "low": [0, 0], "high": [1, 1]},
-     {"log_std_head.weight": np.zeros((2, 3)), "log_std_head.bias": np.zeros(2)},
-     "log_std_head.weight has shape (2, 3) and log_std_head.bias (2,), expected (2, 4)"),
-    ({**ARCH, "action_shape": [3]}, {"head.weight": np.zeros((2, 4, 1))}, "head.weight"),
-    (ARCH, {"head.weight": np.array([["a", "b", "c", "d"]] * 2)}, "not numeric"),
-])
+@pytest.mark.parametrize(
+    "arch, tensors, fragment",
+    [
+        ([1, 2], {}, "must be a JSON object"),
+        ({**ARCH, "activation": None}, None, "'activation' is None"),
+        ({**ARCH, "n_hidden": True}, None, "'n_hidden' is True"),
+        ({**ARCH, "n_hidden": 10**9}, None, "'n_hidden' is 1000000000"),
+        ({**ARCH, "obs_shape": []}, None, "'obs_shape' is []"),
+        ({**ARCH, "obs_shape": [0]}, None, "'obs_shape' is [0]"),
+        ({**ARCH, "n_hidden": 2}, None, "lack tensor 'hidden.1.weight'"),
+        ({**ARCH, "version": "x\ny"}, {"head.weight": np.zeros((2, 3))}, "policy file: "),
+        (
+            {**ARCH, "dist": "gaussian", "action_shape": [2], "low": [0, 0], "high": [1, "a"]},
+            {"log_std": np.zeros(2)},
+            "'high' must be a list of 2 numbers",
+        ),
+        (
+            {**ARCH, "dist": "gaussian", "action_shape": [2], "low": [1, 1], "high": [0, 0]},
+            {"log_std": np.zeros(2)},
+            "low <= high",
+        ),
+        (
+            {**ARCH, "dist": "gaussian", "action_shape": [2], "low": [0, 0], "high": [1, 1]},
+            {"log_std": np.zeros(3)},
+            "'log_std' has shape (3,), expected (2,)",
+        ),
+        (
+            {
+                **ARCH,
+                "dist": "squashed_gaussian",
+                "action_shape": [2],
+                "low": [0, 0],
+                "high": [1, 1],
+            },
+            {"log_std_head.weight": np.zeros((2, 3)), "log_std_head.bias": np.zeros(2)},
+            "log_std_head.weight has shape (2, 3) and log_std_head.bias (2,), expected (2, 4)",
+        ),
+        ({**ARCH, "action_shape": [3]}, {"head.weight": np.zeros((2, 4, 1))}, "head.weight"),
+        (ARCH, {"head.weight": np.array([["a", "b", "c", "d"]] * 2)}, "not numeric"),
+    ],
+)
 def test_frozen_policy_rejects_inconsistent_architectures(arch, tensors, fragment):
     t = _tensors() if tensors is None or tensors else {}
     t.update(tensors or {})

@@ -38,13 +38,19 @@ def test_autoload_can_be_disabled(monkeypatch):
 
 def test_extra_plugin_registers_through_the_same_hooks():
     plugin = types.SimpleNamespace(
-        spwrap_register_samplers=hookimpl(lambda: [SamplerSpec("newest", Latest)]))
+        spwrap_register_samplers=hookimpl(lambda: [SamplerSpec("newest", Latest)])
+    )
     reg = build_registry([plugin], autoload=False)
     assert "newest" in reg.samplers
     with pytest.raises(PluginError, match="registered twice"):
-        build_registry([types.SimpleNamespace(
-            spwrap_register_samplers=hookimpl(lambda: [SamplerSpec("uniform", Latest)]))],
-            autoload=False)
+        build_registry(
+            [
+                types.SimpleNamespace(
+                    spwrap_register_samplers=hookimpl(lambda: [SamplerSpec("uniform", Latest)])
+                )
+            ],
+            autoload=False,
+        )
 
 
 def test_misspelt_hook_fails_loudly():
@@ -62,8 +68,9 @@ def test_broken_plugin_names_its_distribution(monkeypatch):
     ep = md.EntryPoint("broken", "spwrap_no_such_module.plugin", "spwrap")
     monkeypatch.setattr(md.EntryPoint, "dist", property(lambda self: _BrokenDist()))
     real = md.entry_points
-    monkeypatch.setattr(md, "entry_points",
-                        lambda group=None: [ep] if group == "spwrap" else real(group=group))
+    monkeypatch.setattr(
+        md, "entry_points", lambda group=None: [ep] if group == "spwrap" else real(group=group)
+    )
     with pytest.raises(PluginError) as exc:
         build_registry()
     assert "spwrap-broken 9.9" in str(exc.value) and "broken" in str(exc.value)

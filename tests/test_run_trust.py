@@ -13,9 +13,9 @@ import sys
 import time
 
 import pytest
-
 from faultkit import error_line, spwrap, tree_hashes
-from runkit import CrashAfter, rows
+from runkit import Crash, CrashAfter, rows
+
 from spwrap import api
 from spwrap.errors import RunLockedError, RunStateError
 from spwrap.lock import RunLock
@@ -56,8 +56,10 @@ def test_a_second_writer_is_refused_with_the_holders_pid(done_run, tmp_path):
 def test_the_lock_of_a_killed_process_is_free(tmp_path):
     run_dir = tmp_path / "r"
     run_dir.mkdir()
-    code = ("import os, sys; from spwrap.lock import RunLock; RunLock(sys.argv[1]).acquire(); "
-            "os.kill(os.getpid(), 9)")
+    code = (
+        "import os, sys; from spwrap.lock import RunLock; RunLock(sys.argv[1]).acquire(); "
+        "os.kill(os.getpid(), 9)"
+    )
     subprocess.run([sys.executable, "-c", code, str(run_dir)], check=False)
     assert (run_dir / "run.lock").exists()
     with RunLock(run_dir) as lock:
@@ -66,9 +68,12 @@ def test_the_lock_of_a_killed_process_is_free(tmp_path):
 
 def test_two_concurrent_resumes_the_second_is_refused_the_first_finishes(done_run, tmp_path):
     run_dir = _copy(done_run, tmp_path)
-    first = subprocess.Popen([sys.executable, "-m", "spwrap.cli", "resume", "-q", str(run_dir),
-                              "rounds=30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
+    first = subprocess.Popen(
+        [sys.executable, "-m", "spwrap.cli", "resume", "-q", str(run_dir), "rounds=30"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 60
     while time.time() < deadline:  # wait until the first holds the lock
         try:
@@ -120,7 +125,7 @@ def test_metrics_csv_is_rebuilt_from_the_committed_phases(tmp_path):
     ref = tmp_path / "ref"
     api.run([*TINY, f"run_dir={ref}"])
     run_dir = tmp_path / "r"
-    with pytest.raises(Exception):
+    with pytest.raises(Crash):
         api.run([*TINY, f"run_dir={run_dir}"], reporter=CrashAfter(2))
     # a kill between a commit and its metrics row: the row is lost
     lines = (run_dir / "metrics.csv").read_text().splitlines()
@@ -129,17 +134,23 @@ def test_metrics_csv_is_rebuilt_from_the_committed_phases(tmp_path):
 
     def table(d):
         with open(d / "metrics.csv") as f:
-            return [(r["round"], r["team"], r["version"], r["episodes"], r["win_rate"])
-                    for r in csv.DictReader(f)]
+            return [
+                (r["round"], r["team"], r["version"], r["episodes"], r["win_rate"])
+                for r in csv.DictReader(f)
+            ]
+
     assert table(run_dir) == table(ref)
 
 
 # --- the config guard ------------------------------------------------------------------
-@pytest.mark.parametrize("edit, fragment", [
-    (("steps_per_round: 64", "steps_per_round: 128"), "steps_per_round: 64 -> 128"),
-    (("name: uniform", "name: latest"), "sampler.name"),
-    (("seed: 0", "seed: 5"), "seed: 0 -> 5"),
-])
+@pytest.mark.parametrize(
+    "edit, fragment",
+    [
+        (("steps_per_round: 64", "steps_per_round: 128"), "steps_per_round: 64 -> 128"),
+        (("name: uniform", "name: latest"), "sampler.name"),
+        (("seed: 0", "seed: 5"), "seed: 0 -> 5"),
+    ],
+)
 def test_resume_refuses_an_edited_config_and_names_the_key(done_run, tmp_path, edit, fragment):
     run_dir = _copy(done_run, tmp_path)
     cfg = run_dir / "config.yaml"
@@ -159,8 +170,15 @@ def test_resume_may_change_rounds_in_the_file_or_as_an_argument(done_run, tmp_pa
 
 
 # --- paths stay inside the run ---------------------------------------------------------
-@pytest.mark.parametrize("path", ["/ABS/outside.safetensors", "../../outside.safetensors",
-                                  "archive/../../outside.safetensors", "config.yaml"])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/ABS/outside.safetensors",
+        "../../outside.safetensors",
+        "archive/../../outside.safetensors",
+        "config.yaml",
+    ],
+)
 def test_a_version_row_pointing_outside_the_archive_is_refused(done_run, tmp_path, path):
     run_dir = _copy(done_run, tmp_path)
     outside = tmp_path / "outside.safetensors"
@@ -168,9 +186,12 @@ def test_a_version_row_pointing_outside_the_archive_is_refused(done_run, tmp_pat
     path = path.replace("/ABS", str(tmp_path))
     conn = sqlite3.connect(run_dir / "run.db")
     # an unreferenced row (resume discards it) and a referenced one (evaluation loads it)
-    conn.execute("INSERT INTO versions SELECT 'prey-p0-v0099', team, population, 99, round, "
-                 "timesteps, sha256, ?, created_at, metrics FROM versions "
-                 "WHERE id = 'prey-p0-v0002'", (path,))
+    conn.execute(
+        "INSERT INTO versions SELECT 'prey-p0-v0099', team, population, 99, round, "
+        "timesteps, sha256, ?, created_at, metrics FROM versions "
+        "WHERE id = 'prey-p0-v0002'",
+        (path,),
+    )
     conn.commit()
     conn.close()
     line = error_line(spwrap("resume", str(run_dir), "rounds=3"))
@@ -185,13 +206,22 @@ def _craft_env(run_dir, module, kwargs):
 
     data = yaml.safe_load(cfg.read_text())
     data["env"] = {"name": "pettingzoo", "module": module, "kwargs": kwargs}
-    data["teams"] = {"predator": {"agents": ["predator_*"], "algo": None},
-                     "prey": {"agents": ["prey_*"], "algo": None}}
+    data["teams"] = {
+        "predator": {"agents": ["predator_*"], "algo": None},
+        "prey": {"agents": ["prey_*"], "algo": None},
+    }
     cfg.write_text(yaml.safe_dump(data))
 
 
-@pytest.mark.parametrize("command", [("resume", "{run}"), ("tournament", "{run}"),
-                                     ("play", "{run}"), ("report", "{run}", "out={tmp}/rep")])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ("resume", "{run}"),
+        ("tournament", "{run}"),
+        ("play", "{run}"),
+        ("report", "{run}", "out={tmp}/rep"),
+    ],
+)
 def test_os_system_as_env_factory_runs_nothing(done_run, tmp_path, command):
     run_dir = _copy(done_run, tmp_path)
     marker = tmp_path / "pwned"
@@ -207,8 +237,9 @@ def test_os_system_as_env_factory_runs_nothing(done_run, tmp_path, command):
 def test_a_module_inside_the_run_is_never_imported(done_run, tmp_path):
     run_dir = _copy(done_run, tmp_path)
     marker = tmp_path / "pwned"
-    (run_dir / "evil_env.py").write_text(f"open({str(marker)!r}, 'w').close()\n"
-                                         "def parallel_env(**kw):\n    raise SystemExit\n")
+    (run_dir / "evil_env.py").write_text(
+        f"open({str(marker)!r}, 'w').close()\ndef parallel_env(**kw):\n    raise SystemExit\n"
+    )
     _craft_env(run_dir, "evil_env", {})
     for args in (("resume", "."), ("tournament", "."), ("play", ".")):
         line = error_line(spwrap(*args, cwd=run_dir))

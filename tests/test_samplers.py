@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from runkit import CrashAfter, rows
 
 from spwrap import api
 from spwrap.config import load_config
@@ -17,7 +18,6 @@ from spwrap.errors import ConfigError
 from spwrap.policies import EnsembleOpponent, FrozenPolicy
 from spwrap.samplers import BUILTIN_BY_NAME, BUILTIN_SAMPLERS, gauss_weights
 from spwrap.testing import check_sampler, synthetic_versions
-from runkit import CrashAfter, rows
 
 N = 10_000
 
@@ -77,18 +77,20 @@ def test_latest_and_uniform():
 
 @pytest.mark.parametrize("delta, window", [(3, 3), (0.5, 5), (0.25, 3), (1.0, 10), (50, 10)])
 def test_delta_uniform(delta, window):
-    assert_matches(frequencies("delta_uniform", {"delta": delta}, 10),
-                   [0] * (10 - window) + [1] * window)
+    assert_matches(
+        frequencies("delta_uniform", {"delta": delta}, 10), [0] * (10 - window) + [1] * window
+    )
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, 0.0])
 def test_delta_rejects_bad_values(bad):
-    with pytest.raises(Exception):
+    with pytest.raises(ValueError, match="delta must be"):
         BUILTIN_BY_NAME["delta_uniform"].make({"delta": bad})
 
 
-@pytest.mark.parametrize("name, order", [("cyclic", [0, 1, 2, 3, 0, 1, 2]),
-                                         ("reverse_cyclic", [3, 2, 1, 0, 3, 2, 1])])
+@pytest.mark.parametrize(
+    "name, order", [("cyclic", [0, 1, 2, 3, 0, 1, 2]), ("reverse_cyclic", [3, 2, 1, 0, 3, 2, 1])]
+)
 def test_cyclic_orders_and_state(name, order):
     s = BUILTIN_BY_NAME[name].make()
     versions = synthetic_versions(4)
@@ -113,8 +115,10 @@ def test_gauss_sigma_near_zero_is_a_point_mass():
     assert_matches(frequencies("gauss", {"mean": 0.5, "sigma": 0.0}, 5), [0, 0, 1, 0, 0])
 
 
-@pytest.mark.parametrize("weighting, weight", [
-    ("hard", lambda x: (1 - x) ** 2), ("var", lambda x: x * (1 - x)), ("linear", lambda x: 1 - x)])
+@pytest.mark.parametrize(
+    "weighting, weight",
+    [("hard", lambda x: (1 - x) ** 2), ("var", lambda x: x * (1 - x)), ("linear", lambda x: 1 - x)],
+)
 def test_pfsp_weights_by_win_rate(weighting, weight):
     # learner win rates with prior (w + 0.5) / (g + 1): v0 unplayed -> 0.5
     stats = {vid(1): (9, 9), vid(2): (0, 9), vid(3): (4, 9)}
@@ -162,8 +166,9 @@ def test_latest_ratio_mixes_in_the_newest():
 
 
 def test_population_delta_window_scales_with_population_size():
-    freq = frequencies("population", {"base": "delta_uniform", "delta": 2, "population_size": 3},
-                       10)
+    freq = frequencies(
+        "population", {"base": "delta_uniform", "delta": 2, "population_size": 3}, 10
+    )
     assert_matches(freq, [0] * 4 + [1] * 6)
 
 
@@ -173,10 +178,19 @@ def test_ensemble_picks_k_versions_and_averages_members():
     rng = np.random.default_rng(0)
 
     def member(dist, out):
-        arch = {"format": "spwrap.mlp/1", "dist": dist, "n_hidden": 1, "activation": "tanh",
-                "obs_shape": [3]}
-        t = {"hidden.0.weight": rng.normal(size=(4, 3)), "hidden.0.bias": rng.normal(size=4),
-             "head.weight": rng.normal(size=(out, 4)), "head.bias": rng.normal(size=out)}
+        arch = {
+            "format": "spwrap.mlp/1",
+            "dist": dist,
+            "n_hidden": 1,
+            "activation": "tanh",
+            "obs_shape": [3],
+        }
+        t = {
+            "hidden.0.weight": rng.normal(size=(4, 3)),
+            "hidden.0.bias": rng.normal(size=4),
+            "head.weight": rng.normal(size=(out, 4)),
+            "head.bias": rng.normal(size=out),
+        }
         if dist == "gaussian":
             arch |= {"action_shape": [out], "low": [-9.0] * out, "high": [9.0] * out}
             t["log_std"] = np.zeros(out)
@@ -186,8 +200,11 @@ def test_ensemble_picks_k_versions_and_averages_members():
 
     obs = rng.random((50, 3), dtype=np.float32)
     boxes = [member("gaussian", 2) for _ in range(3)]
-    np.testing.assert_allclose(EnsembleOpponent(boxes).act(obs, deterministic=True),
-                               np.mean([m.act(obs, True) for m in boxes], axis=0), atol=1e-6)
+    np.testing.assert_allclose(
+        EnsembleOpponent(boxes).act(obs, deterministic=True),
+        np.mean([m.act(obs, True) for m in boxes], axis=0),
+        atol=1e-6,
+    )
     cats = [member("categorical", 4) for _ in range(3)]
     ens = EnsembleOpponent(cats, seed=0)
     mean_probs = np.mean([m.action_probs(obs) for m in cats], axis=0)
@@ -198,13 +215,18 @@ def test_ensemble_picks_k_versions_and_averages_members():
     assert np.all(np.abs(counts - mean_probs[0]) < 0.015)
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (["sampler=population", "sampler.base=nope"], "sampler.base: unknown sampler 'nope'"),
-    (["sampler=population", "sampler.base=delta_uniform", "sampler.detla=2"],
-     "did you mean sampler.delta"),
-    (["sampler=delta_uniform", "sampler.delta=1.5"], "sampler.delta"),
-    (["sampler=pfsp", "sampler.weighting=soft"], "sampler.weighting"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["sampler=population", "sampler.base=nope"], "sampler.base: unknown sampler 'nope'"),
+        (
+            ["sampler=population", "sampler.base=delta_uniform", "sampler.detla=2"],
+            "did you mean sampler.delta",
+        ),
+        (["sampler=delta_uniform", "sampler.delta=1.5"], "sampler.delta"),
+        (["sampler=pfsp", "sampler.weighting=soft"], "sampler.weighting"),
+    ],
+)
 def test_sampler_config_errors(registry, args, fragment):
     with pytest.raises(ConfigError) as exc:
         load_config(["env=toy", *args], registry=registry)
@@ -217,8 +239,11 @@ TINY = ["env=toy", "steps_per_round=64", "algo.n_epochs=1", "seed=1"]
 def test_population_run_shares_one_archive(tmp_path):
     run_dir = tmp_path / "pop"
     api.run([*TINY, "rounds=2", "sampler=population", "population_size=3", f"run_dir={run_dir}"])
-    pops = rows(run_dir, "SELECT team, population, count(*) FROM versions "
-                          "GROUP BY team, population ORDER BY team, population")
+    pops = rows(
+        run_dir,
+        "SELECT team, population, count(*) FROM versions "
+        "GROUP BY team, population ORDER BY team, population",
+    )
     assert pops == [("predator", p, 3) for p in range(3)] + [("prey", p, 3) for p in range(3)]
     learners = rows(run_dir, "SELECT DISTINCT team, population FROM picks")
     assert len(learners) == 6
@@ -232,22 +257,42 @@ def test_population_sampler_defaults_to_five_learners(tmp_path):
 
 
 def test_scripted_bots_mix_into_the_pool(tmp_path):
-    api.run([*TINY, "rounds=2", "sampler.scripted=still", "sampler.scripted_ratio=0.5",
-             f"run_dir={tmp_path}/s"])
+    api.run(
+        [
+            *TINY,
+            "rounds=2",
+            "sampler.scripted=still",
+            "sampler.scripted_ratio=0.5",
+            f"run_dir={tmp_path}/s",
+        ]
+    )
     labels = [r[0] for r in rows(tmp_path / "s", "SELECT opponent_version FROM picks")]
     assert "scripted:still" in labels and any(not x.startswith("scripted:") for x in labels)
     with pytest.raises(ConfigError, match="has no bot 'pursuit'; it has: still"):
-        api.run([*TINY, "sampler.scripted=pursuit", "sampler.scripted_ratio=0.5",
-                 f"run_dir={tmp_path}/t"])
+        api.run(
+            [
+                *TINY,
+                "sampler.scripted=pursuit",
+                "sampler.scripted_ratio=0.5",
+                f"run_dir={tmp_path}/t",
+            ]
+        )
 
 
-SAC = ["algo=sac", "env.continuous=true", "algo.learning_starts=16", "algo.buffer_size=5000",
-       "algo.batch_size=32"]
+SAC = [
+    "algo=sac",
+    "env.continuous=true",
+    "algo.learning_starts=16",
+    "algo.buffer_size=5000",
+    "algo.batch_size=32",
+]
 
 
-@pytest.mark.parametrize("sampler, extra", [("cyclic", []), ("pfsp", []), ("uniform", []),
-                                            ("uniform", SAC)], ids=["cyclic", "pfsp", "uniform",
-                                                                    "uniform-sac"])
+@pytest.mark.parametrize(
+    "sampler, extra",
+    [("cyclic", []), ("pfsp", []), ("uniform", []), ("uniform", SAC)],
+    ids=["cyclic", "pfsp", "uniform", "uniform-sac"],
+)
 def test_resumed_run_makes_the_same_picks(tmp_path, sampler, extra):
     base = [a for a in TINY if not a.startswith("algo.n_epochs")] if extra else TINY
     args = [*base, "rounds=3", f"sampler={sampler}", "sampler.latest_ratio=0.2", *extra]
@@ -255,8 +300,10 @@ def test_resumed_run_makes_the_same_picks(tmp_path, sampler, extra):
     with pytest.raises(KeyboardInterrupt):
         api.run([*args, f"run_dir={tmp_path}/b"], reporter=CrashAfter(3, KeyboardInterrupt))
     api.resume(tmp_path / "b")
-    q = "SELECT round, team, population, learner_version, opponent_team, opponent_version " \
+    q = (
+        "SELECT round, team, population, learner_version, opponent_team, opponent_version "
         "FROM picks ORDER BY id"
+    )
     assert rows(tmp_path / "a", q) == rows(tmp_path / "b", q)
     q = "SELECT round, team, opponent_version, winner, length FROM episodes ORDER BY id"
     assert rows(tmp_path / "a", q) == rows(tmp_path / "b", q)

@@ -40,8 +40,12 @@ class Mover:
 
 
 def venv_for(learner, opponent, n=2, **kw):
-    return SelfPlayVecEnv([lambda: ToyTag(**kw)] * n, SPEC, learner,
-                          FixedOpponents({t: opponent for t in ("predator", "prey") if t != learner}))
+    return SelfPlayVecEnv(
+        [lambda: ToyTag(**kw)] * n,
+        SPEC,
+        learner,
+        FixedOpponents({t: opponent for t in ("predator", "prey") if t != learner}),
+    )
 
 
 @pytest.mark.parametrize("continuous", [False, True])
@@ -87,7 +91,7 @@ def test_autoreset_contract_on_catch_and_time_limit():
     # prey runs right, predator stays: time limit (truncated), prey wins
     v = venv_for("prey", StillBot(gym.spaces.Discrete(3)), n=1, size=6, max_cycles=5)
     v.reset()
-    for step in range(5):
+    for _ in range(5):
         obs, rew, done, info = v.step(np.array([2]))
     assert done[0] and info[0]["TimeLimit.truncated"] is True and rew[0] == 10.0
     assert info[0]["outcome"]["winner"] == "prey" and info[0]["is_success"]
@@ -137,8 +141,9 @@ class Labelled:
 @pytest.mark.parametrize("switch", ["episode", "rollout"])
 def test_opponent_switching(switch):
     pool = Labelled()
-    v = SelfPlayVecEnv([lambda: ToyTag(size=3, max_cycles=4)] * 2, SPEC, "prey", pool,
-                       switch=switch)
+    v = SelfPlayVecEnv(
+        [lambda: ToyTag(size=3, max_cycles=4)] * 2, SPEC, "prey", pool, switch=switch
+    )
     v.reset()
     assert pool.n == 2
     for _ in range(4):
@@ -150,9 +155,12 @@ def test_opponent_switching(switch):
 
 
 def test_box_actions_and_seeded_resets():
-    v = SelfPlayVecEnv([lambda: ToyTag(continuous=True, randomize=True)] * 3, SPEC, "predator",
-                       FixedOpponents({"prey": RandomOpponent(
-                           gym.spaces.Box(-1, 1, (1,), np.float32), 0)}))
+    v = SelfPlayVecEnv(
+        [lambda: ToyTag(continuous=True, randomize=True)] * 3,
+        SPEC,
+        "predator",
+        FixedOpponents({"prey": RandomOpponent(gym.spaces.Box(-1, 1, (1,), np.float32), 0)}),
+    )
     v.seed(5)
     a = v.reset()
     v.seed(5)
@@ -184,8 +192,12 @@ def test_masked_agents_get_no_reward_even_if_the_env_reports_one():
             obs, rew, term, trunc, info = super().step(actions)
             return obs, {a: 5.0 for a in self.possible_agents}, term, trunc, info
 
-    v = SelfPlayVecEnv([lambda: Chatty(n_prey=2, size=4, max_cycles=30, leave=True)], SPEC,
-                       "prey", FixedOpponents({"predator": Mover(2)}))
+    v = SelfPlayVecEnv(
+        [lambda: Chatty(n_prey=2, size=4, max_cycles=30, leave=True)],
+        SPEC,
+        "prey",
+        FixedOpponents({"predator": Mover(2)}),
+    )
     v.reset()
     left = False
     for _ in range(30):

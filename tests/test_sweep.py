@@ -16,23 +16,40 @@ from pathlib import Path
 
 import pytest
 import yaml
+from faultkit import error_line, spwrap, spwrap_inproc, tree_hashes
 
 from spwrap import api
 from spwrap.config import load_config
 from spwrap.errors import ConfigError
-from spwrap.lock import RunLock
 from spwrap.executors import ProcessExecutor, TaskFailed
-from spwrap.sweep_spec import (Sweep, check_same_sweep, expand, load_sweep, parse_args,
-                               plan_sweep, read_sweep_file, run_name, run_names,
-                               split_values)
-from faultkit import error_line, spwrap, spwrap_inproc, tree_hashes
+from spwrap.lock import RunLock
+from spwrap.sweep_spec import (
+    Sweep,
+    check_same_sweep,
+    expand,
+    load_sweep,
+    parse_args,
+    plan_sweep,
+    read_sweep_file,
+    run_name,
+    run_names,
+    split_values,
+)
 
 BASE = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "crosstest=false"]
 GRID = ["sampler=uniform,latest", "seed=0,1"]
-NAMES = ["sampler-uniform_seed-0", "sampler-uniform_seed-1", "sampler-latest_seed-0",
-         "sampler-latest_seed-1"]
-CELLS = [["sampler=uniform", "seed=0"], ["sampler=uniform", "seed=1"],
-         ["sampler=latest", "seed=0"], ["sampler=latest", "seed=1"]]
+NAMES = [
+    "sampler-uniform_seed-0",
+    "sampler-uniform_seed-1",
+    "sampler-latest_seed-0",
+    "sampler-latest_seed-1",
+]
+CELLS = [
+    ["sampler=uniform", "seed=0"],
+    ["sampler=uniform", "seed=1"],
+    ["sampler=latest", "seed=0"],
+    ["sampler=latest", "seed=1"],
+]
 
 
 def versions(run_dir: Path) -> list[tuple]:
@@ -46,8 +63,9 @@ def versions(run_dir: Path) -> list[tuple]:
 def phases(run_dir: Path) -> list[tuple]:
     conn = sqlite3.connect(f"file:{run_dir / 'run.db'}?mode=ro", uri=True, timeout=10)
     try:
-        return conn.execute("SELECT seq, round, team, population, completed_at FROM phases "
-                            "ORDER BY seq").fetchall()
+        return conn.execute(
+            "SELECT seq, round, team, population, completed_at FROM phases ORDER BY seq"
+        ).fetchall()
     finally:
         conn.close()
 
@@ -57,17 +75,20 @@ def archives(sweep_dir: Path) -> dict[str, list[tuple]]:
 
 
 # --- the grid syntax and names ------------------------------------------------------------
-@pytest.mark.parametrize("text, parts", [
-    ("a,b,c", ["a", "b", "c"]),
-    ("[64,64]", ["[64,64]"]),
-    ("[64,64],[32,32]", ["[64,64]", "[32,32]"]),
-    ("{a: 1, b: 2},{a: 3}", ["{a: 1, b: 2}", "{a: 3}"]),
-    ("'x,y',z", ["'x,y'", "z"]),
-    ('"x,y"', ['"x,y"']),
-    ("it's,fine", ["it's", "fine"]),
-    ("single", ["single"]),
-    ("", [""]),
-])
+@pytest.mark.parametrize(
+    "text, parts",
+    [
+        ("a,b,c", ["a", "b", "c"]),
+        ("[64,64]", ["[64,64]"]),
+        ("[64,64],[32,32]", ["[64,64]", "[32,32]"]),
+        ("{a: 1, b: 2},{a: 3}", ["{a: 1, b: 2}", "{a: 3}"]),
+        ("'x,y',z", ["'x,y'", "z"]),
+        ('"x,y"', ['"x,y"']),
+        ("it's,fine", ["it's", "fine"]),
+        ("single", ["single"]),
+        ("", [""]),
+    ],
+)
 def test_commas_outside_brackets_and_quotes_split_values(text, parts):
     assert split_values(text) == parts
 
@@ -79,27 +100,46 @@ def test_an_unclosed_bracket_or_quote_is_one_line(text):
 
 
 def test_arguments_sort_into_overrides_axes_and_settings():
-    c = parse_args(["env=toy", "sampler=uniform,latest,pfsp", "seed=0,1,2",
-                    "algo.net_arch=[64,64]", "teams.prey='prey_0,prey_1'", "rounds=20",
-                    "max_parallel=2", "ray.address=auto", "executor=ray",
-                    "sweep_dir=out/s", "env.size=3,4", "env.size=5"])
+    c = parse_args(
+        [
+            "env=toy",
+            "sampler=uniform,latest,pfsp",
+            "seed=0,1,2",
+            "algo.net_arch=[64,64]",
+            "teams.prey='prey_0,prey_1'",
+            "rounds=20",
+            "max_parallel=2",
+            "ray.address=auto",
+            "executor=ray",
+            "sweep_dir=out/s",
+            "env.size=3,4",
+            "env.size=5",
+        ]
+    )
     assert c.axes == {"sampler": ["uniform", "latest", "pfsp"], "seed": [0, 1, 2]}
     assert c.tree["algo"] == {"net_arch": [64, 64]}
     assert c.tree["teams"]["prey"] == {"agents": ["prey_0", "prey_1"]}  # quoted: one value
     assert c.tree["rounds"] == 20 and c.tree["env"] == {"name": "toy", "size": 5}  # later wins
-    assert c.settings == {"max_parallel": 2, "ray": {"address": "auto"}, "executor": "ray",
-                          "sweep_dir": "out/s"}
+    assert c.settings == {
+        "max_parallel": 2,
+        "ray": {"address": "auto"},
+        "executor": "ray",
+        "sweep_dir": "out/s",
+    }
     assert parse_args(["seed=0,'1'"]).axes == {"seed": [0, "1"]}  # quoted: a string
 
 
-@pytest.mark.parametrize("args, message", [
-    (["seed=0,1,0"], "lists 0 twice"),
-    (["seed=0,,1"], "empty value between commas"),
-    (["executor=local,ray"], "setting of the sweep and takes one value"),
-    (["run_dir=x"], "run_dir is set by the sweep"),
-    (["seed"], "expected key=value"),
-    (["a..b=1"], "expected key=value"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["seed=0,1,0"], "lists 0 twice"),
+        (["seed=0,,1"], "empty value between commas"),
+        (["executor=local,ray"], "setting of the sweep and takes one value"),
+        (["run_dir=x"], "run_dir is set by the sweep"),
+        (["seed"], "expected key=value"),
+        (["a..b=1"], "expected key=value"),
+    ],
+)
 def test_bad_arguments_are_one_line(args, message):
     with pytest.raises(ConfigError, match=message):
         parse_args(args)
@@ -107,9 +147,11 @@ def test_bad_arguments_are_one_line(args, message):
 
 def test_a_sweep_file_holds_base_grid_and_settings(tmp_path):
     f = tmp_path / "sweep.yaml"
-    f.write_text("base: {env: toy, rounds: 3}\n"
-                 "grid: {sampler: [uniform, pfsp], env: {size: [4, 6]}, seed: [0, 1]}\n"
-                 "max_parallel: 2\n")
+    f.write_text(
+        "base: {env: toy, rounds: 3}\n"
+        "grid: {sampler: [uniform, pfsp], env: {size: [4, 6]}, seed: [0, 1]}\n"
+        "max_parallel: 2\n"
+    )
     base, grid, settings = read_sweep_file(f)
     assert base == {"env": {"name": "toy"}, "rounds": 3}
     assert grid == {"sampler": ["uniform", "pfsp"], "env.size": [4, 6], "seed": [0, 1]}
@@ -121,8 +163,11 @@ def test_a_sweep_file_holds_base_grid_and_settings(tmp_path):
     assert plan.settings.max_parallel == 2
     run_cfg = tmp_path / "run.yaml"  # a plain run config file is a base; settings come out
     run_cfg.write_text("env: toy\nrounds: 2\nexecutor: ray\n")
-    assert read_sweep_file(run_cfg) == ({"env": {"name": "toy"}, "rounds": 2}, {},
-                                        {"executor": "ray"})
+    assert read_sweep_file(run_cfg) == (
+        {"env": {"name": "toy"}, "rounds": 2},
+        {},
+        {"executor": "ray"},
+    )
     bad = tmp_path / "bad.yaml"
     bad.write_text("base: {env: toy}\ngrid: {seed: 3}\n")
     with pytest.raises(ConfigError, match="grid.seed must be a non-empty list"):
@@ -135,8 +180,10 @@ def test_a_sweep_file_holds_base_grid_and_settings(tmp_path):
 def test_run_names_are_readable_safe_and_unique():
     assert run_name({"sampler": "uniform", "seed": 0}) == "sampler-uniform_seed-0"
     assert run_name({}) == "run"
-    assert run_name({"algo.net_arch": [64, 64], "check_finite": False}) == \
-        "algo.net_arch-64+64_check_finite-false"
+    assert (
+        run_name({"algo.net_arch": [64, 64], "check_finite": False})
+        == "algo.net_arch-64+64_check_finite-false"
+    )
     odd = run_name({"env.module": "a/b c*:d", "x": "../.."})
     assert "/" not in odd and " " not in odd and "*" not in odd and not odd.startswith(".")
     assert odd == "env.module-a%2Fb%20c%2A%3Ad_x-..%2F.."
@@ -144,8 +191,12 @@ def test_run_names_are_readable_safe_and_unique():
     assert len(long) <= 120
     names = run_names([{"a": "x/y"}, {"a": "x%2Fy"}, {"a": "X/Y"}])  # same after escaping/case
     assert len({n.lower() for n in names}) == 3
-    assert [list(c.values()) for c in expand({"a": [1, 2], "b": ["x", "y"]})] == \
-        [[1, "x"], [1, "y"], [2, "x"], [2, "y"]]  # the first key varies slowest
+    assert [list(c.values()) for c in expand({"a": [1, 2], "b": ["x", "y"]})] == [
+        [1, "x"],
+        [1, "y"],
+        [2, "x"],
+        [2, "y"],
+    ]  # the first key varies slowest
 
 
 def test_each_run_has_the_config_of_the_same_plain_run(tmp_path):
@@ -157,15 +208,18 @@ def test_each_run_has_the_config_of_the_same_plain_run(tmp_path):
         assert cell.cfg.run_dir == (tmp_path / "s" / cell.name).absolute()
 
 
-@pytest.mark.parametrize("args, message", [
-    (["sampler=uniform,bogus"], "in run seed-0_sampler-bogus of the sweep; 2 of 4 runs"),
-    (["rouds=3"], "unknown config key 'rouds'"),
-    (["seed=0,-1"], "bad value for seed: -1"),
-    (["max_parallel=0"], "max_parallel"),
-    (["executor=dask"], "executor"),
-    (["threads=two"], "threads"),
-    (["ray.adress=auto"], "ray.adress"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["sampler=uniform,bogus"], "in run seed-0_sampler-bogus of the sweep; 2 of 4 runs"),
+        (["rouds=3"], "unknown config key 'rouds'"),
+        (["seed=0,-1"], "bad value for seed: -1"),
+        (["max_parallel=0"], "max_parallel"),
+        (["executor=dask"], "executor"),
+        (["threads=two"], "threads"),
+        (["ray.adress=auto"], "ray.adress"),
+    ],
+)
 def test_one_bad_value_fails_the_whole_sweep_and_creates_nothing(tmp_path, args, message):
     out = tmp_path / "s"
     res = spwrap_inproc("sweep", *BASE, "seed=0,1", *args, f"sweep_dir={out}")
@@ -175,13 +229,19 @@ def test_one_bad_value_fails_the_whole_sweep_and_creates_nothing(tmp_path, args,
 
 def test_a_sweep_may_grow_its_rounds_but_not_change_its_grid(tmp_path):
     old = Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 2}, {"seed": [0, 1]})
-    check_same_sweep(old, Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 5,
-                                           "check_finite": False}, {"seed": [0, 1]}))
+    check_same_sweep(
+        old,
+        Sweep(
+            tmp_path, {"env": {"name": "toy"}, "rounds": 5, "check_finite": False}, {"seed": [0, 1]}
+        ),
+    )
     for new, message in [
         (Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 1}, {"seed": [0, 1]}), "shrink"),
         (Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 2}, {"seed": [1, 0]}), "grid seed"),
-        (Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 2}, {"seed": [0, 1]}, [], 2),
-         "threads: 1 -> 2"),
+        (
+            Sweep(tmp_path, {"env": {"name": "toy"}, "rounds": 2}, {"seed": [0, 1]}, [], 2),
+            "threads: 1 -> 2",
+        ),
     ]:
         with pytest.raises(ConfigError, match=message):
             check_same_sweep(old, new)
@@ -226,14 +286,16 @@ def local_sweep(tmp_path_factory):
 
 def test_a_local_sweep_trains_every_run_as_a_plain_run(local_sweep, plain):
     out, res = local_sweep
-    assert [(r.name, r.status, r.trained) for r in res.rows] == [(n, "done", True)
-                                                                  for n in NAMES]
+    assert [(r.name, r.status, r.trained) for r in res.rows] == [(n, "done", True) for n in NAMES]
     assert archives(out) == plain  # the same bits as `spwrap run` with one torch thread
     spec = load_sweep(out)
     assert spec.grid == {"sampler": ["uniform", "latest"], "seed": [0, 1]}
     assert [(r.name, r.values) for r in spec.runs] == [
-        (n, {"sampler": s, "seed": seed}) for n, (s, seed) in
-        zip(NAMES, [("uniform", 0), ("uniform", 1), ("latest", 0), ("latest", 1)])]
+        (n, {"sampler": s, "seed": seed})
+        for n, (s, seed) in zip(
+            NAMES, [("uniform", 0), ("uniform", 1), ("latest", 0), ("latest", 1)]
+        )
+    ]
     status = json.loads((out / "status.json").read_text())
     assert {n: r["status"] for n, r in status["runs"].items()} == {n: "done" for n in NAMES}
     for name in NAMES:  # every cell is a normal run directory with its full config
@@ -273,8 +335,7 @@ def test_running_a_finished_sweep_again_trains_nothing(local_sweep, monkeypatch)
 def test_a_sweep_dir_holding_another_sweep_is_refused(local_sweep):
     out, _ = local_sweep
     files = tree_hashes(out)
-    res = spwrap_inproc("sweep", *BASE, "sampler=uniform,latest", "seed=0,1,2",
-                        f"sweep_dir={out}")
+    res = spwrap_inproc("sweep", *BASE, "sampler=uniform,latest", "seed=0,1,2", f"sweep_dir={out}")
     assert "describes another sweep (grid seed: [0, 1] -> [0, 1, 2])" in error_line(res)
     res = spwrap_inproc("sweep", *BASE, *GRID, "rounds=1", f"sweep_dir={out}")
     assert "rounds: 2 -> 1 (a sweep's rounds may grow, not shrink)" in error_line(res)
@@ -319,16 +380,26 @@ def _alive(pid: int) -> bool:
 def test_a_driver_killed_with_sigkill_loses_no_committed_phase(tmp_path, plain):
     out = tmp_path / "s"
     names = {"sampler-uniform": NAMES[0], "sampler-latest": NAMES[2]}  # the seed=0 cells
-    args = ["sweep", "-q", *BASE, "sampler=uniform,latest", "seed=0", f"sweep_dir={out}",
-            "max_parallel=2"]
-    proc = subprocess.Popen([sys.executable, "-m", "spwrap.cli", *args],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    args = [
+        "sweep",
+        "-q",
+        *BASE,
+        "sampler=uniform,latest",
+        "seed=0",
+        f"sweep_dir={out}",
+        "max_parallel=2",
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "spwrap.cli", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 120
     committed: dict[str, list[tuple]] = {}
     while time.time() < deadline and proc.poll() is None and not committed:
         for name in names:
-            if (out / name / "run.db").is_file() and \
-                    any(seq > 0 for seq, *_ in phases(out / name)):
+            if (out / name / "run.db").is_file() and any(seq > 0 for seq, *_ in phases(out / name)):
                 committed = {n: versions(out / n) for n in names if (out / n / "run.db").is_file()}
         time.sleep(0.05)
     workers = _children(proc.pid)
@@ -355,7 +426,7 @@ def test_a_driver_killed_with_sigkill_loses_no_committed_phase(tmp_path, plain):
         assert versions(out / name) == plain[plain_name]  # as if never interrupted
 
 
-FAULTY = '''
+FAULTY = """
 import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
@@ -396,7 +467,7 @@ class Faulty(ParallelEnv):
 
 def parallel_env(**kwargs):
     return Faulty(**kwargs)
-'''
+"""
 
 
 def test_a_failing_run_and_a_run_in_use_leave_the_others_done(tmp_path):
@@ -406,24 +477,38 @@ def test_a_failing_run_and_a_run_in_use_leave_the_others_done(tmp_path):
     out = tmp_path / "s"
     held = out / "env.kwargs.fault-held"  # another process trains this one
     held.mkdir(parents=True)
-    args = ["sweep", "-q", "env=pettingzoo", "env.module=sweep_faulty_env",
-            "teams.predator=predator_0", "teams.prey=prey_0", "env.kwargs.fault=ok,step,held",
-            *BASE[1:], f"sweep_dir={out}", "max_parallel=3"]
+    args = [
+        "sweep",
+        "-q",
+        "env=pettingzoo",
+        "env.module=sweep_faulty_env",
+        "teams.predator=predator_0",
+        "teams.prey=prey_0",
+        "env.kwargs.fault=ok,step,held",
+        *BASE[1:],
+        f"sweep_dir={out}",
+        "max_parallel=3",
+    ]
     with RunLock(held):
         res = spwrap(*args, env={"PYTHONPATH": str(mods)})
     assert res.code == 1 and "Traceback" not in res.stderr, res.stderr[-3000:]
     line = res.stderr.strip().splitlines()[-1]  # after the progress lines, one error: line
     assert sum(ln.startswith("error: ") for ln in res.stderr.splitlines()) == 1
-    assert line.startswith("error: 1 of 3 runs failed (env.kwargs.fault-step): the others "
-                           "went on"), line
+    assert line.startswith(
+        "error: 1 of 3 runs failed (env.kwargs.fault-step): the others went on"
+    ), line
     assert "1 run is in use by another process" in line
-    assert "failed: env.kwargs.fault-step: env raised ValueError('boom') in step() at step 5" \
+    assert (
+        "failed: env.kwargs.fault-step: env raised ValueError('boom') in step() at step 5"
         in res.stderr
+    )
     assert "in use: env.kwargs.fault-held:" in res.stderr
     status = json.loads((out / "status.json").read_text())["runs"]
     assert {n: r["status"] for n, r in status.items()} == {
-        "env.kwargs.fault-ok": "done", "env.kwargs.fault-step": "failed",
-        "env.kwargs.fault-held": "in use"}
+        "env.kwargs.fault-ok": "done",
+        "env.kwargs.fault-step": "failed",
+        "env.kwargs.fault-held": "in use",
+    }
     assert "ValueError('boom')" in status["env.kwargs.fault-step"]["error"]
     assert len(phases(out / "env.kwargs.fault-ok")) == 5
     assert not (held / "run.db").exists()  # a run in use is not touched
@@ -442,14 +527,32 @@ def test_a_sweep_joins_a_running_ray_cluster_and_leaves_it_running(tmp_path, pla
     port = 6300 + os.getpid() % 500
     temp = tempfile.mkdtemp(prefix="spr-", dir="/tmp")  # Ray's socket paths must be short
     head = subprocess.Popen(
-        [str(Path(sys.executable).parent / "ray"), "start", "--head", f"--port={port}",
-         "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats", "--block",
-         f"--temp-dir={temp}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        [
+            str(Path(sys.executable).parent / "ray"),
+            "start",
+            "--head",
+            f"--port={port}",
+            "--num-cpus=2",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+            "--block",
+            f"--temp-dir={temp}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         out = tmp_path / "shared" / "s"
-        args = [*BASE, "sampler=uniform,latest", "seed=0", f"sweep_dir={out}", "executor=ray",
-                f"ray.address=127.0.0.1:{port}"]
+        args = [
+            *BASE,
+            "sampler=uniform,latest",
+            "seed=0",
+            f"sweep_dir={out}",
+            "executor=ray",
+            f"ray.address=127.0.0.1:{port}",
+        ]
         deadline = time.time() + 60
         while True:  # the head takes a few seconds to accept drivers
             try:

@@ -12,16 +12,21 @@ import numpy as np
 import pytest
 import yaml
 from rich.console import Console
+from runkit import Crash, CrashAfter
 from scipy import stats
 from typer.testing import CliRunner
 
 from spwrap import api
 from spwrap.cli import app
 from spwrap.errors import SpwrapError
-from spwrap.evaluation.grouped import (GroupedCrosstest, grouped_crosstest, mean_ci,
-                                       rich_grouped_tables, summarize)
+from spwrap.evaluation.grouped import (
+    GroupedCrosstest,
+    grouped_crosstest,
+    mean_ci,
+    rich_grouped_tables,
+    summarize,
+)
 from spwrap.sweep_spec import Sweep, SweepRun, load_sweep
-from runkit import Crash, CrashAfter
 
 TINY = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1"]
 SAMPLERS = ("uniform", "latest")
@@ -39,15 +44,15 @@ def cell(sampler, seed):
 
 def write_sweep(d, cells, grid=GRID):
     runs = [SweepRun(name, values, d / name) for name, values in cells]
-    (d / "sweep.yaml").write_text(yaml.safe_dump(Sweep(d, BASE, grid, runs).as_dict(),
-                                                 sort_keys=False))
+    (d / "sweep.yaml").write_text(
+        yaml.safe_dump(Sweep(d, BASE, grid, runs).as_dict(), sort_keys=False)
+    )
     return d
 
 
 def train(d, sampler, seed, reporter=None):
     name, _ = cell(sampler, seed)
-    api.run([*TINY, f"sampler={sampler}", f"seed={seed}", f"run_dir={d}/{name}"],
-            reporter=reporter)
+    api.run([*TINY, f"sampler={sampler}", f"seed={seed}", f"run_dir={d}/{name}"], reporter=reporter)
 
 
 @pytest.fixture(scope="module")
@@ -85,10 +90,16 @@ def test_grouped_crosstest_groups_by_sampler_over_seeds(sweep, grouped):
     assert ct.played == 0 and ct.labels == names
     np.testing.assert_allclose(ct.total, grouped.crosstest.total)
     n = len(names)
-    per_run = {nm: np.mean([ct.total[i, j] for j in range(n) if j != i])
-               for i, nm in enumerate(names)}
-    per_team = {t: {nm: np.mean([ct.team_gains[t][i, j] for j in range(n) if j != i])
-                    for i, nm in enumerate(names)} for t in ct.teams}
+    per_run = {
+        nm: np.mean([ct.total[i, j] for j in range(n) if j != i]) for i, nm in enumerate(names)
+    }
+    per_team = {
+        t: {
+            nm: np.mean([ct.team_gains[t][i, j] for j in range(n) if j != i])
+            for i, nm in enumerate(names)
+        }
+        for t in ct.teams
+    }
     for s in SAMPLERS:
         g = grouped.group(f"sampler={s}")
         runs = [cell(s, k)[0] for k in SEEDS]
@@ -131,14 +142,22 @@ def test_the_result_is_saved_in_the_sweep(sweep, grouped):
 
 def test_one_group_without_other_keys_and_n1_without_seed(sweep, grouped):
     res, names = grouped.crosstest, [cell(s, k)[0] for s in SAMPLERS for k in SEEDS]
-    only_seed = Sweep(sweep, BASE, {"seed": [0, 1]},
-                      [SweepRun(n, {"seed": i % 2}, sweep / n) for i, n in enumerate(names)])
+    only_seed = Sweep(
+        sweep,
+        BASE,
+        {"seed": [0, 1]},
+        [SweepRun(n, {"seed": i % 2}, sweep / n) for i, n in enumerate(names)],
+    )
     one = summarize(only_seed, only_seed.runs, res)
     [g] = one.groups
     assert g.label == "all" and g.gain.n == 4 and one.group_keys == []
     assert g.gain.mean == pytest.approx(np.mean(list(grouped.run_scores.values())))
-    no_seed = Sweep(sweep, BASE, {"lr": [1, 2, 3, 4]},
-                    [SweepRun(n, {"lr": i + 1}, sweep / n) for i, n in enumerate(names)])
+    no_seed = Sweep(
+        sweep,
+        BASE,
+        {"lr": [1, 2, 3, 4]},
+        [SweepRun(n, {"lr": i + 1}, sweep / n) for i, n in enumerate(names)],
+    )
     each = summarize(no_seed, no_seed.runs, res)
     assert [g.gain.n for g in each.groups] == [1] * 4
     assert all(g.gain.half_width is None and g.gain.interval is None for g in each.groups)
@@ -173,8 +192,9 @@ def test_unfinished_and_missing_runs_are_left_out_with_a_note(sweep, tmp_path):
     assert "left out sampler-latest_seed-0: not finished" in (d / "report.md").read_text()
     # one finished run is not enough
     shutil.rmtree(d / cell("uniform", 1)[0])
-    with pytest.raises(SpwrapError, match="1 of 4 runs finished, a grouped crosstest needs "
-                                          "at least 2"):
+    with pytest.raises(
+        SpwrapError, match="1 of 4 runs finished, a grouped crosstest needs at least 2"
+    ):
         grouped_crosstest(d, OPTS)
     one_error_line(runner.invoke(app, ["report", str(d)]), "needs at least 2")
 
@@ -185,8 +205,14 @@ def test_report_of_a_sweep(sweep, grouped):
     assert f"report: {sweep / 'report.html'}" in res.stdout
     html = (sweep / "report.html").read_text()
     md = (sweep / "report.md").read_text()
-    for title in ("Grouped crosstest", "Training curves per group", "Progress scores per group",
-                  "Runs", "Crosstest of the runs", "Config (sampler-latest_seed-1)"):
+    for title in (
+        "Grouped crosstest",
+        "Training curves per group",
+        "Progress scores per group",
+        "Runs",
+        "Crosstest of the runs",
+        "Config (sampler-latest_seed-1)",
+    ):
         assert f"<h2>{title}" in html and f"## {title}" in md
     for s in SAMPLERS:
         assert html.count(f"sampler={s}") >= 3  # group table, group x group, curves, ...
@@ -209,10 +235,15 @@ def test_report_of_a_sweep(sweep, grouped):
 def test_bad_sweeps_are_one_line(sweep, tmp_path):
     outside = tmp_path / "outside"
     outside.mkdir()
-    (outside / "sweep.yaml").write_text(yaml.safe_dump(
-        {"base": {}, "grid": {"seed": [0]}, "runs": [{"name": "../x", "values": {}}]}))
-    one_error_line(runner.invoke(app, ["report", str(outside)]),
-                   "run name '../x' is not a folder name inside the sweep")
+    (outside / "sweep.yaml").write_text(
+        yaml.safe_dump(
+            {"base": {}, "grid": {"seed": [0]}, "runs": [{"name": "../x", "values": {}}]}
+        )
+    )
+    one_error_line(
+        runner.invoke(app, ["report", str(outside)]),
+        "run name '../x' is not a folder name inside the sweep",
+    )
     linked = tmp_path / "linked"
     linked.mkdir()
     (linked / "a").symlink_to(sweep / cell("uniform", 0)[0])
@@ -221,8 +252,10 @@ def test_bad_sweeps_are_one_line(sweep, tmp_path):
     with pytest.raises(SpwrapError, match="outside the sweep"):
         grouped_crosstest(load_sweep(linked))
     one_error_line(runner.invoke(app, ["report", str(linked)]), "outside the sweep")
-    one_error_line(runner.invoke(app, ["report", str(sweep), str(sweep / cell("latest", 0)[0])]),
-                   "give a sweep alone")
+    one_error_line(
+        runner.invoke(app, ["report", str(sweep), str(sweep / cell("latest", 0)[0])]),
+        "give a sweep alone",
+    )
     one_error_line(runner.invoke(app, ["report", str(sweep), "evry=1"]), "unknown option 'evry'")
     with pytest.raises(SpwrapError, match="unknown option 'bogus'"):
         grouped_crosstest(sweep, ["bogus=1"])

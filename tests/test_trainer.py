@@ -3,11 +3,11 @@ from __future__ import annotations
 import csv
 
 import pytest
+from runkit import Crash, CrashAfter, rows
 
 from spwrap import api
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError
 from spwrap.store import RunStore
-from runkit import Crash, CrashAfter, rows
 
 TINY = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "seed=0"]
 
@@ -18,13 +18,19 @@ def test_run_creates_versions_episodes_metrics_and_logs(tmp_path):
     assert summary["versions"] == 2 + 2 * 2 * 2
     versions = rows(run_dir, "SELECT id, team, round, timesteps FROM versions ORDER BY team, idx")
     assert [v[0] for v in versions if v[1] == "prey"] == [
-        "prey-p0-v0000", "prey-p0-v0001", "prey-p0-v0002", "prey-p0-v0003", "prey-p0-v0004"]
+        "prey-p0-v0000",
+        "prey-p0-v0001",
+        "prey-p0-v0002",
+        "prey-p0-v0003",
+        "prey-p0-v0004",
+    ]
     assert [v[2] for v in versions if v[1] == "prey"] == [-1, 0, 0, 1, 1]
     assert [v[3] for v in versions if v[1] == "prey"] == [0, 32, 64, 96, 128]
     for v in versions:
         assert (run_dir / "archive" / v[1] / f"{v[0]}.safetensors").exists()
-    episodes = rows(run_dir, "SELECT team, learner_version, opponent_version, winner, length "
-                             "FROM episodes")
+    episodes = rows(
+        run_dir, "SELECT team, learner_version, opponent_version, winner, length FROM episodes"
+    )
     assert len(episodes) == summary["episodes"] > 0
     for team, learner_v, opp_v, winner, length in episodes:
         assert learner_v.startswith(team) and not opp_v.startswith(team)
@@ -34,7 +40,11 @@ def test_run_creates_versions_episodes_metrics_and_logs(tmp_path):
     with open(run_dir / "metrics.csv") as f:
         metrics = list(csv.DictReader(f))
     assert [(m["round"], m["team"]) for m in metrics] == [
-        ("0", "predator"), ("0", "prey"), ("1", "predator"), ("1", "prey")]
+        ("0", "predator"),
+        ("0", "prey"),
+        ("1", "predator"),
+        ("1", "prey"),
+    ]
     assert all(0.0 <= float(m["win_rate"]) <= 1.0 for m in metrics)
     assert (run_dir / "config.yaml").read_text().startswith("env:")
     assert any((run_dir / "tb" / "prey-p0").iterdir())
@@ -42,8 +52,9 @@ def test_run_creates_versions_episodes_metrics_and_logs(tmp_path):
 
 def test_round_zero_plays_version_zero(tmp_path):
     api.run([*TINY, "rounds=1", f"run_dir={tmp_path}/r"])
-    opp = rows(tmp_path / "r", "SELECT DISTINCT opponent_version FROM episodes "
-                               "WHERE team = 'predator'")
+    opp = rows(
+        tmp_path / "r", "SELECT DISTINCT opponent_version FROM episodes WHERE team = 'predator'"
+    )
     assert opp == [("prey-p0-v0000",)]
 
 
@@ -57,8 +68,9 @@ def test_existing_run_dir_is_never_overwritten(tmp_path):
 
 def test_failed_setup_leaves_no_run_dir(tmp_path):
     with pytest.raises(TeamSpecError):
-        api.run(["env=toy", "teams.predator=predator_*", "teams.prey=nobody_*",
-                 f"run_dir={tmp_path}/r"])
+        api.run(
+            ["env=toy", "teams.predator=predator_*", "teams.prey=nobody_*", f"run_dir={tmp_path}/r"]
+        )
     assert not (tmp_path / "r").exists()
     with pytest.raises(ConfigError, match="sac"):
         api.run(["env=toy", "teams.prey.algo=sac", f"run_dir={tmp_path}/r"])
@@ -72,9 +84,18 @@ def test_failed_setup_leaves_no_run_dir(tmp_path):
 
 
 def test_mixed_algorithms_per_team(tmp_path):
-    summary = api.run(["env=toy", "env.continuous=true", "rounds=1", "steps_per_round=64",
-                       "teams.prey.algo=sac", "teams.prey.algo.learning_starts=16",
-                       "teams.prey.algo.buffer_size=1000", f"run_dir={tmp_path}/r"])
+    summary = api.run(
+        [
+            "env=toy",
+            "env.continuous=true",
+            "rounds=1",
+            "steps_per_round=64",
+            "teams.prey.algo=sac",
+            "teams.prey.algo.learning_starts=16",
+            "teams.prey.algo.buffer_size=1000",
+            f"run_dir={tmp_path}/r",
+        ]
+    )
     assert summary["versions"] == 4
     cfg = (tmp_path / "r" / "config.yaml").read_text()
     assert "name: sac" in cfg
@@ -90,7 +111,13 @@ def test_resume_continues_after_the_last_complete_phase(tmp_path):
     phases = rows(run_dir, "SELECT round, team, seq FROM phases ORDER BY seq")
     assert [p[2] for p in phases] == list(range(7))
     assert [(p[0], p[1]) for p in phases[1:]] == [
-        (0, "predator"), (0, "prey"), (1, "predator"), (1, "prey"), (2, "predator"), (2, "prey")]
+        (0, "predator"),
+        (0, "prey"),
+        (1, "predator"),
+        (1, "prey"),
+        (2, "predator"),
+        (2, "prey"),
+    ]
     # the learner kept training from its checkpoint: timesteps keep growing
     ts = rows(run_dir, "SELECT timesteps FROM versions WHERE team='prey' ORDER BY idx")
     assert [t[0] for t in ts] == [0, 64, 128, 192]
@@ -131,8 +158,18 @@ def test_resume_rejects_changes_and_non_runs(tmp_path):
 
 def test_learners_actually_learn(tmp_path):
     """Against a bot that never moves, the predator must learn to walk to it."""
-    api.run(["env=toy", "sampler.scripted=still", "sampler.scripted_ratio=1.0", "rounds=3",
-             "steps_per_round=2048", "n_envs=4", "seed=0", f"run_dir={tmp_path}/r"])
+    api.run(
+        [
+            "env=toy",
+            "sampler.scripted=still",
+            "sampler.scripted_ratio=1.0",
+            "rounds=3",
+            "steps_per_round=2048",
+            "n_envs=4",
+            "seed=0",
+            f"run_dir={tmp_path}/r",
+        ]
+    )
     with open(tmp_path / "r" / "metrics.csv") as f:
         wins = [float(m["win_rate"]) for m in csv.DictReader(f) if m["team"] == "predator"]
     assert wins[-1] >= 0.6 and wins[-1] > wins[0] + 0.3, wins

@@ -81,8 +81,9 @@ def constraints(field: Any) -> str:
     metas = list(getattr(field, "metadata", ()))
     for arg in typing.get_args(field.annotation):  # tuple[Length, ...] with Length Annotated
         if typing.get_origin(arg) is typing.Annotated:
-            metas.extend(m for a in typing.get_args(arg)[1:]
-                         for m in (getattr(a, "metadata", None) or [a]))
+            metas.extend(
+                m for a in typing.get_args(arg)[1:] for m in (getattr(a, "metadata", None) or [a])
+            )
     for m in metas:
         for attr, sign in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
             v = getattr(m, attr, None)
@@ -157,8 +158,12 @@ def _paragraph(text: str) -> str:
 
 def _same_field(a: Any, b: Any) -> bool:
     """Whether a plugin's field is the inherited one unchanged (FieldInfo has no equality)."""
-    return (a.annotation == b.annotation and default_text(a) == default_text(b)
-            and a.description == b.description and constraints(a) == constraints(b))
+    return (
+        a.annotation == b.annotation
+        and default_text(a) == default_text(b)
+        and a.description == b.description
+        and constraints(a) == constraints(b)
+    )
 
 
 def _source(entry: Any) -> str:
@@ -178,16 +183,23 @@ def config_markdown(registry: Any = None) -> str:
     catalogs = {"env": reg.env_packs, "sampler": reg.samplers, "algo": reg.backends}
     kinds = {"env": "env pack", "sampler": "sampler", "algo": "backend"}
     plugin_links = {
-        s: ", ".join(f"[`{n}`](#{s}-{n})" for n in catalogs[s].names()) for s in sections}
-    notes = {s: f"the {kinds[s]} by name (`{s}=NAME`, short for `{s}.name=NAME`): "
-                f"{plugin_links[s]}; its parameters are `{s}.<param>` keys, below"
-             for s in sections}
-    notes["teams"] = ("one entry per team: `teams.<team>=PATTERNS` is short for "
-                      "`teams.<team>.agents=PATTERNS` (agent ids or glob patterns, "
-                      "comma-separated: `teams.predator='adversary_*'`)")
-    notes["teams.<team>.algo"] = (f"this team's backend (`teams.<team>.algo=NAME`: "
-                                  f"{plugin_links['algo']}) and its parameters "
-                                  f"(`teams.<team>.algo.<param>`); default: `algo`")
+        s: ", ".join(f"[`{n}`](#{s}-{n})" for n in catalogs[s].names()) for s in sections
+    }
+    notes = {
+        s: f"the {kinds[s]} by name (`{s}=NAME`, short for `{s}.name=NAME`): "
+        f"{plugin_links[s]}; its parameters are `{s}.<param>` keys, below"
+        for s in sections
+    }
+    notes["teams"] = (
+        "one entry per team: `teams.<team>=PATTERNS` is short for "
+        "`teams.<team>.agents=PATTERNS` (agent ids or glob patterns, "
+        "comma-separated: `teams.predator='adversary_*'`)"
+    )
+    notes["teams.<team>.algo"] = (
+        f"this team's backend (`teams.<team>.algo=NAME`: "
+        f"{plugin_links['algo']}) and its parameters "
+        f"(`teams.<team>.algo.<param>`); default: `algo`"
+    )
     out = [
         "# Configuration keys",
         "",
@@ -207,14 +219,18 @@ def config_markdown(registry: Any = None) -> str:
     rows = list(model_rows(config.RunConfig))
     out += [key_table(rows, notes), ""]
 
-    def plugin_section(section: str, entry: Any, params: type, extra: list[str],
-                       rows: list[tuple[str, Any]]) -> list[str]:
+    def plugin_section(
+        section: str, entry: Any, params: type, extra: list[str], rows: list[tuple[str, Any]]
+    ) -> list[str]:
         lines = [f"### `{section}={entry.name}` {{#{section}-{entry.name}}}", ""]
         doc = _paragraph(getattr(entry.item, "doc", "") or "")
         if doc:
             lines += [f"{doc.rstrip('.')}.", ""]
-        lines += [f"From the package `{_source(entry)}`; parameter model "
-                  f"`{params.__module__}.{params.__qualname__}`.", ""]
+        lines += [
+            f"From the package `{_source(entry)}`; parameter model "
+            f"`{params.__module__}.{params.__qualname__}`.",
+            "",
+        ]
         own = _own_doc(params, PackParams, SamplerParams)
         if own:
             lines += [own, ""]
@@ -223,8 +239,12 @@ def config_markdown(registry: Any = None) -> str:
         return lines
 
     # env packs
-    out += ["## Env packs: `env.*` {#env}", "",
-            "`env=NAME` chooses the pack; `env.<param>=VALUE` sets its parameters.", ""]
+    out += [
+        "## Env packs: `env.*` {#env}",
+        "",
+        "`env=NAME` chooses the pack; `env.<param>=VALUE` sets its parameters.",
+        "",
+    ]
     for entry in reg.env_packs.entries():
         pack = entry.item
         extra = []
@@ -238,41 +258,60 @@ def config_markdown(registry: Any = None) -> str:
             bots = sorted(pack.scripted_opponents(pack.params()))
         except SpwrapError:
             bots = []
-        extra.append("- scripted opponents (`sampler.scripted=NAME`): "
-                     + (", ".join(f"`{b}`" for b in bots) or "none"))
+        extra.append(
+            "- scripted opponents (`sampler.scripted=NAME`): "
+            + (", ".join(f"`{b}`" for b in bots) or "none")
+        )
         batched = type(pack).make_batched_env is not EnvPack.make_batched_env
         extra += [f"- batched core (`batched=true`): {'yes' if batched else 'no'}", ""]
-        out += plugin_section("env", entry, pack.Params, extra,
-                              list(model_rows(pack.Params, "env.")))
+        out += plugin_section(
+            "env", entry, pack.Params, extra, list(model_rows(pack.Params, "env."))
+        )
 
     # samplers
     common = SamplerParams.model_fields
-    out += ["## Samplers: `sampler.*` {#sampler}", "",
-            "`sampler=NAME` chooses the sampler; `sampler.<param>=VALUE` sets its "
-            "parameters.", "",
-            "### Every sampler {#sampler-common}", "",
-            _doc(SamplerParams), "",
-            key_table(list(model_rows(SamplerParams, "sampler."))), ""]
+    out += [
+        "## Samplers: `sampler.*` {#sampler}",
+        "",
+        "`sampler=NAME` chooses the sampler; `sampler.<param>=VALUE` sets its parameters.",
+        "",
+        "### Every sampler {#sampler-common}",
+        "",
+        _doc(SamplerParams),
+        "",
+        key_table(list(model_rows(SamplerParams, "sampler."))),
+        "",
+    ]
     for entry in reg.samplers.entries():
         params = entry.item.Params
-        rows = [(k, f) for k, f in model_rows(params, "sampler.")
-                if k.split(".", 1)[1] not in common
-                or not _same_field(f, common[k.split(".", 1)[1]])]
+        rows = [
+            (k, f)
+            for k, f in model_rows(params, "sampler.")
+            if k.split(".", 1)[1] not in common or not _same_field(f, common[k.split(".", 1)[1]])
+        ]
         extra = ["It also takes the parameters of [every sampler](#sampler-common).", ""]
         if callable(getattr(params, "base_values", None)):
-            extra = ["It also takes the parameters of [every sampler](#sampler-common) and "
-                     "those of its base sampler (`sampler.base`), as `sampler.<param>` keys "
-                     "too.", ""]
+            extra = [
+                "It also takes the parameters of [every sampler](#sampler-common) and "
+                "those of its base sampler (`sampler.base`), as `sampler.<param>` keys "
+                "too.",
+                "",
+            ]
         out += plugin_section("sampler", entry, params, extra, rows)
 
     # backends
-    out += ["## Backends: `algo.*` {#algo}", "",
-            "`algo=NAME` chooses the backend of every team; `algo.<param>=VALUE` sets its "
-            "parameters. `teams.<team>.algo=NAME` and `teams.<team>.algo.<param>=VALUE` "
-            "take the same parameters for one team.", ""]
+    out += [
+        "## Backends: `algo.*` {#algo}",
+        "",
+        "`algo=NAME` chooses the backend of every team; `algo.<param>=VALUE` sets its "
+        "parameters. `teams.<team>.algo=NAME` and `teams.<team>.algo.<param>=VALUE` "
+        "take the same parameters for one team.",
+        "",
+    ]
     for entry in reg.backends.entries():
-        out += plugin_section("algo", entry, entry.item.Params, [],
-                              list(model_rows(entry.item.Params, "algo.")))
+        out += plugin_section(
+            "algo", entry, entry.item.Params, [], list(model_rows(entry.item.Params, "algo."))
+        )
     return "\n".join(out) + "\n"
 
 
@@ -337,8 +376,16 @@ def cli_markdown(app: Any = None) -> str:
         out.append(f"| [`spwrap {name}`](#{name}) | {_cell(cmd.get_short_help_str(200))} |")
     out.append("")
     for name, cmd, ctx in commands:
-        out += [f"## `spwrap {name}` {{#{name}}}", "", inspect.cleandoc(cmd.help or ""), "",
-                "```", _usage(name, cmd, ctx), "```", ""]
+        out += [
+            f"## `spwrap {name}` {{#{name}}}",
+            "",
+            inspect.cleandoc(cmd.help or ""),
+            "",
+            "```",
+            _usage(name, cmd, ctx),
+            "```",
+            "",
+        ]
         rows = []
         for p in cmd.get_params(ctx):
             record = p.get_help_record(ctx)

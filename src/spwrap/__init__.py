@@ -32,8 +32,16 @@ _LAZY = {
 }
 
 __all__ = [
-    "BatchedEnv", "EnvPack", "EpisodeResult", "Opponent", "PackParams", "ScriptedFactory",
-    "SpwrapError", "TeamSpec", "hookimpl", *_LAZY,
+    "BatchedEnv",
+    "EnvPack",
+    "EpisodeResult",
+    "Opponent",
+    "PackParams",
+    "ScriptedFactory",
+    "SpwrapError",
+    "TeamSpec",
+    "hookimpl",
+    *_LAZY,
 ]
 
 

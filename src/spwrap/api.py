@@ -12,8 +12,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from spwrap.config import (RESUMABLE_KEYS, ResolvedConfig, load_config, load_file, merge,
-                           parse_overrides, resolve)
+from spwrap.config import (
+    RESUMABLE_KEYS,
+    ResolvedConfig,
+    load_config,
+    load_file,
+    merge,
+    parse_overrides,
+    resolve,
+)
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry, get_registry
 from spwrap.trust import no_imports_from
@@ -22,9 +29,12 @@ if TYPE_CHECKING:  # the trainer imports torch: load it only when training start
     from spwrap.trainer import Reporter
 
 
-
-def run(overrides: Sequence[str] | ResolvedConfig = (), config_file: str | Path | None = None,
-        reporter: Reporter | None = None, registry: Registry | None = None) -> dict[str, Any]:
+def run(
+    overrides: Sequence[str] | ResolvedConfig = (),
+    config_file: str | Path | None = None,
+    reporter: Reporter | None = None,
+    registry: Registry | None = None,
+) -> dict[str, Any]:
     """Start a self-play run and train it to the end; return its summary.
 
     Args:
@@ -33,15 +43,19 @@ def run(overrides: Sequence[str] | ResolvedConfig = (), config_file: str | Path 
         reporter: progress display (none by default).
         registry: plugins to use (the process-wide registry by default).
     """
-    cfg = overrides if isinstance(overrides, ResolvedConfig) else load_config(
-        overrides, config_file, registry)
+    cfg = (
+        overrides
+        if isinstance(overrides, ResolvedConfig)
+        else load_config(overrides, config_file, registry)
+    )
     from spwrap.trainer import Trainer
 
     return Trainer(cfg, reporter=reporter).run()
 
 
-def load_run_config(run_dir: str | Path, overrides: Sequence[str] = (),
-                    registry: Registry | None = None) -> ResolvedConfig:
+def load_run_config(
+    run_dir: str | Path, overrides: Sequence[str] = (), registry: Registry | None = None
+) -> ResolvedConfig:
     """The resolved config of an existing run (from ``RUN/config.yaml``)."""
     run_dir = Path(run_dir)
     no_imports_from(run_dir)  # a module shipped inside the run is never imported
@@ -58,8 +72,12 @@ def load_run_config(run_dir: str | Path, overrides: Sequence[str] = (),
     return resolve(tree, registry or get_registry())
 
 
-def resume(run_dir: str | Path, overrides: Sequence[str] = (), reporter: Reporter | None = None,
-           registry: Registry | None = None) -> dict[str, Any]:
+def resume(
+    run_dir: str | Path,
+    overrides: Sequence[str] = (),
+    reporter: Reporter | None = None,
+    registry: Registry | None = None,
+) -> dict[str, Any]:
     """Continue an interrupted run after its last complete phase; return its summary.
 
     ``overrides`` may raise ``rounds`` to train an ended run further.
@@ -70,8 +88,13 @@ def resume(run_dir: str | Path, overrides: Sequence[str] = (), reporter: Reporte
     return Trainer(cfg, reporter=reporter, resume=True).run()
 
 
-def sweep(args: Sequence[str] = (), config_file: str | Path | None = None, display: Any = None,
-          registry: Registry | None = None, progress: Any = None) -> Any:
+def sweep(
+    args: Sequence[str] = (),
+    config_file: str | Path | None = None,
+    display: Any = None,
+    registry: Registry | None = None,
+    progress: Any = None,
+) -> Any:
     """Train a grid of runs, or continue one (``spwrap sweep env=arena seed=0,1,2``).
 
     Every run is a normal run directory under the sweep's folder; finished runs are skipped,
@@ -93,8 +116,12 @@ def plugins(registry: Registry | None = None) -> dict[str, list[dict[str, str]]]
 
 
 # --- evaluation (spwrap.evaluation; imported on use: matplotlib loads only when needed) ----
-def tournament(run_dir: str | Path, options: Sequence[str] | dict[str, Any] = (),
-               registry: Registry | None = None, progress: Any = None) -> Any:
+def tournament(
+    run_dir: str | Path,
+    options: Sequence[str] | dict[str, Any] = (),
+    registry: Registry | None = None,
+    progress: Any = None,
+) -> Any:
     """The master tournament of a run (``spwrap tournament RUN every=3 episodes=3``).
 
     See :func:`spwrap.evaluation.commands.tournament`.
@@ -104,8 +131,12 @@ def tournament(run_dir: str | Path, options: Sequence[str] | dict[str, Any] = ()
     return commands.tournament(run_dir, options, registry, progress)
 
 
-def crosstest(run_dirs: Sequence[str | Path], options: Sequence[str] | dict[str, Any] = (),
-              registry: Registry | None = None, progress: Any = None) -> Any:
+def crosstest(
+    run_dirs: Sequence[str | Path],
+    options: Sequence[str] | dict[str, Any] = (),
+    registry: Registry | None = None,
+    progress: Any = None,
+) -> Any:
     """Best versions of several runs against each other (``spwrap crosstest RUN_1 RUN_2``).
 
     See :func:`spwrap.evaluation.commands.crosstest`.
@@ -115,8 +146,12 @@ def crosstest(run_dirs: Sequence[str | Path], options: Sequence[str] | dict[str,
     return commands.crosstest(run_dirs, options, registry, progress)
 
 
-def report(run_dirs: Sequence[str | Path], options: Sequence[str] | dict[str, Any] = (),
-           registry: Registry | None = None, progress: Any = None) -> Any:
+def report(
+    run_dirs: Sequence[str | Path],
+    options: Sequence[str] | dict[str, Any] = (),
+    registry: Registry | None = None,
+    progress: Any = None,
+) -> Any:
     """The HTML and Markdown report of one or several runs (``spwrap report RUN...``).
 
     See :func:`spwrap.evaluation.commands.report`.
@@ -126,9 +161,16 @@ def report(run_dirs: Sequence[str | Path], options: Sequence[str] | dict[str, An
     return commands.report(run_dirs, options, registry, progress)
 
 
-def play(run_dir: str | Path, versions: dict[str, str | int] | None = None,
-         gif: str | Path | None = None, trajectory: str | Path | None = None, seed: int = 0,
-         deterministic: bool = True, fps: float = 10.0, registry: Registry | None = None) -> Any:
+def play(
+    run_dir: str | Path,
+    versions: dict[str, str | int] | None = None,
+    gif: str | Path | None = None,
+    trajectory: str | Path | None = None,
+    seed: int = 0,
+    deterministic: bool = True,
+    fps: float = 10.0,
+    registry: Registry | None = None,
+) -> Any:
     """Play one episode of a run, as a GIF and a trajectory plot (``spwrap play RUN --gif``).
 
     See :func:`spwrap.evaluation.commands.play`.
@@ -138,8 +180,11 @@ def play(run_dir: str | Path, versions: dict[str, str | int] | None = None,
     return commands.play(run_dir, versions, gif, trajectory, seed, deterministic, fps, registry)
 
 
-def export(run_dir: str | Path, options: Sequence[str] | dict[str, Any] = (),
-           registry: Registry | None = None) -> Any:
+def export(
+    run_dir: str | Path,
+    options: Sequence[str] | dict[str, Any] = (),
+    registry: Registry | None = None,
+) -> Any:
     """A version's deterministic policy as an ONNX model (``spwrap export RUN team=prey``);
     needs the ``onnx`` extra. Returns the written :class:`~spwrap.export.ExportedModel` list.
 

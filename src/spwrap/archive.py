@@ -14,7 +14,7 @@ import os
 import struct
 from collections import OrderedDict
 from collections.abc import Mapping
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,7 @@ from spwrap.trust import inside
 
 
 def utc_now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
+    return datetime.now(UTC).isoformat(timespec="microseconds")
 
 
 def atomic_write(path: Path, data: bytes) -> None:
@@ -91,18 +91,41 @@ class Archive:
                     return v
         raise ArchiveError(f"no version {vid!r} in the archive of {self.root}")
 
-    def add(self, team: str, population: int, round: int, timesteps: int,
-            tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
-            metrics: Mapping[str, Any] | None = None) -> VersionInfo:
+    def add(
+        self,
+        team: str,
+        population: int,
+        round: int,
+        timesteps: int,
+        tensors: Mapping[str, np.ndarray],
+        arch: Mapping[str, Any],
+        metrics: Mapping[str, Any] | None = None,
+    ) -> VersionInfo:
         """Store a new immutable version and return its metadata."""
-        info = self.write(team, population, len(self.versions(team, population)), round,
-                          timesteps, tensors, arch, metrics)
+        info = self.write(
+            team,
+            population,
+            len(self.versions(team, population)),
+            round,
+            timesteps,
+            tensors,
+            arch,
+            metrics,
+        )
         self.register(info)
         return info
 
-    def write(self, team: str, population: int, idx: int, round: int, timesteps: int,
-              tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
-              metrics: Mapping[str, Any] | None = None) -> VersionInfo:
+    def write(
+        self,
+        team: str,
+        population: int,
+        idx: int,
+        round: int,
+        timesteps: int,
+        tensors: Mapping[str, np.ndarray],
+        arch: Mapping[str, Any],
+        metrics: Mapping[str, Any] | None = None,
+    ) -> VersionInfo:
         """Write the file of version ``idx`` of ``(team, population)`` and return its
         metadata, without a row: a worker writes files, the run's one writer
         :meth:`register`s them. The file depends only on the tensors, the architecture and
@@ -115,9 +138,18 @@ class Archive:
         meta = arch_metadata({**arch, "version": vid, "team": team})
         data = safetensors.numpy.save(arrays, metadata=meta)
         atomic_write(self.root / rel, data)
-        return VersionInfo(id=vid, team=team, population=population, idx=idx, round=round,
-                           timesteps=timesteps, sha256=hashlib.sha256(data).hexdigest(),
-                           path=rel.as_posix(), created_at=utc_now(), metrics=dict(metrics or {}))
+        return VersionInfo(
+            id=vid,
+            team=team,
+            population=population,
+            idx=idx,
+            round=round,
+            timesteps=timesteps,
+            sha256=hashlib.sha256(data).hexdigest(),
+            path=rel.as_posix(),
+            created_at=utc_now(),
+            metrics=dict(metrics or {}),
+        )
 
     def register(self, info: VersionInfo) -> None:
         """Give a written version its row (in a transaction of its own) and index it."""

@@ -33,8 +33,12 @@ class PPOParams(PackParams):
     """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
 
     learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
-    n_steps: int | None = Field(None, ge=1, description="rollout length per slot; null "
-                                "(default): 2048, shrunk to fit steps_per_round / save_every")
+    n_steps: int | None = Field(
+        None,
+        ge=1,
+        description="rollout length per slot; null "
+        "(default): 2048, shrunk to fit steps_per_round / save_every",
+    )
     batch_size: int = Field(128, ge=1, description="minibatch size (capped at the rollout)")
     n_epochs: int = Field(15, ge=1, description="passes over each rollout")
     gamma: float = Field(0.95, gt=0, le=1, description="discount factor")
@@ -43,8 +47,10 @@ class PPOParams(PackParams):
     ent_coef: float = Field(1e-5, ge=0, description="entropy bonus weight")
     vf_coef: float = Field(0.5, ge=0, description="value loss weight")
     max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
-    net_arch: list[int] = Field(default_factory=lambda: [64, 64],
-                                description="hidden layer sizes of the policy and value MLPs")
+    net_arch: list[int] = Field(
+        default_factory=lambda: [64, 64],
+        description="hidden layer sizes of the policy and value MLPs",
+    )
     activation: Activation = Field("tanh", description="hidden activation: tanh, relu or elu")
     device: str = Field("cpu", description="torch device of the learner")
 
@@ -59,11 +65,14 @@ class SACParams(PackParams):
     tau: float = Field(0.005, gt=0, le=1, description="target network soft update rate")
     learning_starts: int = Field(100, ge=0, description="steps collected before learning")
     train_freq: int = Field(1, ge=1, description="env steps between updates")
-    gradient_steps: int = Field(1, ge=-1, description="gradient steps per update (-1: as many "
-                                "as env steps)")
+    gradient_steps: int = Field(
+        1, ge=-1, description="gradient steps per update (-1: as many as env steps)"
+    )
     ent_coef: str | float = Field("auto", description="entropy coefficient, or auto (learned)")
-    net_arch: list[int] = Field(default_factory=lambda: [256, 256],
-                                description="hidden layer sizes of the actor and critic MLPs")
+    net_arch: list[int] = Field(
+        default_factory=lambda: [256, 256],
+        description="hidden layer sizes of the actor and critic MLPs",
+    )
     activation: Activation = Field("relu", description="hidden activation: tanh, relu or elu")
     device: str = Field("cpu", description="torch device of the learner")
 
@@ -74,13 +83,13 @@ class BackendSpec:
 
     name: str
     #: ``make_learner(venv, params, seed, team=, steps_hint=)`` -> a new learner.
-    make_learner: Callable[..., "SB3Learner"]
+    make_learner: Callable[..., SB3Learner]
     #: ``load_learner(path, venv, params, seed, team=, steps_hint=, hashes=)`` -> the learner
     #: ``make_learner`` made with the same arguments, its state read from the checkpoint
     #: ``path`` (the state file; ``hashes``: run-relative file name -> sha256 of every file of
     #: the checkpoint, as ``learner.save`` returned them). Must never unpickle; a missing,
     #: corrupt or unfitting file raises :class:`~spwrap.errors.RunStateError`.
-    load_learner: Callable[..., "SB3Learner"]
+    load_learner: Callable[..., SB3Learner]
     Params: type[PackParams]
     doc: str = ""
 
@@ -109,49 +118,65 @@ def ppo_n_steps(n_steps: int | None, steps_hint: int | None, slots: int) -> int:
 def check_spaces(algo: str, action_space: gym.Space, team: str) -> None:
     """Refuse combinations the algorithm cannot learn, with a one-line reason."""
     if algo == "sac" and not isinstance(action_space, gym.spaces.Box):
-        raise ConfigError(f"team {team!r}: algo 'sac' needs a continuous (Box) action space, the "
-                          f"env gives {action_space}; use algo=ppo for this team")
+        raise ConfigError(
+            f"team {team!r}: algo 'sac' needs a continuous (Box) action space, the "
+            f"env gives {action_space}; use algo=ppo for this team"
+        )
     if not isinstance(action_space, (gym.spaces.Box, gym.spaces.Discrete)):
-        raise ConfigError(f"team {team!r}: action space {action_space} is not supported; "
-                          f"spwrap supports Discrete and Box")
+        raise ConfigError(
+            f"team {team!r}: action space {action_space} is not supported; "
+            f"spwrap supports Discrete and Box"
+        )
 
 
-def make_ppo(venv: VecEnv, params: PPOParams, seed: int, team: str = "learner",
-             steps_hint: int | None = None) -> SB3Learner:
+def make_ppo(
+    venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
+) -> SB3Learner:
     """A new SB3 PPO learner on ``venv``."""
     from spwrap import sb3
 
     return sb3.make_ppo(venv, params, seed, team=team, steps_hint=steps_hint)
 
 
-def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams, seed: int,
-             team: str = "learner", steps_hint: int | None = None,
-             hashes: dict[str, str] | None = None) -> SB3Learner:
+def load_ppo(
+    path: str | Path,
+    venv: VecEnv,
+    params: PPOParams,
+    seed: int,
+    team: str = "learner",
+    steps_hint: int | None = None,
+    hashes: dict[str, str] | None = None,
+) -> SB3Learner:
     """A PPO learner made on ``venv`` as ``make_ppo`` made it, with the state saved at
     ``path`` (no pickle; every file checked against ``hashes`` first)."""
     from spwrap import sb3
 
-    return sb3.load_ppo(path, venv, params, seed, team=team, steps_hint=steps_hint,
-                        hashes=hashes)
+    return sb3.load_ppo(path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes)
 
 
-def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
-             steps_hint: int | None = None) -> SB3Learner:
+def make_sac(
+    venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
+) -> SB3Learner:
     """A new SB3 SAC learner on ``venv``."""
     from spwrap import sb3
 
     return sb3.make_sac(venv, params, seed, team=team, steps_hint=steps_hint)
 
 
-def load_sac(path: str | Path, venv: VecEnv, params: SACParams, seed: int,
-             team: str = "learner", steps_hint: int | None = None,
-             hashes: dict[str, str] | None = None) -> SB3Learner:
+def load_sac(
+    path: str | Path,
+    venv: VecEnv,
+    params: SACParams,
+    seed: int,
+    team: str = "learner",
+    steps_hint: int | None = None,
+    hashes: dict[str, str] | None = None,
+) -> SB3Learner:
     """A SAC learner made on ``venv`` as ``make_sac`` made it, with the state saved at
     ``path`` (no pickle; every file checked against ``hashes`` first)."""
     from spwrap import sb3
 
-    return sb3.load_sac(path, venv, params, seed, team=team, steps_hint=steps_hint,
-                        hashes=hashes)
+    return sb3.load_sac(path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes)
 
 
 BUILTIN_BACKENDS = [

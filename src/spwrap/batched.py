@@ -18,8 +18,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from spwrap.envpack import BatchedEnv, Opponent
 from spwrap.errors import ConfigError, EnvError, TeamSpecError
-from spwrap.match import (OpponentPool, all_finite, call_env, describe_exception,
-                          nonfinite_kind)
+from spwrap.match import OpponentPool, all_finite, call_env, describe_exception, nonfinite_kind
 from spwrap.selfplay import Switch
 from spwrap.teams import TeamSpec
 
@@ -39,9 +38,16 @@ class BatchedSelfPlayVecEnv(VecEnv):
             step over the whole ``(B, N, ...)`` arrays).
     """
 
-    def __init__(self, env: BatchedEnv, teams: TeamSpec | dict[str, list[str]], learner: str,
-                 opponents: OpponentPool, switch: Switch = "episode",
-                 deterministic_opponents: bool = False, check_finite: bool = True) -> None:
+    def __init__(
+        self,
+        env: BatchedEnv,
+        teams: TeamSpec | dict[str, list[str]],
+        learner: str,
+        opponents: OpponentPool,
+        switch: Switch = "episode",
+        deterministic_opponents: bool = False,
+        check_finite: bool = True,
+    ) -> None:
         if switch not in ("episode", "rollout"):
             raise ConfigError(f"switch must be 'episode' or 'rollout', got {switch!r}")
         spec = teams if isinstance(teams, TeamSpec) else TeamSpec(teams)
@@ -103,8 +109,9 @@ class BatchedSelfPlayVecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         self._pick(range(self.B))
         self.lengths[:] = 0
-        self.obs = self._checked_obs(self._call("reset()", self.env.reset, seed=self._seeds[0]),
-                                     "reset()")
+        self.obs = self._checked_obs(
+            self._call("reset()", self.env.reset, seed=self._seeds[0]), "reset()"
+        )
         self.alive[:] = True
         self.terminated[:] = False
         self.returns[:] = 0.0
@@ -119,27 +126,31 @@ class BatchedSelfPlayVecEnv(VecEnv):
         assert self._actions is not None, "step_async must be called before step_wait"
         space = self.action_space
         acts = np.zeros((self.B, len(self.env.agents), *space.shape), dtype=space.dtype)
-        acts[:, self.learner_idx] = np.asarray(self._actions).reshape(
-            self.B, self.k, *space.shape)
+        acts[:, self.learner_idx] = np.asarray(self._actions).reshape(self.B, self.k, *space.shape)
         for team, groups in self._opponent_groups().items():
             idx = self.idx[team]
             for opp, copies in groups:
                 rows = self.obs[np.ix_(copies, idx)].reshape(-1, *self.obs.shape[2:])
                 out = opp.act(rows, deterministic=self.deterministic_opponents)
-                acts[np.ix_(copies, idx)] = np.asarray(out).reshape(len(copies), len(idx),
-                                                                    *space.shape)
+                acts[np.ix_(copies, idx)] = np.asarray(out).reshape(
+                    len(copies), len(idx), *space.shape
+                )
         out = self._call("step()", self.env.step, acts)
         if not isinstance(out, (tuple, list)) or len(out) != 5:
             got = f"{len(out)} values" if isinstance(out, (tuple, list)) else type(out).__name__
-            raise EnvError(f"the batched core's step() returned {got}, not the 5 of (observations,"
-                           f" rewards, terminated, truncated, winner codes)")
+            raise EnvError(
+                f"the batched core's step() returned {got}, not the 5 of (observations,"
+                f" rewards, terminated, truncated, winner codes)"
+            )
         obs, rew, term, trunc, winner = out
         self.lengths += self.alive.any(axis=1)
         obs = self._checked_obs(obs, "step()")
         rew = np.asarray(rew)
         if rew.shape != self.alive.shape:
-            raise EnvError(f"the batched core's step() returned rewards of shape {rew.shape}, "
-                           f"not {self.alive.shape} (copies, agents)")
+            raise EnvError(
+                f"the batched core's step() returned rewards of shape {rew.shape}, "
+                f"not {self.alive.shape} (copies, agents)"
+            )
         rew = np.where(self.alive, rew, 0.0)
         if self.check_finite and not all_finite(rew):
             self._nonfinite("reward", rew)
@@ -161,8 +172,9 @@ class BatchedSelfPlayVecEnv(VecEnv):
             if self.switch == "episode":
                 self._pick(done_copies)
             self.lengths[done_copies] = 0
-            self.obs = self._checked_obs(self._call("reset_copies()", self.env.reset_copies, mask),
-                                         "reset_copies()")
+            self.obs = self._checked_obs(
+                self._call("reset_copies()", self.env.reset_copies, mask), "reset_copies()"
+            )
             self.alive[done_copies] = True
             self.terminated[done_copies] = False
             self.returns[done_copies] = 0.0
@@ -179,12 +191,16 @@ class BatchedSelfPlayVecEnv(VecEnv):
         try:
             arr = np.asarray(obs, dtype=np.float32)
         except (TypeError, ValueError) as exc:
-            raise EnvError(f"the batched core's {what} returned observations that are not an "
-                           f"array of numbers: {describe_exception(exc)}") from None
+            raise EnvError(
+                f"the batched core's {what} returned observations that are not an "
+                f"array of numbers: {describe_exception(exc)}"
+            ) from None
         if arr.shape != self.obs.shape:
-            raise EnvError(f"the batched core's {what} returned observations of shape "
-                           f"{arr.shape}, not {self.obs.shape} (copies, agents, "
-                           f"*observation_space.shape)")
+            raise EnvError(
+                f"the batched core's {what} returned observations of shape "
+                f"{arr.shape}, not {self.obs.shape} (copies, agents, "
+                f"*observation_space.shape)"
+            )
         if self.check_finite and not all_finite(arr):
             self._nonfinite("observation", arr)
         return arr
@@ -196,11 +212,13 @@ class BatchedSelfPlayVecEnv(VecEnv):
         c, n = (int(i) for i in np.argwhere(~np.isfinite(flat).all(axis=2))[0])
         step = int(self.lengths[c])
         at = f"at step {step}" if step else "after reset()"
-        raise EnvError(f"{what} of {self.env.agents[n]} is {nonfinite_kind(flat[c, n])} {at} "
-                       f"of copy {c}")
+        raise EnvError(
+            f"{what} of {self.env.agents[n]} is {nonfinite_kind(flat[c, n])} {at} of copy {c}"
+        )
 
-    def _finish(self, c: int, winner: np.ndarray, dones: np.ndarray,
-                infos: list[dict[str, Any]]) -> None:
+    def _finish(
+        self, c: int, winner: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]
+    ) -> None:
         name = self.env.winner_names[int(winner[c])]
         team_returns = {t: float(self.returns[c, idx].mean()) for t, idx in self.idx.items()}
         labels = {t: label for t, (label, _) in self.opponents[c].items()}
@@ -210,13 +228,21 @@ class BatchedSelfPlayVecEnv(VecEnv):
             infos[slot] = {
                 "terminal_observation": self.final_obs[c, a].copy(),
                 "TimeLimit.truncated": not bool(self.terminated[c, a]),
-                "outcome": {"winner": name, "win": name == self.learner, "draw": name is None,
-                            "length": int(self.lengths[c]), "opponents": dict(labels),
-                            "returns": dict(team_returns),
-                            "agent_return": float(self.returns[c, a])},
+                "outcome": {
+                    "winner": name,
+                    "win": name == self.learner,
+                    "draw": name is None,
+                    "length": int(self.lengths[c]),
+                    "opponents": dict(labels),
+                    "returns": dict(team_returns),
+                    "agent_return": float(self.returns[c, a]),
+                },
                 "is_success": name == self.learner,
-                "episode": {"r": float(self.returns[c, a]), "l": int(self.lengths[c]),
-                            "t": round(time.time() - self._t0, 6)},
+                "episode": {
+                    "r": float(self.returns[c, a]),
+                    "l": int(self.lengths[c]),
+                    "t": round(time.time() - self._t0, 6),
+                },
             }
 
     def _learner_obs(self) -> np.ndarray:
@@ -236,13 +262,19 @@ class BatchedSelfPlayVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         setattr(self.env, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self,
+        method_name: str,
+        *method_args: Any,
+        indices: VecEnvIndices = None,
+        **method_kwargs: Any,
+    ) -> list[Any]:
         result = getattr(self.env, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
 
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper],
-                       indices: VecEnvIndices = None) -> list[bool]:
+    def env_is_wrapped(
+        self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
+    ) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:

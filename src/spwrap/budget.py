@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Union
+from typing import TYPE_CHECKING
 
 from spwrap.errors import ConfigError
 
@@ -48,7 +48,7 @@ ROLLOUT_EXTRA = 6
 #: SB3's replay buffer holds rewards, dones and timeouts besides observations and actions.
 REPLAY_EXTRA = 3
 
-Shape = Union[tuple[int, ...], int, None]
+Shape = tuple[int, ...] | int | None
 
 
 def _size(shape: Shape) -> int:
@@ -89,12 +89,15 @@ def _ppo_n_steps(params: object, hint: int, slots: int) -> int:
     """The rollout length :func:`spwrap.sb3._ppo_kwargs` uses (kept in step with it)."""
     from spwrap.backends import ppo_n_steps
 
-    return ppo_n_steps(getattr(params, "n_steps"), hint, slots)
+    return ppo_n_steps(params.n_steps, hint, slots)
 
 
-def estimate_memory(cfg: ResolvedConfig, obs_shapes: Mapping[str, Shape],
-                    action_shapes: Mapping[str, Shape],
-                    team_sizes: Mapping[str, int]) -> MemoryEstimate:
+def estimate_memory(
+    cfg: ResolvedConfig,
+    obs_shapes: Mapping[str, Shape],
+    action_shapes: Mapping[str, Shape],
+    team_sizes: Mapping[str, int],
+) -> MemoryEstimate:
     """Estimate the memory of the run ``cfg`` describes (see the module docstring).
 
     Args:
@@ -118,7 +121,7 @@ def estimate_memory(cfg: ResolvedConfig, obs_shapes: Mapping[str, Shape],
         slots = n_envs * max(1, int(size))
         obs, act = _size(obs_shapes.get(team)), _size(action_shapes.get(team))
         if "buffer_size" in type(params).model_fields:
-            per_env = max(int(getattr(params, "buffer_size")) // slots, 1)
+            per_env = max(int(params.buffer_size) // slots, 1)
             rows = per_env * slots
             row = (2 * obs + act + REPLAY_EXTRA) * FLOAT_BYTES
             filled = min(rows, -(-run_steps // slots) * slots)
@@ -169,9 +172,14 @@ def machine_memory() -> tuple[int | None, int | None]:
         return None, None
 
 
-def check_memory(cfg: ResolvedConfig, obs_shapes: Mapping[str, Shape],
-                 action_shapes: Mapping[str, Shape], team_sizes: Mapping[str, int],
-                 available: int | None = None, total: int | None = None) -> MemoryEstimate:
+def check_memory(
+    cfg: ResolvedConfig,
+    obs_shapes: Mapping[str, Shape],
+    action_shapes: Mapping[str, Shape],
+    team_sizes: Mapping[str, int],
+    available: int | None = None,
+    total: int | None = None,
+) -> MemoryEstimate:
     """Refuse a run that cannot fit in memory; return its estimate otherwise.
 
     Args:
@@ -193,16 +201,19 @@ def check_memory(cfg: ResolvedConfig, obs_shapes: Mapping[str, Shape],
         lower = list(est.keys[part])
         if cfg.population_size > 1 and "population_size" not in lower:
             lower.append("population_size")
-        shown = ", ".join(f"{k} {_fmt(v)}" for k, v in
-                          sorted(est.parts.items(), key=lambda kv: -kv[1])[:3])
+        shown = ", ".join(
+            f"{k} {_fmt(v)}" for k, v in sorted(est.parts.items(), key=lambda kv: -kv[1])[:3]
+        )
         raise ConfigError(
             f"this run needs about {_fmt(est.total)} of memory ({shown}; "
             f"{cfg.population_size} learner(s) per team), but "
-            f"this machine has {_fmt(available)} available: lower " + " or ".join(lower))
+            f"this machine has {_fmt(available)} available: lower " + " or ".join(lower)
+        )
     if total is not None and est.allocation > total:
         part = est.allocation_part
         raise ConfigError(
             f"one learner's {part} needs {_fmt(est.allocation)} up front (SB3 allocates it "
             f"whole), more than this machine's {_fmt(total)} of RAM and swap: lower "
-            + " or ".join(est.keys[part]))
+            + " or ".join(est.keys[part])
+        )
     return est

@@ -9,12 +9,18 @@ import json
 import sys
 import warnings
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import typer
 from rich.console import Console
-from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                           TimeElapsedColumn, TimeRemainingColumn)
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 from spwrap import api
@@ -25,8 +31,12 @@ except ImportError:  # pragma: no cover - older typer on real click
     from click import ClickException as CliError
 from spwrap.errors import ConfigError, SpwrapError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Self-play reinforcement learning for competitive PettingZoo envs.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Self-play reinforcement learning for competitive PettingZoo envs.",
+)
 out = Console()
 err = Console(stderr=True)
 
@@ -36,9 +46,15 @@ class RichReporter:
 
     def __init__(self, console: Console) -> None:
         self.console = console
-        self.progress = Progress(TextColumn("{task.description}"), BarColumn(),
-                                 MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
-                                 console=console, transient=True)
+        self.progress = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            console=console,
+            transient=True,
+        )
         self.task: Any = None
 
     def start(self, total_steps: int, done_steps: int) -> None:
@@ -53,7 +69,10 @@ class RichReporter:
             f"round {m['round']:>3} {m['team']:<10} p{m['population']} "
             f"win {m['win_rate']:.2f}  reward {m['mean_reward']:9.2f}  "
             f"ep_len {m['mean_ep_length']:7.1f}  elo {m['elo']:7.1f}  episodes {m['episodes']:>4}  "
-            f"{m['seconds']:.1f}s", soft_wrap=True, highlight=False)
+            f"{m['seconds']:.1f}s",
+            soft_wrap=True,
+            highlight=False,
+        )
 
     def stop(self) -> None:
         self.progress.stop()
@@ -66,19 +85,26 @@ def _fail(exc: BaseException) -> None:
 
 def _print_summary(summary: dict[str, Any]) -> None:
     out.print(f"run: {summary['run_dir']}", markup=False, highlight=False)
-    out.print(f"{summary['rounds']} rounds, {summary['versions']} versions, "
-              f"{summary['episodes']} episodes in {summary['seconds']:.1f}s")
+    out.print(
+        f"{summary['rounds']} rounds, {summary['versions']} versions, "
+        f"{summary['episodes']} episodes in {summary['seconds']:.1f}s"
+    )
     for team, t in summary["teams"].items():
         wr = "-" if t["last_win_rate"] is None else f"{t['last_win_rate']:.2f}"
         ln = "-" if t["last_mean_ep_length"] is None else f"{t['last_mean_ep_length']:.1f}"
-        out.print(f"  {team}: {t['versions']} versions, last round win rate {wr}, "
-                  f"mean episode length {ln}", highlight=False)
+        out.print(
+            f"  {team}: {t['versions']} versions, last round win rate {wr}, "
+            f"mean episode length {ln}",
+            highlight=False,
+        )
 
 
 @app.command(context_settings={"ignore_unknown_options": True})
 def run(
-    overrides: Optional[list[str]] = typer.Argument(None, help="key=value settings, e.g. env=arena rounds=10"),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML or TOML config file"),
+    overrides: list[str] | None = typer.Argument(
+        None, help="key=value settings, e.g. env=arena rounds=10"
+    ),
+    config: Path | None = typer.Option(None, "--config", "-c", help="YAML or TOML config file"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Train a self-play run to the end and print its directory and a summary."""
@@ -91,16 +117,21 @@ def run(
         _fail(exc)
     except KeyboardInterrupt:
         where = cfg.run_dir if cfg is not None else "RUN"
-        err.print(f"interrupted: the run keeps every completed phase; continue it with "
-                  f"spwrap resume {where}", markup=False, highlight=False, soft_wrap=True)
-        raise typer.Exit(130)
+        err.print(
+            f"interrupted: the run keeps every completed phase; continue it with "
+            f"spwrap resume {where}",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
+        raise typer.Exit(130) from None
     _print_summary(summary)
 
 
 @app.command()
 def resume(
     run_dir: Path = typer.Argument(..., help="the run directory"),
-    overrides: Optional[list[str]] = typer.Argument(None, help="rounds=N to train further"),
+    overrides: list[str] | None = typer.Argument(None, help="rounds=N to train further"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Continue an interrupted run from its last complete phase."""
@@ -110,9 +141,14 @@ def resume(
     except SpwrapError as exc:
         _fail(exc)
     except KeyboardInterrupt:
-        err.print(f"interrupted: the run keeps every completed phase; continue it with "
-                  f"spwrap resume {run_dir}", markup=False, highlight=False, soft_wrap=True)
-        raise typer.Exit(130)
+        err.print(
+            f"interrupted: the run keeps every completed phase; continue it with "
+            f"spwrap resume {run_dir}",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
+        raise typer.Exit(130) from None
     _print_summary(summary)
 
 
@@ -125,8 +161,13 @@ def _secs(s: float | None) -> str:
     if s is None:
         return "-"
     m, sec = divmod(int(s), 60)
-    return f"{s:.1f}s" if s < 60 else f"{m // 60}:{m % 60:02d}:{sec:02d}" if m >= 60 \
+    return (
+        f"{s:.1f}s"
+        if s < 60
+        else f"{m // 60}:{m % 60:02d}:{sec:02d}"
+        if m >= 60
         else f"{m}:{sec:02d}"
+    )
 
 
 def _steps(n: int) -> str:
@@ -152,12 +193,22 @@ def _sweep_table(rows: list[Any], final: bool = False) -> Table:
     notes = not final and any(r.error for r in rows)  # at the end: error lines below
     if notes:
         table.add_column("note", no_wrap=True, overflow="ellipsis", max_width=60)
-    styles = {"done": "green", "failed": "red", "running": "cyan", "in use": "yellow",
-              "interrupted": "yellow"}
+    styles = {
+        "done": "green",
+        "failed": "red",
+        "running": "cyan",
+        "in use": "yellow",
+        "interrupted": "yellow",
+    }
     for r in rows:
-        cells = [r.name, f"[{styles.get(r.status, 'default')}]{r.status}[/]",
-                 f"{r.round}/{r.rounds}", _steps(r.steps), _time_text(r),
-                 *(f"{r.win_rates[t]:.2f}" if t in r.win_rates else "-" for t in teams)]
+        cells = [
+            r.name,
+            f"[{styles.get(r.status, 'default')}]{r.status}[/]",
+            f"{r.round}/{r.rounds}",
+            _steps(r.steps),
+            _time_text(r),
+            *(f"{r.win_rates[t]:.2f}" if t in r.win_rates else "-" for t in teams),
+        ]
         if notes:
             cells.append(r.error or "")
         table.add_row(*cells)
@@ -181,11 +232,11 @@ class SweepProgress:
         from rich.live import Live
 
         self.sweep_dir = sweep_dir
-        self.console.print(f"sweep: {sweep_dir} ({len(rows)} runs)", markup=False,
-                           highlight=False)
+        self.console.print(f"sweep: {sweep_dir} ({len(rows)} runs)", markup=False, highlight=False)
         if not self.quiet and self.console.is_terminal:
-            self.live = Live(_sweep_table(rows), console=self.console, transient=True,
-                             auto_refresh=False)
+            self.live = Live(
+                _sweep_table(rows), console=self.console, transient=True, auto_refresh=False
+            )
             self.live.start()
 
     def update(self, rows: list[Any]) -> None:
@@ -196,9 +247,12 @@ class SweepProgress:
         if self.live is not None:
             return
         if row.status == "done":
-            what = ("finished before, skipped" if not row.trained else
-                    f"round {row.round}/{row.rounds}, {_steps(row.steps)} steps, "
-                    f"{_secs(row.elapsed)}, win {_win_text(row.win_rates)}")
+            what = (
+                "finished before, skipped"
+                if not row.trained
+                else f"round {row.round}/{row.rounds}, {_steps(row.steps)} steps, "
+                f"{_secs(row.elapsed)}, win {_win_text(row.win_rates)}"
+            )
             line = f"done    {row.name}: {what}"
         else:
             line = f"{row.status:<7} {row.name}: {row.error}"
@@ -222,34 +276,45 @@ class SweepProgress:
 
 @app.command(context_settings={"ignore_unknown_options": True})
 def sweep(
-    overrides: Optional[list[str]] = typer.Argument(
-        None, help="KEY=V1,V2 (a grid axis), KEY=VALUE (every run), and the sweep's own "
-                   "sweep_dir=DIR executor=local|ray max_parallel=N threads=1 crosstest=true "
-                   "ray.address=auto ray.num_cpus_per_run=1"),
-    config: Optional[Path] = typer.Option(
-        None, "--config", "-c", help="a sweep file (base: and grid:) or a run config file"),
+    overrides: list[str] | None = typer.Argument(
+        None,
+        help="KEY=V1,V2 (a grid axis), KEY=VALUE (every run), and the sweep's own "
+        "sweep_dir=DIR executor=local|ray max_parallel=N threads=1 crosstest=true "
+        "ray.address=auto ray.num_cpus_per_run=1",
+    ),
+    config: Path | None = typer.Option(
+        None, "--config", "-c", help="a sweep file (base: and grid:) or a run config file"
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="one line per run as it ends"),
 ) -> None:
     """Train a grid of runs, in parallel; run it again to continue it."""
     display = SweepProgress(err, quiet)
     try:
-        res = api.sweep(overrides or [], config, display=display,
-                        progress=display.crosstest_progress)
+        res = api.sweep(
+            overrides or [], config, display=display, progress=display.crosstest_progress
+        )
     except SpwrapError as exc:
         _fail(exc)
     except KeyboardInterrupt:
         where = display.sweep_dir or "SWEEP"
-        err.print(f"interrupted: every run keeps its committed phases; continue the sweep "
-                  f"with spwrap sweep sweep_dir={where}", markup=False, highlight=False,
-                  soft_wrap=True)
-        raise typer.Exit(130)
+        err.print(
+            f"interrupted: every run keeps its committed phases; continue the sweep "
+            f"with spwrap sweep sweep_dir={where}",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
+        raise typer.Exit(130) from None
     finally:
         display.close()
     out.print(_sweep_table(res.rows, final=True))
     trained = sum(r.trained for r in res.rows)
-    out.print(f"sweep: {res.dir}: {sum(r.status == 'done' for r in res.rows)} of "
-              f"{len(res.rows)} runs done ({trained} trained now) in {res.seconds:.1f}s",
-              markup=False, highlight=False)
+    out.print(
+        f"sweep: {res.dir}: {sum(r.status == 'done' for r in res.rows)} of "
+        f"{len(res.rows)} runs done ({trained} trained now) in {res.seconds:.1f}s",
+        markup=False,
+        highlight=False,
+    )
     if res.crosstest is not None:
         try:  # the other half of the grouped crosstest (spwrap.evaluation.grouped)
             from spwrap.evaluation.grouped import rich_grouped_tables
@@ -257,11 +322,14 @@ def sweep(
             rich_grouped_tables = None
         for table in rich_grouped_tables(res.crosstest) if rich_grouped_tables else []:
             out.print(table)
-        out.print(f"grouped crosstest: {res.dir / 'crosstest.json'}", markup=False,
-                  highlight=False)
+        out.print(f"grouped crosstest: {res.dir / 'crosstest.json'}", markup=False, highlight=False)
     elif res.crosstest_note and res.crosstest_note != "crosstest=false":
-        out.print(f"grouped crosstest: not computed ({res.crosstest_note})", markup=False,
-                  highlight=False, soft_wrap=True)
+        out.print(
+            f"grouped crosstest: not computed ({res.crosstest_note})",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
     for r in res.rows:
         for w in r.warnings[:3]:
             err.print(f"warning: {r.name}: {w}", markup=False, highlight=False, soft_wrap=True)
@@ -270,18 +338,23 @@ def sweep(
     again = f"spwrap sweep sweep_dir={res.dir}"
     for r in res.rows:
         if r.status in ("failed", "in use"):
-            err.print(f"{r.status}: {r.name}: {r.error}", markup=False, highlight=False,
-                      soft_wrap=True)
+            err.print(
+                f"{r.status}: {r.name}: {r.error}", markup=False, highlight=False, soft_wrap=True
+            )
     parts = []
     if res.failed:
-        parts.append(f"{len(res.failed)} of {len(res.rows)} runs failed "
-                     f"({', '.join(r.name for r in res.failed[:3])}"
-                     f"{', ...' if len(res.failed) > 3 else ''}): the others went on; fix the "
-                     f"cause and continue with {again}")
+        parts.append(
+            f"{len(res.failed)} of {len(res.rows)} runs failed "
+            f"({', '.join(r.name for r in res.failed[:3])}"
+            f"{', ...' if len(res.failed) > 3 else ''}): the others went on; fix the "
+            f"cause and continue with {again}"
+        )
     if res.in_use:
         n = len(res.in_use)
-        parts.append(f"{n} run{' is' if n == 1 else 's are'} in use by another process: run "
-                     f"{again} again once it ends")
+        parts.append(
+            f"{n} run{' is' if n == 1 else 's are'} in use by another process: run "
+            f"{again} again once it ends"
+        )
     err.print(f"error: {'; '.join(parts)}", markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(1)
 
@@ -308,9 +381,18 @@ class EpisodeProgress:
     """A transient progress bar of evaluation episodes (on stderr)."""
 
     def __init__(self, console: Console, quiet: bool) -> None:
-        self.progress = None if quiet else Progress(
-            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-            TimeElapsedColumn(), console=console, transient=True)
+        self.progress = (
+            None
+            if quiet
+            else Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                console=console,
+                transient=True,
+            )
+        )
         self.task: Any = None
 
     def __enter__(self) -> Any:
@@ -322,6 +404,7 @@ class EpisodeProgress:
             if self.task is None:
                 self.task = self.progress.add_task("episodes", total=total)
             self.progress.update(self.task, completed=done, total=total)
+
         return update
 
     def __exit__(self, *exc: Any) -> None:
@@ -338,9 +421,11 @@ def _runs_and_options(args: list[str]) -> tuple[list[str], list[str]]:
 @app.command()
 def tournament(
     run_dir: Path = typer.Argument(..., help="the run directory"),
-    options: Optional[list[str]] = typer.Argument(
-        None, help="every=3 episodes=3 seed=0 deterministic=true metric=win|length n_envs=64 "
-                   "executor=local|ray max_parallel=N ray.address=auto (play on workers)"),
+    options: list[str] | None = typer.Argument(
+        None,
+        help="every=3 episodes=3 seed=0 deterministic=true metric=win|length n_envs=64 "
+        "executor=local|ray max_parallel=N ray.address=auto (play on workers)",
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Master tournament: every k-th version of each team against the other team's."""
@@ -354,10 +439,17 @@ def tournament(
     for m in res.matrices:
         out.print(rich_table(m))
         score = "-" if m.progress != m.progress else f"{m.progress:.3f}"
-        out.print(f"progress score {m.teams[0]} vs {m.teams[1]}: {score} (share of cells won "
-                  f"by the version trained later; ideal 1)", highlight=False)
-    out.print(f"{res.played} episodes played, {res.cached} from the cache; matrix: "
-              f"{res.run_dir / 'evaluation' / 'tournament.json'}", markup=False, highlight=False)
+        out.print(
+            f"progress score {m.teams[0]} vs {m.teams[1]}: {score} (share of cells won "
+            f"by the version trained later; ideal 1)",
+            highlight=False,
+        )
+    out.print(
+        f"{res.played} episodes played, {res.cached} from the cache; matrix: "
+        f"{res.run_dir / 'evaluation' / 'tournament.json'}",
+        markup=False,
+        highlight=False,
+    )
     for f in res.figures:
         out.print(f"heatmap: {f}", markup=False, highlight=False)
 
@@ -365,9 +457,11 @@ def tournament(
 @app.command()
 def crosstest(
     args: list[str] = typer.Argument(
-        ..., help="two or more run directories, then episodes=3 search_radius=3 seed=0 "
-                  "deterministic=true metric=win|length executor=local|ray max_parallel=N "
-                  "ray.address=auto"),
+        ...,
+        help="two or more run directories, then episodes=3 search_radius=3 seed=0 "
+        "deterministic=true metric=win|length executor=local|ray max_parallel=N "
+        "ray.address=auto",
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Best version of each team of each run against the others: gains and a ranking."""
@@ -381,15 +475,21 @@ def crosstest(
         _fail(exc)
     for table in rich_tables(res):
         out.print(table)
-    out.print(f"{res.played} episodes played, {res.cached} from the cache; saved: "
-              f"{res.runs[0] / 'evaluation' / 'crosstest.json'}", markup=False, highlight=False)
+    out.print(
+        f"{res.played} episodes played, {res.cached} from the cache; saved: "
+        f"{res.runs[0] / 'evaluation' / 'crosstest.json'}",
+        markup=False,
+        highlight=False,
+    )
 
 
 @app.command()
 def report(
     args: list[str] = typer.Argument(
-        ..., help="one or more run directories, or one sweep directory, then "
-                  "tournament/crosstest options and out=FOLDER"),
+        ...,
+        help="one or more run directories, or one sweep directory, then "
+        "tournament/crosstest options and out=FOLDER",
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Write a self-contained HTML report and a Markdown summary of runs or of a sweep
@@ -408,12 +508,17 @@ def report(
 @app.command()
 def play(
     run_dir: Path = typer.Argument(..., help="the run directory"),
-    gif: Optional[Path] = typer.Option(None, "--gif", help="write the episode as a GIF (.gif)"),
-    trajectory: Optional[Path] = typer.Option(None, "--trajectory",
-                                              help="write a trajectory plot (.png, .pdf or .svg)"),
-    version: Optional[list[str]] = typer.Option(
-        None, "--version", "-v", help="TEAM=VERSION: a version id, an index in training "
-                                      "order (-1 latest) or latest; repeat per team"),
+    gif: Path | None = typer.Option(None, "--gif", help="write the episode as a GIF (.gif)"),
+    trajectory: Path | None = typer.Option(
+        None, "--trajectory", help="write a trajectory plot (.png, .pdf or .svg)"
+    ),
+    version: list[str] | None = typer.Option(
+        None,
+        "--version",
+        "-v",
+        help="TEAM=VERSION: a version id, an index in training "
+        "order (-1 latest) or latest; repeat per team",
+    ),
     seed: int = typer.Option(0, "--seed", help="env reset seed"),
     stochastic: bool = typer.Option(False, "--stochastic", help="sample actions"),
     fps: float = typer.Option(10.0, "--fps", help="GIF frames per second"),
@@ -424,16 +529,27 @@ def play(
         for item in version or []:
             team, sep, ref = item.partition("=")
             if not sep or not team or not ref:
-                raise ConfigError(f"--version expects TEAM=VERSION (e.g. prey=3 or "
-                                  f"predator=latest), got {item!r}")
+                raise ConfigError(
+                    f"--version expects TEAM=VERSION (e.g. prey=3 or predator=latest), got {item!r}"
+                )
             versions[team] = ref
-        rec = api.play(run_dir, versions, gif=gif, trajectory=trajectory, seed=seed,
-                       deterministic=not stochastic, fps=fps)
+        rec = api.play(
+            run_dir,
+            versions,
+            gif=gif,
+            trajectory=trajectory,
+            seed=seed,
+            deterministic=not stochastic,
+            fps=fps,
+        )
     except SpwrapError as exc:
         _fail(exc)
     players = ", ".join(f"{t}={p.version}" for t, p in rec.players.items())
-    out.print(f"{players}: winner {rec.winner or 'none (draw)'} after {rec.length} steps",
-              markup=False, highlight=False)
+    out.print(
+        f"{players}: winner {rec.winner or 'none (draw)'} after {rec.length} steps",
+        markup=False,
+        highlight=False,
+    )
     if rec.gif is not None:
         out.print(f"gif: {rec.gif} ({len(rec.frames)} frames)", markup=False, highlight=False)
     if rec.trajectory_plot is not None:
@@ -443,9 +559,11 @@ def play(
 @app.command()
 def export(
     run_dir: Path = typer.Argument(..., help="the run directory"),
-    options: Optional[list[str]] = typer.Argument(
-        None, help="team=TEAM (default: every team) version=latest|INDEX|ID "
-                   "out=FILE.onnx (default: RUN/export/VERSION.onnx)"),
+    options: list[str] | None = typer.Argument(
+        None,
+        help="team=TEAM (default: every team) version=latest|INDEX|ID "
+        "out=FILE.onnx (default: RUN/export/VERSION.onnx)",
+    ),
 ) -> None:
     """Write a version's deterministic policy as an ONNX model (needs spwrap[onnx])."""
     try:
@@ -453,11 +571,15 @@ def export(
     except SpwrapError as exc:
         _fail(exc)
     for m in models:
-        out.print(f"{m.team} {m.version}: {m.path} ({m.size / 1024:.1f} KiB; obs -> "
-                  f"{m.output})", markup=False, highlight=False, soft_wrap=True)
+        out.print(
+            f"{m.team} {m.version}: {m.path} ({m.size / 1024:.1f} KiB; obs -> {m.output})",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     err.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
 
 
@@ -472,8 +594,7 @@ def main() -> None:
         msg = " ".join(exc.format_message().split())
         if not msg:  # no arguments at all: the help was shown
             sys.exit(0)
-        err.print(f"error: {msg} (see {cmd} --help)", markup=False, highlight=False,
-                  soft_wrap=True)
+        err.print(f"error: {msg} (see {cmd} --help)", markup=False, highlight=False, soft_wrap=True)
         sys.exit(1)
     except typer.Abort:
         sys.exit(130)

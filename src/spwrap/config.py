@@ -30,10 +30,10 @@ from __future__ import annotations
 
 import difflib
 import json
-import sys
+import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
 
@@ -42,11 +42,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from spwrap.envpack import PackParams
 from spwrap.errors import ConfigError, nearest
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 PLUGIN_SECTIONS = ("env", "sampler", "algo")
 #: What each plugin section names, for the messages.
@@ -69,10 +64,14 @@ class RayConfig(BaseModel):
     """``ray.*``: where the tasks of ``executor=ray`` run."""
 
     model_config = ConfigDict(extra="forbid")
-    address: str | None = Field(None, description="a running Ray cluster to join (auto, "
-                                "ray://host:10001); default: start Ray on this machine")
-    num_cpus_per_task: float = Field(1.0, gt=0, le=MAX_COUNT, description="CPUs Ray reserves "
-                                     "for each task (one learner's phase)")
+    address: str | None = Field(
+        None,
+        description="a running Ray cluster to join (auto, "
+        "ray://host:10001); default: start Ray on this machine",
+    )
+    num_cpus_per_task: float = Field(
+        1.0, gt=0, le=MAX_COUNT, description="CPUs Ray reserves for each task (one learner's phase)"
+    )
 
 
 class RunConfig(BaseModel):
@@ -85,34 +84,54 @@ class RunConfig(BaseModel):
     teams: dict[str, TeamConfig] = Field(default_factory=dict)
     team_order: list[str] | None = Field(None, description="order in which teams train")
     rounds: int = Field(50, ge=1, le=MAX_COUNT)
-    steps_per_round: int = Field(30_000, ge=1, le=MAX_COUNT,
-                                 description="learner timesteps per team per round")
+    steps_per_round: int = Field(
+        30_000, ge=1, le=MAX_COUNT, description="learner timesteps per team per round"
+    )
     save_every: int = Field(1, ge=1, le=MAX_COUNT, description="versions saved per team per round")
     n_envs: int = Field(1, ge=1, le=MAX_COUNT, description="env copies per learner")
     population_size: int | None = Field(
-        None, ge=1, le=MAX_COUNT,
-        description="learners per team sharing one archive (default 1; 5 with sampler=population)")
+        None,
+        ge=1,
+        le=MAX_COUNT,
+        description="learners per team sharing one archive (default 1; 5 with sampler=population)",
+    )
     batched: bool = Field(True, description="use the env pack's batched core if it has one")
     switch: Literal["episode", "rollout"] = "episode"
     seed: int = Field(0, ge=0, le=MAX_SEED, description="seed of learners, envs and samplers")
     run_dir: str | None = None
-    opponent_cache: int = Field(64, ge=1, le=MAX_COUNT,
-                                description="frozen policies kept in memory")
+    opponent_cache: int = Field(
+        64, ge=1, le=MAX_COUNT, description="frozen policies kept in memory"
+    )
     elo_k: float = Field(16.0, gt=0, description="K factor of the learners' online Elo")
     deterministic_opponents: bool = False
-    threads: int = Field(1, ge=1, le=4096, description="torch threads of each learner; the "
-                         "trained weights depend on the thread count, so it is part of the run "
-                         "(the same on every machine, in a sweep and on workers)")
-    check_finite: bool = Field(True, description="stop with an error naming the agent, step and "
-                               "env copy when the env returns a NaN or infinite observation or "
-                               "reward (false lets them through)")
+    threads: int = Field(
+        1,
+        ge=1,
+        le=4096,
+        description="torch threads of each learner; the "
+        "trained weights depend on the thread count, so it is part of the run "
+        "(the same on every machine, in a sweep and on workers)",
+    )
+    check_finite: bool = Field(
+        True,
+        description="stop with an error naming the agent, step and "
+        "env copy when the env returns a NaN or infinite observation or "
+        "reward (false lets them through)",
+    )
     executor: Literal["local", "ray", None] = Field(
-        None, description="where the learners of a team train in one phase: null (this "
+        None,
+        description="where the learners of a team train in one phase: null (this "
         "process, one after another), local (a pool of processes), ray (Ray tasks); the "
-        "result is the same")
-    max_parallel: int | None = Field(None, ge=1, le=MAX_COUNT, description="learners "
-                                     "training at once with an executor (default: the cores, "
-                                     "or Ray's CPUs / ray.num_cpus_per_task)")
+        "result is the same",
+    )
+    max_parallel: int | None = Field(
+        None,
+        ge=1,
+        le=MAX_COUNT,
+        description="learners "
+        "training at once with an executor (default: the cores, "
+        "or Ray's CPUs / ray.num_cpus_per_task)",
+    )
     ray: RayConfig = Field(default_factory=RayConfig, description="executor=ray settings")
 
 
@@ -158,8 +177,10 @@ def set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
             nxt = _shorthand(parts[: i + 1], nxt)
             if not isinstance(nxt, dict):
                 where = ".".join(parts[: i + 1])
-                raise ConfigError(f"cannot set {key}: {where} is a single value "
-                                  f"({where}={node[p]!r}), not a section with keys")
+                raise ConfigError(
+                    f"cannot set {key}: {where} is a single value "
+                    f"({where}={node[p]!r}), not a section with keys"
+                )
         node[p] = nxt
         node = nxt
     old, new = node.get(parts[-1]), _shorthand(parts, value)
@@ -167,8 +188,10 @@ def set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
         new = merge(old, new)
     elif isinstance(old, dict) and old and new is not None:
         sub = next(iter(old))
-        raise ConfigError(f"cannot set both {key}.{sub} and {key}={value!r}: {key} is a single "
-                          f"value here, not a section with keys")
+        raise ConfigError(
+            f"cannot set both {key}.{sub} and {key}={value!r}: {key} is a single "
+            f"value here, not a section with keys"
+        )
     node[parts[-1]] = new
 
 
@@ -182,8 +205,10 @@ def parse_overrides(args: Sequence[str]) -> dict[str, Any]:
             raise ConfigError(f"expected key=value, got {arg!r} (for example rounds=10)")
         parts = key.split(".")
         if not value.strip() and len(parts) == 3 and parts[0] == "teams" and parts[2] == "algo":
-            raise ConfigError(f"{key} needs a backend name: {key}=NAME (see spwrap plugins), "
-                              f"or leave it out to use algo")
+            raise ConfigError(
+                f"{key} needs a backend name: {key}=NAME (see spwrap plugins), "
+                f"or leave it out to use algo"
+            )
         set_dotted(tree, key, parse_value(value))
     return normalize(tree)
 
@@ -229,8 +254,9 @@ def load_file(path: str | Path) -> dict[str, Any]:
     """Read a YAML (``.yaml``/``.yml``) or TOML (``.toml``) config file (UTF-8)."""
     p = Path(path)
     if p.is_dir():
-        raise ConfigError(f"cannot read config file {p}: it is a directory; pass a .yaml, .yml "
-                          f"or .toml file")
+        raise ConfigError(
+            f"cannot read config file {p}: it is a directory; pass a .yaml, .yml or .toml file"
+        )
     try:
         raw = p.read_bytes()
     except OSError as exc:
@@ -239,8 +265,10 @@ def load_file(path: str | Path) -> dict[str, Any]:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(f"config file {p} is not UTF-8 text: byte {raw[exc.start]:#04x} on "
-                          f"line {line}; save it as UTF-8") from None
+        raise ConfigError(
+            f"config file {p} is not UTF-8 text: byte {raw[exc.start]:#04x} on "
+            f"line {line}; save it as UTF-8"
+        ) from None
     try:
         if p.suffix == ".toml":
             data = tomllib.loads(text)
@@ -319,16 +347,20 @@ _MISSING = object()
 def _origin_note(key: str, prefix: str, sources: Sources | None, plugin: str | None) -> str:
     """`` (set in config file F ...)`` when the last source that set ``key`` is a file."""
     parts = key.split(".")
-    label, tree = next(((lb, t) for lb, t in reversed(sources or ())
-                        if _lookup(t, parts) is not _MISSING), ("", None))
+    label, tree = next(
+        ((lb, t) for lb, t in reversed(sources or ()) if _lookup(t, parts) is not _MISSING),
+        ("", None),
+    )
     if not label.startswith("config file"):
         return ""
     note = f" (set in {label}"
     written_for = _lookup(tree, [*prefix.split("."), "name"]) if prefix else _MISSING
     if plugin and isinstance(written_for, str) and written_for != plugin:
         kind = PLUGIN_KINDS.get(prefix.split(".")[-1], "plugin")
-        note += (f" for {kind} {written_for!r}, but {kind} {plugin!r} is chosen: remove it "
-                 f"from the file or choose {written_for!r}")
+        note += (
+            f" for {kind} {written_for!r}, but {kind} {plugin!r} is chosen: remove it "
+            f"from the file or choose {written_for!r}"
+        )
     return note + ")"
 
 
@@ -351,8 +383,13 @@ def _accepted(fld: Any) -> str:
     return ""
 
 
-def _format_error(err: Mapping[str, Any], prefix: str, model: type[BaseModel],
-                  sources: Sources | None = None, plugin: str | None = None) -> str:
+def _format_error(
+    err: Mapping[str, Any],
+    prefix: str,
+    model: type[BaseModel],
+    sources: Sources | None = None,
+    plugin: str | None = None,
+) -> str:
     loc = [str(p) for p in err["loc"]]
     key = ".".join([prefix, *loc] if prefix else loc)
     note = _origin_note(key, prefix, sources, plugin)
@@ -376,20 +413,31 @@ def _format_error(err: Mapping[str, Any], prefix: str, model: type[BaseModel],
     fld = model.model_fields.get(loc[0]) if loc else None
     if fld is not None and len(loc) == 1:
         ann = fld.annotation
-        name = getattr(ann, '__name__', None) or str(ann).replace('typing.', '')
+        name = getattr(ann, "__name__", None) or str(ann).replace("typing.", "")
         accepted = _accepted(fld)
-        expected = f" (accepted: {accepted})" if accepted and err["type"] in (
-            "greater_than_equal", "less_than_equal", "greater_than", "less_than") \
+        expected = (
+            f" (accepted: {accepted})"
+            if accepted
+            and err["type"]
+            in ("greater_than_equal", "less_than_equal", "greater_than", "less_than")
             else f" (expected {name})"
+        )
         if isinstance(value, dict) and value and err["type"] not in ("dict_type", "model_type"):
             sub = next(iter(value))
-            return (f"cannot set {key}.{sub}{note}: {key} is a single value{expected[:-1]}), "
-                    f"not a section with keys")
+            return (
+                f"cannot set {key}.{sub}{note}: {key} is a single value{expected[:-1]}), "
+                f"not a section with keys"
+            )
     return f"bad value for {key}: {value!r}{note}: {err['msg']}{expected}"
 
 
-def validate_model(model: type[BaseModel], values: Mapping[str, Any], prefix: str = "",
-                   sources: Sources | None = None, plugin: str | None = None) -> Any:
+def validate_model(
+    model: type[BaseModel],
+    values: Mapping[str, Any],
+    prefix: str = "",
+    sources: Sources | None = None,
+    plugin: str | None = None,
+) -> Any:
     """``model(**values)``, with the first error turned into a one-line ConfigError.
 
     ``sources`` (label -> tree, in merge order) lets the message say which config file set
@@ -455,12 +503,14 @@ class ResolvedConfig:
 
 def _needs_name(key: str, kind: str, catalog: Any, got: Any = None) -> ConfigError:
     shown = f"; got {got!r}" if got is not None else ""
-    return ConfigError(f"{key} needs a {kind} name: {key}=NAME; available: "
-                       + ", ".join(catalog.names()) + shown)
+    return ConfigError(
+        f"{key} needs a {kind} name: {key}=NAME; available: " + ", ".join(catalog.names()) + shown
+    )
 
 
-def _choose(catalog: Any, section: Mapping[str, Any], key: str,
-            sources: Sources | None = None) -> PluginChoice:
+def _choose(
+    catalog: Any, section: Mapping[str, Any], key: str, sources: Sources | None = None
+) -> PluginChoice:
     from spwrap.errors import PluginError
 
     name = section.get("name")
@@ -480,12 +530,16 @@ def _check_empty(raw: Mapping[str, Any], catalogs: Mapping[str, Any]) -> None:
         if key in raw and raw[key] is None:
             raise _needs_name(key, PLUGIN_KINDS[key], catalogs[key])
     if "teams" in raw and raw["teams"] is None:
-        raise ConfigError("teams needs a team: teams.NAME=PATTERNS (agent ids or glob "
-                          "patterns, e.g. teams.predator='adversary_*')")
+        raise ConfigError(
+            "teams needs a team: teams.NAME=PATTERNS (agent ids or glob "
+            "patterns, e.g. teams.predator='adversary_*')"
+        )
     for team, tc in (raw.get("teams") or {}).items():
         if tc is None or (isinstance(tc, Mapping) and tc.get("agents") == []):
-            raise ConfigError(f"teams.{team} needs agent ids or glob patterns: "
-                              f"teams.{team}='adversary_*' or teams.{team}=agent_0,agent_1")
+            raise ConfigError(
+                f"teams.{team} needs agent ids or glob patterns: "
+                f"teams.{team}='adversary_*' or teams.{team}=agent_0,agent_1"
+            )
 
 
 def _team_count(cfg: RunConfig, env: PluginChoice) -> int:
@@ -505,22 +559,29 @@ def _check_sizes(cfg: RunConfig, n_teams: int, population: int) -> None:
     """Counts whose products cannot work; cheap, nothing is allocated."""
     r, n, k = cfg.rounds, cfg.steps_per_round, cfg.save_every
     if k > n:
-        raise ConfigError(f"save_every={k} is more than steps_per_round={n}: each saved version "
-                          f"needs at least one step; lower save_every or raise steps_per_round")
+        raise ConfigError(
+            f"save_every={k} is more than steps_per_round={n}: each saved version "
+            f"needs at least one step; lower save_every or raise steps_per_round"
+        )
     phases = r * n_teams * population
     if phases > MAX_COUNT:
-        raise ConfigError(f"rounds={r} x {n_teams} teams x population_size={population} = "
-                          f"{phases} phases, more than {MAX_COUNT}: lower rounds or "
-                          f"population_size")
+        raise ConfigError(
+            f"rounds={r} x {n_teams} teams x population_size={population} = "
+            f"{phases} phases, more than {MAX_COUNT}: lower rounds or "
+            f"population_size"
+        )
     versions = r * k * population
     if versions > MAX_COUNT:
-        raise ConfigError(f"rounds={r} x save_every={k} x population_size={population} = "
-                          f"{versions} versions per team, more than {MAX_COUNT}: lower rounds, "
-                          f"save_every or population_size")
+        raise ConfigError(
+            f"rounds={r} x save_every={k} x population_size={population} = "
+            f"{versions} versions per team, more than {MAX_COUNT}: lower rounds, "
+            f"save_every or population_size"
+        )
 
 
-def resolve(raw: Mapping[str, Any], registry: Any,
-            sources: Sources | None = None) -> ResolvedConfig:
+def resolve(
+    raw: Mapping[str, Any], registry: Any, sources: Sources | None = None
+) -> ResolvedConfig:
     """Validate a merged raw config against the schema and the registry's plugins.
 
     Args:
@@ -529,13 +590,13 @@ def resolve(raw: Mapping[str, Any], registry: Any,
         sources: ``(label, tree)`` of each source in merge order (``"config file F"``), for
             messages that say where a bad key was set.
     """
-    catalogs = {"env": registry.env_packs, "sampler": registry.samplers,
-                "algo": registry.backends}
+    catalogs = {"env": registry.env_packs, "sampler": registry.samplers, "algo": registry.backends}
     _check_empty(raw, catalogs)
     cfg = validate_model(RunConfig, raw, sources=sources)
     if "name" not in cfg.env:
-        raise ConfigError("no env given: pass env=NAME; available: "
-                          + ", ".join(registry.env_packs.names()))
+        raise ConfigError(
+            "no env given: pass env=NAME; available: " + ", ".join(registry.env_packs.names())
+        )
     env = _choose(registry.env_packs, cfg.env, "env", sources)
     sampler = _choose(registry.samplers, cfg.sampler, "sampler", sources)
     base_values = getattr(sampler.params, "base_values", None)
@@ -559,15 +620,16 @@ def resolve(raw: Mapping[str, Any], registry: Any,
     if cfg.run_dir:
         run_dir = Path(cfg.run_dir)
     else:
-        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
         run_dir = Path("runs") / f"{env.name}-{sampler.name}-{stamp}"
     resolved = ResolvedConfig(cfg, env, sampler, algo, team_algos, run_dir)
     _check_sizes(cfg, _team_count(cfg, env), resolved.population_size)
     return resolved
 
 
-def load_config(overrides: Sequence[str] = (), file: str | Path | None = None,
-                registry: Any = None) -> ResolvedConfig:
+def load_config(
+    overrides: Sequence[str] = (), file: str | Path | None = None, registry: Any = None
+) -> ResolvedConfig:
     """Defaults, then ``file``, then ``key=value`` overrides, validated.
 
     Example:

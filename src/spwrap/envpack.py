@@ -70,8 +70,9 @@ class BatchedEnv(Protocol):
         """Reset the copies where ``mask`` is true; all observations ``(B, N, *obs)``."""
         ...
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                  np.ndarray, np.ndarray]:
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(obs, rewards (B, N), terminated (B, N), truncated (B, N), winner codes (B,))``."""
         ...
 

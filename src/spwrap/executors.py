@@ -93,7 +93,7 @@ def call(fn: Callable[[T], R], item: T, threads: int | None) -> R | TaskFailed:
         return fn(item)
     except SpwrapError as exc:
         return TaskFailed(str(exc))
-    except Exception as exc:  # noqa: BLE001 - reported, and the other tasks go on
+    except Exception as exc:
         first = str(exc).splitlines()[0] if str(exc) else ""
         return TaskFailed(f"{type(exc).__name__}: {first}".rstrip(": "), traceback.format_exc())
 
@@ -122,8 +122,14 @@ def die_with_parent(parent: int, pdeathsig: bool = True) -> None:
     threading.Thread(target=watch, name="spwrap-die-with-parent", daemon=True).start()
 
 
-def _task_process(conn: Connection, fn: Callable[[T], R], item: T, threads: int | None,
-                  parent: int, pdeathsig: bool) -> None:
+def _task_process(
+    conn: Connection,
+    fn: Callable[[T], R],
+    item: T,
+    threads: int | None,
+    parent: int,
+    pdeathsig: bool,
+) -> None:
     """The body of one task's process: run it, send the result back, exit."""
     die_with_parent(parent, pdeathsig)
     try:
@@ -132,7 +138,7 @@ def _task_process(conn: Connection, fn: Callable[[T], R], item: T, threads: int 
         sys.exit(130)
     try:
         conn.send(result)
-    except Exception as exc:  # noqa: BLE001 - e.g. a result that does not pickle
+    except Exception as exc:
         conn.send(TaskFailed(f"the task's result could not be sent back: {exc}"))
     conn.close()
 
@@ -179,10 +185,15 @@ class Executor(Protocol):
     max_parallel: int
     threads: int | None
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], *,
-            on_start: Callable[[int], None] | None = None,
-            tick: Callable[[], None] | None = None,
-            every: float = 1.0) -> Iterator[tuple[int, R | TaskFailed]]:
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
         """Yield ``(index, result)`` for every item as its task finishes, in any order."""
         ...
 
@@ -226,10 +237,15 @@ class SerialExecutor(_Base):
     def __init__(self, threads: int | None = None) -> None:
         super().__init__(1, threads)
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], *,
-            on_start: Callable[[int], None] | None = None,
-            tick: Callable[[], None] | None = None,
-            every: float = 1.0) -> Iterator[tuple[int, R | TaskFailed]]:
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
         for i, item in enumerate(items):
             if on_start is not None:
                 on_start(i)
@@ -253,10 +269,15 @@ class ProcessExecutor(_Base):
         self._ctx = multiprocessing.get_context("spawn")
         self._live: dict[int, Any] = {}  # pid -> process, of every map in flight
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], *,
-            on_start: Callable[[int], None] | None = None,
-            tick: Callable[[], None] | None = None,
-            every: float = 1.0) -> Iterator[tuple[int, R | TaskFailed]]:
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
         queue = deque(enumerate(items))
         running: dict[int, tuple[Any, Connection]] = {}
         ticker = _Ticker(tick, every)
@@ -268,9 +289,11 @@ class ProcessExecutor(_Base):
                 while queue and len(running) < self.max_parallel:
                     i, item = queue.popleft()
                     recv, send = self._ctx.Pipe(duplex=False)
-                    p = self._ctx.Process(target=_task_process, name=f"spwrap-task-{i}",
-                                          args=(send, fn, item, self.threads, os.getpid(),
-                                                pdeathsig))
+                    p = self._ctx.Process(
+                        target=_task_process,
+                        name=f"spwrap-task-{i}",
+                        args=(send, fn, item, self.threads, os.getpid(), pdeathsig),
+                    )
                     p.start()
                     send.close()
                     running[i] = (p, recv)
@@ -325,14 +348,22 @@ class LocalExecutor(_Base):
 
     def __init__(self, max_parallel: int, threads: int | None = None) -> None:
         super().__init__(max_parallel, threads or max(1, cpu_count() // max_parallel))
-        self._pool = ProcessPoolExecutor(max_workers=max_parallel,
-                                         mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_pool_init, initargs=(os.getpid(),))
+        self._pool = ProcessPoolExecutor(
+            max_workers=max_parallel,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_pool_init,
+            initargs=(os.getpid(),),
+        )
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], *,
-            on_start: Callable[[int], None] | None = None,
-            tick: Callable[[], None] | None = None,
-            every: float = 1.0) -> Iterator[tuple[int, R | TaskFailed]]:
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
         queue = deque(enumerate(items))
         futures: dict[Any, int] = {}
         ticker = _Ticker(tick, every)
@@ -384,36 +415,53 @@ class RayExecutor(_Base):
 
     name = "ray"
 
-    def __init__(self, max_parallel: int, address: str | None = None,
-                 num_cpus_per_task: float = 1.0, num_cpus: int | None = None,
-                 threads: int | None = None, fresh: bool = False) -> None:
+    def __init__(
+        self,
+        max_parallel: int,
+        address: str | None = None,
+        num_cpus_per_task: float = 1.0,
+        num_cpus: int | None = None,
+        threads: int | None = None,
+        fresh: bool = False,
+    ) -> None:
         super().__init__(max_parallel, threads or max(1, int(num_cpus_per_task)))
         try:
             import ray
         except ImportError:
-            raise ConfigError("executor=ray needs Ray: pip install 'spwrap[ray]' (or use "
-                              "executor=local)") from None
+            raise ConfigError(
+                "executor=ray needs Ray: pip install 'spwrap[ray]' (or use executor=local)"
+            ) from None
         self._ray = ray
         self._started = not ray.is_initialized()
         if self._started:
             try:
-                ray.init(address=address, num_cpus=num_cpus if address is None else None,
-                         include_dashboard=False, log_to_driver=False,
-                         configure_logging=False)
+                ray.init(
+                    address=address,
+                    num_cpus=num_cpus if address is None else None,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    configure_logging=False,
+                )
             except (ConnectionError, ValueError, RuntimeError) as exc:
-                raise ConfigError(f"ray.address={address!r}: cannot reach a Ray cluster "
-                                  f"({str(exc).splitlines()[0] if str(exc) else exc}); start "
-                                  f"one with 'ray start --head' or leave ray.address unset") \
-                    from None
+                raise ConfigError(
+                    f"ray.address={address!r}: cannot reach a Ray cluster "
+                    f"({str(exc).splitlines()[0] if str(exc) else exc}); start "
+                    f"one with 'ray start --head' or leave ray.address unset"
+                ) from None
         options: dict[str, Any] = {"num_cpus": num_cpus_per_task, "max_retries": 0}
         if fresh:
             options["max_calls"] = 1
         self._remote = ray.remote(**options)(call)
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], *,
-            on_start: Callable[[int], None] | None = None,
-            tick: Callable[[], None] | None = None,
-            every: float = 1.0) -> Iterator[tuple[int, R | TaskFailed]]:
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
         ray = self._ray
         queue = deque(enumerate(items))
         running: dict[Any, int] = {}
@@ -437,7 +485,7 @@ class RayExecutor(_Base):
             for ref in running:  # interrupted: end the tasks still in flight
                 try:
                     ray.cancel(ref, force=True)
-                except Exception:  # noqa: BLE001 - already finished or gone
+                except Exception:
                     pass
 
     def close(self) -> None:
@@ -445,10 +493,16 @@ class RayExecutor(_Base):
             self._ray.shutdown()
 
 
-def make_executor(name: str = "local", max_parallel: int | None = None,
-                  address: str | None = None, num_cpus_per_task: float = 1.0,
-                  num_cpus: int | None = None, *, threads: int | None = None,
-                  fresh: bool = False) -> Executor:
+def make_executor(
+    name: str = "local",
+    max_parallel: int | None = None,
+    address: str | None = None,
+    num_cpus_per_task: float = 1.0,
+    num_cpus: int | None = None,
+    *,
+    threads: int | None = None,
+    fresh: bool = False,
+) -> Executor:
     """The executor ``executor=<name>`` names.
 
     ``max_parallel`` defaults to the cores this machine has divided by ``threads`` (``local``)
@@ -464,11 +518,11 @@ def make_executor(name: str = "local", max_parallel: int | None = None,
             return ProcessExecutor(n, threads)
         return SerialExecutor(threads) if n == 1 else LocalExecutor(n, threads)
     if name == "ray":
-        ex = RayExecutor(max_parallel or 1, address, num_cpus_per_task, num_cpus, threads,
-                         fresh)
+        ex = RayExecutor(max_parallel or 1, address, num_cpus_per_task, num_cpus, threads, fresh)
         if max_parallel is None:
             total = ex._ray.cluster_resources().get("CPU", 1)
             ex.max_parallel = max(1, int(total // max(num_cpus_per_task, 1e-9)))
         return ex
-    raise ConfigError(f"executor={name!r}: use executor=local (this machine, the default) or "
-                      f"executor=ray")
+    raise ConfigError(
+        f"executor={name!r}: use executor=local (this machine, the default) or executor=ray"
+    )

@@ -57,9 +57,11 @@ class ExportOptions(BaseModel):
 
     team: StrictStr | None = Field(None, description="the team to export (default: every team)")
     version: Any = Field(
-        "latest", description="a version id, an index in training order (-1 latest) or latest")
-    out: StrictStr | None = Field(None, description="the .onnx file (default: "
-                                                    "RUN/export/<version>.onnx); needs team=")
+        "latest", description="a version id, an index in training order (-1 latest) or latest"
+    )
+    out: StrictStr | None = Field(
+        None, description="the .onnx file (default: RUN/export/<version>.onnx); needs team="
+    )
 
 
 @dataclass(frozen=True)
@@ -76,18 +78,20 @@ class ExportedModel:
     @property
     def output(self) -> str:
         """What the model's ``action`` output is, in words."""
-        return {"categorical": "argmax action (int64)",
-                "gaussian": "mean action clipped to the action bounds (float32)",
-                "squashed_gaussian": "tanh-squashed mean scaled to the action bounds (float32)",
-                }[self.dist]
+        return {
+            "categorical": "argmax action (int64)",
+            "gaussian": "mean action clipped to the action bounds (float32)",
+            "squashed_gaussian": "tanh-squashed mean scaled to the action bounds (float32)",
+        }[self.dist]
 
 
 def _onnx() -> Any:
     try:
         import onnx
     except ImportError:
-        raise ExportError("spwrap export needs the onnx package: pip install 'spwrap[onnx]'"
-                          ) from None
+        raise ExportError(
+            "spwrap export needs the onnx package: pip install 'spwrap[onnx]'"
+        ) from None
     return onnx
 
 
@@ -96,15 +100,25 @@ def space_json(space: gym.Space) -> dict[str, Any]:
     if isinstance(space, gym.spaces.Discrete):
         return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
     if isinstance(space, gym.spaces.Box):
+
         def bound(a: np.ndarray) -> list[float | None]:
             return [float(x) if np.isfinite(x) else None for x in np.asarray(a, float).ravel()]
-        return {"type": "Box", "shape": list(space.shape), "dtype": str(space.dtype),
-                "low": bound(space.low), "high": bound(space.high)}
+
+        return {
+            "type": "Box",
+            "shape": list(space.shape),
+            "dtype": str(space.dtype),
+            "low": bound(space.low),
+            "high": bound(space.high),
+        }
     return {"type": type(space).__name__, "repr": str(space)}
 
 
-def build_model(tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
-                metadata: Mapping[str, str] | None = None) -> Any:
+def build_model(
+    tensors: Mapping[str, np.ndarray],
+    arch: Mapping[str, Any],
+    metadata: Mapping[str, str] | None = None,
+) -> Any:
     """The ONNX model (``onnx.ModelProto``, checked) of a policy's deterministic action.
 
     Args:
@@ -142,8 +156,9 @@ def build_model(tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
             x = f"{name}.act"
     batch = "batch"
     if pol.dist == "categorical":
-        nodes.append(helper.make_node("ArgMax", [x], [OUTPUT], axis=1, keepdims=0,
-                                      select_last_index=0))  # the first maximum, as numpy
+        nodes.append(
+            helper.make_node("ArgMax", [x], [OUTPUT], axis=1, keepdims=0, select_last_index=0)
+        )  # the first maximum, as numpy
         out_type, out_shape = TensorProto.INT64, [batch]
     else:
         shape = list(pol.action_shape)
@@ -167,22 +182,34 @@ def build_model(tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
         out_type, out_shape = TensorProto.FLOAT, [batch, *shape]
     vid = str(pol.arch.get("version") or "policy")
     graph = helper.make_graph(
-        nodes, re.sub(r"[^\w.-]", "_", vid)[:120],
+        nodes,
+        re.sub(r"[^\w.-]", "_", vid)[:120],
         [helper.make_tensor_value_info(INPUT, TensorProto.FLOAT, [batch, *pol.obs_shape])],
-        [helper.make_tensor_value_info(OUTPUT, out_type, out_shape)], initializer=inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
-                              ir_version=IR_VERSION, producer_name="spwrap",
-                              producer_version=__version__,
-                              doc_string=f"deterministic {pol.dist} policy of {vid}")
-    props = {"dist": pol.dist, "activation": str(pol.arch.get("activation", "tanh")),
-             "spwrap_version": __version__, **dict(metadata or {})}
+        [helper.make_tensor_value_info(OUTPUT, out_type, out_shape)],
+        initializer=inits,
+    )
+    model = helper.make_model(
+        graph,
+        opset_imports=[helper.make_opsetid("", OPSET)],
+        ir_version=IR_VERSION,
+        producer_name="spwrap",
+        producer_version=__version__,
+        doc_string=f"deterministic {pol.dist} policy of {vid}",
+    )
+    props = {
+        "dist": pol.dist,
+        "activation": str(pol.arch.get("activation", "tanh")),
+        "spwrap_version": __version__,
+        **dict(metadata or {}),
+    }
     helper.set_model_props(model, {str(k): str(v) for k, v in props.items()})
     onnx.checker.check_model(model, full_check=True)
     return model
 
 
-def export(run_dir: str | Path, options: Sequence[str] | Mapping[str, Any] = (),
-           registry: Any = None) -> list[ExportedModel]:
+def export(
+    run_dir: str | Path, options: Sequence[str] | Mapping[str, Any] = (), registry: Any = None
+) -> list[ExportedModel]:
     """Write the ONNX model of one version of one team, or of every team.
 
     Args:
@@ -203,18 +230,24 @@ def export(run_dir: str | Path, options: Sequence[str] | Mapping[str, Any] = (),
 
     opts = parse_options(options, ExportOptions, "export")
     if isinstance(opts.version, bool) or not isinstance(opts.version, (int, str)):
-        raise ConfigError(f"export: version={opts.version!r} is not a version: give a version "
-                          f"id, an index in training order (-1 latest) or latest")
+        raise ConfigError(
+            f"export: version={opts.version!r} is not a version: give a version "
+            f"id, an index in training order (-1 latest) or latest"
+        )
     _onnx()  # before reading anything
     out = None
     if opts.out is not None:
         if Path(opts.out).is_dir():
-            raise ConfigError(f"export: out={opts.out} is a folder; give a file name ending in "
-                              f".onnx, e.g. {Path(opts.out) / 'policy.onnx'}")
+            raise ConfigError(
+                f"export: out={opts.out} is a folder; give a file name ending in "
+                f".onnx, e.g. {Path(opts.out) / 'policy.onnx'}"
+            )
         out = check_output_file(opts.out, "export: out=", SUFFIXES)
     if out is not None and opts.team is None:
-        raise ConfigError(f"export: out={out} names one file; add team=TEAM, or leave out out= "
-                          f"to write every team's model under RUN/export/")
+        raise ConfigError(
+            f"export: out={out} names one file; add team=TEAM, or leave out out= "
+            f"to write every team's model under RUN/export/"
+        )
     written: list[ExportedModel] = []
     with _reading([run_dir]), EvalRun(run_dir, registry) as run:
         if opts.team is not None:
@@ -226,31 +259,47 @@ def export(run_dir: str | Path, options: Sequence[str] | Mapping[str, Any] = (),
         players = [run.resolve_version(t, opts.version) for t in teams]  # all checked first
         env = run.env.make_env()
         try:
-            spaces = {t: (env.observation_space(run.env.teams[t][0]),
-                          env.action_space(run.env.teams[t][0])) for t in teams}
+            spaces = {
+                t: (
+                    env.observation_space(run.env.teams[t][0]),
+                    env.action_space(run.env.teams[t][0]),
+                )
+                for t in teams
+            }
         finally:
             env.close()
         jobs = []
         for p in players:
             run.policy(p)  # hash, architecture and the env's spaces checked, as play does
             if not _SAFE_ID.fullmatch(p.version):
-                raise ConfigError(f"version id {p.version[:60]!r} cannot name a file; give "
-                                  f"out=FILE.onnx")
-            path = out if out is not None else inside(
-                run.dir, f"export/{p.version}.onnx", ("export",), f"version {p.version}")
+                raise ConfigError(
+                    f"version id {p.version[:60]!r} cannot name a file; give out=FILE.onnx"
+                )
+            path = (
+                out
+                if out is not None
+                else inside(
+                    run.dir, f"export/{p.version}.onnx", ("export",), f"version {p.version}"
+                )
+            )
             jobs.append((p, check_output_file(path, "export: out=", SUFFIXES)))
         for p, path in jobs:
             info = run.archive.get(p.version)
             tensors, meta = run.archive.load(p.version)
             pol = FrozenPolicy.from_metadata(tensors, meta)
             obs_space, act_space = spaces[p.team]
-            props = {"version_id": p.version, "team": p.team, "sha256": p.sha256,
-                     "round": str(info.round), "timesteps": str(info.timesteps),
-                     "run": run.name, "observation_space": json.dumps(space_json(obs_space)),
-                     "action_space": json.dumps(space_json(act_space))}
+            props = {
+                "version_id": p.version,
+                "team": p.team,
+                "sha256": p.sha256,
+                "round": str(info.round),
+                "timesteps": str(info.timesteps),
+                "run": run.name,
+                "observation_space": json.dumps(space_json(obs_space)),
+                "action_space": json.dumps(space_json(act_space)),
+            }
             model = build_model(tensors, pol.arch, props)
             data = model.SerializeToString()
             atomic_write(path, data)
-            written.append(ExportedModel(p.team, p.version, p.sha256, pol.dist, path,
-                                         len(data)))
+            written.append(ExportedModel(p.team, p.version, p.sha256, pol.dist, path, len(data)))
     return written

@@ -13,8 +13,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from spwrap.errors import EnvError, TeamSpecError
-from spwrap.match import (Match, OpponentPool, all_finite, nonfinite_kind, resolve_teams,
-                          team_space)
+from spwrap.match import Match, OpponentPool, all_finite, nonfinite_kind, resolve_teams, team_space
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 
@@ -34,14 +33,23 @@ class SelfPlayEnv(gym.Env):
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"]}
 
-    def __init__(self, env: ParallelEnv, teams: TeamSpec | dict[str, list[str]], learner: str,
-                 opponents: OpponentPool, outcome: OutcomeRule = higher_return,
-                 deterministic_opponents: bool = False, check_finite: bool = True) -> None:
+    def __init__(
+        self,
+        env: ParallelEnv,
+        teams: TeamSpec | dict[str, list[str]],
+        learner: str,
+        opponents: OpponentPool,
+        outcome: OutcomeRule = higher_return,
+        deterministic_opponents: bool = False,
+        check_finite: bool = True,
+    ) -> None:
         self.teams = resolve_teams(env, teams)
         agents = self.teams.get(learner)
         if agents is None or len(agents) != 1:
-            raise TeamSpecError(f"the gymnasium view needs a learner team of one agent; team "
-                                f"{learner!r} has {agents}")
+            raise TeamSpecError(
+                f"the gymnasium view needs a learner team of one agent; team "
+                f"{learner!r} has {agents}"
+            )
         self.agent = agents[0]
         self.learner = learner
         self.pool = opponents
@@ -53,8 +61,9 @@ class SelfPlayEnv(gym.Env):
         self.render_mode = getattr(env, "render_mode", None)
         self._zero = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
 
-    def reset(self, *, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self.match.set_opponents(self.pool)
         if seed is not None:  # seeded resets make the opponents' noise reproducible too

@@ -44,10 +44,15 @@ class RunLock:
         except BlockingIOError:
             holder = self._holder(fd)
             os.close(fd)
-            who = (f"pid {holder.get('pid', '?')} since {holder.get('since', '?')}"
-                   if holder else "another process")
-            raise RunLockedError(f"{self.run_dir} is in use by {who} (spwrap run or resume "
-                                 f"trains it); wait for it to finish, or stop it") from None
+            who = (
+                f"pid {holder.get('pid', '?')} since {holder.get('since', '?')}"
+                if holder
+                else "another process"
+            )
+            raise RunLockedError(
+                f"{self.run_dir} is in use by {who} (spwrap run or resume "
+                f"trains it); wait for it to finish, or stop it"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps({"pid": os.getpid(), "since": utc_now()}).encode(), 0)
         self._fd = fd

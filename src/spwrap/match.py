@@ -47,8 +47,9 @@ class FixedOpponents:
         try:
             opp = self.opponents[team]
         except KeyError:
-            raise TeamSpecError(f"no opponent given for team {team!r}; "
-                                f"given: {sorted(self.opponents)}") from None
+            raise TeamSpecError(
+                f"no opponent given for team {team!r}; given: {sorted(self.opponents)}"
+            ) from None
         return self.labels.get(team, type(opp).__name__), opp
 
 
@@ -111,8 +112,9 @@ def make_pack_env(pack: EnvPack, params: Any, render_mode: str | None = None) ->
     except SpwrapError:
         raise
     except Exception as exc:
-        raise EnvError(f"env pack {pack.name!r} could not make its env: it raised "
-                       f"{describe_exception(exc)}") from exc
+        raise EnvError(
+            f"env pack {pack.name!r} could not make its env: it raised {describe_exception(exc)}"
+        ) from exc
 
 
 _CORE = ("match.py", "selfplay.py", "batched.py", "gym_view.py")
@@ -164,7 +166,6 @@ class StepOutcome:
     truncated: dict[str, bool] = field(default_factory=dict)
 
 
-
 def call_env(where: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     """``fn(*args, **kwargs)``, an env's method; what it raises becomes one :class:`EnvError`
     line naming ``where`` (``"step() at step 5 of copy 3"``)."""
@@ -174,6 +175,7 @@ def call_env(where: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> A
         raise
     except Exception as exc:
         raise EnvError(f"env raised {describe_exception(exc)} in {where}") from exc
+
 
 class Match:
     """One env copy during an episode.
@@ -186,9 +188,15 @@ class Match:
     owner on its batched arrays (one ``np.isfinite`` per step), see :meth:`at`.
     """
 
-    def __init__(self, env: ParallelEnv, teams: dict[str, list[str]], learner: str,
-                 outcome: OutcomeRule = higher_return, where: str = "copy 0",
-                 check_finite: bool = True) -> None:
+    def __init__(
+        self,
+        env: ParallelEnv,
+        teams: dict[str, list[str]],
+        learner: str,
+        outcome: OutcomeRule = higher_return,
+        where: str = "copy 0",
+        check_finite: bool = True,
+    ) -> None:
         self.env = env
         self.teams = teams
         self.learner = learner
@@ -225,8 +233,10 @@ class Match:
             if want is not None and _shape_of(o) != want:
                 got = _shape_of(o)
                 got_text = "a ragged sequence" if got is None else f"shape {got}"
-                raise EnvError(f"observation of {a} has {got_text}, not {want} of its "
-                               f"observation_space, {self.at()}")
+                raise EnvError(
+                    f"observation of {a} has {got_text}, not {want} of its "
+                    f"observation_space, {self.at()}"
+                )
 
     def set_opponents(self, pool: OpponentPool) -> None:
         self.opponents = {t: pool.pick(t) for t in self.teams if t != self.learner}
@@ -234,37 +244,47 @@ class Match:
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
         out = self._call("reset()", self.env.reset, seed=seed, options=options or None)
         if isinstance(out, Mapping):
-            raise EnvError(f"env.reset() of {self.where} returned only the observations, not "
-                           f"(observations, infos): the old gym API; spwrap needs PettingZoo's "
-                           f"parallel API")
+            raise EnvError(
+                f"env.reset() of {self.where} returned only the observations, not "
+                f"(observations, infos): the old gym API; spwrap needs PettingZoo's "
+                f"parallel API"
+            )
         if not isinstance(out, (tuple, list)) or len(out) != 2:
-            raise EnvError(f"env.reset() of {self.where} returned {_what(out)}, not the pair "
-                           f"(observations, infos) of PettingZoo's parallel API")
+            raise EnvError(
+                f"env.reset() of {self.where} returned {_what(out)}, not the pair "
+                f"(observations, infos) of PettingZoo's parallel API"
+            )
         obs, infos = out
         for name, value in (("observations", obs), ("infos", infos)):
             if not isinstance(value, Mapping):
-                raise EnvError(f"env.reset() of {self.where} returned its {name} as "
-                               f"{_what(value)}, not a dict keyed by agent")
+                raise EnvError(
+                    f"env.reset() of {self.where} returned its {name} as "
+                    f"{_what(value)}, not a dict keyed by agent"
+                )
         self.length = 0
         self.obs = dict(obs)
         try:
             self.infos = {a: dict(i) for a, i in infos.items()}
         except (TypeError, ValueError):
-            raise EnvError(f"env.reset() of {self.where} returned an info that is not a "
-                           f"dict") from None
+            raise EnvError(
+                f"env.reset() of {self.where} returned an info that is not a dict"
+            ) from None
         self.alive = set(self.env.agents)
         missing = sorted(a for a in self.alive if a not in self.obs)
         if missing:
-            raise EnvError(f"env.reset() of {self.where} returned no observation for "
-                           f"{missing[0]}")
+            raise EnvError(f"env.reset() of {self.where} returned no observation for {missing[0]}")
         self._check_shapes(self.obs)
         self.returns = {a: 0.0 for a in self.env.possible_agents}
         self.terminated, self.truncated = {}, {}
 
     def opponent_agents(self) -> list[tuple[str, str, Opponent]]:
         """(team, agent, opponent) for every living opponent agent."""
-        return [(team, a, opp) for team, (_, opp) in self.opponents.items()
-                for a in self.teams[team] if a in self.alive]
+        return [
+            (team, a, opp)
+            for team, (_, opp) in self.opponents.items()
+            for a in self.teams[team]
+            if a in self.alive
+        ]
 
     def step(self, actions: dict[str, Any]) -> StepOutcome:
         """Step the env with actions for the living agents (others are dropped)."""
@@ -273,15 +293,22 @@ class Match:
         n = self.length + 1
         out = self._call(f"step() at step {n}", self.env.step, actions)
         if not isinstance(out, (tuple, list)) or len(out) != 5:
-            hint = (": the old gym API (one done flag); PettingZoo's parallel API returns "
-                    if isinstance(out, (tuple, list)) and len(out) == 4 else ", not the 5 of ")
-            raise EnvError(f"env.step() at step {n} of {self.where} returned {_what(out)}{hint}"
-                           f"(observations, rewards, terminations, truncations, infos)")
+            hint = (
+                ": the old gym API (one done flag); PettingZoo's parallel API returns "
+                if isinstance(out, (tuple, list)) and len(out) == 4
+                else ", not the 5 of "
+            )
+            raise EnvError(
+                f"env.step() at step {n} of {self.where} returned {_what(out)}{hint}"
+                f"(observations, rewards, terminations, truncations, infos)"
+            )
         obs, rewards, terms, truncs, infos = out
         for name, value in zip(STEP_RETURNS, out):
             if not isinstance(value, dict) and not isinstance(value, Mapping):
-                raise EnvError(f"env.step() at step {n} of {self.where} returned its {name} as "
-                               f"{_what(value)}, not a dict keyed by agent")
+                raise EnvError(
+                    f"env.step() at step {n} of {self.where} returned its {name} as "
+                    f"{_what(value)}, not a dict keyed by agent"
+                )
         self.length = n
         self._check_shapes(obs)
         self.obs.update(obs)
@@ -313,10 +340,21 @@ class Match:
         self.alive &= set(self.env.agents)
         if self.alive:
             return StepOutcome(step_rewards, done=False)
-        result = EpisodeResult(teams=self.teams, returns=dict(self.returns), length=self.length,
-                               terminated=dict(self.terminated), final_infos=dict(self.infos))
-        return StepOutcome(step_rewards, done=True, result=result, winner=self.outcome(result),
-                           final_obs=dict(self.obs), truncated=dict(self.truncated))
+        result = EpisodeResult(
+            teams=self.teams,
+            returns=dict(self.returns),
+            length=self.length,
+            terminated=dict(self.terminated),
+            final_infos=dict(self.infos),
+        )
+        return StepOutcome(
+            step_rewards,
+            done=True,
+            result=result,
+            winner=self.outcome(result),
+            final_obs=dict(self.obs),
+            truncated=dict(self.truncated),
+        )
 
     def outcome_info(self, agent: str, winner: str | None) -> dict[str, Any]:
         """The per-slot ``outcome`` info of a finished episode."""
@@ -326,7 +364,9 @@ class Match:
             "draw": winner is None,
             "length": self.length,
             "opponents": {t: label for t, (label, _) in self.opponents.items()},
-            "returns": {t: float(np.mean([self.returns.get(a, 0.0) for a in ags]))
-                        for t, ags in self.teams.items()},
+            "returns": {
+                t: float(np.mean([self.returns.get(a, 0.0) for a in ags]))
+                for t, ags in self.teams.items()
+            },
             "agent_return": self.returns.get(agent, 0.0),
         }

@@ -44,18 +44,25 @@ class FrozenPolicy:
         seed: seed of the generator used for stochastic actions.
     """
 
-    def __init__(self, tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any],
-                 seed: int | None = None) -> None:
+    def __init__(
+        self, tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any], seed: int | None = None
+    ) -> None:
         if not isinstance(arch, Mapping):
-            raise ArchiveError(f"policy architecture must be a JSON object, got "
-                               f"{type(arch).__name__}")
+            raise ArchiveError(
+                f"policy architecture must be a JSON object, got {type(arch).__name__}"
+            )
         vid = arch.get("version")
-        where = self._where = (f"version {vid}" if isinstance(vid, str)
-                               and re.fullmatch(r"[\w.-]{1,80}", vid) else "policy file")
+        where = self._where = (
+            f"version {vid}"
+            if isinstance(vid, str) and re.fullmatch(r"[\w.-]{1,80}", vid)
+            else "policy file"
+        )
 
         def bad(field: str, problem: str) -> ArchiveError:
-            return ArchiveError(f"{where}: architecture field {field!r} {problem}; the file was "
-                                f"not written by spwrap or was edited (restore it from a copy)")
+            return ArchiveError(
+                f"{where}: architecture field {field!r} {problem}; the file was "
+                f"not written by spwrap or was edited (restore it from a copy)"
+            )
 
         if arch.get("format") != ARCH_FORMAT:
             raise bad("format", f"is {arch.get('format')!r}, expected {ARCH_FORMAT!r}")
@@ -68,8 +75,11 @@ class FrozenPolicy:
         if not _is_int(n_hidden) or not 0 <= n_hidden <= 64:
             raise bad("n_hidden", f"is {n_hidden!r}, expected an integer from 0 to 64")
         obs_shape = arch.get("obs_shape")
-        if (not isinstance(obs_shape, list) or not obs_shape
-                or not all(_is_int(d) and d > 0 for d in obs_shape)):
+        if (
+            not isinstance(obs_shape, list)
+            or not obs_shape
+            or not all(_is_int(d) and d > 0 for d in obs_shape)
+        ):
             raise bad("obs_shape", f"is {obs_shape!r}, expected a list of positive integers")
         self.arch = dict(arch)
         self.dist: str = arch["dist"]
@@ -80,8 +90,9 @@ class FrozenPolicy:
         except (TypeError, ValueError) as exc:
             raise ArchiveError(f"{where}: policy weights are not numeric arrays: {exc}") from None
         try:
-            self._hidden = [(t[f"hidden.{i}.weight"].T.copy(), t[f"hidden.{i}.bias"])
-                            for i in range(n_hidden)]
+            self._hidden = [
+                (t[f"hidden.{i}.weight"].T.copy(), t[f"hidden.{i}.bias"]) for i in range(n_hidden)
+            ]
             self._head = (t["head.weight"].T.copy(), t["head.bias"])
             if self.dist == "gaussian":
                 self._log_std = t["log_std"]
@@ -99,12 +110,16 @@ class FrozenPolicy:
         source = f"obs_shape {list(self.obs_shape)}"
         for name, w, b in layers:  # w is (inputs, outputs) here
             if w.ndim != 2 or w.shape[0] != width:
-                raise ArchiveError(f"{where}: tensor {name}.weight has shape "
-                                   f"{tuple(w.T.shape)}, expected (outputs, {width}) to take "
-                                   f"the {width} inputs of {source}")
+                raise ArchiveError(
+                    f"{where}: tensor {name}.weight has shape "
+                    f"{tuple(w.T.shape)}, expected (outputs, {width}) to take "
+                    f"the {width} inputs of {source}"
+                )
             if b.shape != (w.shape[1],):
-                raise ArchiveError(f"{where}: tensor {name}.bias has shape {tuple(b.shape)}, "
-                                   f"expected ({w.shape[1]},) like {name}.weight's outputs")
+                raise ArchiveError(
+                    f"{where}: tensor {name}.bias has shape {tuple(b.shape)}, "
+                    f"expected ({w.shape[1]},) like {name}.weight's outputs"
+                )
             width, source = w.shape[1], name
         n_out = self._head[0].shape[1]
         if self.dist == "categorical":
@@ -121,30 +136,42 @@ class FrozenPolicy:
             self.n_actions = None
             size = int(np.prod(self.action_shape))
             if size != n_out:
-                raise bad("action_shape", f"is {shape!r} ({size} values) but the head has "
-                                          f"{n_out} outputs")
+                raise bad(
+                    "action_shape", f"is {shape!r} ({size} values) but the head has {n_out} outputs"
+                )
             for key in ("low", "high"):
                 v = arch.get(key)
-                if (not isinstance(v, list) or len(v) != size
-                        or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                   for x in v)):
-                    raise bad(key, f"must be a list of {size} numbers (one per action value), "
-                                   f"got {str(v)[:60]}")
+                if (
+                    not isinstance(v, list)
+                    or len(v) != size
+                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+                ):
+                    raise bad(
+                        key,
+                        f"must be a list of {size} numbers (one per action value), "
+                        f"got {str(v)[:60]}",
+                    )
             self._low = np.asarray(arch["low"], dtype=np.float32).reshape(self.action_shape)
             self._high = np.asarray(arch["high"], dtype=np.float32).reshape(self.action_shape)
-            if not (np.isfinite(self._low).all() and np.isfinite(self._high).all()
-                    and (self._low <= self._high).all()):
+            if not (
+                np.isfinite(self._low).all()
+                and np.isfinite(self._high).all()
+                and (self._low <= self._high).all()
+            ):
                 raise bad("low", "and 'high' must be finite with low <= high")
             if self.dist == "gaussian" and self._log_std.shape != (n_out,):
-                raise ArchiveError(f"{where}: tensor 'log_std' has shape "
-                                   f"{tuple(self._log_std.shape)}, expected ({n_out},)")
+                raise ArchiveError(
+                    f"{where}: tensor 'log_std' has shape "
+                    f"{tuple(self._log_std.shape)}, expected ({n_out},)"
+                )
             if self.dist == "squashed_gaussian":
                 lw, lb = self._log_std_head
                 if lw.shape != self._head[0].shape or lb.shape != (n_out,):
                     raise ArchiveError(
                         f"{where}: tensor log_std_head.weight has shape {tuple(lw.T.shape)} "
                         f"and log_std_head.bias {tuple(lb.shape)}, expected "
-                        f"{tuple(self._head[0].T.shape)} and ({n_out},)")
+                        f"{tuple(self._head[0].T.shape)} and ({n_out},)"
+                    )
         self._width = int(np.prod(self.obs_shape))
         self.rng = np.random.default_rng(seed)
 
@@ -156,9 +183,11 @@ class FrozenPolicy:
         x = np.asarray(obs, dtype=np.float32)
         x = x.reshape(len(x), int(np.prod(x.shape[1:])))  # also for an empty batch
         if x.shape[1] != self._width:
-            raise ArchiveError(f"{self._where} expects observations of shape "
-                               f"{self.obs_shape}, got {tuple(np.shape(obs)[1:])}: the env "
-                               f"does not match the one it was trained on")
+            raise ArchiveError(
+                f"{self._where} expects observations of shape "
+                f"{self.obs_shape}, got {tuple(np.shape(obs)[1:])}: the env "
+                f"does not match the one it was trained on"
+            )
         for w, b in self._hidden:
             x = self._act_fn(x @ w + b)
         return x
@@ -201,24 +230,36 @@ class FrozenPolicy:
         return self._low + (squashed + 1.0) * 0.5 * (self._high - self._low)
 
     @classmethod
-    def from_metadata(cls, tensors: Mapping[str, np.ndarray], metadata: Mapping[str, str],
-                      seed: int | None = None) -> FrozenPolicy:
+    def from_metadata(
+        cls, tensors: Mapping[str, np.ndarray], metadata: Mapping[str, str], seed: int | None = None
+    ) -> FrozenPolicy:
         """Build from a safetensors file's tensors and metadata."""
         try:
             arch = json.loads(metadata[ARCH_KEY])
         except (KeyError, TypeError, ValueError, RecursionError):
-            raise ArchiveError(f"policy file has no readable spwrap architecture metadata "
-                               f"({ARCH_KEY!r} holding JSON)") from None
+            raise ArchiveError(
+                f"policy file has no readable spwrap architecture metadata "
+                f"({ARCH_KEY!r} holding JSON)"
+            ) from None
         return cls(tensors, arch, seed=seed)
 
 
-def make_arch(observation_space: gym.Space, action_space: gym.Space, dist: str, n_hidden: int,
-              activation: str, **extra: Any) -> dict[str, Any]:
+def make_arch(
+    observation_space: gym.Space,
+    action_space: gym.Space,
+    dist: str,
+    n_hidden: int,
+    activation: str,
+    **extra: Any,
+) -> dict[str, Any]:
     """The JSON-able architecture description stored with a version's weights."""
     if not isinstance(observation_space, gym.spaces.Box):
         raise ArchiveError(f"frozen policies need a Box observation space, got {observation_space}")
     arch: dict[str, Any] = {
-        "format": ARCH_FORMAT, "dist": dist, "n_hidden": n_hidden, "activation": activation,
+        "format": ARCH_FORMAT,
+        "dist": dist,
+        "n_hidden": n_hidden,
+        "activation": activation,
         "obs_shape": list(observation_space.shape),
     }
     if isinstance(action_space, gym.spaces.Discrete):

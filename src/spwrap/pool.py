@@ -71,11 +71,16 @@ class ArchivePool:
             rate}``, for samplers that run online tournaments.
     """
 
-    def __init__(self, archive: Archive, samplers: dict[str, Sampler],
-                 rngs: dict[str, np.random.Generator], learner_team: str = "",
-                 population: int = 0, bots: dict[str, dict[str, Opponent]] | None = None,
-                 evaluator: Callable[[str, list[str], int], dict[str, float]] | None = None
-                 ) -> None:
+    def __init__(
+        self,
+        archive: Archive,
+        samplers: dict[str, Sampler],
+        rngs: dict[str, np.random.Generator],
+        learner_team: str = "",
+        population: int = 0,
+        bots: dict[str, dict[str, Opponent]] | None = None,
+        evaluator: Callable[[str, list[str], int], dict[str, float]] | None = None,
+    ) -> None:
         self.archive = archive
         self.samplers = samplers
         self.rngs = rngs
@@ -112,8 +117,10 @@ class ArchivePool:
             policies.append(policy)
         if len(policies) == 1:
             return chosen[0].id, policies[0]
-        return (ENSEMBLE_SEP.join(v.id for v in chosen),
-                EnsembleOpponent(policies, seed=int(rng.integers(2**32))))
+        return (
+            ENSEMBLE_SEP.join(v.id for v in chosen),
+            EnsembleOpponent(policies, seed=int(rng.integers(2**32))),
+        )
 
     def take_picks(self) -> list[Pick]:
         """The picks recorded since the last call (and forget them)."""
@@ -121,8 +128,10 @@ class ArchivePool:
         return picks
 
     def state_dict(self) -> dict[str, Any]:
-        return {team: {"sampler": s.state_dict(), "rng": generator_state(self.rngs[team])}
-                for team, s in self.samplers.items()}
+        return {
+            team: {"sampler": s.state_dict(), "rng": generator_state(self.rngs[team])}
+            for team, s in self.samplers.items()
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for team, st in state.items():

@@ -112,11 +112,15 @@ class Registry:
 
     def as_json(self) -> dict[str, list[dict[str, str]]]:
         def rows(cat: Catalog[Any]) -> list[dict[str, str]]:
-            return [{"name": e.name, "package": e.package, "version": e.version}
-                    for e in cat.entries()]
+            return [
+                {"name": e.name, "package": e.package, "version": e.version} for e in cat.entries()
+            ]
 
-        return {"samplers": rows(self.samplers), "backends": rows(self.backends),
-                "env_packs": rows(self.env_packs)}
+        return {
+            "samplers": rows(self.samplers),
+            "backends": rows(self.backends),
+            "env_packs": rows(self.env_packs),
+        }
 
 
 def _spwrap_version() -> str:

@@ -30,13 +30,18 @@ class SamplerParams(PackParams):
     """Parameters every sampler takes."""
 
     latest_ratio: float = Field(
-        0.0, ge=0.0, le=1.0,
+        0.0,
+        ge=0.0,
+        le=1.0,
         description="probability of playing the newest version instead of the sampler's pick "
-                    "(ML-Agents' play_against_latest_model_ratio)")
+        "(ML-Agents' play_against_latest_model_ratio)",
+    )
     scripted: list[str] = Field(
-        default_factory=list, description="names of the env pack's scripted bots to mix in")
+        default_factory=list, description="names of the env pack's scripted bots to mix in"
+    )
     scripted_ratio: float = Field(
-        0.0, ge=0.0, le=1.0, description="probability of playing one of the scripted bots")
+        0.0, ge=0.0, le=1.0, description="probability of playing one of the scripted bots"
+    )
 
     @field_validator("scripted", mode="before")
     @classmethod
@@ -85,7 +90,9 @@ class Sampler:
             return [versions[-1]]
         return self.choose(versions, rng)
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         raise NotImplementedError
 
     def state_dict(self) -> dict[str, Any]:
@@ -111,8 +118,9 @@ class SamplerSpec:
         return self.factory(params)
 
 
-def _draw(versions: Sequence[VersionInfo], weights: np.ndarray,
-          rng: np.random.Generator) -> list[VersionInfo]:
+def _draw(
+    versions: Sequence[VersionInfo], weights: np.ndarray, rng: np.random.Generator
+) -> list[VersionInfo]:
     """One version drawn with probability proportional to ``weights`` (uniform if all 0)."""
     w = np.asarray(weights, dtype=np.float64)
     total = w.sum()
@@ -124,20 +132,25 @@ def _draw(versions: Sequence[VersionInfo], weights: np.ndarray,
 class Latest(Sampler):
     """The naive algorithm (thesis 3.2.2): always the newest version."""
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         return [versions[-1]]
 
 
 class Uniform(Sampler):
     """The standard algorithm (Bansal et al. 2017, thesis 3.2.3): uniform over all versions."""
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         return [versions[int(rng.integers(len(versions)))]]
 
 
 class DeltaParams(SamplerParams):
     delta: int | float = Field(
-        10, description="an int k: the newest k versions; a float in (0, 1]: the newest fraction")
+        10, description="an int k: the newest k versions; a float in (0, 1]: the newest fraction"
+    )
 
     @field_validator("delta")
     @classmethod
@@ -167,11 +180,13 @@ class DeltaUniform(Sampler):
         super().__init__(params)
         self.scale = scale  # the population method widens an int window to delta x P
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         delta = self.params.delta
         if isinstance(delta, int):
             delta *= self.scale
-        window = versions[len(versions) - delta_window(len(versions), delta):]
+        window = versions[len(versions) - delta_window(len(versions), delta) :]
         return [window[int(rng.integers(len(window)))]]
 
 
@@ -184,7 +199,9 @@ class Cyclic(Sampler):
         super().__init__(params)
         self.position = 0
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         i = self.position % len(versions)
         self.position += 1
         return [versions[len(versions) - 1 - i] if self.reverse else versions[i]]
@@ -203,8 +220,9 @@ class ReverseCyclic(Cyclic):
 
 
 class GaussParams(SamplerParams):
-    mean: float = Field(1.0, ge=0.0, le=1.0,
-                        description="centre as a quantile of the archive (1.0 = the newest)")
+    mean: float = Field(
+        1.0, ge=0.0, le=1.0, description="centre as a quantile of the archive (1.0 = the newest)"
+    )
     sigma: float = Field(0.2, ge=0.0, description="std as a fraction of the archive's length")
 
 
@@ -216,7 +234,7 @@ def gauss_weights(n: int, mean: float, sigma: float) -> np.ndarray:
     idx = np.arange(n, dtype=np.float64)
     if sd < 1e-9:
         w = np.zeros(n)
-        w[int(round(centre))] = 1.0
+        w[round(centre)] = 1.0
         return w
     w = np.exp(-0.5 * ((idx - centre) / sd) ** 2)
     return w / w.sum()
@@ -227,14 +245,17 @@ class Gauss(Sampler):
 
     Params = GaussParams
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         p = self.params
         return _draw(versions, gauss_weights(len(versions), p.mean, p.sigma), rng)
 
 
 class PFSPParams(SamplerParams):
     weighting: Literal["hard", "var", "linear"] = Field(
-        "hard", description="hard: (1-x)^p, var: x(1-x), linear: 1-x; x = learner's win rate")
+        "hard", description="hard: (1-x)^p, var: x(1-x), linear: 1-x; x = learner's win rate"
+    )
     p: float = Field(2.0, gt=0.0, description="exponent of the hard weighting")
     prior_wins: float = Field(0.5, ge=0.0, description="prior wins added to every version")
     prior_games: float = Field(1.0, gt=0.0, description="prior games added to every version")
@@ -256,11 +277,18 @@ class PFSP(Sampler):
 
     Params = PFSPParams
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         p = self.params
         stats = self.context.win_stats() if self.context else {}
-        x = np.array([(stats.get(v.id, (0, 0))[0] + p.prior_wins)
-                      / (stats.get(v.id, (0, 0))[1] + p.prior_games) for v in versions])
+        x = np.array(
+            [
+                (stats.get(v.id, (0, 0))[0] + p.prior_wins)
+                / (stats.get(v.id, (0, 0))[1] + p.prior_games)
+                for v in versions
+            ]
+        )
         return _draw(versions, pfsp_weights(x, p.weighting, p.p), rng)
 
 
@@ -286,17 +314,23 @@ class Competitive(Sampler):
         """Called by the pool at each phase start: refresh the tournament when it is due."""
         p = self.params
         due = round - self.evaluated_round >= p.eval_every or any(
-            v.id not in self.scores for v in versions)
+            v.id not in self.scores for v in versions
+        )
         if self.context is None or not due:
             return
-        stale = [v for v in versions if v.id not in self.scores or
-                 round - self.evaluated_round >= p.eval_every]
+        stale = [
+            v
+            for v in versions
+            if v.id not in self.scores or round - self.evaluated_round >= p.eval_every
+        ]
         if stale:
             self.scores.update(self.context.evaluate([v.id for v in stale], p.eval_episodes))
         if round - self.evaluated_round >= p.eval_every:
             self.evaluated_round = round
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         w = np.array([1.0 - self.scores.get(v.id, 0.5) + self.params.floor for v in versions])
         return _draw(versions, w, rng)
 
@@ -323,8 +357,9 @@ class EnsembleParams(MetaParams):
 
 
 class PopulationParams(MetaParams):
-    population_size: int = Field(5, ge=1, description="learners per team (unless the run's "
-                                 "population_size says otherwise)")
+    population_size: int = Field(
+        5, ge=1, description="learners per team (unless the run's population_size says otherwise)"
+    )
 
 
 class Meta(Sampler):
@@ -354,7 +389,9 @@ class Ensemble(Meta):
 
     Params = EnsembleParams
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         return [self.base.pick(versions, rng)[0] for _ in range(self.params.k)]
 
 
@@ -364,7 +401,9 @@ class Population(Meta):
 
     Params = PopulationParams
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         return self.base.pick(versions, rng)
 
 
@@ -394,8 +433,9 @@ BUILTIN_SAMPLERS = [
     SamplerSpec("pfsp", PFSP, PFSPParams, doc=PFSP.__doc__ or ""),
     SamplerSpec("competitive", Competitive, CompetitiveParams, doc=Competitive.__doc__ or ""),
     SamplerSpec("ensemble", _meta_factory(Ensemble), EnsembleParams, doc=Ensemble.__doc__ or ""),
-    SamplerSpec("population", _meta_factory(Population), PopulationParams,
-                doc=Population.__doc__ or ""),
+    SamplerSpec(
+        "population", _meta_factory(Population), PopulationParams, doc=Population.__doc__ or ""
+    ),
 ]
 BUILTIN_BY_NAME = {s.name: s for s in BUILTIN_SAMPLERS}
 

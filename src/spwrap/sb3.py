@@ -24,8 +24,11 @@ from spwrap.backends import PPOParams, SACParams, check_spaces, ppo_n_steps
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.policies import FrozenPolicy, make_arch
 
-_ACTIVATIONS: dict[str, type[th.nn.Module]] = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU,
-                                                "elu": th.nn.ELU}
+_ACTIVATIONS: dict[str, type[th.nn.Module]] = {
+    "tanh": th.nn.Tanh,
+    "relu": th.nn.ReLU,
+    "elu": th.nn.ELU,
+}
 
 
 def _linear_layers(seq: th.nn.Module) -> list[th.nn.Linear]:
@@ -42,8 +45,11 @@ def _tensors(prefix: str, layers: list[th.nn.Linear]) -> dict[str, np.ndarray]:
 
 def _activation_name(seq: th.nn.Module) -> str:
     names = {cls: name for name, cls in _ACTIVATIONS.items()}
-    found = {names.get(type(m)) for m in seq.modules()
-             if not isinstance(m, (th.nn.Linear, th.nn.Sequential))}
+    found = {
+        names.get(type(m))
+        for m in seq.modules()
+        if not isinstance(m, (th.nn.Linear, th.nn.Sequential))
+    }
     found.discard(None)
     if len(found) > 1:
         raise ConfigError(f"cannot export a policy that mixes activations {sorted(found)}")
@@ -72,8 +78,7 @@ class SB3Learner:
 
     def learn(self, steps: int, callback: BaseCallback | None = None) -> None:
         """Train for ``steps`` more timesteps (slot transitions), continuing the schedule."""
-        self.model.learn(steps, callback=callback, reset_num_timesteps=False,
-                         progress_bar=False)
+        self.model.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
 
     def set_tensorboard(self, folder: str | Path | None) -> None:
         formats = ["tensorboard"] if folder is not None else []
@@ -102,8 +107,14 @@ class SB3Learner:
             else:
                 dist = "categorical"
         net = pol.actor.latent_pi if self.algo == "sac" else pol.mlp_extractor.policy_net
-        arch = make_arch(obs_space, act_space, dist, n_hidden=len(hidden),
-                         activation=_activation_name(net), algo=self.algo)
+        arch = make_arch(
+            obs_space,
+            act_space,
+            dist,
+            n_hidden=len(hidden),
+            activation=_activation_name(net),
+            algo=self.algo,
+        )
         return tensors, arch
 
     def frozen(self, seed: int | None = None) -> FrozenPolicy:
@@ -134,8 +145,7 @@ class SB3Learner:
         return {k: int(getattr(self.model, k)) for k in SIZES[self.algo]}
 
     def _counters(self) -> dict[str, int | float]:
-        return {k: t(getattr(self.model, k)) for k, t in COUNTERS.items()
-                if hasattr(self.model, k)}
+        return {k: t(getattr(self.model, k)) for k, t in COUNTERS.items() if hasattr(self.model, k)}
 
     def state(self) -> tuple[dict[str, th.Tensor], dict[str, Any]]:
         """The learner's full state as tensors and a JSON-able document (see :meth:`save`)."""
@@ -148,14 +158,19 @@ class SB3Learner:
                     if not isinstance(value, th.Tensor):  # a float step (older torch)
                         value = th.tensor(value, dtype=th.float32)
                     tensors[f"optim.{name}.{idx}.{key}"] = value
-            groups[name] = [{k: v for k, v in g.items() if k != "params"}
-                            for g in sd["param_groups"]]
+            groups[name] = [
+                {k: v for k, v in g.items() if k != "params"} for g in sd["param_groups"]
+            ]
         tensors |= self._extra()
         tensors["rng.torch"] = th.get_rng_state()
         tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
-        doc: dict[str, Any] = {"format": CHECKPOINT_FORMAT, "algo": self.algo,
-                               "sizes": self._sizes(), "counters": self._counters(),
-                               "optimizers": groups}
+        doc: dict[str, Any] = {
+            "format": CHECKPOINT_FORMAT,
+            "algo": self.algo,
+            "sizes": self._sizes(),
+            "counters": self._counters(),
+            "optimizers": groups,
+        }
         buf = getattr(self.model, "replay_buffer", None)
         if buf is not None:
             doc["buffer"] = {"pos": int(buf.pos), "full": bool(buf.full)}
@@ -187,20 +202,29 @@ class SB3Learner:
         buf = getattr(self.model, "replay_buffer", None)
         if buf is not None:
             n = buf.buffer_size if buf.full else buf.pos
-            arrays = {f: np.ascontiguousarray(getattr(buf, f)[:n]) for f in BUFFER_FIELDS
-                      if getattr(buf, f, None) is not None}
+            arrays = {
+                f: np.ascontiguousarray(getattr(buf, f)[:n])
+                for f in BUFFER_FIELDS
+                if getattr(buf, f, None) is not None
+            }
             blobs[files["buffer"]] = safetensors.numpy.save(arrays, metadata=_FORMAT_META)
         blobs[files["state"]] = safetensors.torch.save(tensors, metadata=_FORMAT_META)
-        blobs[files["doc"]] = (json.dumps(doc, indent=1, sort_keys=True, allow_nan=False)
-                               + "\n").encode()
+        blobs[files["doc"]] = (
+            json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
+        ).encode()
         hashes = {}
         for f, data in blobs.items():
             _atomic_bytes(f, data)
             hashes[f.relative_to(root).as_posix()] = hashlib.sha256(data).hexdigest()
         return hashes
 
-    def load_state(self, tensors: dict[str, th.Tensor], doc: dict[str, Any],
-                   buffer: dict[str, np.ndarray] | None, shown: dict[str, str]) -> None:
+    def load_state(
+        self,
+        tensors: dict[str, th.Tensor],
+        doc: dict[str, Any],
+        buffer: dict[str, np.ndarray] | None,
+        shown: dict[str, str],
+    ) -> None:
         """Put a saved state (as :meth:`save` wrote it) into this freshly made learner.
 
         Raises:
@@ -222,13 +246,18 @@ class SB3Learner:
             states[name] = {}
             for k in [k for k in tensors if k.startswith(f"optim.{name}.")]:
                 parts = k.split(".")
-                if (len(parts) != 4 or not parts[2].isdigit() or int(parts[2]) >= len(params)
-                        or parts[3] not in ADAM_STATE):
+                if (
+                    len(parts) != 4
+                    or not parts[2].isdigit()
+                    or int(parts[2]) >= len(params)
+                    or parts[3] not in ADAM_STATE
+                ):
                     raise _bad(st, f"has an unexpected tensor {k!r}")
                 p = params[int(parts[2])]
                 shape, dtype = ((), th.float32) if parts[3] == "step" else (p.shape, p.dtype)
-                states[name].setdefault(int(parts[2]), {})[parts[3]] = _take(tensors, k, shape,
-                                                                             dtype, st)
+                states[name].setdefault(int(parts[2]), {})[parts[3]] = _take(
+                    tensors, k, shape, dtype, st
+                )
         extra = {k: _take(tensors, k, v.shape, v.dtype, st) for k, v in self._extra().items()}
         ref_rng = th.get_rng_state()
         rng = _take(tensors, "rng.torch", ref_rng.shape, ref_rng.dtype, st)
@@ -241,8 +270,10 @@ class SB3Learner:
             self.model.policy.load_state_dict(new_sd, strict=True)
             for name, opt in opts.items():
                 sd = opt.state_dict()
-                groups = [_group_from_json(saved, fresh) for saved, fresh in
-                          zip(doc["optimizers"][name], sd["param_groups"])]
+                groups = [
+                    _group_from_json(saved, fresh)
+                    for saved, fresh in zip(doc["optimizers"][name], sd["param_groups"])
+                ]
                 opt.load_state_dict({"state": states[name], "param_groups": groups})
             with th.no_grad():
                 for k, v in extra.items():
@@ -259,12 +290,12 @@ class SB3Learner:
             buf.pos = doc["buffer"]["pos"]
             buf.full = doc["buffer"]["full"]
 
-    def _check_buffer(self, arrays: dict[str, np.ndarray], info: dict[str, Any],
-                      shown: str) -> None:
+    def _check_buffer(
+        self, arrays: dict[str, np.ndarray], info: dict[str, Any], shown: str
+    ) -> None:
         buf = self.model.replay_buffer
         if not 0 <= info["pos"] < buf.buffer_size:
-            raise _bad(shown, f"records pos {info['pos']} outside the buffer of "
-                              f"{buf.buffer_size}")
+            raise _bad(shown, f"records pos {info['pos']} outside the buffer of {buf.buffer_size}")
         n = buf.buffer_size if info["full"] else info["pos"]
         fields = {f for f in BUFFER_FIELDS if getattr(buf, f, None) is not None}
         if set(arrays) != fields:
@@ -272,15 +303,23 @@ class SB3Learner:
         for f in fields:
             ref, arr = getattr(buf, f), arrays[f]
             if arr.dtype != ref.dtype or arr.shape != (n, *ref.shape[1:]):
-                raise _bad(shown, f"array {f!r} is {arr.dtype}{list(arr.shape)}, the buffer "
-                                  f"needs {ref.dtype}{[n, *ref.shape[1:]]}")
+                raise _bad(
+                    shown,
+                    f"array {f!r} is {arr.dtype}{list(arr.shape)}, the buffer "
+                    f"needs {ref.dtype}{[n, *ref.shape[1:]]}",
+                )
 
 
 CHECKPOINT_FORMAT = "spwrap.learner/1"
 _FORMAT_META = {"format": CHECKPOINT_FORMAT}  # one key: the file hash stays reproducible
 SIZES = {"ppo": ("n_steps", "batch_size"), "sac": ()}
-COUNTERS: dict[str, type] = {"num_timesteps": int, "_n_updates": int, "_n_calls": int,
-                             "_episode_num": int, "_current_progress_remaining": float}
+COUNTERS: dict[str, type] = {
+    "num_timesteps": int,
+    "_n_updates": int,
+    "_n_calls": int,
+    "_episode_num": int,
+    "_current_progress_remaining": float,
+}
 ADAM_STATE = ("step", "exp_avg", "exp_avg_sq", "max_exp_avg_sq")
 BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 STATE_SUFFIX = ".safetensors"
@@ -307,15 +346,19 @@ def _bad(shown: str, what: str) -> RunStateError:
     return RunStateError(f"learner checkpoint {shown} {what}: the run cannot resume from it")
 
 
-def _take(tensors: dict[str, th.Tensor], key: str, shape: Any, dtype: th.dtype,
-          shown: str) -> th.Tensor:
+def _take(
+    tensors: dict[str, th.Tensor], key: str, shape: Any, dtype: th.dtype, shown: str
+) -> th.Tensor:
     """Pop ``key`` from ``tensors``, checking it is there with ``shape`` and ``dtype``."""
     if key not in tensors:
         raise _bad(shown, f"does not fit this run's model (it has no tensor {key!r})")
     t = tensors.pop(key)
     if t.dtype != dtype or tuple(t.shape) != tuple(shape):
-        raise _bad(shown, f"does not fit this run's model (tensor {key!r} is "
-                          f"{t.dtype}{list(t.shape)}, the model needs {dtype}{list(shape)})")
+        raise _bad(
+            shown,
+            f"does not fit this run's model (tensor {key!r} is "
+            f"{t.dtype}{list(t.shape)}, the model needs {dtype}{list(shape)})",
+        )
     return t
 
 
@@ -327,8 +370,11 @@ def _same_type(saved: Any, fresh: Any) -> bool:
     if isinstance(fresh, str):
         return isinstance(saved, str)
     if isinstance(fresh, (tuple, list)):
-        return (isinstance(saved, list) and len(saved) == len(fresh)
-                and all(_same_type(s, f) for s, f in zip(saved, fresh)))
+        return (
+            isinstance(saved, list)
+            and len(saved) == len(fresh)
+            and all(_same_type(s, f) for s, f in zip(saved, fresh))
+        )
     return False
 
 
@@ -340,6 +386,7 @@ def _group_from_json(saved: dict[str, Any], fresh: dict[str, Any]) -> dict[str, 
 
 def _check_doc(doc: Any, learner: SB3Learner, shown: str) -> None:
     """The JSON document has exactly the keys and value types this learner's would have."""
+
     def fail(what: str) -> RunStateError:
         return _bad(shown, f"is not a valid spwrap learner document ({what})")
 
@@ -348,20 +395,25 @@ def _check_doc(doc: Any, learner: SB3Learner, shown: str) -> None:
     if doc.get("format") != CHECKPOINT_FORMAT:
         raise fail(f"format {doc.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
     keys = {"format", "algo", "sizes", "counters", "optimizers"} | (
-        {"buffer"} if getattr(learner.model, "replay_buffer", None) is not None else set())
+        {"buffer"} if getattr(learner.model, "replay_buffer", None) is not None else set()
+    )
     if set(doc) != keys:
         raise fail(f"keys {sorted(doc)}, expected {sorted(keys)}")
     if doc["algo"] != learner.algo:
         raise fail(f"algo {doc['algo']!r}, this run's team uses {learner.algo!r}")
     if doc["sizes"] != learner._sizes():
-        raise _bad(shown, f"does not fit this run's config (sizes {doc['sizes']}, the config "
-                          f"makes {learner._sizes()})")
+        raise _bad(
+            shown,
+            f"does not fit this run's config (sizes {doc['sizes']}, the config "
+            f"makes {learner._sizes()})",
+        )
     counters = learner._counters()
     if not isinstance(doc["counters"], dict) or set(doc["counters"]) != set(counters):
         raise fail(f"counters must be exactly {sorted(counters)}")
     for k, v in doc["counters"].items():
         if not (type(v) is COUNTERS[k] or (COUNTERS[k] is float and type(v) is int)) or (
-                COUNTERS[k] is int and v < 0):
+            COUNTERS[k] is int and v < 0
+        ):
             raise fail(f"counter {k} = {v!r}")
         doc["counters"][k] = COUNTERS[k](v)
     opts = learner._optimizers()
@@ -381,13 +433,18 @@ def _check_doc(doc: Any, learner: SB3Learner, shown: str) -> None:
                     raise fail(f"optimizer {name} {k} = {v!r}")
     if "buffer" in doc:
         b = doc["buffer"]
-        if (not isinstance(b, dict) or set(b) != {"pos", "full"} or type(b["pos"]) is not int
-                or type(b["full"]) is not bool):
+        if (
+            not isinstance(b, dict)
+            or set(b) != {"pos", "full"}
+            or type(b["pos"]) is not int
+            or type(b["full"]) is not bool
+        ):
             raise fail("buffer must be {pos: int, full: bool}")
 
 
-def _read_checked(files: dict[str, Path], hashes: Any, shown_default: dict[str, str]
-                  ) -> tuple[dict[str, bytes], dict[str, str]]:
+def _read_checked(
+    files: dict[str, Path], hashes: Any, shown_default: dict[str, str]
+) -> tuple[dict[str, bytes], dict[str, str]]:
     """Each file's bytes, read once and checked against the sha256 the run recorded."""
     if not isinstance(hashes, dict) or not all(isinstance(k, str) for k in hashes):
         raise _bad(shown_default["state"], "has no recorded sha256 in run.db")
@@ -414,13 +471,14 @@ def _read_checked(files: dict[str, Path], hashes: Any, shown_default: dict[str, 
     return blobs, shown
 
 
-def _safetensors(data: bytes, shown: str, parse: Callable[[bytes], dict[str, Any]]
-                 ) -> dict[str, Any]:
+def _safetensors(
+    data: bytes, shown: str, parse: Callable[[bytes], dict[str, Any]]
+) -> dict[str, Any]:
     try:
         tensors = parse(data)
         n = int.from_bytes(data[:8], "little")
-        meta = json.loads(data[8: 8 + n]).get("__metadata__") or {}
-    except Exception as exc:  # noqa: BLE001 - any parse failure is a corrupt file
+        meta = json.loads(data[8 : 8 + n]).get("__metadata__") or {}
+    except Exception as exc:
         raise _bad(shown, f"is not a valid safetensors file ({_line(exc)})") from None
     if meta != _FORMAT_META:
         raise _bad(shown, f"has format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
@@ -431,10 +489,17 @@ def _no_constants(name: str) -> Any:
     raise ValueError(f"{name} is not allowed")
 
 
-def load_learner(make: Callable[..., SB3Learner], algo: str, path: str | Path, venv: VecEnv,
-                 params: PPOParams | SACParams, seed: int, team: str = "learner",
-                 steps_hint: int | None = None, hashes: dict[str, str] | None = None
-                 ) -> SB3Learner:
+def load_learner(
+    make: Callable[..., SB3Learner],
+    algo: str,
+    path: str | Path,
+    venv: VecEnv,
+    params: PPOParams | SACParams,
+    seed: int,
+    team: str = "learner",
+    steps_hint: int | None = None,
+    hashes: dict[str, str] | None = None,
+) -> SB3Learner:
     """A learner rebuilt by ``make`` (as the run made it) with the state saved at ``path``.
 
     Nothing is unpickled: the model comes from the run's own config (``make`` with the
@@ -450,15 +515,20 @@ def load_learner(make: Callable[..., SB3Learner], algo: str, path: str | Path, v
     path = Path(path)
     shown_state = f"{path.parent.name}/{path.name}"
     if not path.name.endswith(STATE_SUFFIX):
-        raise RunStateError(f"learner checkpoint {shown_state} was made by an older spwrap (a "
-                            f"pickled SB3 zip, which spwrap no longer loads): the run cannot "
-                            f"resume; start it again with spwrap run")
+        raise RunStateError(
+            f"learner checkpoint {shown_state} was made by an older spwrap (a "
+            f"pickled SB3 zip, which spwrap no longer loads): the run cannot "
+            f"resume; start it again with spwrap run"
+        )
     files = checkpoint_files(path, algo)
     default = {r: f"{f.parent.name}/{f.name}" for r, f in files.items()}
     blobs, shown = _read_checked(files, hashes, default)
     tensors = _safetensors(blobs["state"], shown["state"], safetensors.torch.load)
-    buffer = (_safetensors(blobs["buffer"], shown["buffer"], safetensors.numpy.load)
-              if "buffer" in blobs else None)
+    buffer = (
+        _safetensors(blobs["buffer"], shown["buffer"], safetensors.numpy.load)
+        if "buffer" in blobs
+        else None
+    )
     try:
         doc = json.loads(blobs["doc"].decode("utf-8"), parse_constant=_no_constants)
     except (UnicodeDecodeError, ValueError) as exc:
@@ -489,50 +559,81 @@ def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict
     n_steps = ppo_n_steps(params.n_steps, steps_hint, venv.num_envs)
     batch = params.batch_size
     batch = min(batch, n_steps * venv.num_envs)
-    return dict(learning_rate=params.learning_rate, n_steps=n_steps, batch_size=batch,
-                n_epochs=params.n_epochs, gamma=params.gamma, gae_lambda=params.gae_lambda,
-                clip_range=params.clip_range, ent_coef=params.ent_coef, vf_coef=params.vf_coef,
-                max_grad_norm=params.max_grad_norm, device=params.device,
-                policy_kwargs=dict(net_arch=list(params.net_arch),
-                                   activation_fn=_ACTIVATIONS[params.activation]))
+    return dict(
+        learning_rate=params.learning_rate,
+        n_steps=n_steps,
+        batch_size=batch,
+        n_epochs=params.n_epochs,
+        gamma=params.gamma,
+        gae_lambda=params.gae_lambda,
+        clip_range=params.clip_range,
+        ent_coef=params.ent_coef,
+        vf_coef=params.vf_coef,
+        max_grad_norm=params.max_grad_norm,
+        device=params.device,
+        policy_kwargs=dict(
+            net_arch=list(params.net_arch), activation_fn=_ACTIVATIONS[params.activation]
+        ),
+    )
 
 
-def make_ppo(venv: VecEnv, params: PPOParams, seed: int, team: str = "learner",
-             steps_hint: int | None = None) -> SB3Learner:
+def make_ppo(
+    venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
+) -> SB3Learner:
     check_spaces("ppo", venv.action_space, team)
     model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **_ppo_kwargs(params, venv, steps_hint))
     return SB3Learner(model)
 
 
-def load_ppo(path: str | Path, venv: VecEnv, params: PPOParams, seed: int,
-             team: str = "learner", steps_hint: int | None = None,
-             hashes: dict[str, str] | None = None) -> SB3Learner:
+def load_ppo(
+    path: str | Path,
+    venv: VecEnv,
+    params: PPOParams,
+    seed: int,
+    team: str = "learner",
+    steps_hint: int | None = None,
+    hashes: dict[str, str] | None = None,
+) -> SB3Learner:
     """A PPO learner made as :func:`make_ppo` makes it, with the state saved at ``path``."""
     return load_learner(make_ppo, "ppo", path, venv, params, seed, team, steps_hint, hashes)
 
 
 def _sac_kwargs(params: SACParams) -> dict[str, Any]:
     ent = params.ent_coef
-    return dict(learning_rate=params.learning_rate, buffer_size=params.buffer_size,
-                batch_size=params.batch_size, gamma=params.gamma, tau=params.tau,
-                learning_starts=params.learning_starts, train_freq=params.train_freq,
-                gradient_steps=params.gradient_steps, ent_coef=ent, device=params.device,
-                policy_kwargs=dict(net_arch=list(params.net_arch),
-                                   activation_fn=_ACTIVATIONS[params.activation]))
+    return dict(
+        learning_rate=params.learning_rate,
+        buffer_size=params.buffer_size,
+        batch_size=params.batch_size,
+        gamma=params.gamma,
+        tau=params.tau,
+        learning_starts=params.learning_starts,
+        train_freq=params.train_freq,
+        gradient_steps=params.gradient_steps,
+        ent_coef=ent,
+        device=params.device,
+        policy_kwargs=dict(
+            net_arch=list(params.net_arch), activation_fn=_ACTIVATIONS[params.activation]
+        ),
+    )
 
 
-def make_sac(venv: VecEnv, params: SACParams, seed: int, team: str = "learner",
-             steps_hint: int | None = None) -> SB3Learner:
+def make_sac(
+    venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
+) -> SB3Learner:
     check_spaces("sac", venv.action_space, team)
     model = SAC("MlpPolicy", venv, seed=seed, verbose=0, **_sac_kwargs(params))
     return SB3Learner(model)
 
 
-def load_sac(path: str | Path, venv: VecEnv, params: SACParams, seed: int,
-             team: str = "learner", steps_hint: int | None = None,
-             hashes: dict[str, str] | None = None) -> SB3Learner:
+def load_sac(
+    path: str | Path,
+    venv: VecEnv,
+    params: SACParams,
+    seed: int,
+    team: str = "learner",
+    steps_hint: int | None = None,
+    hashes: dict[str, str] | None = None,
+) -> SB3Learner:
     """A SAC learner made as :func:`make_sac` makes it, with the state (replay buffer
     included) saved at ``path``."""
     return load_learner(make_sac, "sac", path, venv, params, seed, team, steps_hint, hashes)
-
-

@@ -25,8 +25,16 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
-from spwrap.match import (Match, OpponentPool, all_finite, describe_exception, first_nonfinite_row,
-                          nonfinite_kind, resolve_teams, team_space)
+from spwrap.match import (
+    Match,
+    OpponentPool,
+    all_finite,
+    describe_exception,
+    first_nonfinite_row,
+    nonfinite_kind,
+    resolve_teams,
+    team_space,
+)
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 Switch = Literal["episode", "rollout"]
@@ -51,10 +59,17 @@ class SelfPlayVecEnv(VecEnv):
             step over the batched observations; rewards in :meth:`Match.step`).
     """
 
-    def __init__(self, env_fns: Sequence[Callable[[], ParallelEnv]],
-                 teams: TeamSpec | dict[str, list[str]], learner: str, opponents: OpponentPool,
-                 outcome: OutcomeRule = higher_return, switch: Switch = "episode",
-                 deterministic_opponents: bool = False, check_finite: bool = True) -> None:
+    def __init__(
+        self,
+        env_fns: Sequence[Callable[[], ParallelEnv]],
+        teams: TeamSpec | dict[str, list[str]],
+        learner: str,
+        opponents: OpponentPool,
+        outcome: OutcomeRule = higher_return,
+        switch: Switch = "episode",
+        deterministic_opponents: bool = False,
+        check_finite: bool = True,
+    ) -> None:
         if not env_fns:
             raise ConfigError("SelfPlayVecEnv needs at least one env factory")
         if switch not in ("episode", "rollout"):
@@ -66,8 +81,9 @@ class SelfPlayVecEnv(VecEnv):
             except SpwrapError:
                 raise
             except Exception as exc:
-                raise EnvError(f"the env factory of copy {c} raised "
-                               f"{describe_exception(exc)}") from exc
+                raise EnvError(
+                    f"the env factory of copy {c} raised {describe_exception(exc)}"
+                ) from exc
         self.teams = resolve_teams(envs[0], teams)
         if learner not in self.teams:
             raise TeamSpecError(f"unknown learner team {learner!r}; teams: {sorted(self.teams)}")
@@ -77,12 +93,14 @@ class SelfPlayVecEnv(VecEnv):
         self.switch = switch
         self.deterministic_opponents = deterministic_opponents
         self.check_finite = check_finite
-        self.matches = [Match(env, self.teams, learner, outcome, where=f"copy {c}",
-                              check_finite=check_finite) for c, env in enumerate(envs)]
+        self.matches = [
+            Match(env, self.teams, learner, outcome, where=f"copy {c}", check_finite=check_finite)
+            for c, env in enumerate(envs)
+        ]
         self.k = len(self.learner_agents)
         obs_space = team_space(envs[0], self.learner_agents, "observation")
         act_space = team_space(envs[0], self.learner_agents, "action")
-        for team, agents in self.teams.items():
+        for agents in self.teams.values():
             team_space(envs[0], agents, "observation")
             team_space(envs[0], agents, "action")
         self.render_mode = getattr(envs[0], "render_mode", None)
@@ -146,15 +164,17 @@ class SelfPlayVecEnv(VecEnv):
                     slot = base + j
                     dones[slot] = True
                     info = infos[slot]
-                    final = info["terminal_observation"] = out.final_obs.get(agent,
-                                                                             self._zero_obs)
+                    final = info["terminal_observation"] = out.final_obs.get(agent, self._zero_obs)
                     if self.check_finite and not all_finite(np.asarray(final)):
                         self._nonfinite(np.asarray(final)[None], [(c, agent)])
                     info["TimeLimit.truncated"] = out.truncated.get(agent, False)
                     info["outcome"] = m.outcome_info(agent, out.winner)
                     info["is_success"] = out.winner == self.learner
-                    info["episode"] = {"r": m.returns.get(agent, 0.0), "l": m.length,
-                                       "t": round(time.time() - self._t0, 6)}
+                    info["episode"] = {
+                        "r": m.returns.get(agent, 0.0),
+                        "l": m.length,
+                        "t": round(time.time() - self._t0, 6),
+                    }
                 if self.switch == "episode":
                     m.set_opponents(self.pool)
                 m.reset()
@@ -179,8 +199,9 @@ class SelfPlayVecEnv(VecEnv):
         if i is None:
             return
         c, agent = members[i]
-        raise EnvError(f"observation of {agent} is {nonfinite_kind(rows[i])} "
-                       f"{self.matches[c].at()}")
+        raise EnvError(
+            f"observation of {agent} is {nonfinite_kind(rows[i])} {self.matches[c].at()}"
+        )
 
     def close(self) -> None:
         for m in self.matches:
@@ -196,13 +217,21 @@ class SelfPlayVecEnv(VecEnv):
         for c in sorted(set(self._copies(indices))):
             setattr(self.matches[c].env, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:
-        return [getattr(self.matches[c].env, method_name)(*method_args, **method_kwargs)
-                for c in self._copies(indices)]
+    def env_method(
+        self,
+        method_name: str,
+        *method_args: Any,
+        indices: VecEnvIndices = None,
+        **method_kwargs: Any,
+    ) -> list[Any]:
+        return [
+            getattr(self.matches[c].env, method_name)(*method_args, **method_kwargs)
+            for c in self._copies(indices)
+        ]
 
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper],
-                       indices: VecEnvIndices = None) -> list[bool]:
+    def env_is_wrapped(
+        self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
+    ) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:

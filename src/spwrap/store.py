@@ -70,8 +70,12 @@ def _schema_columns() -> dict[str, list[str]]:
     conn = sqlite3.connect(":memory:")
     try:
         conn.executescript(SCHEMA)
-        names = [r[0] for r in conn.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'")]
+        names = [
+            r[0]
+            for r in conn.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'"
+            )
+        ]
         return {n: [r[1] for r in conn.execute(f"PRAGMA table_info({n})")] for n in names}
     finally:
         conn.close()
@@ -81,15 +85,21 @@ def _schema_columns() -> dict[str, list[str]]:
 TABLES = _schema_columns()
 
 # What a reader's connection may do besides reading (sqlite3 authorizer action codes).
-_READER_ALLOWED = {sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_TRANSACTION,
-                   sqlite3.SQLITE_FUNCTION, sqlite3.SQLITE_SAVEPOINT,
-                   getattr(sqlite3, "SQLITE_RECURSIVE", 33)}
+_READER_ALLOWED = {
+    sqlite3.SQLITE_SELECT,
+    sqlite3.SQLITE_READ,
+    sqlite3.SQLITE_TRANSACTION,
+    sqlite3.SQLITE_FUNCTION,
+    sqlite3.SQLITE_SAVEPOINT,
+    getattr(sqlite3, "SQLITE_RECURSIVE", 33),
+}
 _READER_WRITES = {sqlite3.SQLITE_INSERT, sqlite3.SQLITE_UPDATE, sqlite3.SQLITE_DELETE}
 _READER_PRAGMAS = {"table_info", "table_xinfo", "quick_check", "integrity_check"}
 
 
-def _reader_authorizer(action: int, arg1: str | None, arg2: str | None, db: str | None,
-                       source: str | None) -> int:
+def _reader_authorizer(
+    action: int, arg1: str | None, arg2: str | None, db: str | None, source: str | None
+) -> int:
     if action in _READER_ALLOWED:
         return sqlite3.SQLITE_OK
     if action in _READER_WRITES and arg1 == CACHE_TABLE:
@@ -103,8 +113,10 @@ def _loads(text: Any, what: str) -> Any:
     try:
         return json.loads(text)
     except (TypeError, ValueError):
-        raise RunStateError(f"run.db holds a corrupt {what} (not JSON: {str(text)[:40]!r}); "
-                            f"restore run.db from a backup") from None
+        raise RunStateError(
+            f"run.db holds a corrupt {what} (not JSON: {str(text)[:40]!r}); "
+            f"restore run.db from a backup"
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -157,8 +169,9 @@ class RunStore:
         RunStateError: the file is not a spwrap run database, or one of a newer schema.
     """
 
-    def __init__(self, path: str | Path, mode: Literal["write", "read"] = "write",
-                 busy_timeout: float = 30.0) -> None:
+    def __init__(
+        self, path: str | Path, mode: Literal["write", "read"] = "write", busy_timeout: float = 30.0
+    ) -> None:
         if mode not in ("write", "read"):
             raise ValueError(f"mode={mode!r}: use 'write' or 'read'")
         self.path = Path(path)
@@ -187,22 +200,26 @@ class RunStore:
         return cls(path, mode="read", busy_timeout=busy_timeout)
 
     def _not_ours(self, why: str) -> RunStateError:
-        return RunStateError(f"{self.path} is not a spwrap run database: {why}; restore it "
-                             f"from a backup, or start a new run with spwrap run")
+        return RunStateError(
+            f"{self.path} is not a spwrap run database: {why}; restore it "
+            f"from a backup, or start a new run with spwrap run"
+        )
 
     def _connect(self, busy_timeout: float) -> sqlite3.Connection:
         if self.path.is_dir():
             raise self._not_ours("it is a directory")
         if self.mode == "read":
             if not self.path.exists():
-                raise RunStateError(f"{self.path} does not exist: not a spwrap run (make one "
-                                    f"with spwrap run)")
+                raise RunStateError(
+                    f"{self.path} does not exist: not a spwrap run (make one with spwrap run)"
+                )
             target, uri = self.path.resolve().as_uri() + "?mode=rw", True
         else:
             target, uri = str(self.path), False
         try:
-            conn = sqlite3.connect(target, uri=uri, timeout=busy_timeout,
-                                   isolation_level=None, check_same_thread=False)
+            conn = sqlite3.connect(
+                target, uri=uri, timeout=busy_timeout, isolation_level=None, check_same_thread=False
+            )
         except sqlite3.Error as exc:
             raise RunStateError(f"cannot open {self.path}: {exc}") from None
         conn.row_factory = sqlite3.Row
@@ -210,13 +227,18 @@ class RunStore:
 
     def _check_schema(self) -> None:
         """Check that the database holds spwrap's tables (create them in a new one)."""
-        objects = {(r["type"], r["name"]) for r in self.conn.execute(
-            "SELECT type, name FROM sqlite_master WHERE name NOT LIKE 'sqlite_%'")}
+        objects = {
+            (r["type"], r["name"])
+            for r in self.conn.execute(
+                "SELECT type, name FROM sqlite_master WHERE name NOT LIKE 'sqlite_%'"
+            )
+        }
         tables = {n for t, n in objects if t == "table"}
         if not tables and not objects:
             if self.mode == "read":
-                raise self._not_ours("it has no tables" if self.path.stat().st_size
-                                     else "it is empty")
+                raise self._not_ours(
+                    "it has no tables" if self.path.stat().st_size else "it is empty"
+                )
             with self.transaction() as conn:
                 for stmt in SCHEMA.split(";"):
                     if stmt.strip():
@@ -226,25 +248,33 @@ class RunStore:
         missing = sorted(set(TABLES) - tables - {CACHE_TABLE})
         if missing:
             raise self._not_ours(f"it lacks the tables {', '.join(missing)}")
-        foreign = sorted(f"{t} {n}" for t, n in objects
-                         if t in ("view", "trigger") or (t == "table" and n not in TABLES))
+        foreign = sorted(
+            f"{t} {n}"
+            for t, n in objects
+            if t in ("view", "trigger") or (t == "table" and n not in TABLES)
+        )
         if foreign:
             raise self._not_ours(f"it has foreign objects ({', '.join(foreign)})")
         for name in sorted(tables):
             cols = [r["name"] for r in self.conn.execute(f"PRAGMA table_info({name})")]
             if cols != TABLES[name]:
-                raise self._not_ours(f"table {name} has columns ({', '.join(cols)}), "
-                                     f"expected ({', '.join(TABLES[name])})")
+                raise self._not_ours(
+                    f"table {name} has columns ({', '.join(cols)}), "
+                    f"expected ({', '.join(TABLES[name])})"
+                )
         row = self.conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         version = 1
         if row is not None:
             version = _loads(row["value"], "schema_version in meta")
             if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-                raise self._not_ours(f"schema_version {row['value']!r} in meta is not a "
-                                     f"positive integer")
+                raise self._not_ours(
+                    f"schema_version {row['value']!r} in meta is not a positive integer"
+                )
         if version > SCHEMA_VERSION:
-            raise RunStateError(f"{self.path} has schema version {version}, newer than this "
-                                f"spwrap's {SCHEMA_VERSION}: upgrade spwrap to read it")
+            raise RunStateError(
+                f"{self.path} has schema version {version}, newer than this "
+                f"spwrap's {SCHEMA_VERSION}: upgrade spwrap to read it"
+            )
         if CACHE_TABLE not in tables:
             # A run from before the evaluation cache: the cache table is the one a reader
             # may add, since it is the one it may write.
@@ -272,8 +302,18 @@ class RunStore:
         (conn or self.conn).execute(
             "INSERT INTO versions(id, team, population, idx, round, timesteps, sha256, path,"
             " created_at, metrics) VALUES (?,?,?,?,?,?,?,?,?,?)",
-            (v.id, v.team, v.population, v.idx, v.round, v.timesteps, v.sha256, v.path,
-             v.created_at, json.dumps(v.metrics)),
+            (
+                v.id,
+                v.team,
+                v.population,
+                v.idx,
+                v.round,
+                v.timesteps,
+                v.sha256,
+                v.path,
+                v.created_at,
+                json.dumps(v.metrics),
+            ),
         )
 
     def versions(self, team: str | None = None, population: int | None = None) -> list[VersionInfo]:
@@ -292,21 +332,40 @@ class RunStore:
         return VersionInfo.from_row(row) if row else None
 
     # episodes and picks -----------------------------------------------------------------
-    def add_episodes(self, rows: Iterable[EpisodeRow], conn: sqlite3.Connection | None = None) -> None:
+    def add_episodes(
+        self, rows: Iterable[EpisodeRow], conn: sqlite3.Connection | None = None
+    ) -> None:
         (conn or self.conn).executemany(
             "INSERT INTO episodes(round, team, population, learner_version, opponent_version,"
             " opponents, winner, length, returns, timesteps) VALUES (?,?,?,?,?,?,?,?,?,?)",
-            [(e.round, e.team, e.population, e.learner_version,
-              "+".join(e.opponents.values()), json.dumps(e.opponents), e.winner, e.length,
-              json.dumps(e.returns), e.timesteps) for e in rows],
+            [
+                (
+                    e.round,
+                    e.team,
+                    e.population,
+                    e.learner_version,
+                    "+".join(e.opponents.values()),
+                    json.dumps(e.opponents),
+                    e.winner,
+                    e.length,
+                    json.dumps(e.returns),
+                    e.timesteps,
+                )
+                for e in rows
+            ],
         )
 
-    def add_picks(self, rows: Sequence[tuple[int, str, int, str, str, str]],
-                  conn: sqlite3.Connection | None = None) -> None:
+    def add_picks(
+        self,
+        rows: Sequence[tuple[int, str, int, str, str, str]],
+        conn: sqlite3.Connection | None = None,
+    ) -> None:
         """Rows of (round, team, population, learner_version, opponent_team, opponent_version)."""
         (conn or self.conn).executemany(
             "INSERT INTO picks(round, team, population, learner_version, opponent_team,"
-            " opponent_version) VALUES (?,?,?,?,?,?)", rows)
+            " opponent_version) VALUES (?,?,?,?,?,?)",
+            rows,
+        )
 
     def episodes(self, team: str | None = None) -> list[sqlite3.Row]:
         if team is None:
@@ -314,11 +373,21 @@ class RunStore:
         return list(self.conn.execute("SELECT * FROM episodes WHERE team = ? ORDER BY id", (team,)))
 
     # phases -----------------------------------------------------------------------------
-    def complete_phase(self, round: int, team: str, population: int, seq: int, created_at: str,
-                       state: dict[str, Any], conn: sqlite3.Connection | None = None) -> None:
+    def complete_phase(
+        self,
+        round: int,
+        team: str,
+        population: int,
+        seq: int,
+        created_at: str,
+        state: dict[str, Any],
+        conn: sqlite3.Connection | None = None,
+    ) -> None:
         (conn or self.conn).execute(
             "INSERT OR REPLACE INTO phases(round, team, population, seq, completed_at, state)"
-            " VALUES (?,?,?,?,?,?)", (round, team, population, seq, created_at, json.dumps(state)))
+            " VALUES (?,?,?,?,?,?)",
+            (round, team, population, seq, created_at, json.dumps(state)),
+        )
 
     def last_phase(self) -> sqlite3.Row | None:
         return self.conn.execute("SELECT * FROM phases ORDER BY seq DESC LIMIT 1").fetchone()
@@ -332,8 +401,9 @@ class RunStore:
 
     # meta -------------------------------------------------------------------------------
     def set_meta(self, key: str, value: Any, conn: sqlite3.Connection | None = None) -> None:
-        (conn or self.conn).execute("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)",
-                                    (key, json.dumps(value)))
+        (conn or self.conn).execute(
+            "INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)", (key, json.dumps(value))
+        )
 
     def meta(self, key: str, default: Any = None) -> Any:
         row = self.conn.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()

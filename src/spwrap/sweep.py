@@ -40,8 +40,17 @@ from spwrap.config import dump_yaml, flatten, load_file, resolve, run_identity
 from spwrap.errors import RunLockedError, RunStateError, SpwrapError
 from spwrap.executors import TaskFailed, cpu_count, make_executor
 from spwrap.store import RunStore
-from spwrap.sweep_spec import (SWEEP_FILE, Cell, Sweep, SweepPlan, SweepSettings,
-                               check_same_sweep, is_sweep, load_sweep, plan_sweep)
+from spwrap.sweep_spec import (
+    SWEEP_FILE,
+    Cell,
+    Sweep,
+    SweepPlan,
+    SweepSettings,
+    check_same_sweep,
+    is_sweep,
+    load_sweep,
+    plan_sweep,
+)
 
 STATUS_FILE = "status.json"
 LOCK_FILE = "sweep.lock"
@@ -81,11 +90,17 @@ class RunRow:
         return (self.ended or time.time()) - self.started
 
     def as_dict(self) -> dict[str, Any]:
-        return {"status": self.status, "error": self.error, "trained": self.trained,
-                "round": self.round, "rounds": self.rounds, "steps": self.steps,
-                "elapsed": None if self.elapsed is None else round(self.elapsed, 1),
-                "win_rates": self.win_rates,
-                **({"traceback": self.traceback} if self.traceback else {})}
+        return {
+            "status": self.status,
+            "error": self.error,
+            "trained": self.trained,
+            "round": self.round,
+            "rounds": self.rounds,
+            "steps": self.steps,
+            "elapsed": None if self.elapsed is None else round(self.elapsed, 1),
+            "win_rates": self.win_rates,
+            **({"traceback": self.traceback} if self.traceback else {}),
+        }
 
 
 @dataclass
@@ -121,10 +136,17 @@ class SweepDisplay(Protocol):
 
 
 class SilentDisplay:
-    def start(self, sweep_dir: Path, rows: list[RunRow]) -> None: pass
-    def update(self, rows: list[RunRow]) -> None: pass
-    def run_ended(self, row: RunRow) -> None: pass
-    def stop(self) -> None: pass
+    def start(self, sweep_dir: Path, rows: list[RunRow]) -> None:
+        pass
+
+    def update(self, rows: list[RunRow]) -> None:
+        pass
+
+    def run_ended(self, row: RunRow) -> None:
+        pass
+
+    def stop(self) -> None:
+        pass
 
 
 # --- the task a worker runs -----------------------------------------------------------------
@@ -193,12 +215,13 @@ def inspect_run(cell: Cell) -> tuple[Literal["new", "resume", "done", "failed"],
         keys = sorted(k for k in a if k not in b or a[k] != b[k])
         if keys:
             shown = "; ".join(f"{k}: {a[k]} -> {b.get(k, '(unset)')}" for k in keys[:3])
-            return "failed", (f"{cell.dir} holds another run than the sweep's {cell.name} "
-                              f"({shown}); move it away, or choose another sweep_dir=")
+            return "failed", (
+                f"{cell.dir} holds another run than the sweep's {cell.name} "
+                f"({shown}); move it away, or choose another sweep_dir="
+            )
     wanted = cell.cfg.raw.rounds
     if isinstance(rounds, int) and rounds > wanted:
-        return "failed", (f"{cell.dir} has {rounds} rounds, more than the sweep's "
-                          f"rounds={wanted}")
+        return "failed", (f"{cell.dir} has {rounds} rounds, more than the sweep's rounds={wanted}")
     if status == "complete" and rounds == wanted:
         return "done", None
     return "resume", None
@@ -252,8 +275,9 @@ def refresh(row: RunRow, live_db: bool = True) -> None:
         store = RunStore.reader(db, busy_timeout=2.0)
         try:
             conn = store.conn
-            n, last = conn.execute("SELECT count(*), max(round) FROM phases WHERE seq > 0"
-                                   ).fetchone()
+            n, last = conn.execute(
+                "SELECT count(*), max(round) FROM phases WHERE seq > 0"
+            ).fetchone()
             row.versions = conn.execute("SELECT count(*) FROM versions").fetchone()[0]
             row.episodes = conn.execute("SELECT count(*) FROM episodes").fetchone()[0]
         finally:
@@ -283,8 +307,10 @@ class SweepLock:
                 holder = {}
             os.close(fd)
             who = f"pid {holder.get('pid', '?')} since {holder.get('since', '?')}"
-            raise RunLockedError(f"sweep {self.path.parent} is driven by {who} (another "
-                                 f"spwrap sweep); wait for it to finish, or stop it") from None
+            raise RunLockedError(
+                f"sweep {self.path.parent} is driven by {who} (another "
+                f"spwrap sweep); wait for it to finish, or stop it"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps({"pid": os.getpid(), "since": utc_now()}).encode(), 0)
         self._fd = fd
@@ -297,8 +323,12 @@ class SweepLock:
 
 
 def _write_status(spec: Sweep, rows: Sequence[RunRow]) -> None:
-    data = {"sweep": str(spec.dir), "driver_pid": os.getpid(), "updated_at": utc_now(),
-            "runs": {r.name: r.as_dict() for r in rows}}
+    data = {
+        "sweep": str(spec.dir),
+        "driver_pid": os.getpid(),
+        "updated_at": utc_now(),
+        "runs": {r.name: r.as_dict() for r in rows},
+    }
     atomic_write(spec.dir / STATUS_FILE, (json.dumps(data, indent=1) + "\n").encode())
 
 
@@ -311,8 +341,10 @@ def _prepare_dir(spec: Sweep) -> SweepLock:
         ours = {LOCK_FILE, STATUS_FILE, *(r.name for r in spec.runs)}  # adopted runs
         other = [p.name for p in d.iterdir() if p.name not in ours and not p.name.startswith(".")]
         if other:
-            raise RunStateError(f"sweep_dir={d} is not a sweep (no {SWEEP_FILE}) and not "
-                                f"empty ({other[0]}, ...); choose another sweep_dir=")
+            raise RunStateError(
+                f"sweep_dir={d} is not a sweep (no {SWEEP_FILE}) and not "
+                f"empty ({other[0]}, ...); choose another sweep_dir="
+            )
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -341,15 +373,26 @@ def _executor(settings: SweepSettings, n_tasks: int) -> Any:
     threads = settings.threads
     if settings.executor == "ray":
         cpus = settings.ray.num_cpus_per_run or float(threads)
-        return make_executor("ray", settings.max_parallel, settings.ray.address, cpus,
-                             settings.ray.num_cpus, threads=threads, fresh=False)
+        return make_executor(
+            "ray",
+            settings.max_parallel,
+            settings.ray.address,
+            cpus,
+            settings.ray.num_cpus,
+            threads=threads,
+            fresh=False,
+        )
     n = settings.max_parallel or max(1, cpu_count() // threads)
     return make_executor("local", min(n, max(1, n_tasks)), threads=threads, fresh=True)
 
 
-def run_sweep(plan: SweepPlan, display: SweepDisplay | None = None, registry: Any = None,
-              progress: Callable[[int, int], None] | None = None,
-              poll: float = 1.0) -> SweepResult:
+def run_sweep(
+    plan: SweepPlan,
+    display: SweepDisplay | None = None,
+    registry: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+    poll: float = 1.0,
+) -> SweepResult:
     """Train every run of ``plan`` that is not finished; return every run's row.
 
     A run that fails is in :attr:`SweepResult.failed` (the others went on); nothing is
@@ -412,16 +455,31 @@ def run_sweep(plan: SweepPlan, display: SweepDisplay | None = None, registry: An
     return result
 
 
-def _drive(executor: Any, cells: Sequence[Cell], rows: list[RunRow], todo: list[int],
-           states: Sequence[tuple[str, str | None]], spec: Sweep, display: SweepDisplay,
-           poll: float, live_db: bool) -> None:
+def _drive(
+    executor: Any,
+    cells: Sequence[Cell],
+    rows: list[RunRow],
+    todo: list[int],
+    states: Sequence[tuple[str, str | None]],
+    spec: Sweep,
+    display: SweepDisplay,
+    poll: float,
+    live_db: bool,
+) -> None:
     tasks = []
     for i in todo:
         c, resume = cells[i], states[i][0] == "resume"
         raw = c.cfg.raw
         overrides = (f"rounds={raw.rounds}", f"check_finite={str(raw.check_finite).lower()}")
-        tasks.append(RunTask(c.name, str(c.dir.absolute()), None if resume else c.tree,
-                             overrides if resume else (), resume))
+        tasks.append(
+            RunTask(
+                c.name,
+                str(c.dir.absolute()),
+                None if resume else c.tree,
+                overrides if resume else (),
+                resume,
+            )
+        )
 
     def started(j: int) -> None:
         row = rows[todo[j]]
@@ -464,8 +522,12 @@ def _ended(row: RunRow, res: Any) -> None:
         row.warnings = list(res.get("warnings", []))
 
 
-def _crosstest(plan: SweepPlan, rows: Sequence[RunRow], registry: Any,
-               progress: Callable[[int, int], None] | None) -> tuple[Any, str | None]:
+def _crosstest(
+    plan: SweepPlan,
+    rows: Sequence[RunRow],
+    registry: Any,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[Any, str | None]:
     """The grouped crosstest of the sweep's finished runs, saved to ``SWEEP/crosstest.json``
     by :func:`spwrap.evaluation.grouped.grouped_crosstest`; ``(None, why)`` when none."""
     # ==== the grouped crosstest over the sweep's runs (spwrap.evaluation.grouped) ====
@@ -483,9 +545,13 @@ def _crosstest(plan: SweepPlan, rows: Sequence[RunRow], registry: Any,
         return None, str(exc)
 
 
-def sweep(args: Sequence[str] = (), config_file: str | Path | None = None,
-          display: SweepDisplay | None = None, registry: Any = None,
-          progress: Callable[[int, int], None] | None = None) -> SweepResult:
+def sweep(
+    args: Sequence[str] = (),
+    config_file: str | Path | None = None,
+    display: SweepDisplay | None = None,
+    registry: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> SweepResult:
     """Plan, validate and run a sweep (``spwrap sweep ...``); see :func:`run_sweep`."""
     plan = plan_sweep(args, config_file, registry)
     return run_sweep(plan, display, registry, progress)

@@ -30,15 +30,26 @@ import itertools
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
-from spwrap.config import (MAX_COUNT, ResolvedConfig, flatten, load_file, merge, normalize,
-                           parse_overrides, parse_value, resolve, set_dotted, validate_model)
+from spwrap.config import (
+    MAX_COUNT,
+    ResolvedConfig,
+    flatten,
+    load_file,
+    merge,
+    normalize,
+    parse_overrides,
+    parse_value,
+    resolve,
+    set_dotted,
+    validate_model,
+)
 from spwrap.errors import ConfigError, RunStateError
 
 SWEEP_FILE = "sweep.yaml"
@@ -78,8 +89,12 @@ class Sweep:
         return list(self.grid)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"base": self.base, "grid": self.grid, "threads": self.threads,
-                "runs": [{"name": r.name, "values": r.values} for r in self.runs]}
+        return {
+            "base": self.base,
+            "grid": self.grid,
+            "threads": self.threads,
+            "runs": [{"name": r.name, "values": r.values} for r in self.runs],
+        }
 
 
 def is_sweep(path: str | Path) -> bool:
@@ -94,19 +109,26 @@ def load_sweep(path: str | Path) -> Sweep:
     try:
         data = yaml.safe_load(f.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise RunStateError(f"{d} is not a sweep: cannot read {f.name} ({exc.strerror})") \
-            from None
+        raise RunStateError(f"{d} is not a sweep: cannot read {f.name} ({exc.strerror})") from None
     except (UnicodeDecodeError, yaml.YAMLError) as exc:
         msg = " ".join(str(exc).split())
         raise RunStateError(f"{f} is not a valid sweep file: {msg}") from None
-    if not isinstance(data, dict) or not isinstance(data.get("runs"), list) \
-            or not isinstance(data.get("grid"), dict):
+    if (
+        not isinstance(data, dict)
+        or not isinstance(data.get("runs"), list)
+        or not isinstance(data.get("grid"), dict)
+    ):
         raise RunStateError(f"{f} is not a valid sweep file: it needs grid: and runs:")
     runs = []
     for item in data["runs"]:
         name = item.get("name") if isinstance(item, dict) else None
-        if not isinstance(name, str) or not name or "/" in name or name in (".", "..") \
-                or name.startswith("."):
+        if (
+            not isinstance(name, str)
+            or not name
+            or "/" in name
+            or name in (".", "..")
+            or name.startswith(".")
+        ):
             raise RunStateError(f"{f}: run name {name!r} is not a folder name inside the sweep")
         values = item.get("values")
         runs.append(SweepRun(name, dict(values) if isinstance(values, dict) else {}, d / name))
@@ -148,8 +170,9 @@ def split_values(text: str) -> list[str]:
         cur.append(ch)
     if quote or closers:
         what = f"quote {quote}" if quote else f"bracket (missing {closers[-1]})"
-        raise ConfigError(f"value {text!r} has an unclosed {what}; close it, or quote the "
-                          f"whole value")
+        raise ConfigError(
+            f"value {text!r} has an unclosed {what}; close it, or quote the whole value"
+        )
     parts.append("".join(cur))
     return parts
 
@@ -180,8 +203,7 @@ def _text(value: Any) -> str:
 
 
 def _safe(text: str) -> str:
-    return "".join(ch if ch in SAFE else "".join(f"%{b:02X}" for b in ch.encode())
-                   for ch in text)
+    return "".join(ch if ch in SAFE else "".join(f"%{b:02X}" for b in ch.encode()) for ch in text)
 
 
 def _digest(values: Mapping[str, Any]) -> str:
@@ -198,7 +220,7 @@ def run_name(values: Mapping[str, Any]) -> str:
         return "run"
     name = "_".join(f"{_safe(k)}-{_safe(_text(v))}" for k, v in values.items())
     if len(name) > MAX_NAME:
-        name = f"{name[:MAX_NAME - 11]}-{_digest(values)}"
+        name = f"{name[: MAX_NAME - 11]}-{_digest(values)}"
     return name
 
 
@@ -209,8 +231,10 @@ def run_names(cells: Sequence[Mapping[str, Any]]) -> list[str]:
     seen: dict[str, int] = {}
     for n in names:
         seen[n.lower()] = seen.get(n.lower(), 0) + 1
-    return [f"{n[:MAX_NAME - 11]}-{_digest(c)}" if seen[n.lower()] > 1 else n
-            for n, c in zip(names, cells)]
+    return [
+        f"{n[: MAX_NAME - 11]}-{_digest(c)}" if seen[n.lower()] > 1 else n
+        for n, c in zip(names, cells)
+    ]
 
 
 # --- the sweep's own settings ---------------------------------------------------------------
@@ -218,13 +242,17 @@ class RaySettings(BaseModel):
     """``ray.*`` of a sweep."""
 
     model_config = ConfigDict(extra="forbid")
-    address: str | None = Field(None, description="a Ray cluster to join (auto, "
-                                "ray://host:10001); default: start Ray on this machine")
-    num_cpus_per_run: float | None = Field(None, gt=0, le=MAX_COUNT,
-                                           description="CPUs Ray reserves per run "
-                                                       "(default: threads)")
-    num_cpus: int | None = Field(None, ge=1, le=MAX_COUNT,
-                                 description="CPUs of a Ray started here (default: all)")
+    address: str | None = Field(
+        None,
+        description="a Ray cluster to join (auto, "
+        "ray://host:10001); default: start Ray on this machine",
+    )
+    num_cpus_per_run: float | None = Field(
+        None, gt=0, le=MAX_COUNT, description="CPUs Ray reserves per run (default: threads)"
+    )
+    num_cpus: int | None = Field(
+        None, ge=1, le=MAX_COUNT, description="CPUs of a Ray started here (default: all)"
+    )
 
 
 class SweepSettings(BaseModel):
@@ -233,11 +261,19 @@ class SweepSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
     sweep_dir: str | None = Field(None, description="default sweeps/<env>-<UTC time>")
     executor: Literal["local", "ray"] = "local"
-    max_parallel: int | None = Field(None, ge=1, le=MAX_COUNT, description="runs at once "
-                                     "(default: cores / threads, or Ray's CPUs / "
-                                     "ray.num_cpus_per_run)")
-    threads: int = Field(1, ge=1, le=4096, description="torch threads of each run; part of "
-                         "what a run computes, so fixed for the sweep")
+    max_parallel: int | None = Field(
+        None,
+        ge=1,
+        le=MAX_COUNT,
+        description="runs at once (default: cores / threads, or Ray's CPUs / ray.num_cpus_per_run)",
+    )
+    threads: int = Field(
+        1,
+        ge=1,
+        le=4096,
+        description="torch threads of each run; part of "
+        "what a run computes, so fixed for the sweep",
+    )
     crosstest: bool = Field(True, description="the grouped crosstest of the runs at the end")
     ray: RaySettings = Field(default_factory=RaySettings)
 
@@ -301,8 +337,7 @@ def _flat_grid(tree: Mapping[str, Any], where: str, prefix: str = "") -> dict[st
         elif isinstance(v, list) and v:
             out[key] = _distinct(key, v)
         else:
-            raise ConfigError(f"{where}: grid.{key} must be a non-empty list of values, got "
-                              f"{v!r}")
+            raise ConfigError(f"{where}: grid.{key} must be a non-empty list of values, got {v!r}")
     return out
 
 
@@ -311,8 +346,9 @@ def _split_settings(tree: dict[str, Any]) -> dict[str, Any]:
     return {k: tree.pop(k) for k in list(tree) if k in SETTING_KEYS}
 
 
-def read_sweep_file(path: str | Path) -> tuple[dict[str, Any], dict[str, list[Any]],
-                                               dict[str, Any]]:
+def read_sweep_file(
+    path: str | Path,
+) -> tuple[dict[str, Any], dict[str, list[Any]], dict[str, Any]]:
     """``(base, grid, settings)`` of a sweep file (``base:``, ``grid:``, settings), or of a
     run config file (all of it the base, less the sweep's settings)."""
     data = load_file(path)
@@ -326,8 +362,10 @@ def read_sweep_file(path: str | Path) -> tuple[dict[str, Any], dict[str, list[An
     settings = _split_settings(data)
     if data:
         bad = next(iter(data))
-        raise ConfigError(f"sweep file {path}: unknown key {bad!r}; a sweep file holds base:, "
-                          f"grid: and the sweep settings ({', '.join(SETTING_KEYS)})")
+        raise ConfigError(
+            f"sweep file {path}: unknown key {bad!r}; a sweep file holds base:, "
+            f"grid: and the sweep settings ({', '.join(SETTING_KEYS)})"
+        )
     base = normalize(dict(base))
     for key in [k for k in base if k in SETTING_KEYS]:
         settings.setdefault(key, base.pop(key))
@@ -359,19 +397,23 @@ def parse_args(args: Sequence[str]) -> CommandLine:
         top = key.split(".")[0]
         if top in SETTING_KEYS:
             if len(pieces) > 1:
-                raise ConfigError(f"{key} is a setting of the sweep and takes one value, got "
-                                  f"{value!r}")
+                raise ConfigError(
+                    f"{key} is a setting of the sweep and takes one value, got {value!r}"
+                )
             set_dotted(settings, key, parse_value(unquote(value)[0]))
             continue
         if top == "run_dir":
-            raise ConfigError("run_dir is set by the sweep (SWEEP/<run name>); choose the "
-                              "sweep's folder with sweep_dir=DIR")
+            raise ConfigError(
+                "run_dir is set by the sweep (SWEEP/<run name>); choose the "
+                "sweep's folder with sweep_dir=DIR"
+            )
         if len(pieces) > 1:
             vals = []
             for p in pieces:
                 if not p.strip():
-                    raise ConfigError(f"{key}={value}: an empty value between commas; remove "
-                                      f"the extra comma")
+                    raise ConfigError(
+                        f"{key}={value}: an empty value between commas; remove the extra comma"
+                    )
                 text, quoted = unquote(p)
                 vals.append(text if quoted else parse_value(text))
             axes.pop(key, None)
@@ -386,26 +428,32 @@ def parse_args(args: Sequence[str]) -> CommandLine:
     return CommandLine(normalize(tree), axes, settings, keys)
 
 
-def differences(old: Mapping[str, Any], new: Mapping[str, Any],
-                skip: Sequence[str] = ()) -> list[str]:
+def differences(
+    old: Mapping[str, Any], new: Mapping[str, Any], skip: Sequence[str] = ()
+) -> list[str]:
     """``key: old -> new`` for every leaf that differs (top-level keys in ``skip`` aside)."""
     a, b = flatten(old), flatten(new)
-    keys = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k)
-                  and k.split(".")[0] not in skip)
+    keys = sorted(
+        k for k in a.keys() | b.keys() if a.get(k) != b.get(k) and k.split(".")[0] not in skip
+    )
     return [f"{k}: {a.get(k, '(unset)')} -> {b.get(k, '(unset)')}" for k in keys]
 
 
 def _default_dir(base: Mapping[str, Any], grid: Mapping[str, Any]) -> Path:
     env = base.get("env")
     name = env.get("name") if isinstance(env, Mapping) else None
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    label = name if isinstance(name, str) and not any(k.split(".")[0] == "env" for k in grid) \
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    label = (
+        name
+        if isinstance(name, str) and not any(k.split(".")[0] == "env" for k in grid)
         else "sweep"
+    )
     return Path("sweeps") / f"{label}-{stamp}"
 
 
-def plan_sweep(args: Sequence[str] = (), config_file: str | Path | None = None,
-               registry: Any = None) -> SweepPlan:
+def plan_sweep(
+    args: Sequence[str] = (), config_file: str | Path | None = None, registry: Any = None
+) -> SweepPlan:
     """Parse the command line and the sweep file, expand the grid, validate every run.
 
     ``spwrap sweep sweep_dir=DIR`` alone (or with ``rounds=N``) continues the sweep
@@ -426,10 +474,17 @@ def plan_sweep(args: Sequence[str] = (), config_file: str | Path | None = None,
         file_base, file_grid, settings_tree = read_sweep_file(config_file)
     settings_tree = merge(settings_tree, cli.settings)
     settings = validate_model(SweepSettings, settings_tree)
-    stored = load_sweep(settings.sweep_dir) if settings.sweep_dir and \
-        is_sweep(settings.sweep_dir) else None
-    if stored is not None and config_file is None and not cli.axes \
-            and all(k in GROWABLE for k in cli.keys):  # continue the stored sweep
+    stored = (
+        load_sweep(settings.sweep_dir)
+        if settings.sweep_dir and is_sweep(settings.sweep_dir)
+        else None
+    )
+    if (
+        stored is not None
+        and config_file is None
+        and not cli.axes
+        and all(k in GROWABLE for k in cli.keys)
+    ):  # continue the stored sweep
         base = merge(stored.base, cli.tree)
         grid = {k: list(v) for k, v in stored.grid.items()}
         if "threads" not in settings_tree:
@@ -441,8 +496,9 @@ def plan_sweep(args: Sequence[str] = (), config_file: str | Path | None = None,
     for key in grid:
         _check_key(key, key)
         if key.split(".")[0] in (*SETTING_KEYS, "run_dir"):
-            raise ConfigError(f"grid key {key!r} is a setting of the sweep, not of its runs; "
-                              f"give it one value")
+            raise ConfigError(
+                f"grid key {key!r} is a setting of the sweep, not of its runs; give it one value"
+            )
     sweep_dir = Path(settings.sweep_dir) if settings.sweep_dir else _default_dir(base, grid)
     cells_values = expand(grid)
     sources = [(f"config file {config_file}", file_base)] if config_file else []
@@ -466,10 +522,13 @@ def plan_sweep(args: Sequence[str] = (), config_file: str | Path | None = None,
         name, msg = errors[0]
         if len(errors) == len(cells_values) and len({m for _, m in errors}) == 1:
             raise ConfigError(msg)  # every run has it: a base key, not a grid value
-        raise ConfigError(f"{msg} (in run {name} of the sweep; {len(errors)} of "
-                          f"{len(cells_values)} runs are invalid)")
-    spec = Sweep(sweep_dir, base, grid, [SweepRun(c.name, c.values, c.dir) for c in cells],
-                 settings.threads)
+        raise ConfigError(
+            f"{msg} (in run {name} of the sweep; {len(errors)} of "
+            f"{len(cells_values)} runs are invalid)"
+        )
+    spec = Sweep(
+        sweep_dir, base, grid, [SweepRun(c.name, c.values, c.dir) for c in cells], settings.threads
+    )
     if stored is not None:
         check_same_sweep(stored, spec)
     return SweepPlan(spec, settings, cells)
@@ -482,14 +541,17 @@ def check_same_sweep(stored: Sweep, new: Sweep) -> None:
     diffs += [f"base {d}" for d in differences(stored.base, new.base, skip=GROWABLE)]
     old_rounds, new_rounds = stored.base.get("rounds"), new.base.get("rounds")
     if isinstance(old_rounds, int) and isinstance(new_rounds, int) and new_rounds < old_rounds:
-        diffs.append(f"rounds: {old_rounds} -> {new_rounds} (a sweep's rounds may grow, not "
-                     f"shrink)")
+        diffs.append(
+            f"rounds: {old_rounds} -> {new_rounds} (a sweep's rounds may grow, not shrink)"
+        )
     if stored.threads != new.threads:
         diffs.append(f"threads: {stored.threads} -> {new.threads} (the runs' bits depend on it)")
     if not diffs and [r.name for r in stored.runs] != [r.name for r in new.runs]:
         diffs.append("the run names")
     if diffs:
         shown = "; ".join(diffs[:3]) + ("; ..." if len(diffs) > 3 else "")
-        raise ConfigError(f"{stored.dir / SWEEP_FILE} describes another sweep ({shown}); "
-                          f"give the same grid and base to continue it, or choose another "
-                          f"sweep_dir=")
+        raise ConfigError(
+            f"{stored.dir / SWEEP_FILE} describes another sweep ({shown}); "
+            f"give the same grid and base to continue it, or choose another "
+            f"sweep_dir="
+        )

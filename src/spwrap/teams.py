@@ -77,12 +77,20 @@ class TeamSpec:
         teams: dict[str, list[str]] = {}
         for team, patterns in self.patterns.items():
             if not patterns:
-                free = [a for a in ids if not any(
-                    fnmatch.fnmatchcase(a, p) for t, ps in self.patterns.items() if t != team
-                    for p in ps)]
+                free = [
+                    a
+                    for a in ids
+                    if not any(
+                        fnmatch.fnmatchcase(a, p)
+                        for t, ps in self.patterns.items()
+                        if t != team
+                        for p in ps
+                    )
+                ]
                 raise TeamSpecError(
                     f"team {team!r} has no agent pattern: give it agent ids or glob patterns "
-                    f"(e.g. {_suggest(free or ids, ids)!r}); the env's agents: {shown}")
+                    f"(e.g. {_suggest(free or ids, ids)!r}); the env's agents: {shown}"
+                )
             members: list[str] = []
             for pattern in patterns:
                 hits = [a for a in ids if fnmatch.fnmatchcase(a, pattern)]
@@ -110,8 +118,11 @@ class TeamSpec:
             )
         if len(teams) < 2:
             groups = _prefix_groups(ids)
-            example = " ".join(f"teams.{g}={p!r}" for g, p in groups) if len(groups) >= 2 \
+            example = (
+                " ".join(f"teams.{g}={p!r}" for g, p in groups)
+                if len(groups) >= 2
                 else f"teams.A={ids[0]!r} teams.B={','.join(ids[1:]) or 'AGENT'!r}"
+            )
             raise TeamSpecError(
                 f"self-play needs at least two teams, got {self.names} (team {self.names[0]!r} "
                 f"has every agent); give each side its own team, e.g. {example}; "

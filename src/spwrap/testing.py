@@ -17,6 +17,7 @@ import warnings
 from collections.abc import Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from pettingzoo.test import parallel_api_test
@@ -32,8 +33,13 @@ from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.store import VersionInfo
 
 
-def check_env_pack(pack: EnvPack, params: Any = None, steps: int = 200, num_cycles: int = 100,
-                   warnings_as_errors: bool = True) -> None:
+def check_env_pack(
+    pack: EnvPack,
+    params: Any = None,
+    steps: int = 200,
+    num_cycles: int = 100,
+    warnings_as_errors: bool = True,
+) -> None:
     """Check an env pack: the PettingZoo API, its teams, a self-play rollout per team, and
     gymnasium's and SB3's env checkers on the one-copy view of each one-agent team.
 
@@ -54,10 +60,18 @@ def check_env_pack(pack: EnvPack, params: Any = None, steps: int = 200, num_cycl
     probe = pack.make_env(params)
     teams = pack.team_spec(params).resolve(probe.possible_agents)
     for team in teams:
-        opponents = {t: RandomOpponent(probe.action_space(agents[0]), seed=0)
-                     for t, agents in teams.items() if t != team}
-        venv = SelfPlayVecEnv([lambda: pack.make_env(params)] * 2, teams, team,
-                              FixedOpponents(opponents), outcome=pack.outcome)
+        opponents = {
+            t: RandomOpponent(probe.action_space(agents[0]), seed=0)
+            for t, agents in teams.items()
+            if t != team
+        }
+        venv = SelfPlayVecEnv(
+            [lambda: pack.make_env(params)] * 2,
+            teams,
+            team,
+            FixedOpponents(opponents),
+            outcome=pack.outcome,
+        )
         venv.seed(0)
         obs = venv.reset()
         assert obs.shape == (venv.num_envs, *venv.observation_space.shape)
@@ -72,8 +86,9 @@ def check_env_pack(pack: EnvPack, params: Any = None, steps: int = 200, num_cycl
                     assert winner is None or winner in teams, f"unknown winner {winner!r}"
         venv.close()
         if len(teams[team]) == 1:  # the one-copy gymnasium view, for one-agent teams
-            view = SelfPlayEnv(pack.make_env(params), teams, team, FixedOpponents(opponents),
-                               outcome=pack.outcome)
+            view = SelfPlayEnv(
+                pack.make_env(params), teams, team, FixedOpponents(opponents), outcome=pack.outcome
+            )
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # checker advice (unbounded Box...), not errors
                 gym_check_env(view, skip_render_check=True)
@@ -95,8 +110,14 @@ def check_env_pack(pack: EnvPack, params: Any = None, steps: int = 200, num_cycl
         env.close()
 
 
-def check_batched_env(pack: EnvPack, params: Any = None, copies: int = 4, steps: int = 300,
-                      seed: int = 0, atol: float = 1e-5) -> None:
+def check_batched_env(
+    pack: EnvPack,
+    params: Any = None,
+    copies: int = 4,
+    steps: int = 300,
+    seed: int = 0,
+    atol: float = 1e-5,
+) -> None:
     """Check an env pack's batched core against its ParallelEnv, step by step.
 
     With each team as the learner, spwrap's batched path (``make_batched_env`` of ``copies``
@@ -124,28 +145,42 @@ def check_batched_env(pack: EnvPack, params: Any = None, copies: int = 4, steps:
     assert core is not None, f"env pack {pack.name!r} has no batched core (make_batched_env)"
     assert core.n_copies == copies, f"the core has {core.n_copies} copies, not {copies}"
     assert list(core.agents) == list(probe.possible_agents), (
-        f"the core's agents {list(core.agents)} are not the env's {probe.possible_agents}")
+        f"the core's agents {list(core.agents)} are not the env's {probe.possible_agents}"
+    )
     for a in probe.possible_agents:
         assert probe.observation_space(a) == core.observation_space, (
             f"observation space of {a}: env {probe.observation_space(a)}, "
-            f"core {core.observation_space}")
+            f"core {core.observation_space}"
+        )
         assert probe.action_space(a) == core.action_space, (
-            f"action space of {a}: env {probe.action_space(a)}, core {core.action_space}")
+            f"action space of {a}: env {probe.action_space(a)}, core {core.action_space}"
+        )
     teams = pack.team_spec(params).resolve(probe.possible_agents)
     probe.close()
     finished = 0
     for learner in teams:
-        def pool() -> FixedOpponents:
-            return FixedOpponents({t: RandomOpponent(core.action_space, seed=seed + 1 + i)
-                                   for i, t in enumerate(teams) if t != learner})
 
-        single = SelfPlayVecEnv([lambda: pack.make_env(params)] * copies, teams, learner, pool(),
-                                outcome=pack.outcome)
+        def pool(learner: str = learner, space: gym.Space = core.action_space) -> FixedOpponents:
+            return FixedOpponents(
+                {
+                    t: RandomOpponent(space, seed=seed + 1 + i)
+                    for i, t in enumerate(teams)
+                    if t != learner
+                }
+            )
+
+        single = SelfPlayVecEnv(
+            [lambda: pack.make_env(params)] * copies, teams, learner, pool(), outcome=pack.outcome
+        )
         batched = BatchedSelfPlayVecEnv(core, teams, learner, pool())
         single.seed(seed)
         batched.seed(seed)
-        np.testing.assert_allclose(single.reset(), batched.reset(), atol=atol,
-                                   err_msg=f"learner {learner!r}: observations after reset()")
+        np.testing.assert_allclose(
+            single.reset(),
+            batched.reset(),
+            atol=atol,
+            err_msg=f"learner {learner!r}: observations after reset()",
+        )
         actor = RandomOpponent(single.action_space, seed=seed)
         for step in range(steps):
             actions = actor.act(np.zeros(single.num_envs))
@@ -159,20 +194,28 @@ def check_batched_env(pack: EnvPack, params: Any = None, copies: int = 4, steps:
                 finished += 1
                 a, b = i1[slot], i2[slot]
                 where = f"{at}, slot {slot}"
-                np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"],
-                                           atol=atol, err_msg=f"{where}: final observation")
+                np.testing.assert_allclose(
+                    a["terminal_observation"],
+                    b["terminal_observation"],
+                    atol=atol,
+                    err_msg=f"{where}: final observation",
+                )
                 assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"], (
                     f"{where}: truncated {a['TimeLimit.truncated']} (env) != "
-                    f"{b['TimeLimit.truncated']} (core)")
+                    f"{b['TimeLimit.truncated']} (core)"
+                )
                 for key in ("winner", "length"):
                     assert a["outcome"][key] == b["outcome"][key], (
                         f"{where}: {key} {a['outcome'][key]!r} (env, pack.outcome) != "
-                        f"{b['outcome'][key]!r} (core, winner_names)")
+                        f"{b['outcome'][key]!r} (core, winner_names)"
+                    )
                 for key in ("agent_return", "returns"):
                     np.testing.assert_allclose(
                         np.asarray(_numbers(a["outcome"][key])),
-                        np.asarray(_numbers(b["outcome"][key])), atol=atol * max(1, steps),
-                        err_msg=f"{where}: {key}")
+                        np.asarray(_numbers(b["outcome"][key])),
+                        atol=atol * max(1, steps),
+                        err_msg=f"{where}: {key}",
+                    )
         single.close()
         batched.close()
         core = pack.make_batched_env(params, copies)
@@ -189,15 +232,29 @@ def synthetic_versions(n: int, team: str = "prey", populations: int = 1) -> list
     out = []
     for r in range(n):
         for p in range(populations):
-            out.append(VersionInfo(id=f"{team}-p{p}-v{r:04d}", team=team, population=p, idx=r,
-                                   round=r - 1, timesteps=r * 100, sha256="0" * 64,
-                                   path=f"archive/{team}/{team}-p{p}-v{r:04d}.safetensors",
-                                   created_at="", metrics={}))
+            out.append(
+                VersionInfo(
+                    id=f"{team}-p{p}-v{r:04d}",
+                    team=team,
+                    population=p,
+                    idx=r,
+                    round=r - 1,
+                    timesteps=r * 100,
+                    sha256="0" * 64,
+                    path=f"archive/{team}/{team}-p{p}-v{r:04d}.safetensors",
+                    created_at="",
+                    metrics={},
+                )
+            )
     return out
 
 
-def check_sampler(spec: SamplerSpec, sizes: Sequence[int] = (1, 2, 10), picks: int = 200,
-                  params: dict[str, Any] | None = None) -> None:
+def check_sampler(
+    spec: SamplerSpec,
+    sizes: Sequence[int] = (1, 2, 10),
+    picks: int = 200,
+    params: dict[str, Any] | None = None,
+) -> None:
     """Check a sampler: picks come from the archive, its state round-trips, it is seeded."""
     for n in sizes:
         versions = synthetic_versions(n)

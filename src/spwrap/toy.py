@@ -33,9 +33,17 @@ class ToyTag(ParallelEnv):
 
     metadata = {"render_modes": ["rgb_array"], "name": "toy_tag_v0", "is_parallelizable": True}
 
-    def __init__(self, n_predators: int = 1, n_prey: int = 1, size: int = 6, max_cycles: int = 20,
-                 continuous: bool = False, leave: bool = False, randomize: bool = False,
-                 render_mode: str | None = None) -> None:
+    def __init__(
+        self,
+        n_predators: int = 1,
+        n_prey: int = 1,
+        size: int = 6,
+        max_cycles: int = 20,
+        continuous: bool = False,
+        leave: bool = False,
+        randomize: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
         self.n_predators, self.n_prey = n_predators, n_prey
         self.size, self.max_cycles = float(size), max_cycles
         self.continuous, self.leave, self.randomize = continuous, leave, randomize
@@ -48,12 +56,12 @@ class ToyTag(ParallelEnv):
         self.t = 0
         self.np_random = np.random.default_rng()
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache  # noqa: B019 - PettingZoo's idiom; one env object per copy
     def observation_space(self, agent: str) -> gym.Space:
         n = self.n_prey + 3 if agent.startswith("predator") else self.n_predators + 2
         return gym.spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32)
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> gym.Space:
         if self.continuous:
             return gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -92,8 +100,9 @@ class ToyTag(ParallelEnv):
             self.pos[a] = float(np.clip(self.pos[a] + move, 0.0, self.size))
         live_pred = [a for a in self.agents if a in self.predators]
         live_prey = [a for a in self.agents if a in self.prey]
-        caught = [p for p in live_prey
-                  if any(abs(self.pos[p] - self.pos[q]) <= 0.5 for q in live_pred)]
+        caught = [
+            p for p in live_prey if any(abs(self.pos[p] - self.pos[q]) <= 0.5 for q in live_pred)
+        ]
         remaining = [p for p in live_prey if p not in caught]
         ends_by_catch = bool(caught) and (not self.leave or not remaining)
         time_up = self.t >= self.max_cycles and not ends_by_catch

@@ -44,22 +44,33 @@ from stable_baselines3.common.utils import set_random_seed
 from spwrap.archive import Archive, atomic_write, utc_now
 from spwrap.backends import check_spaces
 from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.sb3 import SB3Learner
 from spwrap.config import ResolvedConfig, dump_yaml, flatten, normalize, resolve, run_identity
-from spwrap.lock import RunLock
-from spwrap.trust import inside, no_imports_from
+from spwrap.errors import ConfigError, EnvError, RunStateError, SpwrapError, TeamSpecError, nearest
 from spwrap.evaluation.matches import TaskFault
 from spwrap.evaluation.ratings import OnlineElo
-from spwrap.errors import (ConfigError, EnvError, RunStateError, SpwrapError, TeamSpecError,
-                           nearest)
+from spwrap.lock import RunLock
 from spwrap.match import as_env_error, describe_exception, make_pack_env
 from spwrap.pool import ENSEMBLE_SEP, ArchivePool, Pick
+from spwrap.sb3 import SB3Learner
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.store import EpisodeRow, RunStore, VersionInfo
 from spwrap.teams import TeamSpec
+from spwrap.trust import inside, no_imports_from
 
-METRIC_FIELDS = ["round", "team", "population", "version", "timesteps", "episodes", "win_rate",
-                 "draw_rate", "mean_reward", "mean_ep_length", "elo", "seconds"]
+METRIC_FIELDS = [
+    "round",
+    "team",
+    "population",
+    "version",
+    "timesteps",
+    "episodes",
+    "win_rate",
+    "draw_rate",
+    "mean_reward",
+    "mean_ep_length",
+    "elo",
+    "seconds",
+]
 
 
 class Reporter(Protocol):
@@ -72,10 +83,17 @@ class Reporter(Protocol):
 
 
 class SilentReporter:
-    def start(self, total_steps: int, done_steps: int) -> None: pass
-    def advance(self, steps: int, description: str) -> None: pass
-    def phase_done(self, metrics: dict[str, Any]) -> None: pass
-    def stop(self) -> None: pass
+    def start(self, total_steps: int, done_steps: int) -> None:
+        pass
+
+    def advance(self, steps: int, description: str) -> None:
+        pass
+
+    def phase_done(self, metrics: dict[str, Any]) -> None:
+        pass
+
+    def stop(self) -> None:
+        pass
 
 
 @dataclass
@@ -125,8 +143,13 @@ class PhaseCallback(BaseCallback):
 def summarize(outcomes: list[dict[str, Any]], team: str) -> dict[str, float]:
     n = len(outcomes)
     if n == 0:
-        return {"episodes": 0, "win_rate": float("nan"), "draw_rate": float("nan"),
-                "mean_reward": float("nan"), "mean_ep_length": float("nan")}
+        return {
+            "episodes": 0,
+            "win_rate": float("nan"),
+            "draw_rate": float("nan"),
+            "mean_reward": float("nan"),
+            "mean_ep_length": float("nan"),
+        }
     return {
         "episodes": n,
         "win_rate": float(np.mean([o["winner"] == team for o in outcomes])),
@@ -181,16 +204,18 @@ class RunParts:
             env.close()
         for t in self.raw.teams:
             if t not in teams:
-                raise TeamSpecError(f"teams.{t}: no such team; teams: "
-                                    + ", ".join(nearest(t, teams)))
+                raise TeamSpecError(
+                    f"teams.{t}: no such team; teams: " + ", ".join(nearest(t, teams))
+                )
         return teams
 
     def _team_order(self) -> list[str]:
         order = self.raw.team_order or list(self.teams)
         bad = [t for t in order if t not in self.teams]
         if bad or sorted(set(order)) != sorted(self.teams) or len(order) != len(self.teams):
-            raise ConfigError(f"team_order={order} must list each team once: "
-                              + ", ".join(self.teams))
+            raise ConfigError(
+                f"team_order={order} must list each team once: " + ", ".join(self.teams)
+            )
         return order
 
     def _population_size(self) -> int:
@@ -217,11 +242,13 @@ class RunParts:
             bots = {}
             for name in names:
                 if name not in factories:
-                    raise ConfigError(f"sampler.scripted: env pack {self.pack.name!r} has no bot "
-                                      f"{name!r}; it has: "
-                                      + (", ".join(nearest(name, factories)) or "none"))
-                bots[name] = factories[name](team, probe.observation_space(agent),
-                                             probe.action_space(agent), seed)
+                    raise ConfigError(
+                        f"sampler.scripted: env pack {self.pack.name!r} has no bot "
+                        f"{name!r}; it has: " + (", ".join(nearest(name, factories)) or "none")
+                    )
+                bots[name] = factories[name](
+                    team, probe.observation_space(agent), probe.action_space(agent), seed
+                )
         finally:
             probe.close()
         return bots
@@ -236,17 +263,31 @@ class RunParts:
             except SpwrapError:
                 raise
             except Exception as exc:
-                raise EnvError(f"env pack {self.pack.name!r} could not make its batched core of "
-                               f"{self.raw.n_envs} copies: it raised "
-                               f"{describe_exception(exc)}") from exc
+                raise EnvError(
+                    f"env pack {self.pack.name!r} could not make its batched core of "
+                    f"{self.raw.n_envs} copies: it raised "
+                    f"{describe_exception(exc)}"
+                ) from exc
         if core is not None:
-            return BatchedSelfPlayVecEnv(core, self.teams, team, pool, switch=self.raw.switch,
-                                         deterministic_opponents=self.raw.deterministic_opponents,
-                                         check_finite=self.raw.check_finite)
-        return SelfPlayVecEnv([self.make_env] * self.raw.n_envs, self.teams, team, pool,
-                              outcome=self.pack.outcome, switch=self.raw.switch,
-                              deterministic_opponents=self.raw.deterministic_opponents,
-                              check_finite=self.raw.check_finite)
+            return BatchedSelfPlayVecEnv(
+                core,
+                self.teams,
+                team,
+                pool,
+                switch=self.raw.switch,
+                deterministic_opponents=self.raw.deterministic_opponents,
+                check_finite=self.raw.check_finite,
+            )
+        return SelfPlayVecEnv(
+            [self.make_env] * self.raw.n_envs,
+            self.teams,
+            team,
+            pool,
+            outcome=self.pack.outcome,
+            switch=self.raw.switch,
+            deterministic_opponents=self.raw.deterministic_opponents,
+            check_finite=self.raw.check_finite,
+        )
 
     def _algo(self, team: str) -> Any:
         return self.cfg.team_algos.get(team, self.cfg.algo)
@@ -260,8 +301,14 @@ class RunParts:
         """The smallest chunk: a PPO rollout left unset shrinks to fit it."""
         return self.raw.steps_per_round // self.raw.save_every
 
-    def make_slot(self, archive: Archive, team: str, pop: int, checkpoint: str | None = None,
-                  hashes: dict[str, str] | None = None) -> Slot:
+    def make_slot(
+        self,
+        archive: Archive,
+        team: str,
+        pop: int,
+        checkpoint: str | None = None,
+        hashes: dict[str, str] | None = None,
+    ) -> Slot:
         """The learner ``(team, pop)``: its opponent pool (samplers and generators seeded from
         ``seed``, the team and the population), env copies and model, new or loaded from
         ``checkpoint`` (relative to the run) after checking every file against ``hashes``."""
@@ -272,20 +319,34 @@ class RunParts:
         opp_teams = [t for t in self.team_order if t != team]
         spec = self.cfg.sampler.item
         samplers = {t: spec.make(self.sampler_params) for t in opp_teams}
-        rngs = {t: np.random.default_rng([seed, ti, pop, self.team_order.index(t)])
-                for t in opp_teams}
-        pool = ArchivePool(archive, samplers, rngs, learner_team=team, population=pop,
-                           bots={t: self._bots(t, lseed) for t in opp_teams})
+        rngs = {
+            t: np.random.default_rng([seed, ti, pop, self.team_order.index(t)]) for t in opp_teams
+        }
+        pool = ArchivePool(
+            archive,
+            samplers,
+            rngs,
+            learner_team=team,
+            population=pop,
+            bots={t: self._bots(t, lseed) for t in opp_teams},
+        )
         venv = self.make_venv(team, pool)
         try:
             check_spaces(algo.name, venv.action_space, team)
             if checkpoint is None:
-                learner = algo.item.make_learner(venv, algo.params, lseed, team=team,
-                                                 steps_hint=self._steps_hint())
+                learner = algo.item.make_learner(
+                    venv, algo.params, lseed, team=team, steps_hint=self._steps_hint()
+                )
             else:
                 learner = algo.item.load_learner(
-                    self.run_dir / checkpoint, venv, algo.params, lseed, team=team,
-                    steps_hint=self._steps_hint(), hashes=hashes)
+                    self.run_dir / checkpoint,
+                    venv,
+                    algo.params,
+                    lseed,
+                    team=team,
+                    steps_hint=self._steps_hint(),
+                    hashes=hashes,
+                )
         except Exception:
             venv.close()
             raise
@@ -364,8 +425,15 @@ class PhaseEvaluator:
     never written to it: the new rows go back to the driver (:attr:`rows`), which stores
     them with the phase."""
 
-    def __init__(self, run_dir: Path, archive: Archive, team: str, pop: int,
-                 team_order: Sequence[str], seed: int) -> None:
+    def __init__(
+        self,
+        run_dir: Path,
+        archive: Archive,
+        team: str,
+        pop: int,
+        team_order: Sequence[str],
+        seed: int,
+    ) -> None:
         self.run_dir = run_dir
         self.archive = archive
         self.team = team
@@ -380,11 +448,20 @@ class PhaseEvaluator:
 
         team, archive = self.team, self.archive
         with EvalRun.open(self.run_dir) as run:
-            others = {t: run.player(archive.latest(t)) for t in self.team_order
-                      if t not in (team, opp_team)}
+            others = {
+                t: run.player(archive.latest(t))
+                for t in self.team_order
+                if t not in (team, opp_team)
+            }
             me = run.player(archive.latest(team, self.pop))
-            specs = [MatchSpec((me, run.player(archive.get(vid)), *others.values()),
-                               episodes=episodes, seed=self.seed) for vid in version_ids]
+            specs = [
+                MatchSpec(
+                    (me, run.player(archive.get(vid)), *others.values()),
+                    episodes=episodes,
+                    seed=self.seed,
+                )
+                for vid in version_ids
+            ]
             runner = MatchRunner(run.env, n_envs=min(64, episodes * len(specs)))
             runner.workers = None  # the matches of a phase are played where the phase runs
             results = runner.play(specs, [run], save=False)
@@ -418,8 +495,7 @@ def train_phase(task: PhaseTask) -> PhaseResult:
     store = RunStore.reader(parts.run_dir / "run.db")
     try:
         archive = Archive(parts.run_dir, store, cache_size=parts.raw.opponent_cache)
-        slot = parts.make_slot(archive, task.team, task.population, task.checkpoint,
-                               task.hashes)
+        slot = parts.make_slot(archive, task.team, task.population, task.checkpoint, task.hashes)
         try:
             return _train(parts, slot, archive, task, t0)
         finally:
@@ -434,18 +510,18 @@ def run_phase_task(task: PhaseTask) -> PhaseResult | TaskFault:
     :class:`~spwrap.evaluation.matches.TaskFault` for the driver to raise again."""
     try:
         return train_phase(task)
-    except Exception as exc:  # noqa: BLE001 - the driver raises it, with where it happened
+    except Exception as exc:
         return TaskFault.of(exc)
 
 
-def _train(parts: RunParts, slot: Slot, archive: Archive, task: PhaseTask,
-           t0: float) -> PhaseResult:
+def _train(
+    parts: RunParts, slot: Slot, archive: Archive, task: PhaseTask, t0: float
+) -> PhaseResult:
     seq, rnd, team, pop = task.seq, task.round, task.team, task.population
     pool = slot.pool
     pool.load_state_dict(task.pool_state)
     pool.win_stats = {t: dict(v) for t, v in task.win_stats.items()}
-    evaluator = PhaseEvaluator(parts.run_dir, archive, team, pop, parts.team_order,
-                               parts.raw.seed)
+    evaluator = PhaseEvaluator(parts.run_dir, archive, team, pop, parts.team_order, parts.raw.seed)
     pool.evaluator = evaluator
     pool.picks = []
     if any(pool.bots.values()):  # made anew: a bot's own noise restarts with each phase
@@ -468,9 +544,11 @@ def _train(parts: RunParts, slot: Slot, archive: Archive, task: PhaseTask,
         if fault is None:
             return None
         who = f"team {team}" + (f" (population {pop})" if parts.population_size > 1 else "")
-        return EnvError(f"{fault}; in round {rnd}, {who}: the run is kept up to its last "
-                        f"committed phase; fix the env and continue with spwrap resume "
-                        f"{task.shown_dir}")
+        return EnvError(
+            f"{fault}; in round {rnd}, {who}: the run is kept up to its last "
+            f"committed phase; fix the env and continue with spwrap resume "
+            f"{task.shown_dir}"
+        )
 
     try:  # an env fault ends the run; nothing of this phase is committed
         pool.prepare(rnd)
@@ -490,14 +568,26 @@ def _train(parts: RunParts, slot: Slot, archive: Archive, task: PhaseTask,
                 raise
             raise err from exc
         tensors, arch = slot.learner.export()
-        info = archive.write(team, pop, first_idx + j, rnd, slot.learner.num_timesteps,
-                             tensors, arch)
+        info = archive.write(
+            team, pop, first_idx + j, rnd, slot.learner.num_timesteps, tensors, arch
+        )
         versions.append((info, before, len(cb.outcomes)))
     checkpoint, hashes = parts.checkpoint(slot, seq)
-    return PhaseResult(seq, start_version.id, cb.outcomes, versions, pool.take_picks(),
-                       pool.state_dict(), checkpoint, hashes, slot.learner.num_timesteps,
-                       slot.venv.num_envs, round(time.time() - t0, 3), evaluator.rows,
-                       evaluator.env)
+    return PhaseResult(
+        seq,
+        start_version.id,
+        cb.outcomes,
+        versions,
+        pool.take_picks(),
+        pool.state_dict(),
+        checkpoint,
+        hashes,
+        slot.learner.num_timesteps,
+        slot.venv.num_envs,
+        round(time.time() - t0, 3),
+        evaluator.rows,
+        evaluator.env,
+    )
 
 
 class InProcess:
@@ -525,8 +615,9 @@ class Trainer(RunParts):
         resume: continue the run in ``cfg.run_dir`` instead of starting one.
     """
 
-    def __init__(self, cfg: ResolvedConfig, reporter: Reporter | None = None,
-                 resume: bool = False) -> None:
+    def __init__(
+        self, cfg: ResolvedConfig, reporter: Reporter | None = None, resume: bool = False
+    ) -> None:
         self.reporter = reporter or SilentReporter()
         self.resuming = resume
         self._created_dir = False
@@ -545,7 +636,6 @@ class Trainer(RunParts):
         self.elo = OnlineElo(k=self.raw.elo_k)
         self._metrics_path = self.run_dir / "metrics.csv"
 
-
     # --- setup --------------------------------------------------------------------------
     def _prepare_dir(self) -> None:
         """Take the run's write lock, then open (resume) or create (run) its store.
@@ -557,8 +647,9 @@ class Trainer(RunParts):
         d = self.run_dir
         if self.resuming:
             if not (d / "run.db").is_file():
-                raise RunStateError(f"{d} is not a spwrap run (no run.db); start one with "
-                                    f"spwrap run")
+                raise RunStateError(
+                    f"{d} is not a spwrap run (no run.db); start one with spwrap run"
+                )
             self.lock.acquire()
             try:
                 RunStore.reader(d / "run.db").close()  # a spwrap database, as a reader sees it
@@ -569,8 +660,10 @@ class Trainer(RunParts):
                 raise
             return
         if (d / "run.db").exists():
-            raise RunStateError(f"run directory {d} already holds a run; continue it with "
-                                f"'spwrap resume {d}' or choose another run_dir=")
+            raise RunStateError(
+                f"run directory {d} already holds a run; continue it with "
+                f"'spwrap resume {d}' or choose another run_dir="
+            )
         self._created_dir = not d.exists()
         self._existing = set(os.listdir(d)) if d.is_dir() else set()
         try:
@@ -580,8 +673,10 @@ class Trainer(RunParts):
         self.lock.acquire()
         if (d / "run.db").exists():  # another process made it between our check and the lock
             self.lock.release()
-            raise RunStateError(f"run directory {d} already holds a run; continue it with "
-                                f"'spwrap resume {d}' or choose another run_dir=")
+            raise RunStateError(
+                f"run directory {d} already holds a run; continue it with "
+                f"'spwrap resume {d}' or choose another run_dir="
+            )
         try:
             # run.db is made under another name and renamed last: a folder that has a
             # run.db also has its schema, its config in meta and its config.yaml.
@@ -610,12 +705,14 @@ class Trainer(RunParts):
         # edit. (A key that no longer exists fails validation before this.)
         keys = sorted(k for k in old if old[k] != new.get(k, old[k]) or k not in new)
         if keys:
-            shown = "; ".join(f"{k}: {old.get(k, '(unset)')} -> {new.get(k, '(unset)')}"
-                              for k in keys[:4]) + ("; ..." if len(keys) > 4 else "")
+            shown = "; ".join(
+                f"{k}: {old.get(k, '(unset)')} -> {new.get(k, '(unset)')}" for k in keys[:4]
+            ) + ("; ..." if len(keys) > 4 else "")
             raise RunStateError(
                 f"{self.run_dir}/config.yaml differs from the config the run was started with "
                 f"({shown}); resume refuses, since only rounds= may change (spwrap resume RUN "
-                f"rounds=N): restore config.yaml, or start a new run with the new settings")
+                f"rounds=N): restore config.yaml, or start a new run with the new settings"
+            )
 
     def _abandon(self) -> None:
         """A new run that failed before its first phase leaves nothing behind."""
@@ -630,8 +727,11 @@ class Trainer(RunParts):
             else:
                 path.unlink(missing_ok=True)
 
-    def build(self, checkpoints: dict[str, str] | None = None,
-              hashes: dict[str, dict[str, str]] | None = None) -> None:
+    def build(
+        self,
+        checkpoints: dict[str, str] | None = None,
+        hashes: dict[str, dict[str, str]] | None = None,
+    ) -> None:
         """Create the env copies, opponent pools and learners of every (team, population).
 
         Args:
@@ -645,9 +745,13 @@ class Trainer(RunParts):
         for team in self.team_order:
             for pop in range(self.population_size):
                 name = f"{team}-p{pop}"
-                slot = self.make_slot(self.archive, team, pop,
-                                      None if checkpoints is None else checkpoints[name],
-                                      None if checkpoints is None else (hashes or {}).get(name))
+                slot = self.make_slot(
+                    self.archive,
+                    team,
+                    pop,
+                    None if checkpoints is None else checkpoints[name],
+                    None if checkpoints is None else (hashes or {}).get(name),
+                )
                 slot.pool.win_stats = self._win_stats(team, pop)
                 self.slots[(team, pop)] = slot
 
@@ -687,17 +791,20 @@ class Trainer(RunParts):
         """Learner wins and games against each opponent version, from committed episodes."""
         stats: WinStats = {}
         for row in self.store.conn.execute(
-                "SELECT opponents, winner FROM episodes WHERE team = ? AND population = ?",
-                (team, pop)):
+            "SELECT opponents, winner FROM episodes WHERE team = ? AND population = ?", (team, pop)
+        ):
             count_outcome(stats, json.loads(row["opponents"]), row["winner"] == team)
         return stats
 
     def _phase_state(self, learners: dict[str, str], versions: list[str]) -> dict[str, Any]:
         files = self._learner_hashes
-        return {"learners": learners,
-                "learner_files": {n: files[n] for n in learners if n in files},
-                "versions": versions, "elo": self.elo.state_dict(),
-                "pools": dict(self._pool_states)}
+        return {
+            "learners": learners,
+            "learner_files": {n: files[n] for n in learners if n in files},
+            "versions": versions,
+            "elo": self.elo.state_dict(),
+            "pools": dict(self._pool_states),
+        }
 
     # --- the loop -----------------------------------------------------------------------
     def n_phases(self) -> int:
@@ -737,11 +844,15 @@ class Trainer(RunParts):
 
     def _disk_full(self, where: Any) -> RunStateError:
         if not (self.run_dir / "run.db").exists():  # a new run, removed by _abandon
-            return RunStateError(f"disk full while writing {where or self.run_dir}: the new "
-                                 f"run was removed; free some space and start it again")
-        return RunStateError(f"disk full while writing {where or self.run_dir}: the run keeps "
-                             f"every phase committed before; free some space and continue "
-                             f"with spwrap resume {self.run_dir}")
+            return RunStateError(
+                f"disk full while writing {where or self.run_dir}: the new "
+                f"run was removed; free some space and start it again"
+            )
+        return RunStateError(
+            f"disk full while writing {where or self.run_dir}: the run keeps "
+            f"every phase committed before; free some space and continue "
+            f"with spwrap resume {self.run_dir}"
+        )
 
     def _open_executor(self) -> Any:
         """Where phases run: :class:`InProcess` (``executor=null``), else the executor of
@@ -755,8 +866,13 @@ class Trainer(RunParts):
             most = min(most or cpu_count(), self.population_size)
             if most == 1:  # nothing trains at once: here, as executor=null (the same run)
                 return InProcess()
-        ex = make_executor(name, most, self.raw.ray.address, self.raw.ray.num_cpus_per_task,
-                           threads=self.raw.threads)
+        ex = make_executor(
+            name,
+            most,
+            self.raw.ray.address,
+            self.raw.ray.num_cpus_per_task,
+            threads=self.raw.threads,
+        )
         ex.max_parallel = min(ex.max_parallel, self.population_size)
         return ex
 
@@ -771,8 +887,9 @@ class Trainer(RunParts):
         else:
             self.build(state["learners"], state.get("learner_files"))
             # build checked every file against these before loading it
-            self._learner_hashes = {f"{t}-p{p}": dict(state["learner_files"][f"{t}-p{p}"])
-                                    for t, p in self.slots}
+            self._learner_hashes = {
+                f"{t}-p{p}": dict(state["learner_files"][f"{t}-p{p}"]) for t, p in self.slots
+            }
             for (team, pop), slot in self.slots.items():
                 slot.pool.load_state_dict(state["pools"][f"{team}-p{pop}"])
             self._learner_ckpts = dict(state["learners"])
@@ -838,10 +955,19 @@ class Trainer(RunParts):
         name = f"{team}-p{pop}"
         config = self.cfg.as_dict()
         config["run_dir"] = str(self.run_dir.resolve())
-        task = PhaseTask(str(self.run_dir.resolve()), str(self.run_dir),
-                         json.loads(json.dumps(config)), seq, rnd, team, pop,
-                         self._learner_ckpts[name], dict(self._learner_hashes[name]),
-                         self._pool_states[name], self._win[name])
+        task = PhaseTask(
+            str(self.run_dir.resolve()),
+            str(self.run_dir),
+            json.loads(json.dumps(config)),
+            seq,
+            rnd,
+            team,
+            pop,
+            self._learner_ckpts[name],
+            dict(self._learner_hashes[name]),
+            self._pool_states[name],
+            self._win[name],
+        )
         if in_process:
             desc = f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else "")
             task.live = (self, self.slots[(team, pop)])
@@ -875,10 +1001,13 @@ class Trainer(RunParts):
 
     def _fault(self, task: PhaseTask, res: Any) -> BaseException:
         """A worker's failure as the error the same fault raises in this process."""
-        who = f"team {task.team}" + (f" (population {task.population})"
-                                     if self.population_size > 1 else "")
-        keep = (f"in round {task.round}, {who}: the run is kept up to its last committed "
-                f"phase; continue with spwrap resume {self.run_dir}")
+        who = f"team {task.team}" + (
+            f" (population {task.population})" if self.population_size > 1 else ""
+        )
+        keep = (
+            f"in round {task.round}, {who}: the run is kept up to its last committed "
+            f"phase; continue with spwrap resume {self.run_dir}"
+        )
         if isinstance(res, TaskFault):
             return res.error(f"on a worker, {keep}")
         return RunStateError(f"{str(getattr(res, 'message', res)).rstrip('.')}; {keep}")
@@ -893,8 +1022,7 @@ class Trainer(RunParts):
         new_versions = []
         for info, a, b in res.versions:
             for o in outcomes[a:b]:
-                self.elo.record_outcome(name, team, o["opponents"], o["winner"],
-                                        sep=ENSEMBLE_SEP)
+                self.elo.record_outcome(name, team, o["opponents"], o["winner"], sep=ENSEMBLE_SEP)
             m = summarize(outcomes[a:b], team) | {"elo": self.elo.rating(name)}
             v = replace(info, metrics=m)
             self.archive.register(v)
@@ -907,17 +1035,38 @@ class Trainer(RunParts):
                 f"round {rnd} {team}: no episode finished. Each phase starts fresh episodes "
                 f"(as SB3's learn() does), so steps_per_round / (n_envs x team size) = "
                 f"{per_copy} steps per copy must exceed the episode length; raise "
-                f"steps_per_round or lower n_envs", RuntimeWarning, stacklevel=4)
+                f"steps_per_round or lower n_envs",
+                RuntimeWarning,
+                stacklevel=4,
+            )
         metrics.update(elo=round(self.elo.rating(name), 3))
-        metrics.update(round=rnd, team=team, population=pop, version=new_versions[-1],
-                       timesteps=res.timesteps, seconds=res.seconds)
+        metrics.update(
+            round=rnd,
+            team=team,
+            population=pop,
+            version=new_versions[-1],
+            timesteps=res.timesteps,
+            seconds=res.seconds,
+        )
         learners = dict(self._learner_ckpts)
         learners[name] = res.checkpoint
         self._learner_ckpts = learners
         self._learner_hashes[name] = res.hashes
         self._pool_states[name] = res.pool_state
-        episodes = [EpisodeRow(rnd, team, pop, res.start_version, o["opponents"], o["winner"],
-                               o["length"], o["returns"], o["timesteps"]) for o in outcomes]
+        episodes = [
+            EpisodeRow(
+                rnd,
+                team,
+                pop,
+                res.start_version,
+                o["opponents"],
+                o["winner"],
+                o["length"],
+                o["returns"],
+                o["timesteps"],
+            )
+            for o in outcomes
+        ]
         if res.match_rows:  # the online tournament's matches, into the evaluation cache
             from spwrap.evaluation.matches import save_results
 
@@ -925,15 +1074,22 @@ class Trainer(RunParts):
         with self.store.transaction() as conn:
             self.store.add_episodes(episodes, conn)
             self.store.add_picks(res.picks, conn)
-            self.store.complete_phase(rnd, team, pop, seq, utc_now(),
-                                      self._phase_state(learners, new_versions)
-                                      | {"metrics": metrics}, conn)
+            self.store.complete_phase(
+                rnd,
+                team,
+                pop,
+                seq,
+                utc_now(),
+                self._phase_state(learners, new_versions) | {"metrics": metrics},
+                conn,
+            )
         for o in outcomes:
             count_outcome(self._win[name], o["opponents"], o["winner"] == team)
         if task.live is None:
-            self.reporter.advance(self.raw.steps_per_round,
-                                  f"round {rnd + 1}/{self.raw.rounds} {team}"
-                                  + (f" p{pop}" if pop else ""))
+            self.reporter.advance(
+                self.raw.steps_per_round,
+                f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else ""),
+            )
         self._log(name, metrics)
 
     def _initial_versions(self) -> int:
@@ -946,8 +1102,9 @@ class Trainer(RunParts):
             learners[f"{team}-p{pop}"] = self._checkpoint(slot, 0)
         self._pool_states = {f"{t}-p{p}": s.pool.state_dict() for (t, p), s in self.slots.items()}
         with self.store.transaction() as conn:
-            self.store.complete_phase(-1, "*", 0, 0, utc_now(),
-                                      self._phase_state(learners, versions), conn)
+            self.store.complete_phase(
+                -1, "*", 0, 0, utc_now(), self._phase_state(learners, versions), conn
+            )
             self.store.set_meta("status", "running", conn)
         self._learner_ckpts = learners
         return 0
@@ -997,8 +1154,7 @@ class Trainer(RunParts):
         if logger is None:
             from stable_baselines3.common.logger import configure
 
-            logger = self._tb[name] = configure(str(self.run_dir / "tb" / name),
-                                                ["tensorboard"])
+            logger = self._tb[name] = configure(str(self.run_dir / "tb" / name), ["tensorboard"])
         for key in ("win_rate", "draw_rate", "mean_reward", "mean_ep_length", "episodes", "elo"):
             logger.record(f"selfplay/{key}", metrics[key])
         logger.record("selfplay/round", metrics["round"])
@@ -1034,10 +1190,17 @@ class Trainer(RunParts):
         finally:
             store.close()
         return {
-            "run_dir": str(self.run_dir), "seconds": round(seconds, 2),
-            "rounds": self.raw.rounds, "versions": len(versions), "episodes": len(episodes),
-            "teams": {t: {"versions": sum(v.team == t for v in versions),
-                          "last_win_rate": float(last[t]["win_rate"]) if t in last else None,
-                          "last_mean_ep_length": float(last[t]["mean_ep_length"]) if t in last
-                          else None} for t in self.team_order},
+            "run_dir": str(self.run_dir),
+            "seconds": round(seconds, 2),
+            "rounds": self.raw.rounds,
+            "versions": len(versions),
+            "episodes": len(episodes),
+            "teams": {
+                t: {
+                    "versions": sum(v.team == t for v in versions),
+                    "last_win_rate": float(last[t]["win_rate"]) if t in last else None,
+                    "last_mean_ep_length": float(last[t]["mean_ep_length"]) if t in last else None,
+                }
+                for t in self.team_order
+            },
         }

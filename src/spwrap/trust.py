@@ -34,9 +34,11 @@ def inside(root: str | Path, rel: str, folders: tuple[str, ...], what: str) -> P
     allowed = [base / f for f in folders]
     if p.is_absolute() or not any(target.is_relative_to(a) and target != a for a in allowed):
         where = " or ".join(f"{f}/" for f in folders)
-        raise RunStateError(f"{what} points to {rel!r}, outside the run's {where}: the run "
-                            f"database was edited or crafted; spwrap reads and deletes files "
-                            f"only inside the run")
+        raise RunStateError(
+            f"{what} points to {rel!r}, outside the run's {where}: the run "
+            f"database was edited or crafted; spwrap reads and deletes files "
+            f"only inside the run"
+        )
     return base / p
 
 

@@ -73,8 +73,12 @@ def test_a_raid_takes_the_flag_home_and_wins():
     assert len(history) == 11 and history[6] == (0.1, -0.1) and history[-1] == (1.0, -1.0)
     assert sum(r for r, _ in history) == pytest.approx(1.1)
     assert infos["blue_0"] == {"winner": "red", "captured": True} and terms["red_0"]
-    result = EpisodeResult(teams={"red": ["red_0"], "blue": ["blue_0"]},
-                           returns={"red_0": 1.1, "blue_0": -1.1}, length=11, final_infos=infos)
+    result = EpisodeResult(
+        teams={"red": ["red_0"], "blue": ["blue_0"]},
+        returns={"red_0": 1.1, "blue_0": -1.1},
+        length=11,
+        final_infos=infos,
+    )
     assert CapturePack().outcome(result) == "red"
 
 
@@ -108,8 +112,12 @@ def test_both_captures_in_one_step_and_the_time_limit_are_draws():
     env.step({})
     *_, truncs, infos = env.step({})
     assert truncs["red_0"] and infos["red_0"] == {"winner": None, "captured": False}
-    result = EpisodeResult(teams={"red": ["red_0"], "blue": ["blue_0"]},
-                           returns={"red_0": 0.1, "blue_0": -0.1}, length=2, final_infos=infos)
+    result = EpisodeResult(
+        teams={"red": ["red_0"], "blue": ["blue_0"]},
+        returns={"red_0": 0.1, "blue_0": -0.1},
+        length=2,
+        final_infos=infos,
+    )
     assert CapturePack().outcome(result) is None  # a draw, whatever the returns
 
 

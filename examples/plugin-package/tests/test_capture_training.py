@@ -26,10 +26,22 @@ def test_spwrap_lists_the_pack_and_the_sampler_with_this_distribution():
 
 
 def test_a_tiny_run_trains_end_to_end(tmp_path):
-    summary = api.run(["env=capture", "sampler=recent_weighted", "sampler.power=2",
-                       "sampler.scripted=raider", "sampler.scripted_ratio=0.5",
-                       "env.n_blue=3", "env.max_cycles=8", "rounds=1", "steps_per_round=64",
-                       "n_envs=2", "algo.n_epochs=1", f"run_dir={tmp_path}/run"])
+    summary = api.run(
+        [
+            "env=capture",
+            "sampler=recent_weighted",
+            "sampler.power=2",
+            "sampler.scripted=raider",
+            "sampler.scripted_ratio=0.5",
+            "env.n_blue=3",
+            "env.max_cycles=8",
+            "rounds=1",
+            "steps_per_round=64",
+            "n_envs=2",
+            "algo.n_epochs=1",
+            f"run_dir={tmp_path}/run",
+        ]
+    )
     assert summary["versions"] == 4 and summary["episodes"] > 0
     assert set(summary["teams"]) == {"red", "blue"}
     config = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
@@ -44,10 +56,12 @@ def test_a_tiny_run_trains_end_to_end(tmp_path):
     assert any(v.startswith(("red-", "blue-")) for v in picks)  # and archived versions
 
 
-@pytest.mark.parametrize("key, value", [("env.width", "7"), ("sampler.power", "-1"),
-                                        ("env.n_green", "2")])
+@pytest.mark.parametrize(
+    "key, value", [("env.width", "7"), ("sampler.power", "-1"), ("env.n_green", "2")]
+)
 def test_bad_values_are_refused_before_training(tmp_path, key, value):
     with pytest.raises(SpwrapError, match=key.split(".")[1]):
-        api.run(["env=capture", "sampler=recent_weighted", f"{key}={value}",
-                 f"run_dir={tmp_path}/run"])
+        api.run(
+            ["env=capture", "sampler=recent_weighted", f"{key}={value}", f"run_dir={tmp_path}/run"]
+        )
     assert not (tmp_path / "run").exists()

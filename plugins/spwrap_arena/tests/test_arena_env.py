@@ -9,9 +9,13 @@ import warnings
 import numpy as np
 import pluggy
 import pytest
-import spwrap_arena
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 from pydantic import ValidationError
+
+import spwrap_arena
+from spwrap import hookspecs
+from spwrap.errors import ConfigError
+from spwrap.rewards import thesis_rewards
 from spwrap_arena import ArenaEnv, ArenaError, BatchedArena
 from spwrap_arena import plugin as arena_plugin
 from spwrap_arena.bots import camera_bearing, evasion, pursuit
@@ -19,10 +23,6 @@ from spwrap_arena.physics import ARENA_SIZE, ROBOT_RADIUS, WHEEL_AXLE
 from spwrap_arena.plugin import ArenaPack
 from spwrap_arena.render import PREDATOR_COLOUR, PREY_COLOUR, WALL_COLOUR
 from spwrap_arena.sensors import CAMERA, CENTRE, FLOOR_SCALE, GROUND, IR, SIZE, TIME
-
-from spwrap import hookspecs
-from spwrap.errors import ConfigError
-from spwrap.rewards import thesis_rewards
 
 STILL = np.zeros(2, dtype=np.float32)
 FULL = np.ones(2, dtype=np.float32)

@@ -26,8 +26,9 @@ class Chaser:
 
 @pytest.mark.parametrize("learner, n_pred, n_prey", [("prey", 1, 1), ("predator", 2, 2)])
 def test_batched_vec_env_equals_per_copy_vec_env(learner, n_pred, n_prey):
-    params = dict(n_predators=n_pred, n_prey=n_prey, max_cycles=60, randomize=True,
-                  min_separation=300.0)
+    params = dict(
+        n_predators=n_pred, n_prey=n_prey, max_cycles=60, randomize=True, min_separation=300.0
+    )
     pool = FixedOpponents({t: Chaser() for t in TEAMS if t != learner})
     single = SelfPlayVecEnv([lambda: ArenaEnv(**params)] * 4, TEAMS, learner, pool)
     batched = BatchedSelfPlayVecEnv(BatchedArena(4, **params), TEAMS, learner, pool)
@@ -47,8 +48,9 @@ def test_batched_vec_env_equals_per_copy_vec_env(learner, n_pred, n_prey):
         for a, b, done in zip(i1, i2, d1):
             if done:
                 finished += 1
-                np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"],
-                                           atol=1e-5)
+                np.testing.assert_allclose(
+                    a["terminal_observation"], b["terminal_observation"], atol=1e-5
+                )
                 assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"]
                 for key in ("winner", "length", "opponents", "agent_return"):
                     assert a["outcome"][key] == pytest.approx(b["outcome"][key])
@@ -57,20 +59,39 @@ def test_batched_vec_env_equals_per_copy_vec_env(learner, n_pred, n_prey):
 
 def test_trainer_uses_the_batched_core(tmp_path):
     from spwrap import api
-    from spwrap.trainer import Trainer
     from spwrap.config import load_config
+    from spwrap.trainer import Trainer
 
-    cfg = load_config(["env=arena", "env.max_cycles=50", "n_envs=8", "rounds=1",
-                       "steps_per_round=128", "algo.n_epochs=1", f"run_dir={tmp_path}/a"])
+    cfg = load_config(
+        [
+            "env=arena",
+            "env.max_cycles=50",
+            "n_envs=8",
+            "rounds=1",
+            "steps_per_round=128",
+            "algo.n_epochs=1",
+            f"run_dir={tmp_path}/a",
+        ]
+    )
     trainer = Trainer(cfg)
     trainer.build()
     assert all(isinstance(s.venv, BatchedSelfPlayVecEnv) for s in trainer.slots.values())
     trainer.close()
-    summary = api.run(["env=arena", "env.max_cycles=50", "n_envs=8", "rounds=1",
-                       "steps_per_round=512", "algo.n_epochs=1", f"run_dir={tmp_path}/b"])
+    summary = api.run(
+        [
+            "env=arena",
+            "env.max_cycles=50",
+            "n_envs=8",
+            "rounds=1",
+            "steps_per_round=512",
+            "algo.n_epochs=1",
+            f"run_dir={tmp_path}/b",
+        ]
+    )
     assert summary["versions"] == 4 and summary["episodes"] > 0
-    cfg = load_config(["env=arena", "batched=false", "n_envs=2", "rounds=1",
-                       f"run_dir={tmp_path}/c"])
+    cfg = load_config(
+        ["env=arena", "batched=false", "n_envs=2", "rounds=1", f"run_dir={tmp_path}/c"]
+    )
     trainer = Trainer(cfg)
     trainer.build()
     assert all(isinstance(s.venv, SelfPlayVecEnv) for s in trainer.slots.values())

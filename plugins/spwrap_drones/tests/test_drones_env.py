@@ -11,10 +11,10 @@ import pybullet as p
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 from pydantic import ValidationError
-from spwrap.envpack import EnvPack, Opponent
-from spwrap.errors import ConfigError
 
 import spwrap_drones
+from spwrap.envpack import EnvPack, Opponent
+from spwrap.errors import ConfigError
 from spwrap_drones.bots import DroneBot
 from spwrap_drones.crazyflie import CF2X
 from spwrap_drones.env import ANG_VEL_SCALE, LIN_VEL_SCALE, DronesParallelEnv
@@ -174,7 +174,7 @@ def test_zero_velocity_holds_altitude_for_5_s(make):
     env = make(max_cycles=1000)
     run(env, const(env), 240)
     assert env.agents
-    for agent, path in env.trajectory.items():
+    for path in env.trajectory.values():
         assert len(path) == 241
         assert np.abs(path[:, 2] - 1.0).max() < 0.05
         assert np.abs(path[:, :2] - path[0, :2]).max() < 0.05

@@ -14,8 +14,12 @@ from typing import Any
 
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.evaluation.matches import EvalRun
-from spwrap.evaluation.options import (CrosstestOptions, ReportOptions, TournamentOptions,
-                                       parse_options)
+from spwrap.evaluation.options import (
+    CrosstestOptions,
+    ReportOptions,
+    TournamentOptions,
+    parse_options,
+)
 
 Progress = Callable[[int, int], None]
 Options = Sequence[str] | Mapping[str, Any]
@@ -33,12 +37,16 @@ def _reading(run_dirs: Sequence[str | Path]) -> Iterator[None]:
         what = exc.filename if exc.filename is not None else "a file"
         if isinstance(what, str):  # name the file asked for, not the temp file beside it
             what = re.sub(r"/\.([^/]+)\.tmp(-\d+)?$", r"/\1", what)
-        raise RunStateError(f"cannot write or read {what}: {exc.strerror or exc}; check the "
-                            f"path, its permissions and the free disk space") from None
+        raise RunStateError(
+            f"cannot write or read {what}: {exc.strerror or exc}; check the "
+            f"path, its permissions and the free disk space"
+        ) from None
     except sqlite3.Error as exc:
         runs = ", ".join(str(Path(d) / "run.db") for d in run_dirs)
-        raise RunStateError(f"{runs}: {exc} (another process may hold it for longer than the "
-                            f"30 s timeout; try again)") from None
+        raise RunStateError(
+            f"{runs}: {exc} (another process may hold it for longer than the "
+            f"30 s timeout; try again)"
+        ) from None
 
 
 @contextmanager
@@ -55,8 +63,12 @@ def _workers(opts: Any) -> Iterator[None]:
         yield
 
 
-def tournament(run_dir: str | Path, options: Options = (), registry: Any = None,
-               progress: Progress | None = None) -> Any:
+def tournament(
+    run_dir: str | Path,
+    options: Options = (),
+    registry: Any = None,
+    progress: Progress | None = None,
+) -> Any:
     """The master tournament of a run: matrices saved to ``RUN/evaluation/tournament.json``,
     heatmaps to ``RUN/figures/``. Returns a :class:`~.tournament.TournamentResult`.
 
@@ -80,8 +92,12 @@ def tournament(run_dir: str | Path, options: Options = (), registry: Any = None,
     return res
 
 
-def crosstest(run_dirs: Sequence[str | Path], options: Options = (), registry: Any = None,
-              progress: Progress | None = None) -> Any:
+def crosstest(
+    run_dirs: Sequence[str | Path],
+    options: Options = (),
+    registry: Any = None,
+    progress: Progress | None = None,
+) -> Any:
     """Crosstest of several runs (saved to ``RUN_1/evaluation/crosstest.json``). Returns a
     :class:`~.crosstest.CrosstestResult`.
 
@@ -94,19 +110,24 @@ def crosstest(run_dirs: Sequence[str | Path], options: Options = (), registry: A
 
     opts = parse_options(options, CrosstestOptions, "crosstest")
     if len(run_dirs) < 2:
-        raise ConfigError(f"crosstest needs at least two runs, got {len(run_dirs)}: "
-                          f"{', '.join(map(str, run_dirs)) or 'none'}")
+        raise ConfigError(
+            f"crosstest needs at least two runs, got {len(run_dirs)}: "
+            f"{', '.join(map(str, run_dirs)) or 'none'}"
+        )
     with _reading(run_dirs), ExitStack() as stack:
-        runs = [stack.enter_context(EvalRun(d, registry)).require_versions()
-                for d in run_dirs]
+        runs = [stack.enter_context(EvalRun(d, registry)).require_versions() for d in run_dirs]
         stack.enter_context(_workers(opts))
         res = run_crosstest(runs, opts, progress)
         save_crosstest(res, runs[0].dir)
     return res
 
 
-def report(run_dirs: Sequence[str | Path], options: Options = (), registry: Any = None,
-           progress: Progress | None = None) -> Any:
+def report(
+    run_dirs: Sequence[str | Path],
+    options: Options = (),
+    registry: Any = None,
+    progress: Progress | None = None,
+) -> Any:
     """Write ``report.html`` (self-contained) and ``report.md`` for one or several runs, or
     for a sweep. Returns a :class:`~.report.ReportResult`.
 
@@ -125,20 +146,22 @@ def report(run_dirs: Sequence[str | Path], options: Options = (), registry: Any 
         raise ConfigError("report needs at least one run directory")
     sweeps = [d for d in run_dirs if is_sweep(d)]
     if sweeps and len(run_dirs) > 1:
-        raise ConfigError(f"report: {sweeps[0]} is a sweep; give a sweep alone (spwrap report "
-                          f"SWEEP), or run directories without one")
+        raise ConfigError(
+            f"report: {sweeps[0]} is a sweep; give a sweep alone (spwrap report "
+            f"SWEEP), or run directories without one"
+        )
     if opts.out:
         check_output_folder(opts.out, "report: out=")
     if sweeps:
         return _sweep_report(sweeps[0], opts, registry, progress)
     with _reading(run_dirs), ExitStack() as stack:
-        runs = [stack.enter_context(EvalRun(d, registry)).require_versions()
-                for d in run_dirs]
+        runs = [stack.enter_context(EvalRun(d, registry)).require_versions() for d in run_dirs]
         return build_report(runs, opts, progress)
 
 
-def _sweep_report(sweep_dir: str | Path, opts: ReportOptions, registry: Any,
-                  progress: Progress | None) -> Any:
+def _sweep_report(
+    sweep_dir: str | Path, opts: ReportOptions, registry: Any, progress: Progress | None
+) -> Any:
     """The report of a sweep's finished runs (those left out are noted in it)."""
     from spwrap.evaluation.grouped import finished_runs, open_runs
     from spwrap.evaluation.report import build_sweep_report
@@ -150,9 +173,16 @@ def _sweep_report(sweep_dir: str | Path, opts: ReportOptions, registry: Any,
         return build_sweep_report(sweep, members, runs, opts, notes, progress)
 
 
-def play(run_dir: str | Path, versions: Mapping[str, str | int] | None = None,
-         gif: str | Path | None = None, trajectory: str | Path | None = None, seed: int = 0,
-         deterministic: bool = True, fps: float = 10.0, registry: Any = None) -> Any:
+def play(
+    run_dir: str | Path,
+    versions: Mapping[str, str | int] | None = None,
+    gif: str | Path | None = None,
+    trajectory: str | Path | None = None,
+    seed: int = 0,
+    deterministic: bool = True,
+    fps: float = 10.0,
+    registry: Any = None,
+) -> Any:
     """Play one episode; write it as a GIF and its trajectories as a PNG if asked.
 
     Args:
@@ -168,8 +198,14 @@ def play(run_dir: str | Path, versions: Mapping[str, str | int] | None = None,
         The :class:`~.play.EpisodeRecording`, with ``gif`` and ``trajectory_plot`` set to the
         files written (or None).
     """
-    from spwrap.evaluation.play import (GIF_SUFFIXES, PLOT_SUFFIXES, RenderError,
-                                        check_output_file, play_episode, save_gif)
+    from spwrap.evaluation.play import (
+        GIF_SUFFIXES,
+        PLOT_SUFFIXES,
+        RenderError,
+        check_output_file,
+        play_episode,
+        save_gif,
+    )
     from spwrap.evaluation.plots import trajectory_plot
 
     # Every argument is checked before the episode is played.
@@ -184,18 +220,24 @@ def play(run_dir: str | Path, versions: Mapping[str, str | int] | None = None,
         if gif is not None and Path(gif).absolute() == Path(trajectory).absolute():
             raise ConfigError(f"--gif and --trajectory name the same file {gif}")
     with _reading([run_dir]), EvalRun(run_dir, registry) as run:
-        rec = play_episode(run, versions, seed=seed, deterministic=deterministic,
-                           render=gif is not None)
+        rec = play_episode(
+            run, versions, seed=seed, deterministic=deterministic, render=gif is not None
+        )
         rec.trajectory_plot = None
         if trajectory is not None and rec.trajectory is None:
-            raise RenderError(f"env {run.env.pack.name!r} exposes no trajectory of "
-                              f"positions; play without --trajectory")
+            raise RenderError(
+                f"env {run.env.pack.name!r} exposes no trajectory of "
+                f"positions; play without --trajectory"
+            )
         rec.gif = save_gif(rec.frames, gif, fps=fps) if gif is not None else None
         if trajectory is not None:
             title = " vs ".join(p.version for p in rec.players.values())
             rec.trajectory_plot = _atomic_plot(
-                lambda tmp: trajectory_plot(rec.trajectory, run.env.teams, tmp,
-                                            rec.trajectory_dims, title), Path(trajectory))
+                lambda tmp: trajectory_plot(
+                    rec.trajectory, run.env.teams, tmp, rec.trajectory_dims, title
+                ),
+                Path(trajectory),
+            )
     return rec
 
 

@@ -36,8 +36,15 @@ import numpy as np
 
 from spwrap.archive import atomic_write
 from spwrap.errors import ConfigError, RunStateError
-from spwrap.evaluation.matches import (EvalRun, MatchRunner, MatchSpec, Player, Scorer,
-                                       check_same_env, make_scorer)
+from spwrap.evaluation.matches import (
+    EvalRun,
+    MatchRunner,
+    MatchSpec,
+    Player,
+    Scorer,
+    check_same_env,
+    make_scorer,
+)
 from spwrap.evaluation.options import CrosstestOptions
 
 
@@ -63,8 +70,9 @@ def run_scores(total: np.ndarray) -> np.ndarray:
     return (total.sum(axis=1) - np.diag(total)) / (n - 1)
 
 
-def group_summary(labels: Sequence[str], groups: Sequence[str], total: np.ndarray
-                  ) -> dict[str, dict[str, Any]]:
+def group_summary(
+    labels: Sequence[str], groups: Sequence[str], total: np.ndarray
+) -> dict[str, dict[str, Any]]:
     """Mean and std of the run scores of each group (sampler) and its gains against the
     other groups."""
     scores = run_scores(total)
@@ -79,9 +87,13 @@ def group_summary(labels: Sequence[str], groups: Sequence[str], total: np.ndarra
             jdx = [j for j, x in enumerate(groups) if x == h]
             vals = [total[i, j] for i in idx for j in jdx]
             vs[h] = {"mean": float(np.mean(vals)), "std": float(np.std(vals))}
-        out[g] = {"runs": [labels[i] for i in idx], "n": len(idx),
-                  "mean": float(np.mean(scores[idx])), "std": float(np.std(scores[idx])),
-                  "vs": vs}
+        out[g] = {
+            "runs": [labels[i] for i in idx],
+            "n": len(idx),
+            "mean": float(np.mean(scores[idx])),
+            "std": float(np.std(scores[idx])),
+            "vs": vs,
+        }
     return out
 
 
@@ -122,14 +134,20 @@ class CrosstestResult:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "runs": [str(r) for r in self.runs], "labels": self.labels,
-            "samplers": self.samplers, "teams": self.teams, "options": self.options,
+            "runs": [str(r) for r in self.runs],
+            "labels": self.labels,
+            "samplers": self.samplers,
+            "teams": self.teams,
+            "options": self.options,
             "best": [{t: p.version for t, p in b.items()} for b in self.best],
             "best_scores": self.best_scores,
             "perf": {t: p.tolist() for t, p in self.perf.items()},
             "gains": {t: g.tolist() for t, g in self.team_gains.items()},
-            "total": self.total.tolist(), "ranking": self.ranking, "groups": self.groups,
-            "played": self.played, "cached": self.cached,
+            "total": self.total.tolist(),
+            "ranking": self.ranking,
+            "groups": self.groups,
+            "played": self.played,
+            "cached": self.cached,
         }
 
 
@@ -148,8 +166,11 @@ def _label(runs: Sequence[EvalRun]) -> list[str]:
     return [str(r.dir) for r in runs]
 
 
-def run_crosstest(runs: Sequence[EvalRun], opts: CrosstestOptions,
-                  on_episode: Callable[[int, int], None] | None = None) -> CrosstestResult:
+def run_crosstest(
+    runs: Sequence[EvalRun],
+    opts: CrosstestOptions,
+    on_episode: Callable[[int, int], None] | None = None,
+) -> CrosstestResult:
     """Crosstest opened runs (at least two, trained on one env)."""
     if len(runs) < 2:
         raise ConfigError(f"crosstest needs at least two runs, got {len(runs)}")
@@ -166,8 +187,11 @@ def run_crosstest(runs: Sequence[EvalRun], opts: CrosstestOptions,
     def play(specs: list[MatchSpec]) -> list[Any]:
         total = sum(s.episodes for s in specs)
         base = progress[0]
-        res = runner.play(specs, runs, None if on_episode is None
-                          else (lambda n: on_episode(base + n, base + total)))
+        res = runner.play(
+            specs,
+            runs,
+            None if on_episode is None else (lambda n: on_episode(base + n, base + total)),
+        )
         progress[0] += total
         return res
 
@@ -180,8 +204,9 @@ def run_crosstest(runs: Sequence[EvalRun], opts: CrosstestOptions,
         return [{t: recent[j][t][-n:][k] for t in others} for k in range(n)]
 
     def spec(profile: dict[str, Player]) -> MatchSpec:
-        return MatchSpec(tuple(profile[t] for t in teams), opts.episodes, opts.seed,
-                         opts.deterministic)
+        return MatchSpec(
+            tuple(profile[t] for t in teams), opts.episodes, opts.seed, opts.deterministic
+        )
 
     # 1. best version of each team of each run
     search: list[tuple[int, str, int, MatchSpec]] = []
@@ -223,9 +248,20 @@ def run_crosstest(runs: Sequence[EvalRun], opts: CrosstestOptions,
     played += sum(r.played for r in results)
     asked += sum(s.episodes for *_, s in cross)
     team_gains, total = gains(perf)
-    return CrosstestResult(dirs, _label(runs), [r.cfg.sampler.name for r in runs], teams, best,
-                           best_scores, perf, team_gains, total, played, asked - played,
-                           opts.model_dump())
+    return CrosstestResult(
+        dirs,
+        _label(runs),
+        [r.cfg.sampler.name for r in runs],
+        teams,
+        best,
+        best_scores,
+        perf,
+        team_gains,
+        total,
+        played,
+        asked - played,
+        opts.model_dump(),
+    )
 
 
 def save_crosstest(result: CrosstestResult, folder: Path) -> Path:
@@ -250,8 +286,13 @@ def rich_tables(res: CrosstestResult) -> list[Any]:
     index = {lab: i for i, lab in enumerate(res.labels)}
     for k, (lab, score) in enumerate(res.ranking, 1):
         i = index[lab]
-        rank.add_row(str(k), lab, res.samplers[i], f"{score:+.3f}",
-                     *[res.best[i][t].version for t in res.teams])
+        rank.add_row(
+            str(k),
+            lab,
+            res.samplers[i],
+            f"{score:+.3f}",
+            *[res.best[i][t].version for t in res.teams],
+        )
     tables = [gain, rank]
     if res.has_seeds:
         by = Table(title="samplers over seeds (mean +- std of the runs' scores)")

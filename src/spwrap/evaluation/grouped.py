@@ -45,8 +45,14 @@ from spwrap.evaluation.options import CrosstestOptions, parse_options
 from spwrap.store import RunStore
 from spwrap.sweep_spec import SWEEP_FILE, Sweep, SweepRun, load_sweep
 
-__all__ = ["GroupStats", "GroupedCrosstest", "MeanCI", "grouped_crosstest", "mean_ci",
-           "rich_grouped_tables"]
+__all__ = [
+    "GroupStats",
+    "GroupedCrosstest",
+    "MeanCI",
+    "grouped_crosstest",
+    "mean_ci",
+    "rich_grouped_tables",
+]
 
 #: The swept key that tells seeds of one setting apart (never a group key).
 SEED_KEY = "seed"
@@ -80,8 +86,15 @@ class MeanCI:
 
     def as_dict(self) -> dict[str, Any]:
         lo, hi = self.interval or (None, None)
-        return {"n": self.n, "mean": self.mean, "sd": self.sd, "half_width": self.half_width,
-                "low": lo, "high": hi, "level": self.level}
+        return {
+            "n": self.n,
+            "mean": self.mean,
+            "sd": self.sd,
+            "half_width": self.half_width,
+            "low": lo,
+            "high": hi,
+            "level": self.level,
+        }
 
     def text(self, fmt: str = "+.3f") -> str:
         """``+0.125 +- 0.310`` or ``+0.125 (n=1: no CI)``."""
@@ -128,9 +141,15 @@ class GroupStats:
     rank: int = 0
 
     def as_dict(self) -> dict[str, Any]:
-        return {"rank": self.rank, "label": self.label, "values": self.values,
-                "runs": self.runs, "n": len(self.runs), "gain": self.gain.as_dict(),
-                "team_gains": {t: s.as_dict() for t, s in self.team_gains.items()}}
+        return {
+            "rank": self.rank,
+            "label": self.label,
+            "values": self.values,
+            "runs": self.runs,
+            "n": len(self.runs),
+            "gain": self.gain.as_dict(),
+            "team_gains": {t: s.as_dict() for t, s in self.team_gains.items()},
+        }
 
 
 @dataclass
@@ -163,14 +182,25 @@ class GroupedCrosstest:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "sweep": str(self.sweep.dir), "grid": self.sweep.grid,
-            "group_keys": self.group_keys, "teams": self.teams,
+            "sweep": str(self.sweep.dir),
+            "grid": self.sweep.grid,
+            "group_keys": self.group_keys,
+            "teams": self.teams,
             "options": self.crosstest.options,
-            "groups": [g.as_dict() for g in self.groups], "ranking": self.ranking,
+            "groups": [g.as_dict() for g in self.groups],
+            "ranking": self.ranking,
             "vs": self.vs,
-            "runs": [{"name": n, "group": self.run_group[n], "score": self.run_scores[n],
-                      "team_scores": self.run_team_scores[n]} for n in self.run_group],
-            "left_out": self.left_out, "notes": self.notes,
+            "runs": [
+                {
+                    "name": n,
+                    "group": self.run_group[n],
+                    "score": self.run_scores[n],
+                    "team_scores": self.run_team_scores[n],
+                }
+                for n in self.run_group
+            ],
+            "left_out": self.left_out,
+            "notes": self.notes,
             "crosstest": self.crosstest.as_dict(),
         }
 
@@ -186,9 +216,11 @@ def check_inside(sweep: Sweep) -> None:
     for r in sweep.runs:
         target = r.dir.resolve()
         if target == base or not target.is_relative_to(base):
-            raise RunStateError(f"{sweep.dir / SWEEP_FILE}: run {r.name!r} resolves to "
-                                f"{target}, outside the sweep; a sweep's runs are folders "
-                                f"inside it")
+            raise RunStateError(
+                f"{sweep.dir / SWEEP_FILE}: run {r.name!r} resolves to "
+                f"{target}, outside the sweep; a sweep's runs are folders "
+                f"inside it"
+            )
 
 
 def run_status(run: SweepRun) -> str | None:
@@ -205,8 +237,7 @@ def run_status(run: SweepRun) -> str | None:
         store.close()
     if status == "complete":
         return None
-    return (f"not finished (run.db status {status!r}; continue it with spwrap resume "
-            f"{run.dir})")
+    return f"not finished (run.db status {status!r}; continue it with spwrap resume {run.dir})"
 
 
 def finished_runs(sweep: Sweep) -> tuple[list[SweepRun], list[str]]:
@@ -228,8 +259,8 @@ def finished_runs(sweep: Sweep) -> tuple[list[SweepRun], list[str]]:
         shown = ", ".join(left[:3]) + (f" and {len(left) - 3} more" if len(left) > 3 else "")
         raise RunStateError(
             f"sweep {sweep.dir}: {len(keep)} of {len(sweep.runs)} runs finished, a grouped "
-            f"crosstest needs at least 2" + (f" (not finished or missing: {shown})"
-                                              if left else ""))
+            f"crosstest needs at least 2" + (f" (not finished or missing: {shown})" if left else "")
+        )
     return keep, notes
 
 
@@ -261,8 +292,13 @@ def group_label(values: Mapping[str, Any], keys: Sequence[str]) -> str:
     return ", ".join(f"{k}={_value_text(values.get(k))}" for k in keys)
 
 
-def summarize(sweep: Sweep, runs: Sequence[SweepRun], res: CrosstestResult,
-              notes: Sequence[str] = (), level: float = 0.95) -> GroupedCrosstest:
+def summarize(
+    sweep: Sweep,
+    runs: Sequence[SweepRun],
+    res: CrosstestResult,
+    notes: Sequence[str] = (),
+    level: float = 0.95,
+) -> GroupedCrosstest:
     """Group a crosstest of ``runs`` (in the same order as its runs) by the swept keys."""
     keys = group_keys(sweep)
     n = len(runs)
@@ -279,9 +315,15 @@ def summarize(sweep: Sweep, runs: Sequence[SweepRun], res: CrosstestResult,
     for g in order:
         idx = [i for i, lab in enumerate(labels) if lab == g]
         values = {k: runs[idx[0]].values.get(k) for k in keys}
-        groups.append(GroupStats(g, values, [runs[i].name for i in idx],
-                                 mean_ci(total[idx], level),
-                                 {t: mean_ci(s[idx], level) for t, s in per_team.items()}))
+        groups.append(
+            GroupStats(
+                g,
+                values,
+                [runs[i].name for i in idx],
+                mean_ci(total[idx], level),
+                {t: mean_ci(s[idx], level) for t, s in per_team.items()},
+            )
+        )
     groups.sort(key=lambda s: -s.gain.mean)  # stable: ties keep the grid order
     for k, s in enumerate(groups, 1):
         s.rank = k
@@ -290,16 +332,27 @@ def summarize(sweep: Sweep, runs: Sequence[SweepRun], res: CrosstestResult,
         vs[g] = {}
         for h in order:
             if h != g:
-                vals = [res.total[i, j] for i in range(n) for j in range(n)
-                        if labels[i] == g and labels[j] == h]
+                vals = [
+                    res.total[i, j]
+                    for i in range(n)
+                    for j in range(n)
+                    if labels[i] == g and labels[j] == h
+                ]
                 vs[g][h] = float(np.mean(vals))
     names = [r.name for r in runs]
     left = [r.name for r in sweep.runs if r.name not in names]
     return GroupedCrosstest(
-        sweep, keys, groups, dict(zip(names, labels)),
+        sweep,
+        keys,
+        groups,
+        dict(zip(names, labels)),
         {nm: float(v) for nm, v in zip(names, total)},
         {nm: {t: float(s[i]) for t, s in per_team.items()} for i, nm in enumerate(names)},
-        vs, res, left, list(notes))
+        vs,
+        res,
+        left,
+        list(notes),
+    )
 
 
 def save_grouped(res: GroupedCrosstest) -> Path:
@@ -310,16 +363,24 @@ def save_grouped(res: GroupedCrosstest) -> Path:
     return path
 
 
-def run_grouped_crosstest(sweep: Sweep, runs: Sequence[SweepRun], opened: Sequence[EvalRun],
-                          opts: CrosstestOptions, notes: Sequence[str] = (),
-                          progress: Progress | None = None) -> GroupedCrosstest:
+def run_grouped_crosstest(
+    sweep: Sweep,
+    runs: Sequence[SweepRun],
+    opened: Sequence[EvalRun],
+    opts: CrosstestOptions,
+    notes: Sequence[str] = (),
+    progress: Progress | None = None,
+) -> GroupedCrosstest:
     """The grouped crosstest of opened runs (``opened[i]`` is ``runs[i]``); not saved."""
     return summarize(sweep, runs, run_crosstest(opened, opts, progress), notes)
 
 
-def grouped_crosstest(sweep: Sweep | str | Path, options: Sequence[str] | Mapping[str, Any] = (),
-                      registry: Any = None, progress: Progress | None = None
-                      ) -> GroupedCrosstest:
+def grouped_crosstest(
+    sweep: Sweep | str | Path,
+    options: Sequence[str] | Mapping[str, Any] = (),
+    registry: Any = None,
+    progress: Progress | None = None,
+) -> GroupedCrosstest:
     """Crosstest every finished run of a sweep and group the gains by the swept keys other
     than ``seed``; saved to ``SWEEP/crosstest.json``.
 
@@ -347,19 +408,28 @@ def grouped_crosstest(sweep: Sweep | str | Path, options: Sequence[str] | Mappin
 # --- tables ---------------------------------------------------------------------------------
 def group_rows(res: GroupedCrosstest) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the ranked group table (shared by the CLI and the report)."""
-    header = ["#", "group", "n", "mean gain", "95% CI",
-              *[f"{t} gain" for t in res.teams]]
-    rows = [[str(g.rank), g.label, str(len(g.runs)), f"{g.gain.mean:+.3f}",
-             g.gain.interval_text(), *[g.team_gains[t].text() for t in res.teams]]
-            for g in res.groups]
+    header = ["#", "group", "n", "mean gain", "95% CI", *[f"{t} gain" for t in res.teams]]
+    rows = [
+        [
+            str(g.rank),
+            g.label,
+            str(len(g.runs)),
+            f"{g.gain.mean:+.3f}",
+            g.gain.interval_text(),
+            *[g.team_gains[t].text() for t in res.teams],
+        ]
+        for g in res.groups
+    ]
     return header, rows
 
 
 def vs_rows(res: GroupedCrosstest) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the group x group mean total gain (row group against column)."""
     labels = [g.label for g in res.groups]
-    return (["group", *labels],
-            [[a, *["" if a == b else f"{res.vs[a][b]:+.2f}" for b in labels]] for a in labels])
+    return (
+        ["group", *labels],
+        [[a, *["" if a == b else f"{res.vs[a][b]:+.2f}" for b in labels]] for a in labels],
+    )
 
 
 def rich_grouped_tables(res: GroupedCrosstest) -> list[Any]:
@@ -370,9 +440,11 @@ def rich_grouped_tables(res: GroupedCrosstest) -> list[Any]:
 
     keys = ", ".join(res.group_keys) or "none (one group)"
     header, rows = group_rows(res)
-    first = Table(title=f"groups of the sweep by {keys}: mean gain over seeds (each run's "
-                        f"mean total gain against the other runs), 95% Student-t interval",
-                  caption="\n".join(res.notes) or None)
+    first = Table(
+        title=f"groups of the sweep by {keys}: mean gain over seeds (each run's "
+        f"mean total gain against the other runs), 95% Student-t interval",
+        caption="\n".join(res.notes) or None,
+    )
     for i, h in enumerate(header):
         first.add_column(h, justify="left" if i == 1 else "right")
     for r in rows:
@@ -380,8 +452,10 @@ def rich_grouped_tables(res: GroupedCrosstest) -> list[Any]:
     tables = [first]
     if len(res.groups) > 1:
         header, rows = vs_rows(res)
-        vs = Table(title="mean total gain of the row group's runs against the column group's "
-                         "(> 0: row is stronger)")
+        vs = Table(
+            title="mean total gain of the row group's runs against the column group's "
+            "(> 0: row is stronger)"
+        )
         for i, h in enumerate(header):
             vs.add_column(h, justify="left" if i == 0 else "right")
         for r in rows:

@@ -37,13 +37,19 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from spwrap import errors as _errors
 from spwrap.archive import Archive, utc_now
 from spwrap.config import ResolvedConfig, load_file, resolve
 from spwrap.envpack import EnvPack, Opponent
-from spwrap import errors as _errors
-from spwrap.errors import (ArchiveError, ConfigError, RunStateError, SpwrapError,
-                           TeamSpecError, nearest)
-from spwrap.errors import EnvError
+from spwrap.errors import (
+    ArchiveError,
+    ConfigError,
+    EnvError,
+    RunStateError,
+    SpwrapError,
+    TeamSpecError,
+    nearest,
+)
 from spwrap.match import FixedOpponents, Match, all_finite, make_pack_env, nonfinite_kind
 from spwrap.policies import FrozenPolicy
 from spwrap.store import RunStore, VersionInfo
@@ -84,8 +90,12 @@ class MatchSpec:
     deterministic: bool = True
 
     def key(self, env_fingerprint: str) -> str:
-        data = {"players": {p.team: p.sha256 for p in self.players}, "env": env_fingerprint,
-                "seed": self.seed, "deterministic": self.deterministic}
+        data = {
+            "players": {p.team: p.sha256 for p in self.players},
+            "env": env_fingerprint,
+            "seed": self.seed,
+            "deterministic": self.deterministic,
+        }
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
     def player(self, team: str) -> Player:
@@ -123,8 +133,14 @@ class MatchResult:
 
     def score(self, team: str) -> float:
         """Win rate of ``team`` with draws counted as half a win, in [0, 1]."""
-        return float(np.mean([1.0 if o.winner == team else 0.5 if o.winner is None else 0.0
-                              for o in self.outcomes]))
+        return float(
+            np.mean(
+                [
+                    1.0 if o.winner == team else 0.5 if o.winner is None else 0.0
+                    for o in self.outcomes
+                ]
+            )
+        )
 
     def mean_length(self) -> float:
         return float(np.mean([o.length for o in self.outcomes]))
@@ -146,8 +162,14 @@ class EnvContext:
 
     @property
     def fingerprint(self) -> str:
-        return json.dumps({"env": self.pack.name, "params": self.params.model_dump(mode="json"),
-                           "teams": self.teams}, sort_keys=True)
+        return json.dumps(
+            {
+                "env": self.pack.name,
+                "params": self.params.model_dump(mode="json"),
+                "teams": self.teams,
+            },
+            sort_keys=True,
+        )
 
     def outcome(self, result: Any) -> str | None:
         return self.pack.outcome(result)
@@ -169,30 +191,38 @@ def load_config(run_dir: Path, registry: Any = None) -> ResolvedConfig:
     no_imports_from(run_dir)  # a module shipped inside the run is never imported
     path = run_dir / "config.yaml"
     if not run_dir.exists():
-        raise RunStateError(f"run directory {run_dir} does not exist (make a run with "
-                            f"spwrap run)")
+        raise RunStateError(f"run directory {run_dir} does not exist (make a run with spwrap run)")
     if not run_dir.is_dir():
-        raise RunStateError(f"{run_dir} is a file, not a run directory (give the folder "
-                            f"spwrap run printed)")
+        raise RunStateError(
+            f"{run_dir} is a file, not a run directory (give the folder spwrap run printed)"
+        )
     missing = [n for n in ("config.yaml", "run.db") if not (run_dir / n).exists()]
     if missing:
-        raise RunStateError(f"{run_dir} is not a spwrap run: it has no {' and no '.join(missing)}"
-                            f" (a run holds config.yaml and run.db; make one with spwrap run)")
+        raise RunStateError(
+            f"{run_dir} is not a spwrap run: it has no {' and no '.join(missing)}"
+            f" (a run holds config.yaml and run.db; make one with spwrap run)"
+        )
     if not path.is_file():
-        raise RunStateError(f"{path} is not a file: the run's config must be the YAML file "
-                            f"spwrap run wrote; restore it")
+        raise RunStateError(
+            f"{path} is not a file: the run's config must be the YAML file "
+            f"spwrap run wrote; restore it"
+        )
     try:
         path.read_bytes().decode("utf-8")
         tree = load_file(path)
     except UnicodeDecodeError as exc:
-        raise RunStateError(f"{path} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at "
-                            f"offset {exc.start}); restore the YAML file spwrap run wrote"
-                            ) from None
+        raise RunStateError(
+            f"{path} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at "
+            f"offset {exc.start}); restore the YAML file spwrap run wrote"
+        ) from None
     except OSError as exc:
         raise RunStateError(f"cannot read {path}: {exc.strerror}") from None
     except ConfigError as exc:
-        raise RunStateError(" ".join(f"the run's config is broken: {exc}; restore the YAML file "
-                                     f"spwrap run wrote".split())) from None
+        raise RunStateError(
+            " ".join(
+                f"the run's config is broken: {exc}; restore the YAML file spwrap run wrote".split()
+            )
+        ) from None
     tree["run_dir"] = str(run_dir)
     return resolve(tree, registry or get_registry())
 
@@ -256,8 +286,10 @@ class EvalRun:
 
     def check_team(self, team: str) -> str:
         if team not in self.env.teams:
-            raise TeamSpecError(f"unknown team {team!r} in {self.dir}; teams: "
-                                + ", ".join(nearest(team, self.env.teams)))
+            raise TeamSpecError(
+                f"unknown team {team!r} in {self.dir}; teams: "
+                + ", ".join(nearest(team, self.env.teams))
+            )
         return team
 
     def versions(self, team: str) -> list[VersionInfo]:
@@ -269,8 +301,10 @@ class EvalRun:
         return Player(v.team, v.id, v.sha256, str(self.dir), v.round, v.idx, v.population)
 
     def _no_versions(self, team: str) -> RunStateError:
-        return RunStateError(f"{self.dir} has no version of team {team!r} yet: its archive is "
-                             f"empty (train it with spwrap resume {self.dir})")
+        return RunStateError(
+            f"{self.dir} has no version of team {team!r} yet: its archive is "
+            f"empty (train it with spwrap resume {self.dir})"
+        )
 
     def require_versions(self) -> EvalRun:
         """Raise a one-line :class:`RunStateError` if a team has no version to evaluate."""
@@ -296,14 +330,19 @@ class EvalRun:
         if isinstance(ref, int) or (isinstance(ref, str) and ref.lstrip("-").isdigit()):
             i = int(ref)
             if not -len(vs) <= i < len(vs):
-                raise ConfigError(f"version index {i} out of range for team {team!r}: "
-                                  f"{len(vs)} versions (use 0..{len(vs) - 1} or -1)")
+                raise ConfigError(
+                    f"version index {i} out of range for team {team!r}: "
+                    f"{len(vs)} versions (use 0..{len(vs) - 1} or -1)"
+                )
             return self.player(vs[i])
         for v in vs:
             if v.id == ref:
                 return self.player(v)
-        raise ConfigError(f"unknown version {ref!r} of team {team!r}; versions: "
-                          + ", ".join(nearest(str(ref), [v.id for v in vs])[:6]) + ", ...")
+        raise ConfigError(
+            f"unknown version {ref!r} of team {team!r}; versions: "
+            + ", ".join(nearest(str(ref), [v.id for v in vs])[:6])
+            + ", ..."
+        )
 
     def policy(self, p: Player) -> Opponent:
         pol = self.archive.policy(p.version)
@@ -316,8 +355,10 @@ class EvalRun:
         if self._spaces is None:
             env = self.env.make_env()
             try:
-                self._spaces = {t: (env.observation_space(ags[0]), env.action_space(ags[0]))
-                                for t, ags in self.env.teams.items()}
+                self._spaces = {
+                    t: (env.observation_space(ags[0]), env.action_space(ags[0]))
+                    for t, ags in self.env.teams.items()
+                }
             finally:
                 env.close()
         obs_space, act_space = self._spaces[p.team]
@@ -325,17 +366,24 @@ class EvalRun:
             return
         want_obs = tuple(getattr(obs_space, "shape", None) or ())
         n = getattr(act_space, "n", None)
-        want_act = (f"{int(n)} discrete actions" if n is not None
-                    else f"actions of shape {tuple(getattr(act_space, 'shape', None) or ())}")
-        got_act = (f"{pol.n_actions} discrete actions" if pol.dist == "categorical"
-                   else f"actions of shape {pol.action_shape}")
+        want_act = (
+            f"{int(n)} discrete actions"
+            if n is not None
+            else f"actions of shape {tuple(getattr(act_space, 'shape', None) or ())}"
+        )
+        got_act = (
+            f"{pol.n_actions} discrete actions"
+            if pol.dist == "categorical"
+            else f"actions of shape {pol.action_shape}"
+        )
         got_obs = pol.obs_shape
         if got_obs != want_obs or got_act != want_act:
             raise ArchiveError(
                 f"version {p.version} was trained for observations of shape {got_obs} and "
                 f"{got_act}, but team {p.team!r} of the env in "
                 f"{self.dir / 'config.yaml'} has {want_obs} and {want_act}: the config no "
-                f"longer matches the archive; restore the config.yaml the run was trained with")
+                f"longer matches the archive; restore the config.yaml the run was trained with"
+            )
 
     def owns(self, p: Player) -> bool:
         return p.run == str(self.dir)
@@ -343,8 +391,10 @@ class EvalRun:
 
 # --- the matches table --------------------------------------------------------------------
 def _load_results(text: str) -> list[EpisodeOutcome]:
-    return [EpisodeOutcome(d["winner"], int(d["length"]), dict(d.get("returns") or {}))
-            for d in json.loads(text)]
+    return [
+        EpisodeOutcome(d["winner"], int(d["length"]), dict(d.get("returns") or {}))
+        for d in json.loads(text)
+    ]
 
 
 def stored_results(store: RunStore, key: str) -> list[EpisodeOutcome]:
@@ -352,23 +402,42 @@ def stored_results(store: RunStore, key: str) -> list[EpisodeOutcome]:
     return _load_results(row["results"]) if row else []
 
 
-def save_results(store: RunStore, env_fingerprint: str,
-                 rows: Sequence[tuple[str, MatchSpec, Sequence[EpisodeOutcome]]]) -> None:
+def save_results(
+    store: RunStore,
+    env_fingerprint: str,
+    rows: Sequence[tuple[str, MatchSpec, Sequence[EpisodeOutcome]]],
+) -> None:
     """Insert or extend match rows ``(key, spec, all outcomes)``, in one transaction."""
     now = utc_now()
     with store.transaction() as conn:
         for key, spec, outcomes in rows:
-            players = {p.team: {"version": p.version, "sha256": p.sha256, "run": p.run,
-                                "round": p.round, "idx": p.idx, "population": p.population}
-                       for p in spec.players}
+            players = {
+                p.team: {
+                    "version": p.version,
+                    "sha256": p.sha256,
+                    "run": p.run,
+                    "round": p.round,
+                    "idx": p.idx,
+                    "population": p.population,
+                }
+                for p in spec.players
+            }
             row = conn.execute("SELECT created_at FROM matches WHERE key = ?", (key,)).fetchone()
             conn.execute(
                 "INSERT OR REPLACE INTO matches(key, players, env, seed, deterministic, episodes,"
                 " results, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?)",
-                (key, json.dumps(players, sort_keys=True), env_fingerprint, spec.seed,
-                 int(spec.deterministic), len(outcomes),
-                 json.dumps([o.as_dict() for o in outcomes]), row["created_at"] if row else now,
-                 now))
+                (
+                    key,
+                    json.dumps(players, sort_keys=True),
+                    env_fingerprint,
+                    spec.seed,
+                    int(spec.deterministic),
+                    len(outcomes),
+                    json.dumps([o.as_dict() for o in outcomes]),
+                    row["created_at"] if row else now,
+                    now,
+                ),
+            )
 
 
 @dataclass
@@ -386,8 +455,17 @@ class StoredMatch:
 def all_matches(store: RunStore) -> list[StoredMatch]:
     """Every stored match of a run, oldest first."""
     rows = store.conn.execute("SELECT * FROM matches ORDER BY created_at, key")
-    return [StoredMatch(json.loads(r["players"]), r["env"], r["seed"], bool(r["deterministic"]),
-                        _load_results(r["results"]), r["created_at"]) for r in rows]
+    return [
+        StoredMatch(
+            json.loads(r["players"]),
+            r["env"],
+            r["seed"],
+            bool(r["deterministic"]),
+            _load_results(r["results"]),
+            r["created_at"],
+        )
+        for r in rows
+    ]
 
 
 # --- faults of a worker ----------------------------------------------------------------------
@@ -411,8 +489,12 @@ class TaskFault:
         if isinstance(exc, SpwrapError):
             return cls(type(exc).__name__, str(exc))
         if isinstance(exc, OSError):
-            return cls("OSError", exc.strerror or str(exc), exc.errno,
-                       None if exc.filename is None else str(exc.filename))
+            return cls(
+                "OSError",
+                exc.strerror or str(exc),
+                exc.errno,
+                None if exc.filename is None else str(exc.filename),
+            )
         first = str(exc).splitlines()[0] if str(exc) else ""
         return cls(type(exc).__name__, first, traceback=traceback.format_exc())
 
@@ -432,8 +514,13 @@ class Workers:
     started only when there is an episode to play: a tournament read from the cache starts
     no worker. A context manager; :meth:`close` stops what it started."""
 
-    def __init__(self, name: str, max_parallel: int | None = None, address: str | None = None,
-                 num_cpus_per_task: float = 1.0) -> None:
+    def __init__(
+        self,
+        name: str,
+        max_parallel: int | None = None,
+        address: str | None = None,
+        num_cpus_per_task: float = 1.0,
+    ) -> None:
         self.name = name
         self.max_parallel = max_parallel
         self.address = address
@@ -448,16 +535,21 @@ class Workers:
         if name is None:
             return None
         ray = getattr(opts, "ray", None)
-        return cls(name, getattr(opts, "max_parallel", None), getattr(ray, "address", None),
-                   float(getattr(ray, "num_cpus_per_task", 1.0)))
+        return cls(
+            name,
+            getattr(opts, "max_parallel", None),
+            getattr(ray, "address", None),
+            float(getattr(ray, "num_cpus_per_task", 1.0)),
+        )
 
     @property
     def executor(self) -> Any:
         if self._executor is None:
             from spwrap.executors import make_executor
 
-            self._executor = make_executor(self.name, self.max_parallel, self.address,
-                                           self.num_cpus_per_task)
+            self._executor = make_executor(
+                self.name, self.max_parallel, self.address, self.num_cpus_per_task
+            )
         return self._executor
 
     def close(self) -> None:
@@ -488,10 +580,14 @@ def playing_on(workers: Any) -> Iterator[None]:
 
 
 # --- the batched runner --------------------------------------------------------------------
-def play_episodes(env: EnvContext, specs: Sequence[MatchSpec], episodes: Sequence[tuple[int, int]],
-                  policy: Callable[[Player], Opponent], n_envs: int,
-                  on_episode: Callable[[int], None] | None = None
-                  ) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
+def play_episodes(
+    env: EnvContext,
+    specs: Sequence[MatchSpec],
+    episodes: Sequence[tuple[int, int]],
+    policy: Callable[[Player], Opponent],
+    n_envs: int,
+    on_episode: Callable[[int], None] | None = None,
+) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
     """Play ``episodes`` (``(spec index, episode index)``, episode ``k`` reset with
     ``seed + k``) of ``specs`` in ``n_envs`` batched env copies; return spec index ->
     episode index -> outcome, and the env steps taken. Nothing is stored."""
@@ -501,9 +597,16 @@ def play_episodes(env: EnvContext, specs: Sequence[MatchSpec], episodes: Sequenc
     copies: list[Match] = []
     try:
         for c in range(min(n_envs, len(queue))):
-            copies.append(Match(env.make_env(), env.teams, learner="",
-                                outcome=env.outcome, where=f"copy {c}",
-                                check_finite=check))
+            copies.append(
+                Match(
+                    env.make_env(),
+                    env.teams,
+                    learner="",
+                    outcome=env.outcome,
+                    where=f"copy {c}",
+                    check_finite=check,
+                )
+            )
     except BaseException:
         for m in copies:
             m.env.close()
@@ -517,8 +620,9 @@ def play_episodes(env: EnvContext, specs: Sequence[MatchSpec], episodes: Sequenc
             return exc
         s = specs[sl[0]]
         several = len({p.run for p in s.players}) > 1
-        names = " vs ".join(f"{p.team} {Path(p.run).name + '/' if several else ''}"
-                            f"{p.version}" for p in s.players)
+        names = " vs ".join(
+            f"{p.team} {Path(p.run).name + '/' if several else ''}{p.version}" for p in s.players
+        )
         return EnvError(f"{exc}, in the match {names}, episode {sl[1]} (seed {s.seed + sl[1]})")
 
     def start(c: int) -> None:
@@ -528,8 +632,11 @@ def play_episodes(env: EnvContext, specs: Sequence[MatchSpec], episodes: Sequenc
         i, k = queue.popleft()
         s = specs[i]
         m = copies[c]
-        m.set_opponents(FixedOpponents({p.team: policy(p) for p in s.players},
-                                       {p.team: p.version for p in s.players}))
+        m.set_opponents(
+            FixedOpponents(
+                {p.team: policy(p) for p in s.players}, {p.team: p.version for p in s.players}
+            )
+        )
         slots[c] = (i, k)
         try:
             m.reset(seed=s.seed + k)
@@ -555,9 +662,12 @@ def play_episodes(env: EnvContext, specs: Sequence[MatchSpec], episodes: Sequenc
                 if check and not all_finite(obs):
                     for (c, a), row in zip(members, obs):
                         if not all_finite(row):
-                            raise in_match(c, EnvError(
-                                f"observation of {a} is {nonfinite_kind(row)} "
-                                f"{copies[c].at()}"))
+                            raise in_match(
+                                c,
+                                EnvError(
+                                    f"observation of {a} is {nonfinite_kind(row)} {copies[c].at()}"
+                                ),
+                            )
                 acts = opp.act(obs, deterministic=det)
                 for (c, a), act in zip(members, acts):
                     actions[c][a] = act
@@ -573,7 +683,8 @@ def play_episodes(env: EnvContext, specs: Sequence[MatchSpec], episodes: Sequenc
                 if out.done:
                     assert out.result is not None
                     new.setdefault(sl[0], {})[sl[1]] = EpisodeOutcome(
-                        out.winner, out.result.length, out.result.team_returns())
+                        out.winner, out.result.length, out.result.team_returns()
+                    )
                     done += 1
                     if on_episode is not None:
                         on_episode(done)
@@ -604,8 +715,10 @@ def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome]
             runs = {d: stack.enter_context(EvalRun(d)) for d in share.run_dirs}
             env = runs[share.env_dir].env
             if env.fingerprint != share.fingerprint:
-                raise RunStateError(f"{share.env_dir}/config.yaml changed while the matches "
-                                    f"were played; run the command again")
+                raise RunStateError(
+                    f"{share.env_dir}/config.yaml changed while the matches "
+                    f"were played; run the command again"
+                )
             policies: dict[tuple[str, str], Opponent] = {}
 
             def policy(p: Player) -> Opponent:
@@ -616,7 +729,7 @@ def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome]
 
             new, steps = play_episodes(env, share.specs, share.episodes, policy, share.n_envs)
         return {(i, k): o for i, eps in new.items() for k, o in eps.items()}, steps
-    except Exception as exc:  # noqa: BLE001 - raised again by the driver
+    except Exception as exc:
         return TaskFault.of(exc)
 
 
@@ -647,9 +760,13 @@ class MatchRunner:
         #: ``(run dir, key, spec, outcomes)`` of the rows ``play(save=False)`` did not store
         self.unsaved: list[tuple[str, str, MatchSpec, list[EpisodeOutcome]]] = []
 
-    def play(self, specs: Sequence[MatchSpec], runs: Sequence[EvalRun],
-             on_episode: Callable[[int], None] | None = None,
-             save: bool = True) -> list[MatchResult]:
+    def play(
+        self,
+        specs: Sequence[MatchSpec],
+        runs: Sequence[EvalRun],
+        on_episode: Callable[[int], None] | None = None,
+        save: bool = True,
+    ) -> list[MatchResult]:
         """Play (or read from the cache) every match in ``specs``.
 
         Args:
@@ -666,8 +783,9 @@ class MatchRunner:
         for s in specs:
             teams = sorted(p.team for p in s.players)
             if teams != sorted(self.env.teams):
-                raise TeamSpecError(f"a match needs one player per team {sorted(self.env.teams)};"
-                                    f" got {teams}")
+                raise TeamSpecError(
+                    f"a match needs one player per team {sorted(self.env.teams)}; got {teams}"
+                )
             if s.episodes < 1:
                 raise ConfigError(f"episodes={s.episodes}: must be at least 1")
             for p in s.players:
@@ -691,7 +809,8 @@ class MatchRunner:
             have.append(best)
         queue = [(i, k) for i, s in enumerate(specs) for k in range(len(have[i]), s.episodes)]
         env_dir = next((d for d, r in by_dir.items() if r.env is self.env), None) or next(
-            (d for d, r in by_dir.items() if r.env.fingerprint == fp), None)
+            (d for d, r in by_dir.items() if r.env.fingerprint == fp), None
+        )
         if queue and self.workers is not None and env_dir is not None:
             new = self._play_on_workers(specs, queue, by_dir, env_dir, on_episode)
         else:
@@ -723,15 +842,20 @@ class MatchRunner:
         results, counted = [], set()
         for s, key in zip(all_specs, all_keys):
             outcomes, played = stored[key]
-            results.append(MatchResult(s, outcomes[: s.episodes],
-                                       played=0 if key in counted else played))
+            results.append(
+                MatchResult(s, outcomes[: s.episodes], played=0 if key in counted else played)
+            )
             counted.add(key)
         return results
 
-    def _play_on_workers(self, specs: Sequence[MatchSpec], queue: Sequence[tuple[int, int]],
-                         by_dir: dict[str, EvalRun], env_dir: str,
-                         on_episode: Callable[[int], None] | None
-                         ) -> dict[int, dict[int, EpisodeOutcome]]:
+    def _play_on_workers(
+        self,
+        specs: Sequence[MatchSpec],
+        queue: Sequence[tuple[int, int]],
+        by_dir: dict[str, EvalRun],
+        env_dir: str,
+        on_episode: Callable[[int], None] | None,
+    ) -> dict[int, dict[int, EpisodeOutcome]]:
         """Split ``queue`` into one contiguous share per worker, play the shares there and
         gather the outcomes (each episode's outcome depends only on its match and index)."""
         ex = self.workers.executor if isinstance(self.workers, Workers) else self.workers
@@ -739,15 +863,21 @@ class MatchRunner:
         bounds = [len(queue) * j // n for j in range(n + 1)]
         shares, maps = [], []
         for j in range(n):
-            part = queue[bounds[j]:bounds[j + 1]]
+            part = queue[bounds[j] : bounds[j + 1]]
             local = list(dict.fromkeys(i for i, _ in part))  # spec indices, in order
             index = {i: li for li, i in enumerate(local)}
             share_specs = tuple(specs[i] for i in local)
-            runs = tuple(dict.fromkeys([env_dir, *(p.run for s in share_specs
-                                                   for p in s.players)]))
-            shares.append(MatchShare(env_dir, self.env.fingerprint, runs, share_specs,
-                                     tuple((index[i], k) for i, k in part),
-                                     min(self.n_envs, len(part))))
+            runs = tuple(dict.fromkeys([env_dir, *(p.run for s in share_specs for p in s.players)]))
+            shares.append(
+                MatchShare(
+                    env_dir,
+                    self.env.fingerprint,
+                    runs,
+                    share_specs,
+                    tuple((index[i], k) for i, k in part),
+                    min(self.n_envs, len(part)),
+                )
+            )
             maps.append(local)
         new: dict[int, dict[int, EpisodeOutcome]] = {}
         done = 0
@@ -758,9 +888,11 @@ class MatchRunner:
                 if isinstance(res, TaskFault):
                     raise res.error("on a match worker")
                 if isinstance(res, TaskFailed):
-                    raise RunStateError(f"a match worker failed: {res.message.rstrip('.')}; "
-                                        f"run the command again (nothing of these matches "
-                                        f"was stored)")
+                    raise RunStateError(
+                        f"a match worker failed: {res.message.rstrip('.')}; "
+                        f"run the command again (nothing of these matches "
+                        f"was stored)"
+                    )
                 outcomes, steps = res
                 for (li, k), o in outcomes.items():
                     new.setdefault(maps[j][li], {})[k] = o
@@ -780,7 +912,8 @@ def check_same_env(runs: Sequence[EvalRun]) -> EnvContext:
                 f"runs were trained on different envs: {first.dir} has "
                 f"{first.env.pack.name} {first.env.params.model_dump(mode='json')} and teams "
                 f"{first.env.teams}, {r.dir} has {r.env.pack.name} "
-                f"{r.env.params.model_dump(mode='json')} and teams {r.env.teams}")
+                f"{r.env.params.model_dump(mode='json')} and teams {r.env.teams}"
+            )
     return first.env
 
 
@@ -812,11 +945,15 @@ def make_scorer(env: EnvContext, metric: str, long_team: str | None = None) -> S
         raise ConfigError(f"metric={metric!r}; accepted: win, length")
     team = long_team or ("prey" if "prey" in env.teams else None)
     if team is None or team not in env.teams:
-        raise ConfigError(f"metric=length needs long_team=TEAM (the team that wants long "
-                          f"episodes); got {long_team!r}, teams: {', '.join(env.teams)}")
+        raise ConfigError(
+            f"metric=length needs long_team=TEAM (the team that wants long "
+            f"episodes); got {long_team!r}, teams: {', '.join(env.teams)}"
+        )
     max_len = env.max_length()
     if max_len is None:
-        raise ConfigError(f"metric=length needs the env's step limit, but the parameters of "
-                          f"env {env.pack.name!r} name none (max_cycles, max_steps); "
-                          f"use metric=win")
+        raise ConfigError(
+            f"metric=length needs the env's step limit, but the parameters of "
+            f"env {env.pack.name!r} name none (max_cycles, max_steps); "
+            f"use metric=win"
+        )
     return Scorer("length", team, max_len)

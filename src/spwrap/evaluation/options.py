@@ -27,10 +27,14 @@ class _Options(BaseModel):
 class RayOptions(_Options):
     """``ray.*``: where the match workers of ``executor=ray`` run."""
 
-    address: str | None = Field(None, description="a running Ray cluster to join (auto, "
-                                "ray://host:10001); default: start Ray on this machine")
-    num_cpus_per_task: float = Field(1.0, gt=0, description="CPUs Ray reserves for each "
-                                     "share of the matches")
+    address: str | None = Field(
+        None,
+        description="a running Ray cluster to join (auto, "
+        "ray://host:10001); default: start Ray on this machine",
+    )
+    num_cpus_per_task: float = Field(
+        1.0, gt=0, description="CPUs Ray reserves for each share of the matches"
+    )
 
 
 class MatchOptions(_Options):
@@ -41,8 +45,9 @@ class MatchOptions(_Options):
     deterministic: bool = Field(True, description="policies act deterministically")
     n_envs: int = Field(64, ge=1, description="env copies stepped together")
     metric: Metric = Field("win", description="performance: win rate or episode length")
-    long_team: str | None = Field(None, description="metric=length: the team that wants long "
-                                                    "episodes (default: prey)")
+    long_team: str | None = Field(
+        None, description="metric=length: the team that wants long episodes (default: prey)"
+    )
 
 
 class ExecutorOptions(_Options):
@@ -50,10 +55,15 @@ class ExecutorOptions(_Options):
     :meth:`spwrap.evaluation.matches.Workers.of` these and plays inside ``playing_on``."""
 
     executor: Literal["local", "ray", None] = Field(
-        None, description="play the matches on workers: local (a pool of processes) or ray; "
-        "the same results and cache rows as in this process (the default)")
-    max_parallel: int | None = Field(None, ge=1, description="workers at once (default: the "
-                                     "cores, or Ray's CPUs / ray.num_cpus_per_task)")
+        None,
+        description="play the matches on workers: local (a pool of processes) or ray; "
+        "the same results and cache rows as in this process (the default)",
+    )
+    max_parallel: int | None = Field(
+        None,
+        ge=1,
+        description="workers at once (default: the cores, or Ray's CPUs / ray.num_cpus_per_task)",
+    )
     ray: RayOptions = Field(default_factory=RayOptions, description="executor=ray settings")
 
 
@@ -62,8 +72,9 @@ class _TournamentKeys(MatchOptions):
 
 
 class _CrosstestKeys(MatchOptions):
-    search_radius: int = Field(3, ge=1, description="the best version is searched in the "
-                                                    "last r rounds")
+    search_radius: int = Field(
+        3, ge=1, description="the best version is searched in the last r rounds"
+    )
 
 
 class TournamentOptions(ExecutorOptions, _TournamentKeys):
@@ -76,8 +87,9 @@ class CrosstestOptions(ExecutorOptions, _CrosstestKeys):
 
 class ReportOptions(_TournamentKeys):
     search_radius: int = Field(3, ge=1)
-    out: str | None = Field(None, description="folder of report.html and report.md "
-                                              "(default: the first run)")
+    out: str | None = Field(
+        None, description="folder of report.html and report.md (default: the first run)"
+    )
 
 
 def parse_options(args: Sequence[str] | Mapping[str, Any], model: type[M], command: str) -> M:
@@ -91,8 +103,10 @@ def parse_options(args: Sequence[str] | Mapping[str, Any], model: type[M], comma
         for arg in args:
             key, sep, value = str(arg).partition("=")
             if not sep or not key.strip():
-                raise ConfigError(f"{command}: expected key=value, got {arg!r}; keys: "
-                                  + ", ".join(model.model_fields))
+                raise ConfigError(
+                    f"{command}: expected key=value, got {arg!r}; keys: "
+                    + ", ".join(model.model_fields)
+                )
             pairs.append((key.strip(), parse_value(value)))
     for key, value in pairs:  # ray.address=auto -> {"ray": {"address": "auto"}}
         try:

@@ -48,15 +48,21 @@ def _trajectory(env: Any) -> tuple[dict[str, np.ndarray] | None, int]:
     if callable(traj):
         traj = traj()
     dims = getattr(env, "trajectory_dims", None) or (getattr(env, "metadata", None) or {}).get(
-        "trajectory_dims", 2)
+        "trajectory_dims", 2
+    )
     if not isinstance(traj, Mapping):
         return None, int(dims)
     return {a: np.asarray(x) for a, x in traj.items()}, int(dims)
 
 
-def play_episode(run: EvalRun, versions: Mapping[str, str | int] | None = None, seed: int = 0,
-                 deterministic: bool = True, render: bool = True,
-                 max_frames: int = 2000) -> EpisodeRecording:
+def play_episode(
+    run: EvalRun,
+    versions: Mapping[str, str | int] | None = None,
+    seed: int = 0,
+    deterministic: bool = True,
+    render: bool = True,
+    max_frames: int = 2000,
+) -> EpisodeRecording:
     """Play one episode of ``run``'s env.
 
     Args:
@@ -75,10 +81,20 @@ def play_episode(run: EvalRun, versions: Mapping[str, str | int] | None = None, 
     env = run.env.make_env(render_mode="rgb_array" if render else None)
     check = run.env.check_finite
     try:
-        m = Match(env, run.env.teams, learner="", outcome=run.env.outcome, where="the episode",
-                  check_finite=check)
-        m.set_opponents(FixedOpponents({t: run.policy(p) for t, p in players.items()},
-                                       {t: p.version for t, p in players.items()}))
+        m = Match(
+            env,
+            run.env.teams,
+            learner="",
+            outcome=run.env.outcome,
+            where="the episode",
+            check_finite=check,
+        )
+        m.set_opponents(
+            FixedOpponents(
+                {t: run.policy(p) for t, p in players.items()},
+                {t: p.version for t, p in players.items()},
+            )
+        )
         frames: list[np.ndarray] = []
 
         def grab() -> None:
@@ -88,11 +104,14 @@ def play_episode(run: EvalRun, versions: Mapping[str, str | int] | None = None, 
                 except SpwrapError:
                     raise
                 except Exception as exc:
-                    raise EnvError(f"env raised {describe_exception(exc)} in render() "
-                                   f"{m.at()}") from exc
+                    raise EnvError(
+                        f"env raised {describe_exception(exc)} in render() {m.at()}"
+                    ) from exc
                 if frame is None:
-                    raise RenderError(f"env {run.env.pack.name!r} rendered no rgb_array frame; "
-                                      f"play without --gif (trajectory only)")
+                    raise RenderError(
+                        f"env {run.env.pack.name!r} rendered no rgb_array frame; "
+                        f"play without --gif (trajectory only)"
+                    )
                 frames.append(np.asarray(frame, dtype=np.uint8))
 
         try:
@@ -103,8 +122,7 @@ def play_episode(run: EvalRun, versions: Mapping[str, str | int] | None = None, 
                 for _, agent, opp in m.opponent_agents():
                     obs = np.asarray(m.obs[agent])
                     if check and not all_finite(obs):
-                        raise EnvError(f"observation of {agent} is {nonfinite_kind(obs)} "
-                                       f"{m.at()}")
+                        raise EnvError(f"observation of {agent} is {nonfinite_kind(obs)} {m.at()}")
                     actions[agent] = opp.act(obs[None], deterministic=deterministic)[0]
                 out = m.step(actions)
                 grab()
@@ -136,11 +154,14 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...]) 
         ConfigError: one line saying what is wrong and what would be accepted.
     """
     p = Path(path)
-    accepted = (suffixes[0] if len(suffixes) == 1
-                else f"{', '.join(suffixes[:-1])} or {suffixes[-1]}")
+    accepted = (
+        suffixes[0] if len(suffixes) == 1 else f"{', '.join(suffixes[:-1])} or {suffixes[-1]}"
+    )
     if p.is_dir():
-        raise ConfigError(f"{option} {p} is a folder; give a file name ending in {accepted}, "
-                          f"e.g. {p / ('episode' + suffixes[0])}")
+        raise ConfigError(
+            f"{option} {p} is a folder; give a file name ending in {accepted}, "
+            f"e.g. {p / ('episode' + suffixes[0])}"
+        )
     if p.suffix.lower() not in suffixes:
         got = f"not {p.suffix!r}" if p.suffix else "it has no extension"
         raise ConfigError(f"{option} {p}: the file name must end in {accepted} ({got})")
@@ -150,13 +171,15 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...]) 
     if not folder.is_dir():
         raise ConfigError(f"{option} {p}: {folder} is not a folder; choose a path in a folder")
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise ConfigError(f"{option} {p}: cannot write in {folder} (permission denied); "
-                          f"choose a writable folder")
+        raise ConfigError(
+            f"{option} {p}: cannot write in {folder} (permission denied); choose a writable folder"
+        )
     return p
 
 
-def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 10.0,
-             min_width: int = 240) -> Path:
+def save_gif(
+    frames: list[np.ndarray], path: str | Path, fps: float = 10.0, min_width: int = 240
+) -> Path:
     """Write frames as an animated GIF, atomically; small frames are scaled up (nearest
     neighbour). Missing parent folders are created."""
     from PIL import Image
@@ -175,7 +198,13 @@ def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 10.0,
             img = img.resize((w * scale, h * scale), Image.NEAREST)
         images.append(img.convert("P", palette=Image.ADAPTIVE))
     buf = io.BytesIO()
-    images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], loop=0,
-                   duration=max(20, int(1000 / fps)))
+    images[0].save(
+        buf,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        loop=0,
+        duration=max(20, int(1000 / fps)),
+    )
     atomic_write(path, buf.getvalue())
     return path

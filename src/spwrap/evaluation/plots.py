@@ -27,8 +27,12 @@ from matplotlib.ticker import MaxNLocator
 from spwrap.evaluation.tournament import TournamentMatrix, short_label
 from spwrap.store import RunStore
 
-CURVES = (("win_rate", "win rate"), ("mean_reward", "mean reward"),
-          ("mean_ep_length", "mean episode length"), ("elo", "online Elo"))
+CURVES = (
+    ("win_rate", "win rate"),
+    ("mean_reward", "mean reward"),
+    ("mean_ep_length", "mean episode length"),
+    ("elo", "online Elo"),
+)
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -56,8 +60,9 @@ def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def curve_stats(runs: Sequence[list[dict[str, Any]]], team: str, key: str
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def curve_stats(
+    runs: Sequence[list[dict[str, Any]]], team: str, key: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rounds, mean, std) of ``key`` for ``team`` over runs (populations averaged first)."""
     per_run: list[dict[int, float]] = []
     for rows in runs:
@@ -75,8 +80,9 @@ def curve_stats(runs: Sequence[list[dict[str, Any]]], team: str, key: str
     return np.array(rounds), np.array(mean), np.array(std)
 
 
-def training_curves(run_dirs: Sequence[Path], path: Path,
-                    groups: Sequence[str] | None = None) -> Path | None:
+def training_curves(
+    run_dirs: Sequence[Path], path: Path, groups: Sequence[str] | None = None
+) -> Path | None:
     """Curves of every team; with several runs, mean +- std over the runs of each group
     (``groups[i]`` names run i's group, e.g. its sampler). None when no run has metrics."""
     data = [read_metrics(d) for d in run_dirs]
@@ -94,8 +100,11 @@ def training_curves(run_dirs: Sequence[Path], path: Path,
                 x, m, s = curve_stats(sel, team, key)
                 if not len(x):
                     continue
-                label = f"{team} ({g}, {len(sel)} runs)" if g and len(sel) > 1 else \
-                    (f"{team} ({g})" if g else team)
+                label = (
+                    f"{team} ({g}, {len(sel)} runs)"
+                    if g and len(sel) > 1
+                    else (f"{team} ({g})" if g else team)
+                )
                 (line,) = ax.plot(x, m, marker="o", ms=3, label=label)
                 if len(sel) > 1:
                     ax.fill_between(x, m - s, m + s, alpha=0.2, color=line.get_color())
@@ -112,9 +121,13 @@ def training_curves(run_dirs: Sequence[Path], path: Path,
 GROUP_CURVES = (("win_rate", "win rate"), ("mean_ep_length", "mean episode length"))
 
 
-def group_curves(run_dirs: Sequence[Path], groups: Sequence[str], folder: Path,
-                 metrics: Sequence[tuple[str, str]] = GROUP_CURVES, prefix: str = "sweep"
-                 ) -> list[Path]:
+def group_curves(
+    run_dirs: Sequence[Path],
+    groups: Sequence[str],
+    folder: Path,
+    metrics: Sequence[tuple[str, str]] = GROUP_CURVES,
+    prefix: str = "sweep",
+) -> list[Path]:
     """One figure per metric (``folder/<prefix>_<metric>.png``), one axis per team, and in it
     per group (``groups[i]`` names run i's group) the mean over its runs (seeds) per round
     with a band of +- one standard deviation (no band for a group of one run). Metrics
@@ -149,8 +162,16 @@ def group_curves(run_dirs: Sequence[Path], groups: Sequence[str], folder: Path,
     return paths
 
 
-def _heatmap(ax: Any, data: np.ndarray, xlabels: list[str], ylabels: list[str], cmap: str,
-             vmin: float | None, vmax: float | None, fmt: str) -> Any:
+def _heatmap(
+    ax: Any,
+    data: np.ndarray,
+    xlabels: list[str],
+    ylabels: list[str],
+    cmap: str,
+    vmin: float | None,
+    vmax: float | None,
+    fmt: str,
+) -> Any:
     im = ax.imshow(data, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
     ax.set_xticks(range(len(xlabels)), xlabels, rotation=60, fontsize=7)
     ax.set_yticks(range(len(ylabels)), ylabels, fontsize=7)
@@ -159,8 +180,15 @@ def _heatmap(ax: Any, data: np.ndarray, xlabels: list[str], ylabels: list[str], 
             if not np.isnan(v):
                 r, g, b, _ = im.cmap(im.norm(v))
                 dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5
-                ax.text(x, y, format(v, fmt), ha="center", va="center", fontsize=6,
-                        color="white" if dark else "black")
+                ax.text(
+                    x,
+                    y,
+                    format(v, fmt),
+                    ha="center",
+                    va="center",
+                    fontsize=6,
+                    color="white" if dark else "black",
+                )
     return im
 
 
@@ -186,20 +214,27 @@ def tournament_heatmaps(m: TournamentMatrix, folder: Path) -> list[Path]:
     return paths
 
 
-def sampling_frequencies(store: RunStore) -> dict[tuple[str, str], tuple[np.ndarray, list[str],
-                                                                          list[int]]]:
+def sampling_frequencies(
+    store: RunStore,
+) -> dict[tuple[str, str], tuple[np.ndarray, list[str], list[int]]]:
     """From the ``picks`` table: for each (learner team, opponent team), the share of picks
     of each opponent version (rows, training order) in each round (columns)."""
     versions = {v.id: v for v in store.versions()}
     rows = store.conn.execute(
         "SELECT round, team, opponent_team, opponent_version, count(*) AS n FROM picks "
-        "GROUP BY round, team, opponent_team, opponent_version").fetchall()
+        "GROUP BY round, team, opponent_team, opponent_version"
+    ).fetchall()
     out = {}
     for team, opp in sorted({(r["team"], r["opponent_team"]) for r in rows}):
         sel = [r for r in rows if r["team"] == team and r["opponent_team"] == opp]
-        vids = sorted({r["opponent_version"] for r in sel},
-                      key=lambda v: (versions[v].round, versions[v].idx, versions[v].population)
-                      if v in versions else (10**9, 0, 0))
+        vids = sorted(
+            {r["opponent_version"] for r in sel},
+            key=lambda v: (
+                (versions[v].round, versions[v].idx, versions[v].population)
+                if v in versions
+                else (10**9, 0, 0)
+            ),
+        )
         rounds = sorted({int(r["round"]) for r in sel})
         mat = np.zeros((len(vids), len(rounds)))
         for r in sel:
@@ -216,8 +251,10 @@ def sampling_heatmaps(store: RunStore, folder: Path) -> list[Path]:
         fig = Figure(figsize=(max(4.5, 0.3 * len(rounds) + 3), max(3.5, 0.2 * len(vids) + 2)))
         ax = fig.subplots()
         pops = {v.rsplit("-", 2)[-2] for v in vids if v.count("-") >= 2}
-        labels = [v.rsplit("-", 1)[-1] if len(pops) <= 1 else "-".join(v.rsplit("-", 2)[-2:])
-                  for v in vids]
+        labels = [
+            v.rsplit("-", 1)[-1] if len(pops) <= 1 else "-".join(v.rsplit("-", 2)[-2:])
+            for v in vids
+        ]
         im = _heatmap(ax, mat, [str(r) for r in rounds], labels, "magma", 0.0, None, ".2f")
         fig.colorbar(im, ax=ax, label="share of picks")
         ax.set_xlabel(f"round ({team} training)")
@@ -228,8 +265,12 @@ def sampling_heatmaps(store: RunStore, folder: Path) -> list[Path]:
     return paths
 
 
-def ratings_plot(elo: Mapping[str, float], order: Mapping[str, list[str]],
-                 mass: Mapping[str, Mapping[str, float]], path: Path) -> Path | None:
+def ratings_plot(
+    elo: Mapping[str, float],
+    order: Mapping[str, list[str]],
+    mass: Mapping[str, Mapping[str, float]],
+    path: Path,
+) -> Path | None:
     """Elo of each version in training order per team, and the Nash / alpha-rank mass.
 
     Args:
@@ -252,23 +293,29 @@ def ratings_plot(elo: Mapping[str, float], order: Mapping[str, list[str]],
     vids = [v for vs in order.values() for v in vs if any(v in m for m in mass.values())]
     width = 0.8 / max(1, len(mass))
     for k, (name, m) in enumerate(mass.items()):
-        ax2.bar(np.arange(len(vids)) + k * width, [m.get(v, 0.0) for v in vids], width,
-                label=name)
-    ax2.set_xticks(np.arange(len(vids)) + 0.4 - width / 2,
-                   [v.split("-")[0][:4] + v.rsplit("-", 1)[-1] for v in vids],
-                   rotation=70, fontsize=6)
+        ax2.bar(np.arange(len(vids)) + k * width, [m.get(v, 0.0) for v in vids], width, label=name)
+    ax2.set_xticks(
+        np.arange(len(vids)) + 0.4 - width / 2,
+        [v.split("-")[0][:4] + v.rsplit("-", 1)[-1] for v in vids],
+        rotation=70,
+        fontsize=6,
+    )
     ax2.set_title("equilibrium mass of tournament versions")
     ax2.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
 
 
-def trajectory_plot(traj: Mapping[str, np.ndarray], teams: Mapping[str, list[str]], path: Path,
-                    dims: int = 2, title: str = "") -> Path | None:
+def trajectory_plot(
+    traj: Mapping[str, np.ndarray],
+    teams: Mapping[str, list[str]],
+    path: Path,
+    dims: int = 2,
+    title: str = "",
+) -> Path | None:
     """Paths of every agent in one episode; None when the arrays are not positions."""
     arrays = {a: np.asarray(x, dtype=np.float64) for a, x in traj.items()}
-    if not arrays or any(x.ndim != 2 or x.shape[1] < dims or len(x) == 0
-                         for x in arrays.values()):
+    if not arrays or any(x.ndim != 2 or x.shape[1] < dims or len(x) == 0 for x in arrays.values()):
         return None
     fig = Figure(figsize=(5.5, 5))
     ax = fig.add_subplot(projection="3d" if dims == 3 else None)

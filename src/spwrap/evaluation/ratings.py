@@ -39,8 +39,9 @@ def elo_update(ra: float, rb: float, score_a: float, k: float) -> tuple[float, f
     return ra + delta, rb - delta
 
 
-def elo_ratings(games: Iterable[Game], k: float = 16.0, initial: float = 1000.0
-                ) -> dict[str, float]:
+def elo_ratings(
+    games: Iterable[Game], k: float = 16.0, initial: float = 1000.0
+) -> dict[str, float]:
     """Sequential Elo over ``games`` in the order given; every player starts at ``initial``."""
     _check_k(k)
     ratings: dict[str, float] = {}
@@ -77,8 +78,9 @@ class OnlineElo:
         1016.0
     """
 
-    def __init__(self, k: float = 16.0, initial: float = 1000.0,
-                 update_opponents: bool = True) -> None:
+    def __init__(
+        self, k: float = 16.0, initial: float = 1000.0, update_opponents: bool = True
+    ) -> None:
         _check_k(k)
         self.k = float(k)
         self.initial = float(initial)
@@ -107,8 +109,9 @@ class OnlineElo:
         if self.update_opponents:
             self.versions[opponent_version] = rb2
 
-    def record_outcome(self, learner: str, team: str, opponents: dict[str, str],
-                       winner: str | None, sep: str = "&") -> None:
+    def record_outcome(
+        self, learner: str, team: str, opponents: dict[str, str], winner: str | None, sep: str = "&"
+    ) -> None:
         """One finished episode as the trainer sees it: the learner of ``team`` against
         ``opponents`` (team -> version label, as in the ``episodes`` table), won by ``winner``
         (None: a draw). With several opponent teams, each counts as one game. An ensemble
@@ -129,8 +132,12 @@ class OnlineElo:
                     self.versions[v] = self.version_rating(v) + (rb2 - rb)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"k": self.k, "initial": self.initial, "learners": dict(self.learners),
-                "versions": dict(self.versions)}
+        return {
+            "k": self.k,
+            "initial": self.initial,
+            "learners": dict(self.learners),
+            "versions": dict(self.versions),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.learners = {k: float(v) for k, v in state.get("learners", {}).items()}
@@ -149,8 +156,7 @@ class SkillRating:
         return self.mu - 3.0 * self.sigma
 
 
-def openskill_ratings(games: Iterable[Game], model: str = "PlackettLuce"
-                      ) -> dict[str, SkillRating]:
+def openskill_ratings(games: Iterable[Game], model: str = "PlackettLuce") -> dict[str, SkillRating]:
     """OpenSkill ratings (the ``openskill`` library) of every player of ``games``."""
     from openskill import models
 
@@ -158,8 +164,9 @@ def openskill_ratings(games: Iterable[Game], model: str = "PlackettLuce"
         m = getattr(models, model)()
     except AttributeError:
         names = [n for n in models.__all__ if n[0].isupper()] if hasattr(models, "__all__") else []
-        raise ConfigError(f"unknown openskill model {model!r}; available: "
-                          + ", ".join(names or ["PlackettLuce"])) from None
+        raise ConfigError(
+            f"unknown openskill model {model!r}; available: " + ", ".join(names or ["PlackettLuce"])
+        ) from None
     ratings: dict[str, Any] = {}
     for a, b, s in games:
         ra = ratings.get(a) or m.rating(name=a)
@@ -184,12 +191,20 @@ def _maxent_refine(payoff: np.ndarray, p0: np.ndarray, value: float, tol: float)
     def grad(p: np.ndarray) -> np.ndarray:
         return np.log(np.clip(p, 1e-12, 1.0)) + 1.0
 
-    cons = [{"type": "eq", "fun": lambda p: np.sum(p) - 1.0, "jac": lambda p: np.ones(n)},
-            {"type": "ineq", "fun": lambda p: payoff.T @ p - value + tol,
-             "jac": lambda p: payoff.T}]
+    cons = [
+        {"type": "eq", "fun": lambda p: np.sum(p) - 1.0, "jac": lambda p: np.ones(n)},
+        {"type": "ineq", "fun": lambda p: payoff.T @ p - value + tol, "jac": lambda p: payoff.T},
+    ]
     start = 0.5 * p0 + 0.5 / n  # interior start; SLSQP pulls it back onto the polytope
-    res = minimize(neg_entropy, start, jac=grad, bounds=[(0.0, 1.0)] * n, constraints=cons,
-                   method="SLSQP", options={"maxiter": 200, "ftol": 1e-12})
+    res = minimize(
+        neg_entropy,
+        start,
+        jac=grad,
+        bounds=[(0.0, 1.0)] * n,
+        constraints=cons,
+        method="SLSQP",
+        options={"maxiter": 200, "ftol": 1e-12},
+    )
     p = np.clip(res.x, 0.0, None) if res.success else p0
     p = p / p.sum()
     if np.min(payoff.T @ p) < value - 10 * tol:  # refinement failed: keep the LP solution
@@ -197,8 +212,9 @@ def _maxent_refine(payoff: np.ndarray, p0: np.ndarray, value: float, tol: float)
     return p
 
 
-def zero_sum_nash(payoff: np.ndarray, maxent: bool = True, tol: float = 1e-7
-                  ) -> tuple[np.ndarray, np.ndarray, float]:
+def zero_sum_nash(
+    payoff: np.ndarray, maxent: bool = True, tol: float = 1e-7
+) -> tuple[np.ndarray, np.ndarray, float]:
     """A Nash equilibrium ``(p, q, value)`` of the zero-sum game with row payoff ``payoff``.
 
     The row player mixes with ``p`` and gets ``p @ payoff @ q = value``; the column player
@@ -216,8 +232,15 @@ def zero_sum_nash(payoff: np.ndarray, maxent: bool = True, tol: float = 1e-7
         c[-1] = -1.0
         a_ub = np.hstack([-m.T, np.ones((n_cols, 1))])
         a_eq = np.hstack([np.ones((1, n_rows)), np.zeros((1, 1))])
-        res = linprog(c, A_ub=a_ub, b_ub=np.zeros(n_cols), A_eq=a_eq, b_eq=[1.0],
-                      bounds=[(0, None)] * n_rows + [(None, None)], method="highs")
+        res = linprog(
+            c,
+            A_ub=a_ub,
+            b_ub=np.zeros(n_cols),
+            A_eq=a_eq,
+            b_eq=[1.0],
+            bounds=[(0, None)] * n_rows + [(None, None)],
+            method="highs",
+        )
         assert res.success, res.message
         p = np.clip(res.x[:-1], 0.0, None)
         return p / p.sum(), float(res.x[-1])
@@ -310,8 +333,7 @@ def alpha_rank_single(payoff: np.ndarray, alpha: float = 10.0, m: int = 50) -> n
     return _stationary(c)
 
 
-def alpha_rank(payoffs: Sequence[np.ndarray], alpha: float = 10.0, m: int = 50
-               ) -> list[np.ndarray]:
+def alpha_rank(payoffs: Sequence[np.ndarray], alpha: float = 10.0, m: int = 50) -> list[np.ndarray]:
     """Multi-population alpha-rank.
 
     Args:
@@ -328,8 +350,10 @@ def alpha_rank(payoffs: Sequence[np.ndarray], alpha: float = 10.0, m: int = 50
     tables = [np.asarray(t, dtype=np.float64) for t in payoffs]
     shape = tables[0].shape
     if len(shape) != len(tables) or any(t.shape != shape for t in tables):
-        raise ConfigError(f"alpha-rank needs one payoff table per population, each with one "
-                          f"axis per population; got shapes {[t.shape for t in tables]}")
+        raise ConfigError(
+            f"alpha-rank needs one payoff table per population, each with one "
+            f"axis per population; got shapes {[t.shape for t in tables]}"
+        )
     profiles = list(np.ndindex(*shape))
     index = {pr: i for i, pr in enumerate(profiles)}
     eta = 1.0 / sum(n - 1 for n in shape) if sum(n - 1 for n in shape) else 1.0
@@ -339,7 +363,7 @@ def alpha_rank(payoffs: Sequence[np.ndarray], alpha: float = 10.0, m: int = 50
             for s in range(n_k):
                 if s == pr[k]:
                     continue
-                to = pr[:k] + (s,) + pr[k + 1:]
+                to = pr[:k] + (s,) + pr[k + 1 :]
                 diff = tables[k][to] - tables[k][pr]
                 c[i, index[to]] = eta * _fixation(np.full(m - 1, diff), alpha)
         c[i, i] = 1.0 - c[i].sum()
@@ -374,10 +398,16 @@ class RunRatings:
     games: int
 
     def as_dict(self) -> dict[str, Any]:
-        return {"elo": self.elo, "games": self.games,
-                "openskill": {k: {"mu": v.mu, "sigma": v.sigma, "ordinal": v.ordinal}
-                              for k, v in self.openskill.items()},
-                "nash": self.nash, "alpha_rank": self.alpha_rank}
+        return {
+            "elo": self.elo,
+            "games": self.games,
+            "openskill": {
+                k: {"mu": v.mu, "sigma": v.sigma, "ordinal": v.ordinal}
+                for k, v in self.openskill.items()
+            },
+            "nash": self.nash,
+            "alpha_rank": self.alpha_rank,
+        }
 
 
 def games_of_run(run: Any) -> list[Game]:
@@ -399,8 +429,9 @@ def games_of_run(run: Any) -> list[Game]:
     return games
 
 
-def run_ratings(run: Any, matrices: Sequence[Any] = (), k: float = 16.0,
-                alpha: float = 10.0) -> RunRatings:
+def run_ratings(
+    run: Any, matrices: Sequence[Any] = (), k: float = 16.0, alpha: float = 10.0
+) -> RunRatings:
     """Elo and OpenSkill over every stored match of ``run``; Nash averaging and alpha-rank
     of each tournament matrix (payoff: team A's performance P - 0.5, zero-sum)."""
     games = games_of_run(run)

@@ -30,14 +30,24 @@ from spwrap.archive import atomic_write
 from spwrap.errors import ConfigError
 from spwrap.evaluation import plots
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest, save_crosstest
-from spwrap.evaluation.grouped import (GroupedCrosstest, group_rows, mean_ci,
-                                       run_grouped_crosstest, save_grouped, vs_rows)
+from spwrap.evaluation.grouped import (
+    GroupedCrosstest,
+    group_rows,
+    mean_ci,
+    run_grouped_crosstest,
+    save_grouped,
+    vs_rows,
+)
 from spwrap.evaluation.matches import EvalRun
 from spwrap.evaluation.options import CrosstestOptions, ReportOptions, TournamentOptions
 from spwrap.evaluation.play import play_episode
 from spwrap.evaluation.ratings import RunRatings, run_ratings
-from spwrap.evaluation.tournament import (TournamentResult, run_tournament, save_tournament,
-                                          short_label)
+from spwrap.evaluation.tournament import (
+    TournamentResult,
+    run_tournament,
+    save_tournament,
+    short_label,
+)
 from spwrap.sweep_spec import Sweep, SweepRun
 
 
@@ -77,12 +87,14 @@ def _f(x: float | None, fmt: str = ".2f") -> str:
 
 
 def _tournament_options(opts: ReportOptions) -> TournamentOptions:
-    return TournamentOptions(**{k: v for k, v in opts.model_dump().items()
-                                if k in TournamentOptions.model_fields})
+    return TournamentOptions(
+        **{k: v for k, v in opts.model_dump().items() if k in TournamentOptions.model_fields}
+    )
 
 
-def _run_sections(run: EvalRun, opts: ReportOptions, label: str, tres: TournamentResult
-                  ) -> tuple[list[Section], RunRatings, list[Path]]:
+def _run_sections(
+    run: EvalRun, opts: ReportOptions, label: str, tres: TournamentResult
+) -> tuple[list[Section], RunRatings, list[Path]]:
     figs = run.dir / "figures"
     figures: list[Path] = []
     head = f" ({label})" if label else ""
@@ -99,35 +111,47 @@ def _run_sections(run: EvalRun, opts: ReportOptions, label: str, tres: Tournamen
     save_tournament(tres)
     tour = Section(f"Master tournament{head}")
     k = opts.every
-    tour.p(f"Versions 0, {k}, {2 * k}, ... plus the last of each team (every={k}), "
-           f"{opts.episodes} episodes a cell, deterministic={opts.deterministic}, "
-           f"metric={opts.metric}; "
-           f"{tres.played} episodes played now, {tres.cached} from the cache.")
+    tour.p(
+        f"Versions 0, {k}, {2 * k}, ... plus the last of each team (every={k}), "
+        f"{opts.episodes} episodes a cell, deterministic={opts.deterministic}, "
+        f"metric={opts.metric}; "
+        f"{tres.played} episodes played now, {tres.cached} from the cache."
+    )
     for m in tres.matrices:
         ta, tb = m.teams
-        tour.p(f"{ta} vs {tb}: progress score {_f(m.progress)} (share of cells in which the "
-               f"version trained later wins; 1 is the ideal triangular matrix).")
+        tour.p(
+            f"{ta} vs {tb}: progress score {_f(m.progress)} (share of cells in which the "
+            f"version trained later wins; 1 is the ideal triangular matrix)."
+        )
         for p_ in plots.tournament_heatmaps(m, figs):
             figures.append(p_)
             tour.img(p_, p_.stem.replace("_", " "))
-        tour.table([f"{tb} \\ {ta}", *[short_label(p) for p in m.a]],
-                   [[short_label(pb), *[_f(m.perf[i, j]) for i in range(len(m.a))]]
-                    for j, pb in enumerate(m.b)])
+        tour.table(
+            [f"{tb} \\ {ta}", *[short_label(p) for p in m.a]],
+            [
+                [short_label(pb), *[_f(m.perf[i, j]) for i in range(len(m.a))]]
+                for j, pb in enumerate(m.b)
+            ],
+        )
 
     ratings = run_ratings(run, tres.matrices)
-    atomic_write(run.dir / "evaluation" / "ratings.json",
-                 json.dumps(ratings.as_dict(), indent=1).encode())
+    atomic_write(
+        run.dir / "evaluation" / "ratings.json", json.dumps(ratings.as_dict(), indent=1).encode()
+    )
     rat = Section(f"Ratings{head}")
-    rat.p(f"Elo (K=16) and OpenSkill (Plackett-Luce) over all {ratings.games} stored games of "
-          f"this run; Nash averaging (maximum-entropy equilibrium) and alpha-rank (alpha=10, "
-          f"m=50) of the tournament matrix.")
+    rat.p(
+        f"Elo (K=16) and OpenSkill (Plackett-Luce) over all {ratings.games} stored games of "
+        f"this run; Nash averaging (maximum-entropy equilibrium) and alpha-rank (alpha=10, "
+        f"m=50) of the tournament matrix."
+    )
     order: dict[str, list[str]] = {}
     for t in run.teams:
         vs = run.versions(t)
         pops = sorted({v.population for v in vs})
         for pop in pops:
-            order[t if len(pops) == 1 else f"{t} p{pop}"] = [v.id for v in vs
-                                                              if v.population == pop]
+            order[t if len(pops) == 1 else f"{t} p{pop}"] = [
+                v.id for v in vs if v.population == pop
+            ]
     mass: dict[str, dict[str, float]] = {}
     for name, d in ratings.nash.items():
         mass[f"Nash {name}"] = d["mass"]
@@ -141,11 +165,19 @@ def _run_sections(run: EvalRun, opts: ReportOptions, label: str, tres: Tournamen
     ar_mass = {k: v for d in ratings.alpha_rank.values() for k, v in d.items()}
     for vid in sorted(ratings.elo, key=lambda v: -ratings.elo[v]):
         os_ = ratings.openskill.get(vid)
-        rows.append([vid, _f(ratings.elo[vid], ".0f"), _f(os_.ordinal if os_ else None),
-                     _f(nash_mass.get(vid)), _f(nash_skill.get(vid), "+.3f"),
-                     _f(ar_mass.get(vid))])
-    rat.table(["version", "Elo", "OpenSkill ordinal", "Nash mass", "Nash average",
-               "alpha-rank"], rows)
+        rows.append(
+            [
+                vid,
+                _f(ratings.elo[vid], ".0f"),
+                _f(os_.ordinal if os_ else None),
+                _f(nash_mass.get(vid)),
+                _f(nash_skill.get(vid), "+.3f"),
+                _f(ar_mass.get(vid)),
+            ]
+        )
+    rat.table(
+        ["version", "Elo", "OpenSkill ordinal", "Nash mass", "Nash average", "alpha-rank"], rows
+    )
 
     samp = Section(f"Opponent sampling{head}")
     for p_ in plots.sampling_heatmaps(run.store, figs):
@@ -156,12 +188,15 @@ def _run_sections(run: EvalRun, opts: ReportOptions, label: str, tres: Tournamen
 
     traj = Section(f"An episode{head}")
     rec = play_episode(run, {}, seed=opts.seed, deterministic=opts.deterministic, render=False)
-    traj.p(f"Latest versions ({', '.join(p.version for p in rec.players.values())}), seed "
-           f"{opts.seed}: winner {rec.winner or 'none (draw)'} after {rec.length} steps.")
+    traj.p(
+        f"Latest versions ({', '.join(p.version for p in rec.players.values())}), seed "
+        f"{opts.seed}: winner {rec.winner or 'none (draw)'} after {rec.length} steps."
+    )
     path = None
     if rec.trajectory is not None:
-        path = plots.trajectory_plot(rec.trajectory, run.env.teams, figs / "trajectory.png",
-                                     rec.trajectory_dims)
+        path = plots.trajectory_plot(
+            rec.trajectory, run.env.teams, figs / "trajectory.png", rec.trajectory_dims
+        )
     if path is None:
         traj.p("The env exposes no trajectory of positions: no trajectory plot.")
     traj.img(path, "trajectories of the episode")
@@ -169,24 +204,45 @@ def _run_sections(run: EvalRun, opts: ReportOptions, label: str, tres: Tournamen
     return [cfg, curves, tour, rat, samp, traj], ratings, figures
 
 
-def _crosstest_section(res: CrosstestResult, by_sampler: bool = True,
-                       title: str = "Crosstest") -> Section:
+def _crosstest_section(
+    res: CrosstestResult, by_sampler: bool = True, title: str = "Crosstest"
+) -> Section:
     s = Section(title)
-    s.p("gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams; "
+    s.p(
+        "gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams; "
         "a positive total says the row run's teams are stronger than the column run's. "
-        f"{res.played} episodes played now, {res.cached} from the cache.")
-    s.table(["run", *res.labels], [[a, *[f"{res.total[i, j]:+.2f}" for j in range(len(res.labels))]]
-                                   for i, a in enumerate(res.labels)])
+        f"{res.played} episodes played now, {res.cached} from the cache."
+    )
+    s.table(
+        ["run", *res.labels],
+        [
+            [a, *[f"{res.total[i, j]:+.2f}" for j in range(len(res.labels))]]
+            for i, a in enumerate(res.labels)
+        ],
+    )
     index = {lab: i for i, lab in enumerate(res.labels)}
-    s.table(["#", "run", "sampler", "score", *[f"best {t}" for t in res.teams]],
-            [[str(k), lab, res.samplers[index[lab]], f"{sc:+.3f}",
-              *[res.best[index[lab]][t].version for t in res.teams]]
-             for k, (lab, sc) in enumerate(res.ranking, 1)])
+    s.table(
+        ["#", "run", "sampler", "score", *[f"best {t}" for t in res.teams]],
+        [
+            [
+                str(k),
+                lab,
+                res.samplers[index[lab]],
+                f"{sc:+.3f}",
+                *[res.best[index[lab]][t].version for t in res.teams],
+            ]
+            for k, (lab, sc) in enumerate(res.ranking, 1)
+        ],
+    )
     if by_sampler and res.has_seeds:
         s.p("Samplers over seeds: mean and standard deviation of their runs' scores.")
-        s.table(["sampler", "runs", "mean", "std"],
-                [[g, str(d["n"]), f"{d['mean']:+.3f}", f"{d['std']:.3f}"]
-                 for g, d in sorted(res.groups.items(), key=lambda kv: -kv[1]["mean"])])
+        s.table(
+            ["sampler", "runs", "mean", "std"],
+            [
+                [g, str(d["n"]), f"{d['mean']:+.3f}", f"{d['std']:.3f}"]
+                for g, d in sorted(res.groups.items(), key=lambda kv: -kv[1]["mean"])
+            ],
+        )
     return s
 
 
@@ -201,7 +257,8 @@ def _html(title: str, sections: list[Section]) -> str:
         "font-size:.8em;overflow:auto;max-height:22em}table{border-collapse:collapse;",
         "font-size:.85em;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 6px;",
         "text-align:right}th{background:#eee}h2{border-bottom:1px solid #ddd}",
-        "</style></head><body>", f"<h1>{html.escape(title)}</h1>",
+        "</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
     ]
     for sec in sections:
         parts.append(f"<h2>{html.escape(sec.title)}</h2>")
@@ -213,16 +270,20 @@ def _html(title: str, sections: list[Section]) -> str:
             elif kind == "img":
                 path, caption = x
                 data = base64.b64encode(Path(path).read_bytes()).decode()
-                parts.append(f"<figure><img alt='{html.escape(caption)}' "
-                             f"src='data:image/png;base64,{data}'>"
-                             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+                parts.append(
+                    f"<figure><img alt='{html.escape(caption)}' "
+                    f"src='data:image/png;base64,{data}'>"
+                    f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+                )
             elif kind == "table":
                 header, rows = x
-                parts.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header)
-                             + "</tr>")
+                parts.append(
+                    "<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr>"
+                )
                 for r in rows:
-                    parts.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r)
-                                 + "</tr>")
+                    parts.append(
+                        "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
+                    )
                 parts.append("</table>")
     parts.append("</body></html>")
     return "\n".join(parts)
@@ -262,22 +323,30 @@ def check_output_folder(path: str | Path, option: str = "out=") -> Path:
     """
     p = Path(path)
     if p.exists() and not p.is_dir():
-        raise ConfigError(f"{option}{p} is a file; out= names a folder for report.html and "
-                          f"report.md (an existing one or a new one)")
+        raise ConfigError(
+            f"{option}{p} is a file; out= names a folder for report.html and "
+            f"report.md (an existing one or a new one)"
+        )
     folder = p.absolute()
     while not folder.exists() and not folder.is_symlink() and folder != folder.parent:
         folder = folder.parent
     if not folder.is_dir():
-        raise ConfigError(f"{option}{p}: {folder} is a file, not a folder; choose another "
-                          f"folder for report.html and report.md")
+        raise ConfigError(
+            f"{option}{p}: {folder} is a file, not a folder; choose another "
+            f"folder for report.html and report.md"
+        )
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise ConfigError(f"{option}{p}: cannot write in {folder} (permission denied); "
-                          f"choose a writable folder")
+        raise ConfigError(
+            f"{option}{p}: cannot write in {folder} (permission denied); choose a writable folder"
+        )
     return p
 
 
-def build_report(runs: Sequence[EvalRun], opts: ReportOptions,
-                 on_episode: Callable[[int, int], None] | None = None) -> ReportResult:
+def build_report(
+    runs: Sequence[EvalRun],
+    opts: ReportOptions,
+    on_episode: Callable[[int, int], None] | None = None,
+) -> ReportResult:
     """Evaluate ``runs`` (playing only uncached matches) and write the report files."""
     out = check_output_folder(opts.out) if opts.out else runs[0].dir
     sections: list[Section] = []
@@ -290,12 +359,16 @@ def build_report(runs: Sequence[EvalRun], opts: ReportOptions,
     tours = [run_tournament(r, _tournament_options(opts), on_episode) for r in runs]
     cross = None
     if several:
-        copts = CrosstestOptions(**{k: v for k, v in opts.model_dump().items()
-                                    if k in CrosstestOptions.model_fields})
+        copts = CrosstestOptions(
+            **{k: v for k, v in opts.model_dump().items() if k in CrosstestOptions.model_fields}
+        )
         cross = run_crosstest(runs, copts, on_episode)
         s = Section("Training curves of all runs")
-        path = plots.training_curves([r.dir for r in runs], out / "figures" / "curves_all.png",
-                                     [r.cfg.sampler.name for r in runs])
+        path = plots.training_curves(
+            [r.dir for r in runs],
+            out / "figures" / "curves_all.png",
+            [r.cfg.sampler.name for r in runs],
+        )
         s.p("Mean and standard deviation over the runs (seeds) of each sampler.")
         s.img(path, "training curves, all runs")
         if path:
@@ -320,19 +393,22 @@ def build_report(runs: Sequence[EvalRun], opts: ReportOptions,
 
 # --- the report of a sweep ------------------------------------------------------------------
 def _crosstest_options(opts: ReportOptions) -> CrosstestOptions:
-    return CrosstestOptions(**{k: v for k, v in opts.model_dump().items()
-                               if k in CrosstestOptions.model_fields})
+    return CrosstestOptions(
+        **{k: v for k, v in opts.model_dump().items() if k in CrosstestOptions.model_fields}
+    )
 
 
 def _values_text(values: dict[str, Any]) -> str:
     return ", ".join(f"{k}={v}" for k, v in values.items())
 
 
-def _progress_rows(grouped: GroupedCrosstest, names: list[str],
-                   tours: Sequence[TournamentResult]) -> list[list[str]]:
+def _progress_rows(
+    grouped: GroupedCrosstest, names: list[str], tours: Sequence[TournamentResult]
+) -> list[list[str]]:
     """Per group and team pair: the progress scores of its runs, their mean, sd and range."""
-    by_run = {n: {" vs ".join(m.teams): m.progress for m in t.matrices}
-              for n, t in zip(names, tours)}
+    by_run = {
+        n: {" vs ".join(m.teams): m.progress for m in t.matrices} for n, t in zip(names, tours)
+    }
     pairs = list(dict.fromkeys(p for d in by_run.values() for p in d))
     rows = []
     for g in grouped.groups:
@@ -343,15 +419,28 @@ def _progress_rows(grouped: GroupedCrosstest, names: list[str],
                 rows.append([g.label, pair, "0", "-", "-", "-", ", ".join("-" for _ in vals)])
                 continue
             st = mean_ci(ok)
-            rows.append([g.label, pair, str(st.n), f"{st.mean:.3f}", _f(st.sd, ".3f"),
-                         f"{min(ok):.3f} .. {max(ok):.3f}",
-                         ", ".join(_f(v, ".2f") for v in vals)])
+            rows.append(
+                [
+                    g.label,
+                    pair,
+                    str(st.n),
+                    f"{st.mean:.3f}",
+                    _f(st.sd, ".3f"),
+                    f"{min(ok):.3f} .. {max(ok):.3f}",
+                    ", ".join(_f(v, ".2f") for v in vals),
+                ]
+            )
     return rows
 
 
-def build_sweep_report(sweep: Sweep, members: Sequence[SweepRun], runs: Sequence[EvalRun],
-                       opts: ReportOptions, notes: Sequence[str] = (),
-                       on_episode: Callable[[int, int], None] | None = None) -> ReportResult:
+def build_sweep_report(
+    sweep: Sweep,
+    members: Sequence[SweepRun],
+    runs: Sequence[EvalRun],
+    opts: ReportOptions,
+    notes: Sequence[str] = (),
+    on_episode: Callable[[int, int], None] | None = None,
+) -> ReportResult:
     """Evaluate the finished runs of a sweep (``runs[i]`` opened from ``members[i]``) and
     write ``report.html`` and ``report.md`` (default folder: the sweep) and
     ``SWEEP/crosstest.json``."""
@@ -359,8 +448,9 @@ def build_sweep_report(sweep: Sweep, members: Sequence[SweepRun], runs: Sequence
     # Every match first (a version that cannot be loaded fails here, before any file is
     # written), then the figures and the report.
     tours = [run_tournament(r, _tournament_options(opts), on_episode) for r in runs]
-    grouped = run_grouped_crosstest(sweep, members, runs, _crosstest_options(opts), notes,
-                                    on_episode)
+    grouped = run_grouped_crosstest(
+        sweep, members, runs, _crosstest_options(opts), notes, on_episode
+    )
     saved = save_grouped(grouped)
     names = [m.name for m in members]
     labels = [grouped.run_group[n] for n in names]
@@ -369,29 +459,39 @@ def build_sweep_report(sweep: Sweep, members: Sequence[SweepRun], runs: Sequence
     figures: list[Path] = []
 
     sw = Section(f"Sweep {sweep.dir.name}")
-    sw.p(f"Sweep directory: {sweep.dir}. {len(sweep.runs)} runs in the grid, {len(members)} "
-         f"finished and evaluated; runs are grouped by "
-         f"{keys or 'nothing (the grid sweeps only the seed): one group of every run'}.")
+    sw.p(
+        f"Sweep directory: {sweep.dir}. {len(sweep.runs)} runs in the grid, {len(members)} "
+        f"finished and evaluated; runs are grouped by "
+        f"{keys or 'nothing (the grid sweeps only the seed): one group of every run'}."
+    )
     for note in notes:
         sw.p(note)
-    sw.table(["swept key", "values"],
-             [[k, ", ".join(map(str, v)) if isinstance(v, list) else str(v)]
-              for k, v in sweep.grid.items()])
+    sw.table(
+        ["swept key", "values"],
+        [
+            [k, ", ".join(map(str, v)) if isinstance(v, list) else str(v)]
+            for k, v in sweep.grid.items()
+        ],
+    )
     if sweep.base:
         sw.p("Base config of every run:")
         sw.pre(yaml.safe_dump(sweep.base, sort_keys=False))
     sections.append(sw)
 
     gc = Section("Grouped crosstest")
-    gc.p("A run's score is its mean total gain against every other run of the sweep "
-         "(gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams); "
-         "a group's mean gain is the mean of its runs' scores (its seeds), with the 95% "
-         "Student-t interval mean +- t(0.975, n-1) * sd / sqrt(n) (undefined for n = 1). "
-         "Groups are ranked by mean gain; intervals that overlap do not separate the groups.")
+    gc.p(
+        "A run's score is its mean total gain against every other run of the sweep "
+        "(gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams); "
+        "a group's mean gain is the mean of its runs' scores (its seeds), with the 95% "
+        "Student-t interval mean +- t(0.975, n-1) * sd / sqrt(n) (undefined for n = 1). "
+        "Groups are ranked by mean gain; intervals that overlap do not separate the groups."
+    )
     gc.table(*group_rows(grouped))
     if len(grouped.groups) > 1:
-        gc.p("Mean total gain of the row group's runs against the column group's runs "
-             "(> 0: the row group is stronger).")
+        gc.p(
+            "Mean total gain of the row group's runs against the column group's runs "
+            "(> 0: the row group is stronger)."
+        )
         gc.table(*vs_rows(grouped))
     cr = grouped.crosstest
     gc.p(f"{cr.played} episodes played now, {cr.cached} from the cache; saved: {saved}.")
@@ -399,8 +499,10 @@ def build_sweep_report(sweep: Sweep, members: Sequence[SweepRun], runs: Sequence
 
     cu = Section("Training curves per group")
     paths = plots.group_curves([r.dir for r in runs], labels, out / "figures")
-    cu.p("From each run's metrics.csv: mean over the runs (seeds) of each group per round, "
-         "with a band of +- one standard deviation.")
+    cu.p(
+        "From each run's metrics.csv: mean over the runs (seeds) of each group per round, "
+        "with a band of +- one standard deviation."
+    )
     titles = dict(plots.GROUP_CURVES)
     for p_ in paths:
         key = p_.stem.removeprefix("sweep_")
@@ -411,11 +513,15 @@ def build_sweep_report(sweep: Sweep, members: Sequence[SweepRun], runs: Sequence
     sections.append(cu)
 
     pr = Section("Progress scores per group")
-    pr.p(f"Each run's master tournament progress score (share of cells won by the version "
-         f"trained later; ideal 1; every={opts.every}, {opts.episodes} episodes a cell), "
-         f"their mean, standard deviation and range per group.")
-    pr.table(["group", "teams", "n", "mean", "sd", "range", "runs"],
-             _progress_rows(grouped, names, tours))
+    pr.p(
+        f"Each run's master tournament progress score (share of cells won by the version "
+        f"trained later; ideal 1; every={opts.every}, {opts.episodes} episodes a cell), "
+        f"their mean, standard deviation and range per group."
+    )
+    pr.table(
+        ["group", "teams", "n", "mean", "sd", "range", "runs"],
+        _progress_rows(grouped, names, tours),
+    )
     sections.append(pr)
 
     rs = Section("Runs")
@@ -423,15 +529,26 @@ def build_sweep_report(sweep: Sweep, members: Sequence[SweepRun], runs: Sequence
     for m, tres in zip(members, tours):
         prog = ", ".join(_f(mx.progress, ".2f") for mx in tres.matrices)
         rel = os.path.relpath(m.dir, out)
-        rows.append([m.name, grouped.run_group[m.name], _values_text(m.values),
-                     f"{grouped.run_scores[m.name]:+.3f}", prog, "complete", rel + "/"])
+        rows.append(
+            [
+                m.name,
+                grouped.run_group[m.name],
+                _values_text(m.values),
+                f"{grouped.run_scores[m.name]:+.3f}",
+                prog,
+                "complete",
+                rel + "/",
+            ]
+        )
     left = {r.name for r in sweep.runs} - set(names)
     for r in sweep.runs:
         if r.name in left:
             rows.append([r.name, "-", _values_text(r.values), "-", "-", "left out", "-"])
     rs.table(["run", "group", "values", "score", "progress", "status", "folder"], rows)
-    rs.p("Each evaluated run has its own sections below (config, curves, tournament, "
-         "ratings, sampling, an episode).")
+    rs.p(
+        "Each evaluated run has its own sections below (config, curves, tournament, "
+        "ratings, sampling, an episode)."
+    )
     sections.append(rs)
     sections.append(_crosstest_section(cr, by_sampler=False, title="Crosstest of the runs"))
 

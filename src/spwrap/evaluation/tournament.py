@@ -34,8 +34,14 @@ import numpy as np
 
 from spwrap.archive import atomic_write
 from spwrap.errors import RunStateError
-from spwrap.evaluation.matches import (EvalRun, MatchResult, MatchRunner, MatchSpec, Player,
-                                       make_scorer)
+from spwrap.evaluation.matches import (
+    EvalRun,
+    MatchResult,
+    MatchRunner,
+    MatchSpec,
+    Player,
+    make_scorer,
+)
 from spwrap.evaluation.options import TournamentOptions
 
 
@@ -107,12 +113,22 @@ class TournamentMatrix:
         def arr(x: np.ndarray) -> list[Any]:
             return [[None if np.isnan(v) else float(v) for v in row] for row in x]
 
-        return {"teams": list(self.teams), "metric": self.metric, "episodes": self.episodes,
-                "a": [p.version for p in self.a], "b": [p.version for p in self.b],
-                "a_rounds": [p.round for p in self.a], "b_rounds": [p.round for p in self.b],
-                "perf": arr(self.perf), "win_a": arr(self.win_a), "win_b": arr(self.win_b),
-                "draw": arr(self.draw), "mean_length": arr(self.length),
-                "later_a": arr(self.later_a), "progress": _nan_none(self.progress)}
+        return {
+            "teams": list(self.teams),
+            "metric": self.metric,
+            "episodes": self.episodes,
+            "a": [p.version for p in self.a],
+            "b": [p.version for p in self.b],
+            "a_rounds": [p.round for p in self.a],
+            "b_rounds": [p.round for p in self.b],
+            "perf": arr(self.perf),
+            "win_a": arr(self.win_a),
+            "win_b": arr(self.win_b),
+            "draw": arr(self.draw),
+            "mean_length": arr(self.length),
+            "later_a": arr(self.later_a),
+            "progress": _nan_none(self.progress),
+        }
 
 
 def _nan_none(x: float) -> float | None:
@@ -132,8 +148,13 @@ class TournamentResult:
     figures: list[Path] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"run_dir": str(self.run_dir), "options": self.options, "played": self.played,
-                "cached": self.cached, "matrices": [m.as_dict() for m in self.matrices]}
+        return {
+            "run_dir": str(self.run_dir),
+            "options": self.options,
+            "played": self.played,
+            "cached": self.cached,
+            "matrices": [m.as_dict() for m in self.matrices],
+        }
 
 
 def _later(a: Player, b: Player, order: list[str]) -> float:
@@ -155,8 +176,9 @@ def picked_players(run: EvalRun, team: str, every: int) -> list[list[Player]]:
     return [[by_pop[p][i] for p in sorted(by_pop)] for i in select_indices(n, every)]
 
 
-def run_tournament(run: EvalRun, opts: TournamentOptions,
-                   on_episode: Callable[[int, int], None] | None = None) -> TournamentResult:
+def run_tournament(
+    run: EvalRun, opts: TournamentOptions, on_episode: Callable[[int, int], None] | None = None
+) -> TournamentResult:
     """Play (or read from the cache) the master tournament of an opened run."""
     teams = run.teams
     scorer = make_scorer(run.env, opts.metric, opts.long_team)
@@ -170,12 +192,14 @@ def run_tournament(run: EvalRun, opts: TournamentOptions,
             for pa, pb in product(group_a, group_b):
                 others = tuple(latest[t] for t in teams if t not in (ta, tb))
                 cells.append((pi, i, j, len(specs)))
-                specs.append(MatchSpec((pa, pb, *others), opts.episodes, opts.seed,
-                                       opts.deterministic))
+                specs.append(
+                    MatchSpec((pa, pb, *others), opts.episodes, opts.seed, opts.deterministic)
+                )
     total = sum(s.episodes for s in specs)
     runner = MatchRunner(run.env, opts.n_envs)
-    results = runner.play(specs, [run], None if on_episode is None
-                          else (lambda n: on_episode(n, total)))
+    results = runner.play(
+        specs, [run], None if on_episode is None else (lambda n: on_episode(n, total))
+    )
     matrices = []
     for pi, (ta, tb) in enumerate(pairs):
         na, nb = len(picks[ta]), len(picks[tb])
@@ -192,12 +216,25 @@ def run_tournament(run: EvalRun, opts: TournamentOptions,
             draw[i, j] = np.mean([r.draw_rate() for r in rs])
             length[i, j] = np.mean([r.mean_length() for r in rs])
             later[i, j] = _later(picks[ta][i][0], picks[tb][j][0], teams)
-        matrices.append(TournamentMatrix((ta, tb), [g[0] for g in picks[ta]],
-                                         [g[0] for g in picks[tb]], perf, win_a, win_b, draw,
-                                         length, later, opts.metric, opts.episodes))
+        matrices.append(
+            TournamentMatrix(
+                (ta, tb),
+                [g[0] for g in picks[ta]],
+                [g[0] for g in picks[tb]],
+                perf,
+                win_a,
+                win_b,
+                draw,
+                length,
+                later,
+                opts.metric,
+                opts.episodes,
+            )
+        )
     played = sum(r.played for r in results)
-    return TournamentResult(run.dir, matrices, played, total - played, runner.env_steps,
-                            opts.model_dump())
+    return TournamentResult(
+        run.dir, matrices, played, total - played, runner.env_steps, opts.model_dump()
+    )
 
 
 def save_tournament(result: TournamentResult) -> Path:
@@ -225,8 +262,7 @@ def rich_table(m: TournamentMatrix) -> Any:
 
     ta, tb = m.teams
     what = "win rate" if m.metric == "win" else "length score"
-    table = Table(title=f"{ta} {what} (columns: {ta}, rows: {tb}); "
-                        f"progress {_fmt(m.progress)}")
+    table = Table(title=f"{ta} {what} (columns: {ta}, rows: {tb}); progress {_fmt(m.progress)}")
     table.add_column(f"{tb} \\ {ta}")
     for p in m.a:
         table.add_column(short_label(p), justify="right")

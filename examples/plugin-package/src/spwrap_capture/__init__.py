@@ -23,8 +23,14 @@ from spwrap_capture.params import CaptureParams
 
 __version__ = "0.1.0"
 
-__all__ = ["BatchedCapture", "CaptureEnv", "CaptureError", "CaptureParams", "StepResult",
-           "parallel_env"]
+__all__ = [
+    "BatchedCapture",
+    "CaptureEnv",
+    "CaptureError",
+    "CaptureParams",
+    "StepResult",
+    "parallel_env",
+]
 
 
 def parallel_env(render_mode: str | None = None, **kwargs: Any) -> CaptureEnv:

@@ -128,8 +128,9 @@ class BatchedCapture:
         self.half = p.width // 2
         self.bases = np.array([[0, p.height // 2], [p.width - 1, p.height // 2]], dtype=np.int64)
         self.max_cycles = p.max_cycles
-        self.observation_space = spaces.Box(-1.0, 1.0, (observation_size(p.n_red, p.n_blue),),
-                                            np.float32)
+        self.observation_space = spaces.Box(
+            -1.0, 1.0, (observation_size(p.n_red, p.n_blue),), np.float32
+        )
         self.action_space = spaces.Discrete(len(MOVES))
         k = max(p.n_red, p.n_blue)
         self._enemies = self.team[:, None] != self.team[None, :]
@@ -138,8 +139,8 @@ class BatchedCapture:
         for i in range(n):
             mates = [j for j in range(n) if j != i and not self._enemies[i, j]]
             opps = [j for j in range(n) if self._enemies[i, j]]
-            self._mates[i, :len(mates)] = mates
-            self._opps[i, :len(opps)] = opps
+            self._mates[i, : len(mates)] = mates
+            self._opps[i, : len(opps)] = opps
         self._start = self._fixed_starts()
         self._rngs: list[np.random.Generator | None] = [None] * n_copies
         self.pos = np.tile(self._start, (n_copies, 1, 1))
@@ -181,8 +182,9 @@ class BatchedCapture:
         """
         return self.reset_copies(np.ones(self.n_copies, dtype=bool), seed)
 
-    def reset_copies(self, mask: np.ndarray | Sequence[bool],
-                     seed: int | None = None) -> np.ndarray:
+    def reset_copies(
+        self, mask: np.ndarray | Sequence[bool], seed: int | None = None
+    ) -> np.ndarray:
         """Reset the copies where ``mask`` is true; the others keep their state.
 
         Args:
@@ -220,12 +222,15 @@ class BatchedCapture:
         """
         acts = np.asarray(actions)
         if acts.shape != (self.n_copies, self.n_agents):
-            raise CaptureError(f"actions must have shape ({self.n_copies}, {self.n_agents}), "
-                               f"got {acts.shape}")
-        if acts.size and (not np.all(acts == np.round(acts)) or acts.min() < 0
-                          or acts.max() >= len(MOVES)):
-            raise CaptureError(f"actions must be integers in 0..{len(MOVES) - 1}, "
-                               f"got {np.unique(acts).tolist()}")
+            raise CaptureError(
+                f"actions must have shape ({self.n_copies}, {self.n_agents}), got {acts.shape}"
+            )
+        if acts.size and (
+            not np.all(acts == np.round(acts)) or acts.min() < 0 or acts.max() >= len(MOVES)
+        ):
+            raise CaptureError(
+                f"actions must be integers in 0..{len(MOVES) - 1}, got {np.unique(acts).tolist()}"
+            )
         p = self.params
         copies = np.arange(self.n_copies)
         live = ~self.done
@@ -281,20 +286,32 @@ class BatchedCapture:
         pad = np.full((b, 1, 3), -1.0)
         frames = []
         for t in (0, 1):  # each team's own frame: blue sees x mirrored
+
             def view(cells: np.ndarray, t: int = t) -> np.ndarray:
                 x = cells[..., 0] if t == 0 else p.width - 1 - cells[..., 0]
                 return np.stack([x, cells[..., 1]], axis=-1) / scale
 
             agents = np.concatenate([view(self.pos), carrying[..., None]], axis=-1)
-            frames.append((np.concatenate([agents, pad], axis=1),
-                           np.concatenate([view(flags), held[..., None]], axis=-1)))
+            frames.append(
+                (
+                    np.concatenate([agents, pad], axis=1),
+                    np.concatenate([view(flags), held[..., None]], axis=-1),
+                )
+            )
         elapsed = np.minimum(self.steps / self.max_cycles, 1.0)[:, None]
         out = np.empty((b, n, self.observation_space.shape[0]), dtype=np.float32)
         for i in range(n):
             t = int(self.team[i])
             agents, flag = frames[t]  # agents[:, -1] is the pad row of unused slots
             out[:, i] = np.concatenate(
-                [agents[:, i], flag[:, t], flag[:, 1 - t],
-                 agents[:, self._mates[i]].reshape(b, -1), agents[:, self._opps[i]].reshape(b, -1),
-                 elapsed], axis=1)
+                [
+                    agents[:, i],
+                    flag[:, t],
+                    flag[:, 1 - t],
+                    agents[:, self._mates[i]].reshape(b, -1),
+                    agents[:, self._opps[i]].reshape(b, -1),
+                    elapsed,
+                ],
+                axis=1,
+            )
         return out

@@ -28,8 +28,9 @@ from pettingzoo import ParallelEnv
 from spwrap_capture.core import WINNER_NAMES, BatchedCapture, CaptureError
 
 #: Render colours: red half, blue half, red agent, blue agent, flag.
-_COLOURS = np.array([[250, 215, 215], [215, 225, 250], [200, 30, 30], [30, 60, 200],
-                     [250, 190, 0]], dtype=np.uint8)
+_COLOURS = np.array(
+    [[250, 215, 215], [215, 225, 250], [200, 30, 30], [30, 60, 200], [250, 190, 0]], dtype=np.uint8
+)
 
 
 class CaptureEnv(ParallelEnv):
@@ -43,8 +44,12 @@ class CaptureEnv(ParallelEnv):
         core: the one-copy :class:`BatchedCapture` that does the simulation.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "name": "capture_v0", "is_parallelizable": True,
-                "render_fps": 5}
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "name": "capture_v0",
+        "is_parallelizable": True,
+        "render_fps": 5,
+    }
 
     def __init__(self, render_mode: str | None = None, **params: Any) -> None:
         if render_mode not in (None, "rgb_array"):
@@ -57,9 +62,11 @@ class CaptureEnv(ParallelEnv):
         core_obs, core_act = self.core.observation_space, self.core.action_space
         self.observation_spaces = {
             a: gymnasium.spaces.Box(core_obs.low, core_obs.high, core_obs.shape, core_obs.dtype)
-            for a in self.possible_agents}
-        self.action_spaces = {a: gymnasium.spaces.Discrete(int(core_act.n))
-                              for a in self.possible_agents}
+            for a in self.possible_agents
+        }
+        self.action_spaces = {
+            a: gymnasium.spaces.Discrete(int(core_act.n)) for a in self.possible_agents
+        }
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         """The ``Box(-1, 1, (6K + 7,), float32)`` of ``agent`` (the same object every call)."""
@@ -83,16 +90,23 @@ class CaptureEnv(ParallelEnv):
         """The generator the random starts are drawn from (seeded by ``reset(seed=...)``)."""
         return self.core.rng(0)
 
-    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         """Start an episode; ``seed`` seeds :attr:`np_random` (used by ``randomize=True``)."""
         obs = self.core.reset(seed)
         self.agents = list(self.possible_agents)
         return self._split(obs[0]), {a: {} for a in self.agents}
 
-    def step(self, actions: Mapping[str, Any]) -> tuple[
-            dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool],
-            dict[str, dict[str, Any]]]:
+    def step(
+        self, actions: Mapping[str, Any]
+    ) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
         """Move every agent by its action; a missing agent stays where it is."""
         if not self.agents:
             raise CaptureError("step() needs a running episode: call reset() first")
@@ -106,15 +120,19 @@ class CaptureEnv(ParallelEnv):
         if winner[0] == 0:
             infos: dict[str, dict[str, Any]] = {a: {} for a in agents}
         else:
-            final = {"winner": WINNER_NAMES[int(winner[0])],
-                     "captured": bool(self.core.captured[0])}
+            final = {
+                "winner": WINNER_NAMES[int(winner[0])],
+                "captured": bool(self.core.captured[0]),
+            }
             infos = {a: dict(final) for a in agents}
             self.agents = []
-        return (self._split(obs[0]),
-                {a: float(rewards[0, i]) for i, a in enumerate(agents)},
-                {a: bool(terminated[0, i]) for i, a in enumerate(agents)},
-                {a: bool(truncated[0, i]) for i, a in enumerate(agents)},
-                infos)
+        return (
+            self._split(obs[0]),
+            {a: float(rewards[0, i]) for i, a in enumerate(agents)},
+            {a: bool(terminated[0, i]) for i, a in enumerate(agents)},
+            {a: bool(truncated[0, i]) for i, a in enumerate(agents)},
+            infos,
+        )
 
     def _split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return {a: obs[i].copy() for i, a in enumerate(self.possible_agents)}
@@ -129,11 +147,11 @@ class CaptureEnv(ParallelEnv):
         p = core.params
         img = np.empty((p.height * cell, p.width * cell, 3), dtype=np.uint8)
         img[:, : core.half * cell] = _COLOURS[0]
-        img[:, core.half * cell:] = _COLOURS[1]
+        img[:, core.half * cell :] = _COLOURS[1]
 
         def paint(x: int, y: int, colour: np.ndarray, margin: int) -> None:
             row, col = (p.height - 1 - y) * cell, x * cell  # y grows upwards
-            img[row + margin: row + cell - margin, col + margin: col + cell - margin] = colour
+            img[row + margin : row + cell - margin, col + margin : col + cell - margin] = colour
 
         for t in (0, 1):
             if core.carrier[0, t] < 0:

@@ -28,12 +28,17 @@ class CaptureParams(PackParams):
     height: int = Field(5, ge=1, le=64, description="rows of the grid")
     max_cycles: int = Field(60, ge=1, description="steps before the episode ends in a draw")
     randomize: bool = Field(
-        True, description="random start cells in the own half (seeded by reset), else the "
-                          "own back column")
+        True,
+        description="random start cells in the own half (seeded by reset), else the "
+        "own back column",
+    )
     pickup_reward: float = Field(
-        0.1, ge=0.0, le=1.0,
+        0.1,
+        ge=0.0,
+        le=1.0,
         description="worth of holding the enemy flag: paid at the pickup, taken back (and paid "
-                    "to the other team) when the carrier is tagged; a capture is worth 1")
+        "to the other team) when the carrier is tagged; a capture is worth 1",
+    )
 
     @field_validator("width")
     @classmethod

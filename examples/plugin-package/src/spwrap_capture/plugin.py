@@ -33,8 +33,10 @@ class CapturePack(EnvPack):
 
     name: ClassVar[str] = "capture"
     Params: ClassVar[type[CaptureParams]] = CaptureParams
-    doc: ClassVar[str] = ("grid capture the flag, red_* against blue_*: take the enemy flag "
-                          "home, avoid tags in the enemy half; a draw at max_cycles")
+    doc: ClassVar[str] = (
+        "grid capture the flag, red_* against blue_*: take the enemy flag "
+        "home, avoid tags in the enemy half; a draw at max_cycles"
+    )
 
     def make_env(self, params: CaptureParams, render_mode: str | None = None) -> CaptureEnv:
         """A new :class:`~spwrap_capture.env.CaptureEnv` for ``params``."""
@@ -87,4 +89,3 @@ def spwrap_register_env_packs() -> list[EnvPack]:
 def spwrap_register_samplers() -> list[SamplerSpec]:
     """Register the ``recent_weighted`` sampler."""
     return [SPEC]
-

@@ -28,9 +28,12 @@ from spwrap import Sampler, SamplerParams, SamplerSpec, VersionInfo
 class RecentWeightedParams(SamplerParams):
     """Parameters of ``recent_weighted`` (besides those every sampler takes)."""
 
-    power: float = Field(1.0, ge=0.0, le=32.0,
-                         description="weight of version index i is (i + 1) ** power: 1 linear, "
-                                     "0 uniform")
+    power: float = Field(
+        1.0,
+        ge=0.0,
+        le=32.0,
+        description="weight of version index i is (i + 1) ** power: 1 linear, 0 uniform",
+    )
 
 
 def recent_weights(indices: Sequence[int], power: float) -> np.ndarray:
@@ -48,12 +51,17 @@ class RecentWeighted(Sampler):
 
     Params = RecentWeightedParams
 
-    def choose(self, versions: Sequence[VersionInfo], rng: np.random.Generator
-               ) -> list[VersionInfo]:
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
         p = recent_weights([v.idx for v in versions], self.params.power)
         return [versions[int(rng.choice(len(versions), p=p))]]
 
 
-SPEC = SamplerSpec("recent_weighted", RecentWeighted, RecentWeightedParams,
-                   doc="version i drawn with probability proportional to (i + 1) ** power "
-                       "(linear in the index by default)")
+SPEC = SamplerSpec(
+    "recent_weighted",
+    RecentWeighted,
+    RecentWeightedParams,
+    doc="version i drawn with probability proportional to (i + 1) ** power "
+    "(linear in the index by default)",
+)

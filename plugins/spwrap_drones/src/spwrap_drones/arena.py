@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pybullet as p
+
 from spwrap.errors import ConfigError
 
 Point = tuple[float, float, float]
@@ -59,9 +60,7 @@ class Arena:
             ]
         return starts
 
-    def random_starts(
-        self, rng: np.random.Generator, n: int, min_separation: float
-    ) -> list[Point]:
+    def random_starts(self, rng: np.random.Generator, n: int, min_separation: float) -> list[Point]:
         """``n`` uniform starts at least 0.3 m (less in a small box) from the walls, floor
         and ceiling, pairwise ``min_separation`` apart (rejection sampling from ``rng``).
 

@@ -32,8 +32,8 @@ from collections.abc import Sequence
 
 import numpy as np
 import pybullet as p
-from spwrap.errors import ConfigError
 
+from spwrap.errors import ConfigError
 from spwrap_drones.control import VelocityPID
 from spwrap_drones.crazyflie import CF2X
 from spwrap_drones.env import ANG_VEL_SCALE, LIN_VEL_SCALE

@@ -103,8 +103,16 @@ class VelocityPID:
         self._integral = [[0.0, 0.0, 0.0] for _ in range(n)]
         g = self.gains
         self._k = (
-            g.kp_xy, g.ki_xy, g.kp_z, g.ki_z, g.integral_band, g.integral_limit,
-            g.kp_att, g.kd_att, g.kp_yaw, g.kd_yaw,
+            g.kp_xy,
+            g.ki_xy,
+            g.kp_z,
+            g.ki_z,
+            g.integral_band,
+            g.integral_limit,
+            g.kp_att,
+            g.kd_att,
+            g.kp_yaw,
+            g.kd_yaw,
         )
         self._tan_tilt = math.tan(g.max_tilt)
         self._thrust_lo = g.min_thrust * model.weight

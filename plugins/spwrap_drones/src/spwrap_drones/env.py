@@ -58,9 +58,9 @@ import numpy as np
 import pybullet as p
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
+
 from spwrap.errors import ConfigError
 from spwrap.rewards import TERMINAL, thesis_rewards
-
 from spwrap_drones.arena import Arena
 from spwrap_drones.control import VelocityPID
 from spwrap_drones.crazyflie import CF2X, MotorCommand, build_drone, step_physics
@@ -77,8 +77,9 @@ ACTIONS = ("vel", "rpm")
 REWARDS = ("thesis", "native")
 #: One drone's state: position, roll-pitch-yaw, row-major rotation matrix (9 values),
 #: linear velocity, angular velocity, all in the world frame.
-DroneState = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...],
-                   tuple[float, ...]]
+DroneState = tuple[
+    tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]
+]
 PREDATOR_COLOR = (0.85, 0.15, 0.1, 1.0)
 PREY_COLOR = (0.1, 0.35, 0.9, 1.0)
 
@@ -263,7 +264,9 @@ class DronesParallelEnv(ParallelEnv):
         obs = self._read_state()
         return dict(zip(self.agents, obs)), {a: {} for a in self.agents}
 
-    def step(self, actions: dict[str, np.ndarray]) -> tuple[
+    def step(
+        self, actions: dict[str, np.ndarray]
+    ) -> tuple[
         dict[str, np.ndarray],
         dict[str, float],
         dict[str, bool],
@@ -329,7 +332,7 @@ class DronesParallelEnv(ParallelEnv):
     def __del__(self) -> None:
         try:
             self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown may have unloaded pybullet
+        except Exception:
             pass
 
     # ------------------------------------------------------------------ hot path
@@ -388,12 +391,26 @@ class DronesParallelEnv(ParallelEnv):
             vx, vy, vz = lin
             wx, wy, wz = ang
             crashed.append(
-                abs(roll) > MAX_TILT or abs(pitch) > MAX_TILT or z < FLOOR_Z or z > top
-                or abs(x) > hx or abs(y) > hy
+                abs(roll) > MAX_TILT
+                or abs(pitch) > MAX_TILT
+                or z < FLOOR_Z
+                or z > top
+                or abs(x) > hx
+                or abs(y) > hy
             )
             flat += (
-                x * kx, y * ky, (z - hz) * kz, roll * ka, pitch * ka, yaw * ka,
-                vx * kv, vy * kv, vz * kv, wx * kw, wy * kw, wz * kw,
+                x * kx,
+                y * ky,
+                (z - hz) * kz,
+                roll * ka,
+                pitch * ka,
+                yaw * ka,
+                vx * kv,
+                vy * kv,
+                vz * kv,
+                wx * kw,
+                wy * kw,
+                wz * kw,
             )
         self._states = states
         self._crashed = crashed

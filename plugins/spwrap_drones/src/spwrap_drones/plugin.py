@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import gymnasium as gym
 from pydantic import Field, model_validator
+
 from spwrap.envpack import EnvPack, Opponent, PackParams, ScriptedFactory
 from spwrap.hookspecs import hookimpl
 from spwrap.teams import TeamSpec

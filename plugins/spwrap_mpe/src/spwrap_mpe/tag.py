@@ -95,8 +95,9 @@ class TagEpisode(ParallelEnv):
         time_up = any(truncs.values()) and not (caught and self.end_on_catch)
         ends = (caught and self.end_on_catch) or time_up or not self.env.agents
         if self.reward == "thesis":
-            rewards = thesis_rewards(self.predators, self.prey, caught=caught and self.end_on_catch,
-                                     time_up=time_up)
+            rewards = thesis_rewards(
+                self.predators, self.prey, caught=caught and self.end_on_catch, time_up=time_up
+            )
         rewards = {a: float(r) for a, r in rewards.items()}
         infos = {a: dict(infos.get(a, {})) for a in self.agents}
         if ends:
@@ -131,7 +132,11 @@ def make_tag_env(params: MpeTagParams, render_mode: str | None = None) -> TagEpi
     from mpe2 import simple_tag_v3
 
     env = simple_tag_v3.parallel_env(
-        num_good=params.n_prey, num_adversaries=params.n_predators,
-        num_obstacles=params.num_obstacles, max_cycles=params.max_cycles,
-        continuous_actions=params.continuous_actions, render_mode=render_mode)
+        num_good=params.n_prey,
+        num_adversaries=params.n_predators,
+        num_obstacles=params.num_obstacles,
+        max_cycles=params.max_cycles,
+        continuous_actions=params.continuous_actions,
+        render_mode=render_mode,
+    )
     return TagEpisode(env, reward=params.reward, end_on_catch=params.end_on_catch)

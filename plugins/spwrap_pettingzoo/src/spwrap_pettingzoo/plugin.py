@@ -27,8 +27,11 @@ from spwrap.teams import TeamSpec
 class PettingZooParams(PackParams):
     """Parameters of the ``pettingzoo`` pack."""
 
-    module: str = Field("", description="module (its parallel_env function) or module:attr, "
-                        "attr a ParallelEnv subclass or a function named parallel_env or env")
+    module: str = Field(
+        "",
+        description="module (its parallel_env function) or module:attr, "
+        "attr a ParallelEnv subclass or a function named parallel_env or env",
+    )
     kwargs: dict[str, Any] = Field(default_factory=dict, description="arguments of the factory")
 
 
@@ -46,11 +49,15 @@ def resolve_factory(spec: str) -> Callable[..., Any]:
     """
     modname, sep, attr = spec.partition(":")
     if not modname or (sep and not attr) or not all(p.isidentifier() for p in modname.split(".")):
-        raise ConfigError(f"env.module={spec!r} is not a module path: give MODULE or "
-                          f"MODULE:ATTR (for example mpe2.simple_tag_v3)")
+        raise ConfigError(
+            f"env.module={spec!r} is not a module path: give MODULE or "
+            f"MODULE:ATTR (for example mpe2.simple_tag_v3)"
+        )
     if sep and not attr.isidentifier():
-        raise ConfigError(f"env.module={spec!r}: {attr!r} is not a name in {modname}; give a "
-                          f"ParallelEnv subclass or a function named parallel_env or env")
+        raise ConfigError(
+            f"env.module={spec!r}: {attr!r} is not a name in {modname}; give a "
+            f"ParallelEnv subclass or a function named parallel_env or env"
+        )
     try:
         module = importlib.import_module(modname)
     except ImportError as exc:
@@ -58,24 +65,29 @@ def resolve_factory(spec: str) -> Callable[..., Any]:
     name = attr or "parallel_env"
     factory = getattr(module, name, None)
     if factory is None:
-        raise ConfigError(f"env.module={spec!r}: {modname} has no {name!r}; give "
-                          f"{modname}:ATTR with a ParallelEnv subclass or a function named "
-                          f"parallel_env or env")
+        raise ConfigError(
+            f"env.module={spec!r}: {modname} has no {name!r}; give "
+            f"{modname}:ATTR with a ParallelEnv subclass or a function named "
+            f"parallel_env or env"
+        )
     if isinstance(factory, type):
         if issubclass(factory, ParallelEnv):
             return factory
     elif inspect.isfunction(factory) and name in FACTORY_NAMES:
         return factory  # a Python function (never a builtin such as os.system)
-    raise ConfigError(f"env.module={spec!r}: {modname}.{name} is not an env factory; spwrap "
-                      f"calls only a pettingzoo.ParallelEnv subclass or a function named "
-                      f"parallel_env or env")
+    raise ConfigError(
+        f"env.module={spec!r}: {modname}.{name} is not an env factory; spwrap "
+        f"calls only a pettingzoo.ParallelEnv subclass or a function named "
+        f"parallel_env or env"
+    )
 
 
 def make_parallel_env(params: PettingZooParams, render_mode: str | None = None) -> ParallelEnv:
     """Import ``params.module`` and call its env factory with ``params.kwargs``."""
     if not params.module:
-        raise ConfigError("env=pettingzoo needs env.module=MODULE (for example "
-                          "env.module=mpe2.simple_tag_v3)")
+        raise ConfigError(
+            "env=pettingzoo needs env.module=MODULE (for example env.module=mpe2.simple_tag_v3)"
+        )
     factory = resolve_factory(params.module)
     kwargs = dict(params.kwargs)
     if render_mode is not None:
@@ -83,10 +95,13 @@ def make_parallel_env(params: PettingZooParams, render_mode: str | None = None) 
     try:
         env = factory(**kwargs)
     except TypeError as exc:
-        raise ConfigError(f"env.kwargs {params.kwargs} rejected by {params.module}: {exc}") from None
+        raise ConfigError(
+            f"env.kwargs {params.kwargs} rejected by {params.module}: {exc}"
+        ) from None
     if not isinstance(env, ParallelEnv) and not hasattr(env, "possible_agents"):
-        raise ConfigError(f"{params.module} returned {type(env).__name__}, not a PettingZoo "
-                          f"ParallelEnv")
+        raise ConfigError(
+            f"{params.module} returned {type(env).__name__}, not a PettingZoo ParallelEnv"
+        )
     return env
 
 
@@ -101,8 +116,10 @@ class PettingZooPack(EnvPack):
         return make_parallel_env(params, render_mode)
 
     def team_spec(self, params: PettingZooParams) -> TeamSpec:
-        raise ConfigError("env=pettingzoo needs its teams: teams.<team>=PATTERNS for each team, "
-                          "for example teams.predator='adversary_*' teams.prey='agent_*'")
+        raise ConfigError(
+            "env=pettingzoo needs its teams: teams.<team>=PATTERNS for each team, "
+            "for example teams.predator='adversary_*' teams.prey='agent_*'"
+        )
 
 
 @hookimpl
