@@ -27,7 +27,7 @@ import torch
 
 from spwrap.backends import PPOParams, make_ppo
 from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.match import FixedOpponents, all_finite
+from spwrap.envcopy import FixedOpponents, all_finite
 from spwrap.policies import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
@@ -91,7 +91,7 @@ def direct(venv, per_step_off: float) -> float:
         def work() -> None:
             all_finite(learner)
             all_finite(opp)
-            for r in rewards:  # Match.step: one isfinite of a float sum per copy
+            for r in rewards:  # EnvCopy.step: one isfinite of a float sum per copy
                 math.isfinite(r)
 
     n = 2000

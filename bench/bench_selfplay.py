@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from spwrap.backends import PPOParams, make_ppo
-from spwrap.match import FixedOpponents
+from spwrap.envcopy import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv

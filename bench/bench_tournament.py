@@ -4,7 +4,7 @@ Run as ``.venv/bin/python bench/bench_tournament.py [--env toy|arena|mpe_tag] [-
 It trains a tiny run (``--rounds`` rounds, so ``rounds + 1`` versions a team), then times
 
 - ``tournament``: :func:`spwrap.evaluation.tournament.run_tournament` with an empty match
-  cache (Match bookkeeping, outcome rule, rows written to run.db);
+  cache (EnvCopy bookkeeping, outcome rule, rows written to run.db);
 - ``raw``: the same episodes (same version pairs, seeds, env copies, deterministic policies
   preloaded) as a bare loop: ``env.reset``/``env.step`` and one ``act()`` per distinct
   policy per step, nothing else.

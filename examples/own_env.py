@@ -16,8 +16,8 @@ from mpe2 import simple_tag_v3
 from stable_baselines3 import PPO
 
 from spwrap import RandomOpponent, SelfPlayVecEnv, TeamSpec
-from spwrap.match import FixedOpponents
-from spwrap.sb3 import SB3Learner
+from spwrap.builtin.sb3 import SB3Learner
+from spwrap.envcopy import FixedOpponents
 
 
 @dataclass

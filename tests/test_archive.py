@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import safetensors.numpy
 
-from spwrap.archive import Archive, atomic_write
 from spwrap.errors import ArchiveError
 from spwrap.policies import ARCH_KEY, make_arch
-from spwrap.store import RunStore
+from spwrap.storage.archive import Archive, atomic_write
+from spwrap.storage.store import RunStore
 
 OBS = gym.spaces.Box(-1, 1, (3,), np.float32)
 ACT = gym.spaces.Discrete(2)

@@ -153,7 +153,7 @@ def env_factory(module: str, **kwargs):
 
 
 def locked(run: Path, tmp: Path) -> None:
-    from spwrap.lock import RunLock
+    from spwrap.storage.lock import RunLock
 
     HELD.append(RunLock(run).acquire())
 

@@ -20,11 +20,11 @@ from stable_baselines3.common.utils import set_random_seed
 
 from spwrap import api
 from spwrap.backends import PPOParams, SACParams, load_ppo, load_sac, make_ppo, make_sac
+from spwrap.builtin.toy import ToyTag
+from spwrap.envcopy import FixedOpponents
 from spwrap.errors import RunStateError
-from spwrap.match import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.toy import ToyTag
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}

@@ -146,8 +146,8 @@ def test_sigkill_mid_run_then_resume_loses_no_committed_phase(tmp_path):
     conn.close()
     assert seqs == list(range(1 + 10 * 2)) and n_versions == 2 + 10 * 2
     # every archived file is intact (hash verified on load)
-    from spwrap.archive import Archive
-    from spwrap.store import RunStore
+    from spwrap.storage.archive import Archive
+    from spwrap.storage.store import RunStore
 
     store = RunStore(run_dir / "run.db")
     archive = Archive(run_dir, store)

@@ -17,11 +17,11 @@ from runkit import rows
 
 from spwrap import api
 from spwrap.batched import BatchedSelfPlayVecEnv
+from spwrap.envcopy import FixedOpponents
 from spwrap.errors import EnvError
 from spwrap.evaluation.matches import EvalRun, MatchRunner, MatchSpec
 from spwrap.evaluation.play import play_episode
 from spwrap.gym_view import SelfPlayEnv
-from spwrap.match import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
 
@@ -356,7 +356,7 @@ def test_a_fault_during_training_ends_the_run_keeping_its_committed_phases(
 
 
 def test_any_other_exception_out_of_the_env_is_converted(faulty, tmp_path):
-    # terminations that are arrays: no check of Match names it, bool() fails inside it
+    # terminations that are arrays: no check of EnvCopy names it, bool() fails inside it
     run_dir = tmp_path / "r"
     with pytest.raises(EnvError) as err:
         api.run(run_args(run_dir, "env.kwargs.fault=array_flags"))
@@ -365,7 +365,7 @@ def test_any_other_exception_out_of_the_env_is_converted(faulty, tmp_path):
         msg
     )
     assert re.search(
-        r"\(at match\.py:\d+ in step\(\)\); in round 0, team predator: the run is "
+        r"\(at envcopy\.py:\d+ in step\(\)\); in round 0, team predator: the run is "
         r"kept",
         msg,
     ), msg

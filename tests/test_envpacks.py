@@ -104,7 +104,7 @@ def test_pettingzoo_pack_wraps_any_parallel_env(registry):
 
 def test_pettingzoo_pack_accepts_a_parallel_env_class_and_env_function(registry):
     pack = registry.env_pack("pettingzoo")
-    env = pack.make_env(pack.params({"module": "spwrap.toy:ToyTag"}))
+    env = pack.make_env(pack.params({"module": "spwrap.builtin.toy:ToyTag"}))
     assert env.possible_agents
     env = pack.make_env(
         pack.params({"module": "mpe2.simple_tag_v3:parallel_env", "kwargs": {"num_obstacles": 0}})

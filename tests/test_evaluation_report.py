@@ -15,7 +15,7 @@ from spwrap.cli import app
 from spwrap.errors import SpwrapError
 from spwrap.evaluation import plots
 from spwrap.evaluation.play import save_gif
-from spwrap.store import RunStore
+from spwrap.storage.store import RunStore
 
 TINY = ["env=toy", "rounds=3", "steps_per_round=64", "algo.n_epochs=1"]
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -174,7 +174,7 @@ def test_a_crosstest_on_workers_gives_the_same_table(reference, tmp_path):
 
 FAULTY = """
 import os
-from spwrap.toy import ToyTag
+from spwrap.builtin.toy import ToyTag
 
 class Faulty(ToyTag):
     def step(self, actions):

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from spwrap.backends import PPOParams, SACParams, make_ppo, make_sac
-from spwrap.match import FixedOpponents
+from spwrap.builtin.toy import ToyTag
+from spwrap.envcopy import FixedOpponents
 from spwrap.policies import FrozenPolicy, RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.toy import ToyTag
 
 TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
 

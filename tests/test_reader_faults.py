@@ -22,12 +22,12 @@ from faultkit import Result, error_line, tree_hashes
 from typer.testing import CliRunner
 
 from spwrap import api
-from spwrap.archive import Archive
 from spwrap.cli import app
 from spwrap.errors import ArchiveError, ConfigError, RunStateError
 from spwrap.evaluation.matches import EvalRun, stored_results
 from spwrap.policies import ARCH_KEY, FrozenPolicy
-from spwrap.store import SCHEMA_VERSION, TABLES, RunStore
+from spwrap.storage.archive import Archive
+from spwrap.storage.store import SCHEMA_VERSION, TABLES, RunStore
 
 runner = CliRunner()
 

@@ -18,7 +18,7 @@ from runkit import Crash, CrashAfter, rows
 
 from spwrap import api
 from spwrap.errors import RunLockedError, RunStateError
-from spwrap.lock import RunLock
+from spwrap.storage.lock import RunLock
 
 TINY = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "seed=0"]
 
@@ -57,7 +57,7 @@ def test_the_lock_of_a_killed_process_is_free(tmp_path):
     run_dir = tmp_path / "r"
     run_dir.mkdir()
     code = (
-        "import os, sys; from spwrap.lock import RunLock; RunLock(sys.argv[1]).acquire(); "
+        "import os, sys; from spwrap.storage.lock import RunLock; RunLock(sys.argv[1]).acquire(); "
         "os.kill(os.getpid(), 9)"
     )
     subprocess.run([sys.executable, "-c", code, str(run_dir)], check=False)
@@ -94,7 +94,7 @@ def test_two_concurrent_resumes_the_second_is_refused_the_first_finishes(done_ru
 def test_resume_of_a_run_killed_before_its_first_phase_starts_it_over(tmp_path, monkeypatch):
     ref = tmp_path / "ref"
     api.run([*TINY, f"run_dir={ref}"])
-    from spwrap.store import RunStore
+    from spwrap.storage.store import RunStore
     from spwrap.trainer import Trainer
 
     killed = tmp_path / "killed"
@@ -251,7 +251,7 @@ def test_a_module_inside_the_run_is_never_imported(done_run, tmp_path):
 def test_a_full_disk_is_one_line_and_the_run_resumes(tmp_path, monkeypatch):
     ref = tmp_path / "ref"
     api.run([*TINY, f"run_dir={ref}"])
-    import spwrap.archive as archive_mod
+    import spwrap.storage.archive as archive_mod
 
     run_dir = tmp_path / "r"
     real = archive_mod.atomic_write
@@ -272,7 +272,7 @@ def test_a_full_disk_is_one_line_and_the_run_resumes(tmp_path, monkeypatch):
 
 
 def test_a_full_disk_during_setup_removes_the_new_run(tmp_path, monkeypatch):
-    import spwrap.archive as archive_mod
+    import spwrap.storage.archive as archive_mod
 
     def full(path, data):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))

@@ -7,12 +7,12 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from spwrap import TeamSpec
+from spwrap.builtin.toy import StillBot, ToyTag
+from spwrap.envcopy import FixedOpponents
 from spwrap.errors import TeamSpecError
 from spwrap.gym_view import SelfPlayEnv
-from spwrap.match import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.toy import StillBot, ToyTag
 
 SPEC = TeamSpec({"predator": "predator_*", "prey": "prey_*"})
 

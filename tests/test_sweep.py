@@ -22,7 +22,7 @@ from spwrap import api
 from spwrap.config import load_config
 from spwrap.errors import ConfigError
 from spwrap.executors import ProcessExecutor, TaskFailed
-from spwrap.lock import RunLock
+from spwrap.storage.lock import RunLock
 from spwrap.sweep_spec import (
     Sweep,
     check_same_sweep,

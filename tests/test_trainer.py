@@ -7,7 +7,7 @@ from runkit import Crash, CrashAfter, rows
 
 from spwrap import api
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError
-from spwrap.store import RunStore
+from spwrap.storage.store import RunStore
 
 TINY = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "seed=0"]
 

@@ -173,8 +173,9 @@ def _source(entry: Any) -> str:
 def config_markdown(registry: Any = None) -> str:
     """The configuration reference: every key ``spwrap run`` accepts."""
     from spwrap import config
-    from spwrap.envpack import EnvPack, PackParams
+    from spwrap.envpack import EnvPack
     from spwrap.errors import SpwrapError
+    from spwrap.params import PluginParams
     from spwrap.registry import build_registry
     from spwrap.samplers import SamplerParams
 
@@ -231,7 +232,7 @@ def config_markdown(registry: Any = None) -> str:
             f"`{params.__module__}.{params.__qualname__}`.",
             "",
         ]
-        own = _own_doc(params, PackParams, SamplerParams)
+        own = _own_doc(params, PluginParams, SamplerParams)
         if own:
             lines += [own, ""]
         lines += extra

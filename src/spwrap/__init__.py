@@ -9,9 +9,10 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from spwrap.envpack import BatchedEnv, EnvPack, Opponent, PackParams, ScriptedFactory
+from spwrap.envpack import BatchedEnv, EnvPack, Opponent, ScriptedFactory
 from spwrap.errors import SpwrapError
 from spwrap.hookspecs import hookimpl
+from spwrap.params import PluginParams
 from spwrap.teams import EpisodeResult, TeamSpec
 
 __version__ = "0.1.0"
@@ -21,14 +22,14 @@ _LAZY = {
     "SelfPlayEnv": "spwrap.gym_view",
     "FrozenPolicy": "spwrap.policies",
     "RandomOpponent": "spwrap.policies",
-    "Archive": "spwrap.archive",
+    "Archive": "spwrap.storage.archive",
     "build_registry": "spwrap.registry",
     "get_registry": "spwrap.registry",
     # what a plugin's sampler subclasses, registers and picks from
     "Sampler": "spwrap.samplers",
     "SamplerParams": "spwrap.samplers",
     "SamplerSpec": "spwrap.samplers",
-    "VersionInfo": "spwrap.store",
+    "VersionInfo": "spwrap.storage.store",
 }
 
 __all__ = [
@@ -36,7 +37,7 @@ __all__ = [
     "EnvPack",
     "EpisodeResult",
     "Opponent",
-    "PackParams",
+    "PluginParams",
     "ScriptedFactory",
     "SpwrapError",
     "TeamSpec",

@@ -4,7 +4,7 @@ A backend makes a learner for a :class:`~spwrap.selfplay.SelfPlayVecEnv`; the le
 its optimizer state across rounds, exports frozen policies (weights plus an architecture
 description, see :mod:`spwrap.policies`) and saves/loads its full state for ``resume``.
 This module holds the registered specs and their parameter models; the SB3 code itself is in
-:mod:`spwrap.sb3`, imported only when a learner is made (torch takes a second to import).
+:mod:`spwrap.builtin.sb3`, imported only when a learner is made (torch takes a second to import).
 """
 
 from __future__ import annotations
@@ -17,19 +17,19 @@ from typing import TYPE_CHECKING, Any, Literal
 import gymnasium as gym
 from pydantic import Field
 
-from spwrap.envpack import PackParams
 from spwrap.errors import ConfigError
 from spwrap.hookspecs import hookimpl
+from spwrap.params import PluginParams
 
 if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv
 
-    from spwrap.sb3 import SB3Learner
+    from spwrap.builtin.sb3 import SB3Learner
 
 Activation = Literal["tanh", "relu", "elu"]
 
 
-class PPOParams(PackParams):
+class PPOParams(PluginParams):
     """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
 
     learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
@@ -55,7 +55,7 @@ class PPOParams(PackParams):
     device: str = Field("cpu", description="torch device of the learner")
 
 
-class SACParams(PackParams):
+class SACParams(PluginParams):
     """SAC hyperparameters; defaults are the thesis' (batch 256, gamma 0.99, buffer 1e6)."""
 
     learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
@@ -90,10 +90,10 @@ class BackendSpec:
     #: the checkpoint, as ``learner.save`` returned them). Must never unpickle; a missing,
     #: corrupt or unfitting file raises :class:`~spwrap.errors.RunStateError`.
     load_learner: Callable[..., SB3Learner]
-    Params: type[PackParams]
+    Params: type[PluginParams]
     doc: str = ""
 
-    def params(self, values: dict[str, Any] | None = None) -> PackParams:
+    def params(self, values: dict[str, Any] | None = None) -> PluginParams:
         return self.Params(**(values or {}))
 
 
@@ -133,7 +133,7 @@ def make_ppo(
     venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
 ) -> SB3Learner:
     """A new SB3 PPO learner on ``venv``."""
-    from spwrap import sb3
+    from spwrap.builtin import sb3
 
     return sb3.make_ppo(venv, params, seed, team=team, steps_hint=steps_hint)
 
@@ -149,7 +149,7 @@ def load_ppo(
 ) -> SB3Learner:
     """A PPO learner made on ``venv`` as ``make_ppo`` made it, with the state saved at
     ``path`` (no pickle; every file checked against ``hashes`` first)."""
-    from spwrap import sb3
+    from spwrap.builtin import sb3
 
     return sb3.load_ppo(path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes)
 
@@ -158,7 +158,7 @@ def make_sac(
     venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
 ) -> SB3Learner:
     """A new SB3 SAC learner on ``venv``."""
-    from spwrap import sb3
+    from spwrap.builtin import sb3
 
     return sb3.make_sac(venv, params, seed, team=team, steps_hint=steps_hint)
 
@@ -174,7 +174,7 @@ def load_sac(
 ) -> SB3Learner:
     """A SAC learner made on ``venv`` as ``make_sac`` made it, with the state saved at
     ``path`` (no pickle; every file checked against ``hashes`` first)."""
-    from spwrap import sb3
+    from spwrap.builtin import sb3
 
     return sb3.load_sac(path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes)
 

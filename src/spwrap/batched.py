@@ -16,9 +16,9 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from spwrap.envcopy import OpponentPool, all_finite, call_env, describe_exception, nonfinite_kind
 from spwrap.envpack import BatchedEnv, Opponent
 from spwrap.errors import ConfigError, EnvError, TeamSpecError
-from spwrap.match import OpponentPool, all_finite, call_env, describe_exception, nonfinite_kind
 from spwrap.selfplay import Switch
 from spwrap.teams import TeamSpec
 

@@ -40,8 +40,8 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from spwrap.envpack import PackParams
 from spwrap.errors import ConfigError, nearest
+from spwrap.params import PluginParams
 
 PLUGIN_SECTIONS = ("env", "sampler", "algo")
 #: What each plugin section names, for the messages.
@@ -464,7 +464,7 @@ class PluginChoice:
     """A plugin picked by name, with its validated parameters."""
 
     name: str
-    params: PackParams
+    params: PluginParams
     item: Any = None
 
     def as_dict(self) -> dict[str, Any]:

@@ -7,7 +7,7 @@ opponents. Register an instance through the ``spwrap_register_env_packs`` hook::
     class MyPack(EnvPack):
         name = "my_env"
 
-        class Params(PackParams):
+        class Params(PluginParams):
             size: int = 5
 
         def make_env(self, params, render_mode=None):
@@ -25,15 +25,9 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
-from pydantic import BaseModel, ConfigDict
 
+from spwrap.params import PluginParams
 from spwrap.teams import EpisodeResult, TeamSpec, higher_return
-
-
-class PackParams(BaseModel):
-    """Base of every plugin's parameter model: unknown keys are errors."""
-
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
 @runtime_checkable
@@ -85,7 +79,7 @@ class EnvPack:
     """Base class of env packs; subclass it, set ``name`` and implement the two methods."""
 
     name: ClassVar[str] = ""
-    Params: ClassVar[type[PackParams]] = PackParams
+    Params: ClassVar[type[PluginParams]] = PluginParams
     doc: ClassVar[str] = ""
 
     def make_env(self, params: Any, render_mode: str | None = None) -> ParallelEnv:
@@ -115,6 +109,6 @@ class EnvPack:
         """
         return None
 
-    def params(self, values: dict[str, Any] | None = None) -> PackParams:
+    def params(self, values: dict[str, Any] | None = None) -> PluginParams:
         """Validate ``values`` into this pack's parameter model."""
         return self.Params(**(values or {}))

@@ -33,9 +33,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictStr
 
 from spwrap import __version__
-from spwrap.archive import atomic_write
 from spwrap.errors import ConfigError, SpwrapError
 from spwrap.policies import FrozenPolicy
+from spwrap.storage.archive import atomic_write
 
 #: ONNX operator set of the exported graph (ONNX 1.12+, onnxruntime 1.12+) and its IR version
 OPSET = 17

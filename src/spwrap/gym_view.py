@@ -12,8 +12,15 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from spwrap.envcopy import (
+    EnvCopy,
+    OpponentPool,
+    all_finite,
+    nonfinite_kind,
+    resolve_teams,
+    team_space,
+)
 from spwrap.errors import EnvError, TeamSpecError
-from spwrap.match import Match, OpponentPool, all_finite, nonfinite_kind, resolve_teams, team_space
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 
@@ -55,7 +62,7 @@ class SelfPlayEnv(gym.Env):
         self.pool = opponents
         self.deterministic_opponents = deterministic_opponents
         self.check_finite = check_finite
-        self.match = Match(env, self.teams, learner, outcome, check_finite=check_finite)
+        self.copy = EnvCopy(env, self.teams, learner, outcome, check_finite=check_finite)
         self.observation_space = team_space(env, agents, "observation")
         self.action_space = team_space(env, agents, "action")
         self.render_mode = getattr(env, "render_mode", None)
@@ -65,17 +72,17 @@ class SelfPlayEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        self.match.set_opponents(self.pool)
+        self.copy.set_opponents(self.pool)
         if seed is not None:  # seeded resets make the opponents' noise reproducible too
-            for i, (_, opp) in enumerate(self.match.opponents.values()):
+            for i, (_, opp) in enumerate(self.copy.opponents.values()):
                 reseed = getattr(opp, "seed", None)
                 if callable(reseed):
                     reseed(seed + 1 + i)
-        self.match.reset(seed=seed, options=options)
-        return self._obs(), dict(self.match.infos.get(self.agent, {}))
+        self.copy.reset(seed=seed, options=options)
+        return self._obs(), dict(self.copy.infos.get(self.agent, {}))
 
     def _opponent_actions(self) -> dict[str, Any]:
-        m = self.match
+        m = self.copy
         groups: dict[int, tuple[Any, list[str]]] = {}
         for _, a, opp in m.opponent_agents():
             groups.setdefault(id(opp), (opp, []))[1].append(a)
@@ -89,7 +96,7 @@ class SelfPlayEnv(gym.Env):
         return actions
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        m = self.match
+        m = self.copy
         out = m.step({**self._opponent_actions(), self.agent: action})
         reward = float(out.rewards.get(self.agent, 0.0))
         final_obs = m.obs.get(self.agent, self._zero)
@@ -106,7 +113,7 @@ class SelfPlayEnv(gym.Env):
         return obs, reward, not truncated, truncated, info
 
     def _obs(self) -> np.ndarray:
-        m = self.match
+        m = self.copy
         obs = m.obs[self.agent] if self.agent in m.alive else self._zero
         obs = np.asarray(obs, dtype=self._zero.dtype)
         self._check(self.agent, obs)
@@ -114,10 +121,10 @@ class SelfPlayEnv(gym.Env):
 
     def _check(self, agent: str, obs: np.ndarray) -> None:
         if self.check_finite and not all_finite(obs):
-            raise EnvError(f"observation of {agent} is {nonfinite_kind(obs)} {self.match.at()}")
+            raise EnvError(f"observation of {agent} is {nonfinite_kind(obs)} {self.copy.at()}")
 
     def render(self) -> Any:
-        return self.match.env.render()
+        return self.copy.env.render()
 
     def close(self) -> None:
-        self.match.env.close()
+        self.copy.env.close()

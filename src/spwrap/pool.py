@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.archive import Archive
 from spwrap.envpack import Opponent
 from spwrap.policies import EnsembleOpponent
 from spwrap.samplers import Sampler
+from spwrap.storage.archive import Archive
 
 Pick = tuple[int, str, int, str, str, str]
 ENSEMBLE_SEP = "&"
@@ -58,7 +58,7 @@ class TeamContext:
 
 
 class ArchivePool:
-    """An :class:`~spwrap.match.OpponentPool` drawing from the archive.
+    """An :class:`~spwrap.envcopy.OpponentPool` drawing from the archive.
 
     Args:
         archive: the run's archive.

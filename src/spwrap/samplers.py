@@ -21,12 +21,12 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from pydantic import ConfigDict, Field, field_validator
 
-from spwrap.envpack import PackParams
 from spwrap.hookspecs import hookimpl
-from spwrap.store import VersionInfo
+from spwrap.params import PluginParams
+from spwrap.storage.store import VersionInfo
 
 
-class SamplerParams(PackParams):
+class SamplerParams(PluginParams):
     """Parameters every sampler takes."""
 
     latest_ratio: float = Field(

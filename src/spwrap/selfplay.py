@@ -2,12 +2,12 @@
 
 Each learner-team agent in each of the E env copies is one slot of the VecEnv (parameter
 sharing: ``num_envs = E * len(learner agents)``). Every other team is played by an opponent
-from an :class:`~spwrap.match.OpponentPool`; all agents that one opponent plays, across all
+from an :class:`~spwrap.envcopy.OpponentPool`; all agents that one opponent plays, across all
 copies, are acted for in ONE batched call per step.
 
 Example:
     >>> from spwrap import SelfPlayVecEnv, TeamSpec, RandomOpponent  # doctest: +SKIP
-    >>> from spwrap.match import FixedOpponents
+    >>> from spwrap.envcopy import FixedOpponents
     >>> venv = SelfPlayVecEnv([make_env] * 8, TeamSpec({"pred": "adversary_*", "prey": "agent_*"}),
     ...                       learner="pred", opponents=FixedOpponents({"prey": bot}))
     >>> PPO("MlpPolicy", venv).learn(10_000)
@@ -24,9 +24,8 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
-from spwrap.match import (
-    Match,
+from spwrap.envcopy import (
+    EnvCopy,
     OpponentPool,
     all_finite,
     describe_exception,
@@ -35,6 +34,7 @@ from spwrap.match import (
     resolve_teams,
     team_space,
 )
+from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 Switch = Literal["episode", "rollout"]
@@ -56,7 +56,7 @@ class SelfPlayVecEnv(VecEnv):
             stochastically (training, the thesis default).
         check_finite: stop with an :class:`~spwrap.errors.EnvError` naming the agent, step and
             copy when an observation or reward is NaN or infinite (one ``np.isfinite`` per
-            step over the batched observations; rewards in :meth:`Match.step`).
+            step over the batched observations; rewards in :meth:`EnvCopy.step`).
     """
 
     def __init__(
@@ -94,7 +94,7 @@ class SelfPlayVecEnv(VecEnv):
         self.deterministic_opponents = deterministic_opponents
         self.check_finite = check_finite
         self.matches = [
-            Match(env, self.teams, learner, outcome, where=f"copy {c}", check_finite=check_finite)
+            EnvCopy(env, self.teams, learner, outcome, where=f"copy {c}", check_finite=check_finite)
             for c, env in enumerate(envs)
         ]
         self.k = len(self.learner_agents)

@@ -35,11 +35,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
-from spwrap.archive import atomic_write, utc_now
 from spwrap.config import dump_yaml, flatten, load_file, resolve, run_identity
 from spwrap.errors import RunLockedError, RunStateError, SpwrapError
 from spwrap.executors import TaskFailed, cpu_count, make_executor
-from spwrap.store import RunStore
+from spwrap.storage.archive import atomic_write, utc_now
+from spwrap.storage.store import RunStore
 from spwrap.sweep_spec import (
     SWEEP_FILE,
     Cell,

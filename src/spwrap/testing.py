@@ -24,13 +24,13 @@ from pettingzoo.test import parallel_api_test
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from spwrap.batched import BatchedSelfPlayVecEnv
+from spwrap.envcopy import FixedOpponents
 from spwrap.envpack import EnvPack
 from spwrap.gym_view import SelfPlayEnv
-from spwrap.match import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.samplers import SamplerSpec
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.store import VersionInfo
+from spwrap.storage.store import VersionInfo
 
 
 def check_env_pack(

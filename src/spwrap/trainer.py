@@ -41,19 +41,19 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
-from spwrap.archive import Archive, atomic_write, utc_now
 from spwrap.backends import check_spaces
 from spwrap.batched import BatchedSelfPlayVecEnv
+from spwrap.builtin.sb3 import SB3Learner
 from spwrap.config import ResolvedConfig, dump_yaml, flatten, normalize, resolve, run_identity
+from spwrap.envcopy import as_env_error, describe_exception, make_pack_env
 from spwrap.errors import ConfigError, EnvError, RunStateError, SpwrapError, TeamSpecError, nearest
 from spwrap.evaluation.matches import TaskFault
 from spwrap.evaluation.ratings import OnlineElo
-from spwrap.lock import RunLock
-from spwrap.match import as_env_error, describe_exception, make_pack_env
 from spwrap.pool import ENSEMBLE_SEP, ArchivePool, Pick
-from spwrap.sb3 import SB3Learner
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.store import EpisodeRow, RunStore, VersionInfo
+from spwrap.storage.archive import Archive, atomic_write, utc_now
+from spwrap.storage.lock import RunLock
+from spwrap.storage.store import EpisodeRow, RunStore, VersionInfo
 from spwrap.teams import TeamSpec
 from spwrap.trust import inside, no_imports_from
 

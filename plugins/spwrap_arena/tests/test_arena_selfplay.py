@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.match import FixedOpponents
+from spwrap.envcopy import FixedOpponents
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.env import ArenaEnv

@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.archive import atomic_write
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.evaluation.matches import (
     EvalRun,
@@ -46,6 +45,7 @@ from spwrap.evaluation.matches import (
     make_scorer,
 )
 from spwrap.evaluation.options import CrosstestOptions
+from spwrap.storage.archive import atomic_write
 
 
 def gains(perf: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:

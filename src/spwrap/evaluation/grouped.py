@@ -37,12 +37,12 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.archive import atomic_write
 from spwrap.errors import RunStateError
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest
 from spwrap.evaluation.matches import EvalRun
 from spwrap.evaluation.options import CrosstestOptions, parse_options
-from spwrap.store import RunStore
+from spwrap.storage.archive import atomic_write
+from spwrap.storage.store import RunStore
 from spwrap.sweep_spec import SWEEP_FILE, Sweep, SweepRun, load_sweep
 
 __all__ = [

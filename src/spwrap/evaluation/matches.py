@@ -7,7 +7,7 @@ played again, and asking for more episodes than are stored plays only the missin
 (episode ``k`` resets the env with ``seed + k``, so ``n`` episodes are a prefix of ``n + m``).
 
 :class:`MatchRunner` plays many matches at once in one batched set of env copies: a
-:class:`~spwrap.match.Match` per copy, all copies stepped together, and ONE ``act()`` call per
+:class:`~spwrap.envcopy.EnvCopy` per copy, all copies stepped together, and ONE ``act()`` call per
 distinct version per step across every copy, as :class:`~spwrap.selfplay.SelfPlayVecEnv` does
 in training. With ``workers`` (``executor=local|ray``) the episodes still to play are split
 into one share per worker; each worker opens the run(s) read-only (:class:`EvalRun`), plays
@@ -38,8 +38,8 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from spwrap import errors as _errors
-from spwrap.archive import Archive, utc_now
 from spwrap.config import ResolvedConfig, load_file, resolve
+from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, make_pack_env, nonfinite_kind
 from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import (
     ArchiveError,
@@ -50,9 +50,9 @@ from spwrap.errors import (
     TeamSpecError,
     nearest,
 )
-from spwrap.match import FixedOpponents, Match, all_finite, make_pack_env, nonfinite_kind
 from spwrap.policies import FrozenPolicy
-from spwrap.store import RunStore, VersionInfo
+from spwrap.storage.archive import Archive, utc_now
+from spwrap.storage.store import RunStore, VersionInfo
 from spwrap.teams import TeamSpec
 
 
@@ -594,11 +594,11 @@ def play_episodes(
     queue = deque(episodes)
     new: dict[int, dict[int, EpisodeOutcome]] = {}
     check = env.check_finite
-    copies: list[Match] = []
+    copies: list[EnvCopy] = []
     try:
         for c in range(min(n_envs, len(queue))):
             copies.append(
-                Match(
+                EnvCopy(
                     env.make_env(),
                     env.teams,
                     learner="",

@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.archive import atomic_write
+from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, describe_exception, nonfinite_kind
 from spwrap.errors import ConfigError, EnvError, SpwrapError
 from spwrap.evaluation.matches import EvalRun, Player
-from spwrap.match import FixedOpponents, Match, all_finite, describe_exception, nonfinite_kind
+from spwrap.storage.archive import atomic_write
 
 
 class RenderError(SpwrapError):
@@ -81,7 +81,7 @@ def play_episode(
     env = run.env.make_env(render_mode="rgb_array" if render else None)
     check = run.env.check_finite
     try:
-        m = Match(
+        m = EnvCopy(
             env,
             run.env.teams,
             learner="",

@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from spwrap.evaluation.tournament import TournamentMatrix, short_label
-from spwrap.store import RunStore
+from spwrap.storage.store import RunStore
 
 CURVES = (
     ("win_rate", "win rate"),

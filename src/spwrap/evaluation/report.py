@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 import yaml
 
-from spwrap.archive import atomic_write
 from spwrap.errors import ConfigError
 from spwrap.evaluation import plots
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest, save_crosstest
@@ -48,6 +47,7 @@ from spwrap.evaluation.tournament import (
     save_tournament,
     short_label,
 )
+from spwrap.storage.archive import atomic_write
 from spwrap.sweep_spec import Sweep, SweepRun
 
 

@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.archive import atomic_write
 from spwrap.errors import RunStateError
 from spwrap.evaluation.matches import (
     EvalRun,
@@ -43,6 +42,7 @@ from spwrap.evaluation.matches import (
     make_scorer,
 )
 from spwrap.evaluation.options import TournamentOptions
+from spwrap.storage.archive import atomic_write
 
 
 def select_indices(n: int, every: int) -> list[int]:

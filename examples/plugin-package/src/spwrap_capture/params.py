@@ -13,13 +13,13 @@ from __future__ import annotations
 
 from pydantic import Field, field_validator
 
-from spwrap import PackParams
+from spwrap import PluginParams
 
 #: The most agents one team may have.
 MAX_TEAM_SIZE = 8
 
 
-class CaptureParams(PackParams):
+class CaptureParams(PluginParams):
     """Parameters of the two-team grid capture the flag."""
 
     n_red: int = Field(2, ge=1, le=MAX_TEAM_SIZE, description="agents of team red (red_0..)")

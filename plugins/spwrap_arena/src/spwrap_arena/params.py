@@ -15,14 +15,14 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from spwrap.envpack import PackParams
+from spwrap.params import PluginParams
 from spwrap_arena.physics import ARENA_SIZE, CATCH_DISTANCE, MAX_SPEED
 
 #: How many robots one team may have (the fixed starts need 173 mm spacing at 16).
 MAX_TEAM_SIZE = 16
 
 
-class ArenaParams(PackParams):
+class ArenaParams(PluginParams):
     """Parameters of the evorobot-style predator-prey arena."""
 
     n_predators: int = Field(

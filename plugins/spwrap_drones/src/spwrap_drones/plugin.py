@@ -16,8 +16,9 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import gymnasium as gym
 from pydantic import Field, model_validator
 
-from spwrap.envpack import EnvPack, Opponent, PackParams, ScriptedFactory
+from spwrap.envpack import EnvPack, Opponent, ScriptedFactory
 from spwrap.hookspecs import hookimpl
+from spwrap.params import PluginParams
 from spwrap.teams import TeamSpec
 
 if TYPE_CHECKING:  # pybullet loads only when an env or a bot is made
@@ -26,7 +27,7 @@ if TYPE_CHECKING:  # pybullet loads only when an env or a bot is made
 Length = Annotated[float, Field(gt=0)]
 
 
-class DronesParams(PackParams):
+class DronesParams(PluginParams):
     """Parameters of the ``drones`` env pack."""
 
     n_predators: int = Field(1, ge=1, description="Number of predator drones (predator_0..).")

@@ -17,11 +17,11 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
-from spwrap.envpack import PackParams
+from spwrap.params import PluginParams
 from spwrap.rewards import thesis_rewards
 
 
-class MpeTagParams(PackParams):
+class MpeTagParams(PluginParams):
     """Parameters of the ``mpe_tag`` pack (thesis settings by default)."""
 
     n_predators: int = Field(1, ge=1, description="number of adversaries (predators)")

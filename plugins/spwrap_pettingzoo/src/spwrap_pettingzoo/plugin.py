@@ -18,13 +18,14 @@ from typing import Any
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
-from spwrap.envpack import EnvPack, PackParams
+from spwrap.envpack import EnvPack
 from spwrap.errors import ConfigError
 from spwrap.hookspecs import hookimpl
+from spwrap.params import PluginParams
 from spwrap.teams import TeamSpec
 
 
-class PettingZooParams(PackParams):
+class PettingZooParams(PluginParams):
     """Parameters of the ``pettingzoo`` pack."""
 
     module: str = Field(

@@ -22,8 +22,9 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
-from spwrap.envpack import EnvPack, PackParams
+from spwrap.envpack import EnvPack
 from spwrap.hookspecs import hookimpl
+from spwrap.params import PluginParams
 from spwrap.rewards import thesis_rewards
 from spwrap.teams import TeamSpec
 
@@ -136,11 +137,11 @@ class ToyTag(ParallelEnv):
 
 
 def parallel_env(**kwargs: Any) -> ToyTag:
-    """PettingZoo-style constructor: ``spwrap.toy.parallel_env(n_prey=2)``."""
+    """PettingZoo-style constructor: ``spwrap.builtin.toy.parallel_env(n_prey=2)``."""
     return ToyTag(**kwargs)
 
 
-class ToyParams(PackParams):
+class ToyParams(PluginParams):
     n_predators: int = Field(1, ge=1, description="number of predators")
     n_prey: int = Field(1, ge=1, description="number of prey")
     size: int = Field(6, ge=1, description="length of the line")

@@ -23,7 +23,7 @@ import safetensors.numpy
 
 from spwrap.errors import ArchiveError
 from spwrap.policies import FrozenPolicy, arch_metadata
-from spwrap.store import RunStore, VersionInfo
+from spwrap.storage.store import RunStore, VersionInfo
 from spwrap.trust import inside
 
 

@@ -14,8 +14,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from spwrap.archive import utc_now
 from spwrap.errors import RunLockedError, RunStateError
+from spwrap.storage.archive import utc_now
 
 LOCK_NAME = "run.lock"
 

@@ -1,9 +1,9 @@
 """One running episode of a ParallelEnv seen from a learner team: the shared core of
 :class:`~spwrap.selfplay.SelfPlayVecEnv` and the single-copy :class:`~spwrap.gym_view.SelfPlayEnv`.
 
-A match keeps the last observation of every agent, who is still alive, the returns so far,
+An env copy keeps the last observation of every agent, who is still alive, the returns so far,
 and which opponent plays each opponent team. It does not choose opponent actions itself: its
-owner batches them across matches and hands the full action dict to :meth:`Match.step`.
+owner batches them across copies and hands the full action dict to :meth:`EnvCopy.step`.
 """
 
 from __future__ import annotations
@@ -117,7 +117,7 @@ def make_pack_env(pack: EnvPack, params: Any, render_mode: str | None = None) ->
         ) from exc
 
 
-_CORE = ("match.py", "selfplay.py", "batched.py", "gym_view.py")
+_CORE = ("envcopy.py", "selfplay.py", "batched.py", "gym_view.py")
 
 
 def as_env_error(exc: BaseException) -> EnvError | None:
@@ -177,7 +177,7 @@ def call_env(where: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> A
         raise EnvError(f"env raised {describe_exception(exc)} in {where}") from exc
 
 
-class Match:
+class EnvCopy:
     """One env copy during an episode.
 
     Every fault of the env is an :class:`~spwrap.errors.EnvError` of one line naming
