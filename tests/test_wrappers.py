@@ -96,7 +96,7 @@ class ImageEnv(ParallelEnv):
         self.t += 1
         done = self.t >= 5
         obs = self._obs()
-        out = (
+        out: tuple[Any, ...] = (
             obs,
             {a: 0.0 for a in self.agents},
             {a: False for a in self.agents},
@@ -301,12 +301,15 @@ def test_self_play_over_the_wrapped_mpe_tag_pack_sees_stacked_observations() -> 
         opponents=FixedOpponents({"prey": bot}),
     )
     venv.seed(0)
-    first = venv.reset()
+    first = np.asarray(venv.reset())
     half = first.shape[1] // 2
     np.testing.assert_array_equal(first[:, :half], 0.0)  # nothing before the first frame
     nxt, _, dones, infos = venv.step(np.zeros((2, 5), np.float32))
+    nxt = np.asarray(nxt)
     np.testing.assert_array_equal(nxt[:, :half], first[:, half:])  # the frame moved back
     for _ in range(4):
         nxt, _, dones, infos = venv.step(np.zeros((2, 5), np.float32))
     assert dones.all() and infos[0]["terminal_observation"].shape == (2 * half,)
-    np.testing.assert_array_equal(nxt[:, :half], 0.0)  # a new episode starts a new stack
+    np.testing.assert_array_equal(
+        np.asarray(nxt)[:, :half], 0.0
+    )  # a new episode starts a new stack
