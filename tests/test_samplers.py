@@ -8,22 +8,30 @@ probability below 1e-4 over all bins of all tests.
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 import pytest
+from pydantic import Field
 from runkit import CrashAfter, rows
 
-from spwrap import api
+from spwrap import api, hookimpl
 from spwrap.config import load_config
-from spwrap.errors import ConfigError
+from spwrap.errors import ConfigError, PluginError
 from spwrap.policies import EnsembleOpponent, FrozenPolicy
-from spwrap.samplers import BUILTIN_BY_NAME, BUILTIN_SAMPLERS, gauss_weights
+from spwrap.registry import build_registry
+from spwrap.samplers import BUILTIN_SAMPLERS, Sampler, SamplerParams, SamplerSpec, gauss_weights
 from spwrap.testing import check_sampler, synthetic_versions
 
 N = 10_000
+#: The built-in samplers as the registry hands them out: bound to it, so the samplers over
+#: a base sampler (ensemble, population) find their base.
+BUILTINS = build_registry(autoload=False).samplers
+BUILTIN_NAMES = [s.name for s in BUILTIN_SAMPLERS]
 
 
 def frequencies(name, params, n_versions, context=None, picks=N, seed=0):
-    sampler = BUILTIN_BY_NAME[name].make(params)
+    sampler = BUILTINS.get(name).make(params)
     if context is not None:
         sampler.bind(context)
     versions = synthetic_versions(n_versions)
@@ -65,9 +73,16 @@ def vid(i):
     return f"prey-p0-v{i:04d}"
 
 
-@pytest.mark.parametrize("spec", BUILTIN_SAMPLERS, ids=lambda s: s.name)
-def test_every_builtin_passes_the_kit(spec):
-    check_sampler(spec)
+@pytest.mark.parametrize("name", BUILTIN_NAMES)
+def test_every_builtin_passes_the_kit(name):
+    check_sampler(BUILTINS.get(name))
+
+
+def test_a_sampler_over_a_base_needs_the_registry_it_came_from():
+    unbound = next(s for s in BUILTIN_SAMPLERS if s.name == "ensemble")
+    with pytest.raises(PluginError, match=r"registry.sampler\('ensemble'\)"):
+        unbound.make({"base": "latest"})
+    assert unbound.bound(BUILTINS.get).make({"base": "latest", "k": 2}).params.k == 2
 
 
 def test_latest_and_uniform():
@@ -85,18 +100,18 @@ def test_delta_uniform(delta, window):
 @pytest.mark.parametrize("bad", [0, -1, 1.5, 0.0])
 def test_delta_rejects_bad_values(bad):
     with pytest.raises(ValueError, match="delta must be"):
-        BUILTIN_BY_NAME["delta_uniform"].make({"delta": bad})
+        BUILTINS.get("delta_uniform").make({"delta": bad})
 
 
 @pytest.mark.parametrize(
     "name, order", [("cyclic", [0, 1, 2, 3, 0, 1, 2]), ("reverse_cyclic", [3, 2, 1, 0, 3, 2, 1])]
 )
 def test_cyclic_orders_and_state(name, order):
-    s = BUILTIN_BY_NAME[name].make()
+    s = BUILTINS.get(name).make()
     versions = synthetic_versions(4)
     rng = np.random.default_rng(0)
     assert [s.pick(versions, rng)[0].idx for _ in range(7)] == order
-    resumed = BUILTIN_BY_NAME[name].make()
+    resumed = BUILTINS.get(name).make()
     resumed.load_state_dict(s.state_dict())
     assert resumed.pick(versions, rng)[0].idx == s.pick(versions, rng)[0].idx
     assert_matches(frequencies(name, {}, 10), [1] * 10)
@@ -146,7 +161,7 @@ def test_competitive_prefers_versions_hard_to_beat():
 
 def test_competitive_reevaluates_every_eval_every_rounds():
     ctx = Stats(scores={vid(i): 0.5 for i in range(4)})
-    s = BUILTIN_BY_NAME["competitive"].make({"eval_every": 2})
+    s = BUILTINS.get("competitive").make({"eval_every": 2})
     s.bind(ctx)
     s.prepare(0, synthetic_versions(3))
     s.prepare(1, synthetic_versions(4))  # not due: only the new version is played
@@ -155,9 +170,9 @@ def test_competitive_reevaluates_every_eval_every_rounds():
 
 
 def test_one_version_archive_always_picks_it():
-    for spec in BUILTIN_SAMPLERS:
+    for name in BUILTIN_NAMES:
         ctx = Stats(scores={vid(0): 0.3})
-        assert_matches(frequencies(spec.name, {}, 1, ctx, picks=200), [1], n=200)
+        assert_matches(frequencies(name, {}, 1, ctx, picks=200), [1], n=200)
 
 
 def test_latest_ratio_mixes_in_the_newest():
@@ -173,7 +188,7 @@ def test_population_delta_window_scales_with_population_size():
 
 
 def test_ensemble_picks_k_versions_and_averages_members():
-    s = BUILTIN_BY_NAME["ensemble"].make({"k": 3, "base": "latest"})
+    s = BUILTINS.get("ensemble").make({"k": 3, "base": "latest"})
     assert [v.idx for v in s.pick(synthetic_versions(5), np.random.default_rng(0))] == [4, 4, 4]
     rng = np.random.default_rng(0)
 
@@ -318,3 +333,51 @@ def test_resumed_run_makes_the_same_picks(tmp_path, sampler, extra):
 
     assert elo(tmp_path / "a") == elo(tmp_path / "b")
     assert len({e for _, _, e in elo(tmp_path / "a")}) > 1
+
+
+class OldestParams(SamplerParams):
+    skip: int = Field(0, ge=0, description="versions skipped from the oldest")
+
+
+class Oldest(Sampler):
+    """A plugin's sampler: the oldest version (after ``skip``)."""
+
+    Params = OldestParams
+
+    def choose(self, versions, rng):
+        return [versions[min(self.params.skip, len(versions) - 1)]]
+
+
+OLDEST_PLUGIN = types.SimpleNamespace(
+    spwrap_register_samplers=hookimpl(lambda: [SamplerSpec("oldest", Oldest, OldestParams)])
+)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["sampler=ensemble", "sampler.k=2"],
+        ["sampler=population", "population_size=2"],
+    ],
+    ids=["ensemble", "population"],
+)
+def test_a_plugins_sampler_is_the_base_of_ensemble_and_population(tmp_path, args):
+    """Validated and built against the registry passed in, not the process-wide one (the
+    sampler is registered only in a private registry)."""
+    reg = build_registry([OLDEST_PLUGIN], autoload=False)
+    base = [*TINY, "rounds=3", *args, "sampler.base=oldest"]
+    with pytest.raises(ConfigError, match="did you mean sampler.skip"):
+        load_config([*base, "sampler.skp=1"], registry=reg)
+    run_dir = tmp_path / "run"
+    api.run([*base, "sampler.skip=0", f"run_dir={run_dir}"], registry=reg)
+    first = dict(
+        rows(
+            run_dir,
+            "SELECT team, id FROM versions WHERE id IN "
+            "(SELECT min(id) FROM versions GROUP BY team)",
+        )
+    )
+    picks = rows(run_dir, "SELECT opponent_team, opponent_version FROM picks")
+    assert len(picks) > 4
+    for team, label in picks:  # an ensemble's label joins its members with '&'
+        assert set(label.split("&")) == {first[team]}

@@ -40,8 +40,9 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from spwrap.errors import ConfigError, nearest
+from spwrap.errors import ConfigError, PluginError, nearest
 from spwrap.params import PluginParams
+from spwrap.samplers import MetaParams
 
 PLUGIN_SECTIONS = ("env", "sampler", "algo")
 #: What each plugin section names, for the messages.
@@ -599,15 +600,12 @@ def resolve(
         )
     env = _choose(registry.env_packs, cfg.env, "env", sources)
     sampler = _choose(registry.samplers, cfg.sampler, "sampler", sources)
-    base_values = getattr(sampler.params, "base_values", None)
-    if callable(base_values):  # a sampler over a base sampler: check the base's parameters
-        from spwrap.errors import PluginError
-
+    if isinstance(sampler.params, MetaParams):  # over a base sampler: check the base's too
         try:
             base = registry.sampler(sampler.params.base)
         except PluginError as exc:
             raise ConfigError(f"sampler.base: {exc}") from None
-        validate_model(base.Params, base_values(), "sampler", sources)
+        validate_model(base.Params, sampler.params.base_values(), "sampler", sources)
     algo = _choose(registry.backends, cfg.algo, "algo", sources)
     team_algos: dict[str, PluginChoice] = {}
     for team, tc in cfg.teams.items():

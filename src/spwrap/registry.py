@@ -61,6 +61,11 @@ class Catalog(Generic[T]):
             )
         self._entries[entry.name] = entry
 
+    def replace(self, name: str, item: T) -> None:
+        """Put ``item`` in place of the registered ``name`` (same origin)."""
+        old = self._entries[name]
+        self._entries[name] = Entry(old.name, old.kind, item, old.package, old.version)
+
     def get(self, name: str) -> T:
         try:
             return self._entries[name].item
@@ -96,6 +101,10 @@ class Registry:
                 package, version = sources.get(impl.plugin_name, ("?", "?"))
                 for item in impl.function() or []:
                     catalog.add(Entry(item.name, catalog.kind, item, package, version))
+        # A sampler over a base sampler finds its base here, in this registry: never in
+        # another one (a plugin's sampler as ``sampler.base`` validates and builds alike).
+        for entry in self.samplers.entries():
+            self.samplers.replace(entry.name, entry.item.bound(self.sampler))
 
     def sampler(self, name: str) -> SamplerSpec:
         return self.samplers.get(name)

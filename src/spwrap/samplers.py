@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal, Protocol
 
 import numpy as np
 from pydantic import ConfigDict, Field, field_validator
 
+from spwrap.errors import PluginError
 from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
 from spwrap.storage.store import VersionInfo
@@ -103,19 +104,68 @@ class Sampler:
         """Restore what :meth:`state_dict` returned."""
 
 
+#: Where a sampler over a base sampler finds its base: a name -> spec lookup, the
+#: ``Registry.sampler`` of the registry the spec was registered in.
+SamplerLookup = Callable[[str], "SamplerSpec"]
+
+
 @dataclass(frozen=True)
 class SamplerSpec:
-    """A registered sampler: ``sampler=<name>`` selects it, ``sampler.<param>=...`` sets it."""
+    """A registered sampler: ``sampler=<name>`` selects it, ``sampler.<param>=...`` sets it.
+
+    Args:
+        name: what a user types after ``sampler=``.
+        factory: builds the sampler: ``factory(params)``, or, when ``Params`` is a
+            :class:`MetaParams` (a sampler over a base sampler, as ``ensemble``),
+            ``factory(params, base)`` with ``base`` the base sampler already built.
+        Params: the parameter model.
+        doc: one paragraph for ``spwrap plugins`` and the docs.
+        samplers: the lookup the base sampler of a :class:`MetaParams` sampler is found in;
+            the registry sets it to its own (:meth:`bound`), so a base from any plugin of
+            that registry works. Not part of the spec's identity.
+    """
 
     name: str
-    factory: Callable[[SamplerParams], Sampler]
+    factory: Callable[..., Sampler]
     Params: type[SamplerParams] = SamplerParams
     doc: str = ""
+    samplers: SamplerLookup | None = field(default=None, compare=False, repr=False)
+
+    def bound(self, samplers: SamplerLookup) -> SamplerSpec:
+        """This spec, finding base samplers in ``samplers`` (called by the registry)."""
+        return replace(self, samplers=samplers)
+
+    def params(self, params: SamplerParams | dict[str, Any] | None = None) -> SamplerParams:
+        """``params`` validated into this sampler's parameter model."""
+        if params is None or isinstance(params, dict):
+            return self.Params(**(params or {}))
+        return params
 
     def make(self, params: SamplerParams | dict[str, Any] | None = None) -> Sampler:
-        if params is None or isinstance(params, dict):
-            params = self.Params(**(params or {}))
-        return self.factory(params)
+        """A new sampler (for a :class:`MetaParams` sampler, with its base built too)."""
+        p = self.params(params)
+        if not isinstance(p, MetaParams):
+            return self.factory(p)
+        if self.samplers is None:
+            raise PluginError(
+                f"sampler {self.name!r} builds on a base sampler, so it needs the registry it "
+                f"was registered in: take it from registry.sampler({self.name!r}) (or "
+                f"spec.bound(registry.sampler))"
+            )
+        base = self.samplers(p.base)
+        return self.factory(p, base.make(base.params(p.base_values())))
+
+
+class MetaParams(SamplerParams):
+    """Parameters of a sampler over a base sampler; the base's own parameters sit beside
+    these (``sampler=ensemble sampler.base=delta_uniform sampler.delta=3``)."""
+
+    model_config = ConfigDict(extra="allow", validate_assignment=True)
+    base: str = Field("uniform", description="the base sampler")
+
+    def base_values(self) -> dict[str, Any]:
+        """The base sampler's parameters (every key this model does not declare)."""
+        return dict(self.model_extra or {})
 
 
 def _draw(
@@ -342,16 +392,6 @@ class Competitive(Sampler):
         self.evaluated_round = int(state.get("evaluated_round", -(10**9)))
 
 
-class MetaParams(SamplerParams):
-    """A sampler over a base sampler; the base's own parameters sit beside these."""
-
-    model_config = ConfigDict(extra="allow", validate_assignment=True)
-    base: str = Field("uniform", description="the base sampler")
-
-    def base_values(self) -> dict[str, Any]:
-        return dict(self.model_extra or {})
-
-
 class EnsembleParams(MetaParams):
     k: int = Field(3, ge=1, description="versions that act together")
 
@@ -401,26 +441,15 @@ class Population(Meta):
 
     Params = PopulationParams
 
+    def __init__(self, params: PopulationParams, base: Sampler) -> None:
+        super().__init__(params, base)
+        if isinstance(base, DeltaUniform):  # an int window covers every population's
+            base.scale = params.population_size
+
     def choose(
         self, versions: Sequence[VersionInfo], rng: np.random.Generator
     ) -> list[VersionInfo]:
         return self.base.pick(versions, rng)
-
-
-def _meta_factory(cls: type[Meta]) -> Callable[[SamplerParams], Sampler]:
-    def make(params: SamplerParams) -> Sampler:
-        assert isinstance(params, MetaParams)
-        spec = BUILTIN_BY_NAME.get(params.base)
-        if spec is None:
-            from spwrap.registry import get_registry
-
-            spec = get_registry().sampler(params.base)
-        base_params = spec.Params(**params.base_values())
-        if isinstance(params, PopulationParams) and spec.name == "delta_uniform":
-            return cls(params, DeltaUniform(base_params, scale=params.population_size))
-        return cls(params, spec.make(base_params))
-
-    return make
 
 
 BUILTIN_SAMPLERS = [
@@ -432,10 +461,8 @@ BUILTIN_SAMPLERS = [
     SamplerSpec("gauss", Gauss, GaussParams, doc=Gauss.__doc__ or ""),
     SamplerSpec("pfsp", PFSP, PFSPParams, doc=PFSP.__doc__ or ""),
     SamplerSpec("competitive", Competitive, CompetitiveParams, doc=Competitive.__doc__ or ""),
-    SamplerSpec("ensemble", _meta_factory(Ensemble), EnsembleParams, doc=Ensemble.__doc__ or ""),
-    SamplerSpec(
-        "population", _meta_factory(Population), PopulationParams, doc=Population.__doc__ or ""
-    ),
+    SamplerSpec("ensemble", Ensemble, EnsembleParams, doc=Ensemble.__doc__ or ""),
+    SamplerSpec("population", Population, PopulationParams, doc=Population.__doc__ or ""),
 ]
 BUILTIN_BY_NAME = {s.name: s for s in BUILTIN_SAMPLERS}
 
