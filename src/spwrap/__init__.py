@@ -1,7 +1,8 @@
 """spwrap: self-play reinforcement learning for competitive PettingZoo environments.
 
 Example:
-    >>> from spwrap import SelfPlayVecEnv, TeamSpec  # doctest: +SKIP
+    >>> from spwrap import SelfPlayWrapper  # doctest: +SKIP
+    >>> sp = SelfPlayWrapper(env_fn, teams={"predator": "adversary_*", "prey": "agent_*"})  # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "SelfPlayVecEnv": "spwrap.selfplay",
     "SelfPlayEnv": "spwrap.gym_view",
+    "SelfPlayWrapper": "spwrap.wrapper",
     "FrozenPolicy": "spwrap.policies",
     "RandomOpponent": "spwrap.policies",
     "Archive": "spwrap.storage.archive",

@@ -1,0 +1,128 @@
+"""The SB3 callback of a :class:`~spwrap.wrapper.SelfPlayWrapper`: versions and self-play
+outcomes during ``model.learn``.
+
+``sp.callback(team, save_every=N)`` adds a version of the team every N timesteps of each
+``learn`` call (the first at N, so ``learn(k * N)`` adds k), switches the opponents at each
+rollout start with ``switch="rollout"``, stores episodes and picks at each rollout end, and
+records to the model's logger (TensorBoard with ``tensorboard_log=``), like the trainer:
+
+- ``selfplay/win_rate``, ``selfplay/draw_rate``, ``selfplay/mean_reward``,
+  ``selfplay/ep_length``, ``selfplay/episodes``: the episodes finished in the rollout;
+- ``selfplay/opponent_round/<team>``: the mean round of the opponent versions they played,
+  ``selfplay/opponent_latest/<team>``: the share of them played by the newest version;
+- ``selfplay/versions``: the team's versions in the archive.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from spwrap.errors import ConfigError
+from spwrap.pool import ENSEMBLE_SEP, SCRIPTED_PREFIX
+
+if TYPE_CHECKING:
+    from spwrap.wrapper import SelfPlayWrapper
+
+
+def summarize(outcomes: Sequence[Mapping[str, Any]], team: str) -> dict[str, Any]:
+    """Win, draw and reward rates and the mean length of ``team``'s finished episodes."""
+    if not outcomes:
+        return {"episodes": 0}
+    return {
+        "episodes": len(outcomes),
+        "win_rate": float(np.mean([o["winner"] == team for o in outcomes])),
+        "draw_rate": float(np.mean([o["winner"] is None for o in outcomes])),
+        "mean_reward": float(np.mean([o["returns"][team] for o in outcomes])),
+        "mean_ep_length": float(np.mean([o["length"] for o in outcomes])),
+    }
+
+
+class SelfPlayCallback(BaseCallback):
+    """Adds versions during ``learn`` and logs self-play outcomes (see the module).
+
+    Args:
+        wrapper: the wrapper whose ``vec_env(team)`` the model trains on.
+        team: the team the model plays.
+        save_every: timesteps between two added versions (``None``: add none).
+        verbose: SB3's verbosity (1 prints each added version).
+    """
+
+    def __init__(
+        self, wrapper: SelfPlayWrapper, team: str, save_every: int | None, verbose: int = 0
+    ) -> None:
+        super().__init__(verbose)
+        self.wrapper = wrapper
+        self.team = team
+        self.save_every = save_every
+        self.added: list[str] = []
+        self._outcomes: list[dict[str, Any]] = []
+        self._start = 0
+        self._saved = 0
+
+    def _on_training_start(self) -> None:
+        env = self.model.get_env()
+        while isinstance(env, VecEnvWrapper):
+            env = env.venv
+        if env is not self.wrapper.vec_env(self.team):
+            raise ConfigError(
+                f"sp.callback({self.team!r}) was given to a model that does not train on "
+                f"sp.vec_env({self.team!r}); make the model with that VecEnv"
+            )
+        self._start = self.num_timesteps
+        self._saved = 0
+
+    def _on_rollout_start(self) -> None:
+        venv = self.wrapper.vec_env(self.team)
+        if venv.switch == "rollout":
+            venv.resample_opponents()
+
+    def _on_step(self) -> bool:
+        venv = self.wrapper.vec_env(self.team)
+        for i, done in enumerate(self.locals["dones"]):
+            if done and i % venv.k == 0:
+                self._outcomes.append(self.locals["infos"][i]["outcome"])
+        if self.save_every is not None:
+            due = (self.num_timesteps - self._start) // self.save_every
+            while self._saved < due:
+                vid = self.wrapper.add_version(self.team, self.model)
+                self.added.append(vid)
+                self._saved += 1
+                if self.verbose:
+                    print(f"selfplay: added {vid} at {self.num_timesteps} timesteps")
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.wrapper.flush(self.team)
+        self._log()
+
+    def _log(self) -> None:
+        outcomes, self._outcomes = self._outcomes, []
+        self.logger.record("selfplay/versions", len(self.wrapper.versions(self.team)))
+        if not outcomes:
+            return
+        m = summarize(outcomes, self.team)
+        for key in ("win_rate", "draw_rate", "mean_reward", "episodes"):
+            self.logger.record(f"selfplay/{key}", m[key])
+        self.logger.record("selfplay/ep_length", m["mean_ep_length"])
+        archive = self.wrapper.archive
+        for opp in self.wrapper.team_order:
+            if opp == self.team:
+                continue
+            latest = archive.latest(opp)
+            played = [
+                vid
+                for o in outcomes
+                for vid in str(o["opponents"].get(opp, "")).split(ENSEMBLE_SEP)
+                if vid and not vid.startswith(SCRIPTED_PREFIX)
+            ]
+            if not played:
+                continue
+            rounds = [archive.get(v).round for v in played]
+            self.logger.record(f"selfplay/opponent_round/{opp}", float(np.mean(rounds)))
+            share = float(np.mean([latest is not None and v == latest.id for v in played]))
+            self.logger.record(f"selfplay/opponent_latest/{opp}", share)
