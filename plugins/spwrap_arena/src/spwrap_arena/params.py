@@ -2,7 +2,8 @@
 
 ``ArenaEnv(**kwargs)``, ``BatchedArena(n, **kwargs)`` and ``env.arena.*=...`` overrides all go
 through :class:`ArenaParams`, so an unknown key or a value out of range fails the same way
-everywhere.
+everywhere. The pack's parameters, :class:`ArenaPackParams`, add the knobs of its scripted
+bots (``bot_*``), which the env never sees.
 
 Example:
     >>> ArenaParams(n_predators=2).n_prey
@@ -11,12 +12,12 @@ Example:
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
 from spwrap.params import PluginParams
-from spwrap_arena.physics import ARENA_SIZE, CATCH_DISTANCE, MAX_SPEED
+from spwrap_arena.physics import ARENA_SIZE, CATCH_DISTANCE, MAX_SPEED, ROBOT_RADIUS
 
 #: How many robots one team may have (the fixed starts need 173 mm spacing at 16).
 MAX_TEAM_SIZE = 16
@@ -82,3 +83,36 @@ class ArenaParams(PluginParams):
                 f"{ARENA_SIZE:.0f} mm arena; lower min_separation or the team sizes"
             )
         return self
+
+
+class ArenaPackParams(ArenaParams):
+    """The ``arena`` pack's parameters: the env's plus the knobs of its scripted bots."""
+
+    bot_reaction: float = Field(
+        300.0,
+        gt=ROBOT_RADIUS,
+        description="Centre distance in mm of the nearest opponent below which the 'evasion' "
+        "bot starts to run (it keeps still farther away); larger is harder to catch.",
+    )
+    bot_speed: float = Field(
+        1.0,
+        gt=0.0,
+        le=1.0,
+        description="Fraction of its top wheel speed at which the 'evasion' bot runs.",
+    )
+    bot_turn_gain: float = Field(
+        0.65,
+        gt=0.0,
+        description="Wheel difference per radian of bearing error of both bots (how fast "
+        "they turn toward the direction they want).",
+    )
+    bot_noise: float = Field(
+        0.05,
+        ge=0.0,
+        description="Std of the Gaussian wheel noise of the scripted bots when they act "
+        "stochastically.",
+    )
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """The fields of :class:`ArenaParams` only (what ``ArenaEnv`` takes)."""
+        return self.model_dump(include=set(ArenaParams.model_fields))

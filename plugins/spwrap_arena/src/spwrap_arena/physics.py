@@ -171,9 +171,9 @@ def catches(d2: np.ndarray, pairs: Pairs) -> np.ndarray:
         ``(B,)`` bool.
     """
     hit = d2[:, pairs.hunt] < CATCH_DISTANCE**2
-    return hit[:, 0] if hit.shape[1] == 1 else hit.any(axis=1)
+    return np.asarray(hit[:, 0] if hit.shape[1] == 1 else hit.any(axis=1))
 
 
 def inside_walls(pos: np.ndarray) -> np.ndarray:
     """Whether every robot body lies inside the walls, per copy: ``(B,)`` bool."""
-    return ((pos >= _LOW) & (pos <= _HIGH)).all(axis=(1, 2))
+    return np.asarray(((pos >= _LOW) & (pos <= _HIGH)).all(axis=(1, 2)))

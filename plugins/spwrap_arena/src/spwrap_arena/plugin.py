@@ -1,9 +1,10 @@
 """The ``arena`` env pack and its registration through the ``spwrap`` hooks.
 
-Select it with ``env=arena``; its parameters are :class:`~spwrap_arena.params.ArenaParams`
-(``env.n_predators=2``, ``env.randomize=true``, ...). Besides the ParallelEnv the pack makes a
-numpy-batched core (:meth:`ArenaPack.make_batched_env`) and ships two scripted opponents,
-``pursuit`` and ``evasion``.
+Select it with ``env=arena``; its parameters are
+:class:`~spwrap_arena.params.ArenaPackParams` (``env.n_predators=2``, ``env.randomize=true``,
+``env.bot_reaction=400``, ...). Besides the ParallelEnv the pack makes a numpy-batched core
+(:meth:`ArenaPack.make_batched_env`) and ships two scripted opponents, ``pursuit`` (the
+predators' reference) and ``evasion`` (the prey's), see :mod:`spwrap_arena.bots`.
 
 Example:
     >>> pack = ArenaPack()
@@ -14,42 +15,56 @@ Example:
 
 from __future__ import annotations
 
-from typing import ClassVar
+from functools import partial
+from typing import ClassVar, cast
 
-from spwrap.envpack import EnvPack, ScriptedFactory
+from spwrap.envpack import BatchedEnv, EnvPack, ScriptedFactory
 from spwrap.hookspecs import hookimpl
 from spwrap.teams import TeamSpec
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.bots import evasion, pursuit
 from spwrap_arena.env import ArenaEnv
-from spwrap_arena.params import ArenaParams
+from spwrap_arena.params import ArenaPackParams
 
 
 class ArenaPack(EnvPack):
     """Evorobot-style 2D predator-prey arena with differential-drive MarXbot robots."""
 
     name: ClassVar[str] = "arena"
-    Params: ClassVar[type[ArenaParams]] = ArenaParams
+    Params: ClassVar[type[ArenaPackParams]] = ArenaPackParams
     doc: ClassVar[str] = (
         "evorobotpy2 ErPredprey-style arena: 3 x 3 m walls, differential-drive robots, "
         "24 sensors (infrared, camera, ground, time, bias), catch under 170 mm, 1000 steps"
     )
 
-    def make_env(self, params: ArenaParams, render_mode: str | None = None) -> ArenaEnv:
+    def make_env(self, params: ArenaPackParams, render_mode: str | None = None) -> ArenaEnv:
         """A new :class:`~spwrap_arena.env.ArenaEnv` for ``params``."""
-        return ArenaEnv(render_mode=render_mode, **params.model_dump())
+        return ArenaEnv(render_mode=render_mode, **params.env_kwargs())
 
-    def make_batched_env(self, params: ArenaParams, n: int) -> BatchedArena:
+    def make_batched_env(self, params: ArenaPackParams, n: int) -> BatchedEnv:
         """A :class:`~spwrap_arena.batched.BatchedArena` of ``n`` copies for ``params``."""
-        return BatchedArena(n, **params.model_dump())
+        # The protocol declares plain mutable attributes, so mypy wants the exact
+        # ``gym.Space`` type where the core has its ``Box``: a cast, not a conversion.
+        return cast(BatchedEnv, BatchedArena(n, **params.env_kwargs()))
 
-    def team_spec(self, params: ArenaParams) -> TeamSpec:
+    def team_spec(self, params: ArenaPackParams) -> TeamSpec:
         """Predators ``predator_*`` against prey ``prey_*``."""
         return TeamSpec({"predator": "predator_*", "prey": "prey_*"})
 
-    def scripted_opponents(self, params: ArenaParams) -> dict[str, ScriptedFactory]:
-        """``pursuit`` (chases, for the predators) and ``evasion`` (flees, for the prey)."""
-        return {"pursuit": pursuit, "evasion": evasion}
+    def scripted_opponents(self, params: ArenaPackParams) -> dict[str, ScriptedFactory]:
+        """``pursuit`` (chases, for the predators) and ``evasion`` (flees, for the prey), with
+        the ``bot_*`` knobs of ``params``; either plays either team."""
+        gain, noise = params.bot_turn_gain, params.bot_noise
+        return {
+            "pursuit": partial(pursuit, turn_gain=gain, noise=noise),
+            "evasion": partial(
+                evasion,
+                turn_gain=gain,
+                noise=noise,
+                reaction=params.bot_reaction,
+                speed=params.bot_speed,
+            ),
+        }
 
 
 @hookimpl
