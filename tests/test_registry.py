@@ -6,9 +6,10 @@ import types
 import pytest
 
 from spwrap import hookimpl
+from spwrap.builtin.samplers import Latest
 from spwrap.errors import PluginError
 from spwrap.registry import build_registry
-from spwrap.samplers import Latest, SamplerSpec
+from spwrap.samplers import SamplerSpec
 
 
 def test_builtins_and_entry_point_packs(registry):
@@ -74,3 +75,15 @@ def test_broken_plugin_names_its_distribution(monkeypatch):
     with pytest.raises(PluginError) as exc:
         build_registry()
     assert "spwrap-broken 9.9" in str(exc.value) and "broken" in str(exc.value)
+
+
+def test_builtin_samplers_register_as_a_plugin_of_the_builtin_package():
+    import spwrap.builtin.samplers as catalog
+    import spwrap.samplers as contract
+
+    reg = build_registry(autoload=False)
+    assert reg.pm.get_plugin("spwrap.builtin.samplers") is catalog
+    assert not hasattr(contract, "spwrap_register_samplers")  # the contract registers nothing
+    names = [s.name for s in catalog.spwrap_register_samplers()]
+    assert reg.samplers.names() == sorted(names)
+    assert {e.package for e in reg.samplers.entries()} == {"spwrap"}

@@ -16,11 +16,12 @@ from pydantic import Field
 from runkit import CrashAfter, rows
 
 from spwrap import api, hookimpl
+from spwrap.builtin.samplers import BUILTIN_SAMPLERS, gauss_weights
 from spwrap.config import load_config
 from spwrap.errors import ConfigError, PluginError
 from spwrap.policies import EnsembleOpponent, FrozenPolicy
 from spwrap.registry import build_registry
-from spwrap.samplers import BUILTIN_SAMPLERS, Sampler, SamplerParams, SamplerSpec, gauss_weights
+from spwrap.samplers import Sampler, SamplerParams, SamplerSpec
 from spwrap.testing import check_sampler, synthetic_versions
 
 N = 10_000

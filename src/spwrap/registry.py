@@ -27,7 +27,11 @@ if TYPE_CHECKING:
     from spwrap.samplers import SamplerSpec
 
 #: Modules of spwrap itself that register through the hooks, like datasette's DEFAULT_PLUGINS.
-DEFAULT_PLUGINS: tuple[str, ...] = ("spwrap.samplers", "spwrap.backends", "spwrap.builtin.toy")
+DEFAULT_PLUGINS: tuple[str, ...] = (
+    "spwrap.builtin.samplers",
+    "spwrap.backends",
+    "spwrap.builtin.toy",
+)
 ENTRY_POINT_GROUP = "spwrap"
 DISABLE_ENV = "SPWRAP_DISABLE_PLUGIN_AUTOLOAD"
 

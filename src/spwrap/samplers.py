@@ -1,8 +1,12 @@
-"""Opponent samplers: which archived version plays an opponent team next.
+"""The sampler contract: which archived version plays an opponent team next.
 
 A sampler gets a read-only, oldest-first sequence of one team's versions and a seeded
 generator and returns the version(s) to play (one, or ``k`` for an ensemble). Its state
-(for example a cyclic position) is saved with the run through ``state_dict``.
+(for example a cyclic position) is saved with the run through ``state_dict``. This module
+holds only the contract (:class:`Sampler`, :class:`SamplerParams`, :class:`SamplerSpec`,
+:class:`SamplerContext`, and :class:`MetaParams` / :class:`Meta` for a sampler over a base
+sampler); the built-in catalog (``latest``, ``uniform``, ..., ``population``) is a plugin
+like any other, in :mod:`spwrap.builtin.samplers`.
 
 Register a sampler from a plugin::
 
@@ -13,16 +17,14 @@ Register a sampler from a plugin::
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from pydantic import ConfigDict, Field, field_validator
 
 from spwrap.errors import PluginError
-from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
 from spwrap.storage.store import VersionInfo
 
@@ -31,7 +33,7 @@ class SamplerParams(PluginParams):
     """Parameters every sampler takes."""
 
     latest_ratio: float = Field(
-        0.0,
+        default=0.0,
         ge=0.0,
         le=1.0,
         description="probability of playing the newest version instead of the sampler's pick "
@@ -41,7 +43,7 @@ class SamplerParams(PluginParams):
         default_factory=list, description="names of the env pack's scripted bots to mix in"
     )
     scripted_ratio: float = Field(
-        0.0, ge=0.0, le=1.0, description="probability of playing one of the scripted bots"
+        default=0.0, ge=0.0, le=1.0, description="probability of playing one of the scripted bots"
     )
 
     @field_validator("scripted", mode="before")
@@ -67,7 +69,11 @@ class SamplerContext(Protocol):
 
 
 class Sampler:
-    """Base class: subclass and implement :meth:`choose` (and the state methods if stateful)."""
+    """Base class: subclass and implement :meth:`choose` (and the state methods if stateful).
+
+    A subclass with its own parameter model sets ``Params`` and annotates ``params`` with
+    it (``params: DeltaParams``), so its fields are typed.
+    """
 
     Params: type[SamplerParams] = SamplerParams
 
@@ -94,6 +100,7 @@ class Sampler:
     def choose(
         self, versions: Sequence[VersionInfo], rng: np.random.Generator
     ) -> list[VersionInfo]:
+        """The sampler's own pick (``latest_ratio`` is applied by :meth:`pick`)."""
         raise NotImplementedError
 
     def state_dict(self) -> dict[str, Any]:
@@ -161,249 +168,18 @@ class MetaParams(SamplerParams):
     these (``sampler=ensemble sampler.base=delta_uniform sampler.delta=3``)."""
 
     model_config = ConfigDict(extra="allow", validate_assignment=True)
-    base: str = Field("uniform", description="the base sampler")
+    base: str = Field(default="uniform", description="the base sampler")
 
     def base_values(self) -> dict[str, Any]:
         """The base sampler's parameters (every key this model does not declare)."""
         return dict(self.model_extra or {})
 
 
-def _draw(
-    versions: Sequence[VersionInfo], weights: np.ndarray, rng: np.random.Generator
-) -> list[VersionInfo]:
-    """One version drawn with probability proportional to ``weights`` (uniform if all 0)."""
-    w = np.asarray(weights, dtype=np.float64)
-    total = w.sum()
-    if not np.isfinite(total) or total <= 0.0:
-        return [versions[int(rng.integers(len(versions)))]]
-    return [versions[int(rng.choice(len(versions), p=w / total))]]
-
-
-class Latest(Sampler):
-    """The naive algorithm (thesis 3.2.2): always the newest version."""
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        return [versions[-1]]
-
-
-class Uniform(Sampler):
-    """The standard algorithm (Bansal et al. 2017, thesis 3.2.3): uniform over all versions."""
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        return [versions[int(rng.integers(len(versions)))]]
-
-
-class DeltaParams(SamplerParams):
-    delta: int | float = Field(
-        10, description="an int k: the newest k versions; a float in (0, 1]: the newest fraction"
-    )
-
-    @field_validator("delta")
-    @classmethod
-    def _check_delta(cls, v: int | float) -> int | float:
-        if isinstance(v, bool):
-            raise ValueError("delta must be a number")
-        if isinstance(v, int) and v < 1:
-            raise ValueError("an int delta must be >= 1 (the newest k versions)")
-        if isinstance(v, float) and not 0.0 < v <= 1.0:
-            raise ValueError("a float delta must be in (0, 1] (the newest fraction)")
-        return v
-
-
-def delta_window(n: int, delta: int | float) -> int:
-    """How many of the newest of ``n`` versions a delta admits (at least 1)."""
-    k = delta if isinstance(delta, int) else math.ceil(delta * n)
-    return max(1, min(n, int(k)))
-
-
-class DeltaUniform(Sampler):
-    """delta-limit uniform (Hernandez et al. 2019, thesis 3.2.4): uniform over the newest
-    ``delta`` versions, or the newest fraction ``delta`` of the archive."""
-
-    Params = DeltaParams
-
-    def __init__(self, params: DeltaParams | None = None, scale: int = 1) -> None:
-        super().__init__(params)
-        self.scale = scale  # the population method widens an int window to delta x P
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        delta = self.params.delta
-        if isinstance(delta, int):
-            delta *= self.scale
-        window = versions[len(versions) - delta_window(len(versions), delta) :]
-        return [window[int(rng.integers(len(window)))]]
-
-
-class Cyclic(Sampler):
-    """The cyclic algorithm (thesis 3.2.5): the archive in order, one step per switch."""
-
-    reverse = False
-
-    def __init__(self, params: SamplerParams | None = None) -> None:
-        super().__init__(params)
-        self.position = 0
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        i = self.position % len(versions)
-        self.position += 1
-        return [versions[len(versions) - 1 - i] if self.reverse else versions[i]]
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"position": self.position}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.position = int(state.get("position", 0))
-
-
-class ReverseCyclic(Cyclic):
-    """Cyclic, newest first: the newest version, then the one before, ..., then again."""
-
-    reverse = True
-
-
-class GaussParams(SamplerParams):
-    mean: float = Field(
-        1.0, ge=0.0, le=1.0, description="centre as a quantile of the archive (1.0 = the newest)"
-    )
-    sigma: float = Field(0.2, ge=0.0, description="std as a fraction of the archive's length")
-
-
-def gauss_weights(n: int, mean: float, sigma: float) -> np.ndarray:
-    """Discretised normal over version indices 0..n-1 (all mass on the nearest index as
-    sigma -> 0)."""
-    centre = mean * (n - 1)
-    sd = sigma * n
-    idx = np.arange(n, dtype=np.float64)
-    if sd < 1e-9:
-        w = np.zeros(n)
-        w[round(centre)] = 1.0
-        return w
-    w = np.exp(-0.5 * ((idx - centre) / sd) ** 2)
-    return w / w.sum()
-
-
-class Gauss(Sampler):
-    """Gauss-prob (thesis 3.2.6): a discretised normal over the version index."""
-
-    Params = GaussParams
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        p = self.params
-        return _draw(versions, gauss_weights(len(versions), p.mean, p.sigma), rng)
-
-
-class PFSPParams(SamplerParams):
-    weighting: Literal["hard", "var", "linear"] = Field(
-        "hard", description="hard: (1-x)^p, var: x(1-x), linear: 1-x; x = learner's win rate"
-    )
-    p: float = Field(2.0, gt=0.0, description="exponent of the hard weighting")
-    prior_wins: float = Field(0.5, ge=0.0, description="prior wins added to every version")
-    prior_games: float = Field(1.0, gt=0.0, description="prior games added to every version")
-
-
-def pfsp_weights(x: np.ndarray, weighting: str, p: float) -> np.ndarray:
-    """AlphaStar's prioritised fictitious self-play weights for win rates ``x``."""
-    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
-    if weighting == "hard":
-        return (1.0 - x) ** p
-    if weighting == "var":
-        return x * (1.0 - x)
-    return 1.0 - x
-
-
-class PFSP(Sampler):
-    """Prioritised fictitious self-play (AlphaStar): versions the learner beats less often
-    are drawn more often. Win rates come from the run's episodes, with a prior."""
-
-    Params = PFSPParams
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        p = self.params
-        stats = self.context.win_stats() if self.context else {}
-        x = np.array(
-            [
-                (stats.get(v.id, (0, 0))[0] + p.prior_wins)
-                / (stats.get(v.id, (0, 0))[1] + p.prior_games)
-                for v in versions
-            ]
-        )
-        return _draw(versions, pfsp_weights(x, p.weighting, p.p), rng)
-
-
-class CompetitiveParams(SamplerParams):
-    eval_every: int = Field(1, ge=1, description="rounds between online tournaments")
-    eval_episodes: int = Field(3, ge=1, description="episodes against each version")
-    floor: float = Field(0.05, ge=0.0, description="weight every version keeps")
-
-
-class Competitive(Sampler):
-    """Competitive-based (thesis 3.2.9): an online master tournament every ``eval_every``
-    rounds plays the current learner against the archive; versions are then drawn in
-    proportion to how hard they are to beat (1 - the learner's win rate, plus a floor)."""
-
-    Params = CompetitiveParams
-
-    def __init__(self, params: CompetitiveParams | None = None) -> None:
-        super().__init__(params)
-        self.scores: dict[str, float] = {}
-        self.evaluated_round = -(10**9)
-
-    def prepare(self, round: int, versions: Sequence[VersionInfo]) -> None:
-        """Called by the pool at each phase start: refresh the tournament when it is due."""
-        p = self.params
-        due = round - self.evaluated_round >= p.eval_every or any(
-            v.id not in self.scores for v in versions
-        )
-        if self.context is None or not due:
-            return
-        stale = [
-            v
-            for v in versions
-            if v.id not in self.scores or round - self.evaluated_round >= p.eval_every
-        ]
-        if stale:
-            self.scores.update(self.context.evaluate([v.id for v in stale], p.eval_episodes))
-        if round - self.evaluated_round >= p.eval_every:
-            self.evaluated_round = round
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        w = np.array([1.0 - self.scores.get(v.id, 0.5) + self.params.floor for v in versions])
-        return _draw(versions, w, rng)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"scores": dict(self.scores), "evaluated_round": self.evaluated_round}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.scores = {k: float(v) for k, v in state.get("scores", {}).items()}
-        self.evaluated_round = int(state.get("evaluated_round", -(10**9)))
-
-
-class EnsembleParams(MetaParams):
-    k: int = Field(3, ge=1, description="versions that act together")
-
-
-class PopulationParams(MetaParams):
-    population_size: int = Field(
-        5, ge=1, description="learners per team (unless the run's population_size says otherwise)"
-    )
-
-
 class Meta(Sampler):
-    """Shared machinery of samplers built on a base sampler."""
+    """Base class of a sampler over a base sampler: its spec's factory is called as
+    ``factory(params, base)``; binding, phase starts and state go through to the base."""
+
+    params: MetaParams
 
     def __init__(self, params: MetaParams, base: Sampler) -> None:
         super().__init__(params)
@@ -421,52 +197,3 @@ class Meta(Sampler):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.base.load_state_dict(state.get("base", {}))
-
-
-class Ensemble(Meta):
-    """Ensemble-based (thesis 3.2.8): ``k`` versions drawn by the base sampler act together
-    (mean action for Box, mean action probabilities for Discrete)."""
-
-    Params = EnsembleParams
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        return [self.base.pick(versions, rng)[0] for _ in range(self.params.k)]
-
-
-class Population(Meta):
-    """Population-archive (thesis 3.2.7): P learners per team share one archive; the base
-    sampler draws over every population's versions (an int delta window becomes delta x P)."""
-
-    Params = PopulationParams
-
-    def __init__(self, params: PopulationParams, base: Sampler) -> None:
-        super().__init__(params, base)
-        if isinstance(base, DeltaUniform):  # an int window covers every population's
-            base.scale = params.population_size
-
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        return self.base.pick(versions, rng)
-
-
-BUILTIN_SAMPLERS = [
-    SamplerSpec("latest", Latest, doc=Latest.__doc__ or ""),
-    SamplerSpec("uniform", Uniform, doc=Uniform.__doc__ or ""),
-    SamplerSpec("delta_uniform", DeltaUniform, DeltaParams, doc=DeltaUniform.__doc__ or ""),
-    SamplerSpec("cyclic", Cyclic, doc=Cyclic.__doc__ or ""),
-    SamplerSpec("reverse_cyclic", ReverseCyclic, doc=ReverseCyclic.__doc__ or ""),
-    SamplerSpec("gauss", Gauss, GaussParams, doc=Gauss.__doc__ or ""),
-    SamplerSpec("pfsp", PFSP, PFSPParams, doc=PFSP.__doc__ or ""),
-    SamplerSpec("competitive", Competitive, CompetitiveParams, doc=Competitive.__doc__ or ""),
-    SamplerSpec("ensemble", Ensemble, EnsembleParams, doc=Ensemble.__doc__ or ""),
-    SamplerSpec("population", Population, PopulationParams, doc=Population.__doc__ or ""),
-]
-BUILTIN_BY_NAME = {s.name: s for s in BUILTIN_SAMPLERS}
-
-
-@hookimpl
-def spwrap_register_samplers() -> list[SamplerSpec]:
-    return list(BUILTIN_SAMPLERS)
