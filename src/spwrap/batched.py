@@ -16,7 +16,15 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from spwrap.envcopy import OpponentPool, all_finite, call_env, describe_exception, nonfinite_kind
+from spwrap.envcopy import (
+    OpponentPool,
+    all_finite,
+    call_env,
+    describe_exception,
+    nonfinite_kind,
+    outcome_record,
+    space_shape,
+)
 from spwrap.envpack import BatchedEnv, Opponent
 from spwrap.errors import ConfigError, EnvError, TeamSpecError
 from spwrap.selfplay import Switch
@@ -71,7 +79,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
         self.opponents: list[dict[str, tuple[str, Opponent]]] = [{} for _ in range(self.B)]
         self._groups: dict[str, list[tuple[Opponent, np.ndarray]]] | None = None
         n = len(env.agents)
-        self.obs = np.zeros((self.B, n, *env.observation_space.shape), np.float32)
+        self.obs = np.zeros((self.B, n, *space_shape(env.observation_space)), np.float32)
         self.final_obs = np.zeros_like(self.obs)
         self.alive = np.ones((self.B, n), dtype=bool)
         self.terminated = np.zeros((self.B, n), dtype=bool)
@@ -91,7 +99,15 @@ class BatchedSelfPlayVecEnv(VecEnv):
         self._pick(range(self.B) if indices is None else indices)
 
     def _opponent_groups(self) -> dict[str, list[tuple[Opponent, np.ndarray]]]:
-        """Per opponent team: (opponent, the copies it plays), rebuilt only after a pick."""
+        """Per opponent team: (opponent, the copies it plays), rebuilt only after a pick.
+
+        The rule of :class:`~spwrap.opponents.OpponentBatch` (ONE ``act()`` per distinct
+        opponent), in the form a batched core needs: the observations are already one
+        ``(B, N, *obs)`` array, so a group is an index of copies that slices its rows out
+        (``np.ix_``) and writes its actions back in one assignment, and the groups change
+        only when opponents are picked, not every step. Collecting rows agent by agent as
+        OpponentBatch does would put back the Python loop over copies this env removes.
+        """
         if self._groups is None:
             groups: dict[str, list[tuple[Opponent, np.ndarray]]] = {}
             for team in self.teams:
@@ -124,17 +140,15 @@ class BatchedSelfPlayVecEnv(VecEnv):
 
     def step_wait(self) -> VecEnvStepReturn:
         assert self._actions is not None, "step_async must be called before step_wait"
-        space = self.action_space
-        acts = np.zeros((self.B, len(self.env.agents), *space.shape), dtype=space.dtype)
-        acts[:, self.learner_idx] = np.asarray(self._actions).reshape(self.B, self.k, *space.shape)
+        space, shape = self.action_space, space_shape(self.action_space)
+        acts = np.zeros((self.B, len(self.env.agents), *shape), dtype=space.dtype)
+        acts[:, self.learner_idx] = np.asarray(self._actions).reshape(self.B, self.k, *shape)
         for team, groups in self._opponent_groups().items():
             idx = self.idx[team]
             for opp, copies in groups:
                 rows = self.obs[np.ix_(copies, idx)].reshape(-1, *self.obs.shape[2:])
                 out = opp.act(rows, deterministic=self.deterministic_opponents)
-                acts[np.ix_(copies, idx)] = np.asarray(out).reshape(
-                    len(copies), len(idx), *space.shape
-                )
+                acts[np.ix_(copies, idx)] = np.asarray(out).reshape(len(copies), len(idx), *shape)
         out = self._call("step()", self.env.step, acts)
         if not isinstance(out, (tuple, list)) or len(out) != 5:
             got = f"{len(out)} values" if isinstance(out, (tuple, list)) else type(out).__name__
@@ -228,15 +242,14 @@ class BatchedSelfPlayVecEnv(VecEnv):
             infos[slot] = {
                 "terminal_observation": self.final_obs[c, a].copy(),
                 "TimeLimit.truncated": not bool(self.terminated[c, a]),
-                "outcome": {
-                    "winner": name,
-                    "win": name == self.learner,
-                    "draw": name is None,
-                    "length": int(self.lengths[c]),
-                    "opponents": dict(labels),
-                    "returns": dict(team_returns),
-                    "agent_return": float(self.returns[c, a]),
-                },
+                "outcome": outcome_record(
+                    self.learner,
+                    name,
+                    int(self.lengths[c]),
+                    labels,
+                    team_returns,
+                    float(self.returns[c, a]),
+                ),
                 "is_success": name == self.learner,
                 "episode": {
                     "r": float(self.returns[c, a]),

@@ -357,16 +357,58 @@ class EnvCopy:
         )
 
     def outcome_info(self, agent: str, winner: str | None) -> dict[str, Any]:
-        """The per-slot ``outcome`` info of a finished episode."""
-        return {
-            "winner": winner,
-            "win": winner == self.learner,
-            "draw": winner is None,
-            "length": self.length,
-            "opponents": {t: label for t, (label, _) in self.opponents.items()},
-            "returns": {
+        """The per-slot ``outcome`` info of a finished episode (:func:`outcome_record`)."""
+        return outcome_record(
+            learner=self.learner,
+            winner=winner,
+            length=self.length,
+            opponents={t: label for t, (label, _) in self.opponents.items()},
+            team_returns={
                 t: float(np.mean([self.returns.get(a, 0.0) for a in ags]))
                 for t, ags in self.teams.items()
             },
-            "agent_return": self.returns.get(agent, 0.0),
-        }
+            agent_return=self.returns.get(agent, 0.0),
+        )
+
+
+def outcome_record(
+    learner: str,
+    winner: str | None,
+    length: int,
+    opponents: Mapping[str, str],
+    team_returns: Mapping[str, float],
+    agent_return: float,
+) -> dict[str, Any]:
+    """The ``outcome`` info of one learner agent at the end of an episode, as every
+    self-play view reports it (the trainer reads it from SB3's infos).
+
+    Args:
+        learner: the learner team.
+        winner: the winning team, or None for a draw.
+        length: the episode's env steps.
+        opponents: opponent team -> the label of what played it (a version id, an ensemble's
+            ids joined by ``&``, ``scripted:NAME``).
+        team_returns: team -> the mean return of its agents.
+        agent_return: this learner agent's return.
+    """
+    return {
+        "winner": winner,
+        "win": winner == learner,
+        "draw": winner is None,
+        "length": int(length),
+        "opponents": dict(opponents),
+        "returns": dict(team_returns),
+        "agent_return": float(agent_return),
+    }
+
+
+def space_shape(space: gym.Space) -> tuple[int, ...]:
+    """The shape of a Box or Discrete ``space`` (``()`` for Discrete)."""
+    if space.shape is None:
+        raise TeamSpecError(f"{space} has no shape: spwrap needs Box or Discrete spaces")
+    return tuple(space.shape)
+
+
+def zeros_like_space(space: gym.Space) -> np.ndarray:
+    """An all-zero value of ``space`` (the masked observation of an agent that left)."""
+    return np.zeros(space_shape(space), dtype=space.dtype)

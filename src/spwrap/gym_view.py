@@ -6,6 +6,7 @@ pool, picked anew at each ``reset``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -19,8 +20,10 @@ from spwrap.envcopy import (
     nonfinite_kind,
     resolve_teams,
     team_space,
+    zeros_like_space,
 )
 from spwrap.errors import EnvError, TeamSpecError
+from spwrap.opponents import OpponentBatch
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 
@@ -66,7 +69,7 @@ class SelfPlayEnv(gym.Env):
         self.observation_space = team_space(env, agents, "observation")
         self.action_space = team_space(env, agents, "action")
         self.render_mode = getattr(env, "render_mode", None)
-        self._zero = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
+        self._zero = zeros_like_space(self.observation_space)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -82,18 +85,16 @@ class SelfPlayEnv(gym.Env):
         return self._obs(), dict(self.copy.infos.get(self.agent, {}))
 
     def _opponent_actions(self) -> dict[str, Any]:
+        """Agent -> action of every living opponent agent, ONE act() call per opponent."""
         m = self.copy
-        groups: dict[int, tuple[Any, list[str]]] = {}
-        for _, a, opp in m.opponent_agents():
-            groups.setdefault(id(opp), (opp, []))[1].append(a)
-        actions: dict[str, Any] = {}
-        for opp, members in groups.values():
-            obs = np.stack([m.obs[a] for a in members])
-            if self.check_finite and not all_finite(obs):
-                for a, row in zip(members, obs):
-                    self._check(a, row)
-            actions.update(zip(members, opp.act(obs, deterministic=self.deterministic_opponents)))
-        return actions
+        batch = OpponentBatch[str]()
+        for _, agent, opp in m.opponent_agents():
+            batch.add(agent, opp, m.obs[agent], self.deterministic_opponents)
+        return dict(batch.act(self._check_rows if self.check_finite else None))
+
+    def _check_rows(self, rows: np.ndarray, agents: Sequence[str]) -> None:
+        for agent, row in zip(agents, rows):
+            self._check(agent, row)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         m = self.copy

@@ -33,8 +33,10 @@ from spwrap.envcopy import (
     nonfinite_kind,
     resolve_teams,
     team_space,
+    zeros_like_space,
 )
 from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
+from spwrap.opponents import OpponentBatch
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 Switch = Literal["episode", "rollout"]
@@ -105,7 +107,7 @@ class SelfPlayVecEnv(VecEnv):
             team_space(envs[0], agents, "action")
         self.render_mode = getattr(envs[0], "render_mode", None)
         super().__init__(len(envs) * self.k, obs_space, act_space)
-        self._zero_obs = np.zeros(obs_space.shape, dtype=obs_space.dtype)
+        self._zero_obs = zeros_like_space(obs_space)
         self._actions: np.ndarray | None = None
         self._t0 = time.time()
 
@@ -116,19 +118,15 @@ class SelfPlayVecEnv(VecEnv):
             self.matches[c].set_opponents(self.pool)
 
     def _opponent_actions(self) -> list[dict[str, Any]]:
-        """Actions of every living opponent agent, ONE act() call per distinct opponent."""
-        groups: dict[int, tuple[Any, list[tuple[int, str]]]] = {}
+        """Actions of every living opponent agent, per copy: ONE act() call per distinct
+        opponent across all copies (:class:`~spwrap.opponents.OpponentBatch`)."""
+        batch = OpponentBatch[tuple[int, str]]()
         for c, m in enumerate(self.matches):
             for _, agent, opp in m.opponent_agents():
-                groups.setdefault(id(opp), (opp, []))[1].append((c, agent))
+                batch.add((c, agent), opp, m.obs[agent], self.deterministic_opponents)
         per_copy: list[dict[str, Any]] = [{} for _ in self.matches]
-        for opp, members in groups.values():
-            obs = np.stack([self.matches[c].obs[a] for c, a in members])
-            if self.check_finite and not all_finite(obs):
-                self._nonfinite(obs, members)
-            acts = opp.act(obs, deterministic=self.deterministic_opponents)
-            for (c, a), act in zip(members, acts):
-                per_copy[c][a] = act
+        for (c, agent), act in batch.act(self._nonfinite if self.check_finite else None).items():
+            per_copy[c][agent] = act
         return per_copy
 
     # --- VecEnv API ---------------------------------------------------------------------
