@@ -11,6 +11,7 @@ from spwrap.builtin.toy import StillBot, ToyTag
 from spwrap.envcopy import FixedOpponents
 from spwrap.errors import TeamSpecError
 from spwrap.gym_view import SelfPlayEnv
+from spwrap.opponents import OpponentBatch
 from spwrap.policies import RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
 
@@ -125,6 +126,38 @@ def test_one_batched_call_per_opponent_per_step():
     for _ in range(5):
         v.step(np.ones(8, dtype=np.int64))
     assert len(bot.calls) == 5 and all(c <= 24 for c in bot.calls) and bot.calls[0] == 24
+
+
+def test_opponent_batch_calls_each_opponent_once_and_routes_actions_back():
+    class Echo(Counting):
+        def __init__(self, shift):
+            super().__init__(None)
+            self.shift = shift
+            self.flags = []
+
+        def act(self, obs, deterministic=False):
+            self.calls.append(len(obs))
+            self.flags.append(deterministic)
+            return obs[:, 0] + self.shift
+
+    a, b = Echo(100), Echo(200)
+    batch = OpponentBatch[tuple[int, str]]()
+    for key, opp, x, det in [
+        ((0, "p0"), a, 1.0, False),
+        ((0, "p1"), b, 2.0, False),
+        ((1, "p0"), a, 3.0, False),
+        ((1, "p1"), a, 4.0, True),  # the same opponent, deterministic: its own call
+    ]:
+        batch.add(key, opp, np.array([x, 0.0]), det)
+    acts = batch.act()
+    assert acts == {(0, "p0"): 101.0, (0, "p1"): 202.0, (1, "p0"): 103.0, (1, "p1"): 104.0}
+    assert a.calls == [2, 1] and a.flags == [False, True] and b.calls == [1]
+    seen = []
+    batch = OpponentBatch[str]()
+    batch.add("x", a, np.array([1.0, 0.0]), False)
+    batch.add("y", a, np.array([np.nan, 0.0]), False)
+    batch.act(nonfinite=lambda rows, keys: seen.append((rows.shape, list(keys))))
+    assert seen == [((2, 2), ["x", "y"])]
 
 
 class Labelled:
