@@ -161,7 +161,10 @@ def markdown(rows: Sequence[str], cols: Sequence[str], cells: dict[tuple[str, st
 def modes(pack: EnvPack) -> list[tuple[str, dict[str, Any], bool]]:
     """``(title, env overrides, deterministic)`` of the start modes the pack offers."""
     if "randomize" not in pack.Params.model_fields:
-        return [("random starts (the env's own), deterministic players", {}, True)]
+        return [
+            ("random starts (the env's own), deterministic players", {}, True),
+            ("random starts (the env's own), stochastic players (the bots' own noise)", {}, False),
+        ]
     return [
         (
             "randomized starts (`env.randomize=true`), deterministic players",

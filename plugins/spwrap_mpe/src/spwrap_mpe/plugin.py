@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-from spwrap.envpack import EnvPack
+import gymnasium as gym
+
+from spwrap.envpack import EnvPack, Opponent, ScriptedFactory
 from spwrap.hookspecs import hookimpl
 from spwrap.teams import TeamSpec
+from spwrap_mpe.bots import MpeBot
 from spwrap_mpe.tag import MpeTagParams, TagEpisode, make_tag_env
 
 
@@ -16,12 +19,42 @@ class MpeTagPack(EnvPack):
     doc = "mpe2 simple_tag_v3 with the thesis' episode rules (1 vs 1, continuous, 1000 steps)"
 
     def make_env(self, params: MpeTagParams, render_mode: str | None = None) -> TagEpisode:
+        """A new :class:`~spwrap_mpe.tag.TagEpisode` for ``params``."""
         return make_tag_env(params, render_mode=render_mode)
 
     def team_spec(self, params: MpeTagParams) -> TeamSpec:
+        """Predators ``adversary_*`` against prey ``agent_*``."""
         return TeamSpec({"predator": "adversary_*", "prey": "agent_*"})
+
+    def scripted_opponents(self, params: MpeTagParams) -> dict[str, ScriptedFactory]:
+        """``pursuit`` (the predators' reference) and ``evasion`` (the prey's), with the
+        ``bot_*`` knobs of ``params`` (:mod:`spwrap_mpe.bots`); either plays either team."""
+
+        def factory(mode: str) -> ScriptedFactory:
+            def make(
+                team: str, observation_space: gym.Space, action_space: gym.Space, seed: int
+            ) -> Opponent:
+                return MpeBot(
+                    mode,
+                    team,
+                    n_predators=params.n_predators,
+                    n_prey=params.n_prey,
+                    num_obstacles=params.num_obstacles,
+                    continuous=params.continuous_actions,
+                    reaction=params.bot_reaction,
+                    speed=params.bot_speed,
+                    bound=params.bot_bound,
+                    lead=params.bot_lead,
+                    noise=params.bot_noise,
+                    seed=seed,
+                )
+
+            return make
+
+        return {"pursuit": factory("pursuit"), "evasion": factory("evasion")}
 
 
 @hookimpl
 def spwrap_register_env_packs() -> list[EnvPack]:
+    """Register the ``mpe_tag`` env pack."""
     return [MpeTagPack()]

@@ -31,6 +31,28 @@ class MpeTagParams(PluginParams):
     continuous_actions: bool = Field(True, description="Box actions (Discrete(5) if false)")
     reward: Literal["thesis", "native"] = Field("thesis", description="reward scheme")
     end_on_catch: bool = Field(True, description="a catch ends the episode")
+    bot_reaction: float = Field(
+        0.45,
+        gt=0,
+        description="distance to the nearest predator below which the 'evasion' bot runs "
+        "(it keeps still farther away)",
+    )
+    bot_speed: float = Field(
+        1.0, gt=0, le=1, description="fraction of full thrust at which the 'evasion' bot runs"
+    )
+    bot_bound: float = Field(
+        1.0,
+        gt=0,
+        description="half side of the square the 'evasion' bot keeps to (MPE has no walls)",
+    )
+    bot_lead: float = Field(
+        0.3,
+        ge=0,
+        description="seconds ahead along the prey's velocity at which the 'pursuit' bot aims",
+    )
+    bot_noise: float = Field(
+        0.1, ge=0, description="std of the scripted bots' direction noise when stochastic"
+    )
 
 
 class TagEpisode(ParallelEnv):
