@@ -4,11 +4,17 @@ Example:
     >>> from spwrap import api
     >>> summary = api.run(["env=toy", "rounds=1", "steps_per_round=64",
     ...                    "run_dir=/tmp/toy-run"])  # doctest: +SKIP
+
+    An env defined in Python, trained by the same trainer (no entry point needed):
+
+    >>> summary = api.run(["rounds=3", "run_dir=runs/mine"],
+    ...                   env_fn=partial(simple_tag_v3.parallel_env, continuous_actions=True),
+    ...                   teams={"predator": "adversary_*", "prey": "agent_*"})  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -18,9 +24,11 @@ from spwrap.config import (
     load_config,
     load_file,
     merge,
+    normalize,
     parse_overrides,
     resolve,
 )
+from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry, get_registry
 from spwrap.trust import no_imports_from
@@ -34,6 +42,8 @@ def run(
     config_file: str | Path | None = None,
     reporter: Reporter | None = None,
     registry: Registry | None = None,
+    env_fn: Callable[..., Any] | None = None,
+    teams: Mapping[str, str | Sequence[str]] | None = None,
 ) -> dict[str, Any]:
     """Start a self-play run and train it to the end; return its summary.
 
@@ -42,15 +52,66 @@ def run(
         config_file: a YAML or TOML file read before the overrides.
         reporter: progress display (none by default).
         registry: plugins to use (the process-wide registry by default).
+        env_fn: an env factory of your own instead of ``env=``: a module-level function
+            named ``parallel_env`` or ``env``, a ``ParallelEnv`` subclass, or
+            ``functools.partial`` of one with keyword arguments. The run records it as
+            ``env=pettingzoo env.module=MODULE:NAME env.kwargs=...`` (see
+            :mod:`spwrap.envref`), so ``spwrap resume``, ``tournament``, ``report`` and
+            ``play`` rebuild it by name.
+        teams: team -> agent ids or glob patterns (``teams.<team>=`` of the config),
+            needed with ``env_fn``; their order is the order the teams train in.
     """
-    cfg = (
-        overrides
-        if isinstance(overrides, ResolvedConfig)
-        else load_config(overrides, config_file, registry)
-    )
+    if env_fn is not None or teams is not None:
+        if isinstance(overrides, ResolvedConfig):
+            raise ConfigError(
+                "give env_fn and teams with key=value overrides, not a resolved config"
+            )
+        cfg = _load_with_env(overrides, config_file, registry, env_fn, teams)
+    elif isinstance(overrides, ResolvedConfig):
+        cfg = overrides
+    else:
+        cfg = load_config(overrides, config_file, registry)
     from spwrap.trainer import Trainer
 
     return Trainer(cfg, reporter=reporter).run()
+
+
+def _load_with_env(
+    overrides: Sequence[str],
+    config_file: str | Path | None,
+    registry: Registry | None,
+    env_fn: Callable[..., Any] | None,
+    teams: Mapping[str, str | Sequence[str]] | None,
+) -> ResolvedConfig:
+    """The config of :func:`run` with ``env_fn`` and ``teams`` under the file and the
+    overrides (which may not name another env)."""
+    lib: dict[str, Any] = {}
+    if env_fn is not None:
+        lib["env"] = env_ref(env_fn).config()
+    if teams is not None:
+        if not teams:
+            raise ConfigError("teams needs at least two teams: {team: agent patterns}")
+        lib["teams"] = {
+            t: {"agents": [p] if isinstance(p, str) else list(p)} for t, p in teams.items()
+        }
+    tree: dict[str, Any] = {"sampler": {"name": "uniform"}, "algo": {"name": "ppo"}}
+    sources: list[tuple[str, Any]] = [("env_fn and teams", normalize(lib))]
+    tree = merge(tree, sources[0][1])
+    later: dict[str, Any] = {}
+    if config_file is not None:
+        from_file = load_file(config_file)
+        later = merge(later, from_file)
+        sources.append((f"config file {config_file}", from_file))
+    from_args = parse_overrides(overrides)
+    later = merge(later, from_args)
+    sources.append(("the overrides", from_args))
+    if env_fn is not None and "env" in later:
+        raise ConfigError(
+            "env_fn and env= both name the env: give one (env_fn records itself as "
+            "env=pettingzoo env.module=MODULE:NAME)"
+        )
+    tree = merge(tree, later)
+    return resolve(tree, registry or get_registry(), sources)
 
 
 def load_run_config(
@@ -83,9 +144,30 @@ def resume(
     ``overrides`` may raise ``rounds`` to train an ended run further.
     """
     cfg = load_run_config(run_dir, overrides, registry)
+    _refuse_wrapper_run(Path(run_dir))
     from spwrap.trainer import Trainer
 
     return Trainer(cfg, reporter=reporter, resume=True).run()
+
+
+def _refuse_wrapper_run(run_dir: Path) -> None:
+    """A run a :class:`~spwrap.wrapper.SelfPlayWrapper` made has no trainer phases: resume
+    would start it over and drop its versions."""
+    from spwrap.storage.store import RunStore
+    from spwrap.wrapper import ORIGIN, ORIGIN_KEY
+
+    if not (run_dir / "run.db").is_file():
+        return  # the trainer says what is wrong
+    store = RunStore.reader(run_dir / "run.db")
+    try:
+        made_by = store.meta(ORIGIN_KEY)
+    finally:
+        store.close()
+    if made_by == ORIGIN:
+        raise RunStateError(
+            f"{run_dir} was made by SelfPlayWrapper in a training loop of its own: continue "
+            f"it with SelfPlayWrapper.open({str(run_dir)!r}), not spwrap resume"
+        )
 
 
 def sweep(

@@ -39,6 +39,7 @@ import numpy as np
 from spwrap.config import (
     ResolvedConfig,
     dump_yaml,
+    flatten,
     load_file,
     normalize,
     resolve,
@@ -184,23 +185,30 @@ class SelfPlayWrapper:
                 f"{run_dir} is not a spwrap run (no run.db and config.yaml); make one with "
                 f"SelfPlayWrapper(env_fn, teams, run_dir=...)"
             )
+        reader = RunStore.reader(run_dir / "run.db")  # a spwrap database, as readers see it
+        try:
+            made_by = reader.meta(ORIGIN_KEY)
+        finally:
+            reader.close()
+        if made_by != ORIGIN:
+            raise RunStateError(
+                f"{run_dir} was made by spwrap run, not by SelfPlayWrapper: continue it "
+                f"with spwrap resume {run_dir} (its phases would lose versions added here)"
+            )
         tree = load_file(run_dir / "config.yaml")
         tree["run_dir"] = str(run_dir)
         self = cls.__new__(cls)
         self._setup(resolve(tree, registry or get_registry()))
         self.lock.acquire()
         try:
-            RunStore.reader(run_dir / "run.db").close()  # a spwrap database, as readers see it
             self.store = RunStore(run_dir / "run.db")
-            if self.store.meta(ORIGIN_KEY) != ORIGIN:
+            old, new = flatten(self.store.meta("config") or {}), flatten(run_identity(self.cfg))
+            # A key spwrap added since, with its default, is not an edit.
+            edited = sorted(k for k in old if old[k] != new.get(k, old[k]) or k not in new)
+            if edited:
                 raise RunStateError(
-                    f"{run_dir} was made by spwrap run, not by SelfPlayWrapper: continue it "
-                    f"with spwrap resume {run_dir} (its phases would lose versions added here)"
-                )
-            if self.store.meta("config") != run_identity(self.cfg):
-                raise RunStateError(
-                    f"{run_dir}/config.yaml differs from the config the run was made with; "
-                    f"restore it"
+                    f"{run_dir}/config.yaml differs from the config the run was made with "
+                    f"({', '.join(edited[:4])}); restore it"
                 )
             self.archive = Archive(run_dir, self.store, cache_size=self.cfg.raw.opponent_cache)
             self.archive.verify()  # every version, before the run relies on one
