@@ -22,6 +22,7 @@ from spwrap.normalize import (
     ObsNormalizer,
     RewardNormalization,
     RunningMeanStd,
+    batch_moments,
     restore_vecnormalize,
     vecnormalize_state,
 )
@@ -79,6 +80,16 @@ def test_running_mean_std_updates_exactly_as_sb3() -> None:
     np.testing.assert_array_equal(ours.mean, theirs.mean)
     np.testing.assert_array_equal(ours.var, theirs.var)
     assert ours.count == theirs.count and ours.mean.dtype == np.float64
+
+
+@pytest.mark.parametrize("shape", [(8, 12), (32, 12), (1, 4), (7,), (5, 2, 3), (300, 3)])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int64])
+def test_batch_moments_are_numpys_mean_and_var(shape: tuple[int, ...], dtype: type) -> None:
+    x: np.ndarray = (np.random.default_rng(9).normal(size=shape) * 100 + 7).astype(dtype)
+    mean, var = batch_moments(x)
+    for ours, theirs in ((mean, np.mean(x, axis=0)), (var, np.var(x, axis=0))):
+        assert np.asarray(ours).dtype == np.asarray(theirs).dtype
+        np.testing.assert_array_equal(ours, theirs)
 
 
 def test_learner_side_follows_a_vecnormalize_rollout_bit_for_bit() -> None:
