@@ -30,6 +30,16 @@ ENV_FN = partial(
 )
 
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """The models here are tiny: one thread (as the trainer's threads=1) keeps them fast on a
+    busy machine."""
+    before = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(before)
+
+
 def make_wrapper(run_dir: Path, sampler: str = "cyclic", **kw) -> SelfPlayWrapper:
     return SelfPlayWrapper(ENV_FN, TEAMS, sampler=sampler, run_dir=run_dir, n_envs=2, **kw)
 
