@@ -9,18 +9,41 @@ the opponent: a frozen policy from the archive's LRU cache, an ensemble of sever
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from spwrap.envpack import Opponent
-from spwrap.policies import EnsembleOpponent
+from spwrap.policies import EnsembleOpponent, FrozenPolicy
 from spwrap.samplers import Sampler
 from spwrap.storage.archive import Archive
 
-Pick = tuple[int, str, int, str, str, str]
 ENSEMBLE_SEP = "&"
 SCRIPTED_PREFIX = "scripted:"
+
+#: ``(opponent team, version ids, episodes) -> {version id: learner win rate}``: an online
+#: tournament of the current learner, for samplers that need one.
+Evaluator = Callable[[str, list[str], int], dict[str, float]]
+
+
+class PickContext(NamedTuple):
+    """Who is picking: the phase the picks of a pool are recorded under."""
+
+    round: int
+    team: str
+    population: int
+    learner_version: str
+
+
+class Pick(NamedTuple):
+    """One opponent pick, a row of ``picks`` in ``run.db`` (columns in this order)."""
+
+    round: int
+    team: str
+    population: int
+    learner_version: str
+    opponent_team: str
+    opponent_version: str
 
 
 def generator_state(rng: np.random.Generator) -> dict[str, Any]:
@@ -34,7 +57,8 @@ def restore_generator(state: dict[str, Any]) -> np.random.Generator:
 
 
 class TeamContext:
-    """What the sampler of one opponent team may ask of the run."""
+    """What the sampler of one opponent team may ask of the run: the
+    :class:`~spwrap.samplers.SamplerContext` the pool binds to it (checked where it binds)."""
 
     def __init__(self, pool: ArchivePool, opponent_team: str) -> None:
         self.pool = pool
@@ -67,8 +91,10 @@ class ArchivePool:
         learner_team: the team this pool's opponents play against.
         population: the learner's population index.
         bots: opponent team -> scripted bot name -> bot (for ``sampler.scripted``).
-        evaluator: ``(opponent team, version ids, episodes) -> {version id: learner win
-            rate}``, for samplers that run online tournaments.
+        evaluator: an online tournament (:data:`Evaluator`), for samplers that run one.
+
+    Before a phase's picks the trainer sets :attr:`context` (a :class:`PickContext`); each
+    pick is recorded as a :class:`Pick` until :meth:`take_picks`.
     """
 
     def __init__(
@@ -79,7 +105,7 @@ class ArchivePool:
         learner_team: str = "",
         population: int = 0,
         bots: dict[str, dict[str, Opponent]] | None = None,
-        evaluator: Callable[[str, list[str], int], dict[str, float]] | None = None,
+        evaluator: Evaluator | None = None,
     ) -> None:
         self.archive = archive
         self.samplers = samplers
@@ -89,7 +115,7 @@ class ArchivePool:
         self.bots = bots or {}
         self.evaluator = evaluator
         self.win_stats: dict[str, dict[str, tuple[int, int]]] = {}
-        self.context: tuple[int, str, int, str] = (-1, "", 0, "")
+        self.context = PickContext(-1, learner_team, population, "")
         self.picks: list[Pick] = []
         for team, sampler in samplers.items():
             sampler.bind(TeamContext(self, team))
@@ -105,12 +131,12 @@ class ArchivePool:
         if params.scripted and params.scripted_ratio > 0 and rng.random() < params.scripted_ratio:
             name = params.scripted[int(rng.integers(len(params.scripted)))]
             label = SCRIPTED_PREFIX + name
-            self.picks.append((*self.context, team, label))
+            self.picks.append(Pick(*self.context, team, label))
             return label, self.bots[team][name]
         chosen = sampler.pick(self.archive.versions(team), rng)
-        policies = []
+        policies: list[FrozenPolicy] = []
         for v in chosen:
-            self.picks.append((*self.context, team, v.id))
+            self.picks.append(Pick(*self.context, team, v.id))
             policy = self.archive.policy(v.id)
             # Noise seeded by the pick, so a resumed run plays exactly as an unbroken one.
             policy.seed(int(rng.integers(2**32)))

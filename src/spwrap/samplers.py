@@ -55,9 +55,20 @@ class SamplerParams(PluginParams):
 class SamplerContext(Protocol):
     """What a sampler may ask of the run (given by the opponent pool)."""
 
-    learner_team: str
-    opponent_team: str
-    population: int
+    @property
+    def learner_team(self) -> str:
+        """The team that learns against the sampler's picks."""
+        ...
+
+    @property
+    def opponent_team(self) -> str:
+        """The team the sampler picks versions of."""
+        ...
+
+    @property
+    def population(self) -> int:
+        """The learner's population index."""
+        ...
 
     def win_stats(self) -> dict[str, tuple[int, int]]:
         """Opponent version id -> (learner wins, games) over the run's committed episodes."""
