@@ -341,7 +341,7 @@ def test_pursuit_flies_toward_the_nearest_opponent():
 
 
 def test_evasion_flies_away_from_predator_and_walls():
-    bot = DroneBot("evasion", "prey", n_predators=1, n_prey=1)
+    bot = DroneBot("evasion", "prey", n_predators=1, n_prey=1, reaction=2.0)
     rows = np.zeros((2, 24), np.float32)
     rows[0, 12:15] = (-0.5, 0.0, 0.0)  # predator behind on -x, prey in the centre
     rows[1, 0:3] = (0.95, 0.0, 0.0)  # prey near the +x wall

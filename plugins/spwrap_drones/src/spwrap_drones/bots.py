@@ -7,8 +7,17 @@ drone first, then the others in agent order (predators, then prey). A bot of tea
 
 - ``pursuit`` flies at full speed toward the nearest opponent (aiming a little ahead of it,
   never below 0.25 m).
-- ``evasion`` flies at full speed away from the opponents (nearer ones weigh more), pushed
-  back from the walls, floor and ceiling when it comes within 0.6 m of them.
+- ``evasion`` hovers until an opponent comes within ``reaction`` m, then flies at ``speed``
+  times full speed in the best of 26 directions (the axes, face and space diagonals): the
+  most away from the opponents (nearer ones weigh more) that keeps it, ``LOOKAHEAD`` s
+  ahead, out of the 0.6 m margin along the walls, floor and ceiling; so it slides along a
+  wall and out of a corner instead of into the predator.
+
+The knobs are pack parameters (``env.bot_reaction``, ``env.bot_speed``, ``env.bot_noise``);
+their defaults make the two bots a fair match (``bench/bench_bots.py``,
+``docs/env-packs/drones.md``): an evasion that flees at once from a predator of the same
+speed is caught in corners every time, one that waits until the predator is 0.42 m away
+is caught in a quarter of the randomized starts. A random policy loses to both.
 
 The bots output the ``vel`` action (a unit vector: speed ``max_speed``). For the ``rpm``
 action type the wanted velocity goes through a stateless copy of the env's velocity
@@ -46,6 +55,23 @@ LEAD_TIME = 0.3
 """How far ahead (s) ``pursuit`` aims along the target's velocity."""
 MIN_ALTITUDE = 0.25
 """``pursuit`` never aims lower than this (m)."""
+REACTION = 0.42
+"""Distance (m) of the nearest opponent below which ``evasion`` starts to fly."""
+SPEED = 1.0
+"""Fraction of full speed at which ``evasion`` flies."""
+LOOKAHEAD = 0.5
+"""How far ahead (s at full speed) ``evasion`` checks each direction against the margin."""
+_GRID = np.array(
+    [
+        (x, y, z)
+        for x in (-1, 0, 1)
+        for y in (-1, 0, 1)
+        for z in (-1, 0, 1)
+        if (x, y, z) != (0, 0, 0)
+    ],
+    dtype=np.float64,
+)
+_HEADINGS = _GRID / np.linalg.norm(_GRID, axis=1, keepdims=True)
 
 
 class DroneBot:
@@ -62,6 +88,8 @@ class DroneBot:
         control_hz: the env's control rate (for ``action="rpm"``).
         noise: std of the Gaussian noise added when ``deterministic=False``.
         seed: seed of the noise generator.
+        reaction: distance (m) below which ``evasion`` starts to fly.
+        speed: fraction of full speed at which ``evasion`` flies.
     """
 
     def __init__(
@@ -76,6 +104,8 @@ class DroneBot:
         control_hz: int = 48,
         noise: float = 0.1,
         seed: int = 0,
+        reaction: float = REACTION,
+        speed: float = SPEED,
     ) -> None:
         if mode not in MODES:
             raise ConfigError(f"unknown drone bot {mode!r}; available: {', '.join(MODES)}")
@@ -97,6 +127,8 @@ class DroneBot:
         self.action = action
         self.rpm_range = rpm_range
         self.noise = noise
+        self.reaction = reaction
+        self.speed = speed
         self._rng = np.random.default_rng(seed)
         self._pid = VelocityPID(1, 1.0 / control_hz, CF2X, integral=False)
 
@@ -135,13 +167,19 @@ class DroneBot:
         return _unit(target - own)
 
     def _evade(self, own: np.ndarray, opp: np.ndarray) -> np.ndarray:
-        """Unit vectors away from the opponents, bent away from the box's faces."""
+        """The best of :data:`_HEADINGS` away from the opponents, scored against the margin
+        along the box's faces ``LOOKAHEAD`` ahead; zero (hover) while nobody is near."""
         away = own[:, None] - opp
         dist = np.maximum(np.linalg.norm(away, axis=-1, keepdims=True), 1e-6)
         flee = _unit((away / dist**2).sum(axis=1))
-        near_low = np.clip((WALL_MARGIN - (own - self._low)) / WALL_MARGIN, 0.0, None)
-        near_high = np.clip((WALL_MARGIN - (self._high - own)) / WALL_MARGIN, 0.0, None)
-        return _unit(flee + 2.0 * (near_low - near_high))
+        ahead = own[:, None, :] + LOOKAHEAD * _HEADINGS[None]
+        near_low = np.clip(WALL_MARGIN - (ahead - self._low), 0.0, None)
+        near_high = np.clip(WALL_MARGIN - (self._high - ahead), 0.0, None)
+        crowding = (near_low + near_high).sum(axis=2) / WALL_MARGIN
+        score = flee @ _HEADINGS.T - 2.0 * crowding
+        wanted = self.speed * _HEADINGS[score.argmax(axis=1)]
+        wanted[dist.min(axis=1)[:, 0] > self.reaction] = 0.0
+        return wanted
 
     def _rpm_action(self, drones: np.ndarray, wanted: np.ndarray) -> np.ndarray:
         """The normalised rpm action that steers the own drone toward ``wanted`` (a unit

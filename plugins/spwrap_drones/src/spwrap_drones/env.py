@@ -312,6 +312,7 @@ class DronesParallelEnv(ParallelEnv):
             gym.logger.warn("render() called without a render_mode; nothing is drawn")
             return None
         width, height = self.render_size
+        assert self._camera is not None, "a render_mode builds the camera in __init__"
         view, proj = self._camera
         _, _, rgba, _, _ = p.getCameraImage(
             width,
@@ -352,12 +353,12 @@ class DronesParallelEnv(ParallelEnv):
             return out
         v = self.max_speed
         thrusts = self._pid.thrusts
-        command = self.model.command_from_thrusts
+        from_thrusts = self.model.command_from_thrusts
         out = []
         for i, agent in enumerate(self.possible_agents):
             _, rpy, rot, vel, rates = self._states[i]
             ax, ay, az = _action_row(get(agent), 3)
-            out.append(command(thrusts(i, rpy, rot, vel, rates, v * ax, v * ay, v * az)))
+            out.append(from_thrusts(thrusts(i, rpy, rot, vel, rates, v * ax, v * ay, v * az)))
         return out
 
     def _read_state(self) -> np.ndarray:

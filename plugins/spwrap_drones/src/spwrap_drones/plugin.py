@@ -25,6 +25,8 @@ if TYPE_CHECKING:  # pybullet loads only when an env or a bot is made
     from spwrap_drones.env import DronesParallelEnv
 
 Length = Annotated[float, Field(gt=0)]
+#: The knobs of the scripted bots: pack parameters the env never sees.
+BOT_KEYS = {"bot_noise", "bot_reaction", "bot_speed"}
 
 
 class DronesParams(PluginParams):
@@ -80,6 +82,15 @@ class DronesParams(PluginParams):
     bot_noise: float = Field(
         0.1, ge=0, description="Std of the action noise of the scripted bots when stochastic."
     )
+    bot_reaction: float = Field(
+        0.42,
+        gt=0,
+        description="Distance in m of the nearest predator below which the 'evasion' bot "
+        "starts to fly (it hovers farther away); larger is harder to catch.",
+    )
+    bot_speed: float = Field(
+        1.0, gt=0, le=1, description="Fraction of max_speed at which the 'evasion' bot flies."
+    )
 
     @model_validator(mode="after")
     def _substeps(self) -> DronesParams:
@@ -101,7 +112,7 @@ class DronesPack(EnvPack):
         """A new :class:`~spwrap_drones.env.DronesParallelEnv` for ``params``."""
         from spwrap_drones.env import DronesParallelEnv
 
-        kwargs = params.model_dump(exclude={"bot_noise"})
+        kwargs = params.model_dump(exclude=BOT_KEYS)
         return DronesParallelEnv(**kwargs, render_mode=render_mode)
 
     def team_spec(self, params: Any) -> TeamSpec:
@@ -129,6 +140,8 @@ class DronesPack(EnvPack):
                     control_hz=params.control_hz,
                     noise=params.bot_noise,
                     seed=seed,
+                    reaction=params.bot_reaction,
+                    speed=params.bot_speed,
                 )
 
             return make
