@@ -66,12 +66,15 @@ class RayConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     address: str | None = Field(
-        None,
+        default=None,
         description="a running Ray cluster to join (auto, "
         "ray://host:10001); default: start Ray on this machine",
     )
     num_cpus_per_task: float = Field(
-        1.0, gt=0, le=MAX_COUNT, description="CPUs Ray reserves for each task (one learner's phase)"
+        default=1.0,
+        gt=0,
+        le=MAX_COUNT,
+        description="CPUs Ray reserves for each task (one learner's phase)",
     )
 
 

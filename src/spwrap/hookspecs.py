@@ -42,6 +42,7 @@ def spwrap_register_samplers() -> list[SamplerSpec]:
         A list of :class:`spwrap.samplers.SamplerSpec`, each naming a sampler a user can
         select with ``sampler=<name>``, its parameter model and its factory.
     """
+    raise NotImplementedError  # a spec: pluggy calls the implementations
 
 
 @hookspec
@@ -52,6 +53,7 @@ def spwrap_register_backends() -> list[BackendSpec]:
         A list of :class:`spwrap.backends.BackendSpec`, each selectable with
         ``algo=<name>`` or ``teams.<team>.algo=<name>``.
     """
+    raise NotImplementedError  # a spec: pluggy calls the implementations
 
 
 @hookspec
@@ -62,3 +64,4 @@ def spwrap_register_env_packs() -> list[EnvPack]:
         A list of :class:`spwrap.envpack.EnvPack` instances, each selectable with
         ``env=<name>``: it makes the ParallelEnv, names its teams and decides who won.
     """
+    raise NotImplementedError  # a spec: pluggy calls the implementations

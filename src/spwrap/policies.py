@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, TypeGuard
 
 import gymnasium as gym
 import numpy as np
@@ -21,7 +21,7 @@ from spwrap.errors import ArchiveError
 ARCH_KEY = "spwrap.arch"
 ARCH_FORMAT = "spwrap.mlp/1"
 DISTS = ("categorical", "gaussian", "squashed_gaussian")
-_ACTIVATIONS = {
+_ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "tanh": np.tanh,
     "relu": lambda x: np.maximum(x, 0.0),
     "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
@@ -29,7 +29,7 @@ _ACTIVATIONS = {
 }
 
 
-def _is_int(x: Any) -> bool:
+def _is_int(x: object) -> TypeGuard[int]:
     return isinstance(x, int) and not isinstance(x, bool)
 
 

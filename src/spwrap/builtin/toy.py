@@ -22,6 +22,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
+from spwrap.envcopy import space_shape
 from spwrap.envpack import EnvPack
 from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
@@ -177,7 +178,7 @@ class StillBot:
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         if isinstance(self.action_space, gym.spaces.Discrete):
             return np.ones(len(obs), dtype=np.int64)
-        return np.zeros((len(obs), *self.action_space.shape), dtype=np.float32)
+        return np.zeros((len(obs), *space_shape(self.action_space)), dtype=np.float32)
 
 
 @hookimpl
