@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from spwrap.errors import ConfigError, RunStateError
-from spwrap.evaluation.matches import EvalRun
+from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import (
     CrosstestOptions,
     ReportOptions,
@@ -53,7 +53,7 @@ def _reading(run_dirs: Sequence[str | Path]) -> Iterator[None]:
 def _workers(opts: Any) -> Iterator[None]:
     """The matches played inside go to the workers ``opts`` names (``executor=``), started
     when the first episode is to be played and stopped on the way out."""
-    from spwrap.evaluation.matches import Workers, playing_on
+    from spwrap.evaluation.workers import Workers, playing_on
 
     workers = Workers.of(opts)
     with ExitStack() as stack:

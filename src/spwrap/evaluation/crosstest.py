@@ -35,16 +35,11 @@ from typing import Any
 import numpy as np
 
 from spwrap.errors import ConfigError, RunStateError
-from spwrap.evaluation.matches import (
-    EvalRun,
-    MatchRunner,
-    MatchSpec,
-    Player,
-    Scorer,
-    check_same_env,
-    make_scorer,
-)
+from spwrap.evaluation.cache import MatchSpec, Player
+from spwrap.evaluation.evalrun import EvalRun, check_same_env
 from spwrap.evaluation.options import CrosstestOptions
+from spwrap.evaluation.runner import MatchRunner
+from spwrap.evaluation.scoring import Scorer, make_scorer
 from spwrap.storage.archive import atomic_write
 
 

@@ -39,7 +39,7 @@ import numpy as np
 
 from spwrap.errors import RunStateError
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest
-from spwrap.evaluation.matches import EvalRun
+from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import CrosstestOptions, parse_options
 from spwrap.storage.archive import atomic_write
 from spwrap.storage.store import RunStore

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import csv
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -36,9 +37,16 @@ CURVES = (
 
 
 def _save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` to ``path`` atomically: into a temporary file beside it (same suffix,
+    so the same format), then renamed into place; a reader never sees half a figure."""
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=90)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    try:
+        fig.savefig(tmp, dpi=90)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -220,25 +228,22 @@ def sampling_frequencies(
     """From the ``picks`` table: for each (learner team, opponent team), the share of picks
     of each opponent version (rows, training order) in each round (columns)."""
     versions = {v.id: v for v in store.versions()}
-    rows = store.conn.execute(
-        "SELECT round, team, opponent_team, opponent_version, count(*) AS n FROM picks "
-        "GROUP BY round, team, opponent_team, opponent_version"
-    ).fetchall()
+    rows = store.pick_counts()
     out = {}
-    for team, opp in sorted({(r["team"], r["opponent_team"]) for r in rows}):
-        sel = [r for r in rows if r["team"] == team and r["opponent_team"] == opp]
+    for team, opp in sorted({(r.team, r.opponent_team) for r in rows}):
+        sel = [r for r in rows if r.team == team and r.opponent_team == opp]
         vids = sorted(
-            {r["opponent_version"] for r in sel},
+            {r.opponent_version for r in sel},
             key=lambda v: (
                 (versions[v].round, versions[v].idx, versions[v].population)
                 if v in versions
                 else (10**9, 0, 0)
             ),
         )
-        rounds = sorted({int(r["round"]) for r in sel})
+        rounds = sorted({r.round for r in sel})
         mat = np.zeros((len(vids), len(rounds)))
         for r in sel:
-            mat[vids.index(r["opponent_version"]), rounds.index(int(r["round"]))] += r["n"]
+            mat[vids.index(r.opponent_version), rounds.index(r.round)] += r.n
         mat /= np.maximum(mat.sum(axis=0, keepdims=True), 1)
         out[(team, opp)] = (mat, vids, rounds)
     return out
@@ -325,8 +330,8 @@ def trajectory_plot(
         c = colors.get(team_of.get(agent, ""), "k")
         cols = [x[:, d] for d in range(dims)]
         ax.plot(*cols, color=c, lw=1.2, label=f"{agent}")
-        ax.scatter(*[[v[0]] for v in cols], color=c, marker="o", s=25)
-        ax.scatter(*[[v[-1]] for v in cols], color=c, marker="x", s=40)
+        for at, marker, size in ((0, "o", 25), (-1, "x", 40)):
+            ax.scatter(*[[v[at]] for v in cols], color=c, marker=marker, s=size)  # type: ignore[misc]
     if dims == 2:
         ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(title or "trajectories (o start, x end)", fontsize=9)

@@ -412,7 +412,7 @@ class RunRatings:
 
 def games_of_run(run: Any) -> list[Game]:
     """One game per stored episode and pair of teams, among versions of ``run`` only."""
-    from spwrap.evaluation.matches import all_matches
+    from spwrap.evaluation.cache import all_matches
 
     own = {v.id: v.sha256 for t in run.teams for v in run.versions(t)}
     games: list[Game] = []

@@ -29,6 +29,7 @@ import yaml
 from spwrap.errors import ConfigError
 from spwrap.evaluation import plots
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest, save_crosstest
+from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.grouped import (
     GroupedCrosstest,
     group_rows,
@@ -37,7 +38,6 @@ from spwrap.evaluation.grouped import (
     save_grouped,
     vs_rows,
 )
-from spwrap.evaluation.matches import EvalRun
 from spwrap.evaluation.options import CrosstestOptions, ReportOptions, TournamentOptions
 from spwrap.evaluation.play import play_episode
 from spwrap.evaluation.ratings import RunRatings, run_ratings

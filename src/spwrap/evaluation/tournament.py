@@ -33,15 +33,11 @@ from typing import Any
 import numpy as np
 
 from spwrap.errors import RunStateError
-from spwrap.evaluation.matches import (
-    EvalRun,
-    MatchResult,
-    MatchRunner,
-    MatchSpec,
-    Player,
-    make_scorer,
-)
+from spwrap.evaluation.cache import MatchSpec, Player
+from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import TournamentOptions
+from spwrap.evaluation.runner import MatchRunner
+from spwrap.evaluation.scoring import MatchResult, make_scorer
 from spwrap.storage.archive import atomic_write
 
 

@@ -210,7 +210,7 @@ class Archive:
             return []
         files = [self.file(v) for v in gone]  # every path checked before anything is deleted
         with self.store.transaction() as conn:
-            conn.executemany("DELETE FROM versions WHERE id = ?", [(v.id,) for v in gone])
+            self.store.delete_versions([v.id for v in gone], conn)
         for v, f in zip(gone, files):
             f.unlink(missing_ok=True)
             self._cache.pop(v.id, None)

@@ -28,8 +28,9 @@ import sqlite3
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 from spwrap.errors import RunStateError
 
@@ -317,7 +318,7 @@ class RunStore:
         )
 
     def versions(self, team: str | None = None, population: int | None = None) -> list[VersionInfo]:
-        sql, args = "SELECT * FROM versions WHERE 1=1", []
+        sql, args = "SELECT * FROM versions WHERE 1=1", list[Any]()
         if team is not None:
             sql += " AND team = ?"
             args.append(team)
@@ -408,3 +409,116 @@ class RunStore:
     def meta(self, key: str, default: Any = None) -> Any:
         row = self.conn.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return _loads(row["value"], f"meta value {key!r}") if row else default
+
+    # === evaluation: the matches cache, the pick counts, discarded versions ===============
+    # (the SQL of spwrap.evaluation and of storage/archive.py; the trainer's is above)
+    def match_results(self, key: str) -> list[dict[str, Any]] | None:
+        """The stored episodes of match ``key`` (one dict per episode), or ``None``."""
+        row = self.conn.execute("SELECT results FROM matches WHERE key = ?", (key,)).fetchone()
+        return None if row is None else _results(row["results"], key)
+
+    def save_matches(self, rows: Sequence[MatchRow]) -> None:
+        """Insert or extend match rows in one transaction; a row keeps its first
+        ``created_at``."""
+        now = _utc_now()
+        with self.transaction() as conn:
+            for m in rows:
+                old = conn.execute(
+                    "SELECT created_at FROM matches WHERE key = ?", (m.key,)
+                ).fetchone()
+                conn.execute(
+                    "INSERT OR REPLACE INTO matches(key, players, env, seed, deterministic,"
+                    " episodes, results, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?)",
+                    (
+                        m.key,
+                        json.dumps(m.players, sort_keys=True),
+                        m.env,
+                        m.seed,
+                        int(m.deterministic),
+                        len(m.results),
+                        json.dumps(m.results),
+                        old["created_at"] if old else now,
+                        now,
+                    ),
+                )
+
+    def matches(self) -> list[MatchRow]:
+        """Every stored match, oldest first."""
+        rows = self.conn.execute("SELECT * FROM matches ORDER BY created_at, key")
+        return [
+            MatchRow(
+                r["key"],
+                _loads(r["players"], f"players of match {r['key'][:12]}"),
+                r["env"],
+                r["seed"],
+                bool(r["deterministic"]),
+                _results(r["results"], r["key"]),
+                r["created_at"],
+            )
+            for r in rows
+        ]
+
+    def pick_counts(self) -> list[PickCount]:
+        """How often each opponent version was picked, per round, learner team and opponent
+        team (over the ``picks`` table)."""
+        rows = self.conn.execute(
+            "SELECT round, team, opponent_team, opponent_version, count(*) AS n FROM picks "
+            "GROUP BY round, team, opponent_team, opponent_version"
+        )
+        return [
+            PickCount(int(r["round"]), r["team"], r["opponent_team"], r["opponent_version"], r["n"])
+            for r in rows
+        ]
+
+    def delete_versions(self, ids: Sequence[str], conn: sqlite3.Connection | None = None) -> None:
+        """Delete the ``versions`` rows of ``ids`` (the archive deletes their files)."""
+        (conn or self.conn).executemany("DELETE FROM versions WHERE id = ?", [(i,) for i in ids])
+
+
+class PickCount(NamedTuple):
+    """How often ``opponent_version`` was picked in ``round`` for a learner of ``team``."""
+
+    round: int
+    team: str
+    opponent_team: str
+    opponent_version: str
+    n: int
+
+
+@dataclass(frozen=True)
+class MatchRow:
+    """A row of ``matches``: the evaluation cache of one match.
+
+    ``players`` is team -> ``{version, sha256, run, round, idx, population}``; ``results``
+    one ``{winner, length, returns}`` dict per episode, in episode order.
+    """
+
+    key: str
+    players: dict[str, dict[str, Any]]
+    env: str
+    seed: int
+    deterministic: bool
+    results: list[dict[str, Any]]
+    created_at: str = ""
+
+
+def _results(text: Any, key: str) -> list[dict[str, Any]]:
+    """The ``results`` column of match ``key``: a list of episode dicts, or a one-line
+    :class:`RunStateError` when it is corrupt."""
+    data = _loads(text, f"results of match {key[:12]}")
+    if not isinstance(data, list) or not all(
+        isinstance(d, dict)
+        and "winner" in d
+        and isinstance(d.get("length"), int)
+        and isinstance(d.get("returns", {}), dict)
+        for d in data
+    ):
+        raise RunStateError(
+            f"run.db holds corrupt results of match {key[:12]} (not a list of episodes: "
+            f"{str(text)[:40]!r}); restore run.db from a backup, or delete that row"
+        )
+    return data
+
+
+def _utc_now() -> str:
+    return datetime.now(UTC).isoformat(timespec="microseconds")

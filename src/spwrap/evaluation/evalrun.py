@@ -1,0 +1,314 @@
+"""A run opened for evaluation (:class:`EvalRun`) and the env its matches are played on
+(:class:`EnvContext`).
+
+An :class:`EvalRun` reads the run's config and teams (:mod:`spwrap.runinfo`), opens its store
+read-only (it may write only the ``matches`` cache) and its archive, and hands out
+:class:`~spwrap.evaluation.cache.Player` objects and their policies. Evaluation may play on an
+env that differs from training's in its parameters (``env.randomize=true``): the overrides
+are validated against the pack's parameter model and become part of the env's fingerprint,
+so matches on different envs never share a cache row.
+
+Example:
+    >>> with EvalRun("runs/arena", env={"randomize": True}) as run:  # doctest: +SKIP
+    ...     run.env.params.randomize
+    True
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pettingzoo import ParallelEnv
+
+from spwrap.config import ResolvedConfig, validate_model
+from spwrap.envcopy import make_pack_env
+from spwrap.envpack import EnvPack, Opponent
+from spwrap.errors import ArchiveError, ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.evaluation.cache import Player
+from spwrap.evaluation.references import PREFIX, RANDOM, make_reference, reference_sha256
+from spwrap.policies import FrozenPolicy
+from spwrap.runinfo import open_run_config, run_teams
+from spwrap.storage.archive import Archive
+from spwrap.storage.store import RunStore, VersionInfo
+
+if TYPE_CHECKING:
+    from spwrap.registry import Registry
+
+
+@dataclass
+class EnvContext:
+    """The env a run's matches are played on: how to make it, its teams, who wins, its
+    fingerprint.
+
+    Args:
+        pack: the env pack.
+        params: the pack's parameters (the run's, with evaluation overrides applied).
+        teams: team -> agent ids, in team order.
+        check_finite: NaN/inf observations and rewards are errors (the run's
+            ``check_finite``); not part of the fingerprint: it decides whether a match is
+            played, never its outcome.
+        overrides: the evaluation overrides applied to the run's parameters (shown in
+            messages and outputs; the fingerprint holds the resolved parameters).
+    """
+
+    pack: EnvPack
+    params: Any
+    teams: dict[str, list[str]]
+    check_finite: bool = True
+    overrides: dict[str, Any] | None = None
+
+    def make_env(self, render_mode: str | None = None) -> ParallelEnv:
+        return make_pack_env(self.pack, self.params, render_mode)
+
+    @property
+    def fingerprint(self) -> str:
+        return json.dumps(
+            {
+                "env": self.pack.name,
+                "params": self.params.model_dump(mode="json"),
+                "teams": self.teams,
+            },
+            sort_keys=True,
+        )
+
+    def outcome(self, result: Any) -> str | None:
+        return self.pack.outcome(result)
+
+    def max_length(self) -> int | None:
+        """The episode step limit, if the env's parameters name one."""
+        for key in ("max_cycles", "max_steps", "max_episode_steps", "episode_steps"):
+            value = getattr(self.params, key, None)
+            if isinstance(value, int) and value > 0:
+                return value
+        return None
+
+
+def env_params(
+    cfg: ResolvedConfig, overrides: Mapping[str, Any] | None
+) -> tuple[Any, dict[str, Any]]:
+    """The run's env parameters with evaluation ``overrides`` (``{"randomize": True}``)
+    applied and validated against the pack's model, and the overrides that change them.
+
+    Raises:
+        ConfigError: one line: an unknown key (with the nearest names) or a bad value.
+    """
+    params = cfg.env.params
+    if not overrides:
+        return params, {}
+    pack = cfg.env.item
+    values = {**params.model_dump(), **dict(overrides)}
+    new = validate_model(type(params), values, "env", plugin=pack.name)
+    changed = {k: v for k, v in new.model_dump(mode="json").items() if k in overrides}
+    return new, changed
+
+
+def env_context(cfg: ResolvedConfig, overrides: Mapping[str, Any] | None = None) -> EnvContext:
+    """The :class:`EnvContext` of a run's config, with evaluation env ``overrides``."""
+    params, changed = env_params(cfg, overrides)
+    check = bool(getattr(cfg.raw, "check_finite", True))
+    return EnvContext(cfg.env.item, params, run_teams(cfg, params), check, changed or None)
+
+
+class EvalRun:
+    """A run opened for evaluation: its config, env, store and archive.
+
+    Args:
+        run_dir: the run directory.
+        registry: plugins (the process-wide registry by default).
+        env: evaluation overrides of the env's parameters (``{"randomize": True}``),
+            validated against the pack's parameters.
+    """
+
+    def __init__(
+        self,
+        run_dir: str | Path,
+        registry: Registry | None = None,
+        env: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.dir = Path(run_dir).resolve()
+        self.cfg = open_run_config(self.dir, registry)
+        self.env = env_context(self.cfg, env)
+        # Reader mode: never takes the trainer's run lock, never creates tables beyond the
+        # matches cache, writes only that table (and files under evaluation/ and figures/).
+        self.store = RunStore.reader(self.dir / "run.db")
+        try:
+            self.archive = Archive(self.dir, self.store, cache_size=self.cfg.raw.opponent_cache)
+        except BaseException:
+            self.store.close()
+            raise
+        self._spaces: dict[str, tuple[Any, Any]] | None = None
+        self._bots: dict[tuple[str, str], Opponent] = {}
+
+    @classmethod
+    def open(
+        cls,
+        run_dir: str | Path,
+        registry: Registry | None = None,
+        env: Mapping[str, Any] | None = None,
+    ) -> EvalRun:
+        return cls(run_dir, registry, env)
+
+    def close(self) -> None:
+        self.store.close()
+
+    def __enter__(self) -> EvalRun:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    @property
+    def teams(self) -> list[str]:
+        return list(self.env.teams)
+
+    @property
+    def name(self) -> str:
+        return self.dir.name
+
+    def check_team(self, team: str) -> str:
+        if team not in self.env.teams:
+            raise TeamSpecError(
+                f"unknown team {team!r} in {self.dir}; teams: "
+                + ", ".join(nearest(team, self.env.teams))
+            )
+        return team
+
+    def versions(self, team: str) -> list[VersionInfo]:
+        """Versions of ``team`` in training order (round, then population, then index)."""
+        self.check_team(team)
+        return sorted(self.archive.versions(team), key=lambda v: (v.round, v.idx, v.population))
+
+    def player(self, v: VersionInfo) -> Player:
+        return Player(v.team, v.id, v.sha256, str(self.dir), v.round, v.idx, v.population)
+
+    def _no_versions(self, team: str) -> RunStateError:
+        return RunStateError(
+            f"{self.dir} has no version of team {team!r} yet: its archive is "
+            f"empty (train it with spwrap resume {self.dir})"
+        )
+
+    def require_versions(self) -> EvalRun:
+        """Raise a one-line :class:`RunStateError` if a team has no version to evaluate."""
+        for t in self.teams:
+            if not self.versions(t):
+                raise self._no_versions(t)
+        return self
+
+    def latest(self, team: str) -> Player:
+        vs = self.versions(team)
+        if not vs:
+            raise self._no_versions(team)
+        return self.player(vs[-1])
+
+    def resolve_version(self, team: str, ref: str | int) -> Player:
+        """A version of ``team`` by id, by index in training order (``-1`` = latest) or
+        ``"latest"``."""
+        vs = self.versions(team)
+        if not vs:
+            raise self._no_versions(team)
+        if isinstance(ref, str) and ref == "latest":
+            return self.player(vs[-1])
+        if isinstance(ref, int) or (isinstance(ref, str) and ref.lstrip("-").isdigit()):
+            i = int(ref)
+            if not -len(vs) <= i < len(vs):
+                raise ConfigError(
+                    f"version index {i} out of range for team {team!r}: "
+                    f"{len(vs)} versions (use 0..{len(vs) - 1} or -1)"
+                )
+            return self.player(vs[i])
+        for v in vs:
+            if v.id == ref:
+                return self.player(v)
+        raise ConfigError(
+            f"unknown version {ref!r} of team {team!r}; versions: "
+            + ", ".join(nearest(str(ref), [v.id for v in vs])[:6])
+            + ", ..."
+        )
+
+    def policy(self, p: Player) -> Opponent:
+        pol = self.archive.policy(p.version)
+        self._check_spaces(p, pol)
+        return pol
+
+    def spaces(self, team: str) -> tuple[Any, Any]:
+        """The (observation, action) spaces of ``team``'s agents in the env."""
+        if self._spaces is None:
+            env = self.env.make_env()
+            try:
+                self._spaces = {
+                    t: (env.observation_space(ags[0]), env.action_space(ags[0]))
+                    for t, ags in self.env.teams.items()
+                }
+            finally:
+                env.close()
+        return self._spaces[team]
+
+    def reference_player(self, team: str, name: str) -> Player:
+        """Reference ``name`` (``random`` or a scripted bot of the pack) playing ``team``; its
+        matches are cached in this run."""
+        self.check_team(team)
+        sha = reference_sha256(name, self.env.pack, self.env.params)
+        return Player(team, f"{PREFIX}{name}", sha, str(self.dir), -1, 0, 0, name)
+
+    def reference_policy(self, p: Player, seed: int, deterministic: bool) -> Opponent:
+        """The policy of reference ``p`` in an episode reset with ``seed``: made anew and
+        seeded with it when it acts at random (the random policy; a bot with noise), one
+        shared bot when it acts deterministically."""
+        if p.reference != RANDOM and deterministic:
+            key = (p.team, p.reference)
+            if key not in self._bots:
+                self._bots[key] = make_reference(
+                    p.reference, self.env.pack, self.env.params, p.team, self.spaces(p.team), 0
+                )
+            return self._bots[key]
+        return make_reference(
+            p.reference, self.env.pack, self.env.params, p.team, self.spaces(p.team), seed
+        )
+
+    def _check_spaces(self, p: Player, pol: Any) -> None:
+        """A version must fit the spaces of its team's agents in the run's env (a config.yaml
+        edited after training would not)."""
+        obs_space, act_space = self.spaces(p.team)
+        if not isinstance(pol, FrozenPolicy):
+            return
+        want_obs = tuple(getattr(obs_space, "shape", None) or ())
+        n = getattr(act_space, "n", None)
+        want_act = (
+            f"{int(n)} discrete actions"
+            if n is not None
+            else f"actions of shape {tuple(getattr(act_space, 'shape', None) or ())}"
+        )
+        got_act = (
+            f"{pol.n_actions} discrete actions"
+            if pol.dist == "categorical"
+            else f"actions of shape {pol.action_shape}"
+        )
+        got_obs = pol.obs_shape
+        if got_obs != want_obs or got_act != want_act:
+            raise ArchiveError(
+                f"version {p.version} was trained for observations of shape {got_obs} and "
+                f"{got_act}, but team {p.team!r} of the env in "
+                f"{self.dir / 'config.yaml'} has {want_obs} and {want_act}: the config no "
+                f"longer matches the archive; restore the config.yaml the run was trained with"
+            )
+
+    def owns(self, p: Player) -> bool:
+        return p.run == str(self.dir)
+
+
+def check_same_env(runs: Sequence[EvalRun]) -> EnvContext:
+    """The one env all ``runs`` were trained on (crosstests need one)."""
+    first = runs[0]
+    for r in runs[1:]:
+        if r.env.fingerprint != first.env.fingerprint:
+            raise ConfigError(
+                f"runs were trained on different envs: {first.dir} has "
+                f"{first.env.pack.name} {first.env.params.model_dump(mode='json')} and teams "
+                f"{first.env.teams}, {r.dir} has {r.env.pack.name} "
+                f"{r.env.params.model_dump(mode='json')} and teams {r.env.teams}"
+            )
+    return first.env

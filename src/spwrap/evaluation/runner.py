@@ -1,0 +1,376 @@
+"""The runner: plays many matches at once in one batched set of env copies.
+
+:class:`MatchRunner` reads what the cache (:mod:`.cache`) already holds, plays only the
+missing episodes, and stores them. It plays them in one batched set of env copies: a
+:class:`~spwrap.envcopy.EnvCopy` per copy, all copies stepped together, and ONE ``act()``
+call per distinct policy per step across every copy, as
+:class:`~spwrap.selfplay.SelfPlayVecEnv` does in training. With workers (``executor=local|ray``,
+:mod:`.workers`) the episodes still to play are split into one :class:`MatchShare` per
+worker; each worker opens the run(s) read-only, plays its share and returns the outcomes,
+and this process, the one writer, stores them in the cache: the same rows, under the same
+keys, as when every episode is played here.
+
+Example:
+    >>> run = EvalRun.open("runs/toy")  # doctest: +SKIP
+    >>> pred, prey = run.latest("predator"), run.latest("prey")
+    >>> [res] = MatchRunner(run.env).play([MatchSpec((pred, prey), episodes=3)], [run])
+    >>> res.score("predator")
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import ExitStack, closing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, nonfinite_kind
+from spwrap.envpack import Opponent
+from spwrap.errors import ConfigError, EnvError, RunStateError, TeamSpecError
+from spwrap.evaluation.cache import MatchSpec, Player, save_results, stored_results
+from spwrap.evaluation.evalrun import EnvContext, EvalRun
+from spwrap.evaluation.scoring import EpisodeOutcome, MatchResult
+from spwrap.evaluation.workers import TaskFault, Workers, current_workers
+
+#: ``policy(player, episode seed, deterministic)``: the policy that plays ``player`` in an
+#: episode reset with that seed (a reference's randomness is seeded by it, so an episode's
+#: outcome never depends on which copy played it or what else was played; a version
+#: ignores it).
+PolicyFor = Callable[[Player, int, bool], Opponent]
+
+
+def play_episodes(
+    env: EnvContext,
+    specs: Sequence[MatchSpec],
+    episodes: Sequence[tuple[int, int]],
+    policy: PolicyFor,
+    n_envs: int,
+    on_episode: Callable[[int], None] | None = None,
+) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
+    """Play ``episodes`` (``(spec index, episode index)``, episode ``k`` reset with
+    ``seed + k``) of ``specs`` in ``n_envs`` batched env copies; return spec index ->
+    episode index -> outcome, and the env steps taken. Nothing is stored."""
+    queue = deque(episodes)
+    new: dict[int, dict[int, EpisodeOutcome]] = {}
+    check = env.check_finite
+    copies: list[EnvCopy] = []
+    try:
+        for c in range(min(n_envs, len(queue))):
+            copies.append(
+                EnvCopy(
+                    env.make_env(),
+                    env.teams,
+                    learner="",
+                    outcome=env.outcome,
+                    where=f"copy {c}",
+                    check_finite=check,
+                )
+            )
+    except BaseException:
+        for m in copies:
+            m.env.close()
+        raise
+    slots: list[tuple[int, int] | None] = [None] * len(copies)
+
+    def in_match(c: int, exc: EnvError) -> EnvError:
+        """``exc`` with the match copy ``c`` was playing: its versions and episode."""
+        sl = slots[c]
+        if sl is None:
+            return exc
+        s = specs[sl[0]]
+        several = len({p.run for p in s.players}) > 1
+        names = " vs ".join(
+            f"{p.team} {Path(p.run).name + '/' if several else ''}{p.version}" for p in s.players
+        )
+        return EnvError(f"{exc}, in the match {names}, episode {sl[1]} (seed {s.seed + sl[1]})")
+
+    def start(c: int) -> None:
+        if not queue:
+            slots[c] = None
+            return
+        i, k = queue.popleft()
+        s = specs[i]
+        m = copies[c]
+        m.set_opponents(
+            FixedOpponents(
+                {p.team: policy(p, s.seed + k, s.deterministic) for p in s.players},
+                {p.team: p.version for p in s.players},
+            )
+        )
+        slots[c] = (i, k)
+        try:
+            m.reset(seed=s.seed + k)
+        except EnvError as exc:
+            raise in_match(c, exc) from exc
+
+    done = steps = 0
+    try:
+        for c in range(len(copies)):
+            start(c)
+        while any(sl is not None for sl in slots):
+            groups: dict[tuple[int, bool], tuple[Opponent, list[tuple[int, str]]]] = {}
+            for c, m in enumerate(copies):
+                sl = slots[c]
+                if sl is None:
+                    continue
+                det = specs[sl[0]].deterministic
+                for _, agent, opp in m.opponent_agents():
+                    groups.setdefault((id(opp), det), (opp, []))[1].append((c, agent))
+            actions: list[dict[str, Any]] = [{} for _ in copies]
+            for (_, det), (opp, members) in groups.items():
+                obs = np.stack([copies[c].obs[a] for c, a in members])
+                if check and not all_finite(obs):
+                    for (c, a), row in zip(members, obs):
+                        if not all_finite(row):
+                            raise in_match(
+                                c,
+                                EnvError(
+                                    f"observation of {a} is {nonfinite_kind(row)} {copies[c].at()}"
+                                ),
+                            )
+                acts = opp.act(obs, deterministic=det)
+                for (c, a), act in zip(members, acts):
+                    actions[c][a] = act
+            for c, m in enumerate(copies):
+                sl = slots[c]
+                if sl is None:
+                    continue
+                try:
+                    out = m.step(actions[c])
+                except EnvError as exc:
+                    raise in_match(c, exc) from exc
+                steps += 1
+                if out.done:
+                    assert out.result is not None
+                    new.setdefault(sl[0], {})[sl[1]] = EpisodeOutcome(
+                        out.winner, out.result.length, out.result.team_returns()
+                    )
+                    done += 1
+                    if on_episode is not None:
+                        on_episode(done)
+                    start(c)
+    finally:
+        for m in copies:
+            m.env.close()
+    return new, steps
+
+
+def policies_of(runs: Mapping[str, EvalRun]) -> PolicyFor:
+    """The :data:`PolicyFor` of matches between versions of ``runs`` (run dir -> run): each
+    version's policy loaded once; a reference made by its run (:meth:`EvalRun.policy`)."""
+    policies: dict[tuple[str, str], Opponent] = {}
+
+    def policy(p: Player, seed: int, deterministic: bool) -> Opponent:
+        if p.reference:
+            return runs[p.run].reference_policy(p, seed, deterministic)
+        pol = policies.get((p.run, p.version))
+        if pol is None:
+            pol = policies[(p.run, p.version)] = runs[p.run].policy(p)
+        return pol
+
+    return policy
+
+
+@dataclass(frozen=True)
+class MatchShare:
+    """One worker's share of the episodes of a :meth:`MatchRunner.play` (plain data)."""
+
+    env_dir: str
+    fingerprint: str
+    run_dirs: tuple[str, ...]
+    specs: tuple[MatchSpec, ...]
+    episodes: tuple[tuple[int, int], ...]
+    n_envs: int
+    #: the evaluation overrides of the env's parameters (the workers apply them too)
+    env_overrides: dict[str, Any] | None = None
+
+
+def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome], int] | TaskFault:
+    """On a worker: open the runs read-only, play the share, return its outcomes by
+    ``(spec index, episode index)`` and the env steps; store nothing."""
+    try:
+        with ExitStack() as stack:
+            runs = {
+                d: stack.enter_context(EvalRun(d, env=share.env_overrides)) for d in share.run_dirs
+            }
+            env = runs[share.env_dir].env
+            if env.fingerprint != share.fingerprint:
+                raise RunStateError(
+                    f"{share.env_dir}/config.yaml changed while the matches "
+                    f"were played; run the command again"
+                )
+            new, steps = play_episodes(
+                env, share.specs, share.episodes, policies_of(runs), share.n_envs
+            )
+        return {(i, k): o for i, eps in new.items() for k, o in eps.items()}, steps
+    except Exception as exc:
+        return TaskFault.of(exc)
+
+
+class MatchRunner:
+    """Plays matches in one batched set of env copies.
+
+    Args:
+        env: the env every match is played on.
+        n_envs: env copies stepped together (at most one per pending episode).
+        workers: play the episodes on these workers (:class:`Workers` or an executor of
+            :mod:`spwrap.executors`) instead of in this process; results and cache rows are
+            the same. Default: those of the enclosing :func:`playing_on`, else none.
+
+    A fault of the env (an exception, the old gym API, a wrong shape, with
+    ``env.check_finite`` a NaN or inf) is an :class:`~spwrap.errors.EnvError` of one line that
+    names the copy, the step, the match's versions and the episode; nothing of the matches in
+    play is stored.
+    """
+
+    def __init__(self, env: EnvContext, n_envs: int = 64, workers: Any = None) -> None:
+        if n_envs < 1:
+            raise ConfigError(f"n_envs={n_envs}: must be at least 1")
+        self.env = env
+        self.n_envs = n_envs
+        self.workers = workers if workers is not None else current_workers()
+        self.env_steps = 0
+        self.episodes_played = 0
+        #: ``(run dir, key, spec, outcomes)`` of the rows ``play(save=False)`` did not store
+        self.unsaved: list[tuple[str, str, MatchSpec, list[EpisodeOutcome]]] = []
+
+    def play(
+        self,
+        specs: Sequence[MatchSpec],
+        runs: Sequence[EvalRun],
+        on_episode: Callable[[int], None] | None = None,
+        save: bool = True,
+    ) -> list[MatchResult]:
+        """Play (or read from the cache) every match in ``specs``.
+
+        Args:
+            specs: the matches.
+            runs: the runs whose versions play; a match is looked up in, and written to, the
+                ``run.db`` of every run that owns one of its players.
+            on_episode: called with the number of episodes finished so far (progress).
+            save: store the new episodes in the cache; with ``False`` they are kept in
+                :attr:`unsaved` for the caller to store (a training worker, whose driver
+                is the run's one writer).
+        """
+        fp = self.env.fingerprint
+        by_dir = {str(r.dir): r for r in runs}
+        for s in specs:
+            teams = sorted(p.team for p in s.players)
+            if teams != sorted(self.env.teams):
+                raise TeamSpecError(
+                    f"a match needs one player per team {sorted(self.env.teams)}; got {teams}"
+                )
+            if s.episodes < 1:
+                raise ConfigError(f"episodes={s.episodes}: must be at least 1")
+            for p in s.players:
+                if p.run not in by_dir:
+                    raise RunStateError(f"version {p.version} belongs to {p.run}, not opened")
+        # identical matches asked twice are played once, as long as the longest request
+        all_specs, all_keys = list(specs), [s.key(fp) for s in specs]
+        unique: dict[str, MatchSpec] = {}
+        for s, key in zip(all_specs, all_keys):
+            if key not in unique or s.episodes > unique[key].episodes:
+                unique[key] = s
+        keys = list(unique)
+        specs = [unique[k] for k in keys]
+        have: list[list[EpisodeOutcome]] = []
+        for s, key in zip(specs, keys):
+            best: list[EpisodeOutcome] = []
+            for run_dir in dict.fromkeys(p.run for p in s.players):
+                got = stored_results(by_dir[run_dir].store, key)
+                if len(got) > len(best):
+                    best = got
+            have.append(best)
+        queue = [(i, k) for i, s in enumerate(specs) for k in range(len(have[i]), s.episodes)]
+        env_dir = next((d for d, r in by_dir.items() if r.env is self.env), None) or next(
+            (d for d, r in by_dir.items() if r.env.fingerprint == fp), None
+        )
+        if queue and self.workers is not None and env_dir is not None:
+            new = self._play_on_workers(specs, queue, by_dir, env_dir, on_episode)
+        else:
+            new, steps = play_episodes(
+                self.env, specs, queue, policies_of(by_dir), self.n_envs, on_episode
+            )
+            self.env_steps += steps
+        self.episodes_played += sum(len(eps) for eps in new.values())
+        stored: dict[str, tuple[list[EpisodeOutcome], int]] = {}
+        writes: dict[str, list[tuple[str, MatchSpec, list[EpisodeOutcome]]]] = {}
+        for i, (s, key) in enumerate(zip(specs, keys)):
+            extra = new.get(i, {})
+            outcomes = have[i] + [extra[k] for k in sorted(extra)]
+            if extra:
+                for run_dir in dict.fromkeys(p.run for p in s.players):
+                    writes.setdefault(run_dir, []).append((key, s, outcomes))
+            stored[key] = (outcomes, len(extra))
+        for run_dir, rows in writes.items():
+            if save:
+                save_results(by_dir[run_dir].store, fp, rows)
+            else:
+                self.unsaved.extend((run_dir, *row) for row in rows)
+        results, counted = [], set()
+        for s, key in zip(all_specs, all_keys):
+            outcomes, played = stored[key]
+            results.append(
+                MatchResult(s, outcomes[: s.episodes], played=0 if key in counted else played)
+            )
+            counted.add(key)
+        return results
+
+    def _play_on_workers(
+        self,
+        specs: Sequence[MatchSpec],
+        queue: Sequence[tuple[int, int]],
+        by_dir: dict[str, EvalRun],
+        env_dir: str,
+        on_episode: Callable[[int], None] | None,
+    ) -> dict[int, dict[int, EpisodeOutcome]]:
+        """Split ``queue`` into one contiguous share per worker, play the shares there and
+        gather the outcomes (each episode's outcome depends only on its match and index)."""
+        ex = self.workers.executor if isinstance(self.workers, Workers) else self.workers
+        n = max(1, min(len(queue), int(ex.max_parallel)))
+        bounds = [len(queue) * j // n for j in range(n + 1)]
+        shares, maps = [], []
+        for j in range(n):
+            part = queue[bounds[j] : bounds[j + 1]]
+            local = list(dict.fromkeys(i for i, _ in part))  # spec indices, in order
+            index = {i: li for li, i in enumerate(local)}
+            share_specs = tuple(specs[i] for i in local)
+            runs = tuple(dict.fromkeys([env_dir, *(p.run for s in share_specs for p in s.players)]))
+            shares.append(
+                MatchShare(
+                    env_dir,
+                    self.env.fingerprint,
+                    runs,
+                    share_specs,
+                    tuple((index[i], k) for i, k in part),
+                    min(self.n_envs, len(part)),
+                    self.env.overrides,
+                )
+            )
+            maps.append(local)
+        new: dict[int, dict[int, EpisodeOutcome]] = {}
+        done = 0
+        from spwrap.executors import TaskFailed
+
+        with closing(ex.map(play_share, shares)) as results:  # a failure stops the others
+            for j, res in results:
+                if isinstance(res, TaskFault):
+                    raise res.error("on a match worker")
+                if isinstance(res, TaskFailed):
+                    raise RunStateError(
+                        f"a match worker failed: {res.message.rstrip('.')}; "
+                        f"run the command again (nothing of these matches "
+                        f"was stored)"
+                    )
+                outcomes, steps = res
+                for (li, k), o in outcomes.items():
+                    new.setdefault(maps[j][li], {})[k] = o
+                self.env_steps += steps
+                done += len(outcomes)
+                if on_episode is not None:
+                    on_episode(done)
+        return new

@@ -1,0 +1,117 @@
+"""What a match comes to: its episodes' outcomes and the normalised performance P of a team.
+
+:class:`EpisodeOutcome` is one finished episode (winner, length, returns), :class:`MatchResult`
+the outcomes of one match, and :class:`Scorer` turns a result into the performance P in
+[0, 1] that tournaments, crosstests and the gauntlet compare (thesis 3.3).
+
+Example:
+    >>> r = MatchResult(None, [EpisodeOutcome("prey", 1000), EpisodeOutcome(None, 1000)])
+    >>> r.score("prey"), r.win_rate("prey")
+    (0.75, 0.5)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from spwrap.errors import ConfigError
+
+if TYPE_CHECKING:
+    from spwrap.evaluation.cache import MatchSpec
+    from spwrap.evaluation.evalrun import EnvContext
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """One finished evaluation episode: the winner team (None for a draw), length, returns."""
+
+    winner: str | None
+    length: int
+    returns: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"winner": self.winner, "length": self.length, "returns": self.returns}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EpisodeOutcome:
+        return cls(d["winner"], int(d["length"]), dict(d.get("returns") or {}))
+
+
+@dataclass
+class MatchResult:
+    """The outcomes of a match and how many of its episodes were played now (not cached)."""
+
+    spec: MatchSpec | None
+    outcomes: list[EpisodeOutcome]
+    played: int = 0
+
+    def win_rate(self, team: str) -> float:
+        return float(np.mean([o.winner == team for o in self.outcomes]))
+
+    def draw_rate(self) -> float:
+        return float(np.mean([o.winner is None for o in self.outcomes]))
+
+    def score(self, team: str) -> float:
+        """Win rate of ``team`` with draws counted as half a win, in [0, 1]."""
+        return float(
+            np.mean(
+                [
+                    1.0 if o.winner == team else 0.5 if o.winner is None else 0.0
+                    for o in self.outcomes
+                ]
+            )
+        )
+
+    def mean_length(self) -> float:
+        return float(np.mean([o.length for o in self.outcomes]))
+
+    def all_identical(self) -> bool:
+        """Every episode came out the same (winner, length and returns): with more than one
+        episode, the episodes of this match told nothing the first did not."""
+        return len(self.outcomes) > 1 and all(o == self.outcomes[0] for o in self.outcomes)
+
+
+@dataclass(frozen=True)
+class Scorer:
+    """The normalised performance P in [0, 1] of a team in a match.
+
+    ``metric="win"``: the win rate, draws counted as half a win. ``metric="length"``: the mean
+    episode length over the step limit for ``long_team`` (the team that wants long episodes,
+    the prey), one minus that for every other team (the thesis' "max_steps - length").
+    """
+
+    metric: str = "win"
+    long_team: str | None = None
+    max_length: int | None = None
+
+    def __call__(self, result: MatchResult, team: str) -> float:
+        if self.metric == "win":
+            return result.score(team)
+        assert self.max_length
+        frac = min(1.0, result.mean_length() / self.max_length)
+        return frac if team == self.long_team else 1.0 - frac
+
+
+def make_scorer(env: EnvContext, metric: str, long_team: str | None = None) -> Scorer:
+    """The :class:`Scorer` of ``metric`` (``win`` or ``length``) on ``env``."""
+    if metric == "win":
+        return Scorer("win")
+    if metric != "length":
+        raise ConfigError(f"metric={metric!r}; accepted: win, length")
+    team = long_team or ("prey" if "prey" in env.teams else None)
+    if team is None or team not in env.teams:
+        raise ConfigError(
+            f"metric=length needs long_team=TEAM (the team that wants long "
+            f"episodes); got {long_team!r}, teams: {', '.join(env.teams)}"
+        )
+    max_len = env.max_length()
+    if max_len is None:
+        raise ConfigError(
+            f"metric=length needs the env's step limit, but the parameters of "
+            f"env {env.pack.name!r} name none (max_cycles, max_steps); "
+            f"use metric=win"
+        )
+    return Scorer("length", team, max_len)
