@@ -76,7 +76,15 @@ class RunningMeanStd:
     def update_from_moments(
         self, batch_mean: np.ndarray, batch_var: np.ndarray, batch_count: float
     ) -> None:
-        """Combine with a batch's mean, variance and count (Chan et al.'s parallel update)."""
+        """Combine with a batch's mean, variance and count (Chan et al.'s parallel update).
+
+        The expression is SB3's, operation for operation. For scalar statistics (the return
+        of reward normalisation) it runs on Python floats: the same IEEE double arithmetic,
+        without numpy's per-call overhead.
+        """
+        if self.mean.ndim == 0:
+            self._update_scalar(float(batch_mean), float(batch_var), batch_count)
+            return
         delta = batch_mean - self.mean
         tot_count = self.count + batch_count
         new_mean = self.mean + delta * batch_count / tot_count
@@ -86,6 +94,20 @@ class RunningMeanStd:
         self.mean = new_mean
         self.var = m_2 / (self.count + batch_count)
         self.count = batch_count + self.count
+
+    def _update_scalar(self, batch_mean: float, batch_var: float, batch_count: float) -> None:
+        mean, var, count = float(self.mean), float(self.var), self.count
+        delta = batch_mean - mean
+        tot_count = count + batch_count
+        new_mean = mean + delta * batch_count / tot_count
+        m_2 = (
+            var * count
+            + batch_var * batch_count
+            + delta * delta * count * batch_count / (count + batch_count)
+        )
+        self.mean = np.asarray(new_mean, np.float64)
+        self.var = np.asarray(m_2 / (count + batch_count), np.float64)
+        self.count = batch_count + count
 
     def copy(self) -> RunningMeanStd:
         """An independent copy (arrays copied)."""
@@ -136,6 +158,12 @@ def batch_moments(arr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dev = arr - mean
     np.multiply(dev, dev, out=dev)
     return mean[0], np.add.reduce(dev, axis=0) / n
+
+
+def _clip(x: np.ndarray, bound: float) -> np.ndarray:
+    """``np.clip(x, -bound, bound)``, the same values (NaN stays NaN), in two ufunc calls
+    instead of ``np.clip``'s slower dispatch."""
+    return np.minimum(np.maximum(x, -bound), bound)
 
 
 def _tensor(
@@ -192,8 +220,7 @@ class ObsNormalizer:
         the two agree on the same statistics. ``obs`` is one observation or a batch whose
         trailing axes are :attr:`shape`.
         """
-        out = np.clip((obs - self.mean) / self._std, -self.clip, self.clip)
-        return out.astype(np.float32)
+        return _clip((obs - self.mean) / self._std, self.clip).astype(np.float32)
 
     def scale_shift(self) -> tuple[np.ndarray, np.ndarray]:
         """float32 ``(scale, shift)`` with ``normalize(x) ~ clip(x * scale + shift)``.
@@ -273,10 +300,8 @@ class ObsNormalization:
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """Normalise with the current statistics (see :meth:`ObsNormalizer.normalize`)."""
-        out = np.clip(
-            (obs - self.rms.mean) / np.sqrt(self.rms.var + self.epsilon), -self.clip, self.clip
-        )
-        return out.astype(np.float32)
+        std = np.sqrt(self.rms.var + self.epsilon)
+        return _clip((obs - self.rms.mean) / std, self.clip).astype(np.float32)
 
     def state(self, prefix: str = OBS_PREFIX) -> dict[str, np.ndarray]:
         """Everything needed to continue bit-exactly, as arrays (for a checkpoint)."""
