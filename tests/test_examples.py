@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -9,24 +11,54 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_own_env_example():
+def run_example(name: str, *args: str) -> subprocess.CompletedProcess[str]:
     res = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "examples" / "own_env.py"),
-            "--rounds",
-            "1",
-            "--steps",
-            "128",
-            "--n-envs",
-            "2",
-            "--max-cycles",
-            "25",
-        ],
+        [sys.executable, str(ROOT / "examples" / name), *args],
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert res.returncode == 0, res.stderr
-    assert "round 0 predator: mean return" in res.stdout
-    assert "round 0 prey: mean return" in res.stdout
+    return res
+
+
+def versions(run_dir: Path) -> list[tuple[str, int, str]]:
+    conn = sqlite3.connect(run_dir / "run.db")
+    try:
+        rows = conn.execute("SELECT team, round, metrics FROM versions ORDER BY team, idx")
+        return [(t, r, json.loads(m)["algo"]) for t, r, m in rows]
+    finally:
+        conn.close()
+
+
+def test_own_env_example(tmp_path):
+    run = tmp_path / "own_env"
+    res = run_example(
+        "own_env.py",
+        *("--rounds", "1", "--steps", "128", "--save-every", "64", "--n-envs", "2"),
+        *("--max-cycles", "25", "--run-dir", str(run)),
+    )
+    assert "round 0 predator: added predator-p0-v0001, predator-p0-v0002" in res.stdout
+    assert "round 0 prey: added prey-p0-v0001, prey-p0-v0002" in res.stdout
+    assert versions(run) == [
+        (team, rnd, "ppo") for team in ("predator", "prey") for rnd in (-1, 0, 0)
+    ]
+
+
+def test_two_algos_example(tmp_path):
+    run = tmp_path / "two_algos"
+    res = run_example(
+        "two_algos.py",
+        *("--rounds", "1", "--steps", "128", "--n-envs", "2", "--max-cycles", "25"),
+        *("--episodes", "1", "--run-dir", str(run)),
+    )
+    assert "round 0 predator (PPO): win rate" in res.stdout
+    assert "round 0 prey (SAC): win rate" in res.stdout
+    assert "tournament progress score" in res.stdout
+    assert versions(run) == [
+        ("predator", -1, "ppo"),
+        ("predator", 0, "ppo"),
+        ("prey", -1, "sac"),
+        ("prey", 0, "sac"),
+    ]
+    assert (run / "evaluation" / "tournament.json").is_file()
