@@ -152,6 +152,9 @@ class WrapperSpec:
     name: str
     args: Mapping[str, Any] = field(default_factory=dict)
 
+    def __hash__(self) -> int:
+        return hash(json.dumps(self.as_dict(), sort_keys=True))
+
     def as_dict(self) -> dict[str, Any]:
         """The config form, ``{"name": ..., **args}`` (lists, not tuples)."""
         return {"name": self.name, **{k: _plain(v) for k, v in self.args.items()}}
