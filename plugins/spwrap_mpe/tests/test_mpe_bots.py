@@ -1,0 +1,114 @@
+"""The mpe_tag scripted bots as references: both roles registered, actions in the space for
+any team sizes, obstacles and action type, deterministic per seed, read from observations
+only, each beats a random policy, and neither bot wins every episode against the other
+(bench/bench_bots.py measures the rates)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from spwrap.envpack import Opponent
+from spwrap.errors import ConfigError
+from spwrap.policies import RandomOpponent
+from spwrap.testing import check_env_pack
+from spwrap_mpe.bots import MpeBot
+from spwrap_mpe.plugin import MpeTagPack
+
+PACK = MpeTagPack()
+AGENT = {"predator": "adversary_0", "prey": "agent_0"}
+
+
+def make(name: str, team: str, params: Any, seed: int) -> Opponent:
+    """Bot ``name`` (or ``"random"``) made for ``team``."""
+    env = PACK.make_env(params)
+    obs_space, act_space = env.observation_space(AGENT[team]), env.action_space(AGENT[team])
+    if name == "random":
+        return RandomOpponent(act_space, seed=seed)
+    return PACK.scripted_opponents(params)[name](team, obs_space, act_space, seed)
+
+
+def winners(params: Any, predator: str, prey: str, seeds: range) -> list[str | None]:
+    """The winner of one episode per seed, each team played by one player on its rows."""
+    out = []
+    for seed in seeds:
+        env = PACK.make_env(params)
+        teams = PACK.team_spec(params).resolve(env.possible_agents)
+        players = {"predator": make(predator, "predator", params, seed)}
+        players["prey"] = make(prey, "prey", params, seed)
+        obs, infos = env.reset(seed=seed)
+        while env.agents:
+            actions = {}
+            for team, agents in teams.items():
+                acts = players[team].act(np.stack([obs[a] for a in agents]), True)
+                actions.update(zip(agents, acts, strict=True))
+            obs, _, _, _, infos = env.step(actions)
+        out.append(infos["agent_0"]["winner"])
+    return out
+
+
+def test_pack_registers_a_bot_for_each_role_and_passes_the_kit() -> None:
+    params = PACK.params({"max_cycles": 50})
+    assert {"pursuit", "evasion"} <= set(PACK.scripted_opponents(params))
+    check_env_pack(PACK, params, steps=50, num_cycles=20)
+
+
+@pytest.mark.parametrize(
+    "values",
+    [
+        {},
+        {"n_predators": 2, "n_prey": 3, "num_obstacles": 2},
+        {"n_predators": 2, "n_prey": 2, "continuous_actions": False},
+    ],
+)
+@pytest.mark.parametrize("name", ["pursuit", "evasion"])
+def test_bots_act_in_the_space_and_are_deterministic_per_seed(name: str, values: dict) -> None:
+    params = PACK.params(values)
+    env = PACK.make_env(params)
+    teams = PACK.team_spec(params).resolve(env.possible_agents)
+    resets = [env.reset(seed=s)[0] for s in range(3)]
+    for team, agents in teams.items():
+        rows = np.stack([obs[a] for obs in resets for a in agents])
+        space = env.action_space(agents[0])
+        a, b, c = (make(name, team, params, s) for s in (7, 7, 8))
+        quiet = a.act(rows, deterministic=True)
+        assert len(quiet) == len(rows) and all(space.contains(x) for x in quiet)
+        np.testing.assert_array_equal(quiet, c.act(rows, deterministic=True))
+        noisy = [a.act(rows), a.act(rows)]
+        np.testing.assert_array_equal(noisy, [b.act(rows), b.act(rows)])
+        assert all(space.contains(x) for x in noisy[0])
+
+
+def test_pursuit_heads_for_the_prey_and_evasion_runs_once_it_is_near() -> None:
+    chase = MpeBot("pursuit", "predator", lead=0.0)
+    row = np.zeros((2, 8), np.float32)
+    row[0, 4:6] = (0.0, -0.5)  # prey below
+    row[1, 4:6] = (-0.3, 0.0)  # prey to the left
+    np.testing.assert_allclose(chase.act(row, True), [[0, 0, 0, 1, 0], [0, 1, 0, 0, 0]])
+    run = MpeBot("evasion", "prey", reaction=0.45)
+    row = np.zeros((3, 6), np.float32)
+    row[0, 4:6] = (0.3, 0.0)  # predator near on the right: flee left
+    row[1, 4:6] = (0.9, 0.0)  # predator far: keep still
+    row[2, 2:4], row[2, 4:6] = (-0.95, 0.0), (0.3, 0.0)  # near the left edge: slide along it
+    near, far, edge = run.act(row, True)
+    assert near[1] == 1.0 and near[2] == 0.0 and not far.any()
+    assert edge[1] < 0.5 and max(edge[3], edge[4]) > 0.5
+    with pytest.raises(ConfigError, match="6 values"):
+        run.act(np.zeros((1, 8)))
+
+
+def test_pursuit_catches_a_random_prey() -> None:
+    params = PACK.params({"max_cycles": 300})
+    assert winners(params, "pursuit", "random", range(4)) == ["predator"] * 4
+
+
+def test_evasion_outlives_a_random_predator() -> None:
+    params = PACK.params({"max_cycles": 300})
+    assert winners(params, "random", "evasion", range(4)) == ["prey"] * 4
+
+
+def test_pursuit_and_evasion_are_a_fair_match() -> None:
+    won = winners(PACK.params(), "pursuit", "evasion", range(8))
+    assert 0 < won.count("predator") < 8
