@@ -35,7 +35,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -43,6 +43,24 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from spwrap.errors import ConfigError, PluginError, nearest
 from spwrap.params import PluginParams
 from spwrap.samplers import MetaParams
+
+if TYPE_CHECKING:
+    from spwrap.backends import BackendSpec
+    from spwrap.envpack import EnvPack
+    from spwrap.registry import Catalog, Registry
+    from spwrap.samplers import SamplerSpec
+
+T = TypeVar("T")
+
+
+class _Plugin(Protocol):
+    """What every registered item has: its parameter model."""
+
+    @property
+    def Params(self) -> type[PluginParams]: ...
+
+
+P = TypeVar("P", bound=_Plugin)
 
 PLUGIN_SECTIONS = ("env", "sampler", "algo")
 #: What each plugin section names, for the messages.
@@ -464,12 +482,13 @@ def split_section(section: Mapping[str, Any], key: str) -> tuple[str, dict[str, 
 
 
 @dataclass
-class PluginChoice:
-    """A plugin picked by name, with its validated parameters."""
+class PluginChoice(Generic[T]):
+    """A plugin picked by name, with its validated parameters and the registered item
+    (a :class:`~spwrap.samplers.SamplerSpec`, a backend spec or an env pack)."""
 
     name: str
     params: PluginParams
-    item: Any = None
+    item: T
 
     def as_dict(self) -> dict[str, Any]:
         return {"name": self.name, **self.params.model_dump(mode="json")}
@@ -480,10 +499,10 @@ class ResolvedConfig:
     """A config checked against the registry: every plugin found, every parameter typed."""
 
     raw: RunConfig
-    env: PluginChoice
-    sampler: PluginChoice
-    algo: PluginChoice
-    team_algos: dict[str, PluginChoice] = field(default_factory=dict)
+    env: PluginChoice[EnvPack]
+    sampler: PluginChoice[SamplerSpec]
+    algo: PluginChoice[BackendSpec]
+    team_algos: dict[str, PluginChoice[BackendSpec]] = field(default_factory=dict)
     run_dir: Path = Path("runs")
 
     @property
@@ -505,7 +524,7 @@ class ResolvedConfig:
         return d
 
 
-def _needs_name(key: str, kind: str, catalog: Any, got: Any = None) -> ConfigError:
+def _needs_name(key: str, kind: str, catalog: Catalog[Any], got: object = None) -> ConfigError:
     shown = f"; got {got!r}" if got is not None else ""
     return ConfigError(
         f"{key} needs a {kind} name: {key}=NAME; available: " + ", ".join(catalog.names()) + shown
@@ -513,10 +532,8 @@ def _needs_name(key: str, kind: str, catalog: Any, got: Any = None) -> ConfigErr
 
 
 def _choose(
-    catalog: Any, section: Mapping[str, Any], key: str, sources: Sources | None = None
-) -> PluginChoice:
-    from spwrap.errors import PluginError
-
+    catalog: Catalog[P], section: Mapping[str, Any], key: str, sources: Sources | None = None
+) -> PluginChoice[P]:
     name = section.get("name")
     if not isinstance(name, str) or not name:
         raise _needs_name(key, PLUGIN_KINDS[key.split(".")[-1]], catalog, name)
@@ -584,7 +601,7 @@ def _check_sizes(cfg: RunConfig, n_teams: int, population: int) -> None:
 
 
 def resolve(
-    raw: Mapping[str, Any], registry: Any, sources: Sources | None = None
+    raw: Mapping[str, Any], registry: Registry, sources: Sources | None = None
 ) -> ResolvedConfig:
     """Validate a merged raw config against the schema and the registry's plugins.
 
@@ -629,9 +646,20 @@ def resolve(
 
 
 def load_config(
-    overrides: Sequence[str] = (), file: str | Path | None = None, registry: Any = None
+    overrides: Sequence[str] = (),
+    file: str | Path | None = None,
+    registry: Registry | None = None,
 ) -> ResolvedConfig:
     """Defaults, then ``file``, then ``key=value`` overrides, validated.
+
+    Args:
+        overrides: ``key=value`` strings.
+        file: a YAML or TOML config file, read before the overrides.
+        registry: the plugins to validate against (and that the resolved config's plugins
+            come from). When none is given, the process-wide registry is built
+            (:func:`spwrap.registry.get_registry`): a convenience for entry points (the
+            CLI, ``spwrap.api``, a user's script) only; code that has a registry passes
+            it, and nothing below the entry points looks the process-wide one up.
 
     Example:
         >>> cfg = load_config(["env=toy", "rounds=2"])  # doctest: +SKIP
