@@ -666,3 +666,18 @@ def test_cached_results_survive_a_reader(run_copy):
     with EvalRun(run_copy) as run:
         rows = run.store.conn.execute("SELECT key FROM matches").fetchall()
         assert rows and all(stored_results(run.store, r["key"]) for r in rows)
+
+
+@pytest.mark.parametrize(
+    "results",
+    ['[{"winner": "prey", "len', '{"winner": null}', '[{"winner": null, "length": "x"}]'],
+    ids=["not_json", "not_a_list", "bad_length"],
+)
+def test_a_corrupt_cached_match_is_one_line(run_copy, results):
+    assert cli("tournament", "-q", run_copy, "every=2", "episodes=1").code == 0
+    sql(run_copy, f"UPDATE matches SET results = '{results}'")
+    for args in (T, R):
+        res = cli(*[a.format(run=run_copy, tmp=run_copy.parent) for a in args])
+        line = error_line(res)
+        assert res.code == 1 and "corrupt results of match" in line, line
+        assert "restore run.db from a backup" in line
