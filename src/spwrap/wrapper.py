@@ -32,7 +32,7 @@ import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -49,8 +49,9 @@ from spwrap.envcopy import make_pack_env, team_space
 from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.freeze import freeze_model
-from spwrap.pool import ENSEMBLE_SEP, ArchivePool
+from spwrap.pool import ENSEMBLE_SEP, ArchivePool, PickContext
 from spwrap.registry import Registry, get_registry
+from spwrap.samplers import SamplerParams
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.storage.archive import Archive, atomic_write
 from spwrap.storage.lock import RunLock
@@ -110,6 +111,7 @@ class _Team:
     """What the wrapper keeps for one team: its VecEnv and the episodes not yet stored."""
 
     venv: WrapperVecEnv
+    pool: ArchivePool
     pending: list[dict[str, Any]] = field(default_factory=list)
     since_version: list[dict[str, Any]] = field(default_factory=list)
     base_timesteps: int = 0
@@ -236,7 +238,8 @@ class SelfPlayWrapper:
         finally:
             env.close()
         self.team_order = list(cfg.raw.team_order or self.teams)
-        if cfg.sampler.params.scripted:
+        self.sampler_params = cast(SamplerParams, cfg.sampler.params)
+        if self.sampler_params.scripted:
             raise ConfigError(
                 "sampler.scripted: the env of a SelfPlayWrapper has no scripted bots; "
                 "leave sampler.scripted empty"
@@ -300,7 +303,7 @@ class SelfPlayWrapper:
         raw, seed = self.cfg.raw, self.cfg.raw.seed
         ti = self.team_order.index(team)
         opp = [t for t in self.team_order if t != team]
-        samplers = {t: self.cfg.sampler.item.make(self.cfg.sampler.params) for t in opp}
+        samplers = {t: self.cfg.sampler.item.make(self.sampler_params) for t in opp}
         rngs = {t: np.random.default_rng([seed, ti, 0, self.team_order.index(t)]) for t in opp}
         pool = ArchivePool(self.archive, samplers, rngs, learner_team=team, population=0)
         saved = (self.store.meta(POOLS_KEY) or {}).get(team)
@@ -321,7 +324,7 @@ class SelfPlayWrapper:
         )
         venv.seed((seed * 100_003 + ti) % 2**32)
         done = [r["timesteps"] for r in self.store.episodes(team)]
-        self._teams[team] = _Team(venv, base_timesteps=max(done, default=0))
+        self._teams[team] = _Team(venv, pool, base_timesteps=max(done, default=0))
         self._set_context(team)
         return venv
 
@@ -339,7 +342,7 @@ class SelfPlayWrapper:
     def _set_context(self, team: str) -> None:
         latest = self.archive.latest(team)
         rnd = self._round.get(team, self.next_round(team))
-        self._teams[team].venv.pool.context = (rnd, team, 0, latest.id if latest else "")
+        self._teams[team].pool.context = PickContext(rnd, team, 0, latest.id if latest else "")
 
     def _before_reset(self, team: str) -> None:
         """A team's VecEnv resets: every opponent team needs a version to play."""
@@ -362,7 +365,7 @@ class SelfPlayWrapper:
         self._last = team
         self._round[team] = self.next_round(team)
         self._set_context(team)
-        self._teams[team].venv.pool.prepare(self._round[team])
+        self._teams[team].pool.prepare(self._round[team])
 
     # --- the logs -----------------------------------------------------------------------
     def _record(self, team: str, outcome: dict[str, Any], transitions: int) -> None:
@@ -379,7 +382,7 @@ class SelfPlayWrapper:
             t = self._teams.get(name)
             if t is None:
                 continue
-            pool = t.venv.pool
+            pool = t.pool
             rnd, _, _, learner = pool.context
             rows = [
                 EpisodeRow(
