@@ -259,6 +259,7 @@ def test_canonical_json_is_stable_and_tells_envs_apart() -> None:
         == ('[{"name":"frame_stack_v1","stack_dim":-1,"stack_size":4}]')
     )
     assert canonical_json([]) == "[]"
+    assert hash(a[0]) == hash(b[0]) and len({*a, *b}) == 1
     stack3 = parse_wrappers("frame_stack_v1:stack_size=3")
     assert canonical_json(stack3) != canonical_json(b)
     one = parse_wrappers("pad_observations_v0,flatten_v0")
