@@ -31,7 +31,6 @@ from spwrap.config import (
 from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry, get_registry
-from spwrap.trust import no_imports_from
 
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
     from spwrap.trainer import Reporter
@@ -118,19 +117,13 @@ def load_run_config(
     run_dir: str | Path, overrides: Sequence[str] = (), registry: Registry | None = None
 ) -> ResolvedConfig:
     """The resolved config of an existing run (from ``RUN/config.yaml``)."""
-    run_dir = Path(run_dir)
-    no_imports_from(run_dir)  # a module shipped inside the run is never imported
-    path = run_dir / "config.yaml"
-    if not path.exists():
-        raise RunStateError(f"{run_dir} is not a spwrap run: it has no config.yaml")
-    tree = load_file(path)
+    from spwrap.runinfo import open_run_config
+
     extra = parse_overrides(overrides)
     bad = [k for k in extra if k not in RESUMABLE_KEYS]
     if bad:
         raise ConfigError(f"resume can only change {', '.join(RESUMABLE_KEYS)}; got {bad[0]}")
-    tree = merge(tree, extra)
-    tree["run_dir"] = str(run_dir)
-    return resolve(tree, registry or get_registry())
+    return open_run_config(Path(run_dir), registry, extra, need_db=False)
 
 
 def resume(
