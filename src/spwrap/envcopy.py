@@ -21,6 +21,7 @@ from pettingzoo import ParallelEnv
 
 from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import EnvError, SpwrapError, TeamSpecError
+from spwrap.params import PluginParams
 from spwrap.teams import EpisodeResult, OutcomeRule, TeamSpec, higher_return
 
 
@@ -104,7 +105,9 @@ def first_nonfinite_row(rows: np.ndarray) -> int | None:
     return int(bad[0]) if len(bad) else None
 
 
-def make_pack_env(pack: EnvPack, params: Any, render_mode: str | None = None) -> ParallelEnv:
+def make_pack_env(
+    pack: EnvPack, params: PluginParams, render_mode: str | None = None
+) -> ParallelEnv:
     """``pack.make_env(params)``; an exception of the env's constructor is an EnvError naming
     the pack (a SpwrapError, such as a ConfigError of the pack, is left as it is)."""
     try:
