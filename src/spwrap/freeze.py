@@ -14,7 +14,8 @@ network of the policy families whose acting path is a plain MLP and writes it as
   exploration noise outside the policy), so their versions act deterministically.
 
 Anything else (a CNN or custom features extractor, gSDE, a recurrent policy, DQN's Q-network,
-an activation other than tanh, ReLU or ELU) raises one :class:`FreezeError`. Every frozen
+an activation other than tanh, ReLU or ELU, a model trained under ``VecNormalize``) raises
+one :class:`FreezeError`. Every frozen
 policy is checked against the model before it is returned: on a batch of observations drawn
 from the observation space its deterministic actions must equal ``model.predict(obs,
 deterministic=True)``, so a version never plays differently from the model it came from.
@@ -172,6 +173,7 @@ def freeze_model(model: Any, check: bool = True) -> tuple[dict[str, np.ndarray],
         raise _fail(model, f"its action space is {act_space}, not Box or Discrete")
     if getattr(model, "use_sde", False):
         raise _fail(model, "it uses gSDE (use_sde=True)")
+    _check_no_vecnormalize(model)
     actor = getattr(policy, "actor", None)
     if hasattr(policy, "mlp_extractor") and hasattr(policy, "action_net"):
         tensors, dist, n_hidden, activation = _on_policy(model, policy)
@@ -192,6 +194,20 @@ def freeze_model(model: Any, check: bool = True) -> tuple[dict[str, np.ndarray],
     if check:
         _check_same_actions(model, tensors, arch)
     return tensors, arch
+
+
+def _check_no_vecnormalize(model: Any) -> None:
+    """A model trained under ``VecNormalize`` acts on normalised observations; its frozen
+    copy would see raw ones."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
+
+    env = model.get_env() if hasattr(model, "get_env") else None
+    while isinstance(env, VecEnvWrapper):
+        if isinstance(env, VecNormalize):
+            raise _fail(
+                model, "it trains under VecNormalize, whose statistics a version does not carry"
+            )
+        env = env.venv
 
 
 def _check_same_actions(
