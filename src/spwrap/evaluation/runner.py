@@ -35,6 +35,7 @@ from spwrap.evaluation.cache import MatchSpec, Player, save_results, stored_resu
 from spwrap.evaluation.evalrun import EnvContext, EvalRun
 from spwrap.evaluation.scoring import EpisodeOutcome, MatchResult
 from spwrap.evaluation.workers import TaskFault, Workers, current_workers
+from spwrap.opponents import OpponentBatch
 
 #: ``policy(player, episode seed, deterministic)``: the policy that plays ``player`` in an
 #: episode reset with that seed (a reference's randomness is seeded by it, so an episode's
@@ -107,34 +108,30 @@ def play_episodes(
         except EnvError as exc:
             raise in_match(c, exc) from exc
 
+    def nonfinite(obs: np.ndarray, keys: Sequence[tuple[int, str]]) -> None:
+        """Raise the one-line error of the first row of ``obs`` with a NaN or inf."""
+        for (c, a), row in zip(keys, obs):
+            if not all_finite(row):
+                raise in_match(
+                    c, EnvError(f"observation of {a} is {nonfinite_kind(row)} {copies[c].at()}")
+                )
+
     done = steps = 0
     try:
         for c in range(len(copies)):
             start(c)
         while any(sl is not None for sl in slots):
-            groups: dict[tuple[int, bool], tuple[Opponent, list[tuple[int, str]]]] = {}
+            batch = OpponentBatch[tuple[int, str]]()
             for c, m in enumerate(copies):
                 sl = slots[c]
                 if sl is None:
                     continue
                 det = specs[sl[0]].deterministic
                 for _, agent, opp in m.opponent_agents():
-                    groups.setdefault((id(opp), det), (opp, []))[1].append((c, agent))
+                    batch.add((c, agent), opp, m.obs[agent], det)
             actions: list[dict[str, Any]] = [{} for _ in copies]
-            for (_, det), (opp, members) in groups.items():
-                obs = np.stack([copies[c].obs[a] for c, a in members])
-                if check and not all_finite(obs):
-                    for (c, a), row in zip(members, obs):
-                        if not all_finite(row):
-                            raise in_match(
-                                c,
-                                EnvError(
-                                    f"observation of {a} is {nonfinite_kind(row)} {copies[c].at()}"
-                                ),
-                            )
-                acts = opp.act(obs, deterministic=det)
-                for (c, a), act in zip(members, acts):
-                    actions[c][a] = act
+            for (c, a), act in batch.act(nonfinite if check else None).items():
+                actions[c][a] = act
             for c, m in enumerate(copies):
                 sl = slots[c]
                 if sl is None:
