@@ -84,7 +84,7 @@ def test_td3_versions_act_deterministically():
 
 
 class Custom(BaseFeaturesExtractor):
-    def __init__(self, space: gym.Space) -> None:
+    def __init__(self, space: gym.spaces.Box) -> None:
         super().__init__(space, features_dim=8)
         self.net = th.nn.Linear(int(np.prod(space.shape)), 8)
 
@@ -122,3 +122,19 @@ def test_a_policy_spwrap_cannot_store_is_one_line_naming_why(make, why):
     msg = str(err.value)
     assert why in msg and "\n" not in msg
     assert "PPO, A2C, SAC, TD3 and DDPG" in msg  # what would be accepted
+
+
+def test_sb3_contrib_trpo_and_tqc_freeze_recurrent_ppo_does_not():
+    contrib = pytest.importorskip("sb3_contrib")
+    for algo, env_id, kw in [
+        (contrib.TRPO, "CartPole-v1", small()),
+        (contrib.TQC, "Pendulum-v1", off_policy()),
+    ]:
+        model = algo("MlpPolicy", env_id, seed=0, **kw)
+        policy = FrozenPolicy(*freeze_model(model))
+        obs = obs_batch(model.observation_space)
+        want, _ = model.predict(obs, deterministic=True)
+        got = policy.act(obs, deterministic=True)
+        np.testing.assert_allclose(got, np.asarray(want).reshape(got.shape), atol=1e-5)
+    with pytest.raises(FreezeError, match="recurrent"):
+        freeze_model(contrib.RecurrentPPO("MlpLstmPolicy", "Pendulum-v1"))
