@@ -16,10 +16,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3.common.utils import set_random_seed
 
 from spwrap import api
-from spwrap.backends import PPOParams, SACParams, load_ppo, load_sac, make_ppo, make_sac
+from spwrap.builtin.sb3_backends import (
+    PPOParams,
+    SACParams,
+    load_ppo,
+    load_sac,
+    make_ppo,
+    make_sac,
+)
 from spwrap.builtin.toy import ToyTag
 from spwrap.envcopy import FixedOpponents
 from spwrap.errors import RunStateError
@@ -40,10 +46,8 @@ def _venv(continuous: bool) -> SelfPlayVecEnv:
 def _continue(learner, venv, steps: int = 64) -> None:
     """Train on a fresh venv from fixed seeds (what each phase of the trainer does)."""
     learner.model.set_env(venv)
-    set_random_seed(7)
-    learner.model.action_space.seed(7)
+    learner.begin_phase(7)
     venv.seed(7)
-    learner.model._last_obs = None
     learner.learn(steps)
 
 

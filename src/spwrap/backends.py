@@ -1,112 +1,185 @@
-"""Backends: the adapters to an RL library. Built in: Stable-Baselines3 PPO and SAC.
+"""Backends: the contract between spwrap and an RL library.
 
-A backend makes a learner for a :class:`~spwrap.selfplay.SelfPlayVecEnv`; the learner keeps
-its optimizer state across rounds, exports frozen policies (weights plus an architecture
-description, see :mod:`spwrap.policies`) and saves/loads its full state for ``resume``.
-This module holds the registered specs and their parameter models; the SB3 code itself is in
-:mod:`spwrap.builtin.sb3`, imported only when a learner is made (torch takes a second to import).
+A backend is registered as a :class:`BackendSpec` (``algo=<name>`` selects it,
+``algo.<param>=...`` sets it) whose factories make a :class:`Learner` for a self-play VecEnv.
+The trainer uses a learner only through the :class:`Learner` protocol: it begins each phase
+with the phase's seed, lets it learn for a number of steps with the phase's
+:class:`LearnCallbacks`, exports frozen policies (weights plus an architecture description,
+see :mod:`spwrap.policies`) into the archive, and saves its full state (files and their
+sha256, never pickle) so that a run can resume bit for bit, in this process or on a worker.
+
+The built-in backends (Stable-Baselines3 PPO and SAC, :mod:`spwrap.builtin.sb3_backends`)
+register through ``spwrap_register_backends`` like any third-party one; the plugin package
+``plugins/spwrap_sb3_contrib`` adds sb3-contrib's TQC and TRPO the same way, and
+:func:`spwrap.testing.check_backend` runs a backend through everything spwrap needs of it.
+
+This module is light: it imports neither torch nor an RL library.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
-from pydantic import Field
+import numpy as np
 
 from spwrap.errors import ConfigError
-from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
 
-if TYPE_CHECKING:
-    from stable_baselines3.common.vec_env import VecEnv
 
-    from spwrap.builtin.sb3 import SB3Learner
+class LearnCallbacks:
+    """What a learner reports while it learns; the trainer's phase subclasses it.
 
-Activation = Literal["tanh", "relu", "elu"]
+    A backend calls :meth:`on_rollout_start` whenever it starts collecting experience with
+    the current policy (an on-policy rollout, an off-policy collection between updates),
+    :meth:`on_step` after every vectorised env step, and :meth:`on_learn_end` once at the
+    end of each :meth:`Learner.learn`. The defaults do nothing.
+    """
 
+    def on_rollout_start(self) -> None:
+        """The learner starts collecting experience (``switch=rollout`` resamples here)."""
 
-class PPOParams(PluginParams):
-    """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
+    def on_step(
+        self, num_timesteps: int, dones: np.ndarray, infos: Sequence[dict[str, Any]]
+    ) -> None:
+        """One vectorised step was taken.
 
-    learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
-    n_steps: int | None = Field(
-        None,
-        ge=1,
-        description="rollout length per slot; null "
-        "(default): 2048, shrunk to fit steps_per_round / save_every",
-    )
-    batch_size: int = Field(128, ge=1, description="minibatch size (capped at the rollout)")
-    n_epochs: int = Field(15, ge=1, description="passes over each rollout")
-    gamma: float = Field(0.95, gt=0, le=1, description="discount factor")
-    gae_lambda: float = Field(0.95, gt=0, le=1, description="GAE bias/variance trade-off")
-    clip_range: float = Field(0.25, gt=0, description="PPO's policy ratio clip")
-    ent_coef: float = Field(1e-5, ge=0, description="entropy bonus weight")
-    vf_coef: float = Field(0.5, ge=0, description="value loss weight")
-    max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
-    net_arch: list[int] = Field(
-        default_factory=lambda: [64, 64],
-        description="hidden layer sizes of the policy and value MLPs",
-    )
-    activation: Activation = Field("tanh", description="hidden activation: tanh, relu or elu")
-    device: str = Field("cpu", description="torch device of the learner")
+        Args:
+            num_timesteps: the learner's timesteps after this step (all slots counted).
+            dones: the VecEnv's ``dones`` of this step, one per slot.
+            infos: the VecEnv's ``infos`` of this step (``outcome`` where an episode ended).
+        """
+
+    def on_learn_end(self, num_timesteps: int) -> None:
+        """:meth:`Learner.learn` is about to return, at ``num_timesteps``."""
 
 
-class SACParams(PluginParams):
-    """SAC hyperparameters; defaults are the thesis' (batch 256, gamma 0.99, buffer 1e6)."""
+@runtime_checkable
+class Learner(Protocol):
+    """One team's (or population member's) trainable policy, kept across rounds.
 
-    learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
-    buffer_size: int = Field(1_000_000, ge=1, description="replay buffer transitions")
-    batch_size: int = Field(256, ge=1, description="minibatch size")
-    gamma: float = Field(0.99, gt=0, le=1, description="discount factor")
-    tau: float = Field(0.005, gt=0, le=1, description="target network soft update rate")
-    learning_starts: int = Field(100, ge=0, description="steps collected before learning")
-    train_freq: int = Field(1, ge=1, description="env steps between updates")
-    gradient_steps: int = Field(
-        1, ge=-1, description="gradient steps per update (-1: as many as env steps)"
-    )
-    ent_coef: str | float = Field("auto", description="entropy coefficient, or auto (learned)")
-    net_arch: list[int] = Field(
-        default_factory=lambda: [256, 256],
-        description="hidden layer sizes of the actor and critic MLPs",
-    )
-    activation: Activation = Field("relu", description="hidden activation: tanh, relu or elu")
-    device: str = Field("cpu", description="torch device of the learner")
+    A learner is made by :attr:`BackendSpec.make_learner` on a VecEnv of the team (its
+    ``observation_space`` and ``action_space``, ``num_envs`` slots; ``reset``/``step`` as SB3's
+    ``VecEnv``) and lives as long as the run's process or the worker's phase.
+    """
+
+    #: The backend's name (``algo=``), written into every exported architecture.
+    algo: str
+
+    @property
+    def num_timesteps(self) -> int:
+        """Slot transitions learned from so far (grows by at least ``steps`` per learn)."""
+        ...
+
+    def begin_phase(self, seed: int) -> None:
+        """Start a phase: seed every random source of the learner (the library's global ones
+        included) from ``seed`` and start fresh episodes at the next :meth:`learn` (the
+        trainer seeds the VecEnv itself, right after). Two learners in the same state that
+        begin a phase with the same seed must then learn the same bits."""
+        ...
+
+    def learn(self, steps: int, callbacks: LearnCallbacks | None = None) -> None:
+        """Train for ``steps`` more timesteps, continuing the schedule (never resetting the
+        timestep counter), calling ``callbacks`` as :class:`LearnCallbacks` says."""
+        ...
+
+    def export(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Copies of the acting weights and their architecture (:func:`spwrap.policies.
+        make_arch`, ``algo=`` set), from which :class:`~spwrap.policies.FrozenPolicy` acts."""
+        ...
+
+    def save(self, path: str | Path, root: str | Path) -> dict[str, str]:
+        """Write the full state (weights, optimizer moments, counters, buffers, random state)
+        atomically to files named after ``path`` (the state file, ``<stem>.safetensors``),
+        never with pickle; return ``{path relative to root: sha256}`` of every file written."""
+        ...
+
+    def metrics(self) -> Mapping[str, float]:
+        """The latest training statistics the learner logged (losses, entropy, ...), by name;
+        empty before the first update."""
+        ...
+
+    def set_tensorboard(self, folder: str | Path | None) -> None:
+        """Log the learner's own statistics to TensorBoard under ``folder`` (``None``: not)."""
+        ...
+
+    def close(self) -> None:
+        """Release what the learner holds open (log files); the VecEnv is the caller's."""
+        ...
+
+
+#: ``make_learner(venv, params, seed, team=, steps_hint=)`` -> a new :class:`Learner`.
+#: ``steps_hint``: the learner steps between two saved versions (an on-policy rollout left
+#: unset may shrink to fit it, as :func:`rollout_length` does).
+MakeLearner = Callable[..., Learner]
+#: ``load_learner(path, venv, params, seed, team=, steps_hint=, hashes=)`` -> the learner that
+#: ``make_learner`` makes with the same arguments, its state read from the checkpoint whose
+#: state file is ``path``; ``hashes`` (run-relative file name -> sha256, as
+#: :meth:`Learner.save` returned them) must match every file before it is parsed. Never
+#: unpickles; a missing, corrupt or unfitting file raises
+#: :class:`~spwrap.errors.RunStateError`.
+LoadLearner = Callable[..., Learner]
+
+_SPACE_WORDS: dict[type[gym.Space[Any]], str] = {
+    gym.spaces.Box: "continuous (Box)",
+    gym.spaces.Discrete: "discrete (Discrete)",
+}
 
 
 @dataclass(frozen=True)
 class BackendSpec:
-    """A registered backend: ``algo=<name>`` selects it, ``algo.<param>=...`` sets it."""
+    """A registered backend: ``algo=<name>`` selects it, ``algo.<param>=...`` sets it.
+
+    Args:
+        name: what a user types (``algo=ppo``, ``teams.prey.algo=tqc``).
+        make_learner: see :data:`MakeLearner`.
+        load_learner: see :data:`LoadLearner`.
+        Params: the parameter model (a :class:`~spwrap.params.PluginParams`).
+        doc: one line for ``spwrap plugins``.
+        action_spaces: the action space types the backend learns.
+    """
 
     name: str
-    #: ``make_learner(venv, params, seed, team=, steps_hint=)`` -> a new learner.
-    make_learner: Callable[..., SB3Learner]
-    #: ``load_learner(path, venv, params, seed, team=, steps_hint=, hashes=)`` -> the learner
-    #: ``make_learner`` made with the same arguments, its state read from the checkpoint
-    #: ``path`` (the state file; ``hashes``: run-relative file name -> sha256 of every file of
-    #: the checkpoint, as ``learner.save`` returned them). Must never unpickle; a missing,
-    #: corrupt or unfitting file raises :class:`~spwrap.errors.RunStateError`.
-    load_learner: Callable[..., SB3Learner]
+    make_learner: MakeLearner
+    load_learner: LoadLearner
     Params: type[PluginParams]
     doc: str = ""
+    action_spaces: tuple[type[gym.Space[Any]], ...] = (gym.spaces.Box, gym.spaces.Discrete)
 
     def params(self, values: dict[str, Any] | None = None) -> PluginParams:
         return self.Params(**(values or {}))
 
+    def check_spaces(self, action_space: gym.Space[Any], team: str) -> None:
+        """Refuse an action space the backend cannot learn, with a one-line reason."""
+        if not isinstance(action_space, (gym.spaces.Box, gym.spaces.Discrete)):
+            raise ConfigError(
+                f"team {team!r}: action space {action_space} is not supported; "
+                f"spwrap supports Discrete and Box"
+            )
+        if not isinstance(action_space, self.action_spaces):
+            wanted = " or ".join(_SPACE_WORDS.get(s, s.__name__) for s in self.action_spaces)
+            raise ConfigError(
+                f"team {team!r}: algo {self.name!r} needs a {wanted} action space, the "
+                f"env gives {action_space}; use algo=ppo for this team"
+            )
 
-#: PPO's rollout length per slot when ``n_steps`` is left unset (the thesis').
+
+#: An on-policy rollout's length per slot when ``n_steps`` is left unset (the thesis' PPO).
 PPO_N_STEPS = 2048
 
 
-def ppo_n_steps(n_steps: int | None, steps_hint: int | None, slots: int) -> int:
-    """PPO's rollout length per slot: ``n_steps`` if set, else 2048 shrunk so one rollout
-    fits ``steps_hint`` (the steps between two saved versions) over ``slots`` env slots.
+def rollout_length(n_steps: int | None, steps_hint: int | None, slots: int) -> int:
+    """An on-policy rollout's length per slot: ``n_steps`` if set, else 2048 shrunk so one
+    rollout fits ``steps_hint`` (the steps between two saved versions) over ``slots`` env
+    slots.
 
     ``null`` is what ``config.yaml`` keeps, so a run rebuilt from its own config (resume)
-    makes the same choice as the run that wrote it.
+    makes the same choice as the run that wrote it. Used by PPO and TRPO, and by
+    :mod:`spwrap.budget` to size their rollout buffers.
     """
     if n_steps is not None:
         return n_steps
@@ -115,76 +188,35 @@ def ppo_n_steps(n_steps: int | None, steps_hint: int | None, slots: int) -> int:
     return max(8, min(PPO_N_STEPS, steps_hint // slots))
 
 
-def check_spaces(algo: str, action_space: gym.Space, team: str) -> None:
-    """Refuse combinations the algorithm cannot learn, with a one-line reason."""
-    if algo == "sac" and not isinstance(action_space, gym.spaces.Box):
-        raise ConfigError(
-            f"team {team!r}: algo 'sac' needs a continuous (Box) action space, the "
-            f"env gives {action_space}; use algo=ppo for this team"
-        )
-    if not isinstance(action_space, (gym.spaces.Box, gym.spaces.Discrete)):
-        raise ConfigError(
-            f"team {team!r}: action space {action_space} is not supported; "
-            f"spwrap supports Discrete and Box"
-        )
+#: The former name of :func:`rollout_length`.
+ppo_n_steps = rollout_length
+
+# The SB3 backends' names as spwrap.backends held them before they became the built-in plugin
+# spwrap.builtin.sb3_backends; importing them from here still works (and loads that module
+# only then).
+_MOVED = {
+    "PPOParams",
+    "SACParams",
+    "make_ppo",
+    "load_ppo",
+    "make_sac",
+    "load_sac",
+    "Activation",
+}
 
 
-def make_ppo(
-    venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
-) -> SB3Learner:
-    """A new SB3 PPO learner on ``venv``."""
-    from spwrap.builtin import sb3
-
-    return sb3.make_ppo(venv, params, seed, team=team, steps_hint=steps_hint)
+def __getattr__(name: str) -> Any:
+    if name in _MOVED:
+        return getattr(importlib.import_module("spwrap.builtin.sb3_backends"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def load_ppo(
-    path: str | Path,
-    venv: VecEnv,
-    params: PPOParams,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A PPO learner made on ``venv`` as ``make_ppo`` made it, with the state saved at
-    ``path`` (no pickle; every file checked against ``hashes`` first)."""
-    from spwrap.builtin import sb3
-
-    return sb3.load_ppo(path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes)
-
-
-def make_sac(
-    venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
-) -> SB3Learner:
-    """A new SB3 SAC learner on ``venv``."""
-    from spwrap.builtin import sb3
-
-    return sb3.make_sac(venv, params, seed, team=team, steps_hint=steps_hint)
-
-
-def load_sac(
-    path: str | Path,
-    venv: VecEnv,
-    params: SACParams,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A SAC learner made on ``venv`` as ``make_sac`` made it, with the state saved at
-    ``path`` (no pickle; every file checked against ``hashes`` first)."""
-    from spwrap.builtin import sb3
-
-    return sb3.load_sac(path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes)
-
-
-BUILTIN_BACKENDS = [
-    BackendSpec("ppo", make_ppo, load_ppo, PPOParams, doc="Stable-Baselines3 PPO"),
-    BackendSpec("sac", make_sac, load_sac, SACParams, doc="Stable-Baselines3 SAC (Box actions)"),
+__all__ = [
+    "PPO_N_STEPS",
+    "BackendSpec",
+    "LearnCallbacks",
+    "Learner",
+    "LoadLearner",
+    "MakeLearner",
+    "rollout_length",
 ]
-
-
-@hookimpl
-def spwrap_register_backends() -> list[BackendSpec]:
-    return list(BUILTIN_BACKENDS)

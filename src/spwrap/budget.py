@@ -86,10 +86,10 @@ class MemoryEstimate:
 
 
 def _ppo_n_steps(params: object, hint: int, slots: int) -> int:
-    """The rollout length :func:`spwrap.builtin.sb3._ppo_kwargs` uses (kept in step with it)."""
-    from spwrap.backends import ppo_n_steps
+    """The rollout length an on-policy backend uses (:func:`spwrap.backends.rollout_length`)."""
+    from spwrap.backends import rollout_length
 
-    return ppo_n_steps(params.n_steps, hint, slots)
+    return rollout_length(params.n_steps, hint, slots)
 
 
 def estimate_memory(

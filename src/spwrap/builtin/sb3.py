@@ -1,4 +1,13 @@
-"""The Stable-Baselines3 side of the built-in backends: learners, checkpoints, export."""
+"""Stable-Baselines3 learners: the :class:`~spwrap.backends.Learner` of the built-in PPO and
+SAC, and of any SB3-style algorithm with an MLP policy (sb3-contrib's TRPO and TQC use it).
+
+:class:`SB3Learner` wraps an SB3 model: on-policy algorithms with an ``ActorCriticPolicy``
+(PPO, TRPO, A2C) and off-policy ones with a squashed-gaussian actor (SAC, TQC). It adapts
+spwrap's :class:`~spwrap.backends.LearnCallbacks` to an SB3 ``BaseCallback``, exports the
+acting network as :class:`~spwrap.policies.FrozenPolicy` tensors, and saves its full state
+as safetensors and JSON (never pickle); :func:`load_learner` reads it back after checking
+every file's sha256.
+"""
 
 from __future__ import annotations
 
@@ -17,10 +26,14 @@ import torch as th
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import KVWriter, Logger, configure
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv
 
-from spwrap.backends import PPOParams, SACParams, check_spaces, ppo_n_steps
+from spwrap.backends import LearnCallbacks, rollout_length
+from spwrap.builtin.sb3_backends import PPOParams, SACParams
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.policies import FrozenPolicy, make_arch
 
@@ -56,39 +69,120 @@ def _activation_name(seq: th.nn.Module) -> str:
     return found.pop() if found else "identity"
 
 
+class _LastValues(KVWriter):
+    """An SB3 log output that keeps the numbers of the last dump (:meth:`SB3Learner.metrics`)."""
+
+    def __init__(self) -> None:
+        self.values: dict[str, float] = {}
+
+    def write(self, key_values: dict[str, Any], key_excluded: Any, step: int = 0) -> None:
+        self.values = _numbers(key_values)
+
+    def close(self) -> None:
+        pass
+
+
+def _numbers(values: dict[str, Any]) -> dict[str, float]:
+    return {
+        k: float(v)
+        for k, v in values.items()
+        if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
+    }
+
+
+class _Callbacks(BaseCallback):
+    """spwrap's :class:`~spwrap.backends.LearnCallbacks` as an SB3 callback."""
+
+    def __init__(self, callbacks: LearnCallbacks) -> None:
+        super().__init__()
+        self.callbacks = callbacks
+
+    def _on_rollout_start(self) -> None:
+        self.callbacks.on_rollout_start()
+
+    def _on_step(self) -> bool:
+        self.callbacks.on_step(int(self.num_timesteps), self.locals["dones"], self.locals["infos"])
+        return True
+
+    def _on_training_end(self) -> None:
+        self.callbacks.on_learn_end(int(self.num_timesteps))
+
+
 class SB3Learner:
-    """One team's SB3 model, kept (with its optimizer state) across rounds.
+    """One team's SB3 model, kept (with its optimizer state) across rounds: a
+    :class:`~spwrap.backends.Learner`.
 
     Args:
-        model: an SB3 PPO or SAC model with an MLP policy.
+        model: an SB3 model with an MLP policy: on-policy with an ``ActorCriticPolicy``
+            (PPO, TRPO, ...) or off-policy with a squashed-gaussian actor (SAC, TQC, ...).
+        algo: the backend's name (``algo=``); PPO's and SAC's by default.
+
+    Raises:
+        ConfigError: a model of another kind (its policy cannot be exported).
     """
 
-    def __init__(self, model: BaseAlgorithm) -> None:
-        if isinstance(model, SAC):
-            self.algo = "sac"
-        elif isinstance(model, PPO):
-            self.algo = "ppo"
+    def __init__(self, model: BaseAlgorithm, algo: str | None = None) -> None:
+        if algo is None:
+            algo = "sac" if isinstance(model, SAC) else "ppo" if isinstance(model, PPO) else None
+        actor = getattr(model.policy, "actor", None)
+        if isinstance(model, OffPolicyAlgorithm) and all(
+            hasattr(actor, a) for a in ("latent_pi", "mu", "log_std")
+        ):
+            self.off_policy = True
+        elif isinstance(model, OnPolicyAlgorithm) and hasattr(model.policy, "mlp_extractor"):
+            self.off_policy = False
         else:
-            raise ConfigError(f"spwrap exports PPO and SAC models, not {type(model).__name__}")
+            algo = None
+        if algo is None:
+            raise ConfigError(
+                f"spwrap exports SB3 models with an actor-critic MLP policy or a "
+                f"squashed-gaussian actor (PPO, SAC, TRPO, TQC), not {type(model).__name__}"
+            )
+        self.algo = algo
         self.model = model
+        self._last = _LastValues()
+        self.model.set_logger(Logger(None, [self._last]))
 
     @property
     def num_timesteps(self) -> int:
         return int(self.model.num_timesteps)
 
-    def learn(self, steps: int, callback: BaseCallback | None = None) -> None:
+    def begin_phase(self, seed: int) -> None:
+        """Seed random, numpy and torch, and the action space, from ``seed``; the next
+        :meth:`learn` starts fresh episodes (SB3 resets the env)."""
+        set_random_seed(seed)
+        self.model.action_space.seed(seed)
+        self.model._last_obs = None  # SB3 resets the env at the next learn()
+
+    def learn(self, steps: int, callbacks: LearnCallbacks | None = None) -> None:
         """Train for ``steps`` more timesteps (slot transitions), continuing the schedule."""
-        self.model.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
+        self.model.learn(
+            steps,
+            callback=_Callbacks(callbacks) if callbacks is not None else None,
+            reset_num_timesteps=False,
+            progress_bar=False,
+        )
+
+    def metrics(self) -> dict[str, float]:
+        """The numbers SB3 logged last (``train/loss``, ``train/entropy_loss``, ...)."""
+        return self._last.values | _numbers(self.model.logger.name_to_value)
 
     def set_tensorboard(self, folder: str | Path | None) -> None:
-        formats = ["tensorboard"] if folder is not None else []
-        self.model.set_logger(configure(str(folder) if folder else None, formats))
+        if folder is None:
+            logger = Logger(None, [self._last])
+        else:
+            logger = configure(str(folder), ["tensorboard"])
+            logger.output_formats.append(self._last)
+        self.model.set_logger(logger)
+
+    def close(self) -> None:
+        self.model.logger.close()
 
     def export(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Copies of the acting weights and their architecture description."""
-        pol = self.model.policy
+        pol: Any = self.model.policy  # SB3's policies type their parts loosely
         obs_space, act_space = self.model.observation_space, self.model.action_space
-        if self.algo == "sac":
+        if self.off_policy:
             hidden = _linear_layers(pol.actor.latent_pi)
             tensors = _tensors("hidden", hidden)
             tensors["head.weight"] = pol.actor.mu.weight.detach().cpu().numpy().copy()
@@ -106,7 +200,7 @@ class SB3Learner:
                 dist = "gaussian"
             else:
                 dist = "categorical"
-        net = pol.actor.latent_pi if self.algo == "sac" else pol.mlp_extractor.policy_net
+        net = pol.actor.latent_pi if self.off_policy else pol.mlp_extractor.policy_net
         arch = make_arch(
             obs_space,
             act_space,
@@ -124,8 +218,8 @@ class SB3Learner:
     # --- checkpoints (no pickle: safetensors + JSON) ------------------------------------
     def _optimizers(self) -> dict[str, th.optim.Optimizer]:
         """The optimizers whose state a checkpoint keeps, by name."""
-        m = self.model
-        if self.algo == "ppo":
+        m: Any = self.model  # the attributes differ between algorithms
+        if not self.off_policy:
             return {"policy": m.policy.optimizer}
         opts = {"actor": m.actor.optimizer, "critic": m.critic.optimizer}
         if m.ent_coef_optimizer is not None:
@@ -133,16 +227,18 @@ class SB3Learner:
         return opts
 
     def _extra(self) -> dict[str, th.Tensor]:
-        """Learner tensors outside the policy: SAC's entropy coefficient."""
-        if self.algo != "sac":
+        """Learner tensors outside the policy: the off-policy entropy coefficient (named
+        ``sac.*`` for every off-policy algorithm)."""
+        if not self.off_policy:
             return {}
-        if self.model.ent_coef_optimizer is not None:
-            return {"sac.log_ent_coef": self.model.log_ent_coef}
-        return {"sac.ent_coef_tensor": self.model.ent_coef_tensor}
+        m: Any = self.model
+        if m.ent_coef_optimizer is not None:
+            return {"sac.log_ent_coef": m.log_ent_coef}
+        return {"sac.ent_coef_tensor": m.ent_coef_tensor}
 
     def _sizes(self) -> dict[str, int]:
         """Model sizes that ``make_*`` derives from the config and ``steps_hint``."""
-        return {k: int(getattr(self.model, k)) for k in SIZES[self.algo]}
+        return {k: int(getattr(self.model, k)) for k in SIZES[self.off_policy]}
 
     def _counters(self) -> dict[str, int | float]:
         return {k: t(getattr(self.model, k)) for k, t in COUNTERS.items() if hasattr(self.model, k)}
@@ -195,7 +291,7 @@ class SB3Learner:
         Returns:
             ``{posix name relative to root: sha256 hex}`` of every file written.
         """
-        files = checkpoint_files(path, self.algo)
+        files = checkpoint_files(path, self.off_policy)
         root = Path(root) if root is not None else files["state"].parent
         tensors, doc = self.state()
         blobs: dict[Path, bytes] = {}
@@ -284,7 +380,7 @@ class SB3Learner:
         for k, v in doc["counters"].items():
             setattr(self.model, k, v)
         if buffer is not None:
-            buf = self.model.replay_buffer
+            buf = getattr(self.model, "replay_buffer")  # noqa: B009 (off-policy only)
             for f, arr in buffer.items():
                 getattr(buf, f)[: len(arr)] = arr
             buf.pos = doc["buffer"]["pos"]
@@ -293,7 +389,7 @@ class SB3Learner:
     def _check_buffer(
         self, arrays: dict[str, np.ndarray], info: dict[str, Any], shown: str
     ) -> None:
-        buf = self.model.replay_buffer
+        buf = getattr(self.model, "replay_buffer")  # noqa: B009 (off-policy only)
         if not 0 <= info["pos"] < buf.buffer_size:
             raise _bad(shown, f"records pos {info['pos']} outside the buffer of {buf.buffer_size}")
         n = buf.buffer_size if info["full"] else info["pos"]
@@ -312,7 +408,8 @@ class SB3Learner:
 
 CHECKPOINT_FORMAT = "spwrap.learner/1"
 _FORMAT_META = {"format": CHECKPOINT_FORMAT}  # one key: the file hash stays reproducible
-SIZES = {"ppo": ("n_steps", "batch_size"), "sac": ()}
+#: Model sizes a checkpoint records, by ``off_policy``: on-policy rollouts shrink to fit.
+SIZES: dict[bool, tuple[str, ...]] = {False: ("n_steps", "batch_size"), True: ()}
 COUNTERS: dict[str, type] = {
     "num_timesteps": int,
     "_n_updates": int,
@@ -325,14 +422,14 @@ BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "don
 STATE_SUFFIX = ".safetensors"
 
 
-def checkpoint_files(path: str | Path, algo: str) -> dict[str, Path]:
+def checkpoint_files(path: str | Path, off_policy: bool) -> dict[str, Path]:
     """The files of the checkpoint whose state file is ``path`` (``<stem>.safetensors``):
-    ``state``, ``doc`` (``<stem>.json``) and, for SAC, ``buffer``
+    ``state``, ``doc`` (``<stem>.json``) and, off-policy (SAC, TQC), ``buffer``
     (``<stem>.buffer.safetensors``)."""
     path = Path(path)
     stem = path.name.removesuffix(STATE_SUFFIX)
     files = {"state": path.with_name(stem + STATE_SUFFIX), "doc": path.with_name(stem + ".json")}
-    if algo == "sac":
+    if off_policy:
         files["buffer"] = path.with_name(stem + ".buffer.safetensors")
     return files
 
@@ -412,7 +509,7 @@ def _check_doc(doc: Any, learner: SB3Learner, shown: str) -> None:
         raise fail(f"counters must be exactly {sorted(counters)}")
     for k, v in doc["counters"].items():
         if not (type(v) is COUNTERS[k] or (COUNTERS[k] is float and type(v) is int)) or (
-            COUNTERS[k] is int and v < 0
+            isinstance(v, int) and v < 0
         ):
             raise fail(f"counter {k} = {v!r}")
         doc["counters"][k] = COUNTERS[k](v)
@@ -491,10 +588,10 @@ def _no_constants(name: str) -> Any:
 
 def load_learner(
     make: Callable[..., SB3Learner],
-    algo: str,
+    off_policy: bool,
     path: str | Path,
     venv: VecEnv,
-    params: PPOParams | SACParams,
+    params: Any,
     seed: int,
     team: str = "learner",
     steps_hint: int | None = None,
@@ -520,7 +617,7 @@ def load_learner(
             f"pickled SB3 zip, which spwrap no longer loads): the run cannot "
             f"resume; start it again with spwrap run"
         )
-    files = checkpoint_files(path, algo)
+    files = checkpoint_files(path, off_policy)
     default = {r: f"{f.parent.name}/{f.name}" for r, f in files.items()}
     blobs, shown = _read_checked(files, hashes, default)
     tensors = _safetensors(blobs["state"], shown["state"], safetensors.torch.load)
@@ -556,7 +653,7 @@ def _atomic_bytes(path: Path, data: bytes) -> None:
 
 
 def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
-    n_steps = ppo_n_steps(params.n_steps, steps_hint, venv.num_envs)
+    n_steps = rollout_length(params.n_steps, steps_hint, venv.num_envs)
     batch = params.batch_size
     batch = min(batch, n_steps * venv.num_envs)
     return dict(
@@ -580,7 +677,6 @@ def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict
 def make_ppo(
     venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
 ) -> SB3Learner:
-    check_spaces("ppo", venv.action_space, team)
     model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **_ppo_kwargs(params, venv, steps_hint))
     return SB3Learner(model)
 
@@ -595,7 +691,7 @@ def load_ppo(
     hashes: dict[str, str] | None = None,
 ) -> SB3Learner:
     """A PPO learner made as :func:`make_ppo` makes it, with the state saved at ``path``."""
-    return load_learner(make_ppo, "ppo", path, venv, params, seed, team, steps_hint, hashes)
+    return load_learner(make_ppo, False, path, venv, params, seed, team, steps_hint, hashes)
 
 
 def _sac_kwargs(params: SACParams) -> dict[str, Any]:
@@ -620,7 +716,6 @@ def _sac_kwargs(params: SACParams) -> dict[str, Any]:
 def make_sac(
     venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
 ) -> SB3Learner:
-    check_spaces("sac", venv.action_space, team)
     model = SAC("MlpPolicy", venv, seed=seed, verbose=0, **_sac_kwargs(params))
     return SB3Learner(model)
 
@@ -636,4 +731,4 @@ def load_sac(
 ) -> SB3Learner:
     """A SAC learner made as :func:`make_sac` makes it, with the state (replay buffer
     included) saved at ``path``."""
-    return load_learner(make_sac, "sac", path, venv, params, seed, team, steps_hint, hashes)
+    return load_learner(make_sac, True, path, venv, params, seed, team, steps_hint, hashes)

@@ -410,6 +410,20 @@ class RunStore:
         row = self.conn.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return _loads(row["value"], f"meta value {key!r}") if row else default
 
+    # === the trainer: what a learner's committed episodes say ===========================
+    # (spwrap.training's SQL beyond the phases, versions, episodes and picks above)
+    def episode_opponents(
+        self, team: str, population: int
+    ) -> list[tuple[dict[str, str], str | None]]:
+        """``(opponents, winner)`` of every committed episode of the learner ``(team,
+        population)``, in the order they were played (``opponents``: team -> version id,
+        ensemble members joined by the pool's separator)."""
+        rows = self.conn.execute(
+            "SELECT opponents, winner FROM episodes WHERE team = ? AND population = ? ORDER BY id",
+            (team, population),
+        )
+        return [(_loads(r["opponents"], "episode opponents"), r["winner"]) for r in rows]
+
     # === evaluation: the matches cache, the pick counts, discarded versions ===============
     # (the SQL of spwrap.evaluation and of storage/archive.py; the trainer's is above)
     def match_results(self, key: str) -> list[dict[str, Any]] | None:
