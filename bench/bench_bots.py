@@ -1,14 +1,14 @@
 """The scripted bots of the shipped env packs, measured: every bot against every bot of the
 other role and against a uniformly random policy, as markdown tables of win rates.
 
-Run as ``.venv/bin/python bench/bench_bots.py [--packs arena,mpe_tag,drones] [--episodes 20]``.
+Run as ``.venv/bin/python bench/bench_bots.py [--packs arena,mpe_tag,drones] [--episodes 50]``.
 For each pack and each start mode it offers (``randomize=true``, and the fixed starts where
 the pack has them) every predator-side player (the pack's pursuit bots and ``random``) plays
 every prey-side player (its evasion bots and ``random``) for ``--episodes`` episodes, episode
 ``i`` reset with seed ``--seed + i``, the bots and the random policy seeded from the same
 seed. Bots act deterministically with randomized starts (the gauntlet's final-testing mode)
-and stochastically (their own seeded noise) with fixed starts, where deterministic play would
-repeat one episode. A cell is the predator's win rate and the mean episode length; the
+and stochastically (their own seeded noise) with fixed starts, where deterministic play
+repeats one episode (shown too, as the third table). A cell is the predator's win rate and the mean episode length; the
 winner of an episode is decided by the pack's own outcome rule.
 
 The episodes of a cell run in lockstep: each step, each team's rows of all running episodes go
@@ -172,17 +172,21 @@ def modes(pack: EnvPack) -> list[tuple[str, dict[str, Any], bool]]:
             True,
         ),
         ("fixed starts, stochastic players (the bots' own noise)", {"randomize": False}, False),
+        ("fixed starts, deterministic players (bot against bot: one episode, repeated)", {}, True),
     ]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--packs", default="arena,mpe_tag,drones")
-    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     registry = get_registry()
     print(f"# {platform.platform()}, python {platform.python_version()}, seed {args.seed}")
+    print(
+        f"# bench/bench_bots.py --packs {args.packs} --episodes {args.episodes} --seed {args.seed}"
+    )
     for name in args.packs.split(","):
         pack = registry.env_pack(name)
         for title, overrides, deterministic in modes(pack):

@@ -15,10 +15,11 @@ Example:
 
 from __future__ import annotations
 
-from functools import partial
 from typing import ClassVar, cast
 
-from spwrap.envpack import BatchedEnv, EnvPack, ScriptedFactory
+import gymnasium as gym
+
+from spwrap.envpack import BatchedEnv, EnvPack, Opponent, ScriptedFactory
 from spwrap.hookspecs import hookimpl
 from spwrap.teams import TeamSpec
 from spwrap_arena.batched import BatchedArena
@@ -55,16 +56,27 @@ class ArenaPack(EnvPack):
         """``pursuit`` (chases, for the predators) and ``evasion`` (flees, for the prey), with
         the ``bot_*`` knobs of ``params``; either plays either team."""
         gain, noise = params.bot_turn_gain, params.bot_noise
-        return {
-            "pursuit": partial(pursuit, turn_gain=gain, noise=noise),
-            "evasion": partial(
-                evasion,
-                turn_gain=gain,
-                noise=noise,
-                reaction=params.bot_reaction,
-                speed=params.bot_speed,
-            ),
-        }
+
+        def chaser(
+            team: str, observation_space: gym.Space, action_space: gym.Space, seed: int
+        ) -> Opponent:
+            return pursuit(team, observation_space, action_space, seed, gain, noise)
+
+        def runner(
+            team: str, observation_space: gym.Space, action_space: gym.Space, seed: int
+        ) -> Opponent:
+            return evasion(
+                team,
+                observation_space,
+                action_space,
+                seed,
+                gain,
+                noise,
+                params.bot_reaction,
+                params.bot_speed,
+            )
+
+        return {"pursuit": chaser, "evasion": runner}
 
 
 @hookimpl
