@@ -198,6 +198,7 @@ def test_wrappers_apply_in_order() -> None:
         ([{"stack_size": 4}], "an env wrapper needs a name, got None"),
         ([7], "must be a name or a map with a name key"),
         ([{"name": "frame_stack_v1", "stack_size": {"a": 1}}], "must be a plain value"),
+        ("clip_reward_v0:upper_bound=.inf", "upper_bound must be a finite number, got inf"),
     ],
 )
 def test_bad_wrappers_are_one_line_config_errors(value: Any, message: str) -> None:

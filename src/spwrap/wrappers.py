@@ -27,6 +27,7 @@ from __future__ import annotations
 import difflib
 import inspect
 import json
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -201,6 +202,11 @@ def _check_plain(name: str, key: str, value: Any) -> None:
         raise ConfigError(
             f"{name}: argument {key} must be a plain value (number, string, bool, null or a"
             f" list of them), got {type(value).__name__}; signature: {format_signature(name)}"
+        )
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(
+            f"{name}: argument {key} must be a finite number, got {value!r}; "
+            f"signature: {format_signature(name)}"
         )
 
 
