@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
+import subprocess
+import sys
 from functools import partial
 from pathlib import Path
 
@@ -232,3 +235,45 @@ def test_env_fn_that_a_run_cannot_name_is_refused_before_anything_is_written(tmp
         assert not (tmp_path / name).exists()
     with pytest.raises(ConfigError, match="is a lambda"):
         api.run([f"run_dir={tmp_path / 'api'}"], env_fn=lambda: ENV_FN(), teams=TEAMS)
+
+
+SCRIPT = """
+from mpe2 import simple_tag_v3
+from stable_baselines3 import PPO
+from spwrap import SelfPlayWrapper
+
+
+def parallel_env(**kwargs):
+    return simple_tag_v3.parallel_env(num_obstacles=0, max_cycles=10, continuous_actions=True)
+
+
+if __name__ == "__main__":
+    with SelfPlayWrapper(parallel_env, {"predator": "adversary_*", "prey": "agent_*"},
+                         run_dir="run", n_envs=1) as sp:
+        for team in ("predator", "prey"):
+            sp.add_version(team, PPO("MlpPolicy", sp.vec_env(team), n_steps=8))
+"""
+
+
+def test_an_env_fn_of_the_script_is_recorded_when_run_as_a_module(tmp_path):
+    (tmp_path / "train.py").write_text(SCRIPT)
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    by_path = subprocess.run(
+        [sys.executable, "train.py"], cwd=tmp_path, capture_output=True, text=True, env=env
+    )
+    assert by_path.returncode == 1 and not (tmp_path / "run").exists()
+    assert "python -m MODULE" in by_path.stderr.splitlines()[-1]
+    as_module = subprocess.run(
+        [sys.executable, "-m", "train"], cwd=tmp_path, capture_output=True, text=True, env=env
+    )
+    assert as_module.returncode == 0, as_module.stderr
+    assert "module: train:parallel_env" in (tmp_path / "run" / "config.yaml").read_text()
+    play = subprocess.run(  # another process rebuilds the env by name
+        [sys.executable, "-m", "spwrap.cli", "play", "run"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert play.returncode == 0, play.stderr
+    assert "after 10 steps" in " ".join(play.stdout.split())

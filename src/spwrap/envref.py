@@ -87,17 +87,18 @@ def _places(fn: Any) -> list[tuple[str, str]]:
     factory the ``pettingzoo`` pack would call, the shortest public module name first."""
     names = FACTORY_NAMES if inspect.isfunction(fn) else (fn.__name__, *FACTORY_NAMES)
     found = set()
+    main = sys.modules.get("__main__")
     for modname, module in list(sys.modules.items()):
         space = getattr(module, "__dict__", None)
         if not isinstance(space, dict):
             continue
         for attr in names:
             if space.get(attr) is fn:
-                if modname == "__main__":
-                    main = _main_name()
-                    if main is None:
+                if module is main:  # also under aliases such as multiprocessing's __mp_main__
+                    name = _main_name()
+                    if name is None:
                         continue
-                    modname = main
+                    modname = name
                 found.add((modname, attr))
     private = lambda m: any(p.startswith("_") for p in m.split("."))  # noqa: E731
     return sorted(found, key=lambda p: (private(p[0]), len(p[0]), p))
