@@ -161,14 +161,16 @@ def arena_core(b: int) -> Any:
     return BatchedArena(b)
 
 
-def stack_share(venv: VecEnv, outer: list[Timed], inner: list[Timed], seconds: float) -> float:
-    """The stacking's own CPU time (outer step minus the env's step) over the rest of the
-    rollout's CPU time."""
-    cpu0 = time.thread_time()
-    measure(venv, seconds)
-    total = time.thread_time() - cpu0
+def stack_share(
+    venv: VecEnv, outer: list[Timed], inner: list[Timed], seconds: float
+) -> tuple[float, float]:
+    """The stacking's own CPU time (outer step minus the env's step): its share of the rest
+    of the rollout's CPU time, and microseconds per env step (copies x steps)."""
+    cpu0, t0 = time.thread_time(), time.perf_counter()
+    rate, _ = measure(venv, seconds)
+    total, wall = time.thread_time() - cpu0, time.perf_counter() - t0
     own = sum(t.seconds for t in outer) - sum(t.seconds for t in inner)
-    return own / (total - own)
+    return own / (total - own), own / (rate * wall) * 1e6
 
 
 def frame_stacking(seconds: float, reps: int) -> None:
@@ -179,11 +181,12 @@ def frame_stacking(seconds: float, reps: int) -> None:
     print("\nframe_stack_v1 (stack_size 4), arena: numpy on the batched core vs SuperSuit per copy")
     print(
         f"{'B':>4} {'batched+stack':>14} {'per-copy+SuperSuit':>19} {'speed-up':>9}"
-        f" {'numpy stack share':>18} {'SuperSuit stack share':>22}"
+        f" {'numpy stack share':>18} {'SuperSuit share':>16} {'us/env step numpy':>18}"
+        f" {'SuperSuit':>10}"
     )
     for b in (32, 128):
         rates: dict[str, list[float]] = {"stack": [], "supersuit": []}
-        shares: dict[str, list[float]] = {"stack": [], "supersuit": []}
+        shares: dict[str, list[tuple[float, float]]] = {"stack": [], "supersuit": []}
         for _ in range(reps):
             core: Any = apply_batched_wrappers(arena_core(b), specs)
             stacked = BatchedSelfPlayVecEnv(core, teams, "predator", pool)
@@ -210,8 +213,11 @@ def frame_stacking(seconds: float, reps: int) -> None:
                 )
             )
         st, ss = (float(np.median(rates[k])) for k in ("stack", "supersuit"))
-        sh, sss = (float(np.median(shares[k])) for k in ("stack", "supersuit"))
-        print(f"{b:>4} {st:>14,.0f} {ss:>19,.0f} {st / ss:>8.1f}x {sh:>18.2%} {sss:>22.2%}")
+        (sh, us), (sss, uss) = (np.median(shares[k], axis=0) for k in ("stack", "supersuit"))
+        print(
+            f"{b:>4} {st:>14,.0f} {ss:>19,.0f} {st / ss:>8.1f}x {sh:>18.2%} {sss:>16.2%}"
+            f" {us:>18.2f} {uss:>10.2f}"
+        )
 
 
 def main() -> None:
