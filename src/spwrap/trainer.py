@@ -386,10 +386,9 @@ class Trainer(RunParts):
         if not outcomes:
             per_copy = self.raw.steps_per_round // res.n_envs
             warnings.warn(
-                f"round {rnd} {team}: no episode finished. Each phase starts fresh episodes "
-                f"(as SB3's learn() does), so steps_per_round / (n_envs x team size) = "
-                f"{per_copy} steps per copy must exceed the episode length; raise "
-                f"steps_per_round or lower n_envs",
+                f"round {rnd} {team}: no episode finished. Each phase starts fresh episodes, "
+                f"so steps_per_round / (n_envs x team size) = {per_copy} steps per copy must "
+                f"exceed the episode length; raise steps_per_round or lower n_envs",
                 RuntimeWarning,
                 stacklevel=4,
             )

@@ -219,8 +219,8 @@ def train_phase(task: PhaseTask) -> PhaseResult:
     In the driver's process the task may carry the learner in memory (``task.live``); on a
     worker the learner is made from the run's config and loaded from ``task.checkpoint``,
     which gives the same training (the checkpoint holds the learner's whole state). Every
-    phase seeds SB3, the action space and the env copies from ``seed`` and ``seq`` and
-    starts fresh episodes. Nothing is written to ``run.db``: a worker opens it read-only.
+    phase begins the learner (its random sources, fresh episodes) and seeds the env copies
+    from ``seed`` and ``seq``. Nothing is written to ``run.db``: a worker opens it read-only.
     """
     t0 = time.time()
     if task.live is not None:
