@@ -17,7 +17,7 @@ The knobs are pack parameters (``env.bot_reaction``, ``env.bot_speed``, ``env.bo
 their defaults make the two bots a fair match (``bench/bench_bots.py``,
 ``docs/env-packs/drones.md``): an evasion that flees at once from a predator of the same
 speed is caught in corners every time, one that waits until the predator is 0.42 m away
-is caught in a quarter of the randomized starts. A random policy loses to both.
+is caught in about a third of the randomized starts. A random policy loses to both.
 
 The bots output the ``vel`` action (a unit vector: speed ``max_speed``). For the ``rpm``
 action type the wanted velocity goes through a stateless copy of the env's velocity

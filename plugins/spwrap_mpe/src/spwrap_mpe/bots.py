@@ -9,10 +9,12 @@ every prey's position and velocity, a prey sees the predators' positions only.
 * ``pursuit`` (the predators' reference) heads for the nearest opponent, aimed ``lead``
   seconds ahead along its velocity when the row has it, and brakes against its own drift.
 * ``evasion`` (the prey's reference) keeps still until an opponent comes within
-  ``reaction``, then flees from the opponents (nearer ones weigh more) at ``speed`` times
-  full thrust, turned back inward as it nears the edge of the ``bound`` square: there are no
-  walls in MPE, and a prey that flies off to infinity (simple_tag's own reward punishes
-  that; the thesis reward does not) is never caught by the slower predator.
+  ``reaction``, then thrusts at ``speed`` times full thrust in the best of 16 headings: the
+  most away from the opponents (nearer ones weigh more) that keeps it, ``LOOKAHEAD`` ahead,
+  out of a ``MARGIN`` inside the square of half side ``bound``, so it slides along the edge
+  and out of a corner rather than into the predator. There are no walls in MPE, and a prey
+  that flies off to infinity (simple_tag's own reward punishes that; the thesis reward does
+  not) is never caught by the slower predator.
 
 The knobs are pack parameters (``env.bot_reaction``, ``env.bot_speed``, ``env.bot_bound``,
 ``env.bot_lead``, ``env.bot_noise``: :class:`~spwrap_mpe.tag.MpeTagParams`); their defaults
@@ -45,7 +47,7 @@ SPEED = 1.0
 BOUND = 1.0
 LEAD = 0.3
 NOISE = 0.1
-#: Distance from the edge of the bound square at which evasion starts to turn inward.
+#: Width of the band inside the bound square that evasion keeps out of (looking ahead).
 MARGIN = 0.3
 #: How strongly the bots brake against their own velocity (per unit of velocity).
 BRAKE = 0.5
