@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Make the project-local virtual environment .venv and install spwrap, its env packs and the
-# test tools into it. Safe to run again: it only installs what is missing or changed.
+# Make the project-local virtual environment .venv and install spwrap, every pack under plugins/
+# (the env packs, and backends such as spwrap_sb3_contrib) and the test tools into it. Safe to
+# run again: it only installs what is missing or changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}

@@ -44,6 +44,12 @@ _ACTIVATIONS: dict[str, type[th.nn.Module]] = {
 }
 
 
+def mlp_policy_kwargs(net_arch: list[int], activation: str) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` of an MLP policy that :meth:`SB3Learner.export` can export:
+    ``net_arch`` hidden sizes, one activation (``tanh``, ``relu`` or ``elu``)."""
+    return {"net_arch": list(net_arch), "activation_fn": _ACTIVATIONS[activation]}
+
+
 def _linear_layers(seq: th.nn.Module) -> list[th.nn.Linear]:
     return [m for m in seq.modules() if isinstance(m, th.nn.Linear)]
 
