@@ -277,3 +277,74 @@ def test_an_env_fn_of_the_script_is_recorded_when_run_as_a_module(tmp_path):
     )
     assert play.returncode == 0, play.stderr
     assert "after 10 steps" in " ".join(play.stdout.split())
+
+
+def test_the_competitive_sampler_plays_its_online_tournament_into_the_cache(tmp_path):
+    run = tmp_path / "comp"
+    sp = make_wrapper(run, sampler="competitive", sampler_params={"eval_episodes": 1})
+    try:
+        pred, prey = models(sp)
+        sp.add_version("prey", prey)
+        with pytest.raises(RunStateError, match=r"sp.add_version\('predator', model\)"):
+            pred.learn(64)  # its tournament plays the predator's newest version
+        sp.add_version("predator", pred)
+        pred._last_obs = None  # SB3 resets at the next learn
+        pred.learn(64)
+        sp.add_version("predator", pred)
+    finally:
+        sp.close()
+    assert rows(run, "SELECT count(*) FROM matches")[0][0] >= 1
+    assert rows(run, "SELECT count(*) FROM picks WHERE team = 'predator'")[0][0] >= 2
+
+
+KILLED = """
+import sys
+from functools import partial
+from mpe2 import simple_tag_v3
+from stable_baselines3 import PPO
+from spwrap import SelfPlayWrapper
+
+env_fn = partial(simple_tag_v3.parallel_env, num_obstacles=0, max_cycles=10,
+                 continuous_actions=True)
+sp = SelfPlayWrapper(env_fn, {"predator": "adversary_*", "prey": "agent_*"},
+                     run_dir=sys.argv[1], n_envs=1)
+models = {t: PPO("MlpPolicy", sp.vec_env(t), n_steps=16, batch_size=16) for t in sp.teams}
+for team, model in models.items():
+    sp.add_version(team, model)
+while True:  # killed from outside
+    for team, model in models.items():
+        model.learn(32, callback=sp.callback(team, save_every=16))
+        print("versions", len(sp.versions(team)), flush=True)
+"""
+
+
+@pytest.mark.slow  # a subprocess that trains until it is killed
+def test_a_wrapper_killed_at_any_moment_reopens(tmp_path):
+    (tmp_path / "killed.py").write_text(KILLED)
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, str(tmp_path / "killed.py"), str(run)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith("versions") and int(line.split()[1]) >= 5:
+                break
+    finally:
+        proc.kill()  # SIGKILL: no close, no flush, the lock dropped by the kernel
+        proc.wait()
+    sp = SelfPlayWrapper.open(run)  # verifies every version's hash
+    try:
+        trained = rows(run, "SELECT count(*) FROM versions WHERE round >= 0")[0][0]
+        assert (run / "metrics.csv").read_text().count("\n") == trained + 1
+        prey = PPO("MlpPolicy", sp.vec_env("prey"), n_steps=16, batch_size=16)
+        prey.learn(16)
+        n = len(sp.versions("prey"))
+        assert sp.add_version("prey", prey) == f"prey-p0-v{n:04d}"
+    finally:
+        sp.close()
+    leftovers = [p for p in (run / "archive").rglob("*") if ".tmp-" in p.name]
+    assert not leftovers

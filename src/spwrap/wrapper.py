@@ -27,6 +27,7 @@ Example:
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -49,7 +50,7 @@ from spwrap.envcopy import make_pack_env, team_space
 from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.freeze import freeze_model
-from spwrap.pool import ENSEMBLE_SEP, ArchivePool, PickContext
+from spwrap.pool import ENSEMBLE_SEP, ArchivePool, Evaluator, PickContext
 from spwrap.registry import Registry, get_registry
 from spwrap.samplers import SamplerParams
 from spwrap.selfplay import SelfPlayVecEnv
@@ -214,6 +215,8 @@ class SelfPlayWrapper:
                 )
             self.archive = Archive(run_dir, self.store, cache_size=self.cfg.raw.opponent_cache)
             self.archive.verify()  # every version, before the run relies on one
+            self.archive.discard_orphans()  # files of a version a killed wrapper never added
+            self._write_metrics()
         except BaseException:
             self.close()
             raise
@@ -305,7 +308,14 @@ class SelfPlayWrapper:
         opp = [t for t in self.team_order if t != team]
         samplers = {t: self.cfg.sampler.item.make(self.sampler_params) for t in opp}
         rngs = {t: np.random.default_rng([seed, ti, 0, self.team_order.index(t)]) for t in opp}
-        pool = ArchivePool(self.archive, samplers, rngs, learner_team=team, population=0)
+        pool = ArchivePool(
+            self.archive,
+            samplers,
+            rngs,
+            learner_team=team,
+            population=0,
+            evaluator=self._evaluator(team),
+        )
         saved = (self.store.meta(POOLS_KEY) or {}).get(team)
         if saved:
             pool.load_state_dict(saved)
@@ -327,6 +337,31 @@ class SelfPlayWrapper:
         self._teams[team] = _Team(venv, pool, base_timesteps=max(done, default=0))
         self._set_context(team)
         return venv
+
+    def _evaluator(self, team: str) -> Evaluator:
+        """The online tournament of samplers that run one (``competitive``): the trainer's,
+        its matches stored in the run's evaluation cache at once."""
+        from spwrap.evaluation.matches import save_results
+        from spwrap.training.phase import PhaseEvaluator
+
+        seed = self.cfg.raw.seed
+        tournament = PhaseEvaluator(self.run_dir, self.archive, team, 0, self.team_order, seed)
+
+        def evaluate(opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
+            if self.archive.latest(team) is None:
+                raise RunStateError(
+                    f"sampler {self.cfg.sampler.name!r} plays {team!r}'s newest version "
+                    f"against {opp_team!r}'s: add one with sp.add_version({team!r}, model) "
+                    f"before training {team!r}"
+                )
+            self.flush()  # the matches open the run as a reader: it sees what is stored
+            scores = tournament(opp_team, version_ids, episodes)
+            if tournament.rows:
+                save_results(self.store, tournament.env, [r[1:] for r in tournament.rows])
+                tournament.rows = []
+            return scores
+
+        return evaluate
 
     def _win_stats(self, team: str) -> dict[str, dict[str, tuple[int, int]]]:
         stats: dict[str, dict[str, tuple[int, int]]] = {}
@@ -362,10 +397,10 @@ class SelfPlayWrapper:
         if self._last == team:
             return
         self.flush()
-        self._last = team
         self._round[team] = self.next_round(team)
         self._set_context(team)
         self._teams[team].pool.prepare(self._round[team])
+        self._last = team  # only now: a turn whose samplers failed to prepare starts again
 
     # --- the logs -----------------------------------------------------------------------
     def _record(self, team: str, outcome: dict[str, Any], transitions: int) -> None:
@@ -445,25 +480,27 @@ class SelfPlayWrapper:
         metrics = summarize(outcomes, team) | {"algo": arch.get("algo")}
         info = self.archive.add(team, 0, round, trained, tensors, arch, metrics)
         if round >= 0:
-            self._metrics_row(info.id, team, round, trained, metrics)
+            self._write_metrics()
         if team in self._teams:
             self._teams[team].since_version = []
         for t in self._teams:
             self._set_context(t)
         return info.id
 
-    def _metrics_row(
-        self, vid: str, team: str, round: int, timesteps: int, m: dict[str, Any]
-    ) -> None:
-        path = self.run_dir / "metrics.csv"
-        new = not path.exists()
-        row = {"round": round, "team": team, "population": 0, "version": vid}
-        row |= {"timesteps": timesteps, **{k: m.get(k) for k in METRIC_FIELDS if k in m}}
-        with open(path, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
-            if new:
-                w.writeheader()
+    def _write_metrics(self) -> None:
+        """``metrics.csv`` from the versions' metrics in ``run.db`` (one row per trained
+        version, in round and team order): rewritten whole, so a kill at any moment leaves
+        it matching the archive once the run is reopened."""
+        buf = io.StringIO(newline="")
+        w = csv.DictWriter(buf, fieldnames=METRIC_FIELDS)
+        w.writeheader()
+        order = {t: i for i, t in enumerate(self.team_order)}
+        trained = [v for v in self.store.versions() if v.round >= 0]
+        for v in sorted(trained, key=lambda v: (v.round, order.get(v.team, 0), v.idx)):
+            row = {"round": v.round, "team": v.team, "population": v.population}
+            row |= {"version": v.id, "timesteps": v.timesteps} | dict(v.metrics)
             w.writerow({k: row.get(k, "") for k in METRIC_FIELDS})
+        atomic_write(self.run_dir / "metrics.csv", buf.getvalue().encode())
 
     def versions(self, team: str) -> list[str]:
         """The version ids of ``team``, oldest first."""
