@@ -99,7 +99,7 @@ def test_resume_command(tmp_path):
     assert res.exit_code == 0, res.output
     assert "6 versions" in res.stdout
     res = runner.invoke(app, ["resume", str(tmp_path / "nothing")])
-    assert res.exit_code == 1 and "not a spwrap run" in res.output
+    assert res.exit_code == 1 and "nothing does not exist" in res.output
 
 
 def test_sigkill_mid_run_then_resume_loses_no_committed_phase(tmp_path):

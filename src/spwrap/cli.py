@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 import sys
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -412,6 +414,27 @@ class EpisodeProgress:
             self.progress.stop()
 
 
+@contextmanager
+def _notices() -> Iterator[None]:
+    """Evaluation's notices (every episode of some matches the same episode) as one
+    ``warning:`` line each on stderr, once per command, however often they were raised;
+    other warnings are shown as usual."""
+    from spwrap.evaluation.scoring import IdenticalEpisodes
+
+    seen: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always", IdenticalEpisodes)
+            yield
+    finally:
+        notices = dict.fromkeys(str(w.message) for w in seen if w.category is IdenticalEpisodes)
+        for w in seen:
+            if w.category is not IdenticalEpisodes:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        for msg in notices:
+            err.print(f"warning: {msg}", markup=False, highlight=False, soft_wrap=True)
+
+
 def _runs_and_options(args: list[str]) -> tuple[list[str], list[str]]:
     from spwrap.evaluation.options import split_runs_and_options
 
@@ -424,6 +447,8 @@ def tournament(
     options: list[str] | None = typer.Argument(
         None,
         help="every=3 episodes=3 seed=0 deterministic=true metric=win|length n_envs=64 "
+        "env.KEY=VALUE (evaluation overrides of the env's parameters; default "
+        "env.randomize=true where the pack has it) "
         "executor=local|ray max_parallel=N ray.address=auto (play on workers)",
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
@@ -432,7 +457,7 @@ def tournament(
     from spwrap.evaluation.tournament import rich_table
 
     try:
-        with EpisodeProgress(err, quiet) as progress:
+        with _notices(), EpisodeProgress(err, quiet) as progress:
             res = api.tournament(run_dir, options or [], progress=progress)
     except SpwrapError as exc:
         _fail(exc)
@@ -459,8 +484,8 @@ def crosstest(
     args: list[str] = typer.Argument(
         ...,
         help="two or more run directories, then episodes=3 search_radius=3 seed=0 "
-        "deterministic=true metric=win|length executor=local|ray max_parallel=N "
-        "ray.address=auto",
+        "deterministic=true metric=win|length env.KEY=VALUE executor=local|ray "
+        "max_parallel=N ray.address=auto",
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
@@ -469,7 +494,7 @@ def crosstest(
 
     runs, options = _runs_and_options(args)
     try:
-        with EpisodeProgress(err, quiet) as progress:
+        with _notices(), EpisodeProgress(err, quiet) as progress:
             res = api.crosstest(runs, options, progress=progress)
     except SpwrapError as exc:
         _fail(exc)
@@ -496,7 +521,7 @@ def report(
     (grouped crosstest with 95% intervals over seeds, curves and progress per group)."""
     runs, options = _runs_and_options(args)
     try:
-        with EpisodeProgress(err, quiet) as progress:
+        with _notices(), EpisodeProgress(err, quiet) as progress:
             res = api.report(runs, options, progress=progress)
     except SpwrapError as exc:
         _fail(exc)
@@ -508,6 +533,11 @@ def report(
 @app.command()
 def play(
     run_dir: Path = typer.Argument(..., help="the run directory"),
+    options: list[str] | None = typer.Argument(
+        None,
+        help="env.KEY=VALUE: evaluation overrides of the env's parameters (default: "
+        "env.randomize=true where the pack has it)",
+    ),
     gif: Path | None = typer.Option(None, "--gif", help="write the episode as a GIF (.gif)"),
     trajectory: Path | None = typer.Option(
         None, "--trajectory", help="write a trajectory plot (.png, .pdf or .svg)"
@@ -533,7 +563,11 @@ def play(
                     f"--version expects TEAM=VERSION (e.g. prey=3 or predator=latest), got {item!r}"
                 )
             versions[team] = ref
-        rec = api.play(
+        from spwrap.evaluation import commands
+        from spwrap.evaluation.options import PlayOptions, parse_options
+
+        env = parse_options(options or [], PlayOptions, "play").env
+        rec = commands.play(  # api.play, with the env overrides
             run_dir,
             versions,
             gif=gif,
@@ -541,6 +575,7 @@ def play(
             seed=seed,
             deterministic=not stochastic,
             fps=fps,
+            env=env,
         )
     except SpwrapError as exc:
         _fail(exc)

@@ -49,6 +49,14 @@ def _reading(run_dirs: Sequence[str | Path]) -> Iterator[None]:
         ) from None
 
 
+def _open(
+    stack: ExitStack, run_dir: str | Path, registry: Any, env: Mapping[str, Any] | None
+) -> EvalRun:
+    """``run_dir`` opened for evaluation (with env ``env`` overrides and the evaluation
+    defaults), closed with ``stack``; a run with a team that has no version is refused."""
+    return stack.enter_context(EvalRun(run_dir, registry, env, defaults=True)).require_versions()
+
+
 @contextmanager
 def _workers(opts: Any) -> Iterator[None]:
     """The matches played inside go to the workers ``opts`` names (``executor=``), started
@@ -84,7 +92,11 @@ def tournament(
     from spwrap.evaluation.tournament import run_tournament, save_tournament
 
     opts = parse_options(options, TournamentOptions, "tournament")
-    with _reading([run_dir]), EvalRun(run_dir, registry) as run, _workers(opts):
+    with (
+        _reading([run_dir]),
+        EvalRun(run_dir, registry, opts.env, defaults=True) as run,
+        _workers(opts),
+    ):
         run.require_versions()
         res = run_tournament(run, opts, progress)
         save_tournament(res)
@@ -115,7 +127,7 @@ def crosstest(
             f"{', '.join(map(str, run_dirs)) or 'none'}"
         )
     with _reading(run_dirs), ExitStack() as stack:
-        runs = [stack.enter_context(EvalRun(d, registry)).require_versions() for d in run_dirs]
+        runs = [_open(stack, d, registry, opts.env) for d in run_dirs]
         stack.enter_context(_workers(opts))
         res = run_crosstest(runs, opts, progress)
         save_crosstest(res, runs[0].dir)
@@ -155,7 +167,7 @@ def report(
     if sweeps:
         return _sweep_report(sweeps[0], opts, registry, progress)
     with _reading(run_dirs), ExitStack() as stack:
-        runs = [stack.enter_context(EvalRun(d, registry)).require_versions() for d in run_dirs]
+        runs = [_open(stack, d, registry, opts.env) for d in run_dirs]
         return build_report(runs, opts, progress)
 
 
@@ -169,7 +181,7 @@ def _sweep_report(
 
     sweep = load_sweep(sweep_dir)
     members, notes = finished_runs(sweep)
-    with _reading([m.dir for m in members]), open_runs(members, registry) as runs:
+    with _reading([m.dir for m in members]), open_runs(members, registry, opts.env) as runs:
         return build_sweep_report(sweep, members, runs, opts, notes, progress)
 
 
@@ -182,6 +194,7 @@ def play(
     deterministic: bool = True,
     fps: float = 10.0,
     registry: Any = None,
+    env: Mapping[str, Any] | None = None,
 ) -> Any:
     """Play one episode; write it as a GIF and its trajectories as a PNG if asked.
 
@@ -193,6 +206,8 @@ def play(
         seed: env reset seed.
         deterministic: policies act deterministically.
         fps: GIF frames per second.
+        env: evaluation overrides of the env's parameters (``{"randomize": False}``); the
+            evaluation defaults apply under them, as for :func:`tournament`.
 
     Returns:
         The :class:`~.play.EpisodeRecording`, with ``gif`` and ``trajectory_plot`` set to the
@@ -219,7 +234,7 @@ def play(
         trajectory = check_output_file(trajectory, "--trajectory", PLOT_SUFFIXES)
         if gif is not None and Path(gif).absolute() == Path(trajectory).absolute():
             raise ConfigError(f"--gif and --trajectory name the same file {gif}")
-    with _reading([run_dir]), EvalRun(run_dir, registry) as run:
+    with _reading([run_dir]), EvalRun(run_dir, registry, env, defaults=True) as run:
         rec = play_episode(
             run, versions, seed=seed, deterministic=deterministic, render=gif is not None
         )

@@ -39,7 +39,7 @@ from spwrap.evaluation.cache import MatchSpec, Player
 from spwrap.evaluation.evalrun import EvalRun, check_same_env
 from spwrap.evaluation.options import CrosstestOptions
 from spwrap.evaluation.runner import MatchRunner
-from spwrap.evaluation.scoring import Scorer, make_scorer
+from spwrap.evaluation.scoring import MatchResult, Scorer, make_scorer, warn_identical
 from spwrap.storage.archive import atomic_write
 
 
@@ -178,6 +178,7 @@ def run_crosstest(
     scorer: Scorer = make_scorer(env, opts.metric, opts.long_team)
     runner = MatchRunner(env, opts.n_envs)
     progress = [0]
+    every_result: list[MatchResult] = []
 
     def play(specs: list[MatchSpec]) -> list[Any]:
         total = sum(s.episodes for s in specs)
@@ -188,6 +189,7 @@ def run_crosstest(
             None if on_episode is None else (lambda n: on_episode(base + n, base + total)),
         )
         progress[0] += total
+        every_result.extend(res)
         return res
 
     recent = [{t: _recent(r, t, opts.search_radius) for t in teams} for r in runs]
@@ -243,6 +245,7 @@ def run_crosstest(
     played += sum(r.played for r in results)
     asked += sum(s.episodes for *_, s in cross)
     team_gains, total = gains(perf)
+    warn_identical(every_result, env, opts.deterministic)
     return CrosstestResult(
         dirs,
         _label(runs),
@@ -255,7 +258,7 @@ def run_crosstest(
         total,
         played,
         asked - played,
-        opts.model_dump(),
+        opts.model_dump() | {"env": env.overrides},
     )
 
 

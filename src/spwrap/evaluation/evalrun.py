@@ -87,11 +87,26 @@ class EnvContext:
         return None
 
 
+#: What evaluation changes, by default, in the parameters of every pack that has the key as
+#: a boolean, unless ``env.KEY=`` says otherwise: randomised starts, so that the episodes of
+#: a deterministic match differ (docs/evaluation.md says why).
+EVAL_DEFAULTS: dict[str, Any] = {"randomize": True}
+
+
+def eval_overrides(params: Any, requested: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The overrides an evaluation command plays with: :data:`EVAL_DEFAULTS` for the keys
+    the pack's parameters have, then ``requested`` (``env.KEY=VALUE``) over them."""
+    fields = type(params).model_fields
+    out = {k: v for k, v in EVAL_DEFAULTS.items() if k in fields and fields[k].annotation is bool}
+    out.update(requested or {})
+    return out
+
+
 def env_params(
     cfg: ResolvedConfig, overrides: Mapping[str, Any] | None
 ) -> tuple[Any, dict[str, Any]]:
     """The run's env parameters with evaluation ``overrides`` (``{"randomize": True}``)
-    applied and validated against the pack's model, and the overrides that change them.
+    applied and validated against the pack's model, and the overrides as validated.
 
     Raises:
         ConfigError: one line: an unknown key (with the nearest names) or a bad value.
@@ -99,11 +114,25 @@ def env_params(
     params = cfg.env.params
     if not overrides:
         return params, {}
-    pack = cfg.env.item
+    fields = list(type(params).model_fields)
+    for key in overrides:
+        if key == "name":
+            raise ConfigError(
+                f"env={overrides[key]}: evaluation plays the run's own env pack "
+                f"{cfg.env.name!r}; change its parameters with env.KEY=VALUE "
+                f"(e.g. env.{'randomize' if 'randomize' in fields else fields[0]}=...)"
+            )
+        if key not in fields:
+            raise ConfigError(
+                f"env.{key}: env pack {cfg.env.name!r} of this run has no parameter {key!r}"
+                f" (evaluation may change its parameters, not the pack); did you mean "
+                + " or ".join(f"env.{k}" for k in nearest(str(key), fields)[:3])
+                + "?"
+            )
     values = {**params.model_dump(), **dict(overrides)}
-    new = validate_model(type(params), values, "env", plugin=pack.name)
-    changed = {k: v for k, v in new.model_dump(mode="json").items() if k in overrides}
-    return new, changed
+    new = validate_model(type(params), values, "env", plugin=cfg.env.name)
+    dumped = new.model_dump(mode="json")
+    return new, {k: dumped[k] for k in overrides if k in dumped}
 
 
 def env_context(cfg: ResolvedConfig, overrides: Mapping[str, Any] | None = None) -> EnvContext:
@@ -121,6 +150,8 @@ class EvalRun:
         registry: plugins (the process-wide registry by default).
         env: evaluation overrides of the env's parameters (``{"randomize": True}``),
             validated against the pack's parameters.
+        defaults: apply :data:`EVAL_DEFAULTS` under ``env`` (the evaluation commands do;
+            the trainer's online tournament plays on the training env).
     """
 
     def __init__(
@@ -128,10 +159,12 @@ class EvalRun:
         run_dir: str | Path,
         registry: Registry | None = None,
         env: Mapping[str, Any] | None = None,
+        defaults: bool = False,
     ) -> None:
         self.dir = Path(run_dir).resolve()
         self.cfg = open_run_config(self.dir, registry)
-        self.env = env_context(self.cfg, env)
+        wanted = eval_overrides(self.cfg.env.params, env) if defaults else env
+        self.env = env_context(self.cfg, wanted)
         # Reader mode: never takes the trainer's run lock, never creates tables beyond the
         # matches cache, writes only that table (and files under evaluation/ and figures/).
         self.store = RunStore.reader(self.dir / "run.db")
@@ -149,8 +182,9 @@ class EvalRun:
         run_dir: str | Path,
         registry: Registry | None = None,
         env: Mapping[str, Any] | None = None,
+        defaults: bool = False,
     ) -> EvalRun:
-        return cls(run_dir, registry, env)
+        return cls(run_dir, registry, env, defaults)
 
     def close(self) -> None:
         self.store.close()

@@ -265,10 +265,16 @@ def finished_runs(sweep: Sweep) -> tuple[list[SweepRun], list[str]]:
 
 
 @contextmanager
-def open_runs(runs: Sequence[SweepRun], registry: Any = None) -> Iterator[list[EvalRun]]:
-    """The runs opened for evaluation (reader mode), closed on exit."""
+def open_runs(
+    runs: Sequence[SweepRun], registry: Any = None, env: Mapping[str, Any] | None = None
+) -> Iterator[list[EvalRun]]:
+    """The runs opened for evaluation (reader mode, evaluation's env ``env`` overrides and
+    defaults), closed on exit."""
     with ExitStack() as stack:
-        yield [stack.enter_context(EvalRun(r.dir, registry)).require_versions() for r in runs]
+        yield [
+            stack.enter_context(EvalRun(r.dir, registry, env, defaults=True)).require_versions()
+            for r in runs
+        ]
 
 
 # --- the numbers ----------------------------------------------------------------------------
@@ -399,7 +405,7 @@ def grouped_crosstest(
     sweep = _as_sweep(sweep)
     opts = parse_options(options, CrosstestOptions, "crosstest")
     runs, notes = finished_runs(sweep)
-    with _reading([r.dir for r in runs]), open_runs(runs, registry) as opened:
+    with _reading([r.dir for r in runs]), open_runs(runs, registry, opts.env) as opened:
         res = run_grouped_crosstest(sweep, runs, opened, opts, notes, progress)
         save_grouped(res)
     return res

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from spwrap.config import parse_value, set_dotted, validate_model
 from spwrap.errors import ConfigError
@@ -18,6 +18,15 @@ from spwrap.errors import ConfigError
 M = TypeVar("M", bound=BaseModel)
 
 Metric = Literal["win", "length"]
+
+
+def _env_mapping(value: Any) -> Any:
+    if value is not None and not isinstance(value, Mapping):
+        raise ValueError(
+            f"env takes env.KEY=VALUE (a parameter of the run's env pack, e.g. "
+            f"env.randomize=true), not env={value!r}"
+        )
+    return value
 
 
 class _Options(BaseModel):
@@ -48,6 +57,13 @@ class MatchOptions(_Options):
     long_team: str | None = Field(
         None, description="metric=length: the team that wants long episodes (default: prey)"
     )
+    env: dict[str, Any] | None = Field(
+        None,
+        description="env.KEY=VALUE: evaluation overrides of the env's parameters, checked "
+        "against the pack's (default: env.randomize=true where the pack has it)",
+    )
+
+    _env_is_a_mapping = field_validator("env", mode="before")(_env_mapping)
 
 
 class ExecutorOptions(_Options):
@@ -90,6 +106,16 @@ class ReportOptions(_TournamentKeys):
     out: str | None = Field(
         None, description="folder of report.html and report.md (default: the first run)"
     )
+
+
+class PlayOptions(_Options):
+    """``spwrap play RUN env.KEY=VALUE``: the env overrides of one episode."""
+
+    env: dict[str, Any] | None = Field(
+        None, description="env.KEY=VALUE: evaluation overrides of the env's parameters"
+    )
+
+    _env_is_a_mapping = field_validator("env", mode="before")(_env_mapping)
 
 
 def parse_options(args: Sequence[str] | Mapping[str, Any], model: type[M], command: str) -> M:

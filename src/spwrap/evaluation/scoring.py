@@ -12,6 +12,8 @@ Example:
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -115,3 +117,41 @@ def make_scorer(env: EnvContext, metric: str, long_team: str | None = None) -> S
             f"use metric=win"
         )
     return Scorer("length", team, max_len)
+
+
+class IdenticalEpisodes(UserWarning):
+    """Every episode of some matches was the same episode (shown once per command)."""
+
+
+def identical_notice(
+    results: Sequence[MatchResult], env: EnvContext, deterministic: bool
+) -> str | None:
+    """One line when every episode of a match of ``results`` came out the same (a fixed
+    start and deterministic policies play one game ``n`` times), with the way out; ``None``
+    when no match of more than one episode did."""
+    several = [r for r in results if len(r.outcomes) > 1]
+    same = [r for r in several if r.all_identical()]
+    if not same:
+        return None
+    ways = []
+    fields = type(env.params).model_fields
+    if "randomize" in fields and getattr(env.params, "randomize", None) is False:
+        ways.append("env.randomize=true (random starts)")
+    if deterministic:
+        ways.append("deterministic=false (sampled actions)")
+    way = (
+        "; for episodes that differ use " + " or ".join(ways)
+        if ways
+        else "; the env and the policies leave nothing to chance here, so episodes=1 says as much"
+    )
+    return (
+        f"in {len(same)} of {len(several)} matches every episode was the same episode "
+        f"(the counts are of one game played {len(same[0].outcomes)} times){way}"
+    )
+
+
+def warn_identical(results: Sequence[MatchResult], env: EnvContext, deterministic: bool) -> None:
+    """Warn once (:class:`IdenticalEpisodes`) with :func:`identical_notice`, if it has one."""
+    msg = identical_notice(results, env, deterministic)
+    if msg is not None:
+        warnings.warn(msg, IdenticalEpisodes, stacklevel=3)

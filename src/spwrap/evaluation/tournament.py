@@ -37,7 +37,7 @@ from spwrap.evaluation.cache import MatchSpec, Player
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import TournamentOptions
 from spwrap.evaluation.runner import MatchRunner
-from spwrap.evaluation.scoring import MatchResult, make_scorer
+from spwrap.evaluation.scoring import MatchResult, make_scorer, warn_identical
 from spwrap.storage.archive import atomic_write
 
 
@@ -196,6 +196,7 @@ def run_tournament(
     results = runner.play(
         specs, [run], None if on_episode is None else (lambda n: on_episode(n, total))
     )
+    warn_identical(results, run.env, opts.deterministic)
     matrices = []
     for pi, (ta, tb) in enumerate(pairs):
         na, nb = len(picks[ta]), len(picks[tb])
@@ -229,7 +230,12 @@ def run_tournament(
         )
     played = sum(r.played for r in results)
     return TournamentResult(
-        run.dir, matrices, played, total - played, runner.env_steps, opts.model_dump()
+        run.dir,
+        matrices,
+        played,
+        total - played,
+        runner.env_steps,
+        opts.model_dump() | {"env": run.env.overrides},
     )
 
 
