@@ -17,6 +17,7 @@ from typing import Any, Literal
 from pydantic import Field, model_validator
 
 from spwrap.params import PluginParams
+from spwrap_arena import bots
 from spwrap_arena.physics import ARENA_SIZE, CATCH_DISTANCE, MAX_SPEED, ROBOT_RADIUS
 
 #: How many robots one team may have (the fixed starts need 173 mm spacing at 16).
@@ -89,25 +90,25 @@ class ArenaPackParams(ArenaParams):
     """The ``arena`` pack's parameters: the env's plus the knobs of its scripted bots."""
 
     bot_reaction: float = Field(
-        300.0,
+        bots.REACTION,
         gt=ROBOT_RADIUS,
         description="Centre distance in mm of the nearest opponent below which the 'evasion' "
         "bot starts to run (it keeps still farther away); larger is harder to catch.",
     )
     bot_speed: float = Field(
-        1.0,
+        bots.SPEED,
         gt=0.0,
         le=1.0,
         description="Fraction of its top wheel speed at which the 'evasion' bot runs.",
     )
     bot_turn_gain: float = Field(
-        0.65,
+        bots.TURN_GAIN,
         gt=0.0,
         description="Wheel difference per radian of bearing error of both bots (how fast "
         "they turn toward the direction they want).",
     )
     bot_noise: float = Field(
-        0.05,
+        bots.NOISE,
         ge=0.0,
         description="Std of the Gaussian wheel noise of the scripted bots when they act "
         "stochastically.",

@@ -19,6 +19,7 @@ from pydantic import Field
 
 from spwrap.params import PluginParams
 from spwrap.rewards import thesis_rewards
+from spwrap_mpe import bots
 
 
 class MpeTagParams(PluginParams):
@@ -32,26 +33,29 @@ class MpeTagParams(PluginParams):
     reward: Literal["thesis", "native"] = Field("thesis", description="reward scheme")
     end_on_catch: bool = Field(True, description="a catch ends the episode")
     bot_reaction: float = Field(
-        0.45,
+        bots.REACTION,
         gt=0,
         description="distance to the nearest predator below which the 'evasion' bot runs "
         "(it keeps still farther away)",
     )
     bot_speed: float = Field(
-        1.0, gt=0, le=1, description="fraction of full thrust at which the 'evasion' bot runs"
+        bots.SPEED,
+        gt=0,
+        le=1,
+        description="fraction of full thrust at which the 'evasion' bot runs",
     )
     bot_bound: float = Field(
-        1.0,
+        bots.BOUND,
         gt=0,
         description="half side of the square the 'evasion' bot keeps to (MPE has no walls)",
     )
     bot_lead: float = Field(
-        0.3,
+        bots.LEAD,
         ge=0,
         description="seconds ahead along the prey's velocity at which the 'pursuit' bot aims",
     )
     bot_noise: float = Field(
-        0.1, ge=0, description="std of the scripted bots' direction noise when stochastic"
+        bots.NOISE, ge=0, description="std of the scripted bots' direction noise when stochastic"
     )
 
 
