@@ -22,6 +22,7 @@ from spwrap.envcopy import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
+from spwrap_mpe import plugin as mpe_plugin
 
 
 def rate(venv: SelfPlayVecEnv, seconds: float) -> float:
@@ -59,7 +60,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=1.0, help="per measurement")
     ap.add_argument("--reps", type=int, default=3)
     args = ap.parse_args()
-    pack = build_registry().env_pack("mpe_tag")
+    # Only the pack it measures: another installed plugin cannot stop the benchmark.
+    pack = build_registry([mpe_plugin], autoload=False).env_pack("mpe_tag")
     params = pack.params({})
     make = lambda: pack.make_env(params)  # noqa: E731
     teams = pack.team_spec(params).resolve(make().possible_agents)
