@@ -480,6 +480,39 @@ def tournament(
 
 
 @app.command()
+def gauntlet(
+    run_dir: Path = typer.Argument(..., help="the run directory"),
+    options: list[str] | None = typer.Argument(
+        None,
+        help="every=1 episodes=20 references=random,bots (or bot names) seed=0 "
+        "deterministic=true metric=win|length n_envs=64 env.KEY=VALUE "
+        "executor=local|ray max_parallel=N ray.address=auto",
+    ),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+) -> None:
+    """Every version of every team against fixed references: a random policy and the
+    pack's scripted bots (shows forgetting and cycling a tournament hides)."""
+    from spwrap.evaluation import commands
+    from spwrap.evaluation.gauntlet import rich_tables
+
+    try:
+        with _notices(), EpisodeProgress(err, quiet) as progress:
+            res = commands.gauntlet(run_dir, options or [], progress=progress)  # api.gauntlet
+    except SpwrapError as exc:
+        _fail(exc)
+    for table in rich_tables(res):
+        out.print(table)
+    out.print(
+        f"{res.played} episodes played, {res.cached} from the cache; curves: "
+        f"{res.run_dir / 'evaluation' / 'gauntlet.json'}",
+        markup=False,
+        highlight=False,
+    )
+    for f in res.figures:
+        out.print(f"curve: {f}", markup=False, highlight=False)
+
+
+@app.command()
 def crosstest(
     args: list[str] = typer.Argument(
         ...,

@@ -16,6 +16,7 @@ from spwrap.errors import ConfigError, RunStateError
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import (
     CrosstestOptions,
+    GauntletOptions,
     ReportOptions,
     TournamentOptions,
     parse_options,
@@ -24,7 +25,7 @@ from spwrap.evaluation.options import (
 Progress = Callable[[int, int], None]
 Options = Sequence[str] | Mapping[str, Any]
 
-__all__ = ["crosstest", "play", "report", "tournament"]
+__all__ = ["crosstest", "gauntlet", "play", "report", "tournament"]
 
 
 @contextmanager
@@ -101,6 +102,39 @@ def tournament(
         res = run_tournament(run, opts, progress)
         save_tournament(res)
         res.figures = [p for m in res.matrices for p in tournament_heatmaps(m, run.dir / "figures")]
+    return res
+
+
+def gauntlet(
+    run_dir: str | Path,
+    options: Options = (),
+    registry: Any = None,
+    progress: Progress | None = None,
+) -> Any:
+    """Every version of every team against fixed references (a random policy, the pack's
+    scripted bots): curves saved to ``RUN/evaluation/gauntlet.json``, figures to
+    ``RUN/figures/gauntlet_<team>.png``. Returns a :class:`~.gauntlet.GauntletResult`.
+
+    Args:
+        run_dir: the run.
+        options: ``every=1 episodes=20 references=random,bots seed=0 deterministic=true
+            n_envs=64 env.KEY=VALUE``; ``executor=local|ray ...`` as for :func:`tournament`.
+        registry: plugins (the process-wide registry by default).
+        progress: called with (episodes done, episodes to play).
+    """
+    from spwrap.evaluation.gauntlet import run_gauntlet, save_gauntlet
+    from spwrap.evaluation.plots import gauntlet_plots
+
+    opts = parse_options(options, GauntletOptions, "gauntlet")
+    with (
+        _reading([run_dir]),
+        EvalRun(run_dir, registry, opts.env, defaults=True) as run,
+        _workers(opts),
+    ):
+        run.require_versions()
+        res = run_gauntlet(run, opts, progress)
+        save_gauntlet(res)
+        res.figures = gauntlet_plots(res.curves, run.dir / "figures")
     return res
 
 

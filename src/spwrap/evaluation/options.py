@@ -101,6 +101,28 @@ class CrosstestOptions(ExecutorOptions, _CrosstestKeys):
     pass
 
 
+def _names(value: Any) -> Any:
+    """``"random,bots"`` -> ``["random", "bots"]``."""
+    if isinstance(value, str):
+        return [v.strip() for v in value.split(",") if v.strip()]
+    return value
+
+
+class GauntletOptions(ExecutorOptions, MatchOptions):
+    """``spwrap gauntlet RUN every=1 episodes=20 references=random,bots``."""
+
+    every: int = Field(1, ge=1, description="every k-th version of each team, plus the last")
+    episodes: int = Field(20, ge=1, description="episodes per match (per version and reference)")
+    references: list[str] = Field(
+        default_factory=lambda: ["random", "bots"],
+        min_length=1,
+        description="what every version plays: random (a uniformly random policy), bots "
+        "(every scripted bot of the pack) or a bot's name; comma-separated",
+    )
+
+    _split_references = field_validator("references", mode="before")(_names)
+
+
 class ReportOptions(_TournamentKeys):
     search_radius: int = Field(3, ge=1)
     out: str | None = Field(

@@ -25,6 +25,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from spwrap.evaluation.gauntlet import GauntletCurve
 from spwrap.evaluation.tournament import TournamentMatrix, short_label
 from spwrap.storage.store import RunStore
 
@@ -338,3 +339,25 @@ def trajectory_plot(
     ax.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def gauntlet_plots(curves: Sequence[GauntletCurve], folder: Path) -> list[Path]:
+    """One figure per team, ``gauntlet_<team>.png``: its win rate against each reference
+    over training (x: the picked versions in training order)."""
+    paths = []
+    for c in curves:
+        fig = Figure(figsize=(max(5.0, 0.35 * len(c.versions) + 3), 3.6))
+        ax = fig.subplots()
+        x = np.arange(len(c.versions))
+        for ref in c.references:
+            ax.plot(x, c.win[ref], marker="o", ms=3, lw=1.4, label=f"vs {ref}")
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xticks(x, [short_label(p) for p in c.versions], rotation=60, fontsize=7)
+        ax.set_xlabel(f"{c.team} version (training order)")
+        ax.set_ylabel("win rate")
+        ax.set_title(f"gauntlet: {c.team} against fixed references", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        paths.append(_save(fig, Path(folder) / f"gauntlet_{c.team}.png"))
+    return paths

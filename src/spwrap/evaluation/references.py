@@ -101,7 +101,8 @@ def reference_sha256(name: str, pack: EnvPack, params: object) -> str:
         code = _package_version(RandomPolicy.__module__)
     else:
         factory = pack.scripted_opponents(params)[name]
-        code = _package_version(getattr(factory, "__module__", None) or type(pack).__module__)
+        fn = getattr(factory, "func", factory)  # a functools.partial names its function
+        code = _package_version(getattr(fn, "__module__", None) or type(pack).__module__)
     data = {"reference": name, "pack": pack.name, "code": code}
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
