@@ -28,7 +28,6 @@ from spwrap.config import (
     parse_overrides,
     resolve,
 )
-from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry, get_registry
 
@@ -84,6 +83,8 @@ def _load_with_env(
 ) -> ResolvedConfig:
     """The config of :func:`run` with ``env_fn`` and ``teams`` under the file and the
     overrides (which may not name another env)."""
+    from spwrap.envref import env_ref
+
     lib: dict[str, Any] = {}
     if env_fn is not None:
         lib["env"] = env_ref(env_fn).config()
@@ -146,17 +147,11 @@ def resume(
 def _refuse_wrapper_run(run_dir: Path) -> None:
     """A run a :class:`~spwrap.wrapper.SelfPlayWrapper` made has no trainer phases: resume
     would start it over and drop its versions."""
-    from spwrap.storage.store import RunStore
-    from spwrap.wrapper import ORIGIN, ORIGIN_KEY
+    from spwrap.wrapper_run import ORIGIN, made_by
 
     if not (run_dir / "run.db").is_file():
         return  # the trainer says what is wrong
-    store = RunStore.reader(run_dir / "run.db")
-    try:
-        made_by = store.meta(ORIGIN_KEY)
-    finally:
-        store.close()
-    if made_by == ORIGIN:
+    if made_by(run_dir) == ORIGIN:
         raise RunStateError(
             f"{run_dir} was made by SelfPlayWrapper in a training loop of its own: continue "
             f"it with SelfPlayWrapper.open({str(run_dir)!r}), not spwrap resume"

@@ -7,29 +7,15 @@ same ``run.db`` (versions, episodes, picks), ``config.yaml``, ``archive/`` and
 ``crosstest``, ``report`` and ``play`` work on it. The env is recorded by module and function
 (:mod:`spwrap.envref`), as the ``pettingzoo`` env pack names one.
 
-Example:
-    >>> from functools import partial
-    >>> from mpe2 import simple_tag_v3
-    >>> from stable_baselines3 import A2C, PPO
-    >>> from spwrap import SelfPlayWrapper
-    >>> env_fn = partial(simple_tag_v3.parallel_env, continuous_actions=True)
-    >>> sp = SelfPlayWrapper(env_fn, teams={"predator": "adversary_*", "prey": "agent_*"},
+Example (README "As a library" has the whole loop):
+    >>> sp = SelfPlayWrapper(env_fn, {"predator": "adversary_*", "prey": "agent_*"},
     ...                      sampler="pfsp", run_dir="runs/mine")  # doctest: +SKIP
-    >>> pred = PPO("MlpPolicy", sp.vec_env("predator"))  # doctest: +SKIP
-    >>> prey = A2C("MlpPolicy", sp.vec_env("prey"))  # doctest: +SKIP
-    >>> sp.add_version("predator", pred), sp.add_version("prey", prey)  # doctest: +SKIP
-    >>> for _ in range(10):  # doctest: +SKIP
-    ...     pred.learn(30_000, callback=sp.callback("predator", save_every=10_000))
-    ...     prey.learn(30_000, callback=sp.callback("prey", save_every=10_000))
-    >>> sp.close()  # doctest: +SKIP
+    >>> model = PPO("MlpPolicy", sp.vec_env("predator"))  # doctest: +SKIP
+    >>> model.learn(30_000, callback=sp.callback("predator", save_every=10_000))  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import json
-import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,74 +23,27 @@ from typing import Any, cast
 
 import numpy as np
 
-from spwrap.config import (
-    ResolvedConfig,
-    dump_yaml,
-    flatten,
-    load_file,
-    normalize,
-    resolve,
-    run_identity,
-)
+from spwrap.config import ResolvedConfig, normalize, resolve
 from spwrap.envcopy import make_pack_env, team_space
 from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.freeze import freeze_model
-from spwrap.pool import ENSEMBLE_SEP, ArchivePool, Evaluator, PickContext
+from spwrap.pool import ArchivePool, PickContext
 from spwrap.registry import Registry, get_registry
 from spwrap.samplers import SamplerParams
-from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.storage.archive import Archive, atomic_write
+from spwrap.storage.archive import Archive
 from spwrap.storage.lock import RunLock
 from spwrap.storage.store import EpisodeRow, RunStore
 from spwrap.teams import TeamSpec
-from spwrap.trust import no_imports_from
 from spwrap.wrapper_callback import SelfPlayCallback, summarize
-
-#: ``run.db`` meta key that marks a run made by the wrapper (``spwrap run`` runs lack it).
-ORIGIN_KEY = "made_by"
-ORIGIN = "SelfPlayWrapper"
-#: ``run.db`` meta key holding each team's pool state (sampler state, generator).
-POOLS_KEY = "wrapper_pools"
-#: Columns of ``metrics.csv``: the trainer's, one row per version a team trained to.
-METRIC_FIELDS = [
-    "round",
-    "team",
-    "population",
-    "version",
-    "timesteps",
-    "episodes",
-    "win_rate",
-    "draw_rate",
-    "mean_reward",
-    "mean_ep_length",
-    "elo",
-    "seconds",
-]
-
-
-class WrapperVecEnv(SelfPlayVecEnv):
-    """The :class:`SelfPlayVecEnv` of one team of a :class:`SelfPlayWrapper`: it also hands
-    every finished episode to the wrapper, which stores it in the run's episode log."""
-
-    def __init__(self, owner: SelfPlayWrapper, team: str, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.owner = owner
-        self.team_name = team
-        self.transitions = 0
-
-    def reset(self) -> np.ndarray:
-        self.owner._before_reset(self.team_name)
-        return super().reset()
-
-    def step_wait(self) -> Any:
-        self.owner._turn(self.team_name)
-        obs, rewards, dones, infos = super().step_wait()
-        self.transitions += self.num_envs
-        for i in np.flatnonzero(dones):
-            if i % self.k == 0:  # one outcome per finished copy
-                self.owner._record(self.team_name, infos[i]["outcome"], self.transitions)
-        return obs, rewards, dones, infos
+from spwrap.wrapper_env import WrapperVecEnv, count_outcome, online_tournament, win_stats
+from spwrap.wrapper_run import (
+    POOLS_KEY,
+    check_identity,
+    create_store,
+    load_wrapper_config,
+    write_metrics,
+)
 
 
 @dataclass
@@ -182,41 +121,16 @@ class SelfPlayWrapper:
                 (continue those with ``spwrap resume``).
         """
         run_dir = Path(run_dir)
-        no_imports_from(run_dir)  # a module shipped inside the run is never imported
-        if not (run_dir / "run.db").is_file() or not (run_dir / "config.yaml").is_file():
-            raise RunStateError(
-                f"{run_dir} is not a spwrap run (no run.db and config.yaml); make one with "
-                f"SelfPlayWrapper(env_fn, teams, run_dir=...)"
-            )
-        reader = RunStore.reader(run_dir / "run.db")  # a spwrap database, as readers see it
-        try:
-            made_by = reader.meta(ORIGIN_KEY)
-        finally:
-            reader.close()
-        if made_by != ORIGIN:
-            raise RunStateError(
-                f"{run_dir} was made by spwrap run, not by SelfPlayWrapper: continue it "
-                f"with spwrap resume {run_dir} (its phases would lose versions added here)"
-            )
-        tree = load_file(run_dir / "config.yaml")
-        tree["run_dir"] = str(run_dir)
         self = cls.__new__(cls)
-        self._setup(resolve(tree, registry or get_registry()))
+        self._setup(load_wrapper_config(run_dir, registry or get_registry()))
         self.lock.acquire()
         try:
             self.store = RunStore(run_dir / "run.db")
-            old, new = flatten(self.store.meta("config") or {}), flatten(run_identity(self.cfg))
-            # A key spwrap added since, with its default, is not an edit.
-            edited = sorted(k for k in old if old[k] != new.get(k, old[k]) or k not in new)
-            if edited:
-                raise RunStateError(
-                    f"{run_dir}/config.yaml differs from the config the run was made with "
-                    f"({', '.join(edited[:4])}); restore it"
-                )
+            check_identity(self.store, self.cfg)
             self.archive = Archive(run_dir, self.store, cache_size=self.cfg.raw.opponent_cache)
             self.archive.verify()  # every version, before the run relies on one
             self.archive.discard_orphans()  # files of a version a killed wrapper never added
-            self._write_metrics()
+            write_metrics(self.store, self.run_dir, self.team_order)
         except BaseException:
             self.close()
             raise
@@ -261,19 +175,7 @@ class SelfPlayWrapper:
             raise RunStateError(f"cannot create run directory {d}: {exc.strerror}") from None
         self.lock.acquire()
         try:
-            if (d / "run.db").exists():  # another process made it between check and lock
-                raise RunStateError(f"run directory {d} already holds a run")
-            new = d / ".run.db.new"  # renamed last: a folder with a run.db is a whole run
-            for leftover in (new, d / ".run.db.new-wal", d / ".run.db.new-shm"):
-                leftover.unlink(missing_ok=True)
-            store = RunStore(new)
-            store.set_meta("config", run_identity(self.cfg))
-            store.set_meta(ORIGIN_KEY, ORIGIN)
-            store.set_meta("status", "running")
-            store.close()
-            atomic_write(d / "config.yaml", dump_yaml(self.cfg.as_dict()).encode())
-            os.replace(new, d / "run.db")
-            self.store = RunStore(d / "run.db")
+            self.store = create_store(self.cfg)
             self.archive = Archive(d, self.store, cache_size=self.cfg.raw.opponent_cache)
         except BaseException:
             self.lock.release()
@@ -314,12 +216,12 @@ class SelfPlayWrapper:
             rngs,
             learner_team=team,
             population=0,
-            evaluator=self._evaluator(team),
+            evaluator=online_tournament(self, team),
         )
         saved = (self.store.meta(POOLS_KEY) or {}).get(team)
         if saved:
             pool.load_state_dict(saved)
-        pool.win_stats = self._win_stats(team)
+        pool.win_stats = win_stats(self.store, team)
         venv = WrapperVecEnv(
             self,
             team,
@@ -337,37 +239,6 @@ class SelfPlayWrapper:
         self._teams[team] = _Team(venv, pool, base_timesteps=max(done, default=0))
         self._set_context(team)
         return venv
-
-    def _evaluator(self, team: str) -> Evaluator:
-        """The online tournament of samplers that run one (``competitive``): the trainer's,
-        its matches stored in the run's evaluation cache at once."""
-        from spwrap.evaluation.matches import save_results
-        from spwrap.training.phase import PhaseEvaluator
-
-        seed = self.cfg.raw.seed
-        tournament = PhaseEvaluator(self.run_dir, self.archive, team, 0, self.team_order, seed)
-
-        def evaluate(opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
-            if self.archive.latest(team) is None:
-                raise RunStateError(
-                    f"sampler {self.cfg.sampler.name!r} plays {team!r}'s newest version "
-                    f"against {opp_team!r}'s: add one with sp.add_version({team!r}, model) "
-                    f"before training {team!r}"
-                )
-            self.flush()  # the matches open the run as a reader: it sees what is stored
-            scores = tournament(opp_team, version_ids, episodes)
-            if tournament.rows:
-                save_results(self.store, tournament.env, [r[1:] for r in tournament.rows])
-                tournament.rows = []
-            return scores
-
-        return evaluate
-
-    def _win_stats(self, team: str) -> dict[str, dict[str, tuple[int, int]]]:
-        stats: dict[str, dict[str, tuple[int, int]]] = {}
-        for row in self.store.episodes(team):
-            _count(stats, json.loads(row["opponents"]), row["winner"] == team)
-        return stats
 
     def next_round(self, team: str) -> int:
         """The round of ``team``'s next turn: its newest version's round + 1 (0 at first)."""
@@ -441,7 +312,7 @@ class SelfPlayWrapper:
                 self.store.add_picks(picks, conn)
                 self.store.set_meta(POOLS_KEY, states, conn)
             for o in t.pending:
-                _count(pool.win_stats, o["opponents"], o["winner"] == name)
+                count_outcome(pool.win_stats, o["opponents"], o["winner"] == name)
             t.pending = []
 
     # --- versions -----------------------------------------------------------------------
@@ -480,27 +351,12 @@ class SelfPlayWrapper:
         metrics = summarize(outcomes, team) | {"algo": arch.get("algo")}
         info = self.archive.add(team, 0, round, trained, tensors, arch, metrics)
         if round >= 0:
-            self._write_metrics()
+            write_metrics(self.store, self.run_dir, self.team_order)
         if team in self._teams:
             self._teams[team].since_version = []
         for t in self._teams:
             self._set_context(t)
         return info.id
-
-    def _write_metrics(self) -> None:
-        """``metrics.csv`` from the versions' metrics in ``run.db`` (one row per trained
-        version, in round and team order): rewritten whole, so a kill at any moment leaves
-        it matching the archive once the run is reopened."""
-        buf = io.StringIO(newline="")
-        w = csv.DictWriter(buf, fieldnames=METRIC_FIELDS)
-        w.writeheader()
-        order = {t: i for i, t in enumerate(self.team_order)}
-        trained = [v for v in self.store.versions() if v.round >= 0]
-        for v in sorted(trained, key=lambda v: (v.round, order.get(v.team, 0), v.idx)):
-            row = {"round": v.round, "team": v.team, "population": v.population}
-            row |= {"version": v.id, "timesteps": v.timesteps} | dict(v.metrics)
-            w.writerow({k: row.get(k, "") for k in METRIC_FIELDS})
-        atomic_write(self.run_dir / "metrics.csv", buf.getvalue().encode())
 
     def versions(self, team: str) -> list[str]:
         """The version ids of ``team``, oldest first."""
@@ -530,7 +386,6 @@ class SelfPlayWrapper:
                 for t in self._teams.values():
                     t.venv.close()
                 self.store.close()
-                self.lock.release()
         self.lock.release()
 
     def __enter__(self) -> SelfPlayWrapper:
@@ -547,11 +402,3 @@ def _patterns(team: str, value: str | Sequence[str]) -> list[str]:
             f"teams[{team!r}] needs agent ids or glob patterns, e.g. 'adversary_*'; got {value!r}"
         )
     return items
-
-
-def _count(stats: dict[str, dict[str, tuple[int, int]]], opponents: Any, won: bool) -> None:
-    """One episode more in a learner's wins and games against each opponent version."""
-    for team, label in opponents.items():
-        for vid in str(label).split(ENSEMBLE_SEP):
-            wins, games = stats.setdefault(team, {}).get(vid, (0, 0))
-            stats[team][vid] = (wins + int(won), games + 1)
