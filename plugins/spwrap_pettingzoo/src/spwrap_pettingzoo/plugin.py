@@ -6,6 +6,10 @@ subclass or a function named ``parallel_env`` or ``env``; nothing else is ever c
 factory gets ``env.kwargs`` and must return a PettingZoo ParallelEnv. Teams come from the config: ``teams.<team>=PATTERNS``.
 The winner is the ``winner`` key of the env's final infos if it sets one, else the team with
 the higher mean return.
+
+This is also how a run records an env made in Python: ``SelfPlayWrapper(env_fn, ...)`` and
+``spwrap.api.run(..., env_fn=...)`` write ``env_fn`` as ``env.module=MODULE:NAME`` and
+``env.kwargs`` (:mod:`spwrap.envref`), and accept only the factories this contract calls.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pettingzoo import ParallelEnv
 from pydantic import Field
 
 from spwrap.envpack import EnvPack
+from spwrap.envref import FACTORY_NAMES as ENVREF_FACTORY_NAMES
 from spwrap.errors import ConfigError
 from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
@@ -36,8 +41,9 @@ class PettingZooParams(PluginParams):
     kwargs: dict[str, Any] = Field(default_factory=dict, description="arguments of the factory")
 
 
-#: Function names accepted as env factories (PettingZoo's conventions).
-FACTORY_NAMES = ("parallel_env", "env")
+#: Function names accepted as env factories (PettingZoo's conventions); one list with the
+#: one :mod:`spwrap.envref` records an ``env_fn`` by.
+FACTORY_NAMES = ENVREF_FACTORY_NAMES
 
 
 def resolve_factory(spec: str) -> Callable[..., Any]:
