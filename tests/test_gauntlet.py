@@ -156,3 +156,15 @@ def test_arena_gauntlet_plays_its_bots(tmp_path):
     assert res.played == 2 * 2 * 3  # two versions of each team, three references
     assert {c.team for c in res.curves} == {"predator", "prey"}
     assert gauntlet(d, "episodes=1", "env.max_cycles=60").played == 0
+
+
+def test_the_report_includes_the_gauntlet(toy_run):
+    out = toy_run / "report"
+    before = commands.report([toy_run], ["episodes=1", f"out={out}"])
+    md = before.markdown.read_text()
+    assert "## Gauntlet" in md and "No gauntlet yet: spwrap gauntlet" in md
+    gauntlet(toy_run, "episodes=2")
+    res = commands.report([toy_run], ["episodes=1", f"out={out}"])
+    md = res.markdown.read_text()
+    assert "No gauntlet yet" not in md and "| prey version | vs random | vs still |" in md
+    assert toy_run / "figures" / "gauntlet_prey.png" in res.figures

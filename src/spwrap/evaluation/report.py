@@ -1,7 +1,8 @@
 """The report of one or several runs: one self-contained HTML file (every figure embedded as a
 base64 PNG, no external resource) and a Markdown summary next to it.
 
-Sections: config, training curves, master tournament (heatmaps, progress score), ratings
+Sections: config, training curves, master tournament (heatmaps, progress score), the last
+gauntlet (``spwrap gauntlet``: every version against fixed references), ratings
 (Elo, OpenSkill, Nash averaging, alpha-rank), opponent sampling, an episode's trajectories,
 and the crosstest when several runs are given. Matches come from the cache when they were
 played before, so a report after ``spwrap tournament`` plays nothing new.
@@ -30,6 +31,7 @@ from spwrap.errors import ConfigError
 from spwrap.evaluation import plots
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest, save_crosstest
 from spwrap.evaluation.evalrun import EvalRun
+from spwrap.evaluation.gauntlet import load_gauntlet
 from spwrap.evaluation.grouped import (
     GroupedCrosstest,
     group_rows,
@@ -179,6 +181,9 @@ def _run_sections(
         ["version", "Elo", "OpenSkill ordinal", "Nash mass", "Nash average", "alpha-rank"], rows
     )
 
+    gaunt = _gauntlet_section(run, head)
+    figures += [p_ for kind, x in gaunt.blocks if kind == "img" for p_ in [x[0]]]
+
     samp = Section(f"Opponent sampling{head}")
     for p_ in plots.sampling_heatmaps(run.store, figs):
         figures.append(p_)
@@ -201,7 +206,51 @@ def _run_sections(
         traj.p("The env exposes no trajectory of positions: no trajectory plot.")
     traj.img(path, "trajectories of the episode")
     figures += [p for p in (figs / "curves.png", figs / "ratings.png", path) if p and p.exists()]
-    return [cfg, curves, tour, rat, samp, traj], ratings, figures
+    return [cfg, curves, tour, gaunt, rat, samp, traj], ratings, figures
+
+
+def _gauntlet_section(run: EvalRun, head: str) -> Section:
+    """The run's last gauntlet (``RUN/evaluation/gauntlet.json``, from ``spwrap gauntlet``):
+    win rate of every picked version against each fixed reference, curves and table."""
+    sec = Section(f"Gauntlet{head}")
+    saved = load_gauntlet(run.dir)
+    if saved is None:
+        sec.p(
+            f"No gauntlet yet: spwrap gauntlet {run.dir} plays every version against a "
+            f"random policy and the pack's scripted bots (forgetting and cycling show there)."
+        )
+        return sec
+    opts = saved.get("options", {})
+    last = {t: max(d["rounds"], default=-1) for t, d in saved["teams"].items()}
+    now = {t: max((v.round for v in run.versions(t)), default=-1) for t in run.teams}
+    behind = [t for t in run.teams if now[t] > last.get(t, -1)]
+    sec.p(
+        f"From {run.dir / 'evaluation' / 'gauntlet.json'}: every={opts.get('every')}, "
+        f"{opts.get('episodes')} episodes a match, deterministic={opts.get('deterministic')}, "
+        f"env overrides {opts.get('env') or 'none'}; references: "
+        f"{', '.join(opts.get('references', []))}."
+        + (
+            f" The archive has trained further since ({', '.join(behind)}): run spwrap "
+            f"gauntlet {run.dir} again to add the new versions (the old matches come from "
+            f"the cache)."
+            if behind
+            else ""
+        )
+    )
+    for team, d in saved["teams"].items():
+        png = run.dir / "figures" / f"gauntlet_{team}.png"
+        if png.is_file():
+            sec.img(png, f"gauntlet of the {team}: win rate against each reference")
+        refs = list(d["references"])
+        labels = [f"v{i} {'init' if r < 0 else f'r{r}'}" for i, r in zip(d["idx"], d["rounds"])]
+        sec.table(
+            [f"{team} version", *[f"vs {r}" for r in refs]],
+            [
+                [lab, *[_f(d["references"][r]["win_rate"][k]) for r in refs]]
+                for k, lab in enumerate(labels)
+            ],
+        )
+    return sec
 
 
 def _crosstest_section(
