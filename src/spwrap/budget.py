@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from spwrap.errors import ConfigError
 
@@ -85,7 +85,7 @@ class MemoryEstimate:
         return max(self.parts, key=lambda k: self.parts[k])
 
 
-def _ppo_n_steps(params: object, hint: int, slots: int) -> int:
+def _ppo_n_steps(params: Any, hint: int, slots: int) -> int:
     """The rollout length an on-policy backend uses (:func:`spwrap.backends.rollout_length`)."""
     from spwrap.backends import rollout_length
 
@@ -117,7 +117,7 @@ def estimate_memory(
     for team, size in team_sizes.items():
         choice = cfg.team_algos.get(team, cfg.algo)
         prefix = f"teams.{team}.algo" if team in cfg.team_algos else "algo"
-        params = choice.params
+        params: Any = choice.params  # a backend's own model: read by the fields it has
         slots = n_envs * max(1, int(size))
         obs, act = _size(obs_shapes.get(team)), _size(action_shapes.get(team))
         if "buffer_size" in type(params).model_fields:
@@ -159,7 +159,7 @@ def _meminfo() -> dict[str, int]:
 def machine_memory() -> tuple[int | None, int | None]:
     """``(available, RAM + swap)`` in bytes, or ``(None, None)`` where it cannot be read."""
     try:
-        import psutil  # type: ignore[import-not-found]
+        import psutil
     except ImportError:
         psutil = None
     if psutil is not None:

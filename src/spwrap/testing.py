@@ -69,7 +69,7 @@ def check_env_pack(
     probe = pack.make_env(params)
     teams = pack.team_spec(params).resolve(probe.possible_agents)
     for team in teams:
-        opponents = {
+        opponents: dict[str, Opponent] = {
             t: RandomOpponent(probe.action_space(agents[0]), seed=0)
             for t, agents in teams.items()
             if t != team
@@ -82,11 +82,11 @@ def check_env_pack(
             outcome=pack.outcome,
         )
         venv.seed(0)
-        obs = venv.reset()
-        assert obs.shape == (venv.num_envs, *venv.observation_space.shape)
+        obs = np.asarray(venv.reset())
+        assert obs.shape == (venv.num_envs, *_shape(venv.observation_space))
         for _ in range(steps):
             actions = np.stack([venv.action_space.sample() for _ in range(venv.num_envs)])
-            obs, rewards, dones, infos = venv.step(actions)
+            _, rewards, dones, infos = venv.step(actions)
             assert np.all(np.isfinite(rewards)), "rewards must be finite"
             for done, info in zip(dones, infos):
                 if done:
@@ -168,22 +168,23 @@ def check_batched_core(
         )
     teams = pack.team_spec(params).resolve(probe.possible_agents)
     probe.close()
+    space = core.action_space
     _check_core_seeding(pack, params, teams, copies, seed, atol)
     finished = 0
     for learner in teams:
 
-        def pool(learner: str = learner, space: gym.Space = core.action_space) -> FixedOpponents:
-            return FixedOpponents(
-                {
-                    t: RandomOpponent(space, seed=seed + 1 + i)
-                    for i, t in enumerate(teams)
-                    if t != learner
-                }
-            )
+        def pool(learner: str = learner, space: gym.Space[Any] = space) -> FixedOpponents:
+            opponents: dict[str, Opponent] = {
+                t: RandomOpponent(space, seed=seed + 1 + i)
+                for i, t in enumerate(teams)
+                if t != learner
+            }
+            return FixedOpponents(opponents)
 
         single = SelfPlayVecEnv(
             [lambda: pack.make_env(params)] * copies, teams, learner, pool(), outcome=pack.outcome
         )
+        assert core is not None
         batched = BatchedSelfPlayVecEnv(core, teams, learner, pool())
         single.seed(seed)
         batched.seed(seed)
@@ -199,7 +200,9 @@ def check_batched_core(
             o1, r1, d1, i1 = single.step(actions)
             o2, r2, d2, i2 = batched.step(actions)
             at = f"learner {learner!r}, step {step}"
-            np.testing.assert_allclose(o1, o2, atol=atol, err_msg=f"{at}: observations")
+            np.testing.assert_allclose(
+                np.asarray(o1), np.asarray(o2), atol=atol, err_msg=f"{at}: observations"
+            )
             np.testing.assert_allclose(r1, r2, atol=atol, err_msg=f"{at}: rewards")
             np.testing.assert_array_equal(d1, d2, err_msg=f"{at}: dones")
             for slot in np.flatnonzero(d1):
@@ -262,6 +265,11 @@ def _check_core_seeding(
     np.testing.assert_allclose(
         first[0], first[1], atol=atol, err_msg="two cores seeded alike reset differently"
     )
+
+
+def _shape(space: gym.Space[Any]) -> tuple[int, ...]:
+    assert space.shape is not None, f"{space} has no shape"
+    return tuple(space.shape)
 
 
 def _numbers(x: Any) -> list[float]:
@@ -453,7 +461,7 @@ def _check_backend_on(
     policy = FrozenPolicy(tensors, arch, seed=seed)
     obs = (
         np.random.default_rng(seed)
-        .uniform(-1, 1, (5, *venv.observation_space.shape))
+        .uniform(-1, 1, (5, *_shape(venv.observation_space)))
         .astype(np.float32)
     )
     for deterministic in (True, False):

@@ -64,12 +64,11 @@ def _tensors(prefix: str, layers: list[th.nn.Linear]) -> dict[str, np.ndarray]:
 
 def _activation_name(seq: th.nn.Module) -> str:
     names = {cls: name for name, cls in _ACTIVATIONS.items()}
-    found = {
-        names.get(type(m))
+    found: set[str] = {
+        names[type(m)]
         for m in seq.modules()
-        if not isinstance(m, (th.nn.Linear, th.nn.Sequential))
+        if not isinstance(m, (th.nn.Linear, th.nn.Sequential)) and type(m) in names
     }
-    found.discard(None)
     if len(found) > 1:
         raise ConfigError(f"cannot export a policy that mixes activations {sorted(found)}")
     return found.pop() if found else "identity"
