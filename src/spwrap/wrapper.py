@@ -286,8 +286,8 @@ class SelfPlayWrapper:
         self._check_open()
         for name in [team] if team is not None else list(self._teams):
             t = self._teams.get(name)
-            if t is None:
-                continue
+            if t is None or not (t.pending or t.pool.picks):
+                continue  # nothing new: the samplers' state changes only with a pick
             pool = t.pool
             rnd, _, _, learner = pool.context
             rows = [
