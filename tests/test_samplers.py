@@ -8,6 +8,7 @@ probability below 1e-4 over all bins of all tests.
 
 from __future__ import annotations
 
+import pickle
 import types
 
 import numpy as np
@@ -84,6 +85,14 @@ def test_a_sampler_over_a_base_needs_the_registry_it_came_from():
     with pytest.raises(PluginError, match=r"registry.sampler\('ensemble'\)"):
         unbound.make({"base": "latest"})
     assert unbound.bound(BUILTINS.get).make({"base": "latest", "k": 2}).params.k == 2
+
+
+def test_a_bound_spec_pickles_with_its_lookup():
+    spec = pickle.loads(pickle.dumps(BUILTINS.get("population")))
+    s = spec.make({"base": "delta_uniform", "delta": 2, "population_size": 3})
+    assert type(s.base).__name__ == "DeltaUniform" and s.base.scale == 3
+    with pytest.raises(PluginError, match="did you mean 'uniform'"):
+        spec.make({"base": "unifrom"})
 
 
 def test_latest_and_uniform():

@@ -86,6 +86,23 @@ class Catalog(Generic[T]):
         return name in self._entries
 
 
+class SamplerTable:
+    """The sampler specs of one registry by name, as the lookup its specs are bound to.
+
+    Plain data (no plugin manager), so a bound spec pickles and copies with the table it
+    finds its base samplers in.
+    """
+
+    def __init__(self) -> None:
+        self.specs: dict[str, SamplerSpec] = {}
+
+    def __call__(self, name: str) -> SamplerSpec:
+        try:
+            return self.specs[name]
+        except KeyError:
+            raise PluginError(unknown_name_message("sampler", name, self.specs)) from None
+
+
 class Registry:
     """Every sampler, backend and env pack that the loaded plugins register."""
 
@@ -107,8 +124,10 @@ class Registry:
                     catalog.add(Entry(item.name, catalog.kind, item, package, version))
         # A sampler over a base sampler finds its base here, in this registry: never in
         # another one (a plugin's sampler as ``sampler.base`` validates and builds alike).
+        lookup = SamplerTable()
         for entry in self.samplers.entries():
-            self.samplers.replace(entry.name, entry.item.bound(self.sampler))
+            lookup.specs[entry.name] = entry.item.bound(lookup)
+            self.samplers.replace(entry.name, lookup.specs[entry.name])
 
     def sampler(self, name: str) -> SamplerSpec:
         return self.samplers.get(name)
