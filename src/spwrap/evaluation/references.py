@@ -46,6 +46,9 @@ class RandomPolicy:
     def __init__(self, action_space: gym.Space, seed: int) -> None:
         self.space = action_space
         self.rng = np.random.default_rng(seed)
+        if isinstance(action_space, gym.spaces.Box):  # unbounded sides: [-1, 1]
+            self.low = np.where(np.isfinite(action_space.low), action_space.low, -1.0)
+            self.high = np.where(np.isfinite(action_space.high), action_space.high, 1.0)
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         n = len(obs)
@@ -57,9 +60,7 @@ class RandomPolicy:
         if isinstance(sp, gym.spaces.MultiBinary):
             return self.rng.integers(2, size=(n, *np.atleast_1d(sp.n)))
         if isinstance(sp, gym.spaces.Box):
-            low = np.where(np.isfinite(sp.low), sp.low, -1.0)
-            high = np.where(np.isfinite(sp.high), sp.high, 1.0)
-            return self.rng.uniform(low, high, size=(n, *sp.shape)).astype(sp.dtype)
+            return self.rng.uniform(self.low, self.high, size=(n, *sp.shape)).astype(sp.dtype)
         raise ConfigError(
             f"the random reference cannot act in a {type(sp).__name__} action space; "
             f"use references=bots"
