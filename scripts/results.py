@@ -1,0 +1,130 @@
+"""Write a sweep's results page: ``OUT/results.md`` and its figures, no number typed by hand.
+
+Usage::
+
+    python scripts/results.py SWEEP [--out docs] [--discussion FILE] [--episodes N]
+                              [--every K] [--env KEY=VALUE ...]
+
+It runs, on every finished run of the sweep, the gauntlet (``spwrap gauntlet RUN``) and
+the master tournament (``spwrap tournament RUN``), then the grouped crosstest of the sweep
+(``SWEEP/crosstest.json``). Matches are cached in each run's ``run.db``, so a second call
+plays nothing new and only rewrites the page. Evaluation writes only into the runs'
+``evaluation/`` and ``figures/`` folders and their match cache, and into ``OUT``.
+
+The page (``OUT/results.md``, figures in ``OUT/figures/``): the crosstest gain of each group
+(each sampler, in a ``sampler x seed`` grid) with its 95% interval over seeds and the
+ranking; the progress score of each group's runs; the gauntlet curves per team (mean over
+seeds); one run's tournament heatmap and a GIF of its latest versions; wall time and steps
+from the runs' own records; the machine; the sweep's config; this command.
+
+``--discussion FILE`` includes a human's markdown verbatim under "Discussion". It must not
+carry numbers: a digit outside a code span or code block is refused with one line (the
+numbers are in the generated tables, where they cannot go stale).
+
+Example::
+
+    spwrap sweep --config examples/thesis/arena-small.yaml sweep_dir=sweeps/thesis-arena-small
+    python scripts/results.py sweeps/thesis-arena-small --out docs --discussion notes.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from spwrap.config import parse_value
+from spwrap.errors import ConfigError, SpwrapError
+
+PROG = "python scripts/results.py"
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="Evaluate a sweep (cached) and write OUT/results.md and OUT/figures/.",
+        epilog="--discussion FILE must carry no digits outside `code` spans and code "
+        "blocks: the numbers are in the generated tables; a file with one is refused.",
+    )
+    p.add_argument("sweep", type=Path, help="the sweep directory (holds sweep.yaml)")
+    p.add_argument("--out", type=Path, default=Path("docs"), help="folder of results.md")
+    p.add_argument(
+        "--discussion",
+        type=Path,
+        default=None,
+        help="markdown included verbatim under Discussion (no numbers outside code spans)",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="episodes per match of the gauntlet, tournament and crosstest "
+        "(default: each one's own: 20, 3, 3)",
+    )
+    p.add_argument(
+        "--every",
+        type=int,
+        default=None,
+        help="every k-th version in the gauntlet and the tournament (default: 1 and 3)",
+    )
+    p.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="evaluation override of the env's parameters (default: randomize=true "
+        "where the pack has it); repeatable",
+    )
+    return p
+
+
+def _env(pairs: Sequence[str]) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for item in pairs:
+        key, sep, value = item.partition("=")
+        key = key.strip().removeprefix("env.")
+        if not sep or not key:
+            raise ConfigError(f"--env {item!r}: expected KEY=VALUE, e.g. --env randomize=true")
+        out[key] = parse_value(value)
+    return out
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """The command that regenerates the page with the same settings."""
+    parts = [*shlex.split(PROG), str(args.sweep), "--out", str(args.out)]
+    if args.discussion is not None:
+        parts += ["--discussion", str(args.discussion)]
+    if args.episodes is not None:
+        parts += ["--episodes", str(args.episodes)]
+    if args.every is not None:
+        parts += ["--every", str(args.every)]
+    for e in args.env:
+        parts += ["--env", e]
+    return shlex.join(parts)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; a :class:`~spwrap.errors.SpwrapError` is one ``error:`` line, exit 1."""
+    args = parser().parse_args(argv)
+    from spwrap.evaluation.results import evaluate_sweep, read_discussion
+    from spwrap.evaluation.results_page import write_results
+
+    try:
+        for name, v in (("--episodes", args.episodes), ("--every", args.every)):
+            if v is not None and v < 1:
+                raise ConfigError(f"{name} {v}: must be a positive integer")
+        discussion = read_discussion(args.discussion) if args.discussion is not None else None
+        env = _env(args.env)
+        ev = evaluate_sweep(args.sweep, args.episodes, args.every, env, log=print)
+        page = write_results(ev, args.out, command_line(args), discussion)
+    except SpwrapError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {page.markdown} and {len(page.figures)} figures under {args.out / 'figures'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
