@@ -30,7 +30,7 @@ from spwrap import api
 try:  # typer vendors click since 0.2x; its usage errors derive from TyperException
     from typer import TyperException as CliError
 except ImportError:  # pragma: no cover - older typer on real click
-    from click import ClickException as CliError
+    from click import ClickException as CliError  # type: ignore[assignment]
 from spwrap.errors import ConfigError, SpwrapError
 
 app = typer.Typer(
@@ -318,11 +318,9 @@ def sweep(
         highlight=False,
     )
     if res.crosstest is not None:
-        try:  # the other half of the grouped crosstest (spwrap.evaluation.grouped)
-            from spwrap.evaluation.grouped import rich_grouped_tables
-        except ImportError:
-            rich_grouped_tables = None
-        for table in rich_grouped_tables(res.crosstest) if rich_grouped_tables else []:
+        from spwrap.evaluation.grouped import rich_grouped_tables
+
+        for table in rich_grouped_tables(res.crosstest):
             out.print(table)
         out.print(f"grouped crosstest: {res.dir / 'crosstest.json'}", markup=False, highlight=False)
     elif res.crosstest_note and res.crosstest_note != "crosstest=false":
@@ -402,10 +400,12 @@ class EpisodeProgress:
             return None
         self.progress.start()
 
+        progress = self.progress
+
         def update(done: int, total: int) -> None:
             if self.task is None:
-                self.task = self.progress.add_task("episodes", total=total)
-            self.progress.update(self.task, completed=done, total=total)
+                self.task = progress.add_task("episodes", total=total)
+            progress.update(self.task, completed=done, total=total)
 
         return update
 

@@ -281,10 +281,10 @@ def play(
         rec.gif = save_gif(rec.frames, gif, fps=fps) if gif is not None else None
         if trajectory is not None:
             title = " vs ".join(p.version for p in rec.players.values())
+            traj = rec.trajectory
+            assert traj is not None  # checked above
             rec.trajectory_plot = _atomic_plot(
-                lambda tmp: trajectory_plot(
-                    rec.trajectory, run.env.teams, tmp, rec.trajectory_dims, title
-                ),
+                lambda tmp: trajectory_plot(traj, run.env.teams, tmp, rec.trajectory_dims, title),
                 Path(trajectory),
             )
     return rec

@@ -107,7 +107,7 @@ class MeanCI:
         return "undefined (n=1)" if iv is None else f"[{iv[0]:+.3f}, {iv[1]:+.3f}]"
 
 
-def mean_ci(values: Sequence[float], level: float = 0.95) -> MeanCI:
+def mean_ci(values: Sequence[float] | np.ndarray, level: float = 0.95) -> MeanCI:
     """Mean and Student-t confidence interval of ``values`` (at least one).
 
     Example:

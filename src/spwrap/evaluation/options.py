@@ -80,7 +80,9 @@ class ExecutorOptions(_Options):
         ge=1,
         description="workers at once (default: the cores, or Ray's CPUs / ray.num_cpus_per_task)",
     )
-    ray: RayOptions = Field(default_factory=RayOptions, description="executor=ray settings")
+    ray: RayOptions = Field(
+        default_factory=lambda: RayOptions.model_validate({}), description="executor=ray settings"
+    )
 
 
 class _TournamentKeys(MatchOptions):
@@ -170,7 +172,8 @@ def parse_options(args: Sequence[str] | Mapping[str, Any], model: type[M], comma
 
 def split_runs_and_options(args: Sequence[str]) -> tuple[list[str], list[str]]:
     """Split ``RUN_1 RUN_2 episodes=3`` into run directories and ``key=value`` options."""
-    runs, opts = [], []
+    runs: list[str] = []
+    opts: list[str] = []
     for a in args:
         key, sep, _ = a.partition("=")
         dotted = all(part.isidentifier() for part in key.split("."))

@@ -196,8 +196,8 @@ def save_gif(
     for f in frames:
         img = Image.fromarray(np.ascontiguousarray(f[..., :3]))
         if scale > 1:
-            img = img.resize((w * scale, h * scale), Image.NEAREST)
-        images.append(img.convert("P", palette=Image.ADAPTIVE))
+            img = img.resize((w * scale, h * scale), Image.Resampling.NEAREST)
+        images.append(img.convert("P", palette=Image.Palette.ADAPTIVE))
     buf = io.BytesIO()
     images[0].save(
         buf,

@@ -157,8 +157,8 @@ def _run_sections(
     mass: dict[str, dict[str, float]] = {}
     for name, d in ratings.nash.items():
         mass[f"Nash {name}"] = d["mass"]
-    for name, d in ratings.alpha_rank.items():
-        mass[f"alpha-rank {name}"] = d
+    for name, ar_d in ratings.alpha_rank.items():
+        mass[f"alpha-rank {name}"] = ar_d
     path = plots.ratings_plot(ratings.elo, order, mass, figs / "ratings.png")
     rat.img(path, "Elo per version and equilibrium mass")
     rows = []
@@ -603,8 +603,8 @@ def build_sweep_report(
 
     played = cr.played
     rats: list[RunRatings] = []
-    for r, tres in zip(runs, tours):
-        secs, rr, figs = _run_sections(r, opts, r.name, tres)
+    for run, tres in zip(runs, tours):
+        secs, rr, figs = _run_sections(run, opts, run.name, tres)
         sections += secs
         figures += figs
         rats.append(rr)
