@@ -108,7 +108,8 @@ def open_run_config(
 
 def run_teams(cfg: ResolvedConfig, params: Any = None) -> dict[str, list[str]]:
     """Team -> agent ids of the run's env (``teams.*.agents`` of the config, else the pack's
-    team spec), in ``team_order`` when the config gives one.
+    team spec), in the order the spec resolves them (``team_order`` is the caller's: the
+    trainer checks it, evaluation plays in it).
 
     Args:
         cfg: the run's resolved config.
@@ -128,6 +129,4 @@ def run_teams(cfg: ResolvedConfig, params: Any = None) -> dict[str, list[str]]:
     for t in cfg.raw.teams:
         if t not in teams:
             raise TeamSpecError(f"teams.{t}: no such team; teams: " + ", ".join(nearest(t, teams)))
-    order = [t for t in (cfg.raw.team_order or []) if t in teams]
-    order += [t for t in teams if t not in order]
-    return {t: teams[t] for t in order}
+    return teams

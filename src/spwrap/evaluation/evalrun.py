@@ -139,7 +139,9 @@ def env_context(cfg: ResolvedConfig, overrides: Mapping[str, Any] | None = None)
     """The :class:`EnvContext` of a run's config, with evaluation env ``overrides``."""
     params, changed = env_params(cfg, overrides)
     check = bool(getattr(cfg.raw, "check_finite", True))
-    return EnvContext(cfg.env.item, params, run_teams(cfg, params), check, changed or None)
+    teams = run_teams(cfg, params)
+    order = cfg.raw.team_order or list(teams)
+    return EnvContext(cfg.env.item, params, {t: teams[t] for t in order}, check, changed or None)
 
 
 class EvalRun:
