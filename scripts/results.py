@@ -117,7 +117,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError(f"{name} {v}: must be a positive integer")
         discussion = read_discussion(args.discussion) if args.discussion is not None else None
         env = _env(args.env)
-        ev = evaluate_sweep(args.sweep, args.episodes, args.every, env, log=print)
+        ev = evaluate_sweep(
+            args.sweep, args.episodes, args.every, env, log=lambda line: print(line, flush=True)
+        )
         page = write_results(ev, args.out, command_line(args), discussion)
     except SpwrapError as exc:
         print(f"error: {exc}", file=sys.stderr)

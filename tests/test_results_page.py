@@ -1,0 +1,213 @@
+"""``scripts/results.py SWEEP``: the results page of a sweep, every number from its
+evaluation, figures beside it, a second call from the cache, a discussion without numbers."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from spwrap import api
+from spwrap.errors import ConfigError
+from spwrap.evaluation.grouped import mean_ci
+from spwrap.evaluation.results import check_discussion
+from spwrap.sweep_spec import Sweep, SweepRun
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1"]
+SAMPLERS = ("uniform", "latest")
+SEEDS = (0, 1)
+BASE = {"env": {"name": "toy"}, "rounds": 2, "steps_per_round": 64}
+EVAL = ["--episodes", "2", "--every", "1"]
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("results_script", ROOT / "scripts/results.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+results = _script()
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("sweep")
+    runs = []
+    for s in SAMPLERS:
+        for k in SEEDS:
+            name = f"sampler-{s}_seed-{k}"
+            api.run([*TINY, f"sampler={s}", f"seed={k}", f"run_dir={d / name}"])
+            runs.append(SweepRun(name, {"sampler": s, "seed": k}, d / name))
+    grid = {"sampler": list(SAMPLERS), "seed": list(SEEDS)}
+    (d / "sweep.yaml").write_text(
+        yaml.safe_dump(Sweep(d, BASE, grid, runs).as_dict(), sort_keys=False)
+    )
+    return d
+
+
+@pytest.fixture(scope="module")
+def page(sweep, tmp_path_factory):
+    out = tmp_path_factory.mktemp("docs")
+    assert results.main([str(sweep), "--out", str(out), *EVAL]) == 0
+    return out
+
+
+def section(md: str, title: str) -> str:
+    return md.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
+
+
+def table(text: str) -> list[list[str]]:
+    """The body rows of the first table in ``text``."""
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("|"))
+    rows = []
+    for ln in lines[start + 2 :]:
+        if not ln.startswith("|"):
+            break
+        rows.append([c.strip() for c in ln.strip().strip("|").split("|")])
+    return rows
+
+
+def match_rows(sweep: Path) -> dict[str, tuple[int, str]]:
+    out = {}
+    for db in sorted(sweep.glob("*/run.db")):
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as conn:
+            out[db.parent.name] = conn.execute(
+                "SELECT count(*), max(updated_at) FROM matches"
+            ).fetchone()
+    return out
+
+
+def test_the_page_has_the_grouped_crosstest_numbers(sweep, page):
+    md = (page / "results.md").read_text()
+    saved = json.loads((sweep / "crosstest.json").read_text())
+    rows = {r[1]: r for r in table(section(md, "Crosstest: gain per group"))}
+    assert set(rows) == {f"sampler={s}" for s in SAMPLERS}
+    teams = saved["teams"]
+    for g in saved["groups"]:
+        row = rows[g["label"]]
+        assert row[0] == str(g["rank"]) and row[2] == str(g["n"]) == "2"
+        assert row[3] == f"{g['gain']['mean']:.3f}"
+        assert row[4] == f"[{g['gain']['low']:.3f}, {g['gain']['high']:.3f}]"
+        for k, t in enumerate(teams):
+            tg = g["team_gains"][t]
+            assert row[5 + 2 * k] == f"{tg['mean']:.3f}"
+            assert row[6 + 2 * k] == f"[{tg['low']:.3f}, {tg['high']:.3f}]"
+    ranking = "; ".join(
+        f"{g['rank']}. {g['label']} ({g['gain']['mean']:.3f})" for g in saved["groups"]
+    )
+    assert f"Ranking: {ranking}" in md
+    # the progress score of each group: mean and interval over its runs' tournaments
+    prog = {r[0]: r for r in table(section(md, "Progress score per group"))}
+    for g in saved["groups"]:
+        vals = [
+            json.loads((sweep / n / "evaluation/tournament.json").read_text())["matrices"][0][
+                "progress"
+            ]
+            for n in g["runs"]
+        ]
+        st = mean_ci(vals)
+        assert prog[g["label"]][3] == f"{st.mean:.3f}"
+        assert st.interval is not None
+        assert prog[g["label"]][4] == f"[{st.interval[0]:.3f}, {st.interval[1]:.3f}]"
+    # the gauntlet's last version, mean over seeds, from each run's gauntlet.json
+    gt = table(section(md, "Gauntlet: against fixed references"))
+    for g in saved["groups"]:
+        for team in teams:
+            runs = [
+                json.loads((sweep / n / "evaluation/gauntlet.json").read_text()) for n in g["runs"]
+            ]
+            for ref in runs[0]["teams"][team]["references"]:
+                last = [r["teams"][team]["references"][ref]["win_rate"][-1] for r in runs]
+                row = next(r for r in gt if r[:3] == [g["label"], team, ref])
+                assert row[5] == f"{np.mean(last):.3f}"
+    # wall time and steps from the runs' own metrics.csv
+    tm = {r[0]: r for r in table(section(md, "Wall time and steps"))}
+    for g in saved["groups"]:
+        for n in g["runs"]:
+            lines = (sweep / n / "metrics.csv").read_text().splitlines()[1:]
+            assert tm[n][2] == str(len(lines)) == "4"
+            assert tm[n][3] == str(2 * 2 * 64)  # two teams, two rounds of 64 steps
+    settings = table(section(md, "Evaluation settings"))
+    assert [r[0] for r in settings] == ["gauntlet", "tournament", "crosstest"]
+    for r in settings:  # the options given, and the evaluation default of randomised starts
+        assert "episodes=2" in r[1] and "env.randomize=true" in r[1], r
+    cmd = section(md, "Regenerate")
+    assert f"python scripts/results.py {sweep} --out {page} --episodes 2 --every 1" in cmd
+    assert "cores" in section(md, "Machine") and "torch" in section(md, "Machine")
+
+
+def test_the_figures_are_written_beside_the_page(page):
+    md = (page / "results.md").read_text()
+    figs = page / "figures"
+    for team in ("predator", "prey"):
+        assert (figs / f"gauntlet_{team}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    heat = list(figs.glob("tournament_*.png"))
+    gif = list(figs.glob("match_*.gif"))
+    assert len(heat) == 1 and len(gif) == 1
+    assert gif[0].read_bytes()[:6] == b"GIF89a" and gif[0].stat().st_size < 300_000
+    for f in figs.iterdir():
+        assert f"(figures/{f.name})" in md  # every figure is on the page, by relative path
+    assert not [f for f in figs.iterdir() if f.name.startswith(".")]
+
+
+def test_a_second_call_plays_nothing_and_writes_the_same_page(sweep, page, capsys):
+    before = match_rows(sweep)
+    text = (page / "results.md").read_text()
+    capsys.readouterr()
+    assert results.main([str(sweep), "--out", str(page), *EVAL]) == 0
+    out = capsys.readouterr().out
+    assert match_rows(sweep) == before  # no match row added or rewritten
+    assert (
+        "0 episodes played" in out and re.search(r"gauntlet [1-9]\d* episodes played", out) is None
+    )
+    assert (page / "results.md").read_text() == text
+
+
+def test_a_discussion_is_included_verbatim_and_one_with_numbers_refused(
+    sweep, page, tmp_path, capsys
+):
+    good = tmp_path / "ok.md"
+    good.write_text("Uniform and latest are *not* told apart at `episodes=2`.\n\n```\nn=2\n```\n")
+    assert results.main([str(sweep), "--out", str(page), *EVAL, "--discussion", str(good)]) == 0
+    md = (page / "results.md").read_text()
+    assert section(md, "Discussion").strip() == good.read_text().strip()
+    assert f"--discussion {good}" in section(md, "Regenerate")
+    bad = tmp_path / "bad.md"
+    bad.write_text("# Notes\n\nThe uniform sampler\nwins 3 of 4 seeds.\n")
+    capsys.readouterr()
+    assert results.main([str(sweep), "--out", str(page), *EVAL, "--discussion", str(bad)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "line 4" in err[0], err
+    assert "'3'" in err[0]
+    assert section((page / "results.md").read_text(), "Discussion") == section(md, "Discussion")
+
+
+@pytest.mark.parametrize(
+    "text, ok",
+    [
+        ("No numbers here.", True),
+        ("Inline `0.5` and ``x1`` are code.", True),
+        ("    indented code 42\n", True),
+        ("~~~\n12\n~~~\n", True),
+        ("Seed 2 forgets.", False),
+        ("A [link 3](https://example.org)", False),
+        ("<b>7</b>", False),
+        ("- item\n- item 9\n", False),
+    ],
+)
+def test_check_discussion(text, ok):
+    if ok:
+        assert check_discussion(text) == text
+    else:
+        with pytest.raises(ConfigError, match="outside a code span"):
+            check_discussion(text)
