@@ -8,8 +8,9 @@ checkpoint) in one transaction. A killed run resumes after its last committed ph
 The parts, each in :mod:`spwrap.training`: :mod:`~spwrap.training.parts` (what a run is made
 of, and its seats: one learner each), :mod:`~spwrap.training.phase` (one learner's phase,
 here or on a worker), :mod:`~spwrap.training.schedule` (the phases in order, grouped, and
-where they run) and :mod:`~spwrap.training.rundir` (the directory: lock, store, cleaning
-after a kill, logs). The :class:`Trainer` here builds the seats, hands each phase to
+where they run), :mod:`~spwrap.training.ledger` (what the run has committed, and committing
+a phase) and :mod:`~spwrap.training.rundir` (the directory: lock, store, cleaning after a
+kill, logs). The :class:`Trainer` here builds the seats, hands each phase to
 :func:`~spwrap.training.phase.train_phase` (in this process, or on workers for the P phases
 of one team in one round) and commits the results in population order: the run is bit for
 bit the one ``executor=null`` trains in this process, one phase after another. Learners are
@@ -23,26 +24,21 @@ import errno
 import json
 import sqlite3
 import time
-import warnings
 from collections.abc import Iterator
-from dataclasses import replace
 from typing import Any, Protocol
 
 from spwrap.config import ResolvedConfig
 from spwrap.errors import RunStateError
 from spwrap.evaluation.matches import TaskFault
 from spwrap.evaluation.ratings import OnlineElo
-from spwrap.pool import ENSEMBLE_SEP
-from spwrap.storage.archive import Archive, utc_now
-from spwrap.storage.store import EpisodeRow, RunStore
+from spwrap.storage.archive import Archive
+from spwrap.storage.store import RunStore
+from spwrap.training.ledger import Ledger
 from spwrap.training.parts import RunParts, Seat
 from spwrap.training.phase import (
     PhaseResult,
     PhaseTask,
-    WinStats,
-    count_outcome,
     run_phase_task,
-    summarize,
     train_phase,
 )
 from spwrap.training.rundir import METRIC_FIELDS, RunDirectory
@@ -93,12 +89,8 @@ class Trainer(RunParts):
         self.store = self.dir.open()  # takes the lock
         self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)
         self.seats: dict[tuple[str, int], Seat] = {}
-        self._learner_ckpts: dict[str, str] = {}
-        self._learner_hashes: dict[str, dict[str, str]] = {}  # name -> {file: sha256}
-        #: name -> the pool state and win statistics of its last committed phase
-        self._pool_states: dict[str, dict[str, Any]] = {}
-        self._win: dict[str, WinStats] = {}
         self.elo = OnlineElo(k=self.raw.elo_k)
+        self.ledger = Ledger(self.store, self.archive, self.elo, self.raw.steps_per_round)
 
     @property
     def schedule(self) -> Schedule:
@@ -136,7 +128,7 @@ class Trainer(RunParts):
                     None if checkpoints is None else checkpoints[name],
                     None if checkpoints is None else (hashes or {}).get(name),
                 )
-                seat.pool.win_stats = self._win_stats(team, pop)
+                seat.pool.win_stats = self.ledger.win_stats(team, pop)
                 self.seats[(team, pop)] = seat
 
     def _check_memory(self) -> None:
@@ -151,46 +143,6 @@ class Trainer(RunParts):
             probe.close()
         check_memory(self.cfg, obs, act, {t: len(a) for t, a in self.teams.items()})
 
-    def _win_stats(self, team: str, pop: int) -> WinStats:
-        """Learner wins and games against each opponent version, from committed episodes."""
-        stats: WinStats = {}
-        for opponents, winner in self.store.episode_opponents(team, pop):
-            count_outcome(stats, opponents, winner == team)
-        return stats
-
-    def _checkpoint(self, seat: Seat, seq: int) -> str:
-        """:meth:`RunParts.checkpoint`, its hashes kept for the next phase state."""
-        rel, hashes = self.checkpoint(seat, seq)
-        self._learner_hashes[seat.name] = hashes
-        return rel
-
-    def _phase_state(self, learners: dict[str, str], versions: list[str]) -> dict[str, Any]:
-        files = self._learner_hashes
-        return {
-            "learners": learners,
-            "learner_files": {n: files[n] for n in learners if n in files},
-            "versions": versions,
-            "elo": self.elo.state_dict(),
-            "pools": dict(self._pool_states),
-        }
-
-    def _initial_versions(self) -> int:
-        learners, versions = {}, []
-        for (team, pop), seat in self.seats.items():
-            tensors, arch = seat.learner.export()
-            v = self.archive.add(team, pop, -1, 0, tensors, arch, {"elo": self.elo.initial})
-            self.elo.add_version(seat.name, v.id)
-            versions.append(v.id)
-            learners[seat.name] = self._checkpoint(seat, 0)
-        self._pool_states = {s.name: s.pool.state_dict() for s in self.seats.values()}
-        with self.store.transaction() as conn:
-            self.store.complete_phase(
-                -1, "*", 0, 0, utc_now(), self._phase_state(learners, versions), conn
-            )
-            self.store.set_meta("status", "running", conn)
-        self._learner_ckpts = learners
-        return 0
-
     def _start(self, in_process: bool = True) -> int:
         """Build every seat, from the last committed phase when resuming; return the
         number of phases done. Each learner's checkpoint is loaded (and so checked) here;
@@ -198,24 +150,20 @@ class Trainer(RunParts):
         state = self.dir.resume_point(self.store, self.archive) if self.resuming else None
         if state is None:  # a new run, or one killed before its first committed phase
             self.build()
-            done = self._initial_versions()
+            self.ledger.commit_initial(self.seats.values(), self.checkpoint)
+            done = 0
         else:
             self.build(state["learners"], state.get("learner_files"))
             # build checked every file against these before loading it
-            self._learner_hashes = {
-                s.name: dict(state["learner_files"][s.name]) for s in self.seats.values()
-            }
+            self.ledger.restore(state, [s.name for s in self.seats.values()])
             for seat in self.seats.values():
                 seat.pool.load_state_dict(state["pools"][seat.name])
-            self._learner_ckpts = dict(state["learners"])
-            self.elo.load_state_dict(state.get("elo", {}))
             self.archive.discard_orphans()  # files of a phase never committed
             self.store.set_meta("status", "running")
             self.dir.rebuild_metrics(self.store)
             done = int(state["seq"])
         for seat in self.seats.values():
-            self._pool_states[seat.name] = seat.pool.state_dict()
-            self._win[seat.name] = seat.pool.win_stats
+            self.ledger.track(seat)
         if not in_process:
             self._release_seats()
         return done
@@ -317,10 +265,10 @@ class Trainer(RunParts):
             rnd,
             team,
             pop,
-            self._learner_ckpts[name],
-            dict(self._learner_hashes[name]),
-            self._pool_states[name],
-            self._win[name],
+            self.ledger.checkpoints[name],
+            dict(self.ledger.files[name]),
+            self.ledger.pools[name],
+            self.ledger.win[name],
         )
         if in_process:
             desc = f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else "")
@@ -348,7 +296,7 @@ class Trainer(RunParts):
                 while nxt in done and not (failed and min(failed) <= nxt):
                     self._commit(tasks[nxt], done.pop(nxt))
                     nxt += 1
-        self.dir.prune_checkpoints(set(self._learner_ckpts.values()))  # no phase is training
+        self.dir.prune_checkpoints(set(self.ledger.checkpoints.values()))  # no phase is training
         if failed:
             first = min(failed)
             raise self._fault(tasks[first], failed[first])
@@ -367,83 +315,16 @@ class Trainer(RunParts):
         return RunStateError(f"{str(getattr(res, 'message', res)).rstrip('.')}; {keep}")
 
     def _commit(self, task: PhaseTask, res: PhaseResult) -> None:
-        """Commit one phase as the sequential loop always did: version rows (with the Elo
-        replayed up to each version), then episodes, picks, match rows and the phase state
-        in one transaction; the learner's win statistics after."""
-        team, pop, rnd, seq = task.team, task.population, task.round, task.seq
-        name = task.name
-        outcomes = res.outcomes
-        new_versions = []
-        for info, a, b in res.versions:
-            for o in outcomes[a:b]:
-                self.elo.record_outcome(name, team, o["opponents"], o["winner"], sep=ENSEMBLE_SEP)
-            m = summarize(outcomes[a:b], team) | {"elo": self.elo.rating(name)}
-            v = replace(info, metrics=m)
-            self.archive.register(v)
-            self.elo.add_version(name, v.id)
-            new_versions.append(v.id)
-        metrics: dict[str, Any] = dict(summarize(outcomes, team))
-        if not outcomes:
-            per_copy = self.raw.steps_per_round // res.n_envs
-            warnings.warn(
-                f"round {rnd} {team}: no episode finished. Each phase starts fresh episodes, "
-                f"so steps_per_round / (n_envs x team size) = {per_copy} steps per copy must "
-                f"exceed the episode length; raise steps_per_round or lower n_envs",
-                RuntimeWarning,
-                stacklevel=4,
-            )
-        metrics.update(elo=round(self.elo.rating(name), 3))
-        metrics.update(
-            round=rnd,
-            team=team,
-            population=pop,
-            version=new_versions[-1],
-            timesteps=res.timesteps,
-            seconds=res.seconds,
-        )
-        learners = dict(self._learner_ckpts)
-        learners[name] = res.checkpoint
-        self._learner_ckpts = learners
-        self._learner_hashes[name] = res.hashes
-        self._pool_states[name] = res.pool_state
-        episodes = [
-            EpisodeRow(
-                rnd,
-                team,
-                pop,
-                res.start_version,
-                o["opponents"],
-                o["winner"],
-                o["length"],
-                o["returns"],
-                o["timesteps"],
-            )
-            for o in outcomes
-        ]
-        if res.match_rows:  # the online tournament's matches, into the evaluation cache
-            from spwrap.evaluation.matches import save_results
-
-            save_results(self.store, res.match_env, [row[1:] for row in res.match_rows])
-        with self.store.transaction() as conn:
-            self.store.add_episodes(episodes, conn)
-            self.store.add_picks(res.picks, conn)
-            self.store.complete_phase(
-                rnd,
-                team,
-                pop,
-                seq,
-                utc_now(),
-                self._phase_state(learners, new_versions) | {"metrics": metrics},
-                conn,
-            )
-        for o in outcomes:
-            count_outcome(self._win[name], o["opponents"], o["winner"] == team)
+        """Commit one phase (:meth:`Ledger.commit <spwrap.training.ledger.Ledger.commit>`),
+        then log its metrics and report it."""
+        metrics = self.ledger.commit(task, res)
         if task.live is None:
             self.reporter.advance(
                 self.raw.steps_per_round,
-                f"round {rnd + 1}/{self.raw.rounds} {team}" + (f" p{pop}" if pop else ""),
+                f"round {task.round + 1}/{self.raw.rounds} {task.team}"
+                + (f" p{task.population}" if task.population else ""),
             )
-        self.dir.log_phase(name, metrics)
+        self.dir.log_phase(task.name, metrics)
         self.reporter.phase_done(metrics)
 
     # --- the end ------------------------------------------------------------------------

@@ -1,2 +1,3 @@
-"""The parts of the trainer (:mod:`spwrap.trainer`): a run's seats, one phase, the schedule,
-the run directory."""
+"""The parts of the trainer (:mod:`spwrap.trainer`): a run's seats (``parts``), one phase
+(``phase``), the schedule of phases (``schedule``), the committed state (``ledger``) and the
+run directory (``rundir``)."""
