@@ -8,6 +8,7 @@ import json
 import re
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -47,7 +48,7 @@ def sweep(tmp_path_factory) -> Path:
             name = f"sampler-{s}_seed-{k}"
             api.run([*TINY, f"sampler={s}", f"seed={k}", f"run_dir={d / name}"])
             runs.append(SweepRun(name, {"sampler": s, "seed": k}, d / name))
-    grid = {"sampler": list(SAMPLERS), "seed": list(SEEDS)}
+    grid: dict[str, list[Any]] = {"sampler": list(SAMPLERS), "seed": list(SEEDS)}
     (d / "sweep.yaml").write_text(
         yaml.safe_dump(Sweep(d, BASE, grid, runs).as_dict(), sort_keys=False)
     )
