@@ -168,3 +168,21 @@ def test_the_report_includes_the_gauntlet(toy_run):
     md = res.markdown.read_text()
     assert "No gauntlet yet" not in md and "| prey version | vs random | vs still |" in md
     assert toy_run / "figures" / "gauntlet_prey.png" in res.figures
+
+
+@pytest.mark.slow
+def test_on_workers_the_same_results_and_cache_rows(toy_run, tmp_path):
+    other = tmp_path / "other"
+    shutil.copytree(toy_run, other)
+    here = gauntlet(toy_run, "episodes=3", "env.max_cycles=9")
+    there = gauntlet(other, "episodes=3", "env.max_cycles=9", "executor=local", "max_parallel=2")
+    assert there.played == here.played > 0
+    assert there.as_dict()["teams"] == here.as_dict()["teams"]
+
+    def rows(run_dir: Path) -> list[str]:  # the players of each stored match, run dir aside
+        return sorted(
+            json.dumps({t: {k: v for k, v in p.items() if k != "run"} for t, p in row.items()})
+            for row in stored_players(run_dir)
+        )
+
+    assert rows(other) == rows(toy_run)
