@@ -39,7 +39,7 @@ from spwrap.normalize import ObsNormalization, RewardNormalization
 from spwrap.policies import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.wrappers import apply_wrappers, parse_wrappers
+from spwrap.env_wrappers import apply_wrappers, parse_wrappers
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.env import ArenaEnv
 

@@ -16,7 +16,7 @@ from spwrap.batched_wrappers import (
     fallback_notice,
 )
 from spwrap.errors import ConfigError
-from spwrap.wrappers import WRAPPERS, apply_wrappers, parse_wrappers
+from spwrap.env_wrappers import WRAPPERS, apply_wrappers, parse_wrappers
 
 arena = pytest.importorskip("spwrap_arena")
 from spwrap_arena.batched import BatchedArena  # noqa: E402

@@ -1,7 +1,7 @@
 """Batched equivalents of the config's env wrappers, for a pack's batched core.
 
 A pack's :class:`~spwrap.envpack.BatchedEnv` steps B copies with array operations; the
-SuperSuit wrappers of ``env.wrappers`` (:mod:`spwrap.wrappers`) wrap one ParallelEnv each.
+SuperSuit wrappers of ``env.wrappers`` (:mod:`spwrap.env_wrappers`) wrap one ParallelEnv each.
 This module has numpy versions of the cheap ones that give exactly what SuperSuit gives each
 copy (tests/test_batched_wrappers.py compares them on the arena's batched core against
 per-copy SuperSuit, step by step, with staggered resets). Each is a :class:`BatchedWrapper`:
@@ -32,7 +32,7 @@ import numpy as np
 
 from spwrap.envpack import BatchedEnv
 from spwrap.errors import ConfigError
-from spwrap.wrappers import WrapperSpec
+from spwrap.env_wrappers import WrapperSpec
 
 
 class Unsupported(Exception):
@@ -410,7 +410,7 @@ def batched_unsupported(
     """Why ``specs`` cannot run on a batched core with these spaces; ``[]`` when they can.
 
     Each entry is checked against the spaces the entries before it produce. A wrapper that
-    does not fit the spaces at all raises, as :func:`~spwrap.wrappers.apply_wrappers` would.
+    does not fit the spaces at all raises, as :func:`~spwrap.env_wrappers.apply_wrappers` would.
 
     Raises:
         ConfigError: a wrapper does not fit the spaces (``normalize_obs_v0`` on unbounded

@@ -15,7 +15,7 @@ from pettingzoo.test import parallel_api_test
 
 from spwrap.builtin.toy import parallel_env as toy_env
 from spwrap.errors import ConfigError
-from spwrap.wrappers import (
+from spwrap.env_wrappers import (
     EXCLUDED,
     WRAPPERS,
     WrapperSpec,
