@@ -49,6 +49,8 @@ def test_pack_registers_a_bot_for_each_role_and_passes_the_kit() -> None:
     params = PACK.params({"n_predators": 2, "randomize": True, "max_cycles": 50})
     bots = PACK.scripted_opponents(params)
     assert {"pursuit", "evasion"} <= set(bots)
+    roles = PACK.scripted_roles(params)
+    assert set(roles) == set(bots) and set(roles.values()) == {"predator", "prey"}
     # the gauntlet hashes a reference with the version of the package its factory is in
     assert all(f.__module__.startswith("spwrap_arena.") for f in bots.values())
     check_env_pack(PACK, params, steps=50, num_cycles=20)

@@ -51,6 +51,13 @@ def winners(params: Any, predator: str, prey: str, seeds: range) -> list[str | N
     return out
 
 
+def test_pack_registers_a_bot_for_each_role() -> None:
+    params = PACK.params()
+    bots, roles = PACK.scripted_opponents(params), PACK.scripted_roles(params)
+    assert set(roles) == set(bots) and set(roles.values()) == {"predator", "prey"}
+    assert all(f.__module__.startswith("spwrap_drones.") for f in bots.values())
+
+
 @pytest.mark.parametrize("action", ["vel", "rpm"])
 @pytest.mark.parametrize("name", ["pursuit", "evasion"])
 def test_bots_act_in_the_space_and_are_deterministic_per_seed(name: str, action: str) -> None:

@@ -53,6 +53,12 @@ class MpeTagPack(EnvPack):
 
         return {"pursuit": factory("pursuit"), "evasion": factory("evasion")}
 
+    def scripted_roles(self, params: MpeTagParams) -> dict[str, str]:
+        """The team each scripted bot is the reference for: ``pursuit`` plays the predators,
+        ``evasion`` the prey (so a gauntlet plays a prey version against ``pursuit`` and a
+        predator version against ``evasion``, not against a bot playing the wrong role)."""
+        return {"pursuit": "predator", "evasion": "prey"}
+
 
 @hookimpl
 def spwrap_register_env_packs() -> list[EnvPack]:
