@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from spwrap.env_wrappers import WrapperSpec, parse_wrappers
 from spwrap.errors import ConfigError, PluginError, nearest
 from spwrap.params import PluginParams
 from spwrap.samplers import MetaParams
@@ -504,6 +505,8 @@ class ResolvedConfig:
     algo: PluginChoice[BackendSpec]
     team_algos: dict[str, PluginChoice[BackendSpec]] = field(default_factory=dict)
     run_dir: Path = Path("runs")
+    #: ``env.wrappers``, validated: applied to every env of the run, in order
+    wrappers: list[WrapperSpec] = field(default_factory=list)
 
     @property
     def population_size(self) -> int:
@@ -516,6 +519,8 @@ class ResolvedConfig:
         """The resolved config as plain data (written to ``RUN/config.yaml``)."""
         d = self.raw.model_dump(mode="json")
         d["env"] = self.env.as_dict()
+        if self.wrappers:  # left out when empty: runs from before env.wrappers keep their identity
+            d["env"]["wrappers"] = [spec.as_dict() for spec in self.wrappers]
         d["sampler"] = self.sampler.as_dict()
         d["algo"] = self.algo.as_dict()
         for team, choice in self.team_algos.items():
@@ -600,6 +605,17 @@ def _check_sizes(cfg: RunConfig, n_teams: int, population: int) -> None:
         )
 
 
+def _wrappers(value: Any) -> list[WrapperSpec]:
+    """``env.wrappers`` (a list, or the CLI's string form) validated; messages name the key."""
+    try:
+        return parse_wrappers(value)
+    except ConfigError as exc:
+        msg = str(exc)
+        raise ConfigError(
+            msg if msg.startswith("env.wrappers") else f"env.wrappers: {msg}"
+        ) from None
+
+
 def resolve(
     raw: Mapping[str, Any], registry: Registry, sources: Sources | None = None
 ) -> ResolvedConfig:
@@ -618,7 +634,9 @@ def resolve(
         raise ConfigError(
             "no env given: pass env=NAME; available: " + ", ".join(registry.env_packs.names())
         )
-    env = _choose(registry.env_packs, cfg.env, "env", sources)
+    env_section = dict(cfg.env)
+    wrappers = _wrappers(env_section.pop("wrappers", None))
+    env = _choose(registry.env_packs, env_section, "env", sources)
     sampler = _choose(registry.samplers, cfg.sampler, "sampler", sources)
     if isinstance(sampler.params, MetaParams):  # over a base sampler: check the base's too
         try:
@@ -640,7 +658,7 @@ def resolve(
     else:
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
         run_dir = Path("runs") / f"{env.name}-{sampler.name}-{stamp}"
-    resolved = ResolvedConfig(cfg, env, sampler, algo, team_algos, run_dir)
+    resolved = ResolvedConfig(cfg, env, sampler, algo, team_algos, run_dir, wrappers)
     _check_sizes(cfg, _team_count(cfg, env), resolved.population_size)
     return resolved
 

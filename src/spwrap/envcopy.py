@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from spwrap.env_wrappers import WrapperSpec, apply_wrappers
 from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import EnvError, SpwrapError, TeamSpecError
 from spwrap.params import PluginParams
@@ -106,18 +107,29 @@ def first_nonfinite_row(rows: np.ndarray) -> int | None:
 
 
 def make_pack_env(
-    pack: EnvPack, params: PluginParams, render_mode: str | None = None
+    pack: EnvPack,
+    params: PluginParams,
+    render_mode: str | None = None,
+    wrappers: Sequence[WrapperSpec] = (),
 ) -> ParallelEnv:
-    """``pack.make_env(params)``; an exception of the env's constructor is an EnvError naming
-    the pack (a SpwrapError, such as a ConfigError of the pack, is left as it is)."""
+    """``pack.make_env(params)`` wrapped in ``wrappers`` (``env.wrappers``, in order); an
+    exception of the env's constructor is an EnvError naming the pack (a SpwrapError, such as
+    a ConfigError of the pack or of a wrapper that does not fit, is left as it is)."""
     try:
-        return pack.make_env(params, render_mode=render_mode)
+        env = pack.make_env(params, render_mode=render_mode)
     except SpwrapError:
         raise
     except Exception as exc:
         raise EnvError(
             f"env pack {pack.name!r} could not make its env: it raised {describe_exception(exc)}"
         ) from exc
+    if not wrappers:
+        return env
+    try:
+        return apply_wrappers(env, wrappers)
+    except BaseException:
+        env.close()
+        raise
 
 
 _CORE = ("envcopy.py", "selfplay.py", "batched.py", "gym_view.py")

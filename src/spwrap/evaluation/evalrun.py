@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 from pettingzoo import ParallelEnv
 
 from spwrap.config import ResolvedConfig, validate_model
+from spwrap.env_wrappers import WrapperSpec, canonical_json, format_wrappers_cli
 from spwrap.envcopy import make_pack_env
 from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import ArchiveError, ConfigError, RunStateError, TeamSpecError, nearest
@@ -53,6 +54,8 @@ class EnvContext:
             played, never its outcome.
         overrides: the evaluation overrides applied to the run's parameters (shown in
             messages and outputs; the fingerprint holds the resolved parameters).
+        wrappers: the run's ``env.wrappers``, applied to every env made (in the fingerprint
+            when there are any: stacked observations are another env).
     """
 
     pack: EnvPack
@@ -60,20 +63,21 @@ class EnvContext:
     teams: dict[str, list[str]]
     check_finite: bool = True
     overrides: dict[str, Any] | None = None
+    wrappers: tuple[WrapperSpec, ...] = ()
 
     def make_env(self, render_mode: str | None = None) -> ParallelEnv:
-        return make_pack_env(self.pack, self.params, render_mode)
+        return make_pack_env(self.pack, self.params, render_mode, self.wrappers)
 
     @property
     def fingerprint(self) -> str:
-        return json.dumps(
-            {
-                "env": self.pack.name,
-                "params": self.params.model_dump(mode="json"),
-                "teams": self.teams,
-            },
-            sort_keys=True,
-        )
+        data: dict[str, Any] = {
+            "env": self.pack.name,
+            "params": self.params.model_dump(mode="json"),
+            "teams": self.teams,
+        }
+        if self.wrappers:  # only then: the cached matches of runs without wrappers stay valid
+            data["wrappers"] = json.loads(canonical_json(self.wrappers))
+        return json.dumps(data, sort_keys=True)
 
     def outcome(self, result: Any) -> str | None:
         return self.pack.outcome(result)
@@ -141,7 +145,14 @@ def env_context(cfg: ResolvedConfig, overrides: Mapping[str, Any] | None = None)
     check = bool(getattr(cfg.raw, "check_finite", True))
     teams = run_teams(cfg, params)
     order = cfg.raw.team_order or list(teams)
-    return EnvContext(cfg.env.item, params, {t: teams[t] for t in order}, check, changed or None)
+    return EnvContext(
+        cfg.env.item,
+        params,
+        {t: teams[t] for t in order},
+        check,
+        changed or None,
+        tuple(cfg.wrappers),
+    )
 
 
 class EvalRun:
@@ -336,6 +347,10 @@ class EvalRun:
         return p.run == str(self.dir)
 
 
+def _wrapped(env: EnvContext) -> str:
+    return f" with env.wrappers={format_wrappers_cli(env.wrappers)}" if env.wrappers else ""
+
+
 def check_same_env(runs: Sequence[EvalRun]) -> EnvContext:
     """The one env all ``runs`` were trained on (crosstests need one)."""
     first = runs[0]
@@ -344,7 +359,8 @@ def check_same_env(runs: Sequence[EvalRun]) -> EnvContext:
             raise ConfigError(
                 f"runs were trained on different envs: {first.dir} has "
                 f"{first.env.pack.name} {first.env.params.model_dump(mode='json')} and teams "
-                f"{first.env.teams}, {r.dir} has {r.env.pack.name} "
+                f"{first.env.teams}{_wrapped(first.env)}, {r.dir} has {r.env.pack.name} "
                 f"{r.env.params.model_dump(mode='json')} and teams {r.env.teams}"
+                f"{_wrapped(r.env)}"
             )
     return first.env

@@ -9,6 +9,7 @@ a (team, population) with its env copies, opponent pool and :class:`~spwrap.back
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,13 +19,18 @@ import numpy as np
 
 from spwrap.backends import BackendSpec, Learner
 from spwrap.batched import BatchedSelfPlayVecEnv
+from spwrap.batched_wrappers import apply_batched_wrappers, batched_unsupported, fallback_notice
 from spwrap.config import PluginChoice, ResolvedConfig
 from spwrap.envcopy import describe_exception, make_pack_env
+from spwrap.envpack import BatchedEnv
 from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError, nearest
 from spwrap.pool import ArchivePool
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.storage.archive import Archive
 from spwrap.teams import TeamSpec
+
+#: fallback notices printed in this process (each is printed once)
+_NOTICED: set[str] = set()
 
 
 @dataclass
@@ -68,14 +74,16 @@ class RunParts:
         self.run_dir = Path(cfg.run_dir)
         self.pack = cfg.env.item
         self.env_params = cfg.env.params
+        self.wrappers = tuple(cfg.wrappers)
         self.teams = self._resolve_teams()
         self.team_order = self._team_order()
         self.population_size = self._population_size()
         self.sampler_params = self._sampler_params()
 
     def make_env(self, render_mode: str | None = None) -> Any:
-        """A new env of the run's pack; a constructor that raises is an EnvError naming it."""
-        return make_pack_env(self.pack, self.env_params, render_mode)
+        """A new env of the run's pack in its ``env.wrappers``; a constructor that raises is an
+        EnvError naming it."""
+        return make_pack_env(self.pack, self.env_params, render_mode, self.wrappers)
 
     def _resolve_teams(self) -> dict[str, list[str]]:
         cfg_teams = {t: tc.agents for t, tc in self.raw.teams.items() if tc.agents}
@@ -137,20 +145,9 @@ class RunParts:
         return bots
 
     def make_venv(self, team: str, pool: ArchivePool) -> SelfPlayVecEnv | BatchedSelfPlayVecEnv:
-        """The learner's VecEnv: over the pack's batched core if it has one, else over
-        ``n_envs`` env objects."""
-        core = None
-        if self.raw.batched:
-            try:
-                core = self.pack.make_batched_env(self.env_params, self.raw.n_envs)
-            except SpwrapError:
-                raise
-            except Exception as exc:
-                raise EnvError(
-                    f"env pack {self.pack.name!r} could not make its batched core of "
-                    f"{self.raw.n_envs} copies: it raised "
-                    f"{describe_exception(exc)}"
-                ) from exc
+        """The learner's VecEnv: over the pack's batched core if it has one (in the batched
+        equivalents of ``env.wrappers``), else over ``n_envs`` env objects."""
+        core = self._batched_core() if self.raw.batched else None
         if core is not None:
             return BatchedSelfPlayVecEnv(
                 core,
@@ -171,6 +168,33 @@ class RunParts:
             deterministic_opponents=self.raw.deterministic_opponents,
             check_finite=self.raw.check_finite,
         )
+
+    def _batched_core(self) -> BatchedEnv | None:
+        """The pack's batched core of ``n_envs`` copies wrapped in ``env.wrappers``; ``None``
+        when the pack has none, or when a wrapper has no batched equivalent (then a one-line
+        notice says so, once per process, and the per-copy envs are used)."""
+        try:
+            core = self.pack.make_batched_env(self.env_params, self.raw.n_envs)
+        except SpwrapError:
+            raise
+        except Exception as exc:
+            raise EnvError(
+                f"env pack {self.pack.name!r} could not make its batched core of "
+                f"{self.raw.n_envs} copies: it raised {describe_exception(exc)}"
+            ) from exc
+        if core is None or not self.wrappers:
+            return core
+        reasons = batched_unsupported(self.wrappers, core.observation_space, core.action_space)
+        if reasons:
+            close = getattr(core, "close", None)
+            if callable(close):
+                close()
+            notice = fallback_notice(reasons)
+            if notice not in _NOTICED:  # once per process, not once per learner
+                _NOTICED.add(notice)
+                print(notice, file=sys.stderr, flush=True)
+            return None
+        return apply_batched_wrappers(core, self.wrappers)
 
     def _algo(self, team: str) -> PluginChoice[BackendSpec]:
         return self.cfg.team_algos.get(team, self.cfg.algo)
