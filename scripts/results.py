@@ -30,6 +30,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -91,6 +92,21 @@ def _env(pairs: Sequence[str]) -> dict[str, object]:
     return out
 
 
+def check_out(out: Path) -> None:
+    """``--out`` is a folder that exists or can be made, and can be written (checked before
+    any evaluation)."""
+    folder = out.absolute()
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ConfigError(
+            f"--out {out}: {folder} is a file; give a folder for results.md and its "
+            f"figures/ (an existing one or a new one)"
+        )
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {out}: cannot write in {folder}; choose a writable folder")
+
+
 def command_line(args: argparse.Namespace) -> str:
     """The command that regenerates the page with the same settings."""
     parts = [*shlex.split(PROG), str(args.sweep), "--out", str(args.out)]
@@ -115,6 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name, v in (("--episodes", args.episodes), ("--every", args.every)):
             if v is not None and v < 1:
                 raise ConfigError(f"{name} {v}: must be a positive integer")
+        check_out(args.out)
         discussion = read_discussion(args.discussion) if args.discussion is not None else None
         env = _env(args.env)
         ev = evaluate_sweep(
@@ -123,6 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         page = write_results(ev, args.out, command_line(args), discussion)
     except SpwrapError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # the page's folder: what the file system refuses is one line
+        print(f"error: cannot write {exc.filename or args.out}: {exc.strerror}", file=sys.stderr)
         return 1
     print(f"wrote {page.markdown} and {len(page.figures)} figures under {args.out / 'figures'}")
     return 0

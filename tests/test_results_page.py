@@ -161,36 +161,39 @@ def test_the_figures_are_written_beside_the_page(page):
     assert not [f for f in figs.iterdir() if f.name.startswith(".")]
 
 
-def test_a_second_call_plays_nothing_and_writes_the_same_page(sweep, page, capsys):
-    before = match_rows(sweep)
-    text = (page / "results.md").read_text()
-    capsys.readouterr()
-    assert results.main([str(sweep), "--out", str(page), *EVAL]) == 0
-    out = capsys.readouterr().out
-    assert match_rows(sweep) == before  # no match row added or rewritten
-    assert (
-        "0 episodes played" in out and re.search(r"gauntlet [1-9]\d* episodes played", out) is None
-    )
-    assert (page / "results.md").read_text() == text
-
-
-def test_a_discussion_is_included_verbatim_and_one_with_numbers_refused(
+def test_a_second_call_plays_nothing_and_adds_the_discussion_verbatim(
     sweep, page, tmp_path, capsys
 ):
+    before = match_rows(sweep)
+    text = (page / "results.md").read_text()
     good = tmp_path / "ok.md"
     good.write_text("Uniform and latest are *not* told apart at `episodes=2`.\n\n```\nn=2\n```\n")
+    capsys.readouterr()
     assert results.main([str(sweep), "--out", str(page), *EVAL, "--discussion", str(good)]) == 0
+    out = capsys.readouterr().out
+    assert match_rows(sweep) == before  # no match row added or rewritten
+    assert "0 episodes played" in out
+    assert re.search(r"(gauntlet|tournament) [1-9]\d* (episodes )?played", out) is None, out
     md = (page / "results.md").read_text()
-    assert section(md, "Discussion").strip() == good.read_text().strip()
-    assert f"--discussion {good}" in section(md, "Regenerate")
+    # the same page, with the discussion verbatim and the option in the command
+    expected = text.replace(
+        "## Regenerate", f"## Discussion\n\n{good.read_text().strip()}\n\n## Regenerate"
+    ).replace(f"--out {page} --episodes", f"--out {page} --discussion {good} --episodes")
+    assert md == expected
+
+
+def test_a_discussion_with_a_number_is_refused_in_one_line(sweep, page, tmp_path, capsys):
+    text = (page / "results.md").read_text()
     bad = tmp_path / "bad.md"
     bad.write_text("# Notes\n\nThe uniform sampler\nwins 3 of 4 seeds.\n")
     capsys.readouterr()
     assert results.main([str(sweep), "--out", str(page), *EVAL, "--discussion", str(bad)]) == 1
-    err = capsys.readouterr().err.strip().splitlines()
+    io = capsys.readouterr()
+    err = io.err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "line 4" in err[0], err
-    assert "'3'" in err[0]
-    assert section((page / "results.md").read_text(), "Discussion") == section(md, "Discussion")
+    assert "'3'" in err[0] and "outside a code span" in err[0]
+    assert io.out == ""  # refused before any evaluation
+    assert (page / "results.md").read_text() == text
 
 
 @pytest.mark.parametrize(
