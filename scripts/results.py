@@ -3,7 +3,8 @@
 Usage::
 
     python scripts/results.py SWEEP [--out docs] [--discussion FILE] [--episodes N]
-                              [--every K] [--env KEY=VALUE ...]
+                              [--every K] [--env KEY=VALUE ...] [--executor local]
+                              [--max-parallel N]
 
 It runs, on every finished run of the sweep, the gauntlet (``spwrap gauntlet RUN``) and
 the master tournament (``spwrap tournament RUN``), then the grouped crosstest of the sweep
@@ -16,6 +17,9 @@ The page (``OUT/results.md``, figures in ``OUT/figures/``): the crosstest gain o
 ranking; the progress score of each group's runs; the gauntlet curves per team (mean over
 seeds); one run's tournament heatmap and a GIF of its latest versions; wall time and steps
 from the runs' own records; the machine; the sweep's config; this command.
+
+``--executor local`` plays the matches on a pool of processes (``--max-parallel`` of them,
+default the cores): the same results and cache rows, sooner on several cores.
 
 ``--discussion FILE`` includes a human's markdown verbatim under "Discussion". It must not
 carry numbers: a digit outside a code span or code block is refused with one line (the
@@ -78,6 +82,16 @@ def parser() -> argparse.ArgumentParser:
         help="evaluation override of the env's parameters (default: randomize=true "
         "where the pack has it); repeatable",
     )
+    p.add_argument(
+        "--executor",
+        choices=["local", "ray"],
+        default=None,
+        help="play the matches on workers (local: a pool of processes); the same results "
+        "and cache rows as in this process (the default)",
+    )
+    p.add_argument(
+        "--max-parallel", type=int, default=None, help="workers at once (default: the cores)"
+    )
     return p
 
 
@@ -108,7 +122,8 @@ def check_out(out: Path) -> None:
 
 
 def command_line(args: argparse.Namespace) -> str:
-    """The command that regenerates the page with the same settings."""
+    """The command that regenerates the page with the same settings (``--executor`` and
+    ``--max-parallel`` change where the matches are played, never the page: left out)."""
     parts = [*shlex.split(PROG), str(args.sweep), "--out", str(args.out)]
     if args.discussion is not None:
         parts += ["--discussion", str(args.discussion)]
@@ -128,14 +143,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     from spwrap.evaluation.results_page import write_results
 
     try:
-        for name, v in (("--episodes", args.episodes), ("--every", args.every)):
+        for name, v in (
+            ("--episodes", args.episodes),
+            ("--every", args.every),
+            ("--max-parallel", args.max_parallel),
+        ):
             if v is not None and v < 1:
                 raise ConfigError(f"{name} {v}: must be a positive integer")
         check_out(args.out)
         discussion = read_discussion(args.discussion) if args.discussion is not None else None
         env = _env(args.env)
+        executor = [f"executor={args.executor}"] if args.executor else []
+        if args.max_parallel is not None:
+            executor.append(f"max_parallel={args.max_parallel}")
         ev = evaluate_sweep(
-            args.sweep, args.episodes, args.every, env, log=lambda line: print(line, flush=True)
+            args.sweep,
+            args.episodes,
+            args.every,
+            env,
+            log=lambda line: print(line, flush=True),
+            executor=executor,
         )
         page = write_results(ev, args.out, command_line(args), discussion)
     except SpwrapError as exc:

@@ -25,7 +25,7 @@ import os
 import platform
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -138,6 +138,7 @@ def evaluate_sweep(
     env: Mapping[str, Any] | None = None,
     registry: Any = None,
     log: Log | None = None,
+    executor: Sequence[str] = (),
 ) -> SweepEvaluation:
     """Gauntlet and tournament of every finished run of the sweep, and its grouped crosstest
     (written to ``SWEEP/crosstest.json``); matches already in a run's cache are not played.
@@ -152,6 +153,8 @@ def evaluate_sweep(
             default ``randomize=true`` where the pack has it).
         registry: plugins (the process-wide registry by default).
         log: called with one line per evaluation done.
+        executor: where the matches are played, ``["executor=local", "max_parallel=2"]``
+            (default: this process); the same results and cache rows either way.
 
     Raises:
         RunStateError: fewer than two finished runs, or a run that cannot be evaluated.
@@ -163,9 +166,9 @@ def evaluate_sweep(
     env = dict(env or {})
     sweep = load_sweep(sweep_dir)
     members, notes = finished_runs(sweep)
-    gopts = _options(episodes, every, env, ("episodes", "every"))
-    topts = _options(episodes, every, env, ("episodes", "every"))
-    copts = _options(episodes, every, env, ("episodes",))
+    gopts = [*_options(episodes, every, env, ("episodes", "every")), *executor]
+    topts = [*_options(episodes, every, env, ("episodes", "every")), *executor]
+    copts = [*_options(episodes, every, env, ("episodes",)), *executor]
     gauntlets: dict[str, Any] = {}
     tournaments: dict[str, Any] = {}
     played = 0
@@ -180,7 +183,7 @@ def evaluate_sweep(
             f"{m.name}: gauntlet {g.played} episodes played, {g.cached} from the cache; "
             f"tournament {t.played} played, {t.cached} from the cache"
         )
-    with _notices(identical["crosstest"], sweep.dir.name):
+    with _notices(identical["crosstest"], sweep.dir.name), _workers(copts):
         grouped = grouped_crosstest(sweep, copts, registry)
     cr = grouped.crosstest
     played += cr.played
@@ -195,6 +198,21 @@ def evaluate_sweep(
     return SweepEvaluation(
         sweep, members, notes, gauntlets, tournaments, grouped, records, options, played, identical
     )
+
+
+@contextmanager
+def _workers(options: Sequence[str]) -> Iterator[None]:
+    """The matches played inside go to the workers ``options`` name (``executor=``), as the
+    tournament and gauntlet commands do for themselves."""
+    from spwrap.evaluation.options import CrosstestOptions, parse_options
+    from spwrap.evaluation.workers import Workers, playing_on
+
+    workers = Workers.of(parse_options(options, CrosstestOptions, "crosstest"))
+    with ExitStack() as stack:
+        if workers is not None:
+            stack.enter_context(workers)
+        stack.enter_context(playing_on(workers))
+        yield
 
 
 @contextmanager
