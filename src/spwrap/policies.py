@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from spwrap.errors import ArchiveError
+from spwrap.normalize import OBS_PREFIX, ObsNormalizer
 
 ARCH_KEY = "spwrap.arch"
 ARCH_FORMAT = "spwrap.mlp/1"
@@ -39,7 +40,9 @@ class FrozenPolicy:
     Args:
         tensors: ``hidden.{i}.weight``/``hidden.{i}.bias`` for each hidden layer,
             ``head.weight``/``head.bias``, and ``log_std`` (gaussian) or
-            ``log_std_head.weight``/``log_std_head.bias`` (squashed gaussian).
+            ``log_std_head.weight``/``log_std_head.bias`` (squashed gaussian); with
+            ``obs_norm`` in the architecture, the observation statistics ``obs_rms.*``
+            (:class:`~spwrap.normalize.ObsNormalizer`), applied before the network.
         arch: the architecture description (see :func:`make_arch`).
         seed: seed of the generator used for stochastic actions.
     """
@@ -84,9 +87,14 @@ class FrozenPolicy:
         self.arch = dict(arch)
         self.dist: str = arch["dist"]
         self._act_fn = _ACTIVATIONS[activation]
+        self.obs_norm = self._read_obs_norm(tensors, arch, where, obs_shape)
         # Copies: a frozen policy never aliases the learner's live weights.
         try:
-            t = {k: np.array(v, dtype=np.float32, copy=True) for k, v in tensors.items()}
+            t = {
+                k: np.array(v, dtype=np.float32, copy=True)
+                for k, v in tensors.items()
+                if not k.startswith(f"{OBS_PREFIX}.")
+            }
         except (TypeError, ValueError) as exc:
             raise ArchiveError(f"{where}: policy weights are not numeric arrays: {exc}") from None
         try:
@@ -175,19 +183,51 @@ class FrozenPolicy:
         self._width = int(np.prod(self.obs_shape))
         self.rng = np.random.default_rng(seed)
 
+    @staticmethod
+    def _read_obs_norm(
+        tensors: Mapping[str, np.ndarray], arch: Mapping[str, Any], where: str, obs_shape: list[int]
+    ) -> ObsNormalizer | None:
+        """The version's observation statistics (float64 as stored), checked against
+        ``arch["obs_norm"]`` and ``obs_shape``; ``None`` when it has none."""
+        flag = arch.get("obs_norm", False)
+        if not isinstance(flag, bool):
+            raise ArchiveError(f"{where}: architecture field 'obs_norm' is {flag!r}, not a bool")
+        try:
+            norm = ObsNormalizer.from_tensors(tensors)
+        except ArchiveError as exc:
+            raise ArchiveError(f"{where}: {exc}") from None
+        if flag and norm is None:
+            raise ArchiveError(
+                f"{where}: the architecture says obs_norm but the file has no {OBS_PREFIX}.* "
+                f"tensors (its observation statistics); restore it from a copy"
+            )
+        if norm is not None and not flag:
+            raise ArchiveError(
+                f"{where}: the file has {OBS_PREFIX}.* tensors but its architecture lacks "
+                f"obs_norm; restore it from a copy"
+            )
+        if norm is not None and list(norm.shape) != list(obs_shape):
+            raise ArchiveError(
+                f"{where}: tensor {OBS_PREFIX}.mean has shape {norm.shape}, expected "
+                f"obs_shape {tuple(obs_shape)}"
+            )
+        return norm
+
     def seed(self, seed: int | None) -> None:
         """Reseed the generator of stochastic actions."""
         self.rng = np.random.default_rng(seed)
 
     def _latent(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float32)
-        x = x.reshape(len(x), int(np.prod(x.shape[1:])))  # also for an empty batch
-        if x.shape[1] != self._width:
+        x = np.asarray(obs)
+        if x.ndim < 1 or (x.shape[1:] != self.obs_shape and int(np.prod(x.shape[1:])) != self._width):
             raise ArchiveError(
                 f"{self._where} expects observations of shape "
                 f"{self.obs_shape}, got {tuple(np.shape(obs)[1:])}: the env "
                 f"does not match the one it was trained on"
             )
+        if self.obs_norm is not None:  # what the learner's network saw (VecNormalize)
+            x = self.obs_norm.normalize(x.reshape(len(x), *self.obs_shape))
+        x = np.asarray(x, dtype=np.float32).reshape(len(x), self._width)  # also for n = 0
         for w, b in self._hidden:
             x = self._act_fn(x @ w + b)
         return x

@@ -29,12 +29,14 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import KVWriter, Logger, configure
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from spwrap.backends import LearnCallbacks, rollout_length
 from spwrap.builtin.sb3_backends import PPOParams, SACParams
-from spwrap.errors import ConfigError, RunStateError
+from spwrap.errors import ArchiveError, ConfigError, RunStateError
+from spwrap.normalize import ObsNormalizer, restore_vecnormalize, vecnormalize_state
 from spwrap.policies import FrozenPolicy, make_arch
 
 _ACTIVATIONS: dict[str, type[th.nn.Module]] = {
@@ -214,7 +216,17 @@ class SB3Learner:
             activation=_activation_name(net),
             algo=self.algo,
         )
+        vn = self.vecnormalize
+        if vn is not None and vn.norm_obs:  # the version acts on what the learner saw
+            tensors |= ObsNormalizer.from_vecnormalize(vn).to_tensors()
+            arch["obs_norm"] = True
         return tensors, arch
+
+    @property
+    def vecnormalize(self) -> VecNormalize | None:
+        """The ``VecNormalize`` the model learns through (``algo.normalize_obs`` or
+        ``algo.normalize_reward``), else ``None``."""
+        return self.model.get_vec_normalize_env()
 
     def frozen(self, seed: int | None = None) -> FrozenPolicy:
         """An immutable copy of the current acting policy, for batched inference."""
@@ -263,6 +275,9 @@ class SB3Learner:
                 {k: v for k, v in g.items() if k != "params"} for g in sd["param_groups"]
             ]
         tensors |= self._extra()
+        vn = self.vecnormalize
+        if vn is not None:  # float64, exactly as VecNormalize keeps them
+            tensors |= {f"{NORM}.{k}": th.from_numpy(v) for k, v in vecnormalize_state(vn).items()}
         tensors["rng.torch"] = th.get_rng_state()
         tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
         doc: dict[str, Any] = {
@@ -360,6 +375,7 @@ class SB3Learner:
                     tensors, k, shape, dtype, st
                 )
         extra = {k: _take(tensors, k, v.shape, v.dtype, st) for k, v in self._extra().items()}
+        norm = self._take_norm(tensors, st)
         ref_rng = th.get_rng_state()
         rng = _take(tensors, "rng.torch", ref_rng.shape, ref_rng.dtype, st)
         if tensors:
@@ -382,6 +398,12 @@ class SB3Learner:
             th.set_rng_state(rng)
         except (RuntimeError, ValueError, KeyError, TypeError) as exc:
             raise _bad(st, f"does not fit this run's model ({_line(exc)})") from None
+        vn = self.vecnormalize
+        if vn is not None and norm is not None:
+            try:
+                restore_vecnormalize(vn, norm)
+            except ArchiveError as exc:
+                raise _bad(st, f"does not fit this run's normalisation ({exc})") from None
         for k, v in doc["counters"].items():
             setattr(self.model, k, v)
         if buffer is not None:
@@ -390,6 +412,16 @@ class SB3Learner:
                 getattr(buf, f)[: len(arr)] = arr
             buf.pos = doc["buffer"]["pos"]
             buf.full = doc["buffer"]["full"]
+
+    def _take_norm(self, tensors: dict[str, th.Tensor], shown: str) -> dict[str, np.ndarray] | None:
+        """Pop the ``norm.*`` tensors (a ``VecNormalize``'s state) out of ``tensors``; they
+        must be there exactly when this learner normalises."""
+        keys = [k for k in tensors if k.startswith(f"{NORM}.")]
+        if self.vecnormalize is None:
+            return None  # any norm.* tensor is left over: "unexpected tensors"
+        if not keys:
+            raise _bad(shown, "has no normalisation state (norm.*), but this run normalises")
+        return {k.removeprefix(f"{NORM}."): tensors.pop(k).numpy() for k in keys}
 
     def _check_buffer(
         self, arrays: dict[str, np.ndarray], info: dict[str, Any], shown: str
@@ -412,6 +444,8 @@ class SB3Learner:
 
 
 CHECKPOINT_FORMAT = "spwrap.learner/1"
+#: tensor prefix of the ``VecNormalize`` state in a checkpoint (see :func:`vecnormalize_state`)
+NORM = "norm"
 _FORMAT_META = {"format": CHECKPOINT_FORMAT}  # one key: the file hash stays reproducible
 #: Model sizes a checkpoint records, by ``off_policy``: on-policy rollouts shrink to fit.
 SIZES: dict[bool, tuple[str, ...]] = {False: ("n_steps", "batch_size"), True: ()}
@@ -679,10 +713,31 @@ def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict
     )
 
 
+def normalized(venv: VecEnv, params: PPOParams | SACParams) -> VecEnv:
+    """``venv`` under SB3's ``VecNormalize`` when ``algo.normalize_obs`` or
+    ``algo.normalize_reward`` is set (the learner's slots only: opponents inside the
+    self-play env see raw observations and apply their own versions' statistics)."""
+    if not (params.normalize_obs or params.normalize_reward):
+        return venv
+    vn = VecNormalize(
+        venv,
+        norm_obs=params.normalize_obs,
+        norm_reward=params.normalize_reward,
+        clip_obs=params.clip_obs,
+        clip_reward=params.clip_reward,
+        gamma=params.gamma,
+    )
+    if not params.normalize_obs:  # VecNormalize makes obs_rms only to use it; kept unused
+        shape = tuple(venv.observation_space.shape or ())
+        vn.obs_rms = RunningMeanStd(shape=shape)  # type: ignore[assignment]  # SB3 types it as Dict's
+    return vn
+
+
 def make_ppo(
     venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
 ) -> SB3Learner:
-    model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **_ppo_kwargs(params, venv, steps_hint))
+    kwargs = _ppo_kwargs(params, venv, steps_hint)
+    model = PPO("MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **kwargs)
     return SB3Learner(model)
 
 
@@ -721,7 +776,7 @@ def _sac_kwargs(params: SACParams) -> dict[str, Any]:
 def make_sac(
     venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
 ) -> SB3Learner:
-    model = SAC("MlpPolicy", venv, seed=seed, verbose=0, **_sac_kwargs(params))
+    model = SAC("MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **_sac_kwargs(params))
     return SB3Learner(model)
 
 

@@ -16,6 +16,7 @@ from pydantic import Field
 
 from spwrap.backends import BackendSpec
 from spwrap.hookspecs import hookimpl
+from spwrap.normalize import CLIP_OBS, CLIP_REWARD
 from spwrap.params import PluginParams
 
 if TYPE_CHECKING:
@@ -50,6 +51,16 @@ class PPOParams(PluginParams):
     )
     activation: Activation = Field("tanh", description="hidden activation: tanh, relu or elu")
     device: str = Field("cpu", description="torch device of the learner")
+    normalize_obs: bool = Field(
+        False,
+        description="normalise the learner's observations by running statistics (VecNormalize); "
+        "every exported version carries and applies them",
+    )
+    normalize_reward: bool = Field(
+        False, description="scale the learner's rewards by the running std of its returns"
+    )
+    clip_obs: float = Field(CLIP_OBS, gt=0, description="bound of normalised observations")
+    clip_reward: float = Field(CLIP_REWARD, gt=0, description="bound of normalised rewards")
 
 
 class SACParams(PluginParams):
@@ -72,6 +83,16 @@ class SACParams(PluginParams):
     )
     activation: Activation = Field("relu", description="hidden activation: tanh, relu or elu")
     device: str = Field("cpu", description="torch device of the learner")
+    normalize_obs: bool = Field(
+        False,
+        description="normalise the learner's observations by running statistics (VecNormalize); "
+        "every exported version carries and applies them",
+    )
+    normalize_reward: bool = Field(
+        False, description="scale the learner's rewards by the running std of its returns"
+    )
+    clip_obs: float = Field(CLIP_OBS, gt=0, description="bound of normalised observations")
+    clip_reward: float = Field(CLIP_REWARD, gt=0, description="bound of normalised rewards")
 
 
 def make_ppo(
