@@ -24,6 +24,7 @@ __all__ = [
     "gauntlet_series",
     "heatmap_figure",
     "late_match_gif",
+    "short_group",
     "showcase_run",
     "teams_references",
 ]
@@ -64,6 +65,12 @@ def teams_references(ev: SweepEvaluation) -> list[tuple[str, list[str]]]:
     return [(t, list(d["references"])) for t, d in first.items()]
 
 
+def short_group(ev: SweepEvaluation, label: str) -> str:
+    """A group's label without ``key=`` when the sweep groups by one key (``uniform``)."""
+    keys = ev.grouped.group_keys
+    return label.removeprefix(f"{keys[0]}=") if len(keys) == 1 else label
+
+
 def gauntlet_figures(ev: SweepEvaluation, folder: Path) -> list[Path]:
     """``folder/gauntlet_<team>.png``: one axis per reference, one line per group, the mean
     over the group's seeds of the win rate of each round's version (x: round, init first)."""
@@ -86,7 +93,7 @@ def gauntlet_figures(ev: SweepEvaluation, folder: Path) -> list[Path]:
                     lw=1.2,
                     color=f"C{k % 10}",
                     ls="-" if k < 10 else "--",
-                    label=f"{label} (n={len(runs)})",
+                    label=f"{short_group(ev, label)} (n={len(runs)})",
                 )
             ticks = sorted(
                 {r for runs in groups.values() for r in gauntlet_series(ev, runs, team, ref)}
@@ -97,7 +104,13 @@ def gauntlet_figures(ev: SweepEvaluation, folder: Path) -> list[Path]:
             ax.set_title(f"{team} vs {ref}", fontsize=9)
             ax.grid(alpha=0.3)
         axes[0].set_ylabel("win rate, mean over seeds")
-        axes[-1].legend(fontsize=6, loc="center left", bbox_to_anchor=(1.02, 0.5))
+        axes[-1].legend(
+            title=", ".join(ev.grouped.group_keys) or None,
+            title_fontsize=7,
+            fontsize=6,
+            loc="center left",
+            bbox_to_anchor=(1.02, 0.5),
+        )
         fig.suptitle(f"gauntlet of the {team}: win rate against fixed references", fontsize=10)
         fig.tight_layout()
         paths.append(_save_png(fig, folder / f"gauntlet_{team}.png"))
