@@ -8,7 +8,10 @@ runs; no torch export), so it acts exactly as ``FrozenPolicy.act(obs, determinis
 - ``gaussian``: the mean clipped to ``[low, high]``, float32, ``[batch, *action_shape]``;
 - ``squashed_gaussian`` (SAC): ``low + (tanh(mean) + 1) / 2 * (high - low)``, float32.
 
-The input is ``obs``, float32 ``[batch, *obs_shape]``. The model's ``metadata_props`` hold
+The input is ``obs``, float32 ``[batch, *obs_shape]``, raw as the env gives it: a version
+trained with ``algo.normalize_obs`` starts the graph with its own statistics,
+``clip(obs * scale + shift, -clip, clip)`` (``scale = 1 / sqrt(var + eps)``, ``shift =
+-mean * scale``, float32; metadata ``obs_norm`` says so). The model's ``metadata_props`` hold
 the observation and action spaces (JSON), the version's id, team, round, timesteps and
 sha256, and the spwrap version. The run is read as every reader reads it (hash-checked
 weights, paths checked, nothing unpickled); only the ``.onnx`` file is written.
@@ -34,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictStr
 
 from spwrap import __version__
 from spwrap.errors import ConfigError, SpwrapError
+from spwrap.normalize import OBS_PREFIX
 from spwrap.policies import FrozenPolicy
 from spwrap.storage.archive import atomic_write
 
@@ -130,15 +134,34 @@ def build_model(
     from onnx import TensorProto, helper, numpy_helper
 
     pol = FrozenPolicy(tensors, arch)  # the same checks as loading the version to play
-    t = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
+    t = {
+        k: np.ascontiguousarray(v, dtype=np.float32)
+        for k, v in tensors.items()
+        if not k.startswith(f"{OBS_PREFIX}.")  # the statistics are no weights
+    }
     inits: list[Any] = []
     nodes: list[Any] = []
 
-    def const(name: str, value: np.ndarray) -> str:
+    def const(name: str, value: np.ndarray | np.generic) -> str:
         inits.append(numpy_helper.from_array(np.asarray(value), name))
         return name
 
     x = INPUT
+    if pol.obs_norm is not None:  # as FrozenPolicy: normalise with the version's statistics
+        scale, shift = pol.obs_norm.scale_shift()
+        bound = np.float32(pol.obs_norm.clip)
+        nodes += [
+            helper.make_node("Mul", [x, const("obs_norm.scale", scale)], ["obs_scaled"]),
+            helper.make_node(
+                "Add", ["obs_scaled", const("obs_norm.shift", shift)], ["obs_shifted"]
+            ),
+            helper.make_node(
+                "Clip",
+                ["obs_shifted", const("obs_norm.low", -bound), const("obs_norm.high", bound)],
+                ["obs_norm"],
+            ),
+        ]
+        x = "obs_norm"
     if len(pol.obs_shape) > 1:
         nodes.append(helper.make_node("Flatten", [x], ["flat"], axis=1))
         x = "flat"
@@ -151,7 +174,7 @@ def build_model(
         nodes.append(helper.make_node("Gemm", [x, w, b], [f"{name}.out"], transB=1))
         x = f"{name}.out"
         if name != "head":
-            kw = {"alpha": 1.0} if op == "Elu" else {}
+            kw: dict[str, Any] = {"alpha": 1.0} if op == "Elu" else {}
             nodes.append(helper.make_node(op, [x], [f"{name}.act"], **kw))
             x = f"{name}.act"
     batch = "batch"
@@ -159,7 +182,8 @@ def build_model(
         nodes.append(
             helper.make_node("ArgMax", [x], [OUTPUT], axis=1, keepdims=0, select_last_index=0)
         )  # the first maximum, as numpy
-        out_type, out_shape = TensorProto.INT64, [batch]
+        out_shape: list[str | int] = [batch]
+        out_type = TensorProto.INT64
     else:
         shape = list(pol.action_shape)
         if len(shape) != 1:
@@ -199,6 +223,7 @@ def build_model(
     props = {
         "dist": pol.dist,
         "activation": str(pol.arch.get("activation", "tanh")),
+        "obs_norm": "true" if pol.obs_norm is not None else "false",
         "spwrap_version": __version__,
         **dict(metadata or {}),
     }
