@@ -224,6 +224,30 @@ CASES = [
     ),
     ("plugin-param-unknown", nothing, ["run", "env=toy", "env.max_cyclez=5", NEW], "env."),
     (
+        "wrapper-unknown",
+        nothing,
+        ["run", "env=toy", "env.wrappers=frame_stak_v1", NEW],
+        "env.wrappers: unknown env wrapper 'frame_stak_v1' (did you mean 'frame_stack_v1'?)",
+    ),
+    (
+        "wrapper-argument-wrong",
+        nothing,
+        ["run", "env=toy", "env.wrappers=frame_stack_v1:stack_size=0", NEW],
+        "stack_size must be an int >= 1, got 0; signature: frame_stack_v1(stack_size=4",
+    ),
+    (
+        "wrapper-argument-unknown",
+        nothing,
+        ["run", "env=toy", "env.wrappers=frame_stack_v1:size=3", NEW],
+        "frame_stack_v1 has no argument 'size'",
+    ),
+    (
+        "normalize-obs-bad",
+        nothing,
+        ["run", "env=toy", "algo.normalize_obs=maybe", NEW],
+        "algo.normalize_obs",
+    ),
+    (
         "plugin-param-other-plugin",
         nothing,
         ["run", "env=toy", "sampler=uniform", "sampler.delta=3", NEW],
