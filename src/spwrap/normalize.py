@@ -175,6 +175,8 @@ def _tensor(
         raise ArchiveError(f"normalisation statistics lack tensor {key!r}") from None
     except (TypeError, ValueError):
         raise ArchiveError(f"tensor {key!r} is not numeric") from None
+    if shape == () and value.shape == (1,):  # a scalar as a writer of 1-d arrays keeps it
+        value = value.reshape(())
     if shape is not None and value.shape != shape:
         raise ArchiveError(f"tensor {key!r} has shape {value.shape}, expected {shape}")
     if not np.isfinite(value).all():
