@@ -93,6 +93,7 @@ nav:
       - pettingzoo: env-packs/pettingzoo.md
       - toy: env-packs/toy.md
   - Samplers: samplers.md
+  - Preprocessing: preprocessing.md
   - Evaluation: evaluation.md
   - "Scale: sweeps and Ray": scale.md
   - Security and trust: security.md
