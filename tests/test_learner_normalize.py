@@ -194,3 +194,28 @@ def test_state_files_are_plain(tmp_path: Path):
     hashes = learner.save(tmp_path / "l.safetensors", root=tmp_path)
     assert sorted(hashes) == ["l.json", "l.safetensors"]
     venv.close()
+
+
+def test_the_learners_vecnormalize_gives_sb3s_numbers_bit_for_bit():
+    from spwrap.builtin.sb3 import LearnerNormalize
+
+    kw = dict(norm_obs=True, norm_reward=True, gamma=0.9, clip_obs=2.0, clip_reward=3.0)
+    ours, theirs = LearnerNormalize(_venv(True), **kw), VecNormalize(_venv(True), **kw)
+    for vn in (ours, theirs):
+        vn.seed(3)
+    outs = [ours.reset(), theirs.reset()]
+    np.testing.assert_array_equal(*outs)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        a = rng.uniform(-1, 1, (2, *ours.action_space.shape)).astype(np.float32)
+        got, want = ours.step(a), theirs.step(a)
+        for x, y in zip(got[:3], want[:3]):
+            np.testing.assert_array_equal(x, y)
+    for name in ("obs_rms", "ret_rms"):
+        a, b = getattr(ours, name), getattr(theirs, name)
+        np.testing.assert_array_equal(a.mean, b.mean)
+        np.testing.assert_array_equal(a.var, b.var)
+        assert a.count == b.count
+    assert (np.abs(outs[0]) <= 2.0).all()
+    ours.close()
+    theirs.close()

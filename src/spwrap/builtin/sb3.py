@@ -36,7 +36,12 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from spwrap.backends import LearnCallbacks, rollout_length
 from spwrap.builtin.sb3_backends import PPOParams, SACParams
 from spwrap.errors import ArchiveError, ConfigError, RunStateError
-from spwrap.normalize import ObsNormalizer, restore_vecnormalize, vecnormalize_state
+from spwrap.normalize import (
+    ObsNormalizer,
+    batch_moments,
+    restore_vecnormalize,
+    vecnormalize_state,
+)
 from spwrap.policies import FrozenPolicy, make_arch
 
 _ACTIVATIONS: dict[str, type[th.nn.Module]] = {
@@ -713,13 +718,40 @@ def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict
     )
 
 
+class _RunningMeanStd(RunningMeanStd):
+    """SB3's running statistics with the batch moments computed in one pass
+    (:func:`spwrap.normalize.batch_moments`: the same values as ``np.mean``/``np.var``)."""
+
+    def update(self, arr: np.ndarray) -> None:
+        mean, var = batch_moments(arr)
+        self.update_from_moments(mean, var, arr.shape[0])
+
+
+class LearnerNormalize(VecNormalize):
+    """SB3's ``VecNormalize`` with the same numbers in fewer numpy calls: the moments of each
+    batch computed once (:class:`_RunningMeanStd`) and the clip as two ufuncs. The learner's
+    rollout pays about half of ``VecNormalize``'s own time (README, benchmarks)."""
+
+    def __init__(self, venv: VecEnv, **kwargs: Any) -> None:
+        super().__init__(venv, **kwargs)
+        shape = tuple(venv.observation_space.shape or ())
+        # Box observations only (make_arch refuses others); kept when norm_obs is off too,
+        # so that the checkpoint has the same tensors either way
+        self.obs_rms = _RunningMeanStd(shape=shape)  # type: ignore[assignment]  # SB3 types it as Dict's
+        self.ret_rms = _RunningMeanStd(shape=())
+
+    def _normalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
+        x = (obs - obs_rms.mean) / np.sqrt(obs_rms.var + self.epsilon)
+        return np.minimum(np.maximum(x, -self.clip_obs), self.clip_obs)  # = np.clip
+
+
 def normalized(venv: VecEnv, params: PPOParams | SACParams) -> VecEnv:
     """``venv`` under SB3's ``VecNormalize`` when ``algo.normalize_obs`` or
     ``algo.normalize_reward`` is set (the learner's slots only: opponents inside the
     self-play env see raw observations and apply their own versions' statistics)."""
     if not (params.normalize_obs or params.normalize_reward):
         return venv
-    vn = VecNormalize(
+    return LearnerNormalize(
         venv,
         norm_obs=params.normalize_obs,
         norm_reward=params.normalize_reward,
@@ -727,10 +759,6 @@ def normalized(venv: VecEnv, params: PPOParams | SACParams) -> VecEnv:
         clip_reward=params.clip_reward,
         gamma=params.gamma,
     )
-    if not params.normalize_obs:  # VecNormalize makes obs_rms only to use it; kept unused
-        shape = tuple(venv.observation_space.shape or ())
-        vn.obs_rms = RunningMeanStd(shape=shape)  # type: ignore[assignment]  # SB3 types it as Dict's
-    return vn
 
 
 def make_ppo(
