@@ -75,7 +75,7 @@ def rows(run_dir: Path, sql: str) -> list[tuple]:
         conn.close()
 
 
-def test_user_loop_leaves_a_run_that_tournament_and_report_open(tmp_path):
+def test_user_loop_leaves_a_run_that_tournament_report_and_gauntlet_open(tmp_path):
     run = tmp_path / "mine"
     user_loop(run).close()
     versions = rows(run, "SELECT team, round, json_extract(metrics, '$.algo') FROM versions")
@@ -101,6 +101,9 @@ def test_user_loop_leaves_a_run_that_tournament_and_report_open(tmp_path):
     res = runner.invoke(app, ["report", str(run)])
     assert res.exit_code == 0, res.output
     assert "predator" in (run / "report.md").read_text()
+    res = runner.invoke(app, ["gauntlet", str(run), "episodes=1"])
+    assert res.exit_code == 0, res.output
+    assert (run / "evaluation" / "gauntlet.json").is_file()
 
 
 def test_open_continues_the_archive_and_the_sampler(tmp_path):
