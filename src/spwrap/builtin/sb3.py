@@ -729,8 +729,9 @@ class _RunningMeanStd(RunningMeanStd):
 
 class LearnerNormalize(VecNormalize):
     """SB3's ``VecNormalize`` with the same numbers in fewer numpy calls: the moments of each
-    batch computed once (:class:`_RunningMeanStd`) and the clip as two ufuncs. The learner's
-    rollout pays about half of ``VecNormalize``'s own time (README, benchmarks)."""
+    batch computed once (:class:`_RunningMeanStd`), the clips as two ufuncs, no copy of an
+    observation array that is replaced anyway (tests/test_learner_normalize.py compares the
+    two bit for bit)."""
 
     def __init__(self, venv: VecEnv, **kwargs: Any) -> None:
         super().__init__(venv, **kwargs)
@@ -743,6 +744,20 @@ class LearnerNormalize(VecNormalize):
     def _normalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
         x = (obs - obs_rms.mean) / np.sqrt(obs_rms.var + self.epsilon)
         return np.minimum(np.maximum(x, -self.clip_obs), self.clip_obs)  # = np.clip
+
+    def normalize_obs(self, obs: Any) -> Any:
+        """As SB3's, without its ``deepcopy`` of an array that is replaced anyway."""
+        rms = self.obs_rms
+        if self.norm_obs and isinstance(obs, np.ndarray) and isinstance(rms, RunningMeanStd):
+            return self._normalize_obs(obs, rms).astype(np.float32)
+        return super().normalize_obs(obs)
+
+    def normalize_reward(self, reward: np.ndarray) -> np.ndarray:
+        if self.norm_reward:
+            bound = self.clip_reward
+            reward = reward / np.sqrt(self.ret_rms.var + self.epsilon)
+            reward = np.minimum(np.maximum(reward, -bound), bound)
+        return reward.astype(np.float32)
 
 
 def normalized(venv: VecEnv, params: PPOParams | SACParams) -> VecEnv:
