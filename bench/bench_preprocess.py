@@ -34,12 +34,12 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from spwrap.backends import PPOParams, make_ppo
 from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.batched_wrappers import apply_batched_wrappers
+from spwrap.env_wrappers import apply_wrappers, parse_wrappers
 from spwrap.envcopy import FixedOpponents
 from spwrap.normalize import ObsNormalization, RewardNormalization
 from spwrap.policies import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.env_wrappers import apply_wrappers, parse_wrappers
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.env import ArenaEnv
 

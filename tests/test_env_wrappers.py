@@ -14,7 +14,6 @@ from pettingzoo import ParallelEnv
 from pettingzoo.test import parallel_api_test
 
 from spwrap.builtin.toy import parallel_env as toy_env
-from spwrap.errors import ConfigError
 from spwrap.env_wrappers import (
     EXCLUDED,
     WRAPPERS,
@@ -28,6 +27,7 @@ from spwrap.env_wrappers import (
     parse_wrappers_cli,
     wrapper_signature,
 )
+from spwrap.errors import ConfigError
 
 mpe2 = pytest.importorskip("mpe2")
 from mpe2 import simple_tag_v3  # noqa: E402

@@ -30,9 +30,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from spwrap.env_wrappers import WrapperSpec
 from spwrap.envpack import BatchedEnv
 from spwrap.errors import ConfigError
-from spwrap.env_wrappers import WrapperSpec
 
 
 class Unsupported(Exception):

@@ -219,7 +219,9 @@ class FrozenPolicy:
 
     def _latent(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs)
-        if x.ndim < 1 or (x.shape[1:] != self.obs_shape and int(np.prod(x.shape[1:])) != self._width):
+        if x.ndim < 1 or (
+            x.shape[1:] != self.obs_shape and int(np.prod(x.shape[1:])) != self._width
+        ):
             raise ArchiveError(
                 f"{self._where} expects observations of shape "
                 f"{self.obs_shape}, got {tuple(np.shape(obs)[1:])}: the env "
