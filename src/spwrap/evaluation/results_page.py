@@ -171,6 +171,21 @@ def _crosstest_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def _left_out(ev: SweepEvaluation, most: int = 5) -> list[str]:
+    """A line per run left out (missing, not finished), or with more than ``most`` of them
+    one line naming them (the reasons are in ``SWEEP/status.json`` and the runs)."""
+    if not ev.notes:
+        return []
+    if len(ev.notes) <= most:
+        return [f"- {n}" for n in ev.notes] + [""]
+    done = {m.name for m in ev.members}
+    left = [r.name for r in ev.sweep.runs if r.name not in done]
+    return [
+        f"Left out, missing or not finished ({len(left)} runs): {', '.join(left)}.",
+        "",
+    ]
+
+
 def _rel(path: Path, base: Path) -> str:
     return os.path.relpath(path, base).replace(os.sep, "/")
 
@@ -215,7 +230,7 @@ def write_results(
         f"(seeds pooled).",
         "",
     ]
-    L += [f"- {n}" for n in ev.notes] + ([""] if ev.notes else [])
+    L += _left_out(ev)
 
     L += ["## Evaluation settings", ""]
     L += _table(
