@@ -25,8 +25,8 @@ import timeit
 import numpy as np
 import torch
 
-from spwrap.backends import PPOParams, make_ppo
 from spwrap.batched import BatchedSelfPlayVecEnv
+from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents, all_finite
 from spwrap.policies import RandomOpponent
 from spwrap.registry import build_registry

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from spwrap.backends import PPOParams, make_ppo
+from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents
 from spwrap.policies import RandomOpponent
 from spwrap.registry import build_registry

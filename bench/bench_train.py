@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from spwrap.backends import PPOParams, make_ppo
 from spwrap.batched import BatchedSelfPlayVecEnv
+from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap_arena.batched import BatchedArena

@@ -1,6 +1,11 @@
 #!/usr/bin/env bash
-# Set up (if needed) and run the default test suite. Extra arguments go to pytest.
+# Set up (if needed), check the house rules (ruff lint and format, mypy) and run the default
+# test suite. Extra arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-exec ./.venv/bin/python -m pytest -q "$@"
+py=./.venv/bin/python
+$py -m ruff check src plugins tests examples bench scripts docs
+$py -m ruff format --check src plugins tests examples bench scripts docs
+$py -m mypy
+exec $py -m pytest -q "$@"

@@ -297,6 +297,7 @@ class ProcessExecutor(_Base):
                     p.start()
                     send.close()
                     running[i] = (p, recv)
+                    assert p.pid is not None  # set by start()
                     self._live[p.pid] = p
                     if on_start is not None:
                         on_start(i)
@@ -451,7 +452,7 @@ class RayExecutor(_Base):
         options: dict[str, Any] = {"num_cpus": num_cpus_per_task, "max_retries": 0}
         if fresh:
             options["max_calls"] = 1
-        self._remote = ray.remote(**options)(call)
+        self._remote: Any = ray.remote(**options)(call)
 
     def map(
         self,

@@ -275,7 +275,7 @@ class SweepSettings(BaseModel):
         "what a run computes, so fixed for the sweep",
     )
     crosstest: bool = Field(True, description="the grouped crosstest of the runs at the end")
-    ray: RaySettings = Field(default_factory=RaySettings)
+    ray: RaySettings = Field(default_factory=lambda: RaySettings())
 
 
 SETTING_KEYS = tuple(SweepSettings.model_fields)

@@ -97,11 +97,6 @@ class Trainer(RunParts):
         """The run's phases, in order."""
         return Schedule(self.raw.rounds, tuple(self.team_order), self.population_size)
 
-    @property
-    def slots(self) -> dict[tuple[str, int], Seat]:
-        """The former name of :attr:`seats` (plugins' tests read it)."""
-        return self.seats
-
     # --- setup --------------------------------------------------------------------------
     def build(
         self,

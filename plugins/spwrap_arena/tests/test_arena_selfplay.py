@@ -75,7 +75,7 @@ def test_trainer_uses_the_batched_core(tmp_path):
     )
     trainer = Trainer(cfg)
     trainer.build()
-    assert all(isinstance(s.venv, BatchedSelfPlayVecEnv) for s in trainer.slots.values())
+    assert all(isinstance(s.venv, BatchedSelfPlayVecEnv) for s in trainer.seats.values())
     trainer.close()
     summary = api.run(
         [
@@ -94,7 +94,7 @@ def test_trainer_uses_the_batched_core(tmp_path):
     )
     trainer = Trainer(cfg)
     trainer.build()
-    assert all(isinstance(s.venv, SelfPlayVecEnv) for s in trainer.slots.values())
+    assert all(isinstance(s.venv, SelfPlayVecEnv) for s in trainer.seats.values())
     trainer.close()
 
 
