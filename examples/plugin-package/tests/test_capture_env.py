@@ -7,7 +7,7 @@ import pytest
 from pydantic import ValidationError
 
 from spwrap import EpisodeResult
-from spwrap.testing import check_batched_env, check_env_pack
+from spwrap.testing import check_batched_core, check_env_pack
 from spwrap_capture import BatchedCapture, CaptureEnv, CaptureError
 from spwrap_capture.core import BLUE_WON, DRAW, RED_WON, RUNNING
 from spwrap_capture.plugin import CapturePack, Raider
@@ -26,7 +26,7 @@ def test_pack_passes_the_spwrap_checks(params):
 
 @pytest.mark.parametrize("params", PARAMS)
 def test_batched_core_passes_the_spwrap_check(params):
-    check_batched_env(CapturePack(), params, copies=4, steps=150)
+    check_batched_core(CapturePack(), params, copies=4, steps=150)
 
 
 def test_batched_core_matches_the_env_step_by_step():
