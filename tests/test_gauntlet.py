@@ -153,8 +153,10 @@ def test_arena_gauntlet_plays_its_bots(tmp_path):
     res = gauntlet(d, "episodes=1", "env.max_cycles=60")
     assert res.options["references"] == ["random", "pursuit", "evasion"]
     assert res.options["env"] == {"randomize": True, "max_cycles": 60}
-    assert res.played == 2 * 2 * 3  # two versions of each team, three references
-    assert {c.team for c in res.curves} == {"predator", "prey"}
+    # two versions of each team, each against random and the bot made for the other team
+    assert res.played == 2 * 2 * 2
+    refs = {c.team: c.references for c in res.curves}
+    assert refs == {"predator": ["random", "evasion"], "prey": ["random", "pursuit"]}
     assert gauntlet(d, "episodes=1", "env.max_cycles=60").played == 0
 
 

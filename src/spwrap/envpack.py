@@ -101,6 +101,15 @@ class EnvPack:
         """Named scripted bots this pack ships (``{"pursuit": factory, ...}``)."""
         return {}
 
+    def scripted_roles(self, params: Any) -> dict[str, str]:
+        """The team each scripted bot is a reference for (``{"pursuit": "predator"}``).
+
+        The gauntlet plays a team's versions only against bots made for another team (an
+        evasion bot playing the predators says nothing). A bot not named here is a
+        reference for every team; the default names none.
+        """
+        return {}
+
     def make_batched_env(self, params: Any, n: int) -> BatchedEnv | None:
         """``n`` copies as one :class:`BatchedEnv`, if this pack has a batched core.
 

@@ -90,6 +90,13 @@ class GauntletResult:
         }
 
 
+def team_references(run: EvalRun, refs: list[str], team: str) -> list[str]:
+    """The references ``team`` plays: the random policy and every bot the pack made for
+    another team (:meth:`~spwrap.envpack.EnvPack.scripted_roles`; an unnamed bot plays all)."""
+    roles = run.env.pack.scripted_roles(run.env.params)
+    return [r for r in refs if roles.get(r, "") != team]
+
+
 def gauntlet_specs(
     run: EvalRun, opts: GauntletOptions
 ) -> tuple[list[str], dict[str, list[list[Player]]], list[tuple[str, int, str, MatchSpec]]]:
@@ -101,7 +108,7 @@ def gauntlet_specs(
     cells: list[tuple[str, int, str, MatchSpec]] = []
     for team in run.teams:
         for i, group in enumerate(picks[team]):
-            for ref in refs:
+            for ref in team_references(run, refs, team):
                 others = tuple(run.reference_player(u, ref) for u in run.teams if u != team)
                 for p in group:
                     spec = MatchSpec((p, *others), opts.episodes, opts.seed, opts.deterministic)
@@ -129,12 +136,15 @@ def run_gauntlet(
         by_cell.setdefault((team, i, ref), []).append(res)
     curves = []
     for team in run.teams:
+        team_refs = team_references(run, refs, team)
 
-        def series(stat: Callable[[MatchResult], float], team: str = team) -> dict[str, Any]:
+        def series(
+            stat: Callable[[MatchResult], float], team: str = team, team_refs: list[str] = team_refs
+        ) -> dict[str, Any]:
             n = len(picks[team])
             return {
                 r: [float(np.mean([stat(m) for m in by_cell[(team, i, r)]])) for i in range(n)]
-                for r in refs
+                for r in team_refs
             }
 
         def win(m: MatchResult, team: str = team) -> float:
@@ -147,7 +157,7 @@ def run_gauntlet(
             GauntletCurve(
                 team,
                 [g[0] for g in picks[team]],
-                refs,
+                team_refs,
                 series(win),
                 series(perf),
                 series(MatchResult.draw_rate),
