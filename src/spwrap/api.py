@@ -231,6 +231,21 @@ def report(
     return commands.report(run_dirs, options, registry, progress)
 
 
+def gauntlet(
+    run_dir: str | Path,
+    options: Sequence[str] | dict[str, Any] = (),
+    registry: Registry | None = None,
+    progress: Any = None,
+) -> Any:
+    """Every version of every team against fixed references (``spwrap gauntlet RUN``).
+
+    See :func:`spwrap.evaluation.commands.gauntlet`.
+    """
+    from spwrap.evaluation import commands
+
+    return commands.gauntlet(run_dir, options, registry, progress)
+
+
 def play(
     run_dir: str | Path,
     versions: dict[str, str | int] | None = None,
@@ -240,14 +255,18 @@ def play(
     deterministic: bool = True,
     fps: float = 10.0,
     registry: Registry | None = None,
+    env: dict[str, Any] | None = None,
 ) -> Any:
-    """Play one episode of a run, as a GIF and a trajectory plot (``spwrap play RUN --gif``).
+    """Play one episode of a run, as a GIF and a trajectory plot (``spwrap play RUN --gif``);
+    ``env`` overrides the run's env parameters as ``env.KEY=VALUE`` does on the command line.
 
     See :func:`spwrap.evaluation.commands.play`.
     """
     from spwrap.evaluation import commands
 
-    return commands.play(run_dir, versions, gif, trajectory, seed, deterministic, fps, registry)
+    return commands.play(
+        run_dir, versions, gif, trajectory, seed, deterministic, fps, registry, env
+    )
 
 
 def export(

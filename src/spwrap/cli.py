@@ -492,12 +492,11 @@ def gauntlet(
 ) -> None:
     """Every version of every team against fixed references: a random policy and the
     pack's scripted bots (shows forgetting and cycling a tournament hides)."""
-    from spwrap.evaluation import commands
     from spwrap.evaluation.gauntlet import rich_tables
 
     try:
         with _notices(), EpisodeProgress(err, quiet) as progress:
-            res = commands.gauntlet(run_dir, options or [], progress=progress)  # api.gauntlet
+            res = api.gauntlet(run_dir, options or [], progress=progress)
     except SpwrapError as exc:
         _fail(exc)
     for table in rich_tables(res):
@@ -596,11 +595,10 @@ def play(
                     f"--version expects TEAM=VERSION (e.g. prey=3 or predator=latest), got {item!r}"
                 )
             versions[team] = ref
-        from spwrap.evaluation import commands
         from spwrap.evaluation.options import PlayOptions, parse_options
 
         env = parse_options(options or [], PlayOptions, "play").env
-        rec = commands.play(  # api.play, with the env overrides
+        rec = api.play(
             run_dir,
             versions,
             gif=gif,
