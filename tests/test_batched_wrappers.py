@@ -15,8 +15,8 @@ from spwrap.batched_wrappers import (
     batched_unsupported,
     fallback_notice,
 )
-from spwrap.errors import ConfigError
 from spwrap.env_wrappers import WRAPPERS, apply_wrappers, parse_wrappers
+from spwrap.errors import ConfigError
 
 arena = pytest.importorskip("spwrap_arena")
 from spwrap_arena.batched import BatchedArena  # noqa: E402

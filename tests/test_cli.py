@@ -68,6 +68,7 @@ def test_bad_input_is_one_line_exit_1_no_traceback(args, fragment):
     assert "Traceback" not in res.stderr + res.stdout
 
 
+@pytest.mark.slow
 def test_mpe_tag_run_end_to_end(tmp_path):
     run_dir = tmp_path / "mpe"
     res = spwrap(
@@ -102,6 +103,7 @@ def test_resume_command(tmp_path):
     assert res.exit_code == 1 and "nothing does not exist" in res.output
 
 
+@pytest.mark.slow
 def test_sigkill_mid_run_then_resume_loses_no_committed_phase(tmp_path):
     """A run killed with SIGKILL (no chance to clean up) resumes after its last phase."""
     import signal

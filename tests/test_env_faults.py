@@ -443,6 +443,7 @@ def test_play_names_the_fault_and_the_versions(faulty, trained):
 
 
 # --- the command line ----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_cli_fault_is_one_line_and_the_fixed_env_resumes(faulty, tmp_path):
     mod_file = faulty.DIR / f"{MOD}.py"
     mod_file.write_text(FAULTY_ENV.replace('FAULT = "none"', 'FAULT = "step"'))

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -31,6 +33,7 @@ def versions(run_dir: Path) -> list[tuple[str, int, str]]:
         conn.close()
 
 
+@pytest.mark.slow
 def test_own_env_example(tmp_path):
     run = tmp_path / "own_env"
     res = run_example(
@@ -45,6 +48,7 @@ def test_own_env_example(tmp_path):
     ]
 
 
+@pytest.mark.slow
 def test_two_algos_example(tmp_path):
     run = tmp_path / "two_algos"
     res = run_example(

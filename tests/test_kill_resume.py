@@ -10,6 +10,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from spwrap import api
 
 ARGS = ["env=toy", "rounds=5", "steps_per_round=256", "algo.n_epochs=2", "seed=3"]
@@ -42,6 +44,7 @@ def _committed(run_dir) -> int:
         return -1
 
 
+@pytest.mark.slow
 def test_kill_9_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_path):
     ref = tmp_path / "ref"
     api.run([*ARGS, f"run_dir={ref}"])

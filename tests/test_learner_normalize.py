@@ -12,13 +12,15 @@ import safetensors.numpy
 import torch as th
 from stable_baselines3.common.vec_env import VecNormalize
 
-from spwrap.backends import PPOParams, SACParams, make_ppo, make_sac
 from spwrap.builtin.sb3 import load_ppo, load_sac
+from spwrap.builtin.sb3_backends import PPOParams, SACParams, make_ppo, make_sac
 from spwrap.builtin.toy import ToyTag
 from spwrap.envcopy import FixedOpponents
 from spwrap.errors import ArchiveError, RunStateError
 from spwrap.policies import FrozenPolicy, RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
+from spwrap.storage.archive import Archive
+from spwrap.storage.store import RunStore
 
 TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
 SAC_PARAMS = dict(learning_starts=8, buffer_size=500, batch_size=16, net_arch=[32, 32])
@@ -72,19 +74,21 @@ def test_frozen_policy_acts_as_sb3_on_normalised_observations(algo, continuous):
 
 
 def test_the_archived_version_keeps_its_statistics(tmp_path):
-    """Through a safetensors file as the archive writes it (its float32 cast)."""
+    """Through the archive: weights float32, the statistics kept float64, so the version
+    still acts within 1e-6 of SB3's policy on VecNormalize's observations."""
     venv = _venv(True)
     learner = _learner("ppo", True, venv, normalize_obs=True)
     learner.learn(64)
     tensors, arch = learner.export()
-    path = tmp_path / "v.safetensors"
-    path.write_bytes(
-        safetensors.numpy.save({k: np.asarray(v, np.float32) for k, v in tensors.items()})
-    )
-    frozen = FrozenPolicy(safetensors.numpy.load_file(str(path)), arch)
+    archive = Archive(tmp_path, RunStore(tmp_path / "run.db"))
+    info = archive.add("prey", 0, 0, 64, tensors, arch)
+    stored = safetensors.numpy.load_file(str(tmp_path / info.path))
+    assert stored["obs_rms.mean"].dtype == np.float64
+    assert all(v.dtype == np.float32 for k, v in stored.items() if not k.startswith("obs_rms."))
+    frozen = archive.policy(info.id)
     obs = np.random.default_rng(3).normal(0.0, 2.0, (64, 3)).astype(np.float32)
     expected, _ = learner.model.predict(learner.vecnormalize.normalize_obs(obs), deterministic=True)
-    np.testing.assert_allclose(frozen.act(obs, deterministic=True), expected, atol=1e-5)
+    np.testing.assert_allclose(frozen.act(obs, deterministic=True), expected, atol=1e-6)
     venv.close()
 
 

@@ -95,6 +95,7 @@ def test_parallel_populations_equal_the_sequential_run(reference, tmp_path, exec
     assert sorted(os.listdir(d / "learners")) == sorted(os.listdir(reference / "learners"))
 
 
+@pytest.mark.slow
 def test_a_parallel_run_killed_mid_way_resumes_to_the_same_run(reference, tmp_path):
     d = tmp_path / "killed"
     # killed after 3 phases: predator p0, p1 of round 0, then prey p0 (prey p1 was training)

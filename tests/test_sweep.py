@@ -304,6 +304,7 @@ def test_a_local_sweep_trains_every_run_as_a_plain_run(local_sweep, plain):
         assert cfg["rounds"] == 2 and cfg["algo"]["n_epochs"] == 1
 
 
+@pytest.mark.slow
 def test_a_ray_sweep_gives_the_same_bits(tmp_path, local_sweep, plain):
     ray = pytest.importorskip("ray")
     out = tmp_path / "s"
@@ -377,6 +378,7 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.slow
 def test_a_driver_killed_with_sigkill_loses_no_committed_phase(tmp_path, plain):
     out = tmp_path / "s"
     names = {"sampler-uniform": NAMES[0], "sampler-latest": NAMES[2]}  # the seed=0 cells
@@ -470,6 +472,7 @@ def parallel_env(**kwargs):
 """
 
 
+@pytest.mark.slow
 def test_a_failing_run_and_a_run_in_use_leave_the_others_done(tmp_path):
     mods = tmp_path / "mods"
     mods.mkdir()

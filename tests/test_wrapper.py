@@ -258,6 +258,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 def test_an_env_fn_of_the_script_is_recorded_when_run_as_a_module(tmp_path):
     (tmp_path / "train.py").write_text(SCRIPT)
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}

@@ -57,6 +57,10 @@ def version_id(team: str, population: int, idx: int) -> str:
     return f"{team}-p{population}-v{idx:04d}"
 
 
+#: Tensor-name prefix of the normalisation statistics a version carries (kept float64).
+STATS = "obs_rms."
+
+
 class Archive:
     """All versions of all teams of one run.
 
@@ -132,7 +136,12 @@ class Archive:
         the id, so the same training writes the same bytes in any process."""
         vid = version_id(team, population, idx)
         rel = Path("archive") / team / f"{vid}.safetensors"
-        arrays = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
+        # Weights as float32 (what inference uses); a version's normalisation statistics
+        # (``obs_rms.*``, spwrap.normalize) stay float64, as the learner kept them.
+        arrays = {
+            k: np.ascontiguousarray(v, dtype=np.float64 if k.startswith(STATS) else np.float32)
+            for k, v in tensors.items()
+        }
         # One metadata key: safetensors stores metadata in a hash map, so several keys would
         # come out in a different order in each process and change the file's hash.
         meta = arch_metadata({**arch, "version": vid, "team": team})
