@@ -18,7 +18,6 @@ This module is light: it imports neither torch nor an RL library.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -186,29 +185,6 @@ def rollout_length(n_steps: int | None, steps_hint: int | None, slots: int) -> i
     if not steps_hint:
         return PPO_N_STEPS
     return max(8, min(PPO_N_STEPS, steps_hint // slots))
-
-
-#: The former name of :func:`rollout_length`.
-ppo_n_steps = rollout_length
-
-# The SB3 backends' names as spwrap.backends held them before they became the built-in plugin
-# spwrap.builtin.sb3_backends; importing them from here still works (and loads that module
-# only then).
-_MOVED = {
-    "PPOParams",
-    "SACParams",
-    "make_ppo",
-    "load_ppo",
-    "make_sac",
-    "load_sac",
-    "Activation",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _MOVED:
-        return getattr(importlib.import_module("spwrap.builtin.sb3_backends"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
