@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 py=./.venv/bin/python
-$py -m ruff check src plugins tests examples bench scripts docs
-$py -m ruff format --check src plugins tests examples bench scripts docs
+$py -m ruff check --no-cache src plugins tests examples bench scripts docs
+$py -m ruff format --no-cache --check src plugins tests examples bench scripts docs
 $py -m mypy
 exec $py -m pytest -q "$@"

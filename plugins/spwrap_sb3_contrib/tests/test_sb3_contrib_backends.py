@@ -12,12 +12,12 @@ from typing import Any
 
 import pytest
 import yaml
-from spwrap_sb3_contrib.plugin import TQC, TRPO
 
 from spwrap import api
 from spwrap.errors import ConfigError
 from spwrap.registry import build_registry
 from spwrap.testing import check_backend
+from spwrap_sb3_contrib.plugin import TQC, TRPO
 
 TINY_TQC = {"learning_starts": 8, "buffer_size": 500, "batch_size": 16, "net_arch": [16]}
 TINY_TRPO = {"n_critic_updates": 2, "batch_size": 32, "net_arch": [16]}
