@@ -4,9 +4,11 @@ Both sides train the same PPO learner (64x64, n_epochs 1 so that env stepping ma
 ``n_envs`` copies of ``arena`` for the same number of timesteps against a frozen opponent:
 once through :class:`~spwrap.batched.BatchedSelfPlayVecEnv` over the pack's numpy core, once
 through :class:`~spwrap.selfplay.SelfPlayVecEnv` over ``n_envs`` ArenaEnv objects. Printed:
-timesteps/s of each and the ratio, measured in this one process, alternating.
+timesteps/s of each and the ratio, measured in this one process, alternating. numpy's BLAS
+keeps one thread, as in the trainer (:mod:`spwrap.threads`); ``--blas-unlimited`` leaves it
+as numpy starts it, to see what that limit is worth.
 
-    .venv/bin/python bench/bench_train.py [--steps 16384] [--reps 2]
+    .venv/bin/python bench/bench_train.py [--steps 16384] [--reps 2] [--blas-unlimited]
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents
 from spwrap.selfplay import SelfPlayVecEnv
+from spwrap.threads import one_blas_thread
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.env import ArenaEnv
 
@@ -38,7 +41,10 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=16384)
     ap.add_argument("--reps", type=int, default=2)
+    ap.add_argument("--blas-unlimited", action="store_true")
     args = ap.parse_args()
+    if not args.blas_unlimited:
+        one_blas_thread()  # for the whole process, as the trainer does while it trains
     print(
         f"{'n_envs':>6} {'per-copy steps/s':>17} {'batched steps/s':>16} {'batched/per-copy':>17}"
     )

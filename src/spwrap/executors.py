@@ -47,6 +47,7 @@ from multiprocessing.connection import wait as wait_any
 from typing import Any, Literal, Protocol, TypeVar
 
 from spwrap.errors import ConfigError, SpwrapError
+from spwrap.threads import one_blas_thread
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -75,9 +76,11 @@ def cpu_count() -> int:
 
 
 def set_threads(n: int) -> None:
-    """Limit this process's numeric libraries to ``n`` threads (torch, OpenMP, BLAS)."""
+    """Limit this worker's numeric libraries: torch to ``n`` threads, numpy's BLAS to one
+    (:mod:`spwrap.threads`), and the thread variables of processes it starts to ``n``."""
     for var in THREAD_VARS:
         os.environ[var] = str(n)
+    one_blas_thread()  # for the worker's life: it is spwrap's own process
     try:
         import torch
     except ImportError:  # pragma: no cover - torch is a dependency

@@ -33,6 +33,7 @@ from spwrap.evaluation.matches import TaskFault
 from spwrap.evaluation.ratings import OnlineElo
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore
+from spwrap.threads import one_blas_thread
 from spwrap.training.ledger import Ledger
 from spwrap.training.parts import RunParts, Seat
 from spwrap.training.phase import (
@@ -214,7 +215,8 @@ class Trainer(RunParts):
         threads = torch.get_num_threads()
         torch.set_num_threads(self.raw.threads)  # the weights depend on it: the run's own
         try:
-            return self._run_phases()
+            with one_blas_thread():  # numpy's BLAS pool would spin against torch's
+                return self._run_phases()
         finally:
             torch.set_num_threads(threads)
 

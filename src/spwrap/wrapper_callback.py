@@ -24,6 +24,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from spwrap.errors import ConfigError
 from spwrap.pool import ENSEMBLE_SEP, SCRIPTED_PREFIX
+from spwrap.threads import one_blas_thread
 
 if TYPE_CHECKING:
     from spwrap.wrapper import SelfPlayWrapper
@@ -63,6 +64,7 @@ class SelfPlayCallback(BaseCallback):
         self._outcomes: list[dict[str, Any]] = []
         self._start = 0
         self._saved = 0
+        self._blas: Any = None
 
     def _on_training_start(self) -> None:
         env = self.model.get_env()
@@ -75,6 +77,12 @@ class SelfPlayCallback(BaseCallback):
             )
         self._start = self.num_timesteps
         self._saved = 0
+        self._blas = one_blas_thread()  # the opponents' numpy beside torch (spwrap.threads)
+
+    def _on_training_end(self) -> None:
+        if self._blas is not None:
+            self._blas.restore_original_limits()
+            self._blas = None
 
     def _on_rollout_start(self) -> None:
         venv = self.wrapper.vec_env(self.team)
