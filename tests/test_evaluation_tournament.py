@@ -210,3 +210,35 @@ def test_crosstest_needs_two_distinct_runs_on_one_env(runs, tmp_path):
     )
     with pytest.raises(ConfigError, match="different envs"):
         api.crosstest([runs[0], other])
+
+
+def test_an_interrupted_tournament_keeps_what_it_played_and_goes_on_from_there(
+    tmp_path_factory, monkeypatch
+):
+    """The cache is written every SAVE_EVERY episodes: Ctrl-C in the middle keeps the
+    episodes up to the last write, and the same command plays only the rest, to the same
+    matrix as a tournament never interrupted."""
+    import spwrap.evaluation.runner as runner_mod
+
+    base = tmp_path_factory.mktemp("interrupted")
+    whole, cut = base / "whole", base / "cut"
+    for d in (whole, cut):
+        api.run([*TINY, "seed=4", "env.randomize=true", f"run_dir={d}"])
+    opts = ["episodes=2", "every=1"]
+    expected = api.tournament(whole, opts)
+    monkeypatch.setattr(runner_mod, "SAVE_EVERY", 6)
+    asked = expected.played
+
+    def stop(done, total):
+        if done >= 13:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        api.tournament(cut, opts, progress=stop)
+    kept = n_matches(cut)[1]
+    assert 12 <= kept < asked  # two whole writes of 6 episodes, not the third
+    again = api.tournament(cut, opts)
+    assert again.played == asked - kept and again.cached == kept
+    for a, b in zip(again.matrices, expected.matrices, strict=True):
+        np.testing.assert_array_equal(a.perf, b.perf)
+        np.testing.assert_array_equal(a.length, b.length)

@@ -208,6 +208,15 @@ def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome]
         return TaskFault.of(exc)
 
 
+#: Episodes played between two writes of the match cache (when ``play`` saves): an
+#: interrupted tournament, gauntlet or crosstest keeps every episode up to the last write.
+SAVE_EVERY = 2048
+
+
+def _offset(on_episode: Callable[[int], None], base: int) -> Callable[[int], None]:
+    return lambda n: on_episode(base + n)
+
+
 class MatchRunner:
     """Plays matches in one batched set of env copies.
 
@@ -220,8 +229,9 @@ class MatchRunner:
 
     A fault of the env (an exception, the old gym API, a wrong shape, with
     ``env.check_finite`` a NaN or inf) is an :class:`~spwrap.errors.EnvError` of one line that
-    names the copy, the step, the match's versions and the episode; nothing of the matches in
-    play is stored.
+    names the copy, the step, the match's versions and the episode. ``play`` writes the
+    cache every :data:`SAVE_EVERY` episodes: what was played before the last write is kept
+    (the same command goes on from there), nothing after it.
     """
 
     def __init__(self, env: EnvContext, n_envs: int = 64, workers: Any = None) -> None:
@@ -286,28 +296,37 @@ class MatchRunner:
         env_dir = next((d for d, r in by_dir.items() if r.env is self.env), None) or next(
             (d for d, r in by_dir.items() if r.env.fingerprint == fp), None
         )
-        if queue and self.workers is not None and env_dir is not None:
-            new = self._play_on_workers(specs, queue, by_dir, env_dir, on_episode)
-        else:
-            new, steps = play_episodes(
-                self.env, specs, queue, policies_of(by_dir), self.n_envs, on_episode
-            )
-            self.env_steps += steps
-        self.episodes_played += sum(len(eps) for eps in new.values())
-        stored: dict[str, tuple[list[EpisodeOutcome], int]] = {}
-        writes: dict[str, list[tuple[str, MatchSpec, list[EpisodeOutcome]]]] = {}
-        for i, (s, key) in enumerate(zip(specs, keys)):
-            extra = new.get(i, {})
-            outcomes = have[i] + [extra[k] for k in sorted(extra)]
-            if extra:
-                for run_dir in dict.fromkeys(p.run for p in s.players):
-                    writes.setdefault(run_dir, []).append((key, s, outcomes))
-            stored[key] = (outcomes, len(extra))
-        for run_dir, rows in writes.items():
-            if save:
-                save_results(by_dir[run_dir].store, fp, rows)
+        on_workers = self.workers is not None and env_dir is not None
+        new: dict[int, dict[int, EpisodeOutcome]] = {}
+        # saved every SAVE_EVERY episodes: an interrupted evaluation keeps what it played
+        chunk = SAVE_EVERY if save else max(1, len(queue))
+        for start in range(0, len(queue), chunk):
+            part = queue[start : start + chunk]
+            progress = None if on_episode is None else _offset(on_episode, start)
+            if on_workers:
+                assert env_dir is not None
+                got = self._play_on_workers(specs, part, by_dir, env_dir, progress)
             else:
+                got, steps = play_episodes(
+                    self.env, specs, part, policies_of(by_dir), self.n_envs, progress
+                )
+                self.env_steps += steps
+            for i, eps in got.items():
+                new.setdefault(i, {}).update(eps)
+            self.episodes_played += sum(len(eps) for eps in got.values())
+            if save:
+                for run_dir, rows in self._rows(specs, keys, have, new, got).items():
+                    save_results(by_dir[run_dir].store, fp, rows)
+        if not save:
+            for run_dir, rows in self._rows(specs, keys, have, new, new).items():
                 self.unsaved.extend((run_dir, *row) for row in rows)
+        stored = {
+            key: (
+                have[i] + [new.get(i, {})[k] for k in sorted(new.get(i, {}))],
+                len(new.get(i, {})),
+            )
+            for i, key in enumerate(keys)
+        }
         results, counted = [], set()
         for s, key in zip(all_specs, all_keys):
             outcomes, played = stored[key]
@@ -316,6 +335,23 @@ class MatchRunner:
             )
             counted.add(key)
         return results
+
+    @staticmethod
+    def _rows(
+        specs: Sequence[MatchSpec],
+        keys: Sequence[str],
+        have: Sequence[list[EpisodeOutcome]],
+        new: dict[int, dict[int, EpisodeOutcome]],
+        touched: Mapping[int, Any],
+    ) -> dict[str, list[tuple[str, MatchSpec, list[EpisodeOutcome]]]]:
+        """The cache rows (all outcomes so far) of the matches in ``touched``, per run that
+        owns one of their players."""
+        writes: dict[str, list[tuple[str, MatchSpec, list[EpisodeOutcome]]]] = {}
+        for i in sorted(touched):
+            outcomes = have[i] + [new[i][k] for k in sorted(new[i])]
+            for run_dir in dict.fromkeys(p.run for p in specs[i].players):
+                writes.setdefault(run_dir, []).append((keys[i], specs[i], outcomes))
+        return writes
 
     def _play_on_workers(
         self,
@@ -360,8 +396,8 @@ class MatchRunner:
                 if isinstance(res, TaskFailed):
                     raise RunStateError(
                         f"a match worker failed: {res.message.rstrip('.')}; "
-                        f"run the command again (nothing of these matches "
-                        f"was stored)"
+                        f"run the command again (it goes on from the episodes "
+                        f"already stored)"
                     )
                 outcomes, steps = res
                 for (li, k), o in outcomes.items():
