@@ -3,8 +3,8 @@
 Usage::
 
     python scripts/results.py SWEEP [--out docs] [--discussion FILE] [--episodes N]
-                              [--every K] [--env KEY=VALUE ...] [--executor local]
-                              [--max-parallel N]
+                              [--every K] [--search-radius R] [--env KEY=VALUE ...]
+                              [--executor local] [--max-parallel N]
 
 It runs, on every finished run of the sweep, the gauntlet (``spwrap gauntlet RUN``) and
 the master tournament (``spwrap tournament RUN``), then the grouped crosstest of the sweep
@@ -75,6 +75,13 @@ def parser() -> argparse.ArgumentParser:
         help="every k-th version in the gauntlet and the tournament (default: 1 and 3)",
     )
     p.add_argument(
+        "--search-radius",
+        type=int,
+        default=None,
+        help="rounds of each run searched for its best version in the crosstest "
+        "(default: the crosstest's 3; 1 takes the last versions, far fewer matches)",
+    )
+    p.add_argument(
         "--env",
         action="append",
         default=[],
@@ -131,6 +138,8 @@ def command_line(args: argparse.Namespace) -> str:
         parts += ["--episodes", str(args.episodes)]
     if args.every is not None:
         parts += ["--every", str(args.every)]
+    if args.search_radius is not None:
+        parts += ["--search-radius", str(args.search_radius)]
     for e in args.env:
         parts += ["--env", e]
     return shlex.join(parts)
@@ -146,6 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name, v in (
             ("--episodes", args.episodes),
             ("--every", args.every),
+            ("--search-radius", args.search_radius),
             ("--max-parallel", args.max_parallel),
         ):
             if v is not None and v < 1:
@@ -163,6 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             env,
             log=lambda line: print(line, flush=True),
             executor=executor,
+            search_radius=args.search_radius,
         )
         page = write_results(ev, args.out, command_line(args), discussion)
     except SpwrapError as exc:
@@ -171,6 +182,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:  # the page's folder: what the file system refuses is one line
         print(f"error: cannot write {exc.filename or args.out}: {exc.strerror}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(
+            "interrupted: the matches played so far are in the runs' caches; the same "
+            "command goes on from there",
+            file=sys.stderr,
+        )
+        return 130
     print(f"wrote {page.markdown} and {len(page.figures)} figures under {args.out / 'figures'}")
     return 0
 

@@ -139,6 +139,7 @@ def evaluate_sweep(
     registry: Any = None,
     log: Log | None = None,
     executor: Sequence[str] = (),
+    search_radius: int | None = None,
 ) -> SweepEvaluation:
     """Gauntlet and tournament of every finished run of the sweep, and its grouped crosstest
     (written to ``SWEEP/crosstest.json``); matches already in a run's cache are not played.
@@ -155,6 +156,8 @@ def evaluate_sweep(
         log: called with one line per evaluation done.
         executor: where the matches are played, ``["executor=local", "max_parallel=2"]``
             (default: this process); the same results and cache rows either way.
+        search_radius: the crosstest's rounds searched for each run's best version
+            (default: the crosstest's own, 3; 1 takes each run's last versions).
 
     Raises:
         RunStateError: fewer than two finished runs, or a run that cannot be evaluated.
@@ -169,6 +172,8 @@ def evaluate_sweep(
     gopts = [*_options(episodes, every, env, ("episodes", "every")), *executor]
     topts = [*_options(episodes, every, env, ("episodes", "every")), *executor]
     copts = [*_options(episodes, every, env, ("episodes",)), *executor]
+    if search_radius is not None:
+        copts.append(f"search_radius={search_radius}")
     gauntlets: dict[str, Any] = {}
     tournaments: dict[str, Any] = {}
     played = 0
