@@ -6,8 +6,8 @@ buffer and its own ``n_envs`` env copies. The estimate counts, per learner:
 - PPO (any backend whose parameters have ``n_steps``): SB3's rollout buffer, written in full
   every rollout: ``n_steps x slots x (obs + action + 6) x 4`` bytes (float32: observations,
   actions, rewards, returns, episode starts, values, log-probs, advantages), where
-  ``slots = n_envs x team size`` and ``n_steps`` shrinks as :mod:`spwrap.builtin.sb3` does when it
-  is not set;
+  ``slots = n_envs x team size`` and ``n_steps`` shrinks as :mod:`spwrap.builtin.sb3_algos` does
+  when it is not set;
 - SAC (``buffer_size``): SB3's replay buffer, ``rows x (2 obs + action + 3) x 4`` bytes
   (observations, next observations, actions, rewards, dones, timeouts). SB3 allocates all
   ``buffer_size`` rows at once (numpy zeros: pages are committed as they are written), so

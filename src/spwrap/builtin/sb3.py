@@ -5,17 +5,16 @@ SAC, and of any SB3-style algorithm with an MLP policy (sb3-contrib's TRPO and T
 (PPO, TRPO, A2C) and off-policy ones with a squashed-gaussian actor (SAC, TQC). It adapts
 spwrap's :class:`~spwrap.backends.LearnCallbacks` to an SB3 ``BaseCallback``, exports the
 acting network as :class:`~spwrap.policies.FrozenPolicy` tensors, and saves its full state
-as safetensors and JSON (never pickle); :func:`load_learner` reads it back after checking
-every file's sha256.
+as safetensors and JSON (never pickle) in the format of :mod:`spwrap.builtin.sb3_checkpoint`,
+whose :func:`~spwrap.builtin.sb3_checkpoint.load_learner` reads it back after checking
+every file's sha256. PPO and SAC themselves are made in :mod:`spwrap.builtin.sb3_algos`.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import os
-from collections.abc import Callable
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -29,19 +28,28 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import KVWriter, Logger, configure
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize
 
-from spwrap.backends import LearnCallbacks, rollout_length
-from spwrap.builtin.sb3_backends import PPOParams, SACParams
-from spwrap.errors import ArchiveError, ConfigError, RunStateError
-from spwrap.normalize import (
-    ObsNormalizer,
-    batch_moments,
-    restore_vecnormalize,
-    vecnormalize_state,
+from spwrap.backends import LearnCallbacks
+from spwrap.builtin.sb3_checkpoint import (
+    _FORMAT_META,
+    ADAM_STATE,
+    BUFFER_FIELDS,
+    CHECKPOINT_FORMAT,
+    COUNTERS,
+    NORM,
+    SIZES,
+    _atomic_bytes,
+    _bad,
+    _check_doc,
+    _group_from_json,
+    _line,
+    _take,
+    checkpoint_files,
 )
+from spwrap.errors import ArchiveError, ConfigError
+from spwrap.normalize import ObsNormalizer, restore_vecnormalize, vecnormalize_state
 from spwrap.policies import FrozenPolicy, make_arch
 
 _ACTIVATIONS: dict[str, type[th.nn.Module]] = {
@@ -446,392 +454,3 @@ class SB3Learner:
                     f"array {f!r} is {arr.dtype}{list(arr.shape)}, the buffer "
                     f"needs {ref.dtype}{[n, *ref.shape[1:]]}",
                 )
-
-
-CHECKPOINT_FORMAT = "spwrap.learner/1"
-#: tensor prefix of the ``VecNormalize`` state in a checkpoint (see :func:`vecnormalize_state`)
-NORM = "norm"
-_FORMAT_META = {"format": CHECKPOINT_FORMAT}  # one key: the file hash stays reproducible
-#: Model sizes a checkpoint records, by ``off_policy``: on-policy rollouts shrink to fit.
-SIZES: dict[bool, tuple[str, ...]] = {False: ("n_steps", "batch_size"), True: ()}
-COUNTERS: dict[str, type] = {
-    "num_timesteps": int,
-    "_n_updates": int,
-    "_n_calls": int,
-    "_episode_num": int,
-    "_current_progress_remaining": float,
-}
-ADAM_STATE = ("step", "exp_avg", "exp_avg_sq", "max_exp_avg_sq")
-BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
-STATE_SUFFIX = ".safetensors"
-
-
-def checkpoint_files(path: str | Path, off_policy: bool) -> dict[str, Path]:
-    """The files of the checkpoint whose state file is ``path`` (``<stem>.safetensors``):
-    ``state``, ``doc`` (``<stem>.json``) and, off-policy (SAC, TQC), ``buffer``
-    (``<stem>.buffer.safetensors``)."""
-    path = Path(path)
-    stem = path.name.removesuffix(STATE_SUFFIX)
-    files = {"state": path.with_name(stem + STATE_SUFFIX), "doc": path.with_name(stem + ".json")}
-    if off_policy:
-        files["buffer"] = path.with_name(stem + ".buffer.safetensors")
-    return files
-
-
-def _line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0][:200] if text else type(exc).__name__
-
-
-def _bad(shown: str, what: str) -> RunStateError:
-    return RunStateError(f"learner checkpoint {shown} {what}: the run cannot resume from it")
-
-
-def _take(
-    tensors: dict[str, th.Tensor], key: str, shape: Any, dtype: th.dtype, shown: str
-) -> th.Tensor:
-    """Pop ``key`` from ``tensors``, checking it is there with ``shape`` and ``dtype``."""
-    if key not in tensors:
-        raise _bad(shown, f"does not fit this run's model (it has no tensor {key!r})")
-    t = tensors.pop(key)
-    if t.dtype != dtype or tuple(t.shape) != tuple(shape):
-        raise _bad(
-            shown,
-            f"does not fit this run's model (tensor {key!r} is "
-            f"{t.dtype}{list(t.shape)}, the model needs {dtype}{list(shape)})",
-        )
-    return t
-
-
-def _same_type(saved: Any, fresh: Any) -> bool:
-    if fresh is None or isinstance(fresh, bool):
-        return type(saved) is type(fresh)
-    if isinstance(fresh, (int, float)):
-        return type(saved) in (int, float)
-    if isinstance(fresh, str):
-        return isinstance(saved, str)
-    if isinstance(fresh, (tuple, list)):
-        return (
-            isinstance(saved, list)
-            and len(saved) == len(fresh)
-            and all(_same_type(s, f) for s, f in zip(saved, fresh))
-        )
-    return False
-
-
-def _group_from_json(saved: dict[str, Any], fresh: dict[str, Any]) -> dict[str, Any]:
-    out = {k: tuple(v) if isinstance(fresh[k], tuple) else v for k, v in saved.items()}
-    out["params"] = fresh["params"]
-    return out
-
-
-def _check_doc(doc: Any, learner: SB3Learner, shown: str) -> None:
-    """The JSON document has exactly the keys and value types this learner's would have."""
-
-    def fail(what: str) -> RunStateError:
-        return _bad(shown, f"is not a valid spwrap learner document ({what})")
-
-    if not isinstance(doc, dict):
-        raise fail("not an object")
-    if doc.get("format") != CHECKPOINT_FORMAT:
-        raise fail(f"format {doc.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
-    keys = {"format", "algo", "sizes", "counters", "optimizers"} | (
-        {"buffer"} if getattr(learner.model, "replay_buffer", None) is not None else set()
-    )
-    if set(doc) != keys:
-        raise fail(f"keys {sorted(doc)}, expected {sorted(keys)}")
-    if doc["algo"] != learner.algo:
-        raise fail(f"algo {doc['algo']!r}, this run's team uses {learner.algo!r}")
-    if doc["sizes"] != learner._sizes():
-        raise _bad(
-            shown,
-            f"does not fit this run's config (sizes {doc['sizes']}, the config "
-            f"makes {learner._sizes()})",
-        )
-    counters = learner._counters()
-    if not isinstance(doc["counters"], dict) or set(doc["counters"]) != set(counters):
-        raise fail(f"counters must be exactly {sorted(counters)}")
-    for k, v in doc["counters"].items():
-        if not (type(v) is COUNTERS[k] or (COUNTERS[k] is float and type(v) is int)) or (
-            isinstance(v, int) and v < 0
-        ):
-            raise fail(f"counter {k} = {v!r}")
-        doc["counters"][k] = COUNTERS[k](v)
-    opts = learner._optimizers()
-    if not isinstance(doc["optimizers"], dict) or set(doc["optimizers"]) != set(opts):
-        raise fail(f"optimizers must be exactly {sorted(opts)}")
-    for name, opt in opts.items():
-        fresh = opt.state_dict()["param_groups"]
-        saved = doc["optimizers"][name]
-        if not isinstance(saved, list) or len(saved) != len(fresh):
-            raise fail(f"optimizer {name} needs {len(fresh)} param groups")
-        for s, f in zip(saved, fresh):
-            want = set(f) - {"params"}
-            if not isinstance(s, dict) or set(s) != want:
-                raise fail(f"optimizer {name} param group keys must be {sorted(want)}")
-            for k, v in s.items():
-                if not _same_type(v, f[k]):
-                    raise fail(f"optimizer {name} {k} = {v!r}")
-    if "buffer" in doc:
-        b = doc["buffer"]
-        if (
-            not isinstance(b, dict)
-            or set(b) != {"pos", "full"}
-            or type(b["pos"]) is not int
-            or type(b["full"]) is not bool
-        ):
-            raise fail("buffer must be {pos: int, full: bool}")
-
-
-def _read_checked(
-    files: dict[str, Path], hashes: Any, shown_default: dict[str, str]
-) -> tuple[dict[str, bytes], dict[str, str]]:
-    """Each file's bytes, read once and checked against the sha256 the run recorded."""
-    if not isinstance(hashes, dict) or not all(isinstance(k, str) for k in hashes):
-        raise _bad(shown_default["state"], "has no recorded sha256 in run.db")
-    by_name = {PurePosixPath(k).name: k for k in hashes}
-    wanted = {f.name for f in files.values()}
-    extra = sorted(set(by_name) - wanted)
-    if extra:
-        raise _bad(shown_default["state"], f"lists unexpected files {extra} in run.db")
-    blobs, shown = {}, {}
-    for role, f in files.items():
-        rel = by_name.get(f.name)
-        shown[role] = rel or shown_default[role]
-        if rel is None:
-            raise _bad(shown[role], "has no recorded sha256 in run.db")
-        try:
-            data = f.read_bytes()
-        except FileNotFoundError:
-            raise _bad(shown[role], "is missing") from None
-        except OSError as exc:
-            raise _bad(shown[role], f"cannot be read ({exc.strerror})") from None
-        if hashlib.sha256(data).hexdigest() != hashes[rel]:
-            raise _bad(shown[role], "is corrupt (sha256 mismatch)")
-        blobs[role] = data
-    return blobs, shown
-
-
-def _safetensors(
-    data: bytes, shown: str, parse: Callable[[bytes], dict[str, Any]]
-) -> dict[str, Any]:
-    try:
-        tensors = parse(data)
-        n = int.from_bytes(data[:8], "little")
-        meta = json.loads(data[8 : 8 + n]).get("__metadata__") or {}
-    except Exception as exc:
-        raise _bad(shown, f"is not a valid safetensors file ({_line(exc)})") from None
-    if meta != _FORMAT_META:
-        raise _bad(shown, f"has format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
-    return tensors
-
-
-def _no_constants(name: str) -> Any:
-    raise ValueError(f"{name} is not allowed")
-
-
-def load_learner(
-    make: Callable[..., SB3Learner],
-    off_policy: bool,
-    path: str | Path,
-    venv: VecEnv,
-    params: Any,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A learner rebuilt by ``make`` (as the run made it) with the state saved at ``path``.
-
-    Nothing is unpickled: the model comes from the run's own config (``make`` with the
-    arguments the run made it with, so PPO's ``n_steps``/``batch_size`` shrink alike), the
-    state from safetensors and JSON, and each file must match ``hashes`` (run-relative name
-    -> sha256, as :meth:`SB3Learner.save` returned it) before it is parsed. ``config.yaml``
-    keeps PPO's ``n_steps: null`` when it was left unset, so the rebuilt model has the sizes
-    the run had; a checkpoint whose recorded sizes differ is refused.
-
-    Raises:
-        RunStateError: an old-format checkpoint, or a file missing, corrupt or not fitting.
-    """
-    path = Path(path)
-    shown_state = f"{path.parent.name}/{path.name}"
-    if not path.name.endswith(STATE_SUFFIX):
-        raise RunStateError(
-            f"learner checkpoint {shown_state} was made by an older spwrap (a "
-            f"pickled SB3 zip, which spwrap no longer loads): the run cannot "
-            f"resume; start it again with spwrap run"
-        )
-    files = checkpoint_files(path, off_policy)
-    default = {r: f"{f.parent.name}/{f.name}" for r, f in files.items()}
-    blobs, shown = _read_checked(files, hashes, default)
-    tensors = _safetensors(blobs["state"], shown["state"], safetensors.torch.load)
-    buffer = (
-        _safetensors(blobs["buffer"], shown["buffer"], safetensors.numpy.load)
-        if "buffer" in blobs
-        else None
-    )
-    try:
-        doc = json.loads(blobs["doc"].decode("utf-8"), parse_constant=_no_constants)
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise _bad(shown["doc"], f"is not valid JSON ({_line(exc)})") from None
-    learner = make(venv, params, seed, team=team, steps_hint=steps_hint)
-    learner.load_state(tensors, doc, buffer, shown)
-    return learner
-
-
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temp file beside ``path``, fsync, rename over ``path``, fsync the
-    folder: a crash leaves the old file or the new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-
-
-def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
-    n_steps = rollout_length(params.n_steps, steps_hint, venv.num_envs)
-    batch = params.batch_size
-    batch = min(batch, n_steps * venv.num_envs)
-    return dict(
-        learning_rate=params.learning_rate,
-        n_steps=n_steps,
-        batch_size=batch,
-        n_epochs=params.n_epochs,
-        gamma=params.gamma,
-        gae_lambda=params.gae_lambda,
-        clip_range=params.clip_range,
-        ent_coef=params.ent_coef,
-        vf_coef=params.vf_coef,
-        max_grad_norm=params.max_grad_norm,
-        device=params.device,
-        policy_kwargs=dict(
-            net_arch=list(params.net_arch), activation_fn=_ACTIVATIONS[params.activation]
-        ),
-    )
-
-
-class _RunningMeanStd(RunningMeanStd):
-    """SB3's running statistics with the batch moments computed in one pass
-    (:func:`spwrap.normalize.batch_moments`: the same values as ``np.mean``/``np.var``)."""
-
-    def update(self, arr: np.ndarray) -> None:
-        mean, var = batch_moments(arr)
-        self.update_from_moments(mean, var, arr.shape[0])
-
-
-class LearnerNormalize(VecNormalize):
-    """SB3's ``VecNormalize`` with the same numbers in fewer numpy calls: the moments of each
-    batch computed once (:class:`_RunningMeanStd`), the clips as two ufuncs, no copy of an
-    observation array that is replaced anyway (tests/test_learner_normalize.py compares the
-    two bit for bit)."""
-
-    def __init__(self, venv: VecEnv, **kwargs: Any) -> None:
-        super().__init__(venv, **kwargs)
-        shape = tuple(venv.observation_space.shape or ())
-        # Box observations only (make_arch refuses others); kept when norm_obs is off too,
-        # so that the checkpoint has the same tensors either way
-        self.obs_rms = _RunningMeanStd(shape=shape)  # type: ignore[assignment]  # SB3 types it as Dict's
-        self.ret_rms = _RunningMeanStd(shape=())
-
-    def _normalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
-        x = (obs - obs_rms.mean) / np.sqrt(obs_rms.var + self.epsilon)
-        return np.minimum(np.maximum(x, -self.clip_obs), self.clip_obs)  # = np.clip
-
-    def normalize_obs(self, obs: Any) -> Any:
-        """As SB3's, without its ``deepcopy`` of an array that is replaced anyway."""
-        rms = self.obs_rms
-        if self.norm_obs and isinstance(obs, np.ndarray) and isinstance(rms, RunningMeanStd):
-            return self._normalize_obs(obs, rms).astype(np.float32)
-        return super().normalize_obs(obs)
-
-    def normalize_reward(self, reward: np.ndarray) -> np.ndarray:
-        if self.norm_reward:
-            bound = self.clip_reward
-            reward = reward / np.sqrt(self.ret_rms.var + self.epsilon)
-            reward = np.minimum(np.maximum(reward, -bound), bound)
-        return reward.astype(np.float32)
-
-
-def normalized(venv: VecEnv, params: PPOParams | SACParams) -> VecEnv:
-    """``venv`` under SB3's ``VecNormalize`` when ``algo.normalize_obs`` or
-    ``algo.normalize_reward`` is set (the learner's slots only: opponents inside the
-    self-play env see raw observations and apply their own versions' statistics)."""
-    if not (params.normalize_obs or params.normalize_reward):
-        return venv
-    return LearnerNormalize(
-        venv,
-        norm_obs=params.normalize_obs,
-        norm_reward=params.normalize_reward,
-        clip_obs=params.clip_obs,
-        clip_reward=params.clip_reward,
-        gamma=params.gamma,
-    )
-
-
-def make_ppo(
-    venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
-) -> SB3Learner:
-    kwargs = _ppo_kwargs(params, venv, steps_hint)
-    model = PPO("MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **kwargs)
-    return SB3Learner(model)
-
-
-def load_ppo(
-    path: str | Path,
-    venv: VecEnv,
-    params: PPOParams,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A PPO learner made as :func:`make_ppo` makes it, with the state saved at ``path``."""
-    return load_learner(make_ppo, False, path, venv, params, seed, team, steps_hint, hashes)
-
-
-def _sac_kwargs(params: SACParams) -> dict[str, Any]:
-    ent = params.ent_coef
-    return dict(
-        learning_rate=params.learning_rate,
-        buffer_size=params.buffer_size,
-        batch_size=params.batch_size,
-        gamma=params.gamma,
-        tau=params.tau,
-        learning_starts=params.learning_starts,
-        train_freq=params.train_freq,
-        gradient_steps=params.gradient_steps,
-        ent_coef=ent,
-        device=params.device,
-        policy_kwargs=dict(
-            net_arch=list(params.net_arch), activation_fn=_ACTIVATIONS[params.activation]
-        ),
-    )
-
-
-def make_sac(
-    venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
-) -> SB3Learner:
-    model = SAC("MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **_sac_kwargs(params))
-    return SB3Learner(model)
-
-
-def load_sac(
-    path: str | Path,
-    venv: VecEnv,
-    params: SACParams,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A SAC learner made as :func:`make_sac` makes it, with the state (replay buffer
-    included) saved at ``path``."""
-    return load_learner(make_sac, True, path, venv, params, seed, team, steps_hint, hashes)

@@ -2,8 +2,8 @@
 
 This module registers them through ``spwrap_register_backends``, the hook any third-party
 backend uses (see ``plugins/spwrap_sb3_contrib`` for one), and holds their parameter models.
-It is light: the SB3 code (:mod:`spwrap.builtin.sb3`, which imports torch, a second's work)
-is imported only when a learner is made.
+It is light: the SB3 code (:mod:`spwrap.builtin.sb3_algos`, which imports torch, a second's
+work) is imported only when a learner is made.
 """
 
 from __future__ import annotations
@@ -99,10 +99,10 @@ def make_ppo(
     venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
 ) -> SB3Learner:
     """A new SB3 PPO learner on ``venv``."""
-    from spwrap.builtin import sb3
+    from spwrap.builtin import sb3_algos
 
     _spec("ppo").check_spaces(venv.action_space, team)
-    return sb3.make_ppo(venv, params, seed, team=team, steps_hint=steps_hint)
+    return sb3_algos.make_ppo(venv, params, seed, team=team, steps_hint=steps_hint)
 
 
 def load_ppo(
@@ -116,19 +116,21 @@ def load_ppo(
 ) -> SB3Learner:
     """A PPO learner made on ``venv`` as ``make_ppo`` made it, with the state saved at
     ``path`` (no pickle; every file checked against ``hashes`` first)."""
-    from spwrap.builtin import sb3
+    from spwrap.builtin import sb3_algos
 
-    return sb3.load_ppo(path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes)
+    return sb3_algos.load_ppo(
+        path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes
+    )
 
 
 def make_sac(
     venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
 ) -> SB3Learner:
     """A new SB3 SAC learner on ``venv``."""
-    from spwrap.builtin import sb3
+    from spwrap.builtin import sb3_algos
 
     _spec("sac").check_spaces(venv.action_space, team)
-    return sb3.make_sac(venv, params, seed, team=team, steps_hint=steps_hint)
+    return sb3_algos.make_sac(venv, params, seed, team=team, steps_hint=steps_hint)
 
 
 def load_sac(
@@ -142,9 +144,11 @@ def load_sac(
 ) -> SB3Learner:
     """A SAC learner made on ``venv`` as ``make_sac`` made it, with the state saved at
     ``path`` (no pickle; every file checked against ``hashes`` first)."""
-    from spwrap.builtin import sb3
+    from spwrap.builtin import sb3_algos
 
-    return sb3.load_sac(path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes)
+    return sb3_algos.load_sac(
+        path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes
+    )
 
 
 SB3_BACKENDS = [

@@ -104,7 +104,7 @@ def load_tqc(
 ) -> SB3Learner:
     """A TQC learner made as :func:`make_tqc` makes it, with the state (replay buffer
     included) saved at ``path``; every file checked against ``hashes`` first, no pickle."""
-    from spwrap.builtin.sb3 import load_learner
+    from spwrap.builtin.sb3_checkpoint import load_learner
 
     return load_learner(make_tqc, True, path, venv, params, seed, team, steps_hint, hashes)
 
@@ -134,7 +134,7 @@ def load_trpo(
 ) -> SB3Learner:
     """A TRPO learner made as :func:`make_trpo` makes it, with the state saved at ``path``;
     every file checked against ``hashes`` first, no pickle."""
-    from spwrap.builtin.sb3 import load_learner
+    from spwrap.builtin.sb3_checkpoint import load_learner
 
     return load_learner(make_trpo, False, path, venv, params, seed, team, steps_hint, hashes)
 

@@ -1,0 +1,158 @@
+"""The built-in backends' learners: SB3 PPO and SAC made from their parameter models
+(:mod:`spwrap.builtin.sb3_backends` registers them) as :class:`~spwrap.builtin.sb3.SB3Learner`,
+and loaded back from a checkpoint; :class:`LearnerNormalize`, the ``VecNormalize`` a learner
+with ``algo.normalize_obs`` or ``algo.normalize_reward`` learns through.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from spwrap.backends import rollout_length
+from spwrap.builtin.sb3 import SB3Learner, mlp_policy_kwargs
+from spwrap.builtin.sb3_backends import PPOParams, SACParams
+from spwrap.builtin.sb3_checkpoint import load_learner
+from spwrap.normalize import batch_moments
+
+
+def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
+    n_steps = rollout_length(params.n_steps, steps_hint, venv.num_envs)
+    batch = params.batch_size
+    batch = min(batch, n_steps * venv.num_envs)
+    return dict(
+        learning_rate=params.learning_rate,
+        n_steps=n_steps,
+        batch_size=batch,
+        n_epochs=params.n_epochs,
+        gamma=params.gamma,
+        gae_lambda=params.gae_lambda,
+        clip_range=params.clip_range,
+        ent_coef=params.ent_coef,
+        vf_coef=params.vf_coef,
+        max_grad_norm=params.max_grad_norm,
+        device=params.device,
+        policy_kwargs=mlp_policy_kwargs(params.net_arch, params.activation),
+    )
+
+
+class _RunningMeanStd(RunningMeanStd):
+    """SB3's running statistics with the batch moments computed in one pass
+    (:func:`spwrap.normalize.batch_moments`: the same values as ``np.mean``/``np.var``)."""
+
+    def update(self, arr: np.ndarray) -> None:
+        mean, var = batch_moments(arr)
+        self.update_from_moments(mean, var, arr.shape[0])
+
+
+class LearnerNormalize(VecNormalize):
+    """SB3's ``VecNormalize`` with the same numbers in fewer numpy calls: the moments of each
+    batch computed once (:class:`_RunningMeanStd`), the clips as two ufuncs, no copy of an
+    observation array that is replaced anyway (tests/test_learner_normalize.py compares the
+    two bit for bit)."""
+
+    def __init__(self, venv: VecEnv, **kwargs: Any) -> None:
+        super().__init__(venv, **kwargs)
+        shape = tuple(venv.observation_space.shape or ())
+        # Box observations only (make_arch refuses others); kept when norm_obs is off too,
+        # so that the checkpoint has the same tensors either way
+        self.obs_rms = _RunningMeanStd(shape=shape)  # type: ignore[assignment]  # SB3 types it as Dict's
+        self.ret_rms = _RunningMeanStd(shape=())
+
+    def _normalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
+        x = (obs - obs_rms.mean) / np.sqrt(obs_rms.var + self.epsilon)
+        return np.minimum(np.maximum(x, -self.clip_obs), self.clip_obs)  # = np.clip
+
+    def normalize_obs(self, obs: Any) -> Any:
+        """As SB3's, without its ``deepcopy`` of an array that is replaced anyway."""
+        rms = self.obs_rms
+        if self.norm_obs and isinstance(obs, np.ndarray) and isinstance(rms, RunningMeanStd):
+            return self._normalize_obs(obs, rms).astype(np.float32)
+        return super().normalize_obs(obs)
+
+    def normalize_reward(self, reward: np.ndarray) -> np.ndarray:
+        if self.norm_reward:
+            bound = self.clip_reward
+            reward = reward / np.sqrt(self.ret_rms.var + self.epsilon)
+            reward = np.minimum(np.maximum(reward, -bound), bound)
+        return reward.astype(np.float32)
+
+
+def normalized(venv: VecEnv, params: PPOParams | SACParams) -> VecEnv:
+    """``venv`` under SB3's ``VecNormalize`` when ``algo.normalize_obs`` or
+    ``algo.normalize_reward`` is set (the learner's slots only: opponents inside the
+    self-play env see raw observations and apply their own versions' statistics)."""
+    if not (params.normalize_obs or params.normalize_reward):
+        return venv
+    return LearnerNormalize(
+        venv,
+        norm_obs=params.normalize_obs,
+        norm_reward=params.normalize_reward,
+        clip_obs=params.clip_obs,
+        clip_reward=params.clip_reward,
+        gamma=params.gamma,
+    )
+
+
+def make_ppo(
+    venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
+) -> SB3Learner:
+    kwargs = _ppo_kwargs(params, venv, steps_hint)
+    model = PPO("MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **kwargs)
+    return SB3Learner(model)
+
+
+def load_ppo(
+    path: str | Path,
+    venv: VecEnv,
+    params: PPOParams,
+    seed: int,
+    team: str = "learner",
+    steps_hint: int | None = None,
+    hashes: dict[str, str] | None = None,
+) -> SB3Learner:
+    """A PPO learner made as :func:`make_ppo` makes it, with the state saved at ``path``."""
+    return load_learner(make_ppo, False, path, venv, params, seed, team, steps_hint, hashes)
+
+
+def _sac_kwargs(params: SACParams) -> dict[str, Any]:
+    ent = params.ent_coef
+    return dict(
+        learning_rate=params.learning_rate,
+        buffer_size=params.buffer_size,
+        batch_size=params.batch_size,
+        gamma=params.gamma,
+        tau=params.tau,
+        learning_starts=params.learning_starts,
+        train_freq=params.train_freq,
+        gradient_steps=params.gradient_steps,
+        ent_coef=ent,
+        device=params.device,
+        policy_kwargs=mlp_policy_kwargs(params.net_arch, params.activation),
+    )
+
+
+def make_sac(
+    venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
+) -> SB3Learner:
+    model = SAC("MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **_sac_kwargs(params))
+    return SB3Learner(model)
+
+
+def load_sac(
+    path: str | Path,
+    venv: VecEnv,
+    params: SACParams,
+    seed: int,
+    team: str = "learner",
+    steps_hint: int | None = None,
+    hashes: dict[str, str] | None = None,
+) -> SB3Learner:
+    """A SAC learner made as :func:`make_sac` makes it, with the state (replay buffer
+    included) saved at ``path``."""
+    return load_learner(make_sac, True, path, venv, params, seed, team, steps_hint, hashes)
