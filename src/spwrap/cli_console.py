@@ -1,0 +1,87 @@
+"""The terminal side shared by the ``spwrap`` commands: the two consoles (results on
+stdout, progress and messages on stderr), the one-line ``error:`` exit, the progress bar of
+evaluation episodes and evaluation's notices as ``warning:`` lines.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+)
+
+out = Console()
+err = Console(stderr=True)
+
+
+def _fail(exc: BaseException) -> None:
+    err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(1)
+
+
+class EpisodeProgress:
+    """A transient progress bar of evaluation episodes (on stderr)."""
+
+    def __init__(self, console: Console, quiet: bool) -> None:
+        self.progress = (
+            None
+            if quiet
+            else Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                console=console,
+                transient=True,
+            )
+        )
+        self.task: Any = None
+
+    def __enter__(self) -> Any:
+        if self.progress is None:
+            return None
+        self.progress.start()
+
+        progress = self.progress
+
+        def update(done: int, total: int) -> None:
+            if self.task is None:
+                self.task = progress.add_task("episodes", total=total)
+            progress.update(self.task, completed=done, total=total)
+
+        return update
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+
+@contextmanager
+def _notices() -> Iterator[None]:
+    """Evaluation's notices (every episode of some matches the same episode) as one
+    ``warning:`` line each on stderr, once per command, however often they were raised;
+    other warnings are shown as usual."""
+    from spwrap.evaluation.scoring import IdenticalEpisodes
+
+    seen: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always", IdenticalEpisodes)
+            yield
+    finally:
+        notices = dict.fromkeys(str(w.message) for w in seen if w.category is IdenticalEpisodes)
+        for w in seen:
+            if w.category is not IdenticalEpisodes:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        for msg in notices:
+            err.print(f"warning: {msg}", markup=False, highlight=False, soft_wrap=True)
