@@ -210,7 +210,7 @@ def _sweep_report(
 ) -> Any:
     """The report of a sweep's finished runs (those left out are noted in it)."""
     from spwrap.evaluation.grouped import finished_runs, open_runs
-    from spwrap.evaluation.report import build_sweep_report
+    from spwrap.evaluation.report_sweep import build_sweep_report
     from spwrap.sweep_spec import load_sweep
 
     sweep = load_sweep(sweep_dir)
