@@ -40,7 +40,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from spwrap.config import parse_value
+from spwrap.config_tree import parse_value
 from spwrap.errors import ConfigError, SpwrapError
 
 PROG = "python scripts/results.py"

@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from spwrap.config import load_config, load_file, parse_overrides, parse_value
+from spwrap.config import load_config
+from spwrap.config_tree import load_file, parse_overrides, parse_value
 from spwrap.errors import ConfigError
 
 

@@ -10,7 +10,8 @@ import pytest
 
 from spwrap import budget
 from spwrap.budget import check_memory, estimate_memory
-from spwrap.config import load_config, load_file, parse_overrides
+from spwrap.config import load_config
+from spwrap.config_tree import load_file, parse_overrides
 from spwrap.errors import ConfigError, TeamSpecError
 from spwrap.teams import TeamSpec
 from tests.faultkit import error_line, spwrap

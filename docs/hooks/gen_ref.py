@@ -173,6 +173,7 @@ def _source(entry: Any) -> str:
 def config_markdown(registry: Any = None) -> str:
     """The configuration reference: every key ``spwrap run`` accepts."""
     from spwrap import config
+    from spwrap.config_tree import PLUGIN_SECTIONS
     from spwrap.envpack import EnvPack
     from spwrap.errors import SpwrapError
     from spwrap.params import PluginParams
@@ -180,7 +181,7 @@ def config_markdown(registry: Any = None) -> str:
     from spwrap.samplers import SamplerParams
 
     reg = registry or build_registry()
-    sections = config.PLUGIN_SECTIONS
+    sections = PLUGIN_SECTIONS
     catalogs = {"env": reg.env_packs, "sampler": reg.samplers, "algo": reg.backends}
     kinds = {"env": "env pack", "sampler": "sampler", "algo": "backend"}
     plugin_links = {

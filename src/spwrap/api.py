@@ -18,16 +18,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from spwrap.config import (
-    RESUMABLE_KEYS,
-    ResolvedConfig,
-    load_config,
-    load_file,
-    merge,
-    normalize,
-    parse_overrides,
-    resolve,
-)
+from spwrap.config import RESUMABLE_KEYS, ResolvedConfig, load_config, resolve
+from spwrap.config_tree import load_file, merge, normalize, parse_overrides
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry, get_registry
 

@@ -21,27 +21,35 @@ of a team (``rounds x save_every x population_size``); ``seed`` is in ``0..2**32
 (numpy's seed range). Nothing here builds a list from these numbers; the memory a run needs
 is checked by :func:`spwrap.budget.check_memory` once the env's spaces are known.
 
-Example:
-    >>> parse_overrides(["rounds=2", "sampler=uniform", "algo.learning_rate=3e-4"])
-    {'rounds': 2, 'sampler': {'name': 'uniform'}, 'algo': {'learning_rate': 0.0003}}
+This module holds the schema (:class:`RunConfig` and the models in it) and its resolution
+against the registry (:func:`resolve`, :func:`load_config`, :func:`run_identity`); the raw
+trees (``key=value`` parsing, file loading, merging) are :mod:`spwrap.config_tree`'s, and the
+one-line validation messages :mod:`spwrap.config_validation`'s.
 """
 
 from __future__ import annotations
 
-import difflib
 import json
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
+from spwrap.config_tree import PLUGIN_SECTIONS, load_file, merge, parse_overrides
+
+# Importable from here until sweep.py and sweep_spec.py (split at the same time) import them
+# from config_tree; nothing else should.
+from spwrap.config_tree import dump_yaml as dump_yaml
+from spwrap.config_tree import flatten as flatten
+from spwrap.config_tree import normalize as normalize
+from spwrap.config_tree import parse_value as parse_value
+from spwrap.config_tree import set_dotted as set_dotted
+from spwrap.config_validation import PLUGIN_KINDS, Sources, validate_model
 from spwrap.env_wrappers import WrapperSpec, parse_wrappers
-from spwrap.errors import ConfigError, PluginError, nearest
+from spwrap.errors import ConfigError, PluginError
 from spwrap.params import PluginParams
 from spwrap.samplers import MetaParams
 
@@ -63,9 +71,6 @@ class _Plugin(Protocol):
 
 P = TypeVar("P", bound=_Plugin)
 
-PLUGIN_SECTIONS = ("env", "sampler", "algo")
-#: What each plugin section names, for the messages.
-PLUGIN_KINDS = {"env": "pack", "sampler": "sampler", "algo": "backend"}
 #: Upper bound of every count and of the phases and versions of a run (int32, the range
 #: SQLite ids, numpy indices and SB3's counters are safe in).
 MAX_COUNT = 2**31 - 1
@@ -156,322 +161,6 @@ class RunConfig(BaseModel):
         "or Ray's CPUs / ray.num_cpus_per_task)",
     )
     ray: RayConfig = Field(default_factory=RayConfig, description="executor=ray settings")
-
-
-# --- parsing ----------------------------------------------------------------------------
-def parse_value(text: str) -> Any:
-    """A ``key=value`` value: int, float, bool, null, a JSON/YAML list or map, else a string."""
-    s = text.strip()
-    for conv in (int, float):
-        try:
-            return conv(s)
-        except ValueError:
-            pass
-    low = s.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low in ("null", "none", "~"):
-        return None
-    if s[:1] in "[{":
-        try:
-            return json.loads(s)
-        except json.JSONDecodeError:
-            try:
-                return yaml.safe_load(s)
-            except yaml.YAMLError:
-                pass
-    return text
-
-
-def set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
-    """Set ``a.b.c=value`` in ``tree``; a plugin name and its parameters combine in any order.
-
-    Raises:
-        ConfigError: the key goes through a single value (``rounds=1 rounds.x=1``), or a
-            single value would replace keys already set under it (``rounds.x=1 rounds=1``).
-    """
-    parts = key.split(".")
-    node = tree
-    for i, p in enumerate(parts[:-1]):
-        nxt = node.get(p)
-        if nxt is None:
-            nxt = {}
-        elif not isinstance(nxt, dict):
-            nxt = _shorthand(parts[: i + 1], nxt)
-            if not isinstance(nxt, dict):
-                where = ".".join(parts[: i + 1])
-                raise ConfigError(
-                    f"cannot set {key}: {where} is a single value "
-                    f"({where}={node[p]!r}), not a section with keys"
-                )
-        node[p] = nxt
-        node = nxt
-    old, new = node.get(parts[-1]), _shorthand(parts, value)
-    if isinstance(old, dict) and isinstance(new, dict):
-        new = merge(old, new)
-    elif isinstance(old, dict) and old and new is not None:
-        sub = next(iter(old))
-        raise ConfigError(
-            f"cannot set both {key}.{sub} and {key}={value!r}: {key} is a single "
-            f"value here, not a section with keys"
-        )
-    node[parts[-1]] = new
-
-
-def parse_overrides(args: Sequence[str]) -> dict[str, Any]:
-    """``["a.b=1", "c=x"]`` -> ``{"a": {"b": 1}, "c": "x"}`` (shorthands normalised)."""
-    tree: dict[str, Any] = {}
-    for arg in args:
-        key, sep, value = arg.partition("=")
-        key = key.strip()
-        if not sep or not key or any(not p for p in key.split(".")):
-            raise ConfigError(f"expected key=value, got {arg!r} (for example rounds=10)")
-        parts = key.split(".")
-        if not value.strip() and len(parts) == 3 and parts[0] == "teams" and parts[2] == "algo":
-            raise ConfigError(
-                f"{key} needs a backend name: {key}=NAME (see spwrap plugins), "
-                f"or leave it out to use algo"
-            )
-        set_dotted(tree, key, parse_value(value))
-    return normalize(tree)
-
-
-class DuplicateKeyError(yaml.YAMLError):
-    """A YAML mapping holds the same key twice."""
-
-    def __init__(self, key: str, first: int, second: int) -> None:
-        super().__init__(f"key {key!r} appears twice (lines {first} and {second}); keep one")
-
-
-class UniqueKeyLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, refusing a key that appears twice in one mapping (PyYAML keeps
-    the last silently). Keys merged in by ``<<: *anchor`` may be overridden, as YAML says."""
-
-    def construct_document(self, node: yaml.Node) -> Any:
-        self._check_keys(node, (), set())
-        return super().construct_document(node)
-
-    def _check_keys(self, node: yaml.Node, path: tuple[str, ...], seen_nodes: set[int]) -> None:
-        if id(node) in seen_nodes:
-            return
-        seen_nodes.add(id(node))
-        if isinstance(node, yaml.SequenceNode):
-            for i, child in enumerate(node.value):
-                self._check_keys(child, (*path, str(i)), seen_nodes)
-        elif isinstance(node, yaml.MappingNode):
-            lines: dict[str, int] = {}
-            for key_node, value_node in node.value:
-                if key_node.tag == "tag:yaml.org,2002:merge":
-                    continue
-                key = None
-                if isinstance(key_node, yaml.ScalarNode):  # as normalize() will see it
-                    key = str(self.construct_object(key_node))
-                    line = key_node.start_mark.line + 1
-                    if key in lines:
-                        raise DuplicateKeyError(".".join((*path, key)), lines[key], line)
-                    lines[key] = line
-                self._check_keys(value_node, (*path, key or "?"), seen_nodes)
-
-
-def load_file(path: str | Path) -> dict[str, Any]:
-    """Read a YAML (``.yaml``/``.yml``) or TOML (``.toml``) config file (UTF-8)."""
-    p = Path(path)
-    if p.is_dir():
-        raise ConfigError(
-            f"cannot read config file {p}: it is a directory; pass a .yaml, .yml or .toml file"
-        )
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read config file {p}: {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(
-            f"config file {p} is not UTF-8 text: byte {raw[exc.start]:#04x} on "
-            f"line {line}; save it as UTF-8"
-        ) from None
-    try:
-        if p.suffix == ".toml":
-            data = tomllib.loads(text)
-        elif p.suffix in (".yaml", ".yml", ""):
-            data = yaml.load(text, Loader=UniqueKeyLoader) or {}
-        else:
-            raise ConfigError(f"config file {p} must end in .yaml, .yml or .toml")
-    except DuplicateKeyError as exc:
-        raise ConfigError(f"config file {p}: {exc}") from None
-    except (yaml.YAMLError, tomllib.TOMLDecodeError) as exc:
-        msg = str(exc).replace("\n", " ")
-        raise ConfigError(f"config file {p} is not valid: {msg}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"config file {p} must hold a mapping of keys, got {type(data).__name__}")
-    return normalize(data)
-
-
-def _shorthand(path: Sequence[str], value: Any) -> Any:
-    """Expand ``sampler: uniform`` and ``teams.prey: 'agent_*'`` to their mapping form."""
-    if value is None or isinstance(value, dict):
-        return value
-    top = path[0]
-    if len(path) == 1 and top in PLUGIN_SECTIONS:
-        return {"name": value}
-    if top == "teams" and len(path) == 2:
-        return {"agents": value}
-    if top == "teams" and len(path) == 3 and path[2] == "algo":
-        return {"name": value}
-    return value
-
-
-def normalize(tree: Mapping[str, Any], path: tuple[str, ...] = ()) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in tree.items():
-        v = _shorthand((*path, str(k)), v)
-        if isinstance(v, dict) and not (path[:1] == ("env",) and len(path) >= 1 and k == "kwargs"):
-            v = normalize(v, (*path, str(k)))
-        if path[:1] == ("teams",) and len(path) == 1 and isinstance(v, dict):
-            agents = v.get("agents")
-            if isinstance(agents, str):
-                v["agents"] = [a.strip() for a in agents.split(",") if a.strip()]
-        out[str(k)] = v
-    return out
-
-
-def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
-    """Deep merge; mappings merge key by key, anything else is replaced."""
-    out = dict(base)
-    for k, v in override.items():
-        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = merge(out[k], v)
-        else:
-            out[k] = v
-    return out
-
-
-# --- validation -------------------------------------------------------------------------
-def _model_keys(model: type[BaseModel]) -> list[str]:
-    return list(model.model_fields)
-
-
-Sources = Sequence[tuple[str, Mapping[str, Any]]]
-
-
-def _lookup(tree: Any, parts: Sequence[str]) -> Any:
-    for p in parts:
-        if not isinstance(tree, Mapping) or p not in tree:
-            return _MISSING
-        tree = tree[p]
-    return tree
-
-
-_MISSING = object()
-
-
-def _origin_note(key: str, prefix: str, sources: Sources | None, plugin: str | None) -> str:
-    """`` (set in config file F ...)`` when the last source that set ``key`` is a file."""
-    parts = key.split(".")
-    label, tree = next(
-        ((lb, t) for lb, t in reversed(sources or ()) if _lookup(t, parts) is not _MISSING),
-        ("", None),
-    )
-    if not label.startswith("config file"):
-        return ""
-    note = f" (set in {label}"
-    written_for = _lookup(tree, [*prefix.split("."), "name"]) if prefix else _MISSING
-    if plugin and isinstance(written_for, str) and written_for != plugin:
-        kind = PLUGIN_KINDS.get(prefix.split(".")[-1], "plugin")
-        note += (
-            f" for {kind} {written_for!r}, but {kind} {plugin!r} is chosen: remove it "
-            f"from the file or choose {written_for!r}"
-        )
-    return note + ")"
-
-
-def _accepted(fld: Any) -> str:
-    """``0 to 4294967295`` from a field's bounds, or ``""``."""
-    lo = hi = None
-    for m in getattr(fld, "metadata", ()):
-        lo = getattr(m, "ge", lo)
-        hi = getattr(m, "le", hi)
-        if getattr(m, "gt", None) is not None:
-            lo = f"more than {m.gt}"
-        if getattr(m, "lt", None) is not None:
-            hi = f"less than {m.lt}"
-    if lo is not None and hi is not None:
-        return f"{lo} to {hi}" if not isinstance(lo, str) else f"{lo}, {hi}"
-    if lo is not None:
-        return f"{lo} or more" if not isinstance(lo, str) else lo
-    if hi is not None:
-        return f"at most {hi}" if not isinstance(hi, str) else hi
-    return ""
-
-
-def _format_error(
-    err: Mapping[str, Any],
-    prefix: str,
-    model: type[BaseModel],
-    sources: Sources | None = None,
-    plugin: str | None = None,
-) -> str:
-    loc = [str(p) for p in err["loc"]]
-    key = ".".join([prefix, *loc] if prefix else loc)
-    note = _origin_note(key, prefix, sources, plugin)
-    if err["type"] == "extra_forbidden":
-        sub: type[BaseModel] | None = model
-        for part in loc[:-1]:
-            fld = sub.model_fields.get(part) if sub else None
-            ann = getattr(fld, "annotation", None)
-            sub = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
-        valid = _model_keys(sub) if sub else []
-        if prefix and len(loc) == 1 and "name" not in valid:
-            valid = ["name", *valid]
-        base = ".".join([prefix, *loc[:-1]] if prefix else loc[:-1])
-        near = [f"{base}.{v}" if base else v for v in nearest(loc[-1], valid)]
-        close = difflib.get_close_matches(loc[-1], valid, n=1, cutoff=0.5)
-        hint = f"; did you mean {base + '.' if base else ''}{close[0]}?" if close else ";"
-        shown = ", ".join(near[:8]) + (", ..." if len(near) > 8 else "")
-        return f"unknown config key {key!r}{note}{hint} valid keys here: {shown}"
-    value = err.get("input")
-    expected = ""
-    fld = model.model_fields.get(loc[0]) if loc else None
-    if fld is not None and len(loc) == 1:
-        ann = fld.annotation
-        name = getattr(ann, "__name__", None) or str(ann).replace("typing.", "")
-        accepted = _accepted(fld)
-        expected = (
-            f" (accepted: {accepted})"
-            if accepted
-            and err["type"]
-            in ("greater_than_equal", "less_than_equal", "greater_than", "less_than")
-            else f" (expected {name})"
-        )
-        if isinstance(value, dict) and value and err["type"] not in ("dict_type", "model_type"):
-            sub = next(iter(value))
-            return (
-                f"cannot set {key}.{sub}{note}: {key} is a single value{expected[:-1]}), "
-                f"not a section with keys"
-            )
-    return f"bad value for {key}: {value!r}{note}: {err['msg']}{expected}"
-
-
-def validate_model(
-    model: type[BaseModel],
-    values: Mapping[str, Any],
-    prefix: str = "",
-    sources: Sources | None = None,
-    plugin: str | None = None,
-) -> Any:
-    """``model(**values)``, with the first error turned into a one-line ConfigError.
-
-    ``sources`` (label -> tree, in merge order) lets the message say which config file set
-    a bad key; ``plugin`` is the name chosen for the section ``prefix``.
-    """
-    try:
-        return model(**values)
-    except ValidationError as exc:
-        raise ConfigError(_format_error(exc.errors()[0], prefix, model, sources, plugin)) from None
-    except TypeError as exc:
-        raise ConfigError(f"bad config section {prefix or 'top level'}: {exc}") from None
 
 
 def split_section(section: Mapping[str, Any], key: str) -> tuple[str, dict[str, Any]]:
@@ -707,18 +396,3 @@ def run_identity(cfg: ResolvedConfig) -> dict[str, Any]:
     for key in (*RESUMABLE_KEYS, "run_dir"):
         d.pop(key, None)
     return d
-
-
-def flatten(tree: Any, prefix: str = "") -> dict[str, str]:
-    """``{"a": {"b": 1}}`` -> ``{"a.b": "1"}`` (leaf values as JSON): configs compared key
-    by key."""
-    if isinstance(tree, Mapping):
-        out: dict[str, str] = {}
-        for k, v in tree.items():
-            out |= flatten(v, f"{prefix}.{k}" if prefix else str(k))
-        return out
-    return {prefix: json.dumps(tree, sort_keys=True)}
-
-
-def dump_yaml(data: Mapping[str, Any]) -> str:
-    return yaml.safe_dump(dict(data), sort_keys=False)

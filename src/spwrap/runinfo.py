@@ -18,7 +18,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from spwrap.config import ResolvedConfig, load_file, merge, resolve
+from spwrap.config import ResolvedConfig, resolve
+from spwrap.config_tree import load_file, merge
 from spwrap.envcopy import make_pack_env
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.teams import TeamSpec

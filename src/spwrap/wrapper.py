@@ -23,7 +23,8 @@ from typing import Any, cast
 
 import numpy as np
 
-from spwrap.config import ResolvedConfig, normalize, resolve
+from spwrap.config import ResolvedConfig, resolve
+from spwrap.config_tree import normalize
 from spwrap.envcopy import make_pack_env, team_space
 from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest

@@ -17,7 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from spwrap.config import ResolvedConfig, dump_yaml, flatten, load_file, resolve, run_identity
+from spwrap.config import ResolvedConfig, resolve, run_identity
+from spwrap.config_tree import dump_yaml, flatten, load_file
 from spwrap.errors import RunStateError
 from spwrap.storage.archive import atomic_write
 from spwrap.storage.store import RunStore

@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 
 from pettingzoo import ParallelEnv
 
-from spwrap.config import ResolvedConfig, validate_model
+from spwrap.config import ResolvedConfig
+from spwrap.config_validation import validate_model
 from spwrap.env_wrappers import WrapperSpec, canonical_json, format_wrappers_cli
 from spwrap.envcopy import make_pack_env
 from spwrap.envpack import EnvPack, Opponent

@@ -12,7 +12,8 @@ from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from spwrap.config import parse_value, set_dotted, validate_model
+from spwrap.config_tree import parse_value, set_dotted
+from spwrap.config_validation import validate_model
 from spwrap.errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from spwrap.backends import LearnCallbacks
-from spwrap.config import normalize, resolve
+from spwrap.config import resolve
+from spwrap.config_tree import normalize
 from spwrap.envcopy import as_env_error
 from spwrap.errors import EnvError
 from spwrap.evaluation.matches import TaskFault

@@ -15,7 +15,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from spwrap.config import ResolvedConfig, dump_yaml, flatten, run_identity
+from spwrap.config import ResolvedConfig, run_identity
+from spwrap.config_tree import dump_yaml, flatten
 from spwrap.errors import RunStateError
 from spwrap.storage.archive import Archive, atomic_write
 from spwrap.storage.lock import RunLock
