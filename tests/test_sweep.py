@@ -21,7 +21,8 @@ from faultkit import error_line, spwrap, spwrap_inproc, tree_hashes
 from spwrap import api
 from spwrap.config import load_config
 from spwrap.errors import ConfigError
-from spwrap.executors import ProcessExecutor, TaskFailed
+from spwrap.executors.local import ProcessExecutor
+from spwrap.executors.tasks import TaskFailed
 from spwrap.storage.lock import RunLock
 from spwrap.sweep_spec import (
     Sweep,

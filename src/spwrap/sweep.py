@@ -37,7 +37,8 @@ from typing import Any, Literal, Protocol
 
 from spwrap.config import dump_yaml, flatten, load_file, resolve, run_identity
 from spwrap.errors import RunLockedError, RunStateError, SpwrapError
-from spwrap.executors import TaskFailed, cpu_count, make_executor
+from spwrap.executors import make_executor
+from spwrap.executors.tasks import TaskFailed, cpu_count
 from spwrap.storage.archive import atomic_write, utc_now
 from spwrap.storage.store import RunStore
 from spwrap.sweep_spec import (
@@ -172,7 +173,7 @@ def train_run(task: RunTask) -> dict[str, Any]:
 
     Returns ``{"status": "done", "summary": ..., "warnings": [...]}``, or ``{"status": "in
     use", "message": ...}`` when another process holds the run's lock. Anything else raises
-    and comes back as a :class:`~spwrap.executors.TaskFailed`.
+    and comes back as a :class:`~spwrap.executors.tasks.TaskFailed`.
     """
     from spwrap import api
     from spwrap.registry import get_registry

@@ -305,17 +305,17 @@ class MatchRunner:
             progress = None if on_episode is None else _offset(on_episode, start)
             if on_workers:
                 assert env_dir is not None
-                got = self._play_on_workers(specs, part, by_dir, env_dir, progress)
+                now = self._play_on_workers(specs, part, by_dir, env_dir, progress)
             else:
-                got, steps = play_episodes(
+                now, steps = play_episodes(
                     self.env, specs, part, policies_of(by_dir), self.n_envs, progress
                 )
                 self.env_steps += steps
-            for i, eps in got.items():
+            for i, eps in now.items():
                 new.setdefault(i, {}).update(eps)
-            self.episodes_played += sum(len(eps) for eps in got.values())
+            self.episodes_played += sum(len(eps) for eps in now.values())
             if save:
-                for run_dir, rows in self._rows(specs, keys, have, new, got).items():
+                for run_dir, rows in self._rows(specs, keys, have, new, now).items():
                     save_results(by_dir[run_dir].store, fp, rows)
         if not save:
             for run_dir, rows in self._rows(specs, keys, have, new, new).items():
@@ -387,7 +387,7 @@ class MatchRunner:
             maps.append(local)
         new: dict[int, dict[int, EpisodeOutcome]] = {}
         done = 0
-        from spwrap.executors import TaskFailed
+        from spwrap.executors.tasks import TaskFailed
 
         with closing(ex.map(play_share, shares)) as results:  # a failure stops the others
             for j, res in results:

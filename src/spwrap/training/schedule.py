@@ -43,7 +43,8 @@ def open_executor(raw: RunConfig, population_size: int) -> Any:
     of a team."""
     if raw.executor is None:
         return InProcess()
-    from spwrap.executors import cpu_count, make_executor
+    from spwrap.executors import make_executor
+    from spwrap.executors.tasks import cpu_count
 
     name, most = raw.executor, raw.max_parallel
     if name == "local":  # the cores shared by the learners that train at once

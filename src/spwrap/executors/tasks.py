@@ -1,0 +1,187 @@
+"""A task and what every executor shares: its call in a worker, the in-flight loop.
+
+A task is a plain top-level function and its argument. :func:`call` runs it in a worker with
+the worker's threads set (:func:`set_threads`) and turns an exception into a
+:class:`TaskFailed` with a one-line message, so one failing task never stops the others.
+:func:`in_flight` is the bookkeeping of every pool (:mod:`spwrap.executors.local`,
+:mod:`spwrap.executors.ray_tasks`): at most ``max_parallel`` tasks in flight, ``on_start(i)``
+as task ``i`` is handed to a worker, ``tick()`` about every ``every`` seconds, and the tasks
+still in flight stopped when the caller stops early. :class:`SerialExecutor` runs every task
+in this process.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol, TypeVar
+
+from spwrap.errors import SpwrapError
+from spwrap.threads import one_blas_thread
+
+T = TypeVar("T")
+R = TypeVar("R")
+H = TypeVar("H", bound=Hashable)
+#: Thread-count variables of the numeric libraries, set in every worker.
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+@dataclass(frozen=True)
+class TaskFailed:
+    """A task that raised: its one-line message and, for an unexpected error, the traceback."""
+
+    message: str
+    traceback: str = ""
+
+
+def cpu_count() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def set_threads(n: int) -> None:
+    """Limit this worker's numeric libraries: torch to ``n`` threads, numpy's BLAS to one
+    (:mod:`spwrap.threads`), and the thread variables of processes it starts to ``n``."""
+    for var in THREAD_VARS:
+        os.environ[var] = str(n)
+    one_blas_thread()  # for the worker's life: it is spwrap's own process
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - torch is a dependency
+        return
+    torch.set_num_threads(n)
+
+
+def call(fn: Callable[[T], R], item: T, threads: int | None) -> R | TaskFailed:
+    """``fn(item)`` with ``threads`` set; an exception becomes a :class:`TaskFailed`."""
+    if threads:
+        set_threads(threads)
+    try:
+        return fn(item)
+    except SpwrapError as exc:
+        return TaskFailed(str(exc))
+    except Exception as exc:
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        return TaskFailed(f"{type(exc).__name__}: {first}".rstrip(": "), traceback.format_exc())
+
+
+class Executor(Protocol):
+    """Runs ``fn`` over items, at most ``max_parallel`` at once."""
+
+    name: str
+    max_parallel: int
+    threads: int | None
+
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
+        """Yield ``(index, result)`` for every item as its task finishes, in any order."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class _Base:
+    name = ""
+
+    def __init__(self, max_parallel: int, threads: int | None) -> None:
+        self.max_parallel = max_parallel
+        self.threads = threads
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class _Ticker:
+    """Calls ``tick`` at most every ``every`` seconds."""
+
+    def __init__(self, tick: Callable[[], None] | None, every: float) -> None:
+        self.tick, self.every, self.last = tick, every, time.monotonic()
+
+    def __call__(self) -> None:
+        if self.tick is not None and time.monotonic() - self.last >= self.every:
+            self.tick()
+            self.last = time.monotonic()
+
+
+def in_flight(
+    items: Sequence[T],
+    max_parallel: int,
+    submit: Callable[[int, T], H],
+    finished: Callable[[list[H], float], Iterable[H]],
+    result: Callable[[H], R | TaskFailed],
+    stop: Callable[[list[H]], None],
+    *,
+    on_start: Callable[[int], None] | None = None,
+    tick: Callable[[], None] | None = None,
+    every: float = 1.0,
+) -> Iterator[tuple[int, R | TaskFailed]]:
+    """The bookkeeping of a pool's ``map``: yield ``(index, result)`` as tasks finish.
+
+    ``submit(i, item)`` hands task ``i`` to a worker and returns its handle, at most
+    ``max_parallel`` handles at a time; ``finished(handles, every)`` waits up to ``every``
+    seconds and returns the handles that finished; ``result(handle)`` collects one (a
+    :class:`TaskFailed` for a worker that died). If the caller stops early (an exception,
+    the generator closed), ``stop(handles)`` ends the tasks still in flight.
+    """
+    queue = deque(enumerate(items))
+    running: dict[H, int] = {}
+    ticker = _Ticker(tick, every)
+    try:
+        while queue or running:
+            while queue and len(running) < max_parallel:
+                i, item = queue.popleft()
+                running[submit(i, item)] = i
+                if on_start is not None:
+                    on_start(i)
+            for handle in finished(list(running), every):
+                res = result(handle)
+                yield running.pop(handle), res
+            ticker()
+    finally:
+        if running:
+            stop(list(running))
+
+
+class SerialExecutor(_Base):
+    """Every task in this process, one after another (``max_parallel=1``)."""
+
+    name = "local"
+
+    def __init__(self, threads: int | None = None) -> None:
+        super().__init__(1, threads)
+
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
+        for i, item in enumerate(items):
+            if on_start is not None:
+                on_start(i)
+            yield i, call(fn, item, self.threads)
+            if tick is not None:
+                tick()
