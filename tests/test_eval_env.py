@@ -93,12 +93,16 @@ def test_identical_episodes_are_said_once_with_the_way_out(toy_run):
 def test_the_notice_counts_only_matches_of_identical_episodes(toy_run):
     same = [EpisodeOutcome("prey", 20, {"prey": 1.0})] * 3
     differ = [EpisodeOutcome("prey", 20), EpisodeOutcome("predator", 4)]
-    with EvalRun(toy_run, env={"randomize": True}) as run:
+    with EvalRun(toy_run, env={"randomize": False}) as run:
         assert identical_notice([MatchResult(None, differ)], run.env, True) is None
         assert identical_notice([MatchResult(None, same[:1])], run.env, True) is None
         msg = identical_notice([MatchResult(None, same), MatchResult(None, differ)], run.env, False)
     assert msg is not None and msg.startswith("in 1 of 2 matches every episode")
-    assert "env.randomize" not in msg and "deterministic=false" not in msg  # nothing to change
+    assert "env.randomize=true" in msg and "deterministic=false" not in msg  # already sampled
+    with EvalRun(toy_run, env={"randomize": True}) as run:
+        # random starts: the same end from different starts (a prey never caught) is no
+        # replayed game, so nothing is said
+        assert identical_notice([MatchResult(None, same)], run.env, True) is None
 
 
 def test_crosstest_and_play_take_overrides(toy_run, tmp_path):

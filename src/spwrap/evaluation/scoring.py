@@ -128,13 +128,17 @@ def identical_notice(
 ) -> str | None:
     """One line when every episode of a match of ``results`` came out the same (a fixed
     start and deterministic policies play one game ``n`` times), with the way out; ``None``
-    when no match of more than one episode did."""
+    when no match of more than one episode did, or when the env's starts are random
+    (``randomize=true``): there the same outcome is a different game with the same end,
+    such as a prey never caught from any start."""
+    fields = type(env.params).model_fields
+    if "randomize" in fields and getattr(env.params, "randomize", None) is True:
+        return None
     several = [r for r in results if len(r.outcomes) > 1]
     same = [r for r in several if r.all_identical()]
     if not same:
         return None
     ways = []
-    fields = type(env.params).model_fields
     if "randomize" in fields and getattr(env.params, "randomize", None) is False:
         ways.append("env.randomize=true (random starts)")
     if deterministic:
