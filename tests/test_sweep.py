@@ -24,18 +24,8 @@ from spwrap.errors import ConfigError
 from spwrap.executors.local import ProcessExecutor
 from spwrap.executors.tasks import TaskFailed
 from spwrap.storage.lock import RunLock
-from spwrap.sweep_spec import (
-    Sweep,
-    check_same_sweep,
-    expand,
-    load_sweep,
-    parse_args,
-    plan_sweep,
-    read_sweep_file,
-    run_name,
-    run_names,
-    split_values,
-)
+from spwrap.sweep_plan import check_same_sweep, parse_args, plan_sweep, read_sweep_file
+from spwrap.sweep_spec import Sweep, expand, load_sweep, run_name, run_names, split_values
 
 BASE = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "crosstest=false"]
 GRID = ["sampler=uniform,latest", "seed=0,1"]

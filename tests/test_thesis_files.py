@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from spwrap.sweep_spec import plan_sweep
+from spwrap.sweep_plan import plan_sweep
 
 THESIS = Path(__file__).resolve().parents[1] / "examples" / "thesis"
 SAMPLERS = {

@@ -4,8 +4,8 @@
 each a normal run directory ``SWEEP/<name>/`` (:mod:`spwrap.sweep_spec`: the grid syntax,
 the names, ``sweep.yaml``). The driver (this module, in the ``spwrap sweep`` process):
 
-1. builds and validates every run's config before anything starts: one bad value is one
-   line and creates nothing;
+1. builds and validates every run's config before anything starts (:mod:`spwrap.sweep_plan`):
+   one bad value is one line and creates nothing;
 2. looks at each run directory, the truth about a run (``status.json`` is only the
    driver's last word): a finished run (``run.db`` meta ``status`` ``complete``, its
    ``rounds`` the sweep's) is skipped, an interrupted one resumed, a missing one started;
@@ -41,17 +41,8 @@ from spwrap.executors import make_executor
 from spwrap.executors.tasks import TaskFailed, cpu_count
 from spwrap.storage.archive import atomic_write, utc_now
 from spwrap.storage.store import RunStore
-from spwrap.sweep_spec import (
-    SWEEP_FILE,
-    Cell,
-    Sweep,
-    SweepPlan,
-    SweepSettings,
-    check_same_sweep,
-    is_sweep,
-    load_sweep,
-    plan_sweep,
-)
+from spwrap.sweep_plan import Cell, SweepPlan, check_same_sweep, plan_sweep
+from spwrap.sweep_spec import SWEEP_FILE, Sweep, SweepSettings, is_sweep, load_sweep
 
 STATUS_FILE = "status.json"
 LOCK_FILE = "sweep.lock"
