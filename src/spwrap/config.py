@@ -40,13 +40,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from spwrap.config_tree import PLUGIN_SECTIONS, load_file, merge, parse_overrides
 
-# Importable from here until sweep.py and sweep_spec.py (split at the same time) import them
-# from config_tree; nothing else should.
+# Importable from here until sweep.py (split at the same time) imports them from
+# config_tree; nothing else should.
 from spwrap.config_tree import dump_yaml as dump_yaml
 from spwrap.config_tree import flatten as flatten
-from spwrap.config_tree import normalize as normalize
-from spwrap.config_tree import parse_value as parse_value
-from spwrap.config_tree import set_dotted as set_dotted
 from spwrap.config_validation import PLUGIN_KINDS, Sources, validate_model
 from spwrap.env_wrappers import WrapperSpec, parse_wrappers
 from spwrap.errors import ConfigError, PluginError

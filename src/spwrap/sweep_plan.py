@@ -19,18 +19,17 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from spwrap.config import (
-    ResolvedConfig,
+from spwrap.config import ResolvedConfig, resolve
+from spwrap.config_tree import (
     flatten,
     load_file,
     merge,
     normalize,
     parse_overrides,
     parse_value,
-    resolve,
     set_dotted,
-    validate_model,
 )
+from spwrap.config_validation import validate_model
 from spwrap.errors import ConfigError
 from spwrap.sweep_spec import (
     SETTING_KEYS,
