@@ -119,7 +119,8 @@ def test_the_page_has_the_grouped_crosstest_numbers(sweep, page):
         st = mean_ci(vals)
         assert prog[g["label"]][3] == f"{st.mean:.3f}"
         assert st.interval is not None
-        assert prog[g["label"]][4] == f"[{st.interval[0]:.3f}, {st.interval[1]:.3f}]"
+        lo, hi = max(st.interval[0], 0.0), min(st.interval[1], 1.0)  # a score's range
+        assert prog[g["label"]][4] == f"[{lo:.3f}, {hi:.3f}]"
     # the gauntlet's last version, mean over seeds, from each run's gauntlet.json
     gt = table(section(md, "Gauntlet: against fixed references"))
     for g in saved["groups"]:
@@ -215,3 +216,15 @@ def test_check_discussion(text, ok):
     else:
         with pytest.raises(ConfigError, match="outside a code span"):
             check_discussion(text)
+
+
+def test_rate_intervals_are_clipped_to_what_a_rate_can_be():
+    from spwrap.evaluation.results_page import RATE, fmt_ci
+
+    wide = mean_ci([0.0, 0.0, 1.0])  # Student-t over three seeds: past both ends
+    lo, hi = wide.interval
+    assert lo < 0.0 and hi > 1.0
+    assert fmt_ci(wide) == f"[{lo:.3f}, {hi:.3f}]"
+    assert fmt_ci(wide, RATE) == "[0.000, 1.000]"
+    assert fmt_ci(mean_ci([0.4, 0.5, 0.6]), RATE) == fmt_ci(mean_ci([0.4, 0.5, 0.6]))
+    assert fmt_ci(mean_ci([0.5]), RATE) == "undefined (n=1)"

@@ -21,6 +21,7 @@ from spwrap.cli import app
 from spwrap.errors import SpwrapError
 from spwrap.evaluation.grouped import (
     GroupedCrosstest,
+    group_label,
     grouped_crosstest,
     mean_ci,
     rich_grouped_tables,
@@ -125,6 +126,15 @@ def test_grouped_crosstest_groups_by_sampler_over_seeds(sweep, grouped):
         console.print(t)
     text = console.export_text()
     assert "sampler=uniform" in text and "95% CI" in text and "predator gain" in text
+
+
+def test_group_labels_read_as_the_grid_was_written():
+    keys = ["sampler", "n_envs"]
+    assert group_label({"sampler": "uniform", "n_envs": 8}, keys) == "sampler=uniform, n_envs=8"
+    values = {"sampler": {"name": "delta_uniform", "delta": 3}, "n_envs": 8}
+    assert group_label(values, keys) == "sampler=delta_uniform(delta=3), n_envs=8"
+    assert group_label({"sampler": {"name": "latest"}}, ["sampler"]) == "sampler=latest"
+    assert group_label({"sampler": "x"}, []) == "all"
 
 
 def test_the_result_is_saved_in_the_sweep(sweep, grouped):

@@ -14,7 +14,7 @@ grid:
   sampler:
     - latest
     - uniform
-    - delta_uniform
+    - {name: delta_uniform, delta: 2}  # the default delta 10 spans every version here: uniform
     - cyclic
     - reverse_cyclic
     - gauss

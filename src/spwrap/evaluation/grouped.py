@@ -279,8 +279,13 @@ def open_runs(
 
 # --- the numbers ----------------------------------------------------------------------------
 def _value_text(v: Any) -> str:
+    """A grid value as the label shows it: ``uniform``, ``3``, and a plugin with
+    parameters as ``delta_uniform(delta=3)``."""
     if isinstance(v, str):
         return v
+    if isinstance(v, Mapping) and isinstance(v.get("name"), str):
+        params = ", ".join(f"{k}={_value_text(x)}" for k, x in v.items() if k != "name")
+        return f"{v['name']}({params})" if params else v["name"]
     if isinstance(v, bool) or v is None:
         return json.dumps(v)
     return json.dumps(v, default=str)

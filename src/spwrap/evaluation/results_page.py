@@ -46,10 +46,21 @@ def fmt(x: float | None) -> str:
     return f"{x:.3f}"
 
 
-def fmt_ci(s: MeanCI) -> str:
-    """``[0.100, 0.300]``; ``undefined (n=1)`` for a single run."""
+def fmt_ci(s: MeanCI, bounds: tuple[float, float] | None = None) -> str:
+    """``[0.100, 0.300]``; ``undefined (n=1)`` for a single run. With ``bounds`` (the range
+    of a rate, ``(0, 1)``) the interval is clipped to it: a Student-t interval over three
+    seeds can reach past what the value can be."""
     iv = s.interval
-    return "undefined (n=1)" if iv is None else f"[{iv[0]:.3f}, {iv[1]:.3f}]"
+    if iv is None:
+        return "undefined (n=1)"
+    lo, hi = iv
+    if bounds is not None:
+        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
+    return f"[{lo:.3f}, {hi:.3f}]"
+
+
+#: The range of a win rate and of a progress score.
+RATE = (0.0, 1.0)
 
 
 def _cell(text: Any) -> str:
@@ -96,7 +107,7 @@ def _gauntlet_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
                         fmt(float(np.mean(first))),
                         fmt(float(np.mean(peak))),
                         fmt(s.mean),
-                        fmt_ci(s),
+                        fmt_ci(s, RATE),
                     ]
                 )
     return header, rows
@@ -120,7 +131,7 @@ def _progress_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
                     pair,
                     str(len(ok)),
                     fmt(s.mean if s else None),
-                    fmt_ci(s) if s else "-",
+                    fmt_ci(s, RATE) if s else "-",
                     ", ".join(fmt(v) for v in vals),
                 ]
             )
@@ -294,7 +305,7 @@ def write_results(
     L += [
         "Each run's master tournament progress score: the share of cells in which the "
         "version trained later wins (1 is the ideal triangular matrix, about 0.5 no order); "
-        "mean and 95% interval over the group's seeds.",
+        "mean and 95% interval over the group's seeds (Student-t, clipped to [0, 1]).",
         "",
     ]
     L += _table(*_progress_rows(ev))
@@ -305,8 +316,9 @@ def write_results(
         "uniformly random policy and the pack's scripted bots. The curves are the mean "
         "over each group's seeds of the win rate of the version trained in each round; "
         "the table gives the initial version (first), the best version of each run "
-        "(peak, mean over seeds) and the last version, with its 95% interval. Peak above "
-        "last is forgetting.",
+        "(peak, mean over seeds) and the last version, with its 95% interval over seeds "
+        "(Student-t, clipped to [0, 1], the range of a win rate). Peak above last is "
+        "forgetting.",
         "",
     ]
     for p in figures[: len(teams_references(ev))]:
