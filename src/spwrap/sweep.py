@@ -6,14 +6,17 @@ the names, ``sweep.yaml``). The driver (this module, in the ``spwrap sweep`` pro
 
 1. builds and validates every run's config before anything starts (:mod:`spwrap.sweep_plan`):
    one bad value is one line and creates nothing;
-2. looks at each run directory, the truth about a run (``status.json`` is only the
-   driver's last word): a finished run (``run.db`` meta ``status`` ``complete``, its
-   ``rounds`` the sweep's) is skipped, an interrupted one resumed, a missing one started;
+2. looks at each run directory (:mod:`spwrap.sweep_runs`), the truth about a run
+   (``status.json`` is only the driver's last word): a finished run (``run.db`` meta
+   ``status`` ``complete``, its ``rounds`` the sweep's) is skipped, an interrupted one
+   resumed, a missing one started;
 3. hands the rest to an executor (:mod:`spwrap.executors`: one fresh process per run, or
-   one Ray task per run on Ray's reused workers; ``threads`` torch threads each) and polls the run directories for progress
-   (``run.db`` in reader mode, ``metrics.csv``): no messages between driver and workers;
-4. keeps ``SWEEP/status.json`` (pending, running, done, failed with its one-line error,
-   in use), written atomically, and ends with a summary and the grouped crosstest.
+   one Ray task per run on Ray's reused workers; ``threads`` torch threads each) and polls
+   the run directories for progress (``run.db`` in reader mode, ``metrics.csv``): no
+   messages between driver and workers;
+4. keeps ``SWEEP/status.json`` (:mod:`spwrap.sweep_dir`: pending, running, done, failed
+   with its one-line error, in use), written atomically, and ends with a summary and the
+   grouped crosstest.
 
 A failing run is reported and the others go on. A run another process still trains (its
 ``run.lock`` is held, e.g. by the worker of a driver that was killed) is "in use": not
@@ -23,76 +26,21 @@ touched, not failed; run the sweep again once that process ended. The driver hol
 
 from __future__ import annotations
 
-import csv
-import fcntl
-import json
-import os
-import sqlite3
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol
 
-from spwrap.config import dump_yaml, flatten, load_file, resolve, run_identity
-from spwrap.errors import RunLockedError, RunStateError, SpwrapError
+from spwrap.config import resolve
+from spwrap.errors import RunLockedError, SpwrapError
 from spwrap.executors import make_executor
 from spwrap.executors.tasks import TaskFailed, cpu_count
-from spwrap.storage.archive import atomic_write, utc_now
-from spwrap.storage.store import RunStore
-from spwrap.sweep_plan import Cell, SweepPlan, check_same_sweep, plan_sweep
-from spwrap.sweep_spec import SWEEP_FILE, Sweep, SweepSettings, is_sweep, load_sweep
-
-STATUS_FILE = "status.json"
-LOCK_FILE = "sweep.lock"
-Status = Literal["pending", "running", "done", "failed", "in use", "interrupted"]
-
-
-@dataclass
-class RunRow:
-    """What the driver knows about one run (one row of the progress table)."""
-
-    name: str
-    dir: Path
-    rounds: int
-    steps_per_round: int
-    status: Status = "pending"
-    error: str | None = None
-    trained: bool = False
-    started: float | None = None
-    ended: float | None = None
-    round: int = 0
-    phases: int = 0
-    versions: int = 0
-    episodes: int = 0
-    win_rates: dict[str, float] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-    traceback: str = ""  # of an unexpected error (not a SpwrapError), for status.json
-
-    @property
-    def steps(self) -> int:
-        """Learner timesteps of the committed phases."""
-        return self.phases * self.steps_per_round
-
-    @property
-    def elapsed(self) -> float | None:
-        if self.started is None:
-            return None
-        return (self.ended or time.time()) - self.started
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "status": self.status,
-            "error": self.error,
-            "trained": self.trained,
-            "round": self.round,
-            "rounds": self.rounds,
-            "steps": self.steps,
-            "elapsed": None if self.elapsed is None else round(self.elapsed, 1),
-            "win_rates": self.win_rates,
-            **({"traceback": self.traceback} if self.traceback else {}),
-        }
+from spwrap.sweep_dir import prepare_dir, write_status
+from spwrap.sweep_plan import Cell, SweepPlan, plan_sweep
+from spwrap.sweep_runs import RunRow, inspect_run, refresh
+from spwrap.sweep_spec import Sweep, SweepSettings, load_sweep
 
 
 @dataclass
@@ -183,184 +131,7 @@ def train_run(task: RunTask) -> dict[str, Any]:
     return {"status": "done", "summary": summary, "warnings": notes}
 
 
-# --- reading the run directories ------------------------------------------------------------
-def inspect_run(cell: Cell) -> tuple[Literal["new", "resume", "done", "failed"], str | None]:
-    """What a run directory needs, read without changing it: ``new`` (no ``run.db``),
-    ``resume``, ``done`` (complete with the sweep's rounds), or ``failed`` with why."""
-    db = cell.dir / "run.db"
-    if not db.exists():
-        return "new", None
-    try:
-        store = RunStore.reader(db, busy_timeout=10.0)
-        try:
-            status = store.meta("status")
-            stored = store.meta("config")
-        finally:
-            store.close()
-        rounds = load_file(cell.dir / "config.yaml").get("rounds")
-    except SpwrapError as exc:
-        return "failed", str(exc)
-    except sqlite3.Error as exc:
-        return "failed", f"cannot read {db}: {exc}"
-    if isinstance(stored, Mapping):
-        a, b = flatten(stored), flatten(run_identity(cell.cfg))
-        keys = sorted(k for k in a if k not in b or a[k] != b[k])
-        if keys:
-            shown = "; ".join(f"{k}: {a[k]} -> {b.get(k, '(unset)')}" for k in keys[:3])
-            return "failed", (
-                f"{cell.dir} holds another run than the sweep's {cell.name} "
-                f"({shown}); move it away, or choose another sweep_dir="
-            )
-    wanted = cell.cfg.raw.rounds
-    if isinstance(rounds, int) and rounds > wanted:
-        return "failed", (f"{cell.dir} has {rounds} rounds, more than the sweep's rounds={wanted}")
-    if status == "complete" and rounds == wanted:
-        return "done", None
-    return "resume", None
-
-
-def _metrics(metrics: Path) -> list[tuple[int, str, float]]:
-    """``(round, team, win rate)`` of every complete row of ``metrics.csv`` (one a phase)."""
-    try:
-        with open(metrics, newline="") as f:
-            rows = list(csv.DictReader(f))
-    except OSError:
-        return []
-    parsed = []
-    for r in rows:  # the last line may be half written
-        try:
-            parsed.append((int(r["round"]), str(r["team"]), float(r["win_rate"])))
-        except (KeyError, TypeError, ValueError):
-            continue
-    return parsed
-
-
-def last_win_rates(parsed: Sequence[tuple[int, str, float]]) -> dict[str, float]:
-    """Each team's win rate in the last round of ``metrics.csv`` rows (mean over
-    populations)."""
-    if not parsed:
-        return {}
-    last = max(p[0] for p in parsed)
-    teams: dict[str, list[float]] = {}
-    for rnd, team, wr in parsed:
-        if rnd == last:
-            teams.setdefault(team, []).append(wr)
-    return {t: sum(v) / len(v) for t, v in teams.items()}
-
-
-def refresh(row: RunRow, live_db: bool = True) -> None:
-    """Read a run's progress from its directory: ``run.db`` in reader mode (never blocks a
-    writer) and ``metrics.csv``. ``live_db=False`` (a cluster, where the run's writer may be
-    another host: SQLite's WAL mode works only between processes of one host, so a network
-    filesystem must not carry a live run.db to a reader) counts the phases in
-    ``metrics.csv`` only, a plain file the trainer appends to after each commit."""
-    parsed = _metrics(row.dir / "metrics.csv")
-    row.win_rates = last_win_rates(parsed)
-    if not live_db:
-        row.phases = len(parsed)
-        row.round = max((p[0] for p in parsed), default=-1) + 1
-        return
-    db = row.dir / "run.db"
-    if not db.is_file():
-        return
-    try:
-        store = RunStore.reader(db, busy_timeout=2.0)
-        try:
-            conn = store.conn
-            n, last = conn.execute(
-                "SELECT count(*), max(round) FROM phases WHERE seq > 0"
-            ).fetchone()
-            row.versions = conn.execute("SELECT count(*) FROM versions").fetchone()[0]
-            row.episodes = conn.execute("SELECT count(*) FROM episodes").fetchone()[0]
-        finally:
-            store.close()
-    except (SpwrapError, sqlite3.Error):
-        return
-    row.phases = int(n)
-    row.round = 0 if last is None else int(last) + 1
-
-
 # --- the driver -----------------------------------------------------------------------------
-class SweepLock:
-    """``SWEEP/sweep.lock``: one driver per sweep (freed by the kernel when it dies)."""
-
-    def __init__(self, sweep_dir: Path) -> None:
-        self.path = sweep_dir / LOCK_FILE
-        self._fd: int | None = None
-
-    def acquire(self) -> None:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            try:
-                holder = json.loads(os.pread(fd, 4096, 0) or b"{}")
-            except ValueError:
-                holder = {}
-            os.close(fd)
-            who = f"pid {holder.get('pid', '?')} since {holder.get('since', '?')}"
-            raise RunLockedError(
-                f"sweep {self.path.parent} is driven by {who} (another "
-                f"spwrap sweep); wait for it to finish, or stop it"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps({"pid": os.getpid(), "since": utc_now()}).encode(), 0)
-        self._fd = fd
-
-    def release(self) -> None:
-        if self._fd is not None:
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
-            self._fd = None
-
-
-def _write_status(spec: Sweep, rows: Sequence[RunRow]) -> None:
-    data = {
-        "sweep": str(spec.dir),
-        "driver_pid": os.getpid(),
-        "updated_at": utc_now(),
-        "runs": {r.name: r.as_dict() for r in rows},
-    }
-    atomic_write(spec.dir / STATUS_FILE, (json.dumps(data, indent=1) + "\n").encode())
-
-
-def _prepare_dir(spec: Sweep) -> SweepLock:
-    """Create ``SWEEP``, take its lock, (re)write ``sweep.yaml``."""
-    d = spec.dir
-    if d.exists() and not is_sweep(d):
-        if not d.is_dir():
-            raise RunStateError(f"sweep_dir={d} is a file; choose a folder")
-        ours = {LOCK_FILE, STATUS_FILE, *(r.name for r in spec.runs)}  # adopted runs
-        other = [p.name for p in d.iterdir() if p.name not in ours and not p.name.startswith(".")]
-        if other:
-            raise RunStateError(
-                f"sweep_dir={d} is not a sweep (no {SWEEP_FILE}) and not "
-                f"empty ({other[0]}, ...); choose another sweep_dir="
-            )
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RunStateError(f"cannot create sweep_dir={d}: {exc.strerror}") from None
-    lock = SweepLock(d)
-    lock.acquire()
-    try:
-        if is_sweep(d):  # again, under the lock
-            check_same_sweep(load_sweep(d), spec)
-        text = yaml_text(spec)
-        path = d / SWEEP_FILE
-        if not path.is_file() or path.read_text(encoding="utf-8") != text:
-            atomic_write(path, text.encode())
-    except BaseException:
-        lock.release()
-        raise
-    return lock
-
-
-def yaml_text(spec: Sweep) -> str:
-    """``sweep.yaml`` of a sweep (plain YAML; ``load_sweep`` reads it back)."""
-    return dump_yaml(spec.as_dict())
-
-
 def _executor(settings: SweepSettings, n_tasks: int) -> Any:
     threads = settings.threads
     if settings.executor == "ray":
@@ -399,7 +170,7 @@ def run_sweep(
     if any(s in ("new", "resume") for s, _ in states):
         executor = _executor(plan.settings, sum(s in ("new", "resume") for s, _ in states))
     try:
-        lock = _prepare_dir(spec)
+        lock = prepare_dir(spec)
     except BaseException:
         if executor is not None:
             executor.close()
@@ -419,7 +190,7 @@ def run_sweep(
         for row in rows:
             if row.status != "pending":
                 display.run_ended(row)
-        _write_status(spec, rows)
+        write_status(spec, rows)
         if todo and executor is None:
             executor = _executor(plan.settings, len(todo))
         if todo:
@@ -427,13 +198,13 @@ def run_sweep(
             _drive(executor, cells, rows, todo, states, spec, display, poll, live_db)
         for row in rows:
             refresh(row)
-        _write_status(spec, rows)
+        write_status(spec, rows)
     except BaseException:
         for row in rows:
             if row.status == "running":
                 row.status, row.ended = "interrupted", time.time()
         try:
-            _write_status(spec, rows)
+            write_status(spec, rows)
         except OSError:
             pass
         raise
@@ -476,7 +247,7 @@ def _drive(
     def started(j: int) -> None:
         row = rows[todo[j]]
         row.status, row.started = "running", time.time()
-        _write_status(spec, rows)
+        write_status(spec, rows)
         display.update(rows)
 
     def tick() -> None:
@@ -487,14 +258,14 @@ def _drive(
                 refresh(row, live_db)
                 changed |= row.phases != before
         if changed:
-            _write_status(spec, rows)
+            write_status(spec, rows)
         display.update(rows)
 
     results = executor.map(train_run, tasks, on_start=started, tick=tick, every=poll)
     try:
         for j, res in results:
             _ended(rows[todo[j]], res)
-            _write_status(spec, rows)
+            write_status(spec, rows)
             display.run_ended(rows[todo[j]])
             display.update(rows)
     finally:
