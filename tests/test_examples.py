@@ -66,3 +66,30 @@ def test_two_algos_example(tmp_path):
         ("prey", 0, "sac"),
     ]
     assert (run / "evaluation" / "tournament.json").is_file()
+
+
+@pytest.mark.slow
+def test_the_readme_demo_trains_and_shows_its_first_and_last_versions_in_the_gauntlet(
+    tmp_path,
+):
+    run = tmp_path / "demo"
+    res = subprocess.run(
+        [
+            "bash",
+            str(ROOT / "scripts" / "demo.sh"),
+            "rounds=1",
+            "steps_per_round=512",
+            f"run_dir={run}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    assert f"run: {run}" in out and "1 rounds, 4 versions" in out
+    for team, bot in (("predator", "vs evasion"), ("prey", "vs pursuit")):
+        assert f"{team} win rate against the" in out
+        assert "vs random" in out and bot in out
+    assert "v0 init" in out and "v1 r0" in out  # the first and the last version
+    assert (run / "evaluation" / "gauntlet.json").is_file()
