@@ -39,11 +39,6 @@ from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 from pydantic import BaseModel, ConfigDict, Field
 
 from spwrap.config_tree import PLUGIN_SECTIONS, load_file, merge, parse_overrides
-
-# Importable from here until sweep.py (split at the same time) imports them from
-# config_tree; nothing else should.
-from spwrap.config_tree import dump_yaml as dump_yaml
-from spwrap.config_tree import flatten as flatten
 from spwrap.config_validation import PLUGIN_KINDS, Sources, validate_model
 from spwrap.env_wrappers import WrapperSpec, parse_wrappers
 from spwrap.errors import ConfigError, PluginError
