@@ -120,6 +120,11 @@ def test_config_reference_lists_every_key_of_the_run_and_of_the_shipped_plugins(
         here = codes(section(text, f"env-{name}"))
         fields = registry.env_pack(name).Params.model_fields
         missing += [f"env.{f} (env={name})" for f in fields if f"env.{f}" not in here]
+    env_common = codes(section(text, "env-common"))
+    missing += [k for k in ("env.wrappers",) if k not in env_common]  # the core's env key
+    from spwrap.env_wrappers import WRAPPERS
+
+    missing += [f"wrapper {w}" for w in WRAPPERS if w not in env_common]
     common = codes(section(text, "sampler-common"))
     for name in registry.samplers.names():
         here = codes(section(text, f"sampler-{name}"))

@@ -170,6 +170,40 @@ def _source(entry: Any) -> str:
     return f"{entry.package} {entry.version}".strip()
 
 
+def wrapper_section() -> list[str]:
+    """``env.wrappers``, the key every pack takes (not a pack parameter: the core applies
+    it), with every wrapper it can name and that wrapper's arguments."""
+    from spwrap.env_wrappers import EXCLUDED, WRAPPERS, format_signature
+
+    lines = [
+        "### Every env pack {#env-common}",
+        "",
+        "| key | type | default | description |",
+        "| --- | --- | --- | --- |",
+        "| `env.wrappers` | list of `{name: WRAPPER, ARG: VALUE, ...}` | `[]` | SuperSuit "
+        "wrappers applied in order to every env the run makes, kept with each version "
+        "([preprocessing](../preprocessing.md)); on the command line "
+        "`env.wrappers=frame_stack_v1:stack_size=4,clip_actions_v0` |",
+        "",
+        "The wrappers it can name, with their arguments and defaults:",
+        "",
+        "| wrapper | arguments | what it does |",
+        "| --- | --- | --- |",
+    ]
+    lines += [
+        f"| `{name}` | {_code(format_signature(name))} | {_cell(what)} |"
+        for name, what in WRAPPERS.items()
+    ]
+    lines += [
+        "",
+        "Refused, with the reason: "
+        + "; ".join(f"`{name}` ({why})" for name, why in EXCLUDED.items())
+        + ".",
+        "",
+    ]
+    return lines
+
+
 def config_markdown(registry: Any = None) -> str:
     """The configuration reference: every key ``spwrap run`` accepts."""
     from spwrap import config
@@ -246,6 +280,7 @@ def config_markdown(registry: Any = None) -> str:
         "",
         "`env=NAME` chooses the pack; `env.<param>=VALUE` sets its parameters.",
         "",
+        *wrapper_section(),
     ]
     for entry in reg.env_packs.entries():
         pack = entry.item
