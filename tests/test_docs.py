@@ -158,3 +158,15 @@ def test_cli_reference_lists_every_command_and_parameter(site):
         for param in cmd.params:
             shown = param.opts if param.param_type_name == "option" else [param.name]
             assert all(s in here for s in shown), f"spwrap {name}: {shown} not in the reference"
+
+
+def test_every_run_key_has_a_description():
+    from spwrap.config import RayConfig, RunConfig, TeamConfig
+
+    bare = [
+        f"{m.__name__}.{name}"
+        for m in (RunConfig, TeamConfig, RayConfig)
+        for name, field in m.model_fields.items()
+        if not (field.description or "").strip()
+    ]
+    assert not bare, f"config keys without a description (the reference shows it): {bare}"

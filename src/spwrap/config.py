@@ -99,11 +99,26 @@ class RunConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     env: dict[str, Any] = Field(default_factory=dict, description="env pack and its parameters")
-    sampler: dict[str, Any] = Field(default_factory=lambda: {"name": "uniform"})
-    algo: dict[str, Any] = Field(default_factory=lambda: {"name": "ppo"})
-    teams: dict[str, TeamConfig] = Field(default_factory=dict)
+    sampler: dict[str, Any] = Field(
+        default_factory=lambda: {"name": "uniform"},
+        description="opponent sampler and its parameters",
+    )
+    algo: dict[str, Any] = Field(
+        default_factory=lambda: {"name": "ppo"},
+        description="backend (RL algorithm) of every team and its parameters",
+    )
+    teams: dict[str, TeamConfig] = Field(
+        default_factory=dict,
+        description="the teams and their agents (default: the env pack's); a team's own algo",
+    )
     team_order: list[str] | None = Field(None, description="order in which teams train")
-    rounds: int = Field(50, ge=1, le=MAX_COUNT)
+    rounds: int = Field(
+        50,
+        ge=1,
+        le=MAX_COUNT,
+        description="rounds of the alternating loop: in each, every team trains once "
+        "(raise it on resume to train further)",
+    )
     steps_per_round: int = Field(
         30_000, ge=1, le=MAX_COUNT, description="learner timesteps per team per round"
     )
@@ -116,14 +131,25 @@ class RunConfig(BaseModel):
         description="learners per team sharing one archive (default 1; 5 with sampler=population)",
     )
     batched: bool = Field(True, description="use the env pack's batched core if it has one")
-    switch: Literal["episode", "rollout"] = "episode"
+    switch: Literal["episode", "rollout"] = Field(
+        "episode",
+        description="when opponents are drawn from the sampler: episode (each env copy "
+        "at each of its resets) or rollout (all copies at each rollout's start)",
+    )
     seed: int = Field(0, ge=0, le=MAX_SEED, description="seed of learners, envs and samplers")
-    run_dir: str | None = None
+    run_dir: str | None = Field(
+        None,
+        description="the run directory (default: runs/<env>-<sampler>-<UTC time>)",
+    )
     opponent_cache: int = Field(
         64, ge=1, le=MAX_COUNT, description="frozen policies kept in memory"
     )
     elo_k: float = Field(16.0, gt=0, description="K factor of the learners' online Elo")
-    deterministic_opponents: bool = False
+    deterministic_opponents: bool = Field(
+        False,
+        description="opponents play their policy's most likely action (final testing) "
+        "instead of sampling one (training, the thesis default)",
+    )
     threads: int = Field(
         1,
         ge=1,
