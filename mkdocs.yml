@@ -96,6 +96,7 @@ nav:
   - Preprocessing: preprocessing.md
   - Evaluation: evaluation.md
   - "Scale: sweeps and Ray": scale.md
+  - "Results: the sampler comparison": results.md
   - Security and trust: security.md
   - Plugin author guide: plugin-guide.md
   - Reference:

@@ -12,14 +12,16 @@ grid:
   sampler:
   - latest
   - uniform
-  - delta_uniform
+  - &id001
+    name: delta_uniform
+    delta: 3
   - cyclic
   - reverse_cyclic
   - gauss
   - pfsp
   - competitive
   - ensemble
-  - &id001
+  - &id002
     name: population
     population_size: 2
   seed:
@@ -52,17 +54,17 @@ runs:
   values:
     sampler: uniform
     seed: 2
-- name: sampler-delta_uniform_seed-0
+- name: sampler-name=delta_uniform+delta=3_seed-0
   values:
-    sampler: delta_uniform
+    sampler: *id001
     seed: 0
-- name: sampler-delta_uniform_seed-1
+- name: sampler-name=delta_uniform+delta=3_seed-1
   values:
-    sampler: delta_uniform
+    sampler: *id001
     seed: 1
-- name: sampler-delta_uniform_seed-2
+- name: sampler-name=delta_uniform+delta=3_seed-2
   values:
-    sampler: delta_uniform
+    sampler: *id001
     seed: 2
 - name: sampler-cyclic_seed-0
   values:
@@ -138,13 +140,13 @@ runs:
     seed: 2
 - name: sampler-name=population+population_size=2_seed-0
   values:
-    sampler: *id001
+    sampler: *id002
     seed: 0
 - name: sampler-name=population+population_size=2_seed-1
   values:
-    sampler: *id001
+    sampler: *id002
     seed: 1
 - name: sampler-name=population+population_size=2_seed-2
   values:
-    sampler: *id001
+    sampler: *id002
     seed: 2
