@@ -228,3 +228,47 @@ def test_rate_intervals_are_clipped_to_what_a_rate_can_be():
     assert fmt_ci(wide, RATE) == "[0.000, 1.000]"
     assert fmt_ci(mean_ci([0.4, 0.5, 0.6]), RATE) == fmt_ci(mean_ci([0.4, 0.5, 0.6]))
     assert fmt_ci(mean_ci([0.5]), RATE) == "undefined (n=1)"
+
+
+@pytest.mark.slow
+def test_the_published_page_is_what_the_documented_command_makes_of_the_kept_sweep(
+    tmp_path, capsys
+):
+    """docs/results.md is regenerated, number for number, from results/thesis-arena-small
+    (a copy: evaluation writes into the runs) by the command its last section names, and
+    plays nothing: every match is in the kept caches."""
+    import shutil
+
+    kept = ROOT / "results" / "thesis-arena-small"
+    published = (ROOT / "docs" / "results.md").read_text()
+    command = section(published, "Regenerate")
+    args = re.search(r"python scripts/results\.py (.+)", command)
+    assert args is not None, command
+    argv = args.group(1).split()
+    assert argv[0] == "results/thesis-arena-small"
+    sweep = tmp_path / "thesis-arena-small"
+    shutil.copytree(kept, sweep)
+    out = tmp_path / "docs"
+    flags = argv[1:]
+    flags[flags.index("--out") + 1] = str(out)
+    i = flags.index("--discussion")
+    flags[i + 1] = str(ROOT / flags[i + 1])
+    assert results.main([str(sweep), *flags]) == 0
+    log = capsys.readouterr().out
+    assert "grouped crosstest: 0 episodes played" in log
+    assert log.count("gauntlet 0 episodes played") == log.count("tournament 0 played") == 30
+    made = (out / "results.md").read_text()
+    for title in (
+        "Evaluation settings",
+        "Crosstest: gain per group",
+        "Progress score per group",
+        "Gauntlet: against fixed references",
+        "One run's tournament",
+        "A late match",
+        "Wall time and steps",
+        "Sweep config",
+        "Discussion",
+    ):
+        assert section(made, title) == section(published, title), title
+    for fig in re.findall(r"\]\((figures/[^)]+)\)", published):
+        assert (out / fig).is_file(), fig
