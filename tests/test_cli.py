@@ -156,3 +156,23 @@ def test_sigkill_mid_run_then_resume_loses_no_committed_phase(tmp_path):
     for v in store.versions():
         archive.load(v.id)
     store.close()
+
+
+def test_a_round_without_a_finished_episode_shows_a_dash_not_nan(tmp_path):
+    run = tmp_path / "long"
+    res = runner.invoke(
+        app,
+        [
+            "run",
+            "-q",
+            "env=arena",  # 1000-step episodes: none ends in 64 steps
+            "rounds=1",
+            "steps_per_round=64",
+            "algo.n_epochs=1",
+            f"run_dir={run}",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    lines = [ln for ln in res.stdout.splitlines() if ln.strip().startswith(("predator", "prey"))]
+    assert len(lines) == 2 and "nan" not in res.stdout
+    assert all("last round win rate -, mean episode length -" in ln for ln in lines), lines

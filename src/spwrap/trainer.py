@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import math
 import sqlite3
 import time
 from collections.abc import Iterator
@@ -356,9 +357,18 @@ class Trainer(RunParts):
             "teams": {
                 t: {
                     "versions": sum(v.team == t for v in versions),
-                    "last_win_rate": float(last[t]["win_rate"]) if t in last else None,
-                    "last_mean_ep_length": float(last[t]["mean_ep_length"]) if t in last else None,
+                    "last_win_rate": _finite(last.get(t, {}).get("win_rate")),
+                    "last_mean_ep_length": _finite(last.get(t, {}).get("mean_ep_length")),
                 }
                 for t in self.team_order
             },
         }
+
+
+def _finite(value: Any) -> float | None:
+    """A metric as a number, or None where the round had none (no episode ended: NaN)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
