@@ -16,8 +16,8 @@ import yaml
 
 from spwrap import api
 from spwrap.errors import ConfigError
-from spwrap.evaluation.grouped import mean_ci
 from spwrap.evaluation.results import check_discussion
+from spwrap.evaluation.stats import mean_ci
 from spwrap.sweep_spec import Sweep, SweepRun
 
 ROOT = Path(__file__).resolve().parents[1]

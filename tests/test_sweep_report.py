@@ -23,10 +23,10 @@ from spwrap.evaluation.grouped import (
     GroupedCrosstest,
     group_label,
     grouped_crosstest,
-    mean_ci,
     rich_grouped_tables,
     summarize,
 )
+from spwrap.evaluation.stats import mean_ci
 from spwrap.sweep_spec import Sweep, SweepRun, load_sweep
 
 TINY = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1"]

@@ -10,8 +10,8 @@ sampler in a ``sampler x seed`` grid):
   crosstest's run score), and its score per team the mean of that team's gains;
 - each group's **mean gain** is the mean of its runs' scores, with a 95% confidence interval
   over seeds: ``mean +- t(0.975, n - 1) * sd / sqrt(n)`` (Student t, ``sd`` the sample
-  standard deviation of the n scores). With one run (n = 1) the interval is undefined and
-  shown as such;
+  standard deviation of the n scores; :func:`~.stats.mean_ci`). With one run (n = 1) the
+  interval is undefined and shown as such;
 - the groups are ranked by their mean gain, best first; ``vs[g][h]`` is the mean total gain
   of g's runs against h's runs.
 
@@ -28,7 +28,6 @@ Example:
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from spwrap.errors import RunStateError
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import CrosstestOptions, parse_options
+from spwrap.evaluation.stats import MeanCI, mean_ci
 from spwrap.storage.archive import atomic_write
 from spwrap.storage.store import RunStore
 from spwrap.sweep_spec import SWEEP_FILE, Sweep, SweepRun, load_sweep
@@ -48,9 +48,7 @@ from spwrap.sweep_spec import SWEEP_FILE, Sweep, SweepRun, load_sweep
 __all__ = [
     "GroupStats",
     "GroupedCrosstest",
-    "MeanCI",
     "grouped_crosstest",
-    "mean_ci",
     "rich_grouped_tables",
 ]
 
@@ -62,71 +60,6 @@ RESULT_FILE = "crosstest.json"
 ALL = "all"
 
 Progress = Callable[[int, int], None]
-
-
-@dataclass(frozen=True)
-class MeanCI:
-    """The mean of ``n`` values and its Student-t confidence interval.
-
-    ``sd`` is the sample standard deviation (ddof = 1) and ``half_width`` is
-    ``t((1 + level) / 2, n - 1) * sd / sqrt(n)``; both are None when n = 1 (undefined).
-    """
-
-    n: int
-    mean: float
-    sd: float | None
-    half_width: float | None
-    level: float = 0.95
-
-    @property
-    def interval(self) -> tuple[float, float] | None:
-        if self.half_width is None:
-            return None
-        return (self.mean - self.half_width, self.mean + self.half_width)
-
-    def as_dict(self) -> dict[str, Any]:
-        lo, hi = self.interval or (None, None)
-        return {
-            "n": self.n,
-            "mean": self.mean,
-            "sd": self.sd,
-            "half_width": self.half_width,
-            "low": lo,
-            "high": hi,
-            "level": self.level,
-        }
-
-    def text(self, fmt: str = "+.3f") -> str:
-        """``+0.125 +- 0.310`` or ``+0.125 (n=1: no CI)``."""
-        if self.half_width is None:
-            return f"{self.mean:{fmt}} (n=1: no CI)"
-        return f"{self.mean:{fmt}} +- {self.half_width:.3f}"
-
-    def interval_text(self) -> str:
-        iv = self.interval
-        return "undefined (n=1)" if iv is None else f"[{iv[0]:+.3f}, {iv[1]:+.3f}]"
-
-
-def mean_ci(values: Sequence[float] | np.ndarray, level: float = 0.95) -> MeanCI:
-    """Mean and Student-t confidence interval of ``values`` (at least one).
-
-    Example:
-        >>> round(mean_ci([0.1, 0.3, 0.2]).half_width, 4)  # 4.303 * 0.1 / sqrt(3)
-        0.2484
-        >>> mean_ci([0.5]).interval is None
-        True
-    """
-    from scipy import stats
-
-    x = np.asarray(values, dtype=np.float64)
-    if x.size == 0:
-        raise ValueError("mean_ci needs at least one value")
-    n, mean = int(x.size), float(x.mean())
-    if n == 1:
-        return MeanCI(1, mean, None, None, level)
-    sd = float(x.std(ddof=1))
-    t = float(stats.t.ppf((1 + level) / 2, n - 1))
-    return MeanCI(n, mean, sd, t * sd / math.sqrt(n), level)
 
 
 @dataclass

@@ -19,7 +19,6 @@ from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.grouped import (
     GroupedCrosstest,
     group_rows,
-    mean_ci,
     run_grouped_crosstest,
     save_grouped,
     vs_rows,
@@ -29,6 +28,7 @@ from spwrap.evaluation.ratings import RunRatings
 from spwrap.evaluation.report import ReportResult, _tournament_options, check_output_folder
 from spwrap.evaluation.report_render import Section, _html, _markdown
 from spwrap.evaluation.report_sections import _crosstest_section, _f, _run_sections
+from spwrap.evaluation.stats import mean_ci
 from spwrap.evaluation.tournament import TournamentResult, run_tournament
 from spwrap.storage.archive import atomic_write
 from spwrap.sweep_spec import Sweep, SweepRun

@@ -3,7 +3,7 @@
 figures: :mod:`.results_figures`).
 
 Numbers are shown with 3 decimals and intervals as ``[lo, hi]`` (95% Student t over the
-seeds of a group, :func:`~.grouped.mean_ci`). The page carries no date or timing of its own
+seeds of a group, :func:`~.stats.mean_ci`). The page carries no date or timing of its own
 making, so regenerating it from the same sweep gives the same text.
 """
 
@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 import yaml
 
-from spwrap.evaluation.grouped import MeanCI, mean_ci
 from spwrap.evaluation.results import SweepEvaluation, machine_info
 from spwrap.evaluation.results_figures import (
     gauntlet_figures,
@@ -28,6 +27,7 @@ from spwrap.evaluation.results_figures import (
     showcase_run,
     teams_references,
 )
+from spwrap.evaluation.stats import MeanCI, mean_ci
 from spwrap.storage.archive import atomic_write
 
 __all__ = ["ResultsPage", "fmt", "fmt_ci", "write_results"]
