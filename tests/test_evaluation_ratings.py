@@ -4,16 +4,18 @@ import numpy as np
 import pytest
 
 from spwrap.errors import ConfigError
-from spwrap.evaluation.ratings import (
-    OnlineElo,
+from spwrap.evaluation.matrix_ratings import (
     alpha_rank,
     alpha_rank_single,
+    nash_averaging,
+    zero_sum_nash,
+)
+from spwrap.evaluation.ratings import (
+    OnlineElo,
     elo_expected,
     elo_ratings,
     elo_update,
-    nash_averaging,
     openskill_ratings,
-    zero_sum_nash,
 )
 
 RPS = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])

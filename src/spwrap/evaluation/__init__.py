@@ -6,8 +6,8 @@ training method is better?
   batched runner), :mod:`.workers`, :mod:`.scoring`, :mod:`.references` (the gauntlet's);
 - :mod:`.tournament`: the master tournament and its progress score;
 - :mod:`.crosstest`: best versions of several runs against each other, gains, ranking;
-- :mod:`.ratings`: Elo (and :class:`~.ratings.OnlineElo` for training), OpenSkill, Nash
-  averaging, alpha-rank;
+- :mod:`.ratings`: Elo (and :class:`~.ratings.OnlineElo` for training), OpenSkill, a run's
+  ratings; :mod:`.matrix_ratings`: Nash averaging, alpha-rank;
 - :mod:`.plots`, :mod:`.play`, :mod:`.report`: figures, episodes as GIFs, the report;
 - :mod:`.gauntlet`: every version against fixed references (a random policy, the bots);
 - :mod:`.commands`: the functions behind ``spwrap tournament|crosstest|gauntlet|report|play``.
