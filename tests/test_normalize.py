@@ -21,11 +21,10 @@ from spwrap.normalize import (
     ObsNormalization,
     ObsNormalizer,
     RewardNormalization,
-    RunningMeanStd,
-    batch_moments,
     restore_vecnormalize,
     vecnormalize_state,
 )
+from spwrap.running_stats import RunningMeanStd, batch_moments
 
 N_ENVS = 3
 

@@ -4,10 +4,10 @@ A learner trained with ``algo.normalize_obs=true`` acts on normalised observatio
 version it exports must carry the statistics it was trained under, and everything that plays
 the version (an opponent, a tournament match, ``play``, an ONNX export) must apply them. This
 module holds the numbers and the arithmetic, in numpy (no torch, no SB3 import), with exactly
-the update rule and defaults of Stable-Baselines3's ``VecNormalize``:
+the update rule and defaults of Stable-Baselines3's ``VecNormalize``. The running
+statistics behind it (mean/var/count, SB3's ``RunningMeanStd``) are in
+:mod:`spwrap.running_stats`.
 
-- :class:`RunningMeanStd`: running mean/var/count (float64, the parallel-variance update of
-  ``stable_baselines3.common.running_mean_std``; initial count ``1e-4``).
 - :class:`ObsNormalizer`: frozen statistics plus ``clip`` and ``epsilon``; ``normalize``
   equals ``VecNormalize.normalize_obs``. It is what a version carries, as safetensors
   tensors ``obs_rms.mean``, ``obs_rms.var``, ``obs_rms.count``, ``obs_rms.clip``,
@@ -38,150 +38,22 @@ from typing import Any
 import numpy as np
 
 from spwrap.errors import ArchiveError
+from spwrap.running_stats import RunningMeanStd, read_tensor
 
 #: ``VecNormalize`` defaults (stable_baselines3/common/vec_env/vec_normalize.py).
 CLIP_OBS = 10.0
 CLIP_REWARD = 10.0
 EPSILON = 1e-8
 GAMMA = 0.99
-#: initial count of a ``RunningMeanStd`` (its ``epsilon`` argument in SB3)
-COUNT_EPSILON = 1e-4
 #: tensor name prefix of the observation statistics in a version's safetensors file
 OBS_PREFIX = "obs_rms"
 _FIELDS = ("mean", "var", "count", "clip", "epsilon")
-
-
-class RunningMeanStd:
-    """Running mean and variance of a stream of arrays, as SB3's ``RunningMeanStd``.
-
-    Args:
-        shape: the shape of one element of the stream (``()`` for scalars).
-        epsilon: the initial count, which keeps the first update from dividing by zero.
-
-    Attributes:
-        mean, var: float64 arrays of ``shape``. count: how many elements were seen
-            (plus ``epsilon``).
-    """
-
-    def __init__(self, shape: tuple[int, ...] = (), epsilon: float = COUNT_EPSILON) -> None:
-        self.mean = np.zeros(shape, np.float64)
-        self.var = np.ones(shape, np.float64)
-        self.count = float(epsilon)
-
-    def update(self, arr: np.ndarray) -> None:
-        """Add a batch: the rows of ``arr`` (axis 0), each of ``shape``."""
-        arr = np.asarray(arr)
-        self.update_from_moments(*batch_moments(arr), arr.shape[0])
-
-    def update_from_moments(
-        self, batch_mean: np.ndarray, batch_var: np.ndarray, batch_count: float
-    ) -> None:
-        """Combine with a batch's mean, variance and count (Chan et al.'s parallel update).
-
-        The expression is SB3's, operation for operation. For scalar statistics (the return
-        of reward normalisation) it runs on Python floats: the same IEEE double arithmetic,
-        without numpy's per-call overhead.
-        """
-        if self.mean.ndim == 0:
-            self._update_scalar(float(batch_mean), float(batch_var), batch_count)
-            return
-        delta = batch_mean - self.mean
-        tot_count = self.count + batch_count
-        new_mean = self.mean + delta * batch_count / tot_count
-        m_a = self.var * self.count
-        m_b = batch_var * batch_count
-        m_2 = m_a + m_b + np.square(delta) * self.count * batch_count / (self.count + batch_count)
-        self.mean = new_mean
-        self.var = m_2 / (self.count + batch_count)
-        self.count = batch_count + self.count
-
-    def _update_scalar(self, batch_mean: float, batch_var: float, batch_count: float) -> None:
-        mean, var, count = float(self.mean), float(self.var), self.count
-        delta = batch_mean - mean
-        tot_count = count + batch_count
-        new_mean = mean + delta * batch_count / tot_count
-        m_2 = (
-            var * count
-            + batch_var * batch_count
-            + delta * delta * count * batch_count / (count + batch_count)
-        )
-        self.mean = np.asarray(new_mean, np.float64)
-        self.var = np.asarray(m_2 / (count + batch_count), np.float64)
-        self.count = batch_count + count
-
-    def copy(self) -> RunningMeanStd:
-        """An independent copy (arrays copied)."""
-        new = RunningMeanStd(self.mean.shape)
-        new.mean, new.var, new.count = self.mean.copy(), self.var.copy(), float(self.count)
-        return new
-
-    def to_arrays(self, prefix: str) -> dict[str, np.ndarray]:
-        """``{prefix.mean, prefix.var, prefix.count}`` as float64 arrays (count is 0-d)."""
-        return {
-            f"{prefix}.mean": np.array(self.mean, np.float64),
-            f"{prefix}.var": np.array(self.var, np.float64),
-            f"{prefix}.count": np.array(self.count, np.float64),
-        }
-
-    @classmethod
-    def from_arrays(cls, arrays: Mapping[str, np.ndarray], prefix: str) -> RunningMeanStd:
-        """Read back what :meth:`to_arrays` wrote.
-
-        Raises:
-            ArchiveError: a tensor is missing, has the wrong shape, or is not finite.
-        """
-        mean = _tensor(arrays, f"{prefix}.mean")
-        var = _tensor(arrays, f"{prefix}.var", mean.shape)
-        count = _tensor(arrays, f"{prefix}.count", ())
-        if (var < 0).any() or count <= 0:
-            raise ArchiveError(f"tensor {prefix}.var or {prefix}.count is negative")
-        rms = cls(mean.shape)
-        rms.mean, rms.var, rms.count = mean, var, float(count)
-        return rms
-
-    @classmethod
-    def from_sb3(cls, rms: Any) -> RunningMeanStd:
-        """A copy of an SB3 ``RunningMeanStd`` (anything with ``mean``, ``var``, ``count``)."""
-        new = cls(np.shape(rms.mean))
-        new.mean = np.array(rms.mean, np.float64)
-        new.var = np.array(rms.var, np.float64)
-        new.count = float(rms.count)
-        return new
-
-
-def batch_moments(arr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(np.mean(arr, axis=0), np.var(arr, axis=0))``, the same values and dtypes, with
-    the mean computed once (numpy's ``var`` computes it again): half the time on the small
-    batches of a rollout step. tests/test_normalize.py checks it against numpy."""
-    n = arr.shape[0]
-    mean = np.add.reduce(arr, axis=0, keepdims=True) / n
-    dev = arr - mean
-    np.multiply(dev, dev, out=dev)
-    return mean[0], np.add.reduce(dev, axis=0) / n
 
 
 def _clip(x: np.ndarray, bound: float) -> np.ndarray:
     """``np.clip(x, -bound, bound)``, the same values (NaN stays NaN), in two ufunc calls
     instead of ``np.clip``'s slower dispatch."""
     return np.minimum(np.maximum(x, -bound), bound)
-
-
-def _tensor(
-    arrays: Mapping[str, np.ndarray], key: str, shape: tuple[int, ...] | None = None
-) -> np.ndarray:
-    try:
-        value = np.array(arrays[key], dtype=np.float64, copy=True)
-    except KeyError:
-        raise ArchiveError(f"normalisation statistics lack tensor {key!r}") from None
-    except (TypeError, ValueError):
-        raise ArchiveError(f"tensor {key!r} is not numeric") from None
-    if shape == () and value.shape == (1,):  # a scalar as a writer of 1-d arrays keeps it
-        value = value.reshape(())
-    if shape is not None and value.shape != shape:
-        raise ArchiveError(f"tensor {key!r} has shape {value.shape}, expected {shape}")
-    if not np.isfinite(value).all():
-        raise ArchiveError(f"tensor {key!r} holds NaN or infinite values")
-    return value
 
 
 @dataclass(frozen=True, eq=False)
@@ -260,8 +132,8 @@ class ObsNormalizer:
             missing = ", ".join(k for k in keys if k not in tensors)
             raise ArchiveError(f"normalisation statistics lack tensor {missing}")
         rms = RunningMeanStd.from_arrays(tensors, prefix)
-        clip = float(_tensor(tensors, f"{prefix}.clip", ()))
-        epsilon = float(_tensor(tensors, f"{prefix}.epsilon", ()))
+        clip = float(read_tensor(tensors, f"{prefix}.clip", ()))
+        epsilon = float(read_tensor(tensors, f"{prefix}.epsilon", ()))
         if clip <= 0 or epsilon < 0:
             raise ArchiveError(f"tensor {prefix}.clip must be positive, {prefix}.epsilon >= 0")
         return cls(rms.mean, rms.var, rms.count, clip, epsilon)
@@ -393,14 +265,14 @@ class RewardNormalization:
         Raises:
             ArchiveError: the arrays are missing or malformed.
         """
-        returns = _tensor(arrays, f"{prefix}.returns")
+        returns = read_tensor(arrays, f"{prefix}.returns")
         if returns.ndim != 1:
             raise ArchiveError(f"tensor {prefix}.returns must be 1-D, got shape {returns.shape}")
         new = cls(
             len(returns),
-            float(_tensor(arrays, f"{prefix}.gamma", ())),
-            float(_tensor(arrays, f"{prefix}.clip", ())),
-            float(_tensor(arrays, f"{prefix}.epsilon", ())),
+            float(read_tensor(arrays, f"{prefix}.gamma", ())),
+            float(read_tensor(arrays, f"{prefix}.clip", ())),
+            float(read_tensor(arrays, f"{prefix}.epsilon", ())),
         )
         new.ret_rms = RunningMeanStd.from_arrays(arrays, prefix)
         if new.ret_rms.mean.shape != ():
@@ -449,5 +321,5 @@ def restore_vecnormalize(venv: Any, state: Mapping[str, np.ndarray]) -> None:
     venv.returns = ret.returns
     venv.clip_obs, venv.clip_reward = obs.clip, ret.clip
     venv.epsilon, venv.gamma = obs.epsilon, ret.gamma
-    venv.norm_obs = bool(_tensor(state, "vecnormalize.norm_obs", ()))
-    venv.norm_reward = bool(_tensor(state, "vecnormalize.norm_reward", ()))
+    venv.norm_obs = bool(read_tensor(state, "vecnormalize.norm_obs", ()))
+    venv.norm_reward = bool(read_tensor(state, "vecnormalize.norm_reward", ()))
