@@ -40,7 +40,6 @@ from spwrap.builtin.sb3_checkpoint import (
     COUNTERS,
     NORM,
     SIZES,
-    _atomic_bytes,
     _bad,
     _check_doc,
     _group_from_json,
@@ -51,6 +50,7 @@ from spwrap.builtin.sb3_checkpoint import (
 from spwrap.errors import ArchiveError, ConfigError
 from spwrap.normalize import ObsNormalizer, restore_vecnormalize, vecnormalize_state
 from spwrap.policies import FrozenPolicy, make_arch
+from spwrap.storage.archive import atomic_write
 
 _ACTIVATIONS: dict[str, type[th.nn.Module]] = {
     "tanh": th.nn.Tanh,
@@ -343,7 +343,7 @@ class SB3Learner:
         ).encode()
         hashes = {}
         for f, data in blobs.items():
-            _atomic_bytes(f, data)
+            atomic_write(f, data)
             hashes[f.relative_to(root).as_posix()] = hashlib.sha256(data).hexdigest()
         return hashes
 

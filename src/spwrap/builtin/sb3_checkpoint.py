@@ -3,7 +3,7 @@
 A checkpoint is files sharing one stem (:func:`checkpoint_files`): ``<stem>.safetensors``
 (the tensors), ``<stem>.json`` (sizes, counters, optimizer scalars) and, off-policy,
 ``<stem>.buffer.safetensors`` (the replay buffer); :meth:`SB3Learner.save
-<spwrap.builtin.sb3.SB3Learner.save>` writes them (each atomically, :func:`_atomic_bytes`).
+<spwrap.builtin.sb3.SB3Learner.save>` writes them (each atomically, :func:`~spwrap.storage.archive.atomic_write`).
 :func:`load_learner` reads them back without pickle: each file checked against the sha256
 the run recorded before it is parsed, the document and every tensor checked against the
 model the run's config makes (keys, shapes, dtypes, types) before anything is loaded.
@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Callable
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any
@@ -258,20 +257,3 @@ def load_learner(
     learner = make(venv, params, seed, team=team, steps_hint=steps_hint)
     learner.load_state(tensors, doc, buffer, shown)
     return learner
-
-
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temp file beside ``path``, fsync, rename over ``path``, fsync the
-    folder: a crash leaves the old file or the new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
