@@ -32,7 +32,7 @@ import torch
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.batched_wrappers import apply_batched_wrappers
+from spwrap.batched_wrapping import apply_batched_wrappers
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.env_wrappers import apply_wrappers, parse_wrappers
 from spwrap.envcopy import FixedOpponents

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from spwrap.batched_wrappers import (
+from spwrap.batched_wrapping import (
     BATCHED,
     apply_batched_wrappers,
     batched_unsupported,

@@ -19,7 +19,7 @@ import numpy as np
 
 from spwrap.backends import BackendSpec, Learner
 from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.batched_wrappers import apply_batched_wrappers, batched_unsupported, fallback_notice
+from spwrap.batched_wrapping import apply_batched_wrappers, batched_unsupported, fallback_notice
 from spwrap.config import PluginChoice, ResolvedConfig
 from spwrap.envcopy import describe_exception, make_pack_env
 from spwrap.envpack import BatchedEnv
