@@ -242,3 +242,26 @@ def test_an_interrupted_tournament_keeps_what_it_played_and_goes_on_from_there(
     for a, b in zip(again.matrices, expected.matrices, strict=True):
         np.testing.assert_array_equal(a.perf, b.perf)
         np.testing.assert_array_equal(a.length, b.length)
+
+
+def test_a_stochastic_tournament_plays_the_same_episodes_in_any_batch(tmp_path_factory):
+    """deterministic=false: each episode samples from its own generator (its match's seed
+    and index, the player's team), so the matrix is the same with 64 copies stepped
+    together or 3, and again from an empty cache."""
+    base = tmp_path_factory.mktemp("stochastic")
+    runs = []
+    for name in ("wide", "narrow"):
+        api.run([*TINY, "seed=4", "env.randomize=true", f"run_dir={base / name}"])
+        runs.append(base / name)
+    opts = ["episodes=2", "every=1", "deterministic=false"]
+    wide = api.tournament(runs[0], [*opts, "n_envs=64"])
+    narrow = api.tournament(runs[1], [*opts, "n_envs=3"])
+    assert wide.played == narrow.played > 0
+    for a, b in zip(wide.matrices, narrow.matrices, strict=True):
+        np.testing.assert_array_equal(a.perf, b.perf)
+        np.testing.assert_array_equal(a.length, b.length)
+    greedy = api.tournament(runs[0], ["episodes=2", "every=1"])
+    assert any(  # sampling matters here: the test could see a batch-dependent noise
+        not np.array_equal(a.length, g.length)
+        for a, g in zip(wide.matrices, greedy.matrices, strict=True)
+    )

@@ -93,3 +93,32 @@ def test_an_empty_batch_gives_no_actions():
         }
         pol = FrozenPolicy(tensors, make_arch(obs_space, act_space, dist, 1, "tanh"))
         assert len(pol.act(np.zeros((0, 3), dtype=np.float32))) == 0
+
+
+@pytest.mark.parametrize("algo, continuous", [("ppo", False), ("ppo", True), ("sac", True)])
+def test_a_row_sampled_with_its_own_generator_depends_on_nothing_else(algo, continuous):
+    """rngs=: each row's noise comes from its own generator, so a row acts the same alone
+    or in any batch; without it the policy's own generator samples the batch as before."""
+    venv = _venv(continuous)
+    if algo == "ppo":
+        learner = make_ppo(venv, PPOParams(n_epochs=1), seed=0, steps_hint=64)
+    else:
+        learner = make_sac(venv, SACParams(learning_starts=8, buffer_size=500), seed=0)
+    frozen = FrozenPolicy(*learner.export(), seed=0)
+    obs = np.random.default_rng(3).random((5, 3), dtype=np.float32)
+
+    def gens(*seeds):
+        return [np.random.default_rng(s) for s in seeds]
+
+    batch = frozen.act(obs, rngs=gens(10, 11, 12, 13, 14))
+    alone = np.concatenate([frozen.act(obs[i : i + 1], rngs=gens(10 + i)) for i in range(5)])
+    np.testing.assert_array_equal(batch, alone)
+    other = frozen.act(obs[::-1], rngs=gens(14, 13, 12, 11, 10))[::-1]
+    np.testing.assert_array_equal(batch, other)  # the order of the rows does not matter
+    assert not np.array_equal(batch, frozen.act(obs, rngs=gens(20, 21, 22, 23, 24)))
+    with pytest.raises(ValueError, match="2 generators for 5 observations"):
+        frozen.act(obs, rngs=gens(1, 2))
+    a = FrozenPolicy(*learner.export(), seed=7).act(obs)
+    b = FrozenPolicy(*learner.export(), seed=7).act(obs)
+    np.testing.assert_array_equal(a, b)
+    venv.close()

@@ -34,14 +34,39 @@ K = TypeVar("K", bound=Hashable)
 NonFinite = Callable[[np.ndarray, Sequence[K]], None]
 
 
+class EpisodeNoise:
+    """A shared policy that samples with one episode's own generator.
+
+    Evaluation gives each (episode, player) of a stochastic match one of these, so that an
+    episode's sampled actions depend only on its match and index, not on which other
+    episodes share the batch (nor on the worker that plays it). :class:`OpponentBatch`
+    still makes one ``act()`` per shared policy: it passes the rows' generators along, for
+    a policy whose ``act`` takes ``rngs`` (:class:`~spwrap.policies.FrozenPolicy`).
+
+    Args:
+        policy: the shared policy, with ``act(obs, deterministic, rngs=...)``.
+        rng: this episode's generator.
+    """
+
+    def __init__(self, policy: Opponent, rng: np.random.Generator) -> None:
+        self.policy = policy
+        self.rng = rng
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        rngs = None if deterministic else [self.rng] * len(obs)
+        return self.policy.act(obs, deterministic, rngs=rngs)  # type: ignore[call-arg]
+
+
 @dataclass
 class ActGroup(Generic[K]):
-    """The agents one opponent acts for in one call: their keys and observations."""
+    """The agents one opponent acts for in one call: their keys and observations (and,
+    for a shared policy sampling per episode, each row's generator)."""
 
     opponent: Opponent
     deterministic: bool
     keys: list[K] = field(default_factory=list)
     rows: list[np.ndarray] = field(default_factory=list)
+    rngs: list[np.random.Generator] | None = None
 
 
 class OpponentBatch(Generic[K]):
@@ -55,15 +80,26 @@ class OpponentBatch(Generic[K]):
     """
 
     def __init__(self) -> None:
-        self.groups: dict[tuple[int, bool], ActGroup[K]] = {}
+        self.groups: dict[tuple[int, bool, bool], ActGroup[K]] = {}
 
     def add(self, key: K, opponent: Opponent, obs: np.ndarray, deterministic: bool) -> None:
         """``opponent`` is to act for ``key``, which observes ``obs``."""
-        group = self.groups.get((id(opponent), deterministic))
+        rng = None
+        if isinstance(opponent, EpisodeNoise):  # grouped by its shared policy
+            rng = opponent.rng
+            opponent = opponent.policy
+        sampled = rng is not None and not deterministic
+        gk = (id(opponent), deterministic, sampled)
+        group = self.groups.get(gk)
         if group is None:
-            group = self.groups[id(opponent), deterministic] = ActGroup(opponent, deterministic)
+            group = self.groups[gk] = ActGroup(opponent, deterministic)
+            if sampled:
+                group.rngs = []
         group.keys.append(key)
         group.rows.append(obs)
+        if group.rngs is not None:
+            assert rng is not None
+            group.rngs.append(rng)
 
     def act(self, nonfinite: NonFinite[K] | None = None) -> dict[K, np.ndarray]:
         """Key -> action: ONE ``act()`` call per group, on its stacked observations.
@@ -78,6 +114,11 @@ class OpponentBatch(Generic[K]):
             obs = np.stack(group.rows)
             if nonfinite is not None and not all_finite(obs):
                 nonfinite(obs, group.keys)
-            acts = group.opponent.act(obs, deterministic=group.deterministic)
+            if group.rngs is None:
+                acts = group.opponent.act(obs, deterministic=group.deterministic)
+            else:
+                acts = group.opponent.act(  # type: ignore[call-arg]
+                    obs, deterministic=group.deterministic, rngs=group.rngs
+                )
             actions.update(zip(group.keys, acts))
         return actions

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TypeGuard
 
 import gymnasium as gym
@@ -248,28 +248,55 @@ class FrozenPolicy:
         p = np.exp(logits)
         return p / p.sum(axis=1, keepdims=True)
 
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Actions for a batch of observations, one row per agent."""
+    def act(
+        self,
+        obs: np.ndarray,
+        deterministic: bool = False,
+        rngs: Sequence[np.random.Generator] | None = None,
+    ) -> np.ndarray:
+        """Actions for a batch of observations, one row per agent.
+
+        Args:
+            obs: one observation per row.
+            deterministic: the most likely action (no noise drawn).
+            rngs: one generator per row to sample that row's noise from (evaluation: each
+                episode its own, :class:`~spwrap.opponents.EpisodeNoise`); default the
+                policy's own generator for the whole batch.
+        """
         latent = self._latent(obs)
         w, b = self._head
         out = latent @ w + b
         n = len(out)
+        if rngs is not None and len(rngs) != n:
+            raise ValueError(f"rngs: {len(rngs)} generators for {n} observations")
         if self.dist == "categorical":
             if not deterministic:
-                out = out + self.rng.gumbel(size=out.shape).astype(np.float32)
+                out = out + self._noise(out.shape, "gumbel", rngs)
             return out.argmax(axis=1)
         if self.dist == "gaussian":
             if not deterministic:
-                noise = self.rng.standard_normal(out.shape, dtype=np.float32)
-                out = out + np.exp(self._log_std) * noise
+                out = out + np.exp(self._log_std) * self._noise(out.shape, "normal", rngs)
             return np.clip(out.reshape((n, *self.action_shape)), self._low, self._high)
         # squashed gaussian (SAC)
         if not deterministic:
             lw, lb = self._log_std_head
             log_std = np.clip(latent @ lw + lb, -20.0, 2.0)
-            out = out + np.exp(log_std) * self.rng.standard_normal(out.shape, dtype=np.float32)
+            out = out + np.exp(log_std) * self._noise(out.shape, "normal", rngs)
         squashed = np.tanh(out).reshape((n, *self.action_shape))
         return self._low + (squashed + 1.0) * 0.5 * (self._high - self._low)
+
+    def _noise(
+        self, shape: tuple[int, ...], kind: str, rngs: Sequence[np.random.Generator] | None
+    ) -> np.ndarray:
+        """Standard normal or Gumbel noise of ``shape``: from the policy's generator, or
+        row by row from ``rngs``."""
+        if rngs is None:
+            if kind == "gumbel":
+                return self.rng.gumbel(size=shape).astype(np.float32)
+            return self.rng.standard_normal(shape, dtype=np.float32)
+        if kind == "gumbel":
+            return np.stack([g.gumbel(size=shape[1:]) for g in rngs]).astype(np.float32)
+        return np.stack([g.standard_normal(shape[1:], dtype=np.float32) for g in rngs])
 
     @classmethod
     def from_metadata(

@@ -19,6 +19,7 @@ Example:
 
 from __future__ import annotations
 
+import zlib
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import ExitStack, closing
@@ -35,7 +36,8 @@ from spwrap.evaluation.cache import MatchSpec, Player, save_results, stored_resu
 from spwrap.evaluation.evalrun import EnvContext, EvalRun
 from spwrap.evaluation.scoring import EpisodeOutcome, MatchResult
 from spwrap.evaluation.workers import TaskFault, Workers, current_workers
-from spwrap.opponents import OpponentBatch
+from spwrap.opponents import EpisodeNoise, OpponentBatch
+from spwrap.policies import FrozenPolicy
 
 #: ``policy(player, episode seed, deterministic)``: the policy that plays ``player`` in an
 #: episode reset with that seed (a reference's randomness is seeded by it, so an episode's
@@ -167,7 +169,11 @@ def policies_of(runs: Mapping[str, EvalRun]) -> PolicyFor:
         pol = policies.get((p.run, p.version))
         if pol is None:
             pol = policies[(p.run, p.version)] = runs[p.run].policy(p)
-        return pol
+        if deterministic or not isinstance(pol, FrozenPolicy):
+            return pol
+        # sampled actions: this episode's own noise (seed + k, the player's team), so an
+        # episode plays the same whichever episodes share its batch or worker
+        return EpisodeNoise(pol, np.random.default_rng([seed, zlib.crc32(p.team.encode())]))
 
     return policy
 
