@@ -23,7 +23,7 @@ from pydantic import Field
 
 from spwrap import api
 from spwrap.backends import BackendSpec, LearnCallbacks, Learner
-from spwrap.errors import RunStateError
+from spwrap.errors import ConfigError, RunStateError
 from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
 from spwrap.policies import make_arch
@@ -278,3 +278,19 @@ def test_backends_module_is_light():
     code = "import sys, spwrap.backends; print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_a_private_plugin_on_workers_is_refused_before_anything_is_written(tmp_path, with_search):
+    """Workers build the run from the installed packages' entry points: a backend
+    registered only in the registry passed to api.run is unknown there, so executor=local
+    with learners at once is one ConfigError up front; with one learner at a time (here,
+    as executor=null) it trains."""
+    run = tmp_path / "private"
+    on_workers = [*ARGS, "rounds=1", "population_size=2", "executor=local", "max_parallel=2"]
+    with pytest.raises(ConfigError, match=r"executor=local: .*entry points.*'search'") as err:
+        api.run([*on_workers, f"run_dir={run}"], registry=with_search)
+    assert "\n" not in str(err.value) and "executor=null" in str(err.value)
+    assert not run.exists()
+    here = [*ARGS, "rounds=1", "population_size=2", "executor=local", "max_parallel=1"]
+    api.run([*here, f"run_dir={run}"], registry=with_search)
+    assert (run / "run.db").is_file()

@@ -44,7 +44,14 @@ from spwrap.training.phase import (
     train_phase,
 )
 from spwrap.training.rundir import METRIC_FIELDS, RunDirectory
-from spwrap.training.schedule import InProcess, Phase, Schedule, open_executor
+from spwrap.training.schedule import (
+    InProcess,
+    Phase,
+    Schedule,
+    check_workers_resolve,
+    open_executor,
+    uses_workers,
+)
 
 __all__ = ["METRIC_FIELDS", "InProcess", "Reporter", "SilentReporter", "Trainer"]
 
@@ -87,6 +94,8 @@ class Trainer(RunParts):
         self.reporter = reporter or SilentReporter()
         self.resuming = resume
         super().__init__(cfg)
+        if uses_workers(cfg.raw, self.population_size):
+            check_workers_resolve(cfg)  # before the run directory is touched
         self.dir = RunDirectory(cfg, resume)
         self.store = self.dir.open()  # takes the lock
         self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)

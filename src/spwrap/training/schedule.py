@@ -15,7 +15,9 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from spwrap.config import RunConfig
+from spwrap.config import ResolvedConfig, RunConfig, resolve
+from spwrap.config_tree import normalize
+from spwrap.errors import ConfigError
 
 #: ``(seq, round, team, population)`` of one phase.
 Phase = tuple[int, int, str, int]
@@ -37,20 +39,52 @@ class InProcess:
         pass
 
 
+def _local_parallel(raw: RunConfig, population_size: int) -> int:
+    """Learners of a team that train at once with ``executor=local``: they share the cores."""
+    from spwrap.executors.tasks import cpu_count
+
+    return min(raw.max_parallel or cpu_count(), population_size)
+
+
+def uses_workers(raw: RunConfig, population_size: int) -> bool:
+    """Whether the phases train on workers (other processes) rather than here."""
+    if raw.executor is None:
+        return False
+    return raw.executor != "local" or _local_parallel(raw, population_size) > 1
+
+
+def check_workers_resolve(cfg: ResolvedConfig) -> None:
+    """Refuse, before anything is written, a run whose workers could not build it.
+
+    A worker resolves the run's config again with the process-wide registry (the plugins of
+    the installed packages' entry points). A plugin registered only in the registry the
+    caller passed (``api.run(..., registry=...)``) is unknown there.
+    """
+    from spwrap.registry import get_registry
+
+    try:
+        resolve(normalize(cfg.as_dict()), get_registry())
+    except ConfigError as exc:
+        raise ConfigError(
+            f"executor={cfg.raw.executor}: the learners train on workers, which load "
+            f"plugins from the installed packages' 'spwrap' entry points, and there {exc}; "
+            f"register the plugin through an entry point, or train with executor=null"
+        ) from None
+
+
 def open_executor(raw: RunConfig, population_size: int) -> Any:
     """Where phases run: :class:`InProcess` (``executor=null``, or ``local`` with one learner
     at a time), else the executor of :mod:`spwrap.executors`, at most one task per learner
     of a team."""
-    if raw.executor is None:
+    if not uses_workers(raw, population_size):
+        # executor=null, or local with nothing at once: here (the same run either way)
         return InProcess()
     from spwrap.executors import make_executor
-    from spwrap.executors.tasks import cpu_count
 
     name, most = raw.executor, raw.max_parallel
+    assert name is not None
     if name == "local":  # the cores shared by the learners that train at once
-        most = min(most or cpu_count(), population_size)
-        if most == 1:  # nothing trains at once: here, as executor=null (the same run)
-            return InProcess()
+        most = _local_parallel(raw, population_size)
     ex = make_executor(name, most, raw.ray.address, raw.ray.num_cpus_per_task, threads=raw.threads)
     ex.max_parallel = min(ex.max_parallel, population_size)
     return ex
