@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from spwrap.errors import ConfigError
-from spwrap.evaluation.matrix_ratings import alpha_rank, nash_averaging
 
 #: A game between two rated players: ``(a, b, score of a)`` with 1 win, 0.5 draw, 0 loss.
 Game = tuple[str, str, float]
@@ -234,6 +233,10 @@ def run_ratings(
 ) -> RunRatings:
     """Elo and OpenSkill over every stored match of ``run``; Nash averaging and alpha-rank
     of each tournament matrix (payoff: team A's performance P - 0.5, zero-sum)."""
+    # here, not at the top: the trainer imports this module for OnlineElo, and scipy's
+    # optimizer would add a quarter of a second to every training process's start
+    from spwrap.evaluation.matrix_ratings import alpha_rank, nash_averaging
+
     games = games_of_run(run)
     nash: dict[str, dict[str, dict[str, float]]] = {}
     ar: dict[str, dict[str, float]] = {}
