@@ -13,12 +13,27 @@ network of the policy families whose acting path is a plain MLP and writes it as
   spread is zero (log std -20): these policies have no noise of their own (SB3 adds
   exploration noise outside the policy), so their versions act deterministically.
 
+A model trained under SB3's ``VecNormalize`` (found anywhere among the
+VecEnv wrappers of ``model.get_env()``) acts on normalised observations, so its version
+carries the wrapper's observation statistics (``obs_rms`` mean and var, ``epsilon``,
+``clip_obs``) as the ``obs_rms.*`` tensors and ``obs_norm`` of the architecture, as a learner
+trained with ``algo.normalize_obs=true`` does (:mod:`spwrap.normalize`): the version takes
+the raw observations ``VecNormalize`` receives and acts as ``model.predict(
+venv.normalize_obs(obs), deterministic=True)``. The statistics are a snapshot taken when the
+model is frozen: training on moves the ``VecNormalize``'s statistics, never a version's.
+Reward normalisation (``norm_reward``) only changes what the model learns from, not how it
+acts, so nothing of it is carried; a ``VecNormalize`` with ``norm_obs=False`` carries
+nothing. Refused: ``VecNormalize`` over Dict observations (``norm_obs_keys``), two of them in
+one chain, and a wrapper above it that changes the observation space (``VecFrameStack``
+over ``VecNormalize``: the model would not see what the statistics normalise). A model with
+no env (loaded without ``env=``) is frozen as it is: spwrap cannot see how it was trained.
+
 Anything else (a CNN or custom features extractor, gSDE, a recurrent policy, DQN's Q-network,
-an activation other than tanh, ReLU or ELU, a model trained under ``VecNormalize``) raises
-one :class:`FreezeError`. Every frozen
+an activation other than tanh, ReLU or ELU) raises one :class:`FreezeError`. Every frozen
 policy is checked against the model before it is returned: on a batch of observations drawn
 from the observation space its deterministic actions must equal ``model.predict(obs,
-deterministic=True)``, so a version never plays differently from the model it came from.
+deterministic=True)`` (on the normalised observations under ``VecNormalize``), so a version
+never plays differently from the model it came from.
 """
 
 from __future__ import annotations
@@ -29,6 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 from spwrap.errors import SpwrapError
+from spwrap.normalize import ObsNormalizer
 from spwrap.policies import FrozenPolicy, make_arch
 
 #: The activations a frozen MLP can run (torch class name -> spwrap name).
@@ -150,11 +166,14 @@ def freeze_model(model: Any, check: bool = True) -> tuple[dict[str, np.ndarray],
     """Copies of an SB3 model's acting weights and their architecture description.
 
     Args:
-        model: a Stable-Baselines3 (or sb3-contrib) model with an MLP policy.
+        model: a Stable-Baselines3 (or sb3-contrib) model with an MLP policy, possibly
+            trained under ``VecNormalize``.
         check: compare the frozen policy's deterministic actions with the model's own.
 
     Returns:
-        ``(tensors, arch)`` as :meth:`spwrap.storage.archive.Archive.add` takes them.
+        ``(tensors, arch)`` as :meth:`spwrap.storage.archive.Archive.add` takes them; under
+        ``VecNormalize`` (``norm_obs=True``) they include a copy of its observation
+        statistics (``obs_rms.*``, ``arch["obs_norm"]``).
 
     Raises:
         FreezeError: the model's policy is not one spwrap can store (one line saying why).
@@ -167,13 +186,13 @@ def freeze_model(model: Any, check: bool = True) -> tuple[dict[str, np.ndarray],
     act_space = getattr(model, "action_space", None)
     if policy is None or obs_space is None:
         raise _fail(model, "it is not a Stable-Baselines3 model")
+    vecnormalize = _vecnormalize(model)
     if not isinstance(obs_space, gym.spaces.Box):
         raise _fail(model, f"its observation space is {obs_space}")
     if not isinstance(act_space, (gym.spaces.Box, gym.spaces.Discrete)):
         raise _fail(model, f"its action space is {act_space}, not Box or Discrete")
     if getattr(model, "use_sde", False):
         raise _fail(model, "it uses gSDE (use_sde=True)")
-    _check_no_vecnormalize(model)
     actor = getattr(policy, "actor", None)
     if hasattr(policy, "mlp_extractor") and hasattr(policy, "action_net"):
         tensors, dist, n_hidden, activation = _on_policy(model, policy)
@@ -191,34 +210,71 @@ def freeze_model(model: Any, check: bool = True) -> tuple[dict[str, np.ndarray],
         activation=activation,
         algo=type(model).__name__.lower(),
     )
+    if vecnormalize is not None:  # the version acts on what the model saw
+        norm = ObsNormalizer.from_vecnormalize(vecnormalize)  # copies: a snapshot
+        if norm.shape != tuple(obs_space.shape):
+            raise _fail(
+                model,
+                f"its VecNormalize's statistics are for observations of shape {norm.shape}, "
+                f"the model observes {tuple(obs_space.shape)}",
+            )
+        tensors |= norm.to_tensors()
+        arch["obs_norm"] = True
     if check:
-        _check_same_actions(model, tensors, arch)
+        _check_same_actions(model, tensors, arch, vecnormalize)
     return tensors, arch
 
 
-def _check_no_vecnormalize(model: Any) -> None:
-    """A model trained under ``VecNormalize`` acts on normalised observations; its frozen
-    copy would see raw ones."""
+def _vecnormalize(model: Any) -> Any:
+    """The ``VecNormalize`` (``norm_obs=True``) between the model and its base VecEnv, or
+    ``None``: a model under it acts on normalised observations, which its version must
+    reproduce. Other wrappers may sit above or below it; one above it must keep the
+    observation space (else the model does not see what the statistics normalise)."""
     from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
     env = model.get_env() if hasattr(model, "get_env") else None
+    found, above = None, []
     while isinstance(env, VecEnvWrapper):
         if isinstance(env, VecNormalize):
-            raise _fail(
-                model, "it trains under VecNormalize, whose statistics a version does not carry"
-            )
+            if found is not None:
+                raise _fail(model, "it trains under two VecNormalize wrappers; use one")
+            found = env
+        elif found is None:
+            above.append(env)
         env = env.venv
+    if found is None or not found.norm_obs:  # norm_obs=False: nothing to carry
+        return None
+    if found.norm_obs_keys is not None or not isinstance(found.observation_space, gym.spaces.Box):
+        raise _fail(
+            model,
+            f"it trains under VecNormalize over {type(found.observation_space).__name__} "
+            f"observations (norm_obs_keys={found.norm_obs_keys}); a version carries "
+            f"VecNormalize statistics of a Box observation space only",
+        )
+    for wrapper in above:
+        if wrapper.observation_space != found.observation_space:
+            raise _fail(
+                model,
+                f"its {type(wrapper).__name__} above VecNormalize changes the observations "
+                f"to {wrapper.observation_space}; put VecNormalize above it",
+            )
+    return found
 
 
 def _check_same_actions(
-    model: Any, tensors: dict[str, np.ndarray], arch: dict[str, Any], atol: float = 1e-4
+    model: Any,
+    tensors: dict[str, np.ndarray],
+    arch: dict[str, Any],
+    vecnormalize: Any = None,
+    atol: float = 1e-4,
 ) -> None:
     space = model.observation_space
     rng = np.random.default_rng(0)
     low = np.where(np.isfinite(space.low), space.low, -10.0)
     high = np.where(np.isfinite(space.high), space.high, 10.0)
     obs = rng.uniform(low, high, size=(CHECK_BATCH, *space.shape)).astype(np.float32)
-    want, _ = model.predict(obs, deterministic=True)
+    seen = obs if vecnormalize is None else vecnormalize.normalize_obs(obs)
+    want, _ = model.predict(seen, deterministic=True)
     got = FrozenPolicy(tensors, arch).act(obs, deterministic=True)
     want = np.asarray(want).reshape(got.shape)
     same = (
