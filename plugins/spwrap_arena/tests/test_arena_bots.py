@@ -11,7 +11,7 @@ import pytest
 
 from spwrap.envpack import Opponent
 from spwrap.policies import RandomOpponent
-from spwrap.testing import check_env_pack
+from spwrap.testing import check_env_pack, check_scripted_bots
 from spwrap_arena.plugin import ArenaPack
 
 PACK = ArenaPack()
@@ -51,26 +51,12 @@ def test_pack_registers_a_bot_for_each_role_and_passes_the_kit() -> None:
     assert {"pursuit", "evasion"} <= set(bots)
     roles = PACK.scripted_roles(params)
     assert set(roles) == set(bots) and set(roles.values()) == {"predator", "prey"}
-    # the gauntlet hashes a reference with the version of the package its factory is in
-    assert all(f.__module__.startswith("spwrap_arena.") for f in bots.values())
     check_env_pack(PACK, params, steps=50, num_cycles=20)
 
 
-@pytest.mark.parametrize("name", ["pursuit", "evasion"])
-def test_bots_act_in_the_space_and_are_deterministic_per_seed(name: str) -> None:
+def test_bots_pass_the_kit() -> None:
     params = PACK.params({"randomize": True, "n_predators": 2, "n_prey": 2})
-    env = PACK.make_env(params)
-    rows = np.concatenate([np.stack(list(env.reset(seed=s)[0].values())) for s in range(4)])
-    space = env.action_space("prey_0")
-    for team in ("predator", "prey"):
-        a, b, c = (make(name, team, params, s) for s in (7, 7, 8))
-        quiet = a.act(rows, deterministic=True)
-        assert quiet.shape == (16, 2) and all(space.contains(x) for x in quiet)
-        np.testing.assert_array_equal(quiet, c.act(rows, deterministic=True))
-        noisy = [a.act(rows), a.act(rows)]
-        np.testing.assert_array_equal(noisy, [b.act(rows), b.act(rows)])
-        assert not np.array_equal(noisy[0], c.act(rows))
-        assert all(space.contains(x) for x in noisy[0])
+    check_scripted_bots(PACK, params, resets=4, seeded_noise=True)
 
 
 def test_bot_knobs_are_pack_params_the_env_never_sees() -> None:

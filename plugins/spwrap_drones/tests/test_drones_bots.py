@@ -12,6 +12,7 @@ import pytest
 
 from spwrap.envpack import Opponent
 from spwrap.policies import RandomOpponent
+from spwrap.testing import check_scripted_bots
 from spwrap_drones.bots import DroneBot
 from spwrap_drones.plugin import BOT_KEYS, DronesPack
 
@@ -55,28 +56,12 @@ def test_pack_registers_a_bot_for_each_role() -> None:
     params = PACK.params()
     bots, roles = PACK.scripted_opponents(params), PACK.scripted_roles(params)
     assert set(roles) == set(bots) and set(roles.values()) == {"predator", "prey"}
-    assert all(f.__module__.startswith("spwrap_drones.") for f in bots.values())
 
 
 @pytest.mark.parametrize("action", ["vel", "rpm"])
-@pytest.mark.parametrize("name", ["pursuit", "evasion"])
-def test_bots_act_in_the_space_and_are_deterministic_per_seed(name: str, action: str) -> None:
+def test_bots_pass_the_kit(action: str) -> None:
     params = PACK.params({"randomize": True, "n_predators": 2, "n_prey": 2, "action": action})
-    env = PACK.make_env(params)
-    resets = [env.reset(seed=s)[0] for s in range(3)]
-    teams = PACK.team_spec(params).resolve(env.possible_agents)
-    for team, agents in teams.items():
-        rows = np.stack([obs[a] for obs in resets for a in agents])
-        space = env.action_space(agents[0])
-        a, b, c = (make(name, team, params, s) for s in (7, 7, 8))
-        quiet = a.act(rows, deterministic=True)
-        assert len(quiet) == len(rows) and all(space.contains(x) for x in quiet)
-        np.testing.assert_array_equal(quiet, c.act(rows, deterministic=True))
-        noisy = [a.act(rows), a.act(rows)]
-        np.testing.assert_array_equal(noisy, [b.act(rows), b.act(rows)])
-        assert not np.array_equal(noisy[0], c.act(rows))
-        assert all(space.contains(x) for x in noisy[0])
-    env.close()
+    check_scripted_bots(PACK, params, seeded_noise=True)
 
 
 def test_bot_knobs_are_pack_params_the_env_never_sees() -> None:

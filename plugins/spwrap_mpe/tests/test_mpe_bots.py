@@ -13,7 +13,7 @@ import pytest
 from spwrap.envpack import Opponent
 from spwrap.errors import ConfigError
 from spwrap.policies import RandomOpponent
-from spwrap.testing import check_env_pack
+from spwrap.testing import check_env_pack, check_scripted_bots
 from spwrap_mpe.bots import MpeBot
 from spwrap_mpe.plugin import MpeTagPack
 
@@ -55,8 +55,6 @@ def test_pack_registers_a_bot_for_each_role_and_passes_the_kit() -> None:
     assert {"pursuit", "evasion"} <= set(bots)
     roles = PACK.scripted_roles(params)
     assert set(roles) == set(bots) and set(roles.values()) == {"predator", "prey"}
-    # the gauntlet hashes a reference with the version of the package its factory is in
-    assert all(f.__module__.startswith("spwrap_mpe.") for f in bots.values())
     check_env_pack(PACK, params, steps=50, num_cycles=20)
 
 
@@ -68,22 +66,8 @@ def test_pack_registers_a_bot_for_each_role_and_passes_the_kit() -> None:
         {"n_predators": 2, "n_prey": 2, "continuous_actions": False},
     ],
 )
-@pytest.mark.parametrize("name", ["pursuit", "evasion"])
-def test_bots_act_in_the_space_and_are_deterministic_per_seed(name: str, values: dict) -> None:
-    params = PACK.params(values)
-    env = PACK.make_env(params)
-    teams = PACK.team_spec(params).resolve(env.possible_agents)
-    resets = [env.reset(seed=s)[0] for s in range(3)]
-    for team, agents in teams.items():
-        rows = np.stack([obs[a] for obs in resets for a in agents])
-        space = env.action_space(agents[0])
-        a, b, c = (make(name, team, params, s) for s in (7, 7, 8))
-        quiet = a.act(rows, deterministic=True)
-        assert len(quiet) == len(rows) and all(space.contains(x) for x in quiet)
-        np.testing.assert_array_equal(quiet, c.act(rows, deterministic=True))
-        noisy = [a.act(rows), a.act(rows)]
-        np.testing.assert_array_equal(noisy, [b.act(rows), b.act(rows)])
-        assert all(space.contains(x) for x in noisy[0])
+def test_bots_pass_the_kit(values: dict) -> None:
+    check_scripted_bots(PACK, PACK.params(values))
 
 
 def test_pursuit_heads_for_the_prey_and_evasion_runs_once_it_is_near() -> None:
