@@ -38,8 +38,8 @@ class Bot:
             acts = acts.tolist()
         elif fault == "seeded_quiet" and deterministic:
             acts[:] = self.seed % 2
-        elif fault == "unseeded" and not deterministic:
-            acts[:] = np.random.default_rng().integers(0, 1000, size=acts.shape) % 2
+        elif fault == "unseeded" and not deterministic:  # Box: two such bots never coincide
+            acts[:] = np.random.default_rng().uniform(-1.0, 1.0, size=acts.shape)
         return acts
 
 
@@ -88,7 +88,11 @@ def test_the_toy_pack_and_a_working_bot_pass() -> None:
         ("list", {}, r"\(deterministic=True\): act\(\) returned list"),
         ("silent", {}, "bot 'right' for 'predator': the factory made .*, not an Opponent"),
         ("seeded_quiet", {}, r"deterministic actions depend on the seed \(7 vs 8\)"),
-        ("unseeded", {}, r"two bots of seed 7 act differently \(deterministic=False, call 1\)"),
+        (
+            "unseeded",
+            {"continuous": True},
+            r"two bots of seed 7 act differently \(deterministic=False, call 1\)",
+        ),
         ("none", {}, "env pack 'toy' ships no scripted bot"),
         ("foreign", {}, "bot 'still': its factory is in 'spwrap.builtin.toy', not in package"),
     ],
