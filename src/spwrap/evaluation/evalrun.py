@@ -80,6 +80,18 @@ class EnvContext:
             data["wrappers"] = json.loads(canonical_json(self.wrappers))
         return json.dumps(data, sort_keys=True)
 
+    def match_fingerprint(self, batched: bool = False) -> str:
+        """The env's part of a match's cache key: :attr:`fingerprint` for a match played on
+        per-copy envs, the same with ``"path": "batched"`` for one played on the pack's
+        batched core (:mod:`.batched_runner`). The two paths agree only within float
+        tolerance, so they are cached apart; only the batched path adds the key, so every
+        per-copy key (and cached row) stays what it was."""
+        if not batched:
+            return self.fingerprint
+        data = json.loads(self.fingerprint)
+        data["path"] = "batched"
+        return json.dumps(data, sort_keys=True)
+
     def outcome(self, result: Any) -> str | None:
         return self.pack.outcome(result)
 

@@ -54,6 +54,12 @@ class MatchOptions(_Options):
     seed: int = Field(0, description="episode k of a match resets the env with seed + k")
     deterministic: bool = Field(True, description="policies act deterministically")
     n_envs: int = Field(64, ge=1, description="env copies stepped together")
+    batched: bool = Field(
+        True,
+        description="play on the env pack's batched core when it has one (and every "
+        "env.wrappers entry has a batched equivalent), else per-copy envs; its matches are "
+        "cached apart from the per-copy ones (they agree only within float tolerance)",
+    )
     metric: Metric = Field("win", description="performance: win rate or episode length")
     long_team: str | None = Field(
         None, description="metric=length: the team that wants long episodes (default: prey)"

@@ -1,10 +1,11 @@
 """The runner: plays many matches at once in one batched set of env copies.
 
 :class:`MatchRunner` reads what the cache (:mod:`.cache`) already holds, plays only the
-missing episodes, and stores them. It plays them in one batched set of env copies: a
-:class:`~spwrap.envcopy.EnvCopy` per copy, all copies stepped together, and ONE ``act()``
-call per distinct policy per step across every copy, as
-:class:`~spwrap.selfplay.SelfPlayVecEnv` does in training. With workers (``executor=local|ray``,
+missing episodes, and stores them. It plays them in one batched set of env copies, with ONE
+``act()`` call per distinct policy per step across every copy: on the pack's batched core
+when it has one (:func:`~.batched_runner.play_batched_episodes`, ``batched=True``), else a
+:class:`~spwrap.envcopy.EnvCopy` per copy, all copies stepped together
+(:func:`play_episodes`), as :class:`~spwrap.selfplay.SelfPlayVecEnv` does in training. With workers (``executor=local|ray``,
 :mod:`.workers`) the episodes still to play are split into one :class:`MatchShare` per
 worker; each worker opens the run(s) read-only, plays its share and returns the outcomes,
 and this process, the one writer, stores them in the cache: the same rows, under the same
@@ -32,6 +33,7 @@ import numpy as np
 from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, nonfinite_kind
 from spwrap.envpack import Opponent
 from spwrap.errors import ConfigError, EnvError, RunStateError, TeamSpecError
+from spwrap.evaluation.batched_runner import has_batched_core, play_batched_episodes
 from spwrap.evaluation.cache import MatchSpec, Player, save_results, stored_results
 from spwrap.evaluation.evalrun import EnvContext, EvalRun
 from spwrap.evaluation.scoring import EpisodeOutcome, MatchResult
@@ -190,6 +192,8 @@ class MatchShare:
     n_envs: int
     #: the evaluation overrides of the env's parameters (the workers apply them too)
     env_overrides: dict[str, Any] | None = None
+    #: play on the pack's batched core (:mod:`.batched_runner`), as the driver decided
+    batched: bool = False
 
 
 def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome], int] | TaskFault:
@@ -206,9 +210,8 @@ def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome]
                     f"{share.env_dir}/config.yaml changed while the matches "
                     f"were played; run the command again"
                 )
-            new, steps = play_episodes(
-                env, share.specs, share.episodes, policies_of(runs), share.n_envs
-            )
+            play = play_batched_episodes if share.batched else play_episodes
+            new, steps = play(env, share.specs, share.episodes, policies_of(runs), share.n_envs)
         return {(i, k): o for i, eps in new.items() for k, o in eps.items()}, steps
     except Exception as exc:
         return TaskFault.of(exc)
@@ -232,6 +235,11 @@ class MatchRunner:
         workers: play the episodes on these workers (:class:`Workers` or an executor of
             :mod:`spwrap.executors`) instead of in this process; results and cache rows are
             the same. Default: those of the enclosing :func:`playing_on`, else none.
+        batched: play on the pack's batched core (:mod:`.batched_runner`) when it has one
+            and every ``env.wrappers`` entry has a batched equivalent (else, with the
+            notice training gives, on per-copy envs); ``False``: per-copy envs. The two
+            paths agree within float tolerance only, so their matches are cached apart
+            (:meth:`~.evalrun.EnvContext.match_fingerprint`).
 
     A fault of the env (an exception, the old gym API, a wrong shape, with
     ``env.check_finite`` a NaN or inf) is an :class:`~spwrap.errors.EnvError` of one line that
@@ -240,16 +248,32 @@ class MatchRunner:
     (the same command goes on from there), nothing after it.
     """
 
-    def __init__(self, env: EnvContext, n_envs: int = 64, workers: Any = None) -> None:
+    def __init__(
+        self, env: EnvContext, n_envs: int = 64, workers: Any = None, batched: bool = True
+    ) -> None:
         if n_envs < 1:
             raise ConfigError(f"n_envs={n_envs}: must be at least 1")
         self.env = env
         self.n_envs = n_envs
         self.workers = workers if workers is not None else current_workers()
+        self.batched = batched
+        self._on_core: bool | None = None
         self.env_steps = 0
         self.episodes_played = 0
         #: ``(run dir, key, spec, outcomes)`` of the rows ``play(save=False)`` did not store
         self.unsaved: list[tuple[str, str, MatchSpec, list[EpisodeOutcome]]] = []
+
+    @property
+    def on_core(self) -> bool:
+        """Whether the matches are played on the pack's batched core (decided once)."""
+        if self._on_core is None:
+            self._on_core = bool(self.batched) and has_batched_core(self.env)
+        return self._on_core
+
+    @property
+    def fingerprint(self) -> str:
+        """The env's part of the cache keys of this runner's matches (and of its rows)."""
+        return self.env.match_fingerprint(self.on_core)
 
     def play(
         self,
@@ -269,7 +293,7 @@ class MatchRunner:
                 :attr:`unsaved` for the caller to store (a training worker, whose driver
                 is the run's one writer).
         """
-        fp = self.env.fingerprint
+        fp = self.fingerprint  # the keys; self.env.fingerprint names the env itself
         by_dir = {str(r.dir): r for r in runs}
         for s in specs:
             teams = sorted(p.team for p in s.players)
@@ -300,7 +324,7 @@ class MatchRunner:
             have.append(best)
         queue = [(i, k) for i, s in enumerate(specs) for k in range(len(have[i]), s.episodes)]
         env_dir = next((d for d, r in by_dir.items() if r.env is self.env), None) or next(
-            (d for d, r in by_dir.items() if r.env.fingerprint == fp), None
+            (d for d, r in by_dir.items() if r.env.fingerprint == self.env.fingerprint), None
         )
         on_workers = self.workers is not None and env_dir is not None
         new: dict[int, dict[int, EpisodeOutcome]] = {}
@@ -313,9 +337,8 @@ class MatchRunner:
                 assert env_dir is not None
                 now = self._play_on_workers(specs, part, by_dir, env_dir, progress)
             else:
-                now, steps = play_episodes(
-                    self.env, specs, part, policies_of(by_dir), self.n_envs, progress
-                )
+                play = play_batched_episodes if self.on_core else play_episodes
+                now, steps = play(self.env, specs, part, policies_of(by_dir), self.n_envs, progress)
                 self.env_steps += steps
             for i, eps in now.items():
                 new.setdefault(i, {}).update(eps)
@@ -388,6 +411,7 @@ class MatchRunner:
                     tuple((index[i], k) for i, k in part),
                     min(self.n_envs, len(part)),
                     self.env.overrides,
+                    self.on_core,
                 )
             )
             maps.append(local)
