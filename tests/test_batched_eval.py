@@ -223,3 +223,11 @@ def test_on_workers_the_same_rows_as_in_process(arena_run, tmp_path):
         return sorted(json.dumps(r) for r in found)
 
     assert rows(other) == rows(arena_run)
+
+
+def test_batched_false_on_the_command_line_plays_per_copy(arena_run):
+    first = tournament(arena_run, "batched=false")
+    assert first.played > 0
+    assert {json.loads(env).get("path") for _, env in stored(arena_run)} == {None}
+    assert tournament(arena_run).played == first.played  # the batched path plays again
+    assert tournament(arena_run, "batched=false").played == 0

@@ -176,7 +176,7 @@ def run_crosstest(
     env = check_same_env(runs)
     teams = list(env.teams)
     scorer: Scorer = make_scorer(env, opts.metric, opts.long_team)
-    runner = MatchRunner(env, opts.n_envs)
+    runner = MatchRunner(env, opts.n_envs, batched=opts.batched)
     progress = [0]
     every_result: list[MatchResult] = []
 

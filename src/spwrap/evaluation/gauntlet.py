@@ -126,7 +126,7 @@ def run_gauntlet(
     refs, picks, cells = gauntlet_specs(run, opts)
     specs = [s for *_, s in cells]
     total = sum(s.episodes for s in specs)
-    runner = MatchRunner(run.env, opts.n_envs)
+    runner = MatchRunner(run.env, opts.n_envs, batched=opts.batched)
     results = runner.play(
         specs, [run], None if on_episode is None else (lambda n: on_episode(n, total))
     )

@@ -192,7 +192,7 @@ def run_tournament(
                     MatchSpec((pa, pb, *others), opts.episodes, opts.seed, opts.deterministic)
                 )
     total = sum(s.episodes for s in specs)
-    runner = MatchRunner(run.env, opts.n_envs)
+    runner = MatchRunner(run.env, opts.n_envs, batched=opts.batched)
     results = runner.play(
         specs, [run], None if on_episode is None else (lambda n: on_episode(n, total))
     )

@@ -198,11 +198,13 @@ class PhaseEvaluator:
                 )
                 for vid in version_ids
             ]
-            runner = MatchRunner(run.env, n_envs=min(64, episodes * len(specs)))
+            runner = MatchRunner(  # on the pack's batched core when the run trains on it
+                run.env, n_envs=min(64, episodes * len(specs)), batched=run.cfg.raw.batched
+            )
             runner.workers = None  # the matches of a phase are played where the phase runs
             results = runner.play(specs, [run], save=False)
             self.rows.extend(runner.unsaved)
-            self.env = run.env.fingerprint
+            self.env = runner.fingerprint  # the rows' keys were made with it
         return {vid: res.win_rate(team) for vid, res in zip(version_ids, results)}
 
 
