@@ -1,6 +1,6 @@
 """Matches on a pack's batched core: the fast path of :class:`~.runner.MatchRunner`.
 
-:func:`play_batched_episodes` has the contract of :func:`~.runner.play_episodes` (the
+:func:`play_batched_episodes` has the contract of :func:`~.copy_runner.play_episodes` (the
 episodes ``(spec index, episode index)`` of ``specs`` in ``n_envs`` env copies -> their
 outcomes and the env steps), but the copies are the rows of ONE
 :class:`~spwrap.envpack.BatchedEnv` (``EnvPack.make_batched_env``, wrapped in the run's
@@ -45,14 +45,13 @@ from spwrap.batched_wrapping import apply_batched_wrappers, batched_unsupported,
 from spwrap.envcopy import all_finite, call_env, describe_exception, nonfinite_kind, space_shape
 from spwrap.envpack import BatchedEnv, Opponent
 from spwrap.errors import EnvError, RunStateError, SpwrapError
+from spwrap.evaluation.copy_runner import PolicyFor
 from spwrap.evaluation.scoring import EpisodeOutcome
 from spwrap.opponents import EpisodeNoise
 
 if TYPE_CHECKING:
-    from spwrap.evaluation.cache import MatchSpec, Player
+    from spwrap.evaluation.cache import MatchSpec
     from spwrap.evaluation.evalrun import EnvContext
-
-PolicyFor = Callable[["Player", int, bool], Opponent]
 
 _NOTICED: set[str] = set()
 
@@ -123,7 +122,7 @@ def play_batched_episodes(
     n_envs: int,
     on_episode: Callable[[int], None] | None = None,
 ) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
-    """:func:`~.runner.play_episodes` on the pack's batched core of ``min(n_envs, pending)``
+    """:func:`~.copy_runner.play_episodes` on the pack's batched core of ``min(n_envs, pending)``
     copies: spec index -> episode index -> outcome, and the env steps (one per copy and
     step of an episode). Nothing is stored."""
     queue = deque(episodes)

@@ -30,8 +30,9 @@ from spwrap.evaluation.cache import (
     save_results,
     stored_results,
 )
+from spwrap.evaluation.copy_runner import play_episodes
 from spwrap.evaluation.evalrun import EnvContext, EvalRun, check_same_env, env_context
-from spwrap.evaluation.runner import MatchRunner, MatchShare, play_episodes, play_share
+from spwrap.evaluation.runner import MatchRunner, MatchShare, play_share
 from spwrap.evaluation.scoring import EpisodeOutcome, MatchResult, Scorer, make_scorer
 from spwrap.evaluation.workers import TaskFault, Workers, playing_on
 

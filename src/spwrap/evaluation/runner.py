@@ -5,7 +5,7 @@ missing episodes, and stores them. It plays them in one batched set of env copie
 ``act()`` call per distinct policy per step across every copy: on the pack's batched core
 when it has one (:func:`~.batched_runner.play_batched_episodes`, ``batched=True``), else a
 :class:`~spwrap.envcopy.EnvCopy` per copy, all copies stepped together
-(:func:`play_episodes`), as :class:`~spwrap.selfplay.SelfPlayVecEnv` does in training. With workers (``executor=local|ray``,
+(:func:`~.copy_runner.play_episodes`), as :class:`~spwrap.selfplay.SelfPlayVecEnv` does in training. With workers (``executor=local|ray``,
 :mod:`.workers`) the episodes still to play are split into one :class:`MatchShare` per
 worker; each worker opens the run(s) read-only, plays its share and returns the outcomes,
 and this process, the one writer, stores them in the cache: the same rows, under the same
@@ -21,143 +21,23 @@ Example:
 from __future__ import annotations
 
 import zlib
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import ExitStack, closing
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, nonfinite_kind
 from spwrap.envpack import Opponent
-from spwrap.errors import ConfigError, EnvError, RunStateError, TeamSpecError
+from spwrap.errors import ConfigError, RunStateError, TeamSpecError
 from spwrap.evaluation.batched_runner import has_batched_core, play_batched_episodes
 from spwrap.evaluation.cache import MatchSpec, Player, save_results, stored_results
+from spwrap.evaluation.copy_runner import PolicyFor, play_episodes
 from spwrap.evaluation.evalrun import EnvContext, EvalRun
 from spwrap.evaluation.scoring import EpisodeOutcome, MatchResult
 from spwrap.evaluation.workers import TaskFault, Workers, current_workers
-from spwrap.opponents import EpisodeNoise, OpponentBatch
+from spwrap.opponents import EpisodeNoise
 from spwrap.policies import FrozenPolicy
-
-#: ``policy(player, episode seed, deterministic)``: the policy that plays ``player`` in an
-#: episode reset with that seed (a reference's randomness is seeded by it, so an episode's
-#: outcome never depends on which copy played it or what else was played; a version
-#: ignores it).
-PolicyFor = Callable[[Player, int, bool], Opponent]
-
-
-def play_episodes(
-    env: EnvContext,
-    specs: Sequence[MatchSpec],
-    episodes: Sequence[tuple[int, int]],
-    policy: PolicyFor,
-    n_envs: int,
-    on_episode: Callable[[int], None] | None = None,
-) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
-    """Play ``episodes`` (``(spec index, episode index)``, episode ``k`` reset with
-    ``seed + k``) of ``specs`` in ``n_envs`` batched env copies; return spec index ->
-    episode index -> outcome, and the env steps taken. Nothing is stored."""
-    queue = deque(episodes)
-    new: dict[int, dict[int, EpisodeOutcome]] = {}
-    check = env.check_finite
-    copies: list[EnvCopy] = []
-    try:
-        for c in range(min(n_envs, len(queue))):
-            copies.append(
-                EnvCopy(
-                    env.make_env(),
-                    env.teams,
-                    learner="",
-                    outcome=env.outcome,
-                    where=f"copy {c}",
-                    check_finite=check,
-                )
-            )
-    except BaseException:
-        for m in copies:
-            m.env.close()
-        raise
-    slots: list[tuple[int, int] | None] = [None] * len(copies)
-
-    def in_match(c: int, exc: EnvError) -> EnvError:
-        """``exc`` with the match copy ``c`` was playing: its versions and episode."""
-        sl = slots[c]
-        if sl is None:
-            return exc
-        s = specs[sl[0]]
-        several = len({p.run for p in s.players}) > 1
-        names = " vs ".join(
-            f"{p.team} {Path(p.run).name + '/' if several else ''}{p.version}" for p in s.players
-        )
-        return EnvError(f"{exc}, in the match {names}, episode {sl[1]} (seed {s.seed + sl[1]})")
-
-    def start(c: int) -> None:
-        if not queue:
-            slots[c] = None
-            return
-        i, k = queue.popleft()
-        s = specs[i]
-        m = copies[c]
-        m.set_opponents(
-            FixedOpponents(
-                {p.team: policy(p, s.seed + k, s.deterministic) for p in s.players},
-                {p.team: p.version for p in s.players},
-            )
-        )
-        slots[c] = (i, k)
-        try:
-            m.reset(seed=s.seed + k)
-        except EnvError as exc:
-            raise in_match(c, exc) from exc
-
-    def nonfinite(obs: np.ndarray, keys: Sequence[tuple[int, str]]) -> None:
-        """Raise the one-line error of the first row of ``obs`` with a NaN or inf."""
-        for (c, a), row in zip(keys, obs):
-            if not all_finite(row):
-                raise in_match(
-                    c, EnvError(f"observation of {a} is {nonfinite_kind(row)} {copies[c].at()}")
-                )
-
-    done = steps = 0
-    try:
-        for c in range(len(copies)):
-            start(c)
-        while any(sl is not None for sl in slots):
-            batch = OpponentBatch[tuple[int, str]]()
-            for c, m in enumerate(copies):
-                sl = slots[c]
-                if sl is None:
-                    continue
-                det = specs[sl[0]].deterministic
-                for _, agent, opp in m.opponent_agents():
-                    batch.add((c, agent), opp, m.obs[agent], det)
-            actions: list[dict[str, Any]] = [{} for _ in copies]
-            for (c, a), act in batch.act(nonfinite if check else None).items():
-                actions[c][a] = act
-            for c, m in enumerate(copies):
-                sl = slots[c]
-                if sl is None:
-                    continue
-                try:
-                    out = m.step(actions[c])
-                except EnvError as exc:
-                    raise in_match(c, exc) from exc
-                steps += 1
-                if out.done:
-                    assert out.result is not None
-                    new.setdefault(sl[0], {})[sl[1]] = EpisodeOutcome(
-                        out.winner, out.result.length, out.result.team_returns()
-                    )
-                    done += 1
-                    if on_episode is not None:
-                        on_episode(done)
-                    start(c)
-    finally:
-        for m in copies:
-            m.env.close()
-    return new, steps
 
 
 def policies_of(runs: Mapping[str, EvalRun]) -> PolicyFor:
