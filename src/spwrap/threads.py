@@ -3,7 +3,7 @@
 torch's OpenMP pool and numpy's BLAS pool (OpenBLAS) both spin while they wait for work.
 In one process on few cores they spin against each other: a frozen opponent's numpy
 matmuls beside a torch learner ran 9x slower at 128 env copies on 2 cores
-(``bench/bench_train.py``, 10k instead of 90k timesteps/s). The opponents' matrices are
+(``bench/bench_train.py``: 10k instead of 128k timesteps/s). The opponents' matrices are
 small (a batch of observations times a 64- or 256-wide layer), where one BLAS thread is as
 fast as several, so wherever spwrap trains, numpy's BLAS keeps one thread: the trainer's
 loop, a phase on a worker, and a user's ``model.learn`` with a
