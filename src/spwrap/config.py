@@ -158,6 +158,18 @@ class RunConfig(BaseModel):
         "trained weights depend on the thread count, so it is part of the run "
         "(the same on every machine, in a sweep and on workers)",
     )
+    eval_every: int | None = Field(
+        None,
+        ge=1,
+        le=MAX_COUNT,
+        description="every k-th round, each team's newest version plays the gauntlet (a "
+        "random policy and the pack's bots, as spwrap gauntlet): its win rates go to "
+        "metrics.csv (gauntlet_<reference>) and TensorBoard (selfplay/gauntlet/<reference>); "
+        "null: none",
+    )
+    eval_episodes: int = Field(
+        10, ge=1, le=MAX_COUNT, description="episodes per reference of that gauntlet"
+    )
     check_finite: bool = Field(
         True,
         description="stop with an error naming the agent, step and "
@@ -404,7 +416,15 @@ def load_config(
 
 
 #: Keys that ``resume`` may change: everything else would make the run a different run.
-RESUMABLE_KEYS = ("rounds", "check_finite", "executor", "max_parallel", "ray")
+RESUMABLE_KEYS = (
+    "rounds",
+    "check_finite",
+    "executor",
+    "max_parallel",
+    "ray",
+    "eval_every",
+    "eval_episodes",
+)
 
 
 def run_identity(cfg: ResolvedConfig) -> dict[str, Any]:

@@ -35,6 +35,7 @@ from spwrap.evaluation.ratings import OnlineElo
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore
 from spwrap.threads import one_blas_thread
+from spwrap.training import online_gauntlet
 from spwrap.training.ledger import Ledger
 from spwrap.training.parts import RunParts, Seat
 from spwrap.training.phase import (
@@ -166,6 +167,7 @@ class Trainer(RunParts):
                 seat.pool.load_state_dict(state["pools"][seat.name])
             self.archive.discard_orphans()  # files of a phase never committed
             self.store.set_meta("status", "running")
+            self._catch_up_gauntlets()
             self.dir.rebuild_metrics(self.store)
             done = int(state["seq"])
         for seat in self.seats.values():
@@ -325,6 +327,8 @@ class Trainer(RunParts):
         """Commit one phase (:meth:`Ledger.commit <spwrap.training.ledger.Ledger.commit>`),
         then log its metrics and report it."""
         metrics = self.ledger.commit(task, res)
+        if online_gauntlet.due(task.round, self.raw.eval_every):
+            metrics = self._gauntlet(task.seq, metrics)
         if task.live is None:
             self.reporter.advance(
                 self.raw.steps_per_round,
@@ -333,6 +337,26 @@ class Trainer(RunParts):
             )
         self.dir.log_phase(task.name, metrics)
         self.reporter.phase_done(metrics)
+
+    def _gauntlet(self, seq: int, metrics: dict[str, Any]) -> dict[str, Any]:
+        """The online gauntlet of committed phase ``seq``'s newest version, added to its
+        metrics (in ``run.db`` too): :mod:`spwrap.training.online_gauntlet`."""
+        rates = online_gauntlet.play(
+            self.run_dir, self.store, metrics["version"], self.raw.eval_episodes
+        )
+        metrics = {**metrics, **rates}
+        self.store.set_phase_metrics(seq, metrics)
+        return metrics
+
+    def _catch_up_gauntlets(self) -> None:
+        """On resume: the gauntlet of every committed phase that is due and lacks it (a run
+        killed between a commit and its gauntlet, or one given ``eval_every`` now)."""
+        for seq in self.store.phase_seqs():
+            m = self.store.phase_state(seq).get("metrics")
+            if seq == 0 or not m or online_gauntlet.measured(m):
+                continue
+            if online_gauntlet.due(int(m["round"]), self.raw.eval_every):
+                self._gauntlet(seq, m)
 
     # --- the end ------------------------------------------------------------------------
     def close(self) -> None:

@@ -116,6 +116,42 @@ def gauntlet_specs(
     return refs, picks, cells
 
 
+def version_gauntlet(
+    run: EvalRun, version_id: str, episodes: int
+) -> tuple[dict[str, float], list[tuple[str, MatchSpec, list[Any]]], str]:
+    """One version of ``run`` against each reference its team plays, with the options of
+    ``spwrap gauntlet RUN episodes=<episodes>`` (so the same cache keys); nothing stored.
+
+    Returns:
+        reference -> the version's win rate; the new cache rows ``(key, spec, outcomes)``;
+        the fingerprint they were keyed with.
+    """
+    opts = GauntletOptions(episodes=episodes)
+    version = run.archive.get(version_id)
+    refs = team_references(
+        run, resolve_references(opts.references, run.env.pack, run.env.params), version.team
+    )
+    me = run.player(version)
+    specs = [
+        MatchSpec(
+            (me, *(run.reference_player(u, ref) for u in run.teams if u != version.team)),
+            opts.episodes,
+            opts.seed,
+            opts.deterministic,
+        )
+        for ref in refs
+    ]
+    runner = MatchRunner(run.env, min(opts.n_envs, episodes * len(specs)), batched=opts.batched)
+    runner.workers = None  # a handful of episodes: here
+    results = runner.play(specs, [run], save=False)
+    rows = [row[1:] for row in runner.unsaved]
+    return (
+        {r: res.win_rate(version.team) for r, res in zip(refs, results)},
+        rows,
+        runner.fingerprint,
+    )
+
+
 def run_gauntlet(
     run: EvalRun,
     opts: GauntletOptions,

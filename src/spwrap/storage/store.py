@@ -400,6 +400,17 @@ class RunStore:
         row = self.conn.execute("SELECT state FROM phases WHERE seq = ?", (seq,)).fetchone()
         return _loads(row["state"], f"state of phase {seq}") if row else {}
 
+    def set_phase_metrics(self, seq: int, metrics: dict[str, Any]) -> None:
+        """Replace the ``metrics`` of committed phase ``seq``'s state (its online gauntlet,
+        measured once the phase's versions are committed)."""
+        with self.transaction() as conn:
+            row = conn.execute("SELECT state FROM phases WHERE seq = ?", (seq,)).fetchone()
+            if row is None:
+                raise KeyError(f"phase {seq} is not committed")
+            state = _loads(row["state"], f"state of phase {seq}")
+            state["metrics"] = metrics
+            conn.execute("UPDATE phases SET state = ? WHERE seq = ?", (json.dumps(state), seq))
+
     # meta -------------------------------------------------------------------------------
     def set_meta(self, key: str, value: Any, conn: sqlite3.Connection | None = None) -> None:
         (conn or self.conn).execute(

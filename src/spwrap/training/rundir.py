@@ -21,6 +21,7 @@ from spwrap.errors import RunStateError
 from spwrap.storage.archive import Archive, atomic_write
 from spwrap.storage.lock import RunLock
 from spwrap.storage.store import RunStore
+from spwrap.training import online_gauntlet
 from spwrap.trust import inside
 
 METRIC_FIELDS = [
@@ -55,6 +56,10 @@ class RunDirectory:
         self.resuming = resume
         self.lock = RunLock(self.path)
         self.metrics_path = self.path / "metrics.csv"
+        #: the columns of metrics.csv: the gauntlet's too with ``eval_every``
+        self.fields = list(METRIC_FIELDS)
+        if cfg.raw.eval_every is not None:
+            self.fields += online_gauntlet.columns(cfg.env.item, cfg.env.params)
         self._created = False
         self._existing: set[str] = set()
         self._tb: dict[str, Any] = {}
@@ -208,10 +213,10 @@ class RunDirectory:
                 return
             rows.append(state["metrics"])
         buf = io.StringIO(newline="")
-        w = csv.DictWriter(buf, fieldnames=METRIC_FIELDS)
+        w = csv.DictWriter(buf, fieldnames=self.fields)
         w.writeheader()
         for m in rows:
-            w.writerow({k: m.get(k) for k in METRIC_FIELDS})
+            w.writerow({k: m.get(k) for k in self.fields})
         atomic_write(self.metrics_path, buf.getvalue().encode())
 
     def log_phase(self, name: str, metrics: dict[str, Any]) -> None:
@@ -226,13 +231,17 @@ class RunDirectory:
         for key in TB_KEYS:
             writer.add_scalar(f"selfplay/{key}", metrics[key], step)
         writer.add_scalar("selfplay/round", metrics["round"], step)
+        for key, value in metrics.items():  # the online gauntlet (eval_every), when due
+            if key.startswith(online_gauntlet.PREFIX):
+                ref = key[len(online_gauntlet.PREFIX) :]
+                writer.add_scalar(f"selfplay/gauntlet/{ref}", value, step)
         writer.flush()
         new = not self.metrics_path.exists()
         with open(self.metrics_path, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+            w = csv.DictWriter(f, fieldnames=self.fields)
             if new:
                 w.writeheader()
-            w.writerow({k: metrics[k] for k in METRIC_FIELDS})
+            w.writerow({k: metrics.get(k) for k in self.fields})
 
     def last_metrics(self) -> dict[str, dict[str, str]]:
         """Each team's last row of ``metrics.csv`` (none before the first phase)."""
