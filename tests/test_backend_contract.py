@@ -294,3 +294,12 @@ def test_a_private_plugin_on_workers_is_refused_before_anything_is_written(tmp_p
     here = [*ARGS, "rounds=1", "population_size=2", "executor=local", "max_parallel=1"]
     api.run([*here, f"run_dir={run}"], registry=with_search)
     assert (run / "run.db").is_file()
+
+
+def test_eval_every_with_a_private_plugin_is_refused_before_anything_is_written(
+    tmp_path, with_search
+):
+    run = tmp_path / "private_eval"
+    with pytest.raises(ConfigError, match=r"^eval_every: .*entry points.*'search'") as err:
+        api.run([*ARGS, "rounds=1", "eval_every=1", f"run_dir={run}"], registry=with_search)
+    assert "leave eval_every out" in str(err.value) and not run.exists()

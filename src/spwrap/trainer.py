@@ -97,6 +97,8 @@ class Trainer(RunParts):
         super().__init__(cfg)
         if uses_workers(cfg.raw, self.population_size):
             check_workers_resolve(cfg)  # before the run directory is touched
+        if cfg.raw.eval_every is not None:
+            check_workers_resolve(cfg, "eval_every: the gauntlet opens the run as evaluation does")
         self.dir = RunDirectory(cfg, resume)
         self.store = self.dir.open()  # takes the lock
         self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)

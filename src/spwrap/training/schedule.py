@@ -53,22 +53,34 @@ def uses_workers(raw: RunConfig, population_size: int) -> bool:
     return raw.executor != "local" or _local_parallel(raw, population_size) > 1
 
 
-def check_workers_resolve(cfg: ResolvedConfig) -> None:
+def check_workers_resolve(cfg: ResolvedConfig, why: str | None = None) -> None:
     """Refuse, before anything is written, a run whose workers could not build it.
 
     A worker resolves the run's config again with the process-wide registry (the plugins of
-    the installed packages' entry points). A plugin registered only in the registry the
-    caller passed (``api.run(..., registry=...)``) is unknown there.
+    the installed packages' entry points), and so does the online gauntlet
+    (``eval_every``), which opens the run as evaluation does. A plugin registered only in
+    the registry the caller passed (``api.run(..., registry=...)``) is unknown there.
+
+    Args:
+        cfg: the resolved config.
+        why: what needs it and the way out (default: the workers of ``executor``).
     """
     from spwrap.registry import get_registry
 
     try:
         resolve(normalize(cfg.as_dict()), get_registry())
     except ConfigError as exc:
+        what, way = (
+            (
+                f"executor={cfg.raw.executor}: the learners train on workers",
+                "train with executor=null",
+            )
+            if why is None
+            else (why, "leave eval_every out")
+        )
         raise ConfigError(
-            f"executor={cfg.raw.executor}: the learners train on workers, which load "
-            f"plugins from the installed packages' 'spwrap' entry points, and there {exc}; "
-            f"register the plugin through an entry point, or train with executor=null"
+            f"{what}, which load plugins from the installed packages' 'spwrap' entry "
+            f"points, and there {exc}; register the plugin through an entry point, or {way}"
         ) from None
 
 
