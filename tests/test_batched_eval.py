@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spwrap import api
+from spwrap import api, batched_wrapping
 from spwrap.env_wrappers import parse_wrappers
 from spwrap.errors import EnvError
-from spwrap.evaluation import batched_runner, commands, runner
+from spwrap.evaluation import commands, runner
 from spwrap.evaluation.cache import MatchSpec
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import TournamentOptions, parse_options
@@ -153,7 +153,7 @@ def test_batched_false_forces_per_copy(base_run, monkeypatch):
 def test_a_wrapper_without_a_batched_equivalent_plays_per_copy(base_run, capsys):
     with EvalRun(base_run, env=ENV) as run:
         env = dataclasses.replace(run.env, wrappers=tuple(parse_wrappers("black_death_v3")))
-        batched_runner._NOTICED.clear()
+        batched_wrapping._NOTICED.clear()
         r = MatchRunner(env, 4)
         assert not r.on_core and r.fingerprint == env.fingerprint
         assert not MatchRunner(env, 4).on_core  # the notice once per process

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from runkit import Crash, CrashAfter, rows
 
-from spwrap import api
+from spwrap import api, batched_wrapping
 from spwrap.env_wrappers import parse_wrappers
 from spwrap.errors import ConfigError
 from spwrap.evaluation import commands
@@ -146,7 +146,7 @@ def test_a_batched_core_gets_batched_wrappers_or_falls_back_with_one_notice(tmp_
     (raw,) = venvs[0].observation_space.shape
     assert venvs[1].observation_space.shape == (2 * raw,)
     assert capsys.readouterr().err == ""
-    parts_mod._NOTICED.clear()
+    batched_wrapping._NOTICED.clear()
     indicated = parts_mod.RunParts(load_config([*base, "env.wrappers=agent_indicator_v0"]))
     more = [indicated.make_venv(t, None) for t in ("prey", "predator")]
     assert all(isinstance(v, SelfPlayVecEnv) for v in more)

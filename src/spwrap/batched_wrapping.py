@@ -121,3 +121,42 @@ def apply_batched_wrappers(env: BatchedEnv, specs: Sequence[WrapperSpec]) -> Bat
         except Unsupported as exc:
             raise ConfigError(f"env.wrappers cannot run on the batched core: {exc}") from None
     return env
+
+
+_NOTICED: set[str] = set()
+
+
+def wrapped_core(
+    pack: Any, params: Any, n: int, specs: Sequence[WrapperSpec], notice: bool = True
+) -> BatchedEnv | None:
+    """The pack's batched core of ``n`` copies wrapped in ``specs``; ``None`` when the pack
+    has none, or when a wrapper has no batched equivalent (then, with ``notice``, the
+    one-line :func:`fallback_notice` on stderr, once per process: the caller goes on with
+    per-copy envs). A core that cannot be made is one :class:`~spwrap.errors.EnvError`."""
+    import sys
+
+    from spwrap.envcopy import describe_exception
+    from spwrap.errors import EnvError, SpwrapError
+
+    try:
+        core = pack.make_batched_env(params, n)
+    except SpwrapError:
+        raise
+    except Exception as exc:
+        raise EnvError(
+            f"env pack {pack.name!r} could not make its batched core of {n} copies: "
+            f"it raised {describe_exception(exc)}"
+        ) from exc
+    if core is None or not specs:
+        return core
+    reasons = batched_unsupported(specs, core.observation_space, core.action_space)
+    if reasons:
+        close = getattr(core, "close", None)
+        if callable(close):
+            close()
+        text = fallback_notice(reasons)
+        if notice and text not in _NOTICED:  # once per process, not once per learner
+            _NOTICED.add(text)
+            print(text, file=sys.stderr, flush=True)
+        return None
+    return apply_batched_wrappers(core, specs)

@@ -33,27 +33,23 @@ one), so their matches are cached under different keys
 
 from __future__ import annotations
 
-import sys
 from collections import deque
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from spwrap.batched_wrapping import apply_batched_wrappers, batched_unsupported, fallback_notice
-from spwrap.envcopy import all_finite, call_env, describe_exception, nonfinite_kind, space_shape
+from spwrap.batched_wrapping import wrapped_core
+from spwrap.envcopy import all_finite, call_env, nonfinite_kind, space_shape
 from spwrap.envpack import BatchedEnv, Opponent
-from spwrap.errors import EnvError, RunStateError, SpwrapError
-from spwrap.evaluation.copy_runner import PolicyFor
+from spwrap.errors import EnvError, RunStateError
+from spwrap.evaluation.copy_runner import PolicyFor, match_error
 from spwrap.evaluation.scoring import EpisodeOutcome
 from spwrap.opponents import EpisodeNoise
 
 if TYPE_CHECKING:
     from spwrap.evaluation.cache import MatchSpec
     from spwrap.evaluation.evalrun import EnvContext
-
-_NOTICED: set[str] = set()
 
 
 def _close(core: Any) -> None:
@@ -66,26 +62,7 @@ def batched_core(env: EnvContext, n: int, notice: bool = True) -> BatchedEnv | N
     """The pack's batched core of ``n`` copies in ``env.wrappers``; ``None`` when the pack
     has none or a wrapper has no batched equivalent (then, with ``notice``, the one-line
     notice training gives, once per process)."""
-    try:
-        core = env.pack.make_batched_env(env.params, n)
-    except SpwrapError:
-        raise
-    except Exception as exc:
-        raise EnvError(
-            f"env pack {env.pack.name!r} could not make its batched core of {n} copies: "
-            f"it raised {describe_exception(exc)}"
-        ) from exc
-    if core is None or not env.wrappers:
-        return core
-    reasons = batched_unsupported(env.wrappers, core.observation_space, core.action_space)
-    if reasons:
-        _close(core)
-        text = fallback_notice(reasons)
-        if notice and text not in _NOTICED:
-            _NOTICED.add(text)
-            print(text, file=sys.stderr, flush=True)
-        return None
-    return apply_batched_wrappers(core, env.wrappers)
+    return wrapped_core(env.pack, env.params, n, env.wrappers, notice)
 
 
 def has_batched_core(env: EnvContext) -> bool:
@@ -95,18 +72,6 @@ def has_batched_core(env: EnvContext) -> bool:
         return False
     _close(core)
     return True
-
-
-def _in_match(specs: Sequence[MatchSpec], slot: tuple[int, int] | None, exc: EnvError) -> EnvError:
-    """``exc`` with the match of ``slot``: its versions and episode (as the per-copy path)."""
-    if slot is None:
-        return exc
-    s = specs[slot[0]]
-    several = len({p.run for p in s.players}) > 1
-    names = " vs ".join(
-        f"{p.team} {Path(p.run).name + '/' if several else ''}{p.version}" for p in s.players
-    )
-    return EnvError(f"{exc}, in the match {names}, episode {slot[1]} (seed {s.seed + slot[1]})")
 
 
 #: one act() call: (policy, deterministic, copy of each row, agent index of each row,
@@ -196,7 +161,7 @@ def _play(
         try:  # copy c of reset_copies(mask, seed) is seeded with seed + c
             out = call_env(f"reset_copies() of copy {c}", core.reset_copies, mask, s.seed + k - c)
         except EnvError as exc:
-            raise _in_match(specs, slots[c], exc) from exc
+            raise match_error(specs, slots[c], exc) from exc
         obs = checked(out, "reset_copies()")
         alive[c] = True
         returns[c] = 0.0
@@ -233,7 +198,7 @@ def _play(
         r = int(np.flatnonzero(~np.isfinite(flat).all(axis=1))[0])
         c = int(cs[r])
         exc = EnvError(f"{what} of {agents[int(ags[r])]} is {nonfinite_kind(flat[r])} {at(c)}")
-        raise _in_match(specs, slots[c], exc)
+        raise match_error(specs, slots[c], exc)
 
     for c in range(B):
         start(c)

@@ -32,6 +32,21 @@ from spwrap.opponents import OpponentBatch
 PolicyFor = Callable[[Player, int, bool], Opponent]
 
 
+def match_error(
+    specs: Sequence[MatchSpec], slot: tuple[int, int] | None, exc: EnvError
+) -> EnvError:
+    """``exc`` with the match of ``slot`` ``(spec index, episode index)``: its versions and
+    episode (``exc`` itself when the copy was playing none)."""
+    if slot is None:
+        return exc
+    s = specs[slot[0]]
+    several = len({p.run for p in s.players}) > 1
+    names = " vs ".join(
+        f"{p.team} {Path(p.run).name + '/' if several else ''}{p.version}" for p in s.players
+    )
+    return EnvError(f"{exc}, in the match {names}, episode {slot[1]} (seed {s.seed + slot[1]})")
+
+
 def play_episodes(
     env: EnvContext,
     specs: Sequence[MatchSpec],
@@ -67,15 +82,7 @@ def play_episodes(
 
     def in_match(c: int, exc: EnvError) -> EnvError:
         """``exc`` with the match copy ``c`` was playing: its versions and episode."""
-        sl = slots[c]
-        if sl is None:
-            return exc
-        s = specs[sl[0]]
-        several = len({p.run for p in s.players}) > 1
-        names = " vs ".join(
-            f"{p.team} {Path(p.run).name + '/' if several else ''}{p.version}" for p in s.players
-        )
-        return EnvError(f"{exc}, in the match {names}, episode {sl[1]} (seed {s.seed + sl[1]})")
+        return match_error(specs, slots[c], exc)
 
     def start(c: int) -> None:
         if not queue:

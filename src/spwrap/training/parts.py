@@ -9,7 +9,6 @@ a (team, population) with its env copies, opponent pool and :class:`~spwrap.back
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,18 +18,17 @@ import numpy as np
 
 from spwrap.backends import BackendSpec, Learner
 from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.batched_wrapping import apply_batched_wrappers, batched_unsupported, fallback_notice
+from spwrap.batched_wrapping import wrapped_core
 from spwrap.config import PluginChoice, ResolvedConfig
-from spwrap.envcopy import describe_exception, make_pack_env
+from spwrap.envcopy import make_pack_env
 from spwrap.envpack import BatchedEnv
-from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError, nearest
+from spwrap.errors import ConfigError, TeamSpecError, nearest
 from spwrap.pool import ArchivePool
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.storage.archive import Archive
 from spwrap.teams import TeamSpec
 
 #: fallback notices printed in this process (each is printed once)
-_NOTICED: set[str] = set()
 
 
 @dataclass
@@ -173,28 +171,7 @@ class RunParts:
         """The pack's batched core of ``n_envs`` copies wrapped in ``env.wrappers``; ``None``
         when the pack has none, or when a wrapper has no batched equivalent (then a one-line
         notice says so, once per process, and the per-copy envs are used)."""
-        try:
-            core = self.pack.make_batched_env(self.env_params, self.raw.n_envs)
-        except SpwrapError:
-            raise
-        except Exception as exc:
-            raise EnvError(
-                f"env pack {self.pack.name!r} could not make its batched core of "
-                f"{self.raw.n_envs} copies: it raised {describe_exception(exc)}"
-            ) from exc
-        if core is None or not self.wrappers:
-            return core
-        reasons = batched_unsupported(self.wrappers, core.observation_space, core.action_space)
-        if reasons:
-            close = getattr(core, "close", None)
-            if callable(close):
-                close()
-            notice = fallback_notice(reasons)
-            if notice not in _NOTICED:  # once per process, not once per learner
-                _NOTICED.add(notice)
-                print(notice, file=sys.stderr, flush=True)
-            return None
-        return apply_batched_wrappers(core, self.wrappers)
+        return wrapped_core(self.pack, self.env_params, self.raw.n_envs, self.wrappers)
 
     def _algo(self, team: str) -> PluginChoice[BackendSpec]:
         return self.cfg.team_algos.get(team, self.cfg.algo)
