@@ -20,6 +20,9 @@ import pytest
 from faultkit import error_line, spwrap_inproc, tree_hashes
 
 from spwrap import api
+from spwrap_mpe.simple_tag import module_name
+
+TAG = module_name()
 
 BASE = ["env=toy", "rounds=2", "steps_per_round=64", "algo.n_epochs=1", "seed=0"]
 
@@ -203,7 +206,7 @@ CASES = [
         [
             "run",
             "env=pettingzoo",
-            "env.module=mpe2.simple_tag_v3",
+            f"env.module={TAG}",
             "teams.predator=adversary_*",
             NEW,
         ],
@@ -215,7 +218,7 @@ CASES = [
         [
             "run",
             "env=pettingzoo",
-            "env.module=mpe2.simple_tag_v3",
+            f"env.module={TAG}",
             "teams.predator=adversary_*",
             "teams.prey=agnt_*",
             NEW,

@@ -10,6 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 from spwrap.cli import app
+from spwrap_mpe.simple_tag import module_name
+
+TAG = module_name()
 
 runner = CliRunner()
 
@@ -52,7 +55,7 @@ def test_plugins_json_stdout_is_pure_json():
         (
             [
                 "env=pettingzoo",
-                "env.module=mpe2.simple_tag_v3",
+                f"env.module={TAG}",
                 "teams.predator=adversary_*",
                 "teams.prey=agnt_*",
             ],

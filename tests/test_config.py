@@ -7,6 +7,9 @@ import pytest
 from spwrap.config import load_config
 from spwrap.config_tree import load_file, parse_overrides, parse_value
 from spwrap.errors import ConfigError
+from spwrap_mpe.simple_tag import module_name
+
+TAG = module_name()
 
 
 @pytest.mark.parametrize(
@@ -32,7 +35,7 @@ def test_parse_overrides_shorthands():
     tree = parse_overrides(
         [
             "env=pettingzoo",
-            "env.module=mpe2.simple_tag_v3",
+            f"env.module={TAG}",
             "env.kwargs.num_obstacles=0",
             "teams.predator=adversary_*",
             "teams.predator.algo=sac",
@@ -43,7 +46,7 @@ def test_parse_overrides_shorthands():
     )
     assert tree["env"] == {
         "name": "pettingzoo",
-        "module": "mpe2.simple_tag_v3",
+        "module": TAG,
         "kwargs": {"num_obstacles": 0},
     }
     assert tree["teams"]["predator"] == {"agents": ["adversary_*"], "algo": {"name": "sac"}}

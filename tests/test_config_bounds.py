@@ -14,7 +14,10 @@ from spwrap.config import load_config
 from spwrap.config_tree import load_file, parse_overrides
 from spwrap.errors import ConfigError, TeamSpecError
 from spwrap.teams import TeamSpec
+from spwrap_mpe.simple_tag import module_name
 from tests.faultkit import error_line, spwrap
+
+TAG = module_name()
 
 GiB = 1 << 30
 
@@ -328,7 +331,7 @@ def test_cli_single_team_names_the_agents_left_out(tmp_path: Path):
         spwrap(
             "run",
             "env=pettingzoo",
-            "env.module=mpe2.simple_tag_v3",
+            f"env.module={TAG}",
             "teams.predator=adversary_*",
             f"run_dir={tmp_path / 'r'}",
             cwd=tmp_path,

@@ -30,9 +30,12 @@ from spwrap.env_wrappers import (
 from spwrap.errors import ConfigError
 
 mpe2 = pytest.importorskip("mpe2")
-from mpe2 import simple_tag_v3  # noqa: E402
+from spwrap_mpe.simple_tag import module_name, simple_tag  # noqa: E402
 
-#: Arguments that fit simple_tag_v3 (1 vs 1) for each allowed wrapper, or None for the
+SIMPLE_TAG = simple_tag()
+TAG = module_name()
+
+#: Arguments that fit simple_tag (1 vs 1) for each allowed wrapper, or None for the
 #: wrappers whose spaces simple_tag does not have (tested on envs that do, below).
 ON_TAG: dict[str, dict[str, Any] | None] = {
     "frame_stack_v1": {"stack_size": 3},
@@ -59,7 +62,7 @@ ON_TAG: dict[str, dict[str, Any] | None] = {
 
 
 def tag_env(continuous: bool = True) -> ParallelEnv:
-    return simple_tag_v3.parallel_env(
+    return SIMPLE_TAG.parallel_env(
         num_good=1, num_adversaries=1, num_obstacles=2, max_cycles=25, continuous_actions=continuous
     )
 

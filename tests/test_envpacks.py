@@ -10,6 +10,9 @@ from spwrap import TeamSpec
 from spwrap.errors import ConfigError
 from spwrap.registry import build_registry
 from spwrap.testing import check_env_pack
+from spwrap_mpe.simple_tag import module_name
+
+TAG = module_name()
 
 # Short episodes keep the suite fast; packs not listed run with their defaults.
 FAST = {
@@ -78,9 +81,7 @@ def test_mpe_tag_n_vs_m(registry, n_pred, n_prey, continuous):
 
 def test_pettingzoo_pack_wraps_any_parallel_env(registry):
     pack = registry.env_pack("pettingzoo")
-    params = pack.params(
-        {"module": "mpe2.simple_tag_v3", "kwargs": {"num_obstacles": 0, "max_cycles": 25}}
-    )
+    params = pack.params({"module": TAG, "kwargs": {"num_obstacles": 0, "max_cycles": 25}})
     env = pack.make_env(params)
     assert TeamSpec({"predator": "adversary_*", "prey": "agent_*"}).resolve(env.possible_agents)
     parallel_api_test(pack.make_env(params), num_cycles=30)
@@ -96,7 +97,7 @@ def test_pettingzoo_pack_wraps_any_parallel_env(registry):
         ({"module": "os:"}, "not a module path"),
         ({"module": "../evil"}, "not a module path"),
         ({"module": "json:a.b"}, "is not a name"),
-        ({"module": "mpe2.simple_tag_v3", "kwargs": {"bogus": 1}}, "rejected"),
+        ({"module": TAG, "kwargs": {"bogus": 1}}, "rejected"),
     ]:
         with pytest.raises(ConfigError, match=msg):
             pack.make_env(pack.params(bad))
@@ -107,6 +108,6 @@ def test_pettingzoo_pack_accepts_a_parallel_env_class_and_env_function(registry)
     env = pack.make_env(pack.params({"module": "spwrap.builtin.toy:ToyTag"}))
     assert env.possible_agents
     env = pack.make_env(
-        pack.params({"module": "mpe2.simple_tag_v3:parallel_env", "kwargs": {"num_obstacles": 0}})
+        pack.params({"module": f"{TAG}:parallel_env", "kwargs": {"num_obstacles": 0}})
     )
     assert "adversary_0" in env.possible_agents

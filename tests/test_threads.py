@@ -6,7 +6,6 @@ from __future__ import annotations
 from functools import partial
 
 import torch as th
-from mpe2 import simple_tag_v3
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from threadpoolctl import threadpool_info, threadpool_limits
@@ -14,6 +13,9 @@ from threadpoolctl import threadpool_info, threadpool_limits
 from spwrap import SelfPlayWrapper, api
 from spwrap.executors import make_executor
 from spwrap.trainer import Trainer
+from spwrap_mpe.simple_tag import simple_tag
+
+SIMPLE_TAG = simple_tag()  # mpe2 1.2: simple_tag_v4, before: simple_tag_v3
 
 
 def blas_threads() -> set[int]:
@@ -47,7 +49,7 @@ def test_the_trainer_trains_with_one_blas_thread_and_restores_it(tmp_path, monke
 
 def test_a_wrapper_callback_trains_with_one_blas_thread_and_restores_it(tmp_path):
     env_fn = partial(
-        simple_tag_v3.parallel_env, num_obstacles=0, max_cycles=25, continuous_actions=True
+        SIMPLE_TAG.parallel_env, num_obstacles=0, max_cycles=25, continuous_actions=True
     )
     with (
         threadpool_limits(limits=2, user_api="blas"),

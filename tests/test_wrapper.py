@@ -12,7 +12,6 @@ from pathlib import Path
 
 import pytest
 import torch as th
-from mpe2 import simple_tag_v3
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.logger import KVWriter, Logger
 from typer.testing import CliRunner
@@ -21,10 +20,14 @@ from spwrap import SelfPlayWrapper, api
 from spwrap.cli import app
 from spwrap.errors import ConfigError, RunLockedError, RunStateError, SpwrapError
 from spwrap.freeze import FreezeError
+from spwrap_mpe.simple_tag import module_name, simple_tag
+
+SIMPLE_TAG = simple_tag()  # mpe2 1.2: simple_tag_v4, before: simple_tag_v3
+TAG = module_name()
 
 TEAMS = {"predator": "adversary_*", "prey": "agent_*"}
 ENV_FN = partial(
-    simple_tag_v3.parallel_env,
+    SIMPLE_TAG.parallel_env,
     num_good=1,
     num_adversaries=1,
     num_obstacles=0,
@@ -83,7 +86,7 @@ def test_user_loop_leaves_a_run_that_tournament_report_and_gauntlet_open(tmp_pat
         [("predator", r, "ppo") for r in (-1, 0, 1)] + [("prey", r, "a2c") for r in (-1, 0, 1)]
     )
     cfg = (run / "config.yaml").read_text()
-    assert "mpe2.simple_tag_v3:parallel_env" in cfg and "pettingzoo" in cfg
+    assert f"{TAG}:parallel_env" in cfg and "pettingzoo" in cfg
     # The pick log shows the sampler: cyclic walks the archive in order, one step a pick.
     picks = rows(
         run, "SELECT opponent_version FROM picks WHERE team = 'prey' AND round = 0 ORDER BY id"
@@ -168,7 +171,7 @@ def test_api_run_trains_an_env_fn_and_resumes(tmp_path):
     assert summary["versions"] == 4
     cfg = api.load_run_config(run)
     assert cfg.env.name == "pettingzoo"
-    assert cfg.env.params.module == "mpe2.simple_tag_v3:parallel_env"
+    assert cfg.env.params.module == f"{TAG}:parallel_env"
     assert cfg.env.params.kwargs["max_cycles"] == 25
     summary = api.resume(run, ["rounds=2"])
     assert summary["versions"] == 6 and summary["rounds"] == 2
@@ -228,8 +231,8 @@ def test_env_fn_that_a_run_cannot_name_is_refused_before_anything_is_written(tmp
         "lambda": (lambda: ENV_FN(), "is a lambda"),
         "nested": (parallel_env, "inside a function"),
         "name": (env_factory, "not named parallel_env or env"),
-        "positional": (partial(simple_tag_v3.parallel_env, 1), "positional"),
-        "kwargs": (partial(simple_tag_v3.parallel_env, max_cycles=(25,)), "change when written"),
+        "positional": (partial(SIMPLE_TAG.parallel_env, 1), "positional"),
+        "kwargs": (partial(SIMPLE_TAG.parallel_env, max_cycles=(25,)), "change when written"),
         "builtin": (print, "not a function or a class"),
     }
     for name, (fn, why) in cases.items():
@@ -241,13 +244,13 @@ def test_env_fn_that_a_run_cannot_name_is_refused_before_anything_is_written(tmp
 
 
 SCRIPT = """
-from mpe2 import simple_tag_v3
+from spwrap_mpe.simple_tag import simple_tag
 from stable_baselines3 import PPO
 from spwrap import SelfPlayWrapper
 
 
 def parallel_env(**kwargs):
-    return simple_tag_v3.parallel_env(num_obstacles=0, max_cycles=10, continuous_actions=True)
+    return simple_tag().parallel_env(num_obstacles=0, max_cycles=10, continuous_actions=True)
 
 
 if __name__ == "__main__":
@@ -304,11 +307,11 @@ def test_the_competitive_sampler_plays_its_online_tournament_into_the_cache(tmp_
 KILLED = """
 import sys
 from functools import partial
-from mpe2 import simple_tag_v3
+from spwrap_mpe.simple_tag import simple_tag
 from stable_baselines3 import PPO
 from spwrap import SelfPlayWrapper
 
-env_fn = partial(simple_tag_v3.parallel_env, num_obstacles=0, max_cycles=10,
+env_fn = partial(simple_tag().parallel_env, num_obstacles=0, max_cycles=10,
                  continuous_actions=True)
 sp = SelfPlayWrapper(env_fn, {"predator": "adversary_*", "prey": "agent_*"},
                      run_dir=sys.argv[1], n_envs=1)

@@ -5,12 +5,15 @@ from __future__ import annotations
 from functools import partial
 
 import pytest
-from mpe2 import simple_tag_v3
 from pettingzoo import ParallelEnv
 
 from spwrap.envref import EnvRef, env_ref
 from spwrap.errors import ConfigError
+from spwrap_mpe.simple_tag import module_name, simple_tag
 from spwrap_pettingzoo.plugin import resolve_factory
+
+SIMPLE_TAG = simple_tag()  # mpe2 1.2: simple_tag_v4, before: simple_tag_v3
+TAG = module_name()
 
 
 class DuelEnv(ParallelEnv):
@@ -20,16 +23,16 @@ class DuelEnv(ParallelEnv):
 
 
 def parallel_env(**kwargs):
-    return simple_tag_v3.parallel_env(**kwargs)
+    return SIMPLE_TAG.parallel_env(**kwargs)
 
 
 @pytest.mark.parametrize(
     ("env_fn", "ref", "target"),
     [
         (
-            partial(partial(simple_tag_v3.parallel_env, max_cycles=5), num_obstacles=0),
-            EnvRef("mpe2.simple_tag_v3:parallel_env", {"max_cycles": 5, "num_obstacles": 0}),
-            simple_tag_v3.parallel_env,
+            partial(partial(SIMPLE_TAG.parallel_env, max_cycles=5), num_obstacles=0),
+            EnvRef(f"{TAG}:parallel_env", {"max_cycles": 5, "num_obstacles": 0}),
+            SIMPLE_TAG.parallel_env,
         ),
         (DuelEnv, EnvRef(f"{__name__}:DuelEnv"), DuelEnv),
         (

@@ -8,7 +8,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from mpe2 import simple_tag_v3
 from stable_baselines3 import A2C, DDPG, DQN, PPO, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import SimpleMultiObsEnv
@@ -27,6 +26,9 @@ from spwrap.normalize import OBS_PREFIX
 from spwrap.policies import FrozenPolicy
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore
+from spwrap_mpe.simple_tag import simple_tag
+
+SIMPLE_TAG = simple_tag()  # mpe2 1.2: simple_tag_v4, before: simple_tag_v3
 
 
 def small() -> dict:
@@ -173,7 +175,7 @@ def test_sb3_contrib_trpo_and_tqc_freeze_recurrent_ppo_does_not():
 # --- VecNormalize: the version carries the observation statistics -----------------------
 TEAMS = {"predator": "adversary_*", "prey": "agent_*"}
 ENV_FN = partial(
-    simple_tag_v3.parallel_env,
+    SIMPLE_TAG.parallel_env,
     num_good=1,
     num_adversaries=1,
     num_obstacles=0,

@@ -1,4 +1,5 @@
-"""spwrap env pack ``mpe_tag``: MPE simple_tag (``mpe2.simple_tag_v3``) as predator-prey.
+"""spwrap env pack ``mpe_tag``: MPE simple_tag (``mpe2.simple_tag_v4``, or ``_v3``
+before mpe2 1.2: :mod:`spwrap_mpe.simple_tag`) as predator-prey.
 
 Example:
     >>> import spwrap_mpe

@@ -155,9 +155,9 @@ class TagEpisode(ParallelEnv):
 
 def make_tag_env(params: MpeTagParams, render_mode: str | None = None) -> TagEpisode:
     """The ``mpe_tag`` ParallelEnv for ``params``."""
-    from mpe2 import simple_tag_v3
+    from spwrap_mpe.simple_tag import simple_tag
 
-    env = simple_tag_v3.parallel_env(
+    env = simple_tag().parallel_env(
         num_good=params.n_prey,
         num_adversaries=params.n_predators,
         num_obstacles=params.num_obstacles,
