@@ -1,4 +1,4 @@
-"""Benchmark: env steps per second of the arena pack against raw mpe2 simple_tag_v3 (1 vs 1).
+"""Benchmark: env steps per second of the arena pack against raw mpe2 simple_tag (1 vs 1).
 
 Run as ``.venv/bin/python bench/bench_arena.py [--seconds 3] [--copies 256]``. Every env gets
 uniform random actions and is reset when its episode ends; a call of ``BatchedArena.step``
@@ -69,13 +69,13 @@ def main() -> None:
     parser.add_argument("--copies", type=int, default=256, help="copies B of the batch")
     args = parser.parse_args()
 
-    from mpe2 import simple_tag_v3
+    from spwrap_mpe.simple_tag import simple_tag
 
-    mpe = simple_tag_v3.parallel_env(
+    mpe = simple_tag().parallel_env(
         num_good=1, num_adversaries=1, num_obstacles=0, continuous_actions=True, max_cycles=1000
     )
     rows = [
-        ("mpe2 simple_tag_v3 1v1 (raw)", timed(parallel_stepper(mpe), args.seconds)),
+        ("mpe2 simple_tag 1v1 (raw)", timed(parallel_stepper(mpe), args.seconds)),
         ("ArenaEnv 1v1 (single)", timed(parallel_stepper(ArenaEnv(randomize=True)), args.seconds)),
         (
             f"BatchedArena 1v1 B={args.copies}",

@@ -15,7 +15,10 @@ import dataclasses
 from dataclasses import dataclass
 from functools import partial
 
-from mpe2 import simple_tag_v3
+try:  # mpe2 1.2 renamed simple_tag_v3 to simple_tag_v4
+    from mpe2 import simple_tag_v4 as simple_tag
+except ImportError:
+    from mpe2 import simple_tag_v3 as simple_tag
 from stable_baselines3 import PPO
 
 from spwrap import SelfPlayWrapper
@@ -41,7 +44,7 @@ class Args:
 
 def main(args: Args) -> None:
     env_fn = partial(  # recorded by name in the run, so spwrap's commands can rebuild it
-        simple_tag_v3.parallel_env,
+        simple_tag.parallel_env,
         num_good=1,
         num_adversaries=2,
         num_obstacles=0,

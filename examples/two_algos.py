@@ -16,7 +16,11 @@ from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
-from mpe2 import simple_tag_v3
+
+try:  # mpe2 1.2 renamed simple_tag_v3 to simple_tag_v4
+    from mpe2 import simple_tag_v4 as simple_tag
+except ImportError:
+    from mpe2 import simple_tag_v3 as simple_tag
 from stable_baselines3 import PPO, SAC
 
 from spwrap import SelfPlayWrapper, api
@@ -42,7 +46,7 @@ class Args:
 
 def main(args: Args) -> float:
     env_fn = partial(
-        simple_tag_v3.parallel_env,
+        simple_tag.parallel_env,
         num_good=1,
         num_adversaries=1,
         num_obstacles=0,

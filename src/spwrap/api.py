@@ -8,7 +8,7 @@ Example:
     An env defined in Python, trained by the same trainer (no entry point needed):
 
     >>> summary = api.run(["rounds=3", "run_dir=runs/mine"],
-    ...                   env_fn=partial(simple_tag_v3.parallel_env, continuous_actions=True),
+    ...                   env_fn=partial(simple_tag_v4.parallel_env, continuous_actions=True),
     ...                   teams={"predator": "adversary_*", "prey": "agent_*"})  # doctest: +SKIP
 """
 

@@ -40,7 +40,7 @@ from pettingzoo import ParallelEnv
 from spwrap.errors import ConfigError, unknown_name_message
 
 #: Each allowed wrapper and what it does (SuperSuit 3.11; every one applied to mpe2
-#: simple_tag_v3 passes PettingZoo's ``parallel_api_test``, tests/test_env_wrappers.py). Those
+#: simple_tag passes PettingZoo's ``parallel_api_test``, tests/test_env_wrappers.py). Those
 #: marked "needs" apply only to envs whose spaces have that property.
 WRAPPERS: dict[str, str] = {
     "frame_stack_v1": "stack the last stack_size observations (zeros before the first)",

@@ -8,10 +8,10 @@ record ``env_fn`` as ``env=pettingzoo env.module=MODULE:NAME env.kwargs={...}``,
 only an ``env_fn`` that this names exactly:
 
 - a module-level function named ``parallel_env`` or ``env``, or a ``ParallelEnv`` subclass,
-  found under its own name in an importable module (``mpe2.simple_tag_v3.parallel_env``,
+  found under its own name in an importable module (``mpe2.simple_tag_v4.parallel_env``,
   ``my_pkg.envs.PursuitEnv``);
 - ``functools.partial`` of one of those with keyword arguments that JSON can hold
-  (``partial(simple_tag_v3.parallel_env, num_obstacles=0, continuous_actions=True)``).
+  (``partial(simple_tag_v4.parallel_env, num_obstacles=0, continuous_actions=True)``).
 
 A lambda, a nested function or any other name is refused at construction with one line
 saying what would be accepted. A factory defined in the script being run (``__main__``) is
@@ -40,7 +40,7 @@ FACTORY_NAMES = ("parallel_env", "env")
 _ACCEPTED = (
     "pass a module-level function named parallel_env or env, a pettingzoo.ParallelEnv "
     "subclass, or functools.partial of one with keyword arguments (for example "
-    "partial(mpe2.simple_tag_v3.parallel_env, num_obstacles=0))"
+    "partial(mpe2.simple_tag_v4.parallel_env, num_obstacles=0))"
 )
 
 
@@ -131,8 +131,8 @@ def env_ref(env_fn: Callable[..., Any]) -> EnvRef:
     :class:`~spwrap.errors.ConfigError` saying why ``env_fn`` cannot be recorded.
 
     Example:
-        >>> env_ref(partial(simple_tag_v3.parallel_env, num_obstacles=0))  # doctest: +SKIP
-        EnvRef(module='mpe2.simple_tag_v3:parallel_env', kwargs={'num_obstacles': 0})
+        >>> env_ref(partial(simple_tag_v4.parallel_env, num_obstacles=0))  # doctest: +SKIP
+        EnvRef(module='mpe2.simple_tag_v4:parallel_env', kwargs={'num_obstacles': 0})
     """
     fn, kwargs = _unwrap(env_fn)
     if isinstance(fn, type):

@@ -16,7 +16,9 @@ class MpeTagPack(EnvPack):
 
     name = "mpe_tag"
     Params = MpeTagParams
-    doc = "mpe2 simple_tag (v3 or v4) with the thesis' episode rules (1 vs 1, continuous, 1000 steps)"
+    doc = (
+        "mpe2 simple_tag (v3 or v4) with the thesis' episode rules (1 vs 1, continuous, 1000 steps)"
+    )
 
     def make_env(self, params: MpeTagParams, render_mode: str | None = None) -> TagEpisode:
         """A new :class:`~spwrap_mpe.tag.TagEpisode` for ``params``."""

@@ -1,6 +1,6 @@
 """The ``pettingzoo`` env pack: wrap an env no one here wrote.
 
-``env.module`` names a module (``mpe2.simple_tag_v3``), whose ``parallel_env`` function is
+``env.module`` names a module (``mpe2.simple_tag_v4``), whose ``parallel_env`` function is
 called, or ``module:attr`` (``my_pkg.envs:PursuitEnv``) where ``attr`` is a ParallelEnv
 subclass or a function named ``parallel_env`` or ``env``; nothing else is ever called. The
 factory gets ``env.kwargs`` and must return a PettingZoo ParallelEnv. Teams come from the config: ``teams.<team>=PATTERNS``.
@@ -58,7 +58,7 @@ def resolve_factory(spec: str) -> Callable[..., Any]:
     if not modname or (sep and not attr) or not all(p.isidentifier() for p in modname.split(".")):
         raise ConfigError(
             f"env.module={spec!r} is not a module path: give MODULE or "
-            f"MODULE:ATTR (for example mpe2.simple_tag_v3)"
+            f"MODULE:ATTR (for example mpe2.simple_tag_v4)"
         )
     if sep and not attr.isidentifier():
         raise ConfigError(
@@ -93,7 +93,7 @@ def make_parallel_env(params: PettingZooParams, render_mode: str | None = None) 
     """Import ``params.module`` and call its env factory with ``params.kwargs``."""
     if not params.module:
         raise ConfigError(
-            "env=pettingzoo needs env.module=MODULE (for example env.module=mpe2.simple_tag_v3)"
+            "env=pettingzoo needs env.module=MODULE (for example env.module=mpe2.simple_tag_v4)"
         )
     factory = resolve_factory(params.module)
     kwargs = dict(params.kwargs)
