@@ -8,4 +8,5 @@ py=./.venv/bin/python
 $py -m ruff check --no-cache src plugins tests examples bench scripts docs
 $py -m ruff format --no-cache --check src plugins tests examples bench scripts docs
 $py -m mypy
-exec $py -m pytest -q "$@"
+# In parallel on every core (pytest-xdist): the tests share no file, port or process.
+exec $py -m pytest -q -n auto "$@"
