@@ -207,6 +207,7 @@ def test_a_gauntlet_plays_its_bots_on_the_core(arena_run, monkeypatch):
     assert {json.loads(env).get("path") for _, env in stored(arena_run)} == {"batched"}
 
 
+@pytest.mark.slow
 def test_on_workers_the_same_rows_as_in_process(arena_run, tmp_path):
     other = tmp_path / "other"
     shutil.copytree(arena_run, other)

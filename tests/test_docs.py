@@ -91,6 +91,7 @@ def run_keys() -> list[str]:
     return keys
 
 
+@pytest.mark.slow
 def test_the_site_builds_strict_and_renders_the_python_api(site):
     for uri in (
         "getting-started",
@@ -108,6 +109,7 @@ def test_the_site_builds_strict_and_renders_the_python_api(site):
     assert 'id="spwrap.testing.check_env_pack"' in page(site, "reference/python/testing")
 
 
+@pytest.mark.slow
 def test_config_reference_lists_every_key_of_the_run_and_of_the_shipped_plugins(site):
     from spwrap.registry import build_registry
     from spwrap.samplers import SamplerParams
@@ -142,6 +144,7 @@ def test_config_reference_lists_every_key_of_the_run_and_of_the_shipped_plugins(
     assert not missing, f"keys missing from the config reference: {missing}"
 
 
+@pytest.mark.slow
 def test_cli_reference_lists_every_command_and_parameter(site):
     import typer.main
 

@@ -461,6 +461,7 @@ def test_cli_fault_is_one_line_and_the_fixed_env_resumes(faulty, tmp_path):
     assert rows(run_dir, "SELECT COUNT(*) FROM phases") == [(3,)]
 
 
+@pytest.mark.slow
 def test_cli_old_gym_api_is_one_line(faulty, tmp_path):
     env = {"PYTHONPATH": str(faulty.DIR)}
     line = error_line(

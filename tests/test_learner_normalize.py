@@ -147,7 +147,11 @@ def _same_state(a, b) -> None:
     assert da == db
 
 
-@pytest.mark.parametrize("algo, continuous", CASES, ids=["ppo-discrete", "ppo-box", "sac"])
+@pytest.mark.parametrize(
+    "algo, continuous",
+    [*CASES[:2], pytest.param(*CASES[2], marks=pytest.mark.slow)],
+    ids=["ppo-discrete", "ppo-box", "sac"],
+)
 def test_resume_with_normalisation_is_bit_exact(tmp_path, algo, continuous):
     norm = {"normalize_obs": True, "normalize_reward": True}
     venv = _venv(continuous)

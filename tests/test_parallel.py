@@ -84,7 +84,7 @@ def ray_cluster():
     ray.shutdown()
 
 
-@pytest.mark.parametrize("executor", ["local", "ray"])
+@pytest.mark.parametrize("executor", ["local", pytest.param("ray", marks=pytest.mark.slow)])
 def test_parallel_populations_equal_the_sequential_run(reference, tmp_path, executor, request):
     if executor == "ray":
         request.getfixturevalue("ray_cluster")

@@ -145,6 +145,7 @@ def test_spwrap_run_trains_on_the_plugin_in_a_fresh_env(fresh_env):
     assert len(list((run / "archive" / "blue").glob("*.safetensors"))) == 2
 
 
+@pytest.mark.slow
 def test_the_package_tests_pass_in_the_fresh_env(fresh_env):
     res = sh(
         fresh_env["python"],

@@ -66,6 +66,7 @@ def test_the_lock_of_a_killed_process_is_free(tmp_path):
         assert lock.held
 
 
+@pytest.mark.slow
 def test_two_concurrent_resumes_the_second_is_refused_the_first_finishes(done_run, tmp_path):
     run_dir = _copy(done_run, tmp_path)
     first = subprocess.Popen(

@@ -315,7 +315,12 @@ SAC = [
 
 @pytest.mark.parametrize(
     "sampler, extra",
-    [("cyclic", []), ("pfsp", []), ("uniform", []), ("uniform", SAC)],
+    [
+        ("cyclic", []),
+        ("pfsp", []),
+        ("uniform", []),
+        pytest.param("uniform", SAC, marks=pytest.mark.slow),
+    ],
     ids=["cyclic", "pfsp", "uniform", "uniform-sac"],
 )
 def test_resumed_run_makes_the_same_picks(tmp_path, sampler, extra):

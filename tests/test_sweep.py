@@ -245,6 +245,7 @@ def suicide(i: int) -> int:
     return i * 10
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_fails_only_its_own_task():
     results = dict(ProcessExecutor(2, threads=1).map(suicide, [0, 1, 2]))
     assert results[0] == 0 and results[2] == 20
@@ -275,6 +276,7 @@ def local_sweep(tmp_path_factory):
     return out, res
 
 
+@pytest.mark.slow
 def test_a_local_sweep_trains_every_run_as_a_plain_run(local_sweep, plain):
     out, res = local_sweep
     assert [(r.name, r.status, r.trained) for r in res.rows] == [(n, "done", True) for n in NAMES]
@@ -305,6 +307,7 @@ def test_a_ray_sweep_gives_the_same_bits(tmp_path, local_sweep, plain):
     assert not ray.is_initialized()  # the Ray started for the sweep is shut down
 
 
+@pytest.mark.slow
 def test_running_a_finished_sweep_again_trains_nothing(local_sweep, monkeypatch):
     out, _ = local_sweep
     before = {n: (phases(out / n), versions(out / n)) for n in NAMES}
@@ -324,6 +327,7 @@ def test_running_a_finished_sweep_again_trains_nothing(local_sweep, monkeypatch)
     assert [(r.status, r.trained) for r in res.rows] == [("done", False)] * 4
 
 
+@pytest.mark.slow
 def test_a_sweep_dir_holding_another_sweep_is_refused(local_sweep):
     out, _ = local_sweep
     files = tree_hashes(out)
@@ -336,6 +340,7 @@ def test_a_sweep_dir_holding_another_sweep_is_refused(local_sweep):
     assert tree_hashes(out) == files
 
 
+@pytest.mark.slow
 def test_a_folder_holding_another_run_is_reported_not_trained(tmp_path, local_sweep):
     import shutil
 

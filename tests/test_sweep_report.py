@@ -176,6 +176,7 @@ def test_one_group_without_other_keys_and_n1_without_seed(sweep, grouped):
     assert mean_ci([1.0, 1.0, 1.0]).half_width == 0.0
 
 
+@pytest.mark.slow
 def test_unfinished_and_missing_runs_are_left_out_with_a_note(sweep, tmp_path):
     d = tmp_path / "partial"
     d.mkdir()
@@ -209,6 +210,7 @@ def test_unfinished_and_missing_runs_are_left_out_with_a_note(sweep, tmp_path):
     one_error_line(runner.invoke(app, ["report", str(d)]), "needs at least 2")
 
 
+@pytest.mark.slow
 def test_report_of_a_sweep(sweep, grouped):
     res = runner.invoke(app, ["report", "-q", str(sweep), "every=1", *OPTS])
     assert res.exit_code == 0, res.output

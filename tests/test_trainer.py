@@ -156,6 +156,7 @@ def test_resume_rejects_changes_and_non_runs(tmp_path):
         api.resume(tmp_path / "r", ["seed=3"])
 
 
+@pytest.mark.slow
 def test_learners_actually_learn(tmp_path):
     """Against a bot that never moves, the predator must learn to walk to it."""
     api.run(
