@@ -51,7 +51,7 @@ SMOKE = [
     "plugins/spwrap_drones/tests/test_drones_env.py",
     "plugins/spwrap_sb3_contrib/tests",
 ]
-EXTRAS = ".[dev,onnx]"
+EXTRAS = "[dev,onnx]"
 
 
 def _norm(name: str) -> str:
