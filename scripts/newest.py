@@ -9,8 +9,8 @@ that broke it: it puts each package whose version differs from the lock back to 
 version, one at a time, and reruns the failing tests; the first one that makes them pass is
 the culprit::
 
-    error: mpe2 1.2.0 breaks spwrap (requirements/dev.lock has 1.1.1): 5 tests fail with it
-    and pass with 1.1.1; add an upper bound (mpe2<1.2) or fix spwrap, then bash scripts/lock.sh
+    error: mpe2 1.2.0 breaks spwrap (requirements/dev.lock has 1.1.1): 5 smoke test files fail
+    with it and pass with 1.1.1; add an upper bound (mpe2<1.2) or fix spwrap, then bash scripts/lock.sh
 
 Run as ``python3 scripts/newest.py [--pin PKG==VERSION ...] [--keep DIR]``; ``--pin`` installs
 that release instead of the newest (to see the check fail on a known-bad one).
@@ -131,7 +131,9 @@ def main() -> int:
         if not failed:
             print(f"the newest releases pass the smoke tests ({took:.0f} s)")
             return 0
-        print(f"{len(failed)} smoke tests fail on the newest releases; looking for the release")
+        print(
+            f"{len(failed)} smoke test files fail on the newest releases; looking for the release"
+        )
         for name, (new, old) in drift.items():
             if name in ("pip", "setuptools", "wheel"):
                 continue
@@ -142,7 +144,7 @@ def main() -> int:
                 bound = ".".join(new.split(".")[:2])
                 print(
                     f"error: {name} {new} breaks spwrap (requirements/dev.lock has {old}): "
-                    f"{len(failed)} smoke tests fail with it and pass with {old}; add an upper "
+                    f"{len(failed)} smoke test files fail with it and pass with {old}; add an upper "
                     f"bound ({name}<{bound}) or fix spwrap, then bash scripts/lock.sh"
                 )
                 return 1
