@@ -13,6 +13,11 @@ register through ``spwrap_register_backends`` like any third-party one; the plug
 ``plugins/spwrap_sb3_contrib`` adds sb3-contrib's TQC and TRPO the same way, and
 :func:`spwrap.testing.check_backend` runs a backend through everything spwrap needs of it.
 
+What a backend needs of the run beyond its learner is a part of its spec, never an ``if`` on
+its name in core: :attr:`BackendSpec.memory_estimate` (the buffer one learner keeps, for
+:mod:`spwrap.budget`) and :attr:`BackendSpec.set_threads` (its library's threads, which the
+trained weights depend on). Their defaults are what SB3-style backends need.
+
 This module is light: it imports neither torch nor an RL library.
 """
 
@@ -123,6 +128,96 @@ MakeLearner = Callable[..., Learner]
 #: :class:`~spwrap.errors.RunStateError`.
 LoadLearner = Callable[..., Learner]
 
+#: Bytes of one float32 value.
+FLOAT_BYTES = 4
+#: SB3's PPO rollout buffer holds 6 floats per slot and step besides observation and action.
+ROLLOUT_EXTRA = 6
+#: SB3's replay buffer holds rewards, dones and timeouts besides observations and actions.
+REPLAY_EXTRA = 3
+
+
+@dataclass(frozen=True)
+class LearnerShape:
+    """What one learner's memory depends on, known from the config and the env's spaces
+    before the learner is made.
+
+    Attributes:
+        obs: floats in one observation. act: floats in one action (1 for Discrete).
+        slots: the env slots the learner steps (``n_envs`` x the team's agents).
+        steps_hint: learner steps between two saved versions (see :data:`MakeLearner`).
+        run_steps: learner steps of the whole run (``rounds x steps_per_round``).
+    """
+
+    obs: int
+    act: int
+    slots: int
+    steps_hint: int
+    run_steps: int
+
+
+@dataclass(frozen=True)
+class BufferNeed:
+    """The experience buffer one learner keeps, as :attr:`BackendSpec.memory_estimate` says.
+
+    Attributes:
+        name: what it is called in a message (``"rollout buffer"``).
+        resident: bytes it fills over the run.
+        allocation: bytes allocated at once (for a buffer allocated whole up front).
+        keys: the backend's parameters that make it grow (``algo.<key>`` in a message).
+        run_keys: the run's keys that make it grow (``n_envs``).
+    """
+
+    name: str
+    resident: int
+    allocation: int
+    keys: tuple[str, ...] = ()
+    run_keys: tuple[str, ...] = ()
+
+
+#: ``memory_estimate(params, shape)`` -> the buffer one learner with these parameters keeps
+#: (:class:`BufferNeed`), or ``None`` for none worth counting.
+MemoryEstimate = Callable[[Any, LearnerShape], "BufferNeed | None"]
+#: ``set_threads(n)``: this process's threads of the backend's numeric library, set before
+#: its learners are made (the trained weights depend on the count: it is the run's
+#: ``threads``); returns what puts the previous setting back when the run ends.
+SetThreads = Callable[[int], Callable[[], None]]
+
+
+def sb3_buffer(params: Any, shape: LearnerShape) -> BufferNeed | None:
+    """The default :attr:`BackendSpec.memory_estimate`: SB3's buffers, known by the
+    parameters that size them.
+
+    - ``buffer_size`` (off-policy): SB3's replay buffer, ``rows x (2 obs + act + 3) x 4``
+      bytes, allocated whole (``buffer_size`` rows over the slots) and filled as the run goes
+      (at most ``run_steps`` rows);
+    - ``n_steps`` (on-policy): SB3's rollout buffer, written in full every rollout,
+      ``n_steps x slots x (obs + act + 6) x 4`` bytes, ``n_steps`` shrunk as
+      :func:`rollout_length` does when it is not set.
+    """
+    fields = type(params).model_fields
+    if "buffer_size" in fields:
+        per_slot = max(int(params.buffer_size) // shape.slots, 1)
+        rows = per_slot * shape.slots
+        row = (2 * shape.obs + shape.act + REPLAY_EXTRA) * FLOAT_BYTES
+        filled = min(rows, -(-shape.run_steps // shape.slots) * shape.slots)
+        return BufferNeed("replay buffer", filled * row, rows * row, ("buffer_size",))
+    if "n_steps" in fields:
+        n_steps = rollout_length(params.n_steps, shape.steps_hint, shape.slots)
+        size = n_steps * shape.slots * (shape.obs + shape.act + ROLLOUT_EXTRA) * FLOAT_BYTES
+        return BufferNeed("rollout buffer", size, size, ("n_steps",), ("n_envs",))
+    return None
+
+
+def torch_threads(n: int) -> Callable[[], None]:
+    """The default :attr:`BackendSpec.set_threads`: torch's intra-op threads (SB3's
+    learners); returns what puts the previous count back."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    return lambda: torch.set_num_threads(before)
+
+
 _SPACE_WORDS: dict[type[gym.Space[Any]], str] = {
     gym.spaces.Box: "continuous (Box)",
     gym.spaces.Discrete: "discrete (Discrete)",
@@ -140,6 +235,10 @@ class BackendSpec:
         Params: the parameter model (a :class:`~spwrap.params.PluginParams`).
         doc: one line for ``spwrap plugins``.
         action_spaces: the action space types the backend learns.
+        memory_estimate: see :data:`MemoryEstimate`; by default SB3's buffers
+            (:func:`sb3_buffer`).
+        set_threads: see :data:`SetThreads`; by default torch's threads
+            (:func:`torch_threads`).
     """
 
     name: str
@@ -148,6 +247,8 @@ class BackendSpec:
     Params: type[PluginParams]
     doc: str = ""
     action_spaces: tuple[type[gym.Space[Any]], ...] = (gym.spaces.Box, gym.spaces.Discrete)
+    memory_estimate: MemoryEstimate = sb3_buffer
+    set_threads: SetThreads = torch_threads
 
     def params(self, values: dict[str, Any] | None = None) -> PluginParams:
         return self.Params(**(values or {}))
@@ -190,9 +291,15 @@ def rollout_length(n_steps: int | None, steps_hint: int | None, slots: int) -> i
 __all__ = [
     "PPO_N_STEPS",
     "BackendSpec",
+    "BufferNeed",
     "LearnCallbacks",
     "Learner",
+    "LearnerShape",
     "LoadLearner",
     "MakeLearner",
+    "MemoryEstimate",
+    "SetThreads",
     "rollout_length",
+    "sb3_buffer",
+    "torch_threads",
 ]

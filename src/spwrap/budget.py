@@ -3,17 +3,12 @@
 Every learner of every team is built at once (``population_size`` x teams), each with its own
 buffer and its own ``n_envs`` env copies. The estimate counts, per learner:
 
-- PPO (any backend whose parameters have ``n_steps``): SB3's rollout buffer, written in full
-  every rollout: ``n_steps x slots x (obs + action + 6) x 4`` bytes (float32: observations,
-  actions, rewards, returns, episode starts, values, log-probs, advantages), where
-  ``slots = n_envs x team size`` and ``n_steps`` shrinks as :mod:`spwrap.builtin.sb3_algos` does
-  when it is not set;
-- SAC (``buffer_size``): SB3's replay buffer, ``rows x (2 obs + action + 3) x 4`` bytes
-  (observations, next observations, actions, rewards, dones, timeouts). SB3 allocates all
-  ``buffer_size`` rows at once (numpy zeros: pages are committed as they are written), so
-  the resident estimate counts the rows the run can fill (``rounds x steps_per_round``), and
-  the whole allocation of one learner must fit in the machine's RAM plus swap, beyond which
-  the allocation itself fails;
+- the buffer its backend says it keeps (:attr:`~spwrap.backends.BackendSpec.memory_estimate`;
+  by default SB3's, :func:`~spwrap.backends.sb3_buffer`: PPO's rollout buffer, written in
+  full every rollout, and SAC's replay buffer, allocated whole up front and counted as
+  resident for the rows the run can fill, ``rounds x steps_per_round``), where
+  ``slots = n_envs x team size``; the whole allocation of one learner must fit in the
+  machine's RAM plus swap, beyond which the allocation itself fails;
 - a rough constant per learner (:data:`LEARNER_BYTES`: networks, optimiser, SB3's state) and
   per env copy (:data:`ENV_COPY_BYTES`).
 
@@ -31,22 +26,18 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from spwrap.backends import LearnerShape
 from spwrap.errors import ConfigError
 
 if TYPE_CHECKING:
     from spwrap.config import ResolvedConfig
 
-FLOAT_BYTES = 4
 #: Rough memory of one env copy (a PettingZoo env object or a slot of a batched core).
 ENV_COPY_BYTES = 1 << 20
 #: Rough memory of one learner besides its buffer: networks, optimiser state, SB3's objects.
 LEARNER_BYTES = 16 << 20
-#: SB3's PPO rollout buffer holds 6 floats per slot and step besides observation and action.
-ROLLOUT_EXTRA = 6
-#: SB3's replay buffer holds rewards, dones and timeouts besides observations and actions.
-REPLAY_EXTRA = 3
 
 Shape = tuple[int, ...] | int | None
 
@@ -85,13 +76,6 @@ class MemoryEstimate:
         return max(self.parts, key=lambda k: self.parts[k])
 
 
-def _ppo_n_steps(params: Any, hint: int, slots: int) -> int:
-    """The rollout length an on-policy backend uses (:func:`spwrap.backends.rollout_length`)."""
-    from spwrap.backends import rollout_length
-
-    return rollout_length(params.n_steps, hint, slots)
-
-
 def estimate_memory(
     cfg: ResolvedConfig,
     obs_shapes: Mapping[str, Shape],
@@ -117,26 +101,18 @@ def estimate_memory(
     for team, size in team_sizes.items():
         choice = cfg.team_algos.get(team, cfg.algo)
         prefix = f"teams.{team}.algo" if team in cfg.team_algos else "algo"
-        params: Any = choice.params  # a backend's own model: read by the fields it has
         slots = n_envs * max(1, int(size))
-        obs, act = _size(obs_shapes.get(team)), _size(action_shapes.get(team))
-        if "buffer_size" in type(params).model_fields:
-            per_env = max(int(params.buffer_size) // slots, 1)
-            rows = per_env * slots
-            row = (2 * obs + act + REPLAY_EXTRA) * FLOAT_BYTES
-            filled = min(rows, -(-run_steps // slots) * slots)
-            label = f"{team} replay buffer"
-            parts[label] = pop * filled * row
-            keys[label] = (f"{prefix}.buffer_size",)
-            if rows * row > allocation:
-                allocation, allocation_part = rows * row, label
-        elif "n_steps" in type(params).model_fields:
-            n_steps = _ppo_n_steps(params, hint, slots)
-            label = f"{team} rollout buffer"
-            parts[label] = pop * n_steps * slots * (obs + act + ROLLOUT_EXTRA) * FLOAT_BYTES
-            keys[label] = (f"{prefix}.n_steps", "n_envs")
-            if parts[label] // pop > allocation:
-                allocation, allocation_part = parts[label] // pop, label
+        shape = LearnerShape(
+            _size(obs_shapes.get(team)), _size(action_shapes.get(team)), slots, hint, run_steps
+        )
+        need = choice.item.memory_estimate(choice.params, shape)
+        if need is None:
+            continue
+        label = f"{team} {need.name}"
+        parts[label] = pop * need.resident
+        keys[label] = (*(f"{prefix}.{k}" for k in need.keys), *need.run_keys)
+        if need.allocation > allocation:
+            allocation, allocation_part = need.allocation, label
     n_teams = len(team_sizes)
     parts["env copies"] = n_teams * pop * n_envs * ENV_COPY_BYTES
     keys["env copies"] = ("n_envs",)
@@ -212,7 +188,7 @@ def check_memory(
     if total is not None and est.allocation > total:
         part = est.allocation_part
         raise ConfigError(
-            f"one learner's {part} needs {_fmt(est.allocation)} up front (SB3 allocates it "
+            f"one learner's {part} needs {_fmt(est.allocation)} up front (it is allocated "
             f"whole), more than this machine's {_fmt(total)} of RAM and swap: lower "
             + " or ".join(est.keys[part])
         )

@@ -224,15 +224,12 @@ class Trainer(RunParts):
         )
 
     def _run(self) -> dict[str, Any]:
-        import torch
-
-        threads = torch.get_num_threads()
-        torch.set_num_threads(self.raw.threads)  # the weights depend on it: the run's own
+        restore = self.set_threads()  # the weights depend on them: the run's own
         try:
-            with one_blas_thread():  # numpy's BLAS pool would spin against torch's
+            with one_blas_thread():  # numpy's BLAS pool would spin against the learners'
                 return self._run_phases()
         finally:
-            torch.set_num_threads(threads)
+            restore()
 
     def _run_phases(self) -> dict[str, Any]:
         t0 = time.time()

@@ -9,7 +9,7 @@ a (team, population) with its env copies, opponent pool and :class:`~spwrap.back
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -175,6 +175,19 @@ class RunParts:
 
     def _algo(self, team: str) -> PluginChoice[BackendSpec]:
         return self.cfg.team_algos.get(team, self.cfg.algo)
+
+    def set_threads(self) -> Callable[[], None]:
+        """Set the threads of every backend the run's teams learn with to the run's
+        ``threads`` (the trained weights depend on them, :attr:`BackendSpec.set_threads`);
+        return what puts the previous settings back."""
+        specs = {self._algo(t).name: self._algo(t).item for t in self.team_order}
+        undo = [spec.set_threads(self.raw.threads) for spec in specs.values()]
+
+        def restore() -> None:
+            for fn in reversed(undo):
+                fn()
+
+        return restore
 
     def _chunks(self) -> Iterator[int]:
         """The learner steps between two saved versions of a phase (``save_every`` chunks)."""

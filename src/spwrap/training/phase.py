@@ -230,6 +230,7 @@ def train_phase(task: PhaseTask) -> PhaseResult:
         parts, seat = task.live
         return _train(parts, seat, seat.pool.archive, task, t0)
     parts = _open_parts(task)
+    parts.set_threads()  # a worker's own process: kept for its life
     store = RunStore.reader(parts.run_dir / "run.db")
     try:
         archive = Archive(parts.run_dir, store, cache_size=parts.raw.opponent_cache)
