@@ -188,13 +188,11 @@ class JaxPPOLearner:
     def predict(self, obs: np.ndarray) -> np.ndarray:
         """The deterministic policy's actions for raw observations (one per row), computed
         by JAX: what an exported version plays with ``deterministic=True``."""
-        x = np.asarray(obs, np.float32).reshape(len(obs), *self.obs_shape)
-        if self.obs_norm is not None:
-            x = self.obs_norm.normalize(x)
-        out = np.asarray(self._predict(self.params_tree, x.reshape(len(x), self.obs_size)))
+        rows = self._observe_frozen(obs)
+        out = np.asarray(self._predict(self.params_tree, rows))
         if self.discrete:
             return out.argmax(axis=1)
-        return np.clip(out, self._low, self._high).reshape(len(x), *self.act_shape)
+        return np.clip(out, self._low, self._high).reshape(len(rows), *self.act_shape)
 
     def _predict_out(self, params: Any, x: Any) -> Any:
         return nets.forward(params, x, self.n_hidden, self.params.activation, jnp)[0]
@@ -226,6 +224,21 @@ class JaxPPOLearner:
             self.obs_norm.update(x)
             x = self.obs_norm.normalize(x)
         return x.reshape(self.n_envs, self.obs_size)
+
+    def _observe_frozen(self, obs: Any) -> np.ndarray:
+        """Raw observations (any number of rows) as the network's rows, normalised by the
+        current statistics without updating them."""
+        x = np.asarray(obs, np.float32).reshape(len(obs), *self.obs_shape)
+        if self.obs_norm is not None:
+            x = self.obs_norm.normalize(x)
+        return x.reshape(len(x), self.obs_size)
+
+    def _forward_np(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rollout's pass: ``(action outputs, values)`` of rows, in numpy."""
+        return nets.forward(self._host, rows, self.n_hidden, self.params.activation, np)
+
+    def _value_np(self, rows: np.ndarray) -> np.ndarray:
+        return nets.value(self._host, rows, self.n_hidden, self.params.activation, np)
 
     def _reset(self) -> None:
         self._last_obs = self._observe(self.venv.reset())
@@ -280,11 +293,13 @@ class JaxPPOLearner:
                 and infos[i].get("terminal_observation") is not None
             ]
             if cut:  # SB3 bootstraps an episode cut by its time limit from its last state
-                final = self._terminal_rows([infos[i]["terminal_observation"] for i in cut])
-                reward_buf[t, cut] += cfg.gamma * nets.value(p, final, nh, act, np)
+                final = self._observe_frozen(
+                    np.stack([infos[i]["terminal_observation"] for i in cut])
+                )
+                reward_buf[t, cut] += cfg.gamma * self._value_np(final)
             starts = dones.astype(np.float32)
         self._last_obs, self._last_starts = obs, starts
-        last_values = nets.value(p, obs, nh, act, np)
+        last_values = self._value_np(obs)
         return Rollout(
             obs_buf,
             act_buf,
@@ -295,13 +310,6 @@ class JaxPPOLearner:
             last_values.astype(np.float32),
             dones.astype(np.float32),
         )
-
-    def _terminal_rows(self, finals: list[Any]) -> np.ndarray:
-        """Terminal observations as rows, normalised by the current statistics."""
-        x = np.asarray(np.stack(finals), np.float32).reshape(len(finals), *self.obs_shape)
-        if self.obs_norm is not None:
-            x = self.obs_norm.normalize(x)
-        return x.reshape(len(finals), self.obs_size)
 
     # --- updates ------------------------------------------------------------------------
     def _train(self, rollout: Rollout) -> None:

@@ -145,11 +145,9 @@ def clip_grads(grads: Any, max_norm: float) -> Any:
     return jax.tree_util.tree_map(lambda g: g * coef, grads)
 
 
-@lru_cache(maxsize=32)
-def make_update(cfg: UpdateConfig) -> Any:
-    """The jitted update of one rollout for ``cfg`` (see the module docstring); stats is a
-    dict of float32 scalars: the means of :data:`MINIBATCH_STATS` over every minibatch,
-    ``loss`` the last minibatch's, and ``explained_variance``."""
+def _train(cfg: UpdateConfig) -> Any:
+    """``train(params, opt_state, perms, rollout) -> (params, opt_state, stats)``: the update
+    with each epoch's shuffle given (``perms``: ``(n_epochs, steps x slots)`` int32)."""
     opt = optimizer(cfg)
     total = cfg.n_steps * cfg.n_envs
     bs = cfg.batch_size
@@ -163,18 +161,16 @@ def make_update(cfg: UpdateConfig) -> Any:
         updates, opt_state = opt.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), stats
 
-    def update(params: Any, opt_state: Any, key: Any, rollout: Rollout) -> tuple[Any, Any, Any]:
+    def flat(x: Any) -> Any:  # (T, N, ...) -> (N * T, ...), slot-major as SB3
+        return jnp.swapaxes(x, 0, 1).reshape(total, *x.shape[2:])
+
+    def train(params: Any, opt_state: Any, perms: Any, rollout: Rollout) -> tuple[Any, Any, Any]:
         advantages, returns = gae(rollout, cfg.gamma, cfg.gae_lambda)
-
-        def flat(x: Any) -> Any:  # (T, N, ...) -> (N * T, ...), slot-major as SB3
-            return jnp.swapaxes(x, 0, 1).reshape(total, *x.shape[2:])
-
         data = tuple(
             flat(x) for x in (rollout.obs, rollout.actions, rollout.log_probs, advantages, returns)
         )
 
-        def epoch(carry: tuple[Any, Any], k: Any) -> tuple[tuple[Any, Any], Any]:
-            perm = jax.random.permutation(k, total)
+        def epoch(carry: tuple[Any, Any], perm: Any) -> tuple[tuple[Any, Any], Any]:
             shuffled = tuple(x[perm] for x in data)
             full = tuple(x[: n_full * bs].reshape(n_full, bs, *x.shape[1:]) for x in shuffled)
             carry, stats = lax.scan(sgd_step, carry, full)
@@ -183,8 +179,7 @@ def make_update(cfg: UpdateConfig) -> Any:
                 stats = jnp.concatenate([stats, last[None]], axis=0)
             return carry, stats
 
-        keys = jax.random.split(key, cfg.n_epochs)
-        (params, opt_state), stats = lax.scan(epoch, (params, opt_state), keys)
+        (params, opt_state), stats = lax.scan(epoch, (params, opt_state), perms)
         stats = stats.reshape(-1, len(MINIBATCH_STATS))
         out = dict(zip(MINIBATCH_STATS, stats.mean(axis=0)))
         out["loss"] = stats[-1, -1]
@@ -195,4 +190,31 @@ def make_update(cfg: UpdateConfig) -> Any:
         )
         return params, opt_state, out
 
+    return train
+
+
+def permutations(key: Any, n_epochs: int, total: int) -> Any:
+    """Each epoch's shuffle of ``total`` samples, drawn from ``key``: ``(n_epochs, total)``."""
+    return jax.vmap(lambda k: jax.random.permutation(k, total))(jax.random.split(key, n_epochs))
+
+
+@lru_cache(maxsize=32)
+def make_update(cfg: UpdateConfig) -> Any:
+    """The jitted update of one rollout for ``cfg``, ``update(params, opt_state, key,
+    rollout) -> (params, opt_state, stats)`` (see the module docstring); stats is a dict of
+    float32 scalars: the means of :data:`MINIBATCH_STATS` over every minibatch, ``loss`` the
+    last minibatch's, and ``explained_variance``."""
+    train = _train(cfg)
+    total = cfg.n_steps * cfg.n_envs
+
+    def update(params: Any, opt_state: Any, key: Any, rollout: Rollout) -> tuple[Any, Any, Any]:
+        return train(params, opt_state, permutations(key, cfg.n_epochs, total), rollout)
+
     return jax.jit(update)
+
+
+@lru_cache(maxsize=8)
+def make_ordered_update(cfg: UpdateConfig) -> Any:
+    """The same update with the shuffles given, ``update(params, opt_state, perms,
+    rollout)``: to replay another implementation's order (the tests replay SB3's)."""
+    return jax.jit(_train(cfg))
