@@ -431,3 +431,16 @@ def test_gym_spaces_other_than_box_observations_are_refused():
 
     with pytest.raises(ConfigError, match="needs Box observations"):
         PPO_JAX.make_learner(DictObs(), PPOJaxParams(), 0)
+
+
+def test_parity_sweep_file_plans_both_backends_on_both_packs(tmp_path):
+    from spwrap.sweep_plan import plan_sweep
+
+    plan = plan_sweep(
+        [f"sweep_dir={tmp_path / 'sw'}"], ROOT / "examples" / "ppo_jax" / "parity.yaml"
+    )
+    names = [c.name for c in plan.cells]
+    assert len(names) == 12 and not (tmp_path / "sw").exists()
+    for env in ("mpe_tag", "arena"):
+        for algo in ("ppo", "ppo_jax"):
+            assert sum(n.startswith(f"env-{env}_algo-{algo}_") for n in names) == 3
