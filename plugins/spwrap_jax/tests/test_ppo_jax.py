@@ -443,4 +443,4 @@ def test_parity_sweep_file_plans_both_backends_on_both_packs(tmp_path):
     assert len(names) == 12 and not (tmp_path / "sw").exists()
     for env in ("mpe_tag", "arena"):
         for algo in ("ppo", "ppo_jax"):
-            assert sum(n.startswith(f"env-{env}_algo-{algo}_") for n in names) == 3
+            assert sum(n.startswith(f"env-{env}_algo-{algo}_seed-") for n in names) == 3
