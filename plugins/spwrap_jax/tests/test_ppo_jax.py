@@ -388,6 +388,37 @@ def test_arena_mixed_run_trains_resumes_and_plays_the_gauntlet(tmp_path):
     assert gauntlet is not None
 
 
+PACKS = {
+    "toy": ["env.continuous=true"],
+    "arena": ["env.max_cycles=50"],
+    "drones": ["env.max_cycles=50"],
+    "mpe_tag": ["env.max_cycles=50"],
+    "pettingzoo": [
+        "env.module=mpe2.simple_tag_v4",
+        "env.kwargs.max_cycles=50",
+        "env.kwargs.num_adversaries=1",
+        "teams.predator=adversary_*",
+        "teams.prey=agent_*",
+    ],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pack", list(PACKS))
+def test_every_pack_trains_with_ppo_jax(tmp_path, pack):
+    args = ["algo=ppo_jax", "algo.n_epochs=1", "rounds=1", "steps_per_round=128", "n_envs=2"]
+    summary = api.run([f"env={pack}", *PACKS[pack], *args, f"run_dir={tmp_path / 'r'}"])
+    assert all(t["versions"] == 2 for t in summary["teams"].values())
+    assert all(algo == "ppo_jax" for algo in _version_algos(tmp_path / "r"))
+
+
+def _version_algos(run_dir: Path) -> list[str]:
+    from spwrap.evaluation.matches import EvalRun
+
+    with EvalRun(run_dir) as r:
+        return [r.archive.policy(vid).arch["algo"] for vid, _ in _versions(run_dir)]
+
+
 @pytest.mark.slow
 def test_cli_run_with_ppo_jax_everywhere(tmp_path):
     out = subprocess.run(
