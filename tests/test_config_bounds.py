@@ -105,7 +105,7 @@ BAD_ARGS = [
     # empty values
     (["env="], ["env needs a pack name: env=NAME; available:", "toy"]),
     (["env=toy", "sampler="], ["sampler needs a sampler name: sampler=NAME", "uniform"]),
-    (["env=toy", "algo="], ["algo needs a backend name: algo=NAME", "ppo, sac"]),
+    (["env=toy", "algo="], ["algo needs a backend name: algo=NAME", "available: ppo, ", "sac"]),
     (["env=toy", "env.name=5"], ["env needs a pack name", "got 5"]),
     (["env=toy", "teams.predator="], ["teams.predator needs agent ids or glob patterns"]),
     (["env=toy", "teams.predator=,"], ["teams.predator needs agent ids or glob patterns"]),

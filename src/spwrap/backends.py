@@ -116,17 +116,40 @@ class Learner(Protocol):
         ...
 
 
-#: ``make_learner(venv, params, seed, team=, steps_hint=)`` -> a new :class:`Learner`.
-#: ``steps_hint``: the learner steps between two saved versions (an on-policy rollout left
-#: unset may shrink to fit it, as :func:`rollout_length` does).
-MakeLearner = Callable[..., Learner]
-#: ``load_learner(path, venv, params, seed, team=, steps_hint=, hashes=)`` -> the learner that
-#: ``make_learner`` makes with the same arguments, its state read from the checkpoint whose
-#: state file is ``path``; ``hashes`` (run-relative file name -> sha256, as
-#: :meth:`Learner.save` returned them) must match every file before it is parsed. Never
-#: unpickles; a missing, corrupt or unfitting file raises
-#: :class:`~spwrap.errors.RunStateError`.
-LoadLearner = Callable[..., Learner]
+class MakeLearner(Protocol):
+    """``make_learner(venv, params, seed, team=, steps_hint=)`` -> a new :class:`Learner`.
+
+    ``params`` is the backend's own parameter model; ``team`` names the team in messages;
+    ``steps_hint``: the learner steps between two saved versions (an on-policy rollout left
+    unset may shrink to fit it, as :func:`rollout_length` does).
+    """
+
+    def __call__(
+        self, venv: Any, params: Any, seed: int, team: str = ..., steps_hint: int | None = ...
+    ) -> Learner: ...
+
+
+class LoadLearner(Protocol):
+    """``load_learner(path, venv, params, seed, team=, steps_hint=, hashes=)`` -> the learner
+    that ``make_learner`` makes with the same arguments, its state read from the checkpoint
+    whose state file is ``path``.
+
+    ``hashes`` (run-relative file name -> sha256, as :meth:`Learner.save` returned them) must
+    match every file before it is parsed. Never unpickles; a missing, corrupt or unfitting
+    file raises :class:`~spwrap.errors.RunStateError`.
+    """
+
+    def __call__(
+        self,
+        path: str | Path,
+        venv: Any,
+        params: Any,
+        seed: int,
+        team: str = ...,
+        steps_hint: int | None = ...,
+        hashes: dict[str, str] | None = ...,
+    ) -> Learner: ...
+
 
 #: Bytes of one float32 value.
 FLOAT_BYTES = 4
@@ -144,7 +167,7 @@ class LearnerShape:
     Attributes:
         obs: floats in one observation. act: floats in one action (1 for Discrete).
         slots: the env slots the learner steps (``n_envs`` x the team's agents).
-        steps_hint: learner steps between two saved versions (see :data:`MakeLearner`).
+        steps_hint: learner steps between two saved versions (see :class:`MakeLearner`).
         run_steps: learner steps of the whole run (``rounds x steps_per_round``).
     """
 
@@ -230,8 +253,8 @@ class BackendSpec:
 
     Args:
         name: what a user types (``algo=ppo``, ``teams.prey.algo=tqc``).
-        make_learner: see :data:`MakeLearner`.
-        load_learner: see :data:`LoadLearner`.
+        make_learner: see :class:`MakeLearner`.
+        load_learner: see :class:`LoadLearner`.
         Params: the parameter model (a :class:`~spwrap.params.PluginParams`).
         doc: one line for ``spwrap plugins``.
         action_spaces: the action space types the backend learns.
