@@ -93,6 +93,8 @@ nav:
       - pettingzoo: env-packs/pettingzoo.md
       - toy: env-packs/toy.md
   - Samplers: samplers.md
+  - Backends:
+      - ppo_jax: backends/ppo_jax.md
   - Preprocessing: preprocessing.md
   - Evaluation: evaluation.md
   - "Scale: sweeps and Ray": scale.md
