@@ -267,6 +267,7 @@ def test_the_trainer_uses_learners_only_through_the_protocol(path):
         r"builtin\.sb3",
         r"\.model\b",
         r"_last_obs",
+        r"set_num_threads",  # a backend's threads are its spec's (BackendSpec.set_threads)
     ):
         assert not re.search(banned, text), f"{path.name} mentions {banned}"
 
@@ -303,3 +304,69 @@ def test_eval_every_with_a_private_plugin_is_refused_before_anything_is_written(
     with pytest.raises(ConfigError, match=r"^eval_every: .*entry points.*'search'") as err:
         api.run([*ARGS, "rounds=1", "eval_every=1", f"run_dir={run}"], registry=with_search)
     assert "leave eval_every out" in str(err.value) and not run.exists()
+
+
+# --- what a backend needs of the run: part of its spec ------------------------------------
+def test_a_backends_threads_and_memory_come_from_its_spec(tmp_path):
+    """The trainer sets the threads of the backends its teams use (and puts them back), and
+    the memory estimate counts what the spec says; SB3's defaults stay SB3's."""
+    from dataclasses import replace
+
+    from spwrap.backends import BufferNeed, sb3_buffer, torch_threads
+    from spwrap.budget import estimate_memory
+    from spwrap.config import load_config
+
+    calls: list[Any] = []
+
+    def threads(n: int) -> Any:
+        calls.append(n)
+        return lambda: calls.append("restored")
+
+    def memory(params: Any, shape: Any) -> BufferNeed:
+        calls.append(shape)
+        return BufferNeed("archive of candidates", 1000 * shape.slots, 5000, ("rollout",))
+
+    spec = replace(SEARCH, set_threads=threads, memory_estimate=memory)
+
+    class Plugin:
+        @hookimpl
+        def spwrap_register_backends(self) -> list[BackendSpec]:
+            return [spec]
+
+    registry = build_registry(extra_plugins=[Plugin()])
+    args = ["env=toy", "algo=search", "n_envs=3", "threads=2"]
+    cfg = load_config(args, registry=registry)
+    est = estimate_memory(
+        cfg,
+        {"predator": (4,), "prey": (4,)},
+        {"predator": (), "prey": ()},
+        {"predator": 1, "prey": 1},
+    )
+    assert est.parts["prey archive of candidates"] == 3000
+    assert est.keys["prey archive of candidates"] == ("algo.rollout",)
+    assert est.allocation == 5000
+    calls.clear()
+    api.run(
+        [*args, "rounds=1", "steps_per_round=24", f"run_dir={tmp_path / 'r'}"], registry=registry
+    )
+    assert calls[0] == 2 and calls[-1] == "restored" and calls.count(2) == 1
+    assert SEARCH.set_threads is torch_threads and SEARCH.memory_estimate is sb3_buffer
+
+
+def test_check_backend_tells_safetensors_from_pickle_and_zip():
+    import io
+    import pickle
+    import zipfile
+
+    from spwrap.testing.backends import _pickle_or_zip
+
+    for n in range(1, 200):  # some header lengths start with pickle's 0x80
+        data = safetensors.numpy.save({"x" * n: np.zeros(1, np.float32)})
+        assert not _pickle_or_zip(data)
+    assert any(
+        safetensors.numpy.save({"x" * n: np.zeros(1, np.float32)})[0] == 0x80 for n in range(1, 200)
+    )
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("data.pkl", pickle.dumps({"a": 1}))
+    assert _pickle_or_zip(pickle.dumps({"a": 1}, protocol=2)) and _pickle_or_zip(buf.getvalue())

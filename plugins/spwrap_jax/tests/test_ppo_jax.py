@@ -143,6 +143,7 @@ def _sb3_weights(sb3: Any, n_hidden: int) -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.filterwarnings("ignore:You have specified a mini-batch size:UserWarning")
 @pytest.mark.parametrize("continuous", [True, False], ids=["box", "discrete"])
 @pytest.mark.parametrize("batch_size", [8, 12], ids=["even", "last-batch-smaller"])
 def test_gae_and_update_replay_sb3s_ppo_train(continuous, batch_size):
@@ -285,9 +286,8 @@ def test_a_checkpoint_of_another_config_or_tampered_is_refused_in_one_line(tmp_p
     h["learners/prey-p0-s00001.json"] = hashlib.sha256(doc.read_bytes()).hexdigest()
     with pytest.raises(RunStateError, match="not a valid ppo_jax learner document"):
         load(ours.params, h)
-    assert not any(
-        p.read_bytes().startswith((b"\x80", b"PK\x03\x04")) for p in path.parent.iterdir()
-    )
+    state = path.read_bytes()  # safetensors: its header's length, then the JSON header
+    assert state[8:9] == b"{" and json.loads(state[8 : 8 + int.from_bytes(state[:8], "little")])
 
 
 # --- runs -----------------------------------------------------------------------------------

@@ -84,6 +84,16 @@ def _same_export(a: Learner, b: Learner, what: str) -> None:
         np.testing.assert_array_equal(ta[k], tb[k], err_msg=f"{what}: tensor {k!r}")
 
 
+def _pickle_or_zip(data: bytes) -> bool:
+    """Whether ``data`` is a pickle or a zip (``torch.save``, SB3's ``.zip``); a safetensors
+    file (8 bytes of header length, then its JSON header) whose length happens to start
+    with pickle's ``0x80`` is neither."""
+    n = int.from_bytes(data[:8], "little")
+    if data[8:9] == b"{" and 8 + n <= len(data):
+        return False
+    return data.startswith((b"\x80", b"PK\x03\x04"))
+
+
 def check_backend(
     spec: BackendSpec,
     params: PluginParams | Mapping[str, Any] | None = None,
@@ -178,7 +188,7 @@ def _check_backend_on(
     for rel, digest in hashes.items():
         data = (root / rel).read_bytes()
         assert hashlib.sha256(data).hexdigest() == digest, f"{where}: wrong sha256 of {rel}"
-        assert not data.startswith((b"\x80", b"PK\x03\x04")), f"{where}: {rel} is pickle/zip"
+        assert not _pickle_or_zip(data), f"{where}: {rel} is pickle/zip"
         assert (root / rel).resolve().is_relative_to(root.resolve()), f"{where}: {rel} escapes"
 
     resumed_phase = _ToyPhase(continuous)
