@@ -420,6 +420,16 @@ def _version_algos(run_dir: Path) -> list[str]:
 
 
 @pytest.mark.slow
+def test_a_population_on_worker_processes_learns_the_bits_of_one_process(tmp_path):
+    """Each worker sets XLA's threads from the run before it imports JAX: the same bits."""
+    base = ["env=toy", "algo=ppo_jax", "algo.n_epochs=1", "rounds=2", "steps_per_round=64"]
+    base += ["population_size=2", "seed=0"]
+    api.run([*base, "executor=null", f"run_dir={tmp_path / 'here'}"])
+    api.run([*base, "executor=local", "max_parallel=2", f"run_dir={tmp_path / 'workers'}"])
+    assert _versions(tmp_path / "workers") == _versions(tmp_path / "here")
+
+
+@pytest.mark.slow
 def test_cli_run_with_ppo_jax_everywhere(tmp_path):
     out = subprocess.run(
         [
