@@ -13,12 +13,13 @@ numpy's BLAS at one thread as the trainer keeps it):
    (``env=arena n_envs=8``, PPO's thesis defaults, ``steps_per_round`` 16,384 = one
    rollout a phase, ``--rounds`` rounds, both teams), through ``spwrap.api.run``, each
    algorithm once cold (the run as a user starts it: JAX compiles its update in the first
-   phase) and once warm (compiled by the cold run). Printed: timesteps/s and the ratios.
+   phase) and ``--reps`` times warm (compiled by the cold run; alternating, the best
+   counts). Printed: timesteps/s and the ratios.
 
 The load average is printed before and after: on a machine where other jobs run (load > 1
 on these 2 cores) the figures are provisional.
 
-    .venv/bin/python bench/bench_learner.py [--reps 3] [--rounds 2] [--tiny]
+    .venv/bin/python bench/bench_learner.py [--reps 2] [--rounds 2] [--tiny]
 
 ``--tiny``: the same at a toy size (seconds), for the slow test that keeps it running.
 """
@@ -154,7 +155,7 @@ def bench_run(algo: str, rounds: int, steps: int, extra: list[str], root: Path) 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--reps", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--tiny", action="store_true", help="a toy size, for the slow test")
     args = ap.parse_args()
@@ -184,8 +185,10 @@ def main() -> None:
         rates = {}
         for algo in ("ppo", "ppo_jax"):
             rates[f"{algo} cold"] = bench_run(algo, rounds, steps, extra, root)
-        for algo in ("ppo", "ppo_jax"):
-            rates[f"{algo} warm"] = bench_run(algo, rounds, steps, extra, root)
+        for _ in range(reps):  # alternating, the best of each: the load of a shared machine
+            for algo in ("ppo", "ppo_jax"):
+                rate = bench_run(algo, rounds, steps, extra, root)
+                rates[f"{algo} warm"] = max(rates.get(f"{algo} warm", 0.0), rate)
     for name, rate in rates.items():
         print(f"  {name:13s} {rate:10,.0f} timesteps/s")
     print(
