@@ -25,7 +25,7 @@ import json
 import math
 import sqlite3
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any, Protocol
 
 from spwrap.config import ResolvedConfig
@@ -224,17 +224,19 @@ class Trainer(RunParts):
         )
 
     def _run(self) -> dict[str, Any]:
-        restore = self.set_threads()  # the weights depend on them: the run's own
+        self._restore_threads: list[Callable[[], None]] = []
         try:
             with one_blas_thread():  # numpy's BLAS pool would spin against the learners'
                 return self._run_phases()
         finally:
-            restore()
+            for fn in self._restore_threads:
+                fn()
 
     def _run_phases(self) -> dict[str, Any]:
         t0 = time.time()
         executor = None
-        try:
+        try:  # the backends' threads: the weights depend on them (a refusal abandons the run)
+            self._restore_threads.append(self.set_threads())
             executor = open_executor(self.raw, self.population_size)
             done = self._start(in_process=getattr(executor, "in_process", False))
         except BaseException:

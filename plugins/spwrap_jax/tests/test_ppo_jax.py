@@ -86,7 +86,7 @@ def test_memory_estimate_counts_the_rollout_and_its_copies():
     assert est.keys["prey rollout buffer"] == ("algo.n_steps", "n_envs")
 
 
-def test_xla_threads_are_set_once_per_process():
+def test_xla_threads_are_set_once_per_process(tmp_path):
     from spwrap_jax import xla
     from spwrap_jax.runtime import jnp
 
@@ -102,6 +102,9 @@ def test_xla_threads_are_set_once_per_process():
     xla.set_threads(1)()  # the setting it runs with: accepted, nothing to restore
     with pytest.raises(ConfigError, match=r"threads=2: .* 1 thread\(s\)"):
         xla.set_threads(2)
+    with pytest.raises(ConfigError, match="in a new process") as exc:  # a run: no folder left
+        api.run(["env=toy", "algo=ppo_jax", "threads=2", "rounds=1", f"run_dir={tmp_path}/r"])
+    assert "\n" not in str(exc.value) and not (tmp_path / "r").exists()
 
 
 # --- SB3's semantics: the same rollout through SB3's buffer and PPO.train -------------------
