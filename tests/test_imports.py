@@ -23,10 +23,15 @@ import ast
 import graphlib
 from pathlib import Path
 
+import pytest
+
 import spwrap
 from spwrap.registry import DEFAULT_PLUGINS
 
 SRC = Path(spwrap.__file__).resolve().parent
+ROOT = SRC.parent.parent
+#: every package whose modules are checked: spwrap and each pack under plugins/
+PACKAGES = [SRC, *sorted(p for p in ROOT.glob("plugins/*/src/*") if (p / "__init__.py").is_file())]
 
 
 def module_names() -> dict[str, Path]:
@@ -139,3 +144,97 @@ def test_nothing_the_registry_loads_imports_the_registry_back():
     graph = import_graph(function_level=True)
     back = sorted(m for m in reaches(graph, "spwrap.registry") if "spwrap.registry" in graph[m])
     assert back == [], f"{back} import spwrap.registry, which imports them (DEFAULT_PLUGINS)"
+
+
+def all_modules() -> dict[str, Path]:
+    """Dotted module name -> its file, for every module of spwrap and of every pack."""
+    out = {}
+    for package in PACKAGES:
+        for path in package.rglob("*.py"):
+            parts = list(path.relative_to(package.parent).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = path
+    return out
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def private_imports(
+    module: str, path: Path, modules: dict[str, Path], root: Path = ROOT
+) -> list[str]:
+    """Each place ``module`` takes another module's ``_private`` name: ``from m import _x``,
+    ``import m._x`` or ``m._x`` on a module it imported (``from pkg import m``, ``import m``,
+    ``import m as y``), as ``file:line: name from module``. Only the packages of
+    :data:`PACKAGES` count (a third-party library is not ours to cut)."""
+    package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    found: list[str] = []
+    bound: dict[str, str] = {}  # local name -> a module of ours it names
+    where = path.relative_to(root).as_posix()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] not in roots(modules):
+                    continue
+                if any(_private(part) for part in alias.name.split(".")):
+                    found.append(f"{where}:{node.lineno}: import {alias.name}")
+                if alias.name in modules:
+                    bound[alias.asname or alias.name] = alias.name
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package[: len(package) - (node.level - 1)]
+                base = ".".join([*up, base] if base else up)
+            if base.split(".")[0] not in roots(modules) or base == module:
+                continue
+            for alias in node.names:
+                if _private(alias.name):
+                    found.append(f"{where}:{node.lineno}: {alias.name} from {base}")
+                elif f"{base}.{alias.name}" in modules:
+                    bound[alias.asname or alias.name] = f"{base}.{alias.name}"
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in bound
+            and bound[node.value.id] != module
+            and _private(node.attr)
+        ):
+            found.append(f"{where}:{node.lineno}: {node.attr} from {bound[node.value.id]}")
+    return found
+
+
+def roots(modules: dict[str, Path]) -> set[str]:
+    return {m.split(".")[0] for m in modules}
+
+
+def test_private_imports_are_found(tmp_path):
+    modules = {"spwrap.a": tmp_path / "a.py", "spwrap.b": tmp_path / "b.py", "spwrap": tmp_path}
+    src = tmp_path / "b.py"
+    src.write_text(
+        "from spwrap.a import _x, y\n"
+        "from spwrap import a\n"
+        "from numpy import _private_of_numpy\n"
+        "from __future__ import annotations\n"
+        "def f():\n"
+        "    return a._z + _own()\n"
+    )
+    found = private_imports("spwrap.b", src, modules, root=tmp_path)
+    assert found == ["b.py:1: _x from spwrap.a", "b.py:6: _z from spwrap.a"]
+
+
+@pytest.mark.parametrize("package", [p.name for p in PACKAGES])
+def test_no_module_imports_another_modules_private_name(package):
+    """A name used across modules is an interface: public (and documented), or the code
+    that uses it belongs with it (DEVELOPERS.md, "a cut by concept")."""
+    modules = all_modules()
+    found = [
+        line
+        for m, path in sorted(modules.items())
+        if m.split(".")[0] == package
+        for line in private_imports(m, path, modules)
+    ]
+    assert found == [], "private names taken across modules:\n" + "\n".join(found)

@@ -35,7 +35,7 @@ try:  # typer vendors click since 0.2x; its usage errors derive from TyperExcept
     from typer import TyperException as CliError
 except ImportError:  # pragma: no cover - older typer on real click
     from click import ClickException as CliError  # type: ignore[assignment]
-from spwrap.cli_console import _fail, err, out
+from spwrap.cli_console import err, fail, out
 from spwrap.cli_eval import crosstest, export, gauntlet, play, report, tournament
 from spwrap.cli_sweep import sweep
 from spwrap.errors import SpwrapError
@@ -116,7 +116,7 @@ def run(
         cfg = api.load_config(overrides or [], config)
         summary = api.run(cfg, reporter=reporter)
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     except KeyboardInterrupt:
         where = cfg.run_dir if cfg is not None else "RUN"
         err.print(
@@ -141,7 +141,7 @@ def resume(
     try:
         summary = api.resume(run_dir, overrides or [], reporter=reporter)
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     except KeyboardInterrupt:
         err.print(
             f"interrupted: the run keeps every completed phase; continue it with "
@@ -163,7 +163,7 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="print JSON")) ->
     try:
         data = api.plugins()
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     if as_json:
         sys.stdout.write(json.dumps(data, indent=2) + "\n")
         return

@@ -24,7 +24,9 @@ out = Console()
 err = Console(stderr=True)
 
 
-def _fail(exc: BaseException) -> None:
+def fail(exc: BaseException) -> None:
+    """End the command at its edge: ``exc`` as one ``error:`` line on stderr, exit code 1,
+    no traceback (every command catches :class:`~spwrap.errors.SpwrapError` into this)."""
     err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(1)
 
@@ -67,7 +69,7 @@ class EpisodeProgress:
 
 
 @contextmanager
-def _notices() -> Iterator[None]:
+def notices() -> Iterator[None]:
     """Evaluation's notices (every episode of some matches the same episode) as one
     ``warning:`` line each on stderr, once per command, however often they were raised;
     other warnings are shown as usual."""
@@ -79,9 +81,9 @@ def _notices() -> Iterator[None]:
             warnings.simplefilter("always", IdenticalEpisodes)
             yield
     finally:
-        notices = dict.fromkeys(str(w.message) for w in seen if w.category is IdenticalEpisodes)
+        messages = dict.fromkeys(str(w.message) for w in seen if w.category is IdenticalEpisodes)
         for w in seen:
             if w.category is not IdenticalEpisodes:
                 warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-        for msg in notices:
+        for msg in messages:
             err.print(f"warning: {msg}", markup=False, highlight=False, soft_wrap=True)

@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from spwrap import api
-from spwrap.cli_console import EpisodeProgress, _fail, _notices, err, out
+from spwrap.cli_console import EpisodeProgress, err, fail, notices, out
 from spwrap.errors import ConfigError, SpwrapError
 
 
@@ -35,10 +35,10 @@ def tournament(
     from spwrap.evaluation.tournament import rich_table
 
     try:
-        with _notices(), EpisodeProgress(err, quiet) as progress:
+        with notices(), EpisodeProgress(err, quiet) as progress:
             res = api.tournament(run_dir, options or [], progress=progress)
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     for m in res.matrices:
         out.print(rich_table(m))
         score = "-" if m.progress != m.progress else f"{m.progress:.3f}"
@@ -72,10 +72,10 @@ def gauntlet(
     from spwrap.evaluation.gauntlet import rich_tables
 
     try:
-        with _notices(), EpisodeProgress(err, quiet) as progress:
+        with notices(), EpisodeProgress(err, quiet) as progress:
             res = api.gauntlet(run_dir, options or [], progress=progress)
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     for table in rich_tables(res):
         out.print(table)
     out.print(
@@ -102,10 +102,10 @@ def crosstest(
 
     runs, options = _runs_and_options(args)
     try:
-        with _notices(), EpisodeProgress(err, quiet) as progress:
+        with notices(), EpisodeProgress(err, quiet) as progress:
             res = api.crosstest(runs, options, progress=progress)
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     for table in rich_tables(res):
         out.print(table)
     out.print(
@@ -128,10 +128,10 @@ def report(
     (grouped crosstest with 95% intervals over seeds, curves and progress per group)."""
     runs, options = _runs_and_options(args)
     try:
-        with _notices(), EpisodeProgress(err, quiet) as progress:
+        with notices(), EpisodeProgress(err, quiet) as progress:
             res = api.report(runs, options, progress=progress)
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     out.print(f"report: {res.html}", markup=False, highlight=False)
     out.print(f"summary: {res.markdown}", markup=False, highlight=False)
     out.print(f"{len(res.figures)} figures, {res.played} episodes played")
@@ -183,7 +183,7 @@ def play(
             env=env,
         )
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     players = ", ".join(f"{t}={p.version}" for t, p in rec.players.items())
     out.print(
         f"{players}: winner {rec.winner or 'none (draw)'} after {rec.length} steps",
@@ -208,7 +208,7 @@ def export(
     try:
         models = api.export(run_dir, options or [])
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     for m in models:
         out.print(
             f"{m.team} {m.version}: {m.path} ({m.size / 1024:.1f} KiB; obs -> {m.output})",

@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from spwrap import api
-from spwrap.cli_console import EpisodeProgress, _fail, err, out
+from spwrap.cli_console import EpisodeProgress, err, fail, out
 from spwrap.errors import SpwrapError
 
 
@@ -157,7 +157,7 @@ def sweep(
             overrides or [], config, display=display, progress=display.crosstest_progress
         )
     except SpwrapError as exc:
-        _fail(exc)
+        fail(exc)
     except KeyboardInterrupt:
         where = display.sweep_dir or "SWEEP"
         err.print(

@@ -8,7 +8,11 @@ message as one line with exit code 1; library users can catch it the same way.
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable
+import re
+import sqlite3
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
 
 
 class SpwrapError(Exception):
@@ -64,3 +68,26 @@ def unknown_name_message(kind: str, name: str, choices: Iterable[str]) -> str:
     close = difflib.get_close_matches(name, ordered, n=1, cutoff=0.5)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     return f"unknown {kind} {name!r}{hint}; available: {', '.join(ordered)}"
+
+
+@contextmanager
+def reading_runs(run_dirs: Sequence[str | Path]) -> Iterator[None]:
+    """The edge of a command that reads runs (``run_dirs``): what the file system or SQLite
+    refuses (a full disk, a read-only folder, run.db locked past its timeout) becomes one
+    :class:`RunStateError` line, not a traceback."""
+    try:
+        yield
+    except OSError as exc:
+        what = exc.filename if exc.filename is not None else "a file"
+        if isinstance(what, str):  # name the file asked for, not the temp file beside it
+            what = re.sub(r"/\.([^/]+)\.tmp(-\d+)?$", r"/\1", what)
+        raise RunStateError(
+            f"cannot write or read {what}: {exc.strerror or exc}; check the "
+            f"path, its permissions and the free disk space"
+        ) from None
+    except sqlite3.Error as exc:
+        runs = ", ".join(str(Path(d) / "run.db") for d in run_dirs)
+        raise RunStateError(
+            f"{runs}: {exc} (another process may hold it for longer than the "
+            f"30 s timeout; try again)"
+        ) from None

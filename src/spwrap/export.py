@@ -36,7 +36,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictStr
 
 from spwrap import __version__
-from spwrap.errors import ConfigError, SpwrapError
+from spwrap.errors import ConfigError, SpwrapError, reading_runs
 from spwrap.normalize import OBS_PREFIX
 from spwrap.policies import FrozenPolicy
 from spwrap.storage.archive import atomic_write
@@ -247,7 +247,6 @@ def export(
     Returns:
         One :class:`ExportedModel` per file written, in the run's team order.
     """
-    from spwrap.evaluation.commands import _reading
     from spwrap.evaluation.matches import EvalRun
     from spwrap.evaluation.options import parse_options
     from spwrap.evaluation.play import check_output_file
@@ -274,7 +273,7 @@ def export(
             f"to write every team's model under RUN/export/"
         )
     written: list[ExportedModel] = []
-    with _reading([run_dir]), EvalRun(run_dir, registry) as run:
+    with reading_runs([run_dir]), EvalRun(run_dir, registry) as run:
         if opts.team is not None:
             teams = [run.check_team(opts.team)]
         else:

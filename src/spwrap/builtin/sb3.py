@@ -33,19 +33,19 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from spwrap.backends import LearnCallbacks
 from spwrap.builtin.sb3_checkpoint import (
-    _FORMAT_META,
     ADAM_STATE,
     BUFFER_FIELDS,
     CHECKPOINT_FORMAT,
     COUNTERS,
+    FORMAT_META,
     NORM,
     SIZES,
-    _bad,
-    _check_doc,
-    _group_from_json,
-    _line,
-    _take,
+    check_doc,
+    checkpoint_error,
     checkpoint_files,
+    first_line,
+    param_group_from_json,
+    take_tensor,
 )
 from spwrap.errors import ArchiveError, ConfigError
 from spwrap.normalize import ObsNormalizer, restore_vecnormalize, vecnormalize_state
@@ -336,8 +336,8 @@ class SB3Learner:
                 for f in BUFFER_FIELDS
                 if getattr(buf, f, None) is not None
             }
-            blobs[files["buffer"]] = safetensors.numpy.save(arrays, metadata=_FORMAT_META)
-        blobs[files["state"]] = safetensors.torch.save(tensors, metadata=_FORMAT_META)
+            blobs[files["buffer"]] = safetensors.numpy.save(arrays, metadata=FORMAT_META)
+        blobs[files["state"]] = safetensors.torch.save(tensors, metadata=FORMAT_META)
         blobs[files["doc"]] = (
             json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
         ).encode()
@@ -360,13 +360,21 @@ class SB3Learner:
             RunStateError: the state does not fit the model (keys, shapes, dtypes, types).
         """
         st, jd = shown["state"], shown["doc"]
-        _check_doc(doc, self, jd)
+        check_doc(
+            doc,
+            jd,
+            algo=self.algo,
+            sizes=self._sizes(),
+            counters=self._counters(),
+            optimizers=self._optimizers(),
+            buffer=getattr(self.model, "replay_buffer", None) is not None,
+        )
         tensors = dict(tensors)
         # the policy (actor, critics and SAC's target critics)
         policy_sd = self.model.policy.state_dict()
         new_sd = {}
         for key, ref in policy_sd.items():
-            new_sd[key] = _take(tensors, f"policy.{key}", ref.shape, ref.dtype, st)
+            new_sd[key] = take_tensor(tensors, f"policy.{key}", ref.shape, ref.dtype, st)
         # optimizers
         states: dict[str, dict[int, dict[str, th.Tensor]]] = {}
         opts = self._optimizers()
@@ -381,18 +389,18 @@ class SB3Learner:
                     or int(parts[2]) >= len(params)
                     or parts[3] not in ADAM_STATE
                 ):
-                    raise _bad(st, f"has an unexpected tensor {k!r}")
+                    raise checkpoint_error(st, f"has an unexpected tensor {k!r}")
                 p = params[int(parts[2])]
                 shape, dtype = ((), th.float32) if parts[3] == "step" else (p.shape, p.dtype)
-                states[name].setdefault(int(parts[2]), {})[parts[3]] = _take(
+                states[name].setdefault(int(parts[2]), {})[parts[3]] = take_tensor(
                     tensors, k, shape, dtype, st
                 )
-        extra = {k: _take(tensors, k, v.shape, v.dtype, st) for k, v in self._extra().items()}
+        extra = {k: take_tensor(tensors, k, v.shape, v.dtype, st) for k, v in self._extra().items()}
         norm = self._take_norm(tensors, st)
         ref_rng = th.get_rng_state()
-        rng = _take(tensors, "rng.torch", ref_rng.shape, ref_rng.dtype, st)
+        rng = take_tensor(tensors, "rng.torch", ref_rng.shape, ref_rng.dtype, st)
         if tensors:
-            raise _bad(st, f"has unexpected tensors {sorted(tensors)[:3]}")
+            raise checkpoint_error(st, f"has unexpected tensors {sorted(tensors)[:3]}")
         if buffer is not None:
             self._check_buffer(buffer, doc["buffer"], shown["buffer"])
         # everything checked: load
@@ -401,7 +409,7 @@ class SB3Learner:
             for name, opt in opts.items():
                 sd = opt.state_dict()
                 groups = [
-                    _group_from_json(saved, fresh)
+                    param_group_from_json(saved, fresh)
                     for saved, fresh in zip(doc["optimizers"][name], sd["param_groups"])
                 ]
                 opt.load_state_dict({"state": states[name], "param_groups": groups})
@@ -410,13 +418,17 @@ class SB3Learner:
                     getattr(self.model, k.removeprefix("sac.")).copy_(v)
             th.set_rng_state(rng)
         except (RuntimeError, ValueError, KeyError, TypeError) as exc:
-            raise _bad(st, f"does not fit this run's model ({_line(exc)})") from None
+            raise checkpoint_error(
+                st, f"does not fit this run's model ({first_line(exc)})"
+            ) from None
         vn = self.vecnormalize
         if vn is not None and norm is not None:
             try:
                 restore_vecnormalize(vn, norm)
             except ArchiveError as exc:
-                raise _bad(st, f"does not fit this run's normalisation ({exc})") from None
+                raise checkpoint_error(
+                    st, f"does not fit this run's normalisation ({exc})"
+                ) from None
         for k, v in doc["counters"].items():
             setattr(self.model, k, v)
         if buffer is not None:
@@ -433,7 +445,9 @@ class SB3Learner:
         if self.vecnormalize is None:
             return None  # any norm.* tensor is left over: "unexpected tensors"
         if not keys:
-            raise _bad(shown, "has no normalisation state (norm.*), but this run normalises")
+            raise checkpoint_error(
+                shown, "has no normalisation state (norm.*), but this run normalises"
+            )
         return {k.removeprefix(f"{NORM}."): tensors.pop(k).numpy() for k in keys}
 
     def _check_buffer(
@@ -441,15 +455,19 @@ class SB3Learner:
     ) -> None:
         buf = getattr(self.model, "replay_buffer")  # noqa: B009 (off-policy only)
         if not 0 <= info["pos"] < buf.buffer_size:
-            raise _bad(shown, f"records pos {info['pos']} outside the buffer of {buf.buffer_size}")
+            raise checkpoint_error(
+                shown, f"records pos {info['pos']} outside the buffer of {buf.buffer_size}"
+            )
         n = buf.buffer_size if info["full"] else info["pos"]
         fields = {f for f in BUFFER_FIELDS if getattr(buf, f, None) is not None}
         if set(arrays) != fields:
-            raise _bad(shown, f"holds arrays {sorted(arrays)}, the buffer has {sorted(fields)}")
+            raise checkpoint_error(
+                shown, f"holds arrays {sorted(arrays)}, the buffer has {sorted(fields)}"
+            )
         for f in fields:
             ref, arr = getattr(buf, f), arrays[f]
             if arr.dtype != ref.dtype or arr.shape != (n, *ref.shape[1:]):
-                raise _bad(
+                raise checkpoint_error(
                     shown,
                     f"array {f!r} is {arr.dtype}{list(arr.shape)}, the buffer "
                     f"needs {ref.dtype}{[n, *ref.shape[1:]]}",

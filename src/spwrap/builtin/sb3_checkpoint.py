@@ -15,7 +15,7 @@ import hashlib
 import json
 from collections.abc import Callable
 from pathlib import Path, PurePosixPath
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol, TypeVar
 
 import safetensors.numpy
 import safetensors.torch
@@ -24,14 +24,27 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from spwrap.errors import RunStateError
 
-if TYPE_CHECKING:
-    from spwrap.builtin.sb3 import SB3Learner
 
+class Restorable(Protocol):
+    """What :func:`load_learner` puts a checked state into: a freshly made learner
+    (:class:`~spwrap.builtin.sb3.SB3Learner`)."""
+
+    def load_state(
+        self,
+        tensors: dict[str, th.Tensor],
+        doc: dict[str, Any],
+        buffer: dict[str, Any] | None,
+        shown: dict[str, str],
+    ) -> None: ...
+
+
+L = TypeVar("L", bound=Restorable)
 
 CHECKPOINT_FORMAT = "spwrap.learner/1"
 #: tensor prefix of the ``VecNormalize`` state in a checkpoint (see :func:`vecnormalize_state`)
 NORM = "norm"
-_FORMAT_META = {"format": CHECKPOINT_FORMAT}  # one key: the file hash stays reproducible
+#: the safetensors metadata of every checkpoint file (one key: the file hash stays reproducible)
+FORMAT_META = {"format": CHECKPOINT_FORMAT}
 #: Model sizes a checkpoint records, by ``off_policy``: on-policy rollouts shrink to fit.
 SIZES: dict[bool, tuple[str, ...]] = {False: ("n_steps", "batch_size"), True: ()}
 COUNTERS: dict[str, type] = {
@@ -58,24 +71,26 @@ def checkpoint_files(path: str | Path, off_policy: bool) -> dict[str, Path]:
     return files
 
 
-def _line(exc: BaseException) -> str:
+def first_line(exc: BaseException) -> str:
+    """The first line of ``exc``'s message (at most 200 characters), for a one-line error."""
     text = str(exc).strip().splitlines()
     return text[0][:200] if text else type(exc).__name__
 
 
-def _bad(shown: str, what: str) -> RunStateError:
+def checkpoint_error(shown: str, what: str) -> RunStateError:
+    """The error of a checkpoint file ``shown`` (its run-relative name) that is ``what``."""
     return RunStateError(f"learner checkpoint {shown} {what}: the run cannot resume from it")
 
 
-def _take(
+def take_tensor(
     tensors: dict[str, th.Tensor], key: str, shape: Any, dtype: th.dtype, shown: str
 ) -> th.Tensor:
     """Pop ``key`` from ``tensors``, checking it is there with ``shape`` and ``dtype``."""
     if key not in tensors:
-        raise _bad(shown, f"does not fit this run's model (it has no tensor {key!r})")
+        raise checkpoint_error(shown, f"does not fit this run's model (it has no tensor {key!r})")
     t = tensors.pop(key)
     if t.dtype != dtype or tuple(t.shape) != tuple(shape):
-        raise _bad(
+        raise checkpoint_error(
             shown,
             f"does not fit this run's model (tensor {key!r} is "
             f"{t.dtype}{list(t.shape)}, the model needs {dtype}{list(shape)})",
@@ -99,36 +114,45 @@ def _same_type(saved: Any, fresh: Any) -> bool:
     return False
 
 
-def _group_from_json(saved: dict[str, Any], fresh: dict[str, Any]) -> dict[str, Any]:
+def param_group_from_json(saved: dict[str, Any], fresh: dict[str, Any]) -> dict[str, Any]:
+    """An optimizer's param group as its ``load_state_dict`` wants it: the scalars saved in the
+    document (tuples where the fresh group has tuples), the ``params`` of the fresh group."""
     out = {k: tuple(v) if isinstance(fresh[k], tuple) else v for k, v in saved.items()}
     out["params"] = fresh["params"]
     return out
 
 
-def _check_doc(doc: Any, learner: SB3Learner, shown: str) -> None:
-    """The JSON document has exactly the keys and value types this learner's would have."""
+def check_doc(
+    doc: Any,
+    shown: str,
+    *,
+    algo: str,
+    sizes: dict[str, int],
+    counters: dict[str, int | float],
+    optimizers: dict[str, th.optim.Optimizer],
+    buffer: bool,
+) -> None:
+    """The JSON document ``shown`` has exactly the keys and value types of the document of a
+    learner of ``algo`` with these ``sizes``, ``counters``, ``optimizers`` and (``buffer``)
+    a replay buffer; its counters are converted to their types in place."""
 
     def fail(what: str) -> RunStateError:
-        return _bad(shown, f"is not a valid spwrap learner document ({what})")
+        return checkpoint_error(shown, f"is not a valid spwrap learner document ({what})")
 
     if not isinstance(doc, dict):
         raise fail("not an object")
     if doc.get("format") != CHECKPOINT_FORMAT:
         raise fail(f"format {doc.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
-    keys = {"format", "algo", "sizes", "counters", "optimizers"} | (
-        {"buffer"} if getattr(learner.model, "replay_buffer", None) is not None else set()
-    )
+    keys = {"format", "algo", "sizes", "counters", "optimizers"} | ({"buffer"} if buffer else set())
     if set(doc) != keys:
         raise fail(f"keys {sorted(doc)}, expected {sorted(keys)}")
-    if doc["algo"] != learner.algo:
-        raise fail(f"algo {doc['algo']!r}, this run's team uses {learner.algo!r}")
-    if doc["sizes"] != learner._sizes():
-        raise _bad(
+    if doc["algo"] != algo:
+        raise fail(f"algo {doc['algo']!r}, this run's team uses {algo!r}")
+    if doc["sizes"] != sizes:
+        raise checkpoint_error(
             shown,
-            f"does not fit this run's config (sizes {doc['sizes']}, the config "
-            f"makes {learner._sizes()})",
+            f"does not fit this run's config (sizes {doc['sizes']}, the config makes {sizes})",
         )
-    counters = learner._counters()
     if not isinstance(doc["counters"], dict) or set(doc["counters"]) != set(counters):
         raise fail(f"counters must be exactly {sorted(counters)}")
     for k, v in doc["counters"].items():
@@ -137,10 +161,9 @@ def _check_doc(doc: Any, learner: SB3Learner, shown: str) -> None:
         ):
             raise fail(f"counter {k} = {v!r}")
         doc["counters"][k] = COUNTERS[k](v)
-    opts = learner._optimizers()
-    if not isinstance(doc["optimizers"], dict) or set(doc["optimizers"]) != set(opts):
-        raise fail(f"optimizers must be exactly {sorted(opts)}")
-    for name, opt in opts.items():
+    if not isinstance(doc["optimizers"], dict) or set(doc["optimizers"]) != set(optimizers):
+        raise fail(f"optimizers must be exactly {sorted(optimizers)}")
+    for name, opt in optimizers.items():
         fresh = opt.state_dict()["param_groups"]
         saved = doc["optimizers"][name]
         if not isinstance(saved, list) or len(saved) != len(fresh):
@@ -168,26 +191,26 @@ def _read_checked(
 ) -> tuple[dict[str, bytes], dict[str, str]]:
     """Each file's bytes, read once and checked against the sha256 the run recorded."""
     if not isinstance(hashes, dict) or not all(isinstance(k, str) for k in hashes):
-        raise _bad(shown_default["state"], "has no recorded sha256 in run.db")
+        raise checkpoint_error(shown_default["state"], "has no recorded sha256 in run.db")
     by_name = {PurePosixPath(k).name: k for k in hashes}
     wanted = {f.name for f in files.values()}
     extra = sorted(set(by_name) - wanted)
     if extra:
-        raise _bad(shown_default["state"], f"lists unexpected files {extra} in run.db")
+        raise checkpoint_error(shown_default["state"], f"lists unexpected files {extra} in run.db")
     blobs, shown = {}, {}
     for role, f in files.items():
         rel = by_name.get(f.name)
         shown[role] = rel or shown_default[role]
         if rel is None:
-            raise _bad(shown[role], "has no recorded sha256 in run.db")
+            raise checkpoint_error(shown[role], "has no recorded sha256 in run.db")
         try:
             data = f.read_bytes()
         except FileNotFoundError:
-            raise _bad(shown[role], "is missing") from None
+            raise checkpoint_error(shown[role], "is missing") from None
         except OSError as exc:
-            raise _bad(shown[role], f"cannot be read ({exc.strerror})") from None
+            raise checkpoint_error(shown[role], f"cannot be read ({exc.strerror})") from None
         if hashlib.sha256(data).hexdigest() != hashes[rel]:
-            raise _bad(shown[role], "is corrupt (sha256 mismatch)")
+            raise checkpoint_error(shown[role], "is corrupt (sha256 mismatch)")
         blobs[role] = data
     return blobs, shown
 
@@ -200,9 +223,13 @@ def _safetensors(
         n = int.from_bytes(data[:8], "little")
         meta = json.loads(data[8 : 8 + n]).get("__metadata__") or {}
     except Exception as exc:
-        raise _bad(shown, f"is not a valid safetensors file ({_line(exc)})") from None
-    if meta != _FORMAT_META:
-        raise _bad(shown, f"has format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
+        raise checkpoint_error(
+            shown, f"is not a valid safetensors file ({first_line(exc)})"
+        ) from None
+    if meta != FORMAT_META:
+        raise checkpoint_error(
+            shown, f"has format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}"
+        )
     return tensors
 
 
@@ -211,7 +238,7 @@ def _no_constants(name: str) -> Any:
 
 
 def load_learner(
-    make: Callable[..., SB3Learner],
+    make: Callable[..., L],
     off_policy: bool,
     path: str | Path,
     venv: VecEnv,
@@ -220,7 +247,7 @@ def load_learner(
     team: str = "learner",
     steps_hint: int | None = None,
     hashes: dict[str, str] | None = None,
-) -> SB3Learner:
+) -> L:
     """A learner rebuilt by ``make`` (as the run made it) with the state saved at ``path``.
 
     Nothing is unpickled: the model comes from the run's own config (``make`` with the
@@ -253,7 +280,7 @@ def load_learner(
     try:
         doc = json.loads(blobs["doc"].decode("utf-8"), parse_constant=_no_constants)
     except (UnicodeDecodeError, ValueError) as exc:
-        raise _bad(shown["doc"], f"is not valid JSON ({_line(exc)})") from None
+        raise checkpoint_error(shown["doc"], f"is not valid JSON ({first_line(exc)})") from None
     learner = make(venv, params, seed, team=team, steps_hint=steps_hint)
     learner.load_state(tensors, doc, buffer, shown)
     return learner

@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import math
 import os
-import re
-import sqlite3
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
-from spwrap.errors import ConfigError, RunStateError
+from spwrap.errors import ConfigError, reading_runs
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import (
     CrosstestOptions,
@@ -26,28 +24,6 @@ Progress = Callable[[int, int], None]
 Options = Sequence[str] | Mapping[str, Any]
 
 __all__ = ["crosstest", "gauntlet", "play", "report", "tournament"]
-
-
-@contextmanager
-def _reading(run_dirs: Sequence[str | Path]) -> Iterator[None]:
-    """The edge of a reading command: what the file system or SQLite refuses (a full disk, a
-    read-only folder, run.db locked past its timeout) becomes one line, not a traceback."""
-    try:
-        yield
-    except OSError as exc:
-        what = exc.filename if exc.filename is not None else "a file"
-        if isinstance(what, str):  # name the file asked for, not the temp file beside it
-            what = re.sub(r"/\.([^/]+)\.tmp(-\d+)?$", r"/\1", what)
-        raise RunStateError(
-            f"cannot write or read {what}: {exc.strerror or exc}; check the "
-            f"path, its permissions and the free disk space"
-        ) from None
-    except sqlite3.Error as exc:
-        runs = ", ".join(str(Path(d) / "run.db") for d in run_dirs)
-        raise RunStateError(
-            f"{runs}: {exc} (another process may hold it for longer than the "
-            f"30 s timeout; try again)"
-        ) from None
 
 
 def _open(
@@ -94,7 +70,7 @@ def tournament(
 
     opts = parse_options(options, TournamentOptions, "tournament")
     with (
-        _reading([run_dir]),
+        reading_runs([run_dir]),
         EvalRun(run_dir, registry, opts.env, defaults=True) as run,
         _workers(opts),
     ):
@@ -127,7 +103,7 @@ def gauntlet(
 
     opts = parse_options(options, GauntletOptions, "gauntlet")
     with (
-        _reading([run_dir]),
+        reading_runs([run_dir]),
         EvalRun(run_dir, registry, opts.env, defaults=True) as run,
         _workers(opts),
     ):
@@ -160,7 +136,7 @@ def crosstest(
             f"crosstest needs at least two runs, got {len(run_dirs)}: "
             f"{', '.join(map(str, run_dirs)) or 'none'}"
         )
-    with _reading(run_dirs), ExitStack() as stack:
+    with reading_runs(run_dirs), ExitStack() as stack:
         runs = [_open(stack, d, registry, opts.env) for d in run_dirs]
         stack.enter_context(_workers(opts))
         res = run_crosstest(runs, opts, progress)
@@ -200,7 +176,7 @@ def report(
         check_output_folder(opts.out, "report: out=")
     if sweeps:
         return _sweep_report(sweeps[0], opts, registry, progress)
-    with _reading(run_dirs), ExitStack() as stack:
+    with reading_runs(run_dirs), ExitStack() as stack:
         runs = [_open(stack, d, registry, opts.env) for d in run_dirs]
         return build_report(runs, opts, progress)
 
@@ -215,7 +191,7 @@ def _sweep_report(
 
     sweep = load_sweep(sweep_dir)
     members, notes = finished_runs(sweep)
-    with _reading([m.dir for m in members]), open_runs(members, registry, opts.env) as runs:
+    with reading_runs([m.dir for m in members]), open_runs(members, registry, opts.env) as runs:
         return build_sweep_report(sweep, members, runs, opts, notes, progress)
 
 
@@ -268,7 +244,7 @@ def play(
         trajectory = check_output_file(trajectory, "--trajectory", PLOT_SUFFIXES)
         if gif is not None and Path(gif).absolute() == Path(trajectory).absolute():
             raise ConfigError(f"--gif and --trajectory name the same file {gif}")
-    with _reading([run_dir]), EvalRun(run_dir, registry, env, defaults=True) as run:
+    with reading_runs([run_dir]), EvalRun(run_dir, registry, env, defaults=True) as run:
         rec = play_episode(
             run, versions, seed=seed, deterministic=deterministic, render=gif is not None
         )

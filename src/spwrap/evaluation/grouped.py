@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.errors import RunStateError
+from spwrap.errors import RunStateError, reading_runs
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.options import CrosstestOptions, parse_options
@@ -338,12 +338,10 @@ def grouped_crosstest(
     Returns:
         The :class:`GroupedCrosstest`; ``notes`` has one line per run left out.
     """
-    from spwrap.evaluation.commands import _reading
-
     sweep = _as_sweep(sweep)
     opts = parse_options(options, CrosstestOptions, "crosstest")
     runs, notes = finished_runs(sweep)
-    with _reading([r.dir for r in runs]), open_runs(runs, registry, opts.env) as opened:
+    with reading_runs([r.dir for r in runs]), open_runs(runs, registry, opts.env) as opened:
         res = run_grouped_crosstest(sweep, runs, opened, opts, notes, progress)
         save_grouped(res)
     return res

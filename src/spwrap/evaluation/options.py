@@ -138,6 +138,17 @@ class ReportOptions(_TournamentKeys):
         None, description="folder of report.html and report.md (default: the first run)"
     )
 
+    def as_tournament(self) -> TournamentOptions:
+        """The options of the report's tournaments (its keys that a tournament has)."""
+        return self._as(TournamentOptions)
+
+    def as_crosstest(self) -> CrosstestOptions:
+        """The options of the report's crosstest (its keys that a crosstest has)."""
+        return self._as(CrosstestOptions)
+
+    def _as(self, model: type[M]) -> M:
+        return model(**{k: v for k, v in self.model_dump().items() if k in model.model_fields})
+
 
 class PlayOptions(_Options):
     """``spwrap play RUN env.KEY=VALUE``: the env overrides of one episode."""

@@ -26,10 +26,10 @@ from spwrap.evaluation import plots
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest, save_crosstest
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.grouped import GroupedCrosstest
-from spwrap.evaluation.options import CrosstestOptions, ReportOptions, TournamentOptions
+from spwrap.evaluation.options import ReportOptions
 from spwrap.evaluation.ratings import RunRatings
-from spwrap.evaluation.report_render import Section, _html, _markdown
-from spwrap.evaluation.report_sections import _crosstest_section, _run_sections
+from spwrap.evaluation.report_render import Section, to_html, to_markdown
+from spwrap.evaluation.report_sections import crosstest_section, run_sections
 from spwrap.evaluation.tournament import TournamentResult, run_tournament
 from spwrap.storage.archive import atomic_write
 
@@ -44,12 +44,6 @@ class ReportResult:
     crosstest: CrosstestResult | None
     played: int
     grouped: GroupedCrosstest | None = None  # the report of a sweep
-
-
-def _tournament_options(opts: ReportOptions) -> TournamentOptions:
-    return TournamentOptions(
-        **{k: v for k, v in opts.model_dump().items() if k in TournamentOptions.model_fields}
-    )
 
 
 def check_output_folder(path: str | Path, option: str = "out=") -> Path:
@@ -94,13 +88,10 @@ def build_report(
     played = 0
     # Every match first (a version that cannot be loaded fails here, before any file is
     # written), then the figures and the report.
-    tours = [run_tournament(r, _tournament_options(opts), on_episode) for r in runs]
+    tours = [run_tournament(r, opts.as_tournament(), on_episode) for r in runs]
     cross = None
     if several:
-        copts = CrosstestOptions(
-            **{k: v for k, v in opts.model_dump().items() if k in CrosstestOptions.model_fields}
-        )
-        cross = run_crosstest(runs, copts, on_episode)
+        cross = run_crosstest(runs, opts.as_crosstest(), on_episode)
         s = Section("Training curves of all runs")
         path = plots.training_curves(
             [r.dir for r in runs],
@@ -113,7 +104,7 @@ def build_report(
             figures.append(path)
         sections.append(s)
     for r, tres in zip(runs, tours):
-        secs, rr, figs = _run_sections(r, opts, r.name if several else "", tres)
+        secs, rr, figs = run_sections(r, opts, r.name if several else "", tres)
         sections += secs
         figures += figs
         rats.append(rr)
@@ -121,9 +112,9 @@ def build_report(
     if cross is not None:
         save_crosstest(cross, out)
         played += cross.played
-        sections.append(_crosstest_section(cross))
+        sections.append(crosstest_section(cross))
     title = "spwrap report: " + ", ".join(r.name for r in runs)
     html_path, md_path = out / "report.html", out / "report.md"
-    atomic_write(html_path, _html(title, sections).encode())
-    atomic_write(md_path, _markdown(title, sections, out).encode())
+    atomic_write(html_path, to_html(title, sections).encode())
+    atomic_write(md_path, to_markdown(title, sections, out).encode())
     return ReportResult(html_path, md_path, figures, tours, rats, cross, played)

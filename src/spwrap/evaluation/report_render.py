@@ -32,7 +32,8 @@ class Section:
         self.blocks.append(("table", (header, rows)))
 
 
-def _html(title: str, sections: list[Section]) -> str:
+def to_html(title: str, sections: list[Section]) -> str:
+    """The sections as one self-contained HTML page (figures embedded as base64 PNG)."""
     parts = [
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
         f"<title>{html.escape(title)}</title><style>",
@@ -74,7 +75,8 @@ def _html(title: str, sections: list[Section]) -> str:
     return "\n".join(parts)
 
 
-def _markdown(title: str, sections: list[Section], base: Path) -> str:
+def to_markdown(title: str, sections: list[Section], base: Path) -> str:
+    """The sections as Markdown, figures linked relative to the folder ``base``."""
     lines = [f"# {title}", ""]
     for sec in sections:
         lines += [f"## {sec.title}", ""]

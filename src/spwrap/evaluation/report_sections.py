@@ -23,13 +23,17 @@ from spwrap.evaluation.tournament import TournamentResult, save_tournament, shor
 from spwrap.storage.archive import atomic_write
 
 
-def _f(x: float | None, fmt: str = ".2f") -> str:
-    return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, fmt)
+def number_text(x: float | None, spec: str = ".2f") -> str:
+    """``x`` formatted by ``spec`` for a report's table or text; ``-`` for none or NaN."""
+    return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, spec)
 
 
-def _run_sections(
+def run_sections(
     run: EvalRun, opts: ReportOptions, label: str, tres: TournamentResult
 ) -> tuple[list[Section], RunRatings, list[Path]]:
+    """The sections of one run in a report (config, curves, tournament, gauntlet, ratings,
+    sampling, an episode), titled with `` (label)`` when given; also its ratings and the
+    figures written."""
     figs = run.dir / "figures"
     figures: list[Path] = []
     head = f" ({label})" if label else ""
@@ -55,7 +59,7 @@ def _run_sections(
     for m in tres.matrices:
         ta, tb = m.teams
         tour.p(
-            f"{ta} vs {tb}: progress score {_f(m.progress)} (share of cells in which the "
+            f"{ta} vs {tb}: progress score {number_text(m.progress)} (share of cells in which the "
             f"version trained later wins; 1 is the ideal triangular matrix)."
         )
         for p_ in plots.tournament_heatmaps(m, figs):
@@ -64,7 +68,7 @@ def _run_sections(
         tour.table(
             [f"{tb} \\ {ta}", *[short_label(p) for p in m.a]],
             [
-                [short_label(pb), *[_f(m.perf[i, j]) for i in range(len(m.a))]]
+                [short_label(pb), *[number_text(m.perf[i, j]) for i in range(len(m.a))]]
                 for j, pb in enumerate(m.b)
             ],
         )
@@ -103,11 +107,11 @@ def _run_sections(
         rows.append(
             [
                 vid,
-                _f(ratings.elo[vid], ".0f"),
-                _f(os_.ordinal if os_ else None),
-                _f(nash_mass.get(vid)),
-                _f(nash_skill.get(vid), "+.3f"),
-                _f(ar_mass.get(vid)),
+                number_text(ratings.elo[vid], ".0f"),
+                number_text(os_.ordinal if os_ else None),
+                number_text(nash_mass.get(vid)),
+                number_text(nash_skill.get(vid), "+.3f"),
+                number_text(ar_mass.get(vid)),
             ]
         )
     rat.table(
@@ -179,16 +183,17 @@ def _gauntlet_section(run: EvalRun, head: str) -> Section:
         sec.table(
             [f"{team} version", *[f"vs {r}" for r in refs]],
             [
-                [lab, *[_f(d["references"][r]["win_rate"][k]) for r in refs]]
+                [lab, *[number_text(d["references"][r]["win_rate"][k]) for r in refs]]
                 for k, lab in enumerate(labels)
             ],
         )
     return sec
 
 
-def _crosstest_section(
+def crosstest_section(
     res: CrosstestResult, by_sampler: bool = True, title: str = "Crosstest"
 ) -> Section:
+    """The crosstest of several runs as a report section: the gain matrices and the table."""
     s = Section(title)
     s.p(
         "gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams; "

@@ -23,21 +23,15 @@ from spwrap.evaluation.grouped import (
     save_grouped,
     vs_rows,
 )
-from spwrap.evaluation.options import CrosstestOptions, ReportOptions
+from spwrap.evaluation.options import ReportOptions
 from spwrap.evaluation.ratings import RunRatings
-from spwrap.evaluation.report import ReportResult, _tournament_options, check_output_folder
-from spwrap.evaluation.report_render import Section, _html, _markdown
-from spwrap.evaluation.report_sections import _crosstest_section, _f, _run_sections
+from spwrap.evaluation.report import ReportResult, check_output_folder
+from spwrap.evaluation.report_render import Section, to_html, to_markdown
+from spwrap.evaluation.report_sections import crosstest_section, number_text, run_sections
 from spwrap.evaluation.stats import mean_ci
 from spwrap.evaluation.tournament import TournamentResult, run_tournament
 from spwrap.storage.archive import atomic_write
 from spwrap.sweep_spec import Sweep, SweepRun
-
-
-def _crosstest_options(opts: ReportOptions) -> CrosstestOptions:
-    return CrosstestOptions(
-        **{k: v for k, v in opts.model_dump().items() if k in CrosstestOptions.model_fields}
-    )
 
 
 def _values_text(values: dict[str, Any]) -> str:
@@ -67,9 +61,9 @@ def _progress_rows(
                     pair,
                     str(st.n),
                     f"{st.mean:.3f}",
-                    _f(st.sd, ".3f"),
+                    number_text(st.sd, ".3f"),
                     f"{min(ok):.3f} .. {max(ok):.3f}",
-                    ", ".join(_f(v, ".2f") for v in vals),
+                    ", ".join(number_text(v, ".2f") for v in vals),
                 ]
             )
     return rows
@@ -89,10 +83,8 @@ def build_sweep_report(
     out = check_output_folder(opts.out) if opts.out else sweep.dir
     # Every match first (a version that cannot be loaded fails here, before any file is
     # written), then the figures and the report.
-    tours = [run_tournament(r, _tournament_options(opts), on_episode) for r in runs]
-    grouped = run_grouped_crosstest(
-        sweep, members, runs, _crosstest_options(opts), notes, on_episode
-    )
+    tours = [run_tournament(r, opts.as_tournament(), on_episode) for r in runs]
+    grouped = run_grouped_crosstest(sweep, members, runs, opts.as_crosstest(), notes, on_episode)
     saved = save_grouped(grouped)
     names = [m.name for m in members]
     labels = [grouped.run_group[n] for n in names]
@@ -169,7 +161,7 @@ def build_sweep_report(
     rs = Section("Runs")
     rows = []
     for m, tres in zip(members, tours):
-        prog = ", ".join(_f(mx.progress, ".2f") for mx in tres.matrices)
+        prog = ", ".join(number_text(mx.progress, ".2f") for mx in tres.matrices)
         rel = os.path.relpath(m.dir, out)
         rows.append(
             [
@@ -192,18 +184,18 @@ def build_sweep_report(
         "ratings, sampling, an episode)."
     )
     sections.append(rs)
-    sections.append(_crosstest_section(cr, by_sampler=False, title="Crosstest of the runs"))
+    sections.append(crosstest_section(cr, by_sampler=False, title="Crosstest of the runs"))
 
     played = cr.played
     rats: list[RunRatings] = []
     for run, tres in zip(runs, tours):
-        secs, rr, figs = _run_sections(run, opts, run.name, tres)
+        secs, rr, figs = run_sections(run, opts, run.name, tres)
         sections += secs
         figures += figs
         rats.append(rr)
         played += tres.played
     title = f"spwrap report: sweep {sweep.dir.name}"
     html_path, md_path = out / "report.html", out / "report.md"
-    atomic_write(html_path, _html(title, sections).encode())
-    atomic_write(md_path, _markdown(title, sections, out).encode())
+    atomic_write(html_path, to_html(title, sections).encode())
+    atomic_write(md_path, to_markdown(title, sections, out).encode())
     return ReportResult(html_path, md_path, figures, tours, rats, cr, played, grouped)

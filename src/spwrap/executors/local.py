@@ -25,7 +25,7 @@ from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_any
 from typing import Any, TypeVar
 
-from spwrap.executors.tasks import TaskFailed, _Base, call, cpu_count, in_flight
+from spwrap.executors.tasks import BaseExecutor, TaskFailed, call, cpu_count, in_flight
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -114,7 +114,7 @@ def _exit_text(code: int | None) -> str:
     return f"exit code {code}"
 
 
-class ProcessExecutor(_Base):
+class ProcessExecutor(BaseExecutor):
     """One fresh ``spawn``-ed process per task, ``max_parallel`` at a time (no server).
 
     A task shares nothing with the one before it (no module state, no memory held by a
@@ -205,7 +205,7 @@ class ProcessExecutor(_Base):
             self._live.clear()
 
 
-class LocalExecutor(_Base):
+class LocalExecutor(BaseExecutor):
     """A pool of ``spawn``-ed worker processes on this machine (no server), reused from one
     task to the next: for many short tasks (matches, learner phases).
 

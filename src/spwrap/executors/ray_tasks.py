@@ -11,13 +11,13 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 from spwrap.errors import ConfigError
-from spwrap.executors.tasks import TaskFailed, _Base, call, in_flight
+from spwrap.executors.tasks import BaseExecutor, TaskFailed, call, in_flight
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 
-class RayExecutor(_Base):
+class RayExecutor(BaseExecutor):
     """Ray tasks: on a Ray started here (the default) or on a cluster (``address``).
 
     Args:

@@ -94,7 +94,10 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
-class _Base:
+class BaseExecutor:
+    """What every :class:`Executor` shares: its size, its threads, ``close`` and the context
+    manager that calls it."""
+
     name = ""
 
     def __init__(self, max_parallel: int, threads: int | None) -> None:
@@ -162,7 +165,7 @@ def in_flight(
             stop(list(running))
 
 
-class SerialExecutor(_Base):
+class SerialExecutor(BaseExecutor):
     """Every task in this process, one after another (``max_parallel=1``)."""
 
     name = "local"

@@ -18,7 +18,7 @@ from spwrap.errors import RunStateError
 from spwrap.params import PluginParams
 from spwrap.policies import FrozenPolicy, RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.testing.envpacks import _shape
+from spwrap.testing.envpacks import space_shape
 
 _TOY_TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
 
@@ -160,7 +160,7 @@ def _check_backend_on(
     policy = FrozenPolicy(tensors, arch, seed=seed)
     obs = (
         np.random.default_rng(seed)
-        .uniform(-1, 1, (5, *_shape(venv.observation_space)))
+        .uniform(-1, 1, (5, *space_shape(venv.observation_space)))
         .astype(np.float32)
     )
     for deterministic in (True, False):

@@ -65,7 +65,7 @@ def check_env_pack(
         )
         venv.seed(0)
         obs = np.asarray(venv.reset())
-        assert obs.shape == (venv.num_envs, *_shape(venv.observation_space))
+        assert obs.shape == (venv.num_envs, *space_shape(venv.observation_space))
         for _ in range(steps):
             actions = np.stack([venv.action_space.sample() for _ in range(venv.num_envs)])
             _, rewards, dones, infos = venv.step(actions)
@@ -249,7 +249,8 @@ def _check_core_seeding(
     )
 
 
-def _shape(space: gym.Space[Any]) -> tuple[int, ...]:
+def space_shape(space: gym.Space[Any]) -> tuple[int, ...]:
+    """The shape of a flat space (a Box or a Discrete's ``()``), checked to exist."""
     assert space.shape is not None, f"{space} has no shape"
     return tuple(space.shape)
 
