@@ -22,7 +22,7 @@ from itertools import product
 from pathlib import Path
 
 from spwrap import api
-from spwrap.evaluation.cache import MatchSpec
+from spwrap.evaluation.match_types import MatchSpec
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.runner import MatchRunner
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from spwrap import api
 from spwrap.envpack import Opponent
-from spwrap.evaluation.cache import MatchSpec, Player
+from spwrap.evaluation.match_types import MatchSpec, Player
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.gauntlet import gauntlet_specs, run_gauntlet
 from spwrap.evaluation.options import GauntletOptions

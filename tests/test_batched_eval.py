@@ -18,8 +18,8 @@ from spwrap import api, batched_wrapping
 from spwrap.env_wrappers import parse_wrappers
 from spwrap.errors import EnvError
 from spwrap.evaluation import commands, runner
-from spwrap.evaluation.cache import MatchSpec
 from spwrap.evaluation.evalrun import EvalRun
+from spwrap.evaluation.match_types import MatchSpec
 from spwrap.evaluation.options import TournamentOptions, parse_options
 from spwrap.evaluation.runner import MatchRunner
 from spwrap.evaluation.scoring import IdenticalEpisodes

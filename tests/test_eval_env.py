@@ -13,12 +13,8 @@ from spwrap.cli import app
 from spwrap.errors import ConfigError
 from spwrap.evaluation import commands
 from spwrap.evaluation.evalrun import EvalRun
-from spwrap.evaluation.scoring import (
-    EpisodeOutcome,
-    IdenticalEpisodes,
-    MatchResult,
-    identical_notice,
-)
+from spwrap.evaluation.match_types import EpisodeOutcome, MatchResult
+from spwrap.evaluation.scoring import IdenticalEpisodes, identical_notice
 
 runner = CliRunner()
 

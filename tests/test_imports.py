@@ -1,20 +1,14 @@
-"""spwrap's import graph has no circle (DEVELOPERS.md "Layout and data flow": a module uses
-the ones before it, never one after it).
+"""The import graph of spwrap and of every pack under ``plugins/``: no circle, no private
+name taken across modules (DEVELOPERS.md, "the rules of the house": a module uses the ones
+before it in the data flow, never one after it; a name used across modules is public).
 
 The graph is read from the source with ``ast``, not by importing: an edge ``a -> b`` for
-every ``import b`` / ``from b import x`` in ``a``, never under ``if TYPE_CHECKING:``
-(type-only, never run). The registry's ``DEFAULT_PLUGINS`` count as imports of
+every ``import b`` / ``from b import x`` in ``a``, wherever it stands: at module level,
+inside a function (a later dependency is still a dependency) and under
+``if TYPE_CHECKING:`` (a type names a module as surely as a call does).
+``from pkg import mod`` is an edge to ``pkg.mod`` (and to ``pkg`` when it also takes a
+name that is not a module). The registry's ``DEFAULT_PLUGINS`` count as imports of
 ``spwrap.registry``: it imports them by name when a registry is built.
-
-Two graphs are checked:
-
-- module-level imports only: no circle at all;
-- module-level and function-level imports together (a function-level import is still a
-  dependency, only a later one): no circle through ``spwrap.registry``. That is the circle
-  of a plugin that reaches back for the process-wide registry (the samplers' old global
-  lookup of a base sampler). Two function-level circles remain outside it, both facades
-  calling down and being called back: ``api.sweep -> sweep -> api.run`` and
-  ``evaluation.commands <-> evaluation.grouped``.
 """
 
 from __future__ import annotations
@@ -34,68 +28,54 @@ ROOT = SRC.parent.parent
 PACKAGES = [SRC, *sorted(p for p in ROOT.glob("plugins/*/src/*") if (p / "__init__.py").is_file())]
 
 
-def module_names() -> dict[str, Path]:
-    """Dotted module name -> its file, for every module of the package."""
+def all_modules() -> dict[str, Path]:
+    """Dotted module name -> its file, for every module of spwrap and of every pack."""
     out = {}
-    for path in SRC.rglob("*.py"):
-        parts = list(path.relative_to(SRC.parent).with_suffix("").parts)
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        out[".".join(parts)] = path
+    for package in PACKAGES:
+        for path in package.rglob("*.py"):
+            parts = list(path.relative_to(package.parent).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = path
     return out
 
 
-def _type_checking(node: ast.If) -> bool:
-    test = node.test
-    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
-    )
-
-
-def imported(
-    module: str, path: Path, modules: dict[str, Path], function_level: bool = True
-) -> set[str]:
-    """The package's modules that ``module`` imports (see the module docstring), with or
-    without the imports inside functions."""
+def _absolute(module: str, path: Path, node: ast.ImportFrom) -> str:
+    """The module a ``from ... import`` names, relative imports resolved."""
     package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    base = node.module or ""
+    if node.level:
+        up = package[: len(package) - (node.level - 1)]
+        base = ".".join([*up, base] if base else up)
+    return base
+
+
+def imported(module: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """The checked modules that ``module`` imports, anywhere in its source."""
     found: set[str] = set()
 
     def add(name: str) -> None:
         if name in modules and name != module:
             found.add(name)
 
-    def visit(node: ast.AST) -> None:
-        for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and _type_checking(child):
-                for other in child.orelse:
-                    visit_one(other)
-                continue
-            if not function_level and isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                continue
-            visit_one(child)
-
-    def visit_one(node: ast.AST) -> None:
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 add(alias.name)
         elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                up = package[: len(package) - (node.level - 1)]
-                base = ".".join([*up, base] if base else up)
-            add(base)
-            for alias in node.names:  # ``from spwrap import api`` imports a module
-                add(f"{base}.{alias.name}")
-        visit(node)
-
-    visit(ast.parse(path.read_text(encoding="utf-8")))
+            base = _absolute(module, path, node)
+            subs = [f"{base}.{a.name}" for a in node.names if f"{base}.{a.name}" in modules]
+            for sub in subs:
+                add(sub)
+            if len(subs) < len(node.names):  # a name defined in ``base`` itself
+                add(base)
     return found
 
 
-def import_graph(function_level: bool = True) -> dict[str, set[str]]:
-    """Module -> the package's modules it imports."""
-    modules = module_names()
-    graph = {m: imported(m, p, modules, function_level) for m, p in modules.items()}
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the checked modules it imports."""
+    modules = all_modules()
+    graph = {m: imported(m, p, modules) for m, p in modules.items()}
     graph["spwrap.registry"] |= set(DEFAULT_PLUGINS)
     return graph
 
@@ -109,53 +89,33 @@ def circle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
-def reaches(graph: dict[str, set[str]], start: str) -> set[str]:
-    """Every module ``start`` imports, directly or through others."""
-    seen: set[str] = set()
-    todo = [start]
-    while todo:
-        for b in graph[todo.pop()] - seen:
-            seen.add(b)
-            todo.append(b)
-    return seen
-
-
 def test_the_graph_is_read_from_every_module():
     graph = import_graph()
     assert {"spwrap.samplers", "spwrap.registry", "spwrap.builtin.toy"} <= set(graph)
+    assert "spwrap_arena.plugin" in graph  # the packs too
     assert "spwrap.errors" in graph["spwrap.registry"]  # a module-level import
     assert set(DEFAULT_PLUGINS) <= graph["spwrap.registry"]  # imported by name
-    # ``from spwrap.hookspecs import hookimpl`` is an edge to the module; a TYPE_CHECKING
-    # import is none (hookspecs names the spec types only for the type checker).
     assert "spwrap.hookspecs" in graph["spwrap.builtin.toy"]
-    assert "spwrap.samplers" not in graph["spwrap.hookspecs"]
-    # config.load_config builds the default registry: a function-level import only
+    # a TYPE_CHECKING import is an edge: hookspecs names the spec types for the checker
+    assert "spwrap.samplers" in graph["spwrap.hookspecs"]
+    # config.load_config builds the default registry: a function-level import is an edge
     assert "spwrap.registry" in graph["spwrap.config"]
-    assert "spwrap.registry" not in import_graph(function_level=False)["spwrap.config"]
+    # ``from spwrap import api`` is an edge to the module, not to the package's __init__
+    assert "spwrap.api" in graph["spwrap.cli"]
 
 
-def test_no_import_circle_at_module_level():
-    graph = import_graph(function_level=False)
-    found = circle(graph)
+def test_a_circle_is_found_and_named():
+    assert circle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) in (
+        ["a", "b", "c", "a"],
+        ["b", "c", "a", "b"],
+        ["c", "a", "b", "c"],
+    )
+    assert circle({"a": {"b"}, "b": set()}) is None
+
+
+def test_no_import_circle_anywhere():
+    found = circle(import_graph())
     assert found is None, "import circle: " + " -> ".join(found or [])
-
-
-def test_nothing_the_registry_loads_imports_the_registry_back():
-    graph = import_graph(function_level=True)
-    back = sorted(m for m in reaches(graph, "spwrap.registry") if "spwrap.registry" in graph[m])
-    assert back == [], f"{back} import spwrap.registry, which imports them (DEFAULT_PLUGINS)"
-
-
-def all_modules() -> dict[str, Path]:
-    """Dotted module name -> its file, for every module of spwrap and of every pack."""
-    out = {}
-    for package in PACKAGES:
-        for path in package.rglob("*.py"):
-            parts = list(path.relative_to(package.parent).with_suffix("").parts)
-            if parts[-1] == "__init__":
-                parts = parts[:-1]
-            out[".".join(parts)] = path
-    return out
 
 
 def _private(name: str) -> bool:
@@ -167,9 +127,9 @@ def private_imports(
 ) -> list[str]:
     """Each place ``module`` takes another module's ``_private`` name: ``from m import _x``,
     ``import m._x`` or ``m._x`` on a module it imported (``from pkg import m``, ``import m``,
-    ``import m as y``), as ``file:line: name from module``. Only the packages of
-    :data:`PACKAGES` count (a third-party library is not ours to cut)."""
-    package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    ``import m as y``), as ``file:line: name from module``. Only the checked packages count
+    (a third-party library is not ours to cut)."""
+    ours = {m.split(".")[0] for m in modules}
     tree = ast.parse(path.read_text(encoding="utf-8"))
     found: list[str] = []
     bound: dict[str, str] = {}  # local name -> a module of ours it names
@@ -177,18 +137,15 @@ def private_imports(
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
-                if alias.name.split(".")[0] not in roots(modules):
+                if alias.name.split(".")[0] not in ours:
                     continue
                 if any(_private(part) for part in alias.name.split(".")):
                     found.append(f"{where}:{node.lineno}: import {alias.name}")
                 if alias.name in modules:
                     bound[alias.asname or alias.name] = alias.name
         elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                up = package[: len(package) - (node.level - 1)]
-                base = ".".join([*up, base] if base else up)
-            if base.split(".")[0] not in roots(modules) or base == module:
+            base = _absolute(module, path, node)
+            if base.split(".")[0] not in ours or base == module:
                 continue
             for alias in node.names:
                 if _private(alias.name):
@@ -205,10 +162,6 @@ def private_imports(
         ):
             found.append(f"{where}:{node.lineno}: {node.attr} from {bound[node.value.id]}")
     return found
-
-
-def roots(modules: dict[str, Path]) -> set[str]:
-    return {m.split(".")[0] for m in modules}
 
 
 def test_private_imports_are_found(tmp_path):
@@ -229,7 +182,7 @@ def test_private_imports_are_found(tmp_path):
 @pytest.mark.parametrize("package", [p.name for p in PACKAGES])
 def test_no_module_imports_another_modules_private_name(package):
     """A name used across modules is an interface: public (and documented), or the code
-    that uses it belongs with it (DEVELOPERS.md, "a cut by concept")."""
+    that uses it belongs with it (a cut by concept, not by size)."""
     modules = all_modules()
     found = [
         line

@@ -18,10 +18,11 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from spwrap.config import RESUMABLE_KEYS, ResolvedConfig, load_config, resolve
+from spwrap.config import ResolvedConfig, load_config, resolve
 from spwrap.config_tree import load_file, merge, normalize, parse_overrides
-from spwrap.errors import ConfigError, RunStateError
+from spwrap.errors import ConfigError
 from spwrap.registry import Registry, get_registry
+from spwrap.training import launch
 
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
     from spwrap.trainer import Reporter
@@ -61,9 +62,7 @@ def run(
         cfg = overrides
     else:
         cfg = load_config(overrides, config_file, registry)
-    from spwrap.trainer import Trainer
-
-    return Trainer(cfg, reporter=reporter).run()
+    return launch.train(cfg, reporter)
 
 
 def _load_with_env(
@@ -110,13 +109,7 @@ def load_run_config(
     run_dir: str | Path, overrides: Sequence[str] = (), registry: Registry | None = None
 ) -> ResolvedConfig:
     """The resolved config of an existing run (from ``RUN/config.yaml``)."""
-    from spwrap.runinfo import open_run_config
-
-    extra = parse_overrides(overrides)
-    bad = [k for k in extra if k not in RESUMABLE_KEYS]
-    if bad:
-        raise ConfigError(f"resume can only change {', '.join(RESUMABLE_KEYS)}; got {bad[0]}")
-    return open_run_config(Path(run_dir), registry, extra, need_db=False)
+    return launch.load_run_config(run_dir, overrides, registry)
 
 
 def resume(
@@ -129,25 +122,7 @@ def resume(
 
     ``overrides`` may raise ``rounds`` to train an ended run further.
     """
-    cfg = load_run_config(run_dir, overrides, registry)
-    _refuse_wrapper_run(Path(run_dir))
-    from spwrap.trainer import Trainer
-
-    return Trainer(cfg, reporter=reporter, resume=True).run()
-
-
-def _refuse_wrapper_run(run_dir: Path) -> None:
-    """A run a :class:`~spwrap.wrapper.SelfPlayWrapper` made has no trainer phases: resume
-    would start it over and drop its versions."""
-    from spwrap.wrapper_run import ORIGIN, made_by
-
-    if not (run_dir / "run.db").is_file():
-        return  # the trainer says what is wrong
-    if made_by(run_dir) == ORIGIN:
-        raise RunStateError(
-            f"{run_dir} was made by SelfPlayWrapper in a training loop of its own: continue "
-            f"it with SelfPlayWrapper.open({str(run_dir)!r}), not spwrap resume"
-        )
+    return launch.resume(run_dir, overrides, reporter, registry)
 
 
 def sweep(

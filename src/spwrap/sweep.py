@@ -114,17 +114,17 @@ def train_run(task: RunTask) -> dict[str, Any]:
     use", "message": ...}`` when another process holds the run's lock. Anything else raises
     and comes back as a :class:`~spwrap.executors.tasks.TaskFailed`.
     """
-    from spwrap import api
     from spwrap.registry import get_registry
+    from spwrap.training import launch
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
         try:
             if task.resume:
-                summary = api.resume(task.run_dir, list(task.overrides))
+                summary = launch.resume(task.run_dir, list(task.overrides))
             else:
                 assert task.config is not None
-                summary = api.run(resolve(task.config, get_registry()))
+                summary = launch.train(resolve(task.config, get_registry()))
         except RunLockedError as exc:
             return {"status": "in use", "message": str(exc)}
     notes = list(dict.fromkeys(str(w.message) for w in caught))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, cast
 
@@ -29,7 +30,7 @@ from spwrap.envcopy import make_pack_env, team_space
 from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.freeze import freeze_model
-from spwrap.pool import ArchivePool, PickContext
+from spwrap.pool import ArchivePool, Evaluator, PickContext
 from spwrap.registry import Registry, get_registry
 from spwrap.samplers import SamplerParams
 from spwrap.storage.archive import Archive
@@ -37,7 +38,7 @@ from spwrap.storage.lock import RunLock
 from spwrap.storage.store import EpisodeRow, RunStore
 from spwrap.teams import TeamSpec
 from spwrap.wrapper_callback import SelfPlayCallback, summarize
-from spwrap.wrapper_env import WrapperVecEnv, count_outcome, online_tournament, win_stats
+from spwrap.wrapper_env import TurnHooks, WrapperVecEnv, count_outcome, win_stats
 from spwrap.wrapper_run import (
     POOLS_KEY,
     check_identity,
@@ -217,15 +218,19 @@ class SelfPlayWrapper:
             rngs,
             learner_team=team,
             population=0,
-            evaluator=online_tournament(self, team),
+            evaluator=self._online_tournament(team),
         )
         saved = (self.store.meta(POOLS_KEY) or {}).get(team)
         if saved:
             pool.load_state_dict(saved)
         pool.win_stats = win_stats(self.store, team)
+        hooks = TurnHooks(
+            partial(self._before_reset, team),
+            partial(self._turn, team),
+            partial(self._record, team),
+        )
         venv = WrapperVecEnv(
-            self,
-            team,
+            hooks,
             [self.make_env] * raw.n_envs,
             self.teams,
             team,
@@ -240,6 +245,31 @@ class SelfPlayWrapper:
         self._teams[team] = _Team(venv, pool, base_timesteps=max(done, default=0))
         self._set_context(team)
         return venv
+
+    def _online_tournament(self, team: str) -> Evaluator:
+        """The online tournament of samplers that run one (``competitive``) for ``team``'s
+        opponents: the trainer's, its matches stored in the run's evaluation cache at once."""
+        from spwrap.evaluation.matches import save_results
+        from spwrap.training.phase import PhaseEvaluator
+
+        seed = self.cfg.raw.seed
+        tournament = PhaseEvaluator(self.run_dir, self.archive, team, 0, self.team_order, seed)
+
+        def evaluate(opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
+            if self.archive.latest(team) is None:
+                raise RunStateError(
+                    f"sampler {self.cfg.sampler.name!r} plays {team!r}'s newest version "
+                    f"against {opp_team!r}'s: add one with sp.add_version({team!r}, model) "
+                    f"before training {team!r}"
+                )
+            self.flush()  # the matches open the run as a reader: it sees what is stored
+            scores = tournament(opp_team, version_ids, episodes)
+            if tournament.rows:
+                save_results(self.store, tournament.env, [r[1:] for r in tournament.rows])
+                tournament.rows = []
+            return scores
+
+        return evaluate
 
     def next_round(self, team: str) -> int:
         """The round of ``team``'s next turn: its newest version's round + 1 (0 at first)."""

@@ -16,7 +16,7 @@ records to the model's logger (TensorBoard with ``tensorboard_log=``), like the 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -24,10 +24,9 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from spwrap.errors import ConfigError
 from spwrap.pool import ENSEMBLE_SEP, SCRIPTED_PREFIX
+from spwrap.storage.archive import Archive
 from spwrap.threads import one_blas_thread
-
-if TYPE_CHECKING:
-    from spwrap.wrapper import SelfPlayWrapper
+from spwrap.wrapper_env import WrapperVecEnv
 
 
 def summarize(outcomes: Sequence[Mapping[str, Any]], team: str) -> dict[str, Any]:
@@ -43,6 +42,25 @@ def summarize(outcomes: Sequence[Mapping[str, Any]], team: str) -> dict[str, Any
     }
 
 
+class WrapperRun(Protocol):
+    """What :class:`SelfPlayCallback` uses of the run it adds versions to: the public face of
+    a :class:`~spwrap.wrapper.SelfPlayWrapper`."""
+
+    @property
+    def archive(self) -> Archive: ...
+
+    @property
+    def team_order(self) -> list[str]: ...
+
+    def vec_env(self, team: str) -> WrapperVecEnv: ...
+
+    def add_version(self, team: str, model: Any, round: int | None = None) -> str: ...
+
+    def flush(self, team: str | None = None) -> None: ...
+
+    def versions(self, team: str) -> list[str]: ...
+
+
 class SelfPlayCallback(BaseCallback):
     """Adds versions during ``learn`` and logs self-play outcomes (see the module).
 
@@ -54,7 +72,7 @@ class SelfPlayCallback(BaseCallback):
     """
 
     def __init__(
-        self, wrapper: SelfPlayWrapper, team: str, save_every: int | None, verbose: int = 0
+        self, wrapper: WrapperRun, team: str, save_every: int | None, verbose: int = 0
     ) -> None:
         super().__init__(verbose)
         self.wrapper = wrapper

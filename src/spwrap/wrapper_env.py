@@ -1,47 +1,59 @@
-"""The VecEnv of one team of a :class:`~spwrap.wrapper.SelfPlayWrapper`, and what its
-opponent pool asks of the run: win statistics (``pfsp``) and an online tournament
-(``competitive``)."""
+"""The VecEnv of one team of a :class:`~spwrap.wrapper.SelfPlayWrapper`, and the win
+statistics (``pfsp``) its opponent pool counts from the run's episode log."""
 
 from __future__ import annotations
 
 import json
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from spwrap.errors import RunStateError
-from spwrap.pool import ENSEMBLE_SEP, Evaluator
+from spwrap.pool import ENSEMBLE_SEP
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.storage.store import RunStore
-
-if TYPE_CHECKING:
-    from spwrap.wrapper import SelfPlayWrapper
 
 WinStats = dict[str, dict[str, tuple[int, int]]]
 
 
-class WrapperVecEnv(SelfPlayVecEnv):
-    """The :class:`SelfPlayVecEnv` of one team of a :class:`~spwrap.wrapper.SelfPlayWrapper`: it also hands
-    every finished episode to the wrapper, which stores it in the run's episode log."""
+@dataclass(frozen=True)
+class TurnHooks:
+    """What a :class:`WrapperVecEnv` tells the run it trains in.
 
-    def __init__(self, owner: SelfPlayWrapper, team: str, *args: Any, **kwargs: Any) -> None:
-        """``owner`` and ``team``, then :class:`SelfPlayVecEnv`'s arguments."""
+    Args:
+        before_reset: the VecEnv is about to reset (every opponent needs a version).
+        before_step: the VecEnv is about to step (the team's turn may begin).
+        episode_done: a copy finished an episode: its outcome and the transitions so far.
+    """
+
+    before_reset: Callable[[], None]
+    before_step: Callable[[], None]
+    episode_done: Callable[[dict[str, Any], int], None]
+
+
+class WrapperVecEnv(SelfPlayVecEnv):
+    """The :class:`SelfPlayVecEnv` of one team of a :class:`~spwrap.wrapper.SelfPlayWrapper`: it also tells
+    the wrapper of its resets, its steps and every finished episode (:class:`TurnHooks`),
+    which the wrapper stores in the run's episode log."""
+
+    def __init__(self, hooks: TurnHooks, *args: Any, **kwargs: Any) -> None:
+        """``hooks``, then :class:`SelfPlayVecEnv`'s arguments."""
         super().__init__(*args, **kwargs)
-        self.owner = owner
-        self.team_name = team
+        self.hooks = hooks
         self.transitions = 0
 
     def reset(self) -> np.ndarray:
-        self.owner._before_reset(self.team_name)
+        self.hooks.before_reset()
         return super().reset()
 
     def step_wait(self) -> Any:
-        self.owner._turn(self.team_name)
+        self.hooks.before_step()
         obs, rewards, dones, infos = super().step_wait()
         self.transitions += self.num_envs
         for i in np.flatnonzero(dones):
             if i % self.k == 0:  # one outcome per finished copy
-                self.owner._record(self.team_name, infos[i]["outcome"], self.transitions)
+                self.hooks.episode_done(infos[i]["outcome"], self.transitions)
         return obs, rewards, dones, infos
 
 
@@ -59,29 +71,3 @@ def win_stats(store: RunStore, team: str) -> WinStats:
     for row in store.episodes(team):
         count_outcome(stats, json.loads(row["opponents"]), row["winner"] == team)
     return stats
-
-
-def online_tournament(sp: SelfPlayWrapper, team: str) -> Evaluator:
-    """The online tournament of samplers that run one (``competitive``) for ``team``'s
-    opponents: the trainer's, its matches stored in the run's evaluation cache at once."""
-    from spwrap.evaluation.matches import save_results
-    from spwrap.training.phase import PhaseEvaluator
-
-    seed = sp.cfg.raw.seed
-    tournament = PhaseEvaluator(sp.run_dir, sp.archive, team, 0, sp.team_order, seed)
-
-    def evaluate(opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
-        if sp.archive.latest(team) is None:
-            raise RunStateError(
-                f"sampler {sp.cfg.sampler.name!r} plays {team!r}'s newest version "
-                f"against {opp_team!r}'s: add one with sp.add_version({team!r}, model) "
-                f"before training {team!r}"
-            )
-        sp.flush()  # the matches open the run as a reader: it sees what is stored
-        scores = tournament(opp_team, version_ids, episodes)
-        if tournament.rows:
-            save_results(sp.store, tournament.env, [r[1:] for r in tournament.rows])
-            tournament.rows = []
-        return scores
-
-    return evaluate

@@ -1,98 +1,26 @@
 """The built-in backends, Stable-Baselines3 PPO and SAC, registered as a plugin.
 
 This module registers them through ``spwrap_register_backends``, the hook any third-party
-backend uses (see ``plugins/spwrap_sb3_contrib`` for one), and holds their parameter models.
-It is light: the SB3 code (:mod:`spwrap.builtin.sb3_algos`, which imports torch, a second's
+backend uses (see ``plugins/spwrap_sb3_contrib`` for one), with their parameter models
+(:mod:`spwrap.builtin.sb3_params`, re-exported here). It is light: the SB3 code (:mod:`spwrap.builtin.sb3_algos`, which imports torch, a second's
 work) is imported only when a learner is made.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
-from pydantic import Field
 
 from spwrap.backends import BackendSpec
+from spwrap.builtin.sb3_params import PPOParams, SACParams
 from spwrap.hookspecs import hookimpl
-from spwrap.normalize import CLIP_OBS, CLIP_REWARD
-from spwrap.params import PluginParams
 
 if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv
 
     from spwrap.builtin.sb3 import SB3Learner
-
-Activation = Literal["tanh", "relu", "elu"]
-
-
-class PPOParams(PluginParams):
-    """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
-
-    learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
-    n_steps: int | None = Field(
-        None,
-        ge=1,
-        description="rollout length per slot; null "
-        "(default): 2048, shrunk to fit steps_per_round / save_every",
-    )
-    batch_size: int = Field(128, ge=1, description="minibatch size (capped at the rollout)")
-    n_epochs: int = Field(15, ge=1, description="passes over each rollout")
-    gamma: float = Field(0.95, gt=0, le=1, description="discount factor")
-    gae_lambda: float = Field(0.95, gt=0, le=1, description="GAE bias/variance trade-off")
-    clip_range: float = Field(0.25, gt=0, description="PPO's policy ratio clip")
-    ent_coef: float = Field(1e-5, ge=0, description="entropy bonus weight")
-    vf_coef: float = Field(0.5, ge=0, description="value loss weight")
-    max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
-    net_arch: list[int] = Field(
-        default_factory=lambda: [64, 64],
-        description="hidden layer sizes of the policy and value MLPs",
-    )
-    activation: Activation = Field("tanh", description="hidden activation: tanh, relu or elu")
-    device: str = Field("cpu", description="torch device of the learner")
-    normalize_obs: bool = Field(
-        False,
-        description="normalise the learner's observations by running statistics (VecNormalize); "
-        "every exported version carries and applies them",
-    )
-    normalize_reward: bool = Field(
-        False, description="scale the learner's rewards by the running std of its returns"
-    )
-    clip_obs: float = Field(CLIP_OBS, gt=0, description="bound of normalised observations")
-    clip_reward: float = Field(CLIP_REWARD, gt=0, description="bound of normalised rewards")
-
-
-class SACParams(PluginParams):
-    """SAC hyperparameters; defaults are the thesis' (batch 256, gamma 0.99, buffer 1e6)."""
-
-    learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
-    buffer_size: int = Field(1_000_000, ge=1, description="replay buffer transitions")
-    batch_size: int = Field(256, ge=1, description="minibatch size")
-    gamma: float = Field(0.99, gt=0, le=1, description="discount factor")
-    tau: float = Field(0.005, gt=0, le=1, description="target network soft update rate")
-    learning_starts: int = Field(100, ge=0, description="steps collected before learning")
-    train_freq: int = Field(1, ge=1, description="env steps between updates")
-    gradient_steps: int = Field(
-        1, ge=-1, description="gradient steps per update (-1: as many as env steps)"
-    )
-    ent_coef: str | float = Field("auto", description="entropy coefficient, or auto (learned)")
-    net_arch: list[int] = Field(
-        default_factory=lambda: [256, 256],
-        description="hidden layer sizes of the actor and critic MLPs",
-    )
-    activation: Activation = Field("relu", description="hidden activation: tanh, relu or elu")
-    device: str = Field("cpu", description="torch device of the learner")
-    normalize_obs: bool = Field(
-        False,
-        description="normalise the learner's observations by running statistics (VecNormalize); "
-        "every exported version carries and applies them",
-    )
-    normalize_reward: bool = Field(
-        False, description="scale the learner's rewards by the running std of its returns"
-    )
-    clip_obs: float = Field(CLIP_OBS, gt=0, description="bound of normalised observations")
-    clip_reward: float = Field(CLIP_REWARD, gt=0, description="bound of normalised rewards")
 
 
 def make_ppo(

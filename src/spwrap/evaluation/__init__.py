@@ -15,8 +15,8 @@ training method is better?
 
 from __future__ import annotations
 
-from spwrap.evaluation.cache import MatchSpec, Player
 from spwrap.evaluation.evalrun import EvalRun
+from spwrap.evaluation.match_types import MatchSpec, Player
 from spwrap.evaluation.ratings import OnlineElo
 from spwrap.evaluation.runner import MatchRunner
 

@@ -44,12 +44,12 @@ from spwrap.envcopy import all_finite, call_env, nonfinite_kind, space_shape
 from spwrap.envpack import BatchedEnv, Opponent
 from spwrap.errors import EnvError, RunStateError
 from spwrap.evaluation.copy_runner import PolicyFor, match_error
-from spwrap.evaluation.scoring import EpisodeOutcome
+from spwrap.evaluation.match_types import EpisodeOutcome
 from spwrap.opponents import EpisodeNoise
 
 if TYPE_CHECKING:
-    from spwrap.evaluation.cache import MatchSpec
     from spwrap.evaluation.evalrun import EnvContext
+    from spwrap.evaluation.match_types import MatchSpec
 
 
 def _close(core: Any) -> None:

@@ -20,9 +20,8 @@ import numpy as np
 from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, nonfinite_kind
 from spwrap.envpack import Opponent
 from spwrap.errors import EnvError
-from spwrap.evaluation.cache import MatchSpec, Player
 from spwrap.evaluation.evalrun import EnvContext
-from spwrap.evaluation.scoring import EpisodeOutcome
+from spwrap.evaluation.match_types import EpisodeOutcome, MatchSpec, Player
 from spwrap.opponents import OpponentBatch
 
 #: ``policy(player, episode seed, deterministic)``: the policy that plays ``player`` in an

@@ -35,11 +35,11 @@ from typing import Any
 import numpy as np
 
 from spwrap.errors import ConfigError, RunStateError
-from spwrap.evaluation.cache import MatchSpec, Player
 from spwrap.evaluation.evalrun import EvalRun, check_same_env
+from spwrap.evaluation.match_types import MatchResult, MatchSpec, Player
 from spwrap.evaluation.options import CrosstestOptions
 from spwrap.evaluation.runner import MatchRunner
-from spwrap.evaluation.scoring import MatchResult, Scorer, make_scorer, warn_identical
+from spwrap.evaluation.scoring import Scorer, make_scorer, warn_identical
 from spwrap.storage.archive import atomic_write
 
 

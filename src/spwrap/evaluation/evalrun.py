@@ -30,7 +30,7 @@ from spwrap.env_wrappers import WrapperSpec, canonical_json, format_wrappers_cli
 from spwrap.envcopy import make_pack_env
 from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import ArchiveError, ConfigError, RunStateError, TeamSpecError, nearest
-from spwrap.evaluation.cache import Player
+from spwrap.evaluation.match_types import Player
 from spwrap.evaluation.references import PREFIX, RANDOM, make_reference, reference_sha256
 from spwrap.policies import FrozenPolicy
 from spwrap.runinfo import open_run_config, run_teams

@@ -22,18 +22,12 @@ Example:
 
 from __future__ import annotations
 
-from spwrap.evaluation.cache import (
-    MatchSpec,
-    Player,
-    StoredMatch,
-    all_matches,
-    save_results,
-    stored_results,
-)
+from spwrap.evaluation.cache import StoredMatch, all_matches, save_results, stored_results
 from spwrap.evaluation.copy_runner import play_episodes
 from spwrap.evaluation.evalrun import EnvContext, EvalRun, check_same_env, env_context
+from spwrap.evaluation.match_types import EpisodeOutcome, MatchResult, MatchSpec, Player
 from spwrap.evaluation.runner import MatchRunner, MatchShare, play_share
-from spwrap.evaluation.scoring import EpisodeOutcome, MatchResult, Scorer, make_scorer
+from spwrap.evaluation.scoring import Scorer, make_scorer
 from spwrap.evaluation.workers import TaskFault, Workers, playing_on
 
 __all__ = [

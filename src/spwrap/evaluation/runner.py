@@ -31,10 +31,10 @@ import numpy as np
 from spwrap.envpack import Opponent
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError
 from spwrap.evaluation.batched_runner import has_batched_core, play_batched_episodes
-from spwrap.evaluation.cache import MatchSpec, Player, save_results, stored_results
+from spwrap.evaluation.cache import save_results, stored_results
 from spwrap.evaluation.copy_runner import PolicyFor, play_episodes
 from spwrap.evaluation.evalrun import EnvContext, EvalRun
-from spwrap.evaluation.scoring import EpisodeOutcome, MatchResult
+from spwrap.evaluation.match_types import EpisodeOutcome, MatchResult, MatchSpec, Player
 from spwrap.evaluation.workers import TaskFault, Workers, current_workers
 from spwrap.opponents import EpisodeNoise
 from spwrap.policies import FrozenPolicy

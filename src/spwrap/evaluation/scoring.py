@@ -1,79 +1,22 @@
-"""What a match comes to: its episodes' outcomes and the normalised performance P of a team.
+"""The normalised performance P of a team in a match, and the notice of matches whose
+episodes were all one episode.
 
-:class:`EpisodeOutcome` is one finished episode (winner, length, returns), :class:`MatchResult`
-the outcomes of one match, and :class:`Scorer` turns a result into the performance P in
-[0, 1] that tournaments, crosstests and the gauntlet compare (thesis 3.3).
-
-Example:
-    >>> r = MatchResult(None, [EpisodeOutcome("prey", 1000), EpisodeOutcome(None, 1000)])
-    >>> r.score("prey"), r.win_rate("prey")
-    (0.75, 0.5)
+:class:`Scorer` turns a :class:`~.match_types.MatchResult` into the performance P in [0, 1]
+that tournaments, crosstests and the gauntlet compare (thesis 3.3).
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from spwrap.errors import ConfigError
+from spwrap.evaluation.match_types import MatchResult
 
 if TYPE_CHECKING:
-    from spwrap.evaluation.cache import MatchSpec
     from spwrap.evaluation.evalrun import EnvContext
-
-
-@dataclass(frozen=True)
-class EpisodeOutcome:
-    """One finished evaluation episode: the winner team (None for a draw), length, returns."""
-
-    winner: str | None
-    length: int
-    returns: dict[str, float] = field(default_factory=dict)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"winner": self.winner, "length": self.length, "returns": self.returns}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> EpisodeOutcome:
-        return cls(d["winner"], int(d["length"]), dict(d.get("returns") or {}))
-
-
-@dataclass
-class MatchResult:
-    """The outcomes of a match and how many of its episodes were played now (not cached)."""
-
-    spec: MatchSpec | None
-    outcomes: list[EpisodeOutcome]
-    played: int = 0
-
-    def win_rate(self, team: str) -> float:
-        return float(np.mean([o.winner == team for o in self.outcomes]))
-
-    def draw_rate(self) -> float:
-        return float(np.mean([o.winner is None for o in self.outcomes]))
-
-    def score(self, team: str) -> float:
-        """Win rate of ``team`` with draws counted as half a win, in [0, 1]."""
-        return float(
-            np.mean(
-                [
-                    1.0 if o.winner == team else 0.5 if o.winner is None else 0.0
-                    for o in self.outcomes
-                ]
-            )
-        )
-
-    def mean_length(self) -> float:
-        return float(np.mean([o.length for o in self.outcomes]))
-
-    def all_identical(self) -> bool:
-        """Every episode came out the same (winner, length and returns): with more than one
-        episode, the episodes of this match told nothing the first did not."""
-        return len(self.outcomes) > 1 and all(o == self.outcomes[0] for o in self.outcomes)
 
 
 @dataclass(frozen=True)

@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 
 from spwrap.errors import RunStateError
-from spwrap.evaluation.cache import MatchSpec, Player
 from spwrap.evaluation.evalrun import EvalRun
+from spwrap.evaluation.match_types import MatchResult, MatchSpec, Player
 from spwrap.evaluation.options import TournamentOptions
 from spwrap.evaluation.runner import MatchRunner
-from spwrap.evaluation.scoring import MatchResult, make_scorer, warn_identical
+from spwrap.evaluation.scoring import make_scorer, warn_identical
 from spwrap.storage.archive import atomic_write
 
 

@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from spwrap.backends import rollout_length
 from spwrap.builtin.sb3 import SB3Learner, mlp_policy_kwargs
-from spwrap_sb3_contrib.plugin import TQCParams, TRPOParams
+from spwrap_sb3_contrib.params import TQCParams, TRPOParams
 
 
 def make_tqc(venv: VecEnv, params: TQCParams, seed: int) -> SB3Learner:
