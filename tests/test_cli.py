@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import csv
 import json
 import os
 import sqlite3
@@ -179,3 +180,17 @@ def test_a_round_without_a_finished_episode_shows_a_dash_not_nan(tmp_path):
     lines = [ln for ln in res.stdout.splitlines() if ln.strip().startswith(("predator", "prey"))]
     assert len(lines) == 2 and "nan" not in res.stdout
     assert all("last round win rate -, mean episode length -" in ln for ln in lines), lines
+    # no number where nothing was measured: an empty cell, JSON null in run.db (never NaN,
+    # which is not JSON: SQLite's json functions and other readers refuse it)
+    with open(run / "metrics.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [r["win_rate"] for r in table] == ["", ""] and [r["episodes"] for r in table] == [
+        "0",
+        "0",
+    ]
+    conn = sqlite3.connect(run / "run.db")
+    rates = conn.execute(
+        "SELECT json_extract(metrics, '$.win_rate') FROM versions WHERE round >= 0"
+    ).fetchall()
+    conn.close()
+    assert rates and all(r == (None,) for r in rates)

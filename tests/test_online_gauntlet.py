@@ -13,7 +13,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 import spwrap.training.online_gauntlet as og
 from spwrap import api
-from spwrap.training.rundir import METRIC_FIELDS
+from spwrap.storage.metrics import METRIC_FIELDS
 
 TINY = ["env=toy", "steps_per_round=64", "algo.n_epochs=1", "env.randomize=true", "seed=3"]
 

@@ -72,11 +72,15 @@ class RichReporter:
         self.progress.update(self.task, advance=steps, description=description)
 
     def phase_done(self, m: dict[str, Any]) -> None:
+        def num(key: str, width: int, digits: int) -> str:  # no episode: None, shown "-"
+            v = m[key]
+            return f"{v:{width}.{digits}f}" if v is not None else f"{'-':>{width}}"
+
         self.console.print(
             f"round {m['round']:>3} {m['team']:<10} p{m['population']} "
-            f"win {m['win_rate']:.2f}  reward {m['mean_reward']:9.2f}  "
-            f"ep_len {m['mean_ep_length']:7.1f}  elo {m['elo']:7.1f}  episodes {m['episodes']:>4}  "
-            f"{m['seconds']:.1f}s",
+            f"win {num('win_rate', 0, 2)}  reward {num('mean_reward', 9, 2)}  "
+            f"ep_len {num('mean_ep_length', 7, 1)}  elo {m['elo']:7.1f}  "
+            f"episodes {m['episodes']:>4}  {m['seconds']:.1f}s",
             soft_wrap=True,
             highlight=False,
         )

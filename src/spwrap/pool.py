@@ -14,11 +14,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from spwrap.envpack import Opponent
+from spwrap.outcomes import ENSEMBLE_SEP, WinStats
 from spwrap.policies import EnsembleOpponent, FrozenPolicy
 from spwrap.samplers import Sampler
 from spwrap.storage.archive import Archive
 
-ENSEMBLE_SEP = "&"
 SCRIPTED_PREFIX = "scripted:"
 
 #: ``(opponent team, version ids, episodes) -> {version id: learner win rate}``: an online
@@ -114,7 +114,7 @@ class ArchivePool:
         self.population = population
         self.bots = bots or {}
         self.evaluator = evaluator
-        self.win_stats: dict[str, dict[str, tuple[int, int]]] = {}
+        self.win_stats: WinStats = {}
         self.context = PickContext(-1, learner_team, population, "")
         self.picks: list[Pick] = []
         for team, sampler in samplers.items():

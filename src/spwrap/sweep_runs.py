@@ -9,7 +9,6 @@ driver and its workers.
 
 from __future__ import annotations
 
-import csv
 import sqlite3
 import time
 from collections.abc import Mapping, Sequence
@@ -20,6 +19,7 @@ from typing import Any, Literal
 from spwrap.config import run_identity
 from spwrap.config_tree import flatten, load_file
 from spwrap.errors import SpwrapError
+from spwrap.storage.metrics import win_rates
 from spwrap.storage.store import RunStore
 from spwrap.sweep_plan import Cell
 
@@ -107,31 +107,15 @@ def inspect_run(cell: Cell) -> tuple[Literal["new", "resume", "done", "failed"],
     return "resume", None
 
 
-def _metrics(metrics: Path) -> list[tuple[int, str, float]]:
-    """``(round, team, win rate)`` of every complete row of ``metrics.csv`` (one a phase)."""
-    try:
-        with open(metrics, newline="") as f:
-            rows = list(csv.DictReader(f))
-    except OSError:
-        return []
-    parsed = []
-    for r in rows:  # the last line may be half written
-        try:
-            parsed.append((int(r["round"]), str(r["team"]), float(r["win_rate"])))
-        except (KeyError, TypeError, ValueError):
-            continue
-    return parsed
-
-
-def last_win_rates(parsed: Sequence[tuple[int, str, float]]) -> dict[str, float]:
-    """Each team's win rate in the last round of ``metrics.csv`` rows (mean over
-    populations)."""
+def last_win_rates(parsed: Sequence[tuple[int, str, float | None]]) -> dict[str, float]:
+    """Each team's win rate in the last round of ``metrics.csv`` rows (mean over the
+    populations that finished an episode)."""
     if not parsed:
         return {}
     last = max(p[0] for p in parsed)
     teams: dict[str, list[float]] = {}
     for rnd, team, wr in parsed:
-        if rnd == last:
+        if rnd == last and wr is not None:
             teams.setdefault(team, []).append(wr)
     return {t: sum(v) / len(v) for t, v in teams.items()}
 
@@ -142,7 +126,7 @@ def refresh(row: RunRow, live_db: bool = True) -> None:
     another host: SQLite's WAL mode works only between processes of one host, so a network
     filesystem must not carry a live run.db to a reader) counts the phases in
     ``metrics.csv`` only, a plain file the trainer appends to after each commit."""
-    parsed = _metrics(row.dir / "metrics.csv")
+    parsed = win_rates(row.dir)
     row.win_rates = last_win_rates(parsed)
     if not live_db:
         row.phases = len(parsed)
@@ -154,15 +138,11 @@ def refresh(row: RunRow, live_db: bool = True) -> None:
     try:
         store = RunStore.reader(db, busy_timeout=2.0)
         try:
-            conn = store.conn
-            n, last = conn.execute(
-                "SELECT count(*), max(round) FROM phases WHERE seq > 0"
-            ).fetchone()
-            row.versions = conn.execute("SELECT count(*) FROM versions").fetchone()[0]
-            row.episodes = conn.execute("SELECT count(*) FROM episodes").fetchone()[0]
+            progress = store.progress()
         finally:
             store.close()
     except (SpwrapError, sqlite3.Error):
         return
-    row.phases = int(n)
-    row.round = 0 if last is None else int(last) + 1
+    row.versions, row.episodes = progress.versions, progress.episodes
+    row.phases = progress.phases
+    row.round = 0 if progress.last_round is None else progress.last_round + 1

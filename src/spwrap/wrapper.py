@@ -30,6 +30,7 @@ from spwrap.envcopy import make_pack_env, team_space
 from spwrap.envref import env_ref
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.freeze import freeze_model
+from spwrap.outcomes import count_outcome, summarize, win_stats
 from spwrap.pool import ArchivePool, Evaluator, PickContext
 from spwrap.registry import Registry, get_registry
 from spwrap.samplers import SamplerParams
@@ -37,8 +38,8 @@ from spwrap.storage.archive import Archive
 from spwrap.storage.lock import RunLock
 from spwrap.storage.store import EpisodeRow, RunStore
 from spwrap.teams import TeamSpec
-from spwrap.wrapper_callback import SelfPlayCallback, summarize
-from spwrap.wrapper_env import TurnHooks, WrapperVecEnv, count_outcome, win_stats
+from spwrap.wrapper_callback import SelfPlayCallback
+from spwrap.wrapper_env import TurnHooks, WrapperVecEnv
 from spwrap.wrapper_run import (
     POOLS_KEY,
     check_identity,
@@ -223,7 +224,7 @@ class SelfPlayWrapper:
         saved = (self.store.meta(POOLS_KEY) or {}).get(team)
         if saved:
             pool.load_state_dict(saved)
-        pool.win_stats = win_stats(self.store, team)
+        pool.win_stats = win_stats(self.store.episode_opponents(team, 0), team)
         hooks = TurnHooks(
             partial(self._before_reset, team),
             partial(self._turn, team),

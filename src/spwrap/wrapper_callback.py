@@ -15,7 +15,6 @@ records to the model's logger (TensorBoard with ``tensorboard_log=``), like the 
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -23,23 +22,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from spwrap.errors import ConfigError
+from spwrap.outcomes import summarize
 from spwrap.pool import ENSEMBLE_SEP, SCRIPTED_PREFIX
 from spwrap.storage.archive import Archive
 from spwrap.threads import one_blas_thread
 from spwrap.wrapper_env import WrapperVecEnv
-
-
-def summarize(outcomes: Sequence[Mapping[str, Any]], team: str) -> dict[str, Any]:
-    """Win, draw and reward rates and the mean length of ``team``'s finished episodes."""
-    if not outcomes:
-        return {"episodes": 0}
-    return {
-        "episodes": len(outcomes),
-        "win_rate": float(np.mean([o["winner"] == team for o in outcomes])),
-        "draw_rate": float(np.mean([o["winner"] is None for o in outcomes])),
-        "mean_reward": float(np.mean([o["returns"][team] for o in outcomes])),
-        "mean_ep_length": float(np.mean([o["length"] for o in outcomes])),
-    }
 
 
 class WrapperRun(Protocol):

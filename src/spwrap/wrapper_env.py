@@ -1,20 +1,14 @@
-"""The VecEnv of one team of a :class:`~spwrap.wrapper.SelfPlayWrapper`, and the win
-statistics (``pfsp``) its opponent pool counts from the run's episode log."""
+"""The VecEnv of one team of a :class:`~spwrap.wrapper.SelfPlayWrapper`."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from spwrap.pool import ENSEMBLE_SEP
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap.storage.store import RunStore
-
-WinStats = dict[str, dict[str, tuple[int, int]]]
 
 
 @dataclass(frozen=True)
@@ -55,19 +49,3 @@ class WrapperVecEnv(SelfPlayVecEnv):
             if i % self.k == 0:  # one outcome per finished copy
                 self.hooks.episode_done(infos[i]["outcome"], self.transitions)
         return obs, rewards, dones, infos
-
-
-def count_outcome(stats: WinStats, opponents: Any, won: bool) -> None:
-    """One episode more in a learner's wins and games against each opponent version."""
-    for team, label in opponents.items():
-        for vid in str(label).split(ENSEMBLE_SEP):
-            wins, games = stats.setdefault(team, {}).get(vid, (0, 0))
-            stats[team][vid] = (wins + int(won), games + 1)
-
-
-def win_stats(store: RunStore, team: str) -> WinStats:
-    """A learner team's wins and games against each opponent version, from the episode log."""
-    stats: WinStats = {}
-    for row in store.episodes(team):
-        count_outcome(stats, json.loads(row["opponents"]), row["winner"] == team)
-    return stats

@@ -10,8 +10,6 @@ its schema and config and ``config.yaml`` is written, as in the trainer: a folde
 
 from __future__ import annotations
 
-import csv
-import io
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,6 +19,7 @@ from spwrap.config import ResolvedConfig, resolve, run_identity
 from spwrap.config_tree import dump_yaml, flatten, load_file
 from spwrap.errors import RunStateError
 from spwrap.storage.archive import atomic_write
+from spwrap.storage.metrics import write_metrics as write_rows
 from spwrap.storage.store import RunStore
 from spwrap.trust import no_imports_from
 
@@ -29,21 +28,6 @@ ORIGIN_KEY = "made_by"
 ORIGIN = "SelfPlayWrapper"
 #: ``run.db`` meta key holding each team's pool state (sampler state, generator).
 POOLS_KEY = "wrapper_pools"
-#: Columns of ``metrics.csv``: the trainer's, one row per version a team trained to.
-METRIC_FIELDS = [
-    "round",
-    "team",
-    "population",
-    "version",
-    "timesteps",
-    "episodes",
-    "win_rate",
-    "draw_rate",
-    "mean_reward",
-    "mean_ep_length",
-    "elo",
-    "seconds",
-]
 
 
 def made_by(run_dir: Path) -> Any:
@@ -109,13 +93,14 @@ def write_metrics(store: RunStore, run_dir: Path, team_order: Sequence[str]) -> 
     """``metrics.csv`` from the versions' metrics in ``run.db`` (one row per trained
     version, in round and team order): rewritten whole, so a kill at any moment leaves it
     matching the archive once the run is reopened."""
-    buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=METRIC_FIELDS)
-    w.writeheader()
     order = {t: i for i, t in enumerate(team_order)}
     trained = [v for v in store.versions() if v.round >= 0]
-    for v in sorted(trained, key=lambda v: (v.round, order.get(v.team, 0), v.idx)):
-        row = {"round": v.round, "team": v.team, "population": v.population}
-        row |= {"version": v.id, "timesteps": v.timesteps} | dict(v.metrics)
-        w.writerow({k: row.get(k, "") for k in METRIC_FIELDS})
-    atomic_write(run_dir / "metrics.csv", buf.getvalue().encode())
+    write_rows(
+        run_dir,
+        (
+            {"round": v.round, "team": v.team, "population": v.population}
+            | {"version": v.id, "timesteps": v.timesteps}
+            | dict(v.metrics)
+            for v in sorted(trained, key=lambda v: (v.round, order.get(v.team, 0), v.idx))
+        ),
+    )

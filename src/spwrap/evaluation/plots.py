@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import csv
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -27,6 +26,7 @@ from matplotlib.ticker import MaxNLocator
 
 from spwrap.evaluation.gauntlet import GauntletCurve
 from spwrap.evaluation.tournament import TournamentMatrix, short_label
+from spwrap.storage.metrics import read_metrics
 from spwrap.storage.store import RunStore
 
 CURVES = (
@@ -49,24 +49,6 @@ def _save(fig: Figure, path: Path) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return path
-
-
-def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
-    """Rows of ``RUN/metrics.csv`` with numbers parsed (empty list when missing)."""
-    path = Path(run_dir) / "metrics.csv"
-    if not path.exists():
-        return []
-    rows = []
-    with open(path, newline="") as f:
-        for row in csv.DictReader(f):
-            out: dict[str, Any] = {}
-            for k, v in row.items():
-                try:
-                    out[k] = float(v)
-                except (TypeError, ValueError):
-                    out[k] = v
-            rows.append(out)
-    return rows
 
 
 def curve_stats(

@@ -33,7 +33,7 @@ from typing import Any
 
 from spwrap.errors import ConfigError
 from spwrap.evaluation.grouped import GroupedCrosstest, finished_runs, grouped_crosstest
-from spwrap.evaluation.plots import read_metrics
+from spwrap.storage.metrics import read_metrics
 from spwrap.storage.store import RunStore
 from spwrap.sweep_spec import Sweep, SweepRun, load_sweep
 
@@ -109,9 +109,7 @@ def run_record(run: SweepRun) -> RunRecord:
             last[key] = max(last.get(key, 0.0), ts)
     store = RunStore.reader(run.dir / "run.db")
     try:
-        first, end = store.conn.execute(
-            "SELECT min(completed_at), max(completed_at) FROM phases"
-        ).fetchone()
+        first, end = store.phase_span()
     finally:
         store.close()
     return RunRecord(

@@ -400,6 +400,25 @@ class RunStore:
         row = self.conn.execute("SELECT state FROM phases WHERE seq = ?", (seq,)).fetchone()
         return _loads(row["state"], f"state of phase {seq}") if row else {}
 
+    def phase_span(self) -> tuple[str | None, str | None]:
+        """When the first and the last phase were committed (ISO times; none before any)."""
+        first, last = self.conn.execute(
+            "SELECT min(completed_at), max(completed_at) FROM phases"
+        ).fetchone()
+        return first, last
+
+    def progress(self) -> RunProgress:
+        """How far the run has trained: its committed phases (phase 0, the initial
+        versions, left out), the last round trained, its versions and episodes."""
+        n, last = self.conn.execute(
+            "SELECT count(*), max(round) FROM phases WHERE seq > 0"
+        ).fetchone()
+        versions = self.conn.execute("SELECT count(*) FROM versions").fetchone()[0]
+        episodes = self.conn.execute("SELECT count(*) FROM episodes").fetchone()[0]
+        return RunProgress(
+            int(n), None if last is None else int(last), int(versions), int(episodes)
+        )
+
     def set_phase_metrics(self, seq: int, metrics: dict[str, Any]) -> None:
         """Replace the ``metrics`` of committed phase ``seq``'s state (its online gauntlet,
         measured once the phase's versions are committed)."""
@@ -498,6 +517,15 @@ class RunStore:
     def delete_versions(self, ids: Sequence[str], conn: sqlite3.Connection | None = None) -> None:
         """Delete the ``versions`` rows of ``ids`` (the archive deletes their files)."""
         (conn or self.conn).executemany("DELETE FROM versions WHERE id = ?", [(i,) for i in ids])
+
+
+class RunProgress(NamedTuple):
+    """How far a run has trained (:meth:`RunStore.progress`)."""
+
+    phases: int
+    last_round: int | None
+    versions: int
+    episodes: int
 
 
 class PickCount(NamedTuple):

@@ -17,11 +17,12 @@ from dataclasses import replace
 from typing import Any
 
 from spwrap.evaluation.ratings import OnlineElo
+from spwrap.outcomes import WinStats, count_outcome, summarize, win_stats
 from spwrap.pool import ENSEMBLE_SEP
 from spwrap.storage.archive import Archive, utc_now
 from spwrap.storage.store import EpisodeRow, RunStore
 from spwrap.training.parts import Seat
-from spwrap.training.phase import PhaseResult, PhaseTask, WinStats, count_outcome, summarize
+from spwrap.training.phase import PhaseResult, PhaseTask
 
 
 class Ledger:
@@ -70,10 +71,7 @@ class Ledger:
 
     def win_stats(self, team: str, pop: int) -> WinStats:
         """Learner wins and games against each opponent version, from committed episodes."""
-        stats: WinStats = {}
-        for opponents, winner in self.store.episode_opponents(team, pop):
-            count_outcome(stats, opponents, winner == team)
-        return stats
+        return win_stats(self.store.episode_opponents(team, pop), team)
 
     def commit_initial(
         self, seats: Iterable[Seat], checkpoint: Callable[[Seat, int], tuple[str, dict[str, str]]]

@@ -26,7 +26,8 @@ from spwrap.config_tree import normalize
 from spwrap.envcopy import as_env_error
 from spwrap.errors import EnvError
 from spwrap.evaluation.matches import TaskFault
-from spwrap.pool import ENSEMBLE_SEP, Pick, PickContext
+from spwrap.outcomes import WinStats
+from spwrap.pool import Pick, PickContext
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore, VersionInfo
 from spwrap.training.parts import RunParts, Seat
@@ -64,36 +65,6 @@ class PhaseCallbacks(LearnCallbacks):
     def on_learn_end(self, num_timesteps: int) -> None:
         self.advance(num_timesteps - self._last)
         self._last = num_timesteps
-
-
-def summarize(outcomes: list[dict[str, Any]], team: str) -> dict[str, float]:
-    n = len(outcomes)
-    if n == 0:
-        return {
-            "episodes": 0,
-            "win_rate": float("nan"),
-            "draw_rate": float("nan"),
-            "mean_reward": float("nan"),
-            "mean_ep_length": float("nan"),
-        }
-    return {
-        "episodes": n,
-        "win_rate": float(np.mean([o["winner"] == team for o in outcomes])),
-        "draw_rate": float(np.mean([o["winner"] is None for o in outcomes])),
-        "mean_reward": float(np.mean([o["returns"][team] for o in outcomes])),
-        "mean_ep_length": float(np.mean([o["length"] for o in outcomes])),
-    }
-
-
-WinStats = dict[str, dict[str, tuple[int, int]]]
-
-
-def count_outcome(stats: WinStats, opponents: dict[str, str], won: bool) -> None:
-    """Add one episode to a learner's wins and games against each opponent version."""
-    for team, label in opponents.items():
-        for vid in label.split(ENSEMBLE_SEP):
-            wins, games = stats.setdefault(team, {}).get(vid, (0, 0))
-            stats[team][vid] = (wins + int(won), games + 1)
 
 
 @dataclass

@@ -8,8 +8,6 @@ any moment. A run that fails before its first phase leaves nothing behind.
 
 from __future__ import annotations
 
-import csv
-import io
 import os
 import shutil
 from pathlib import Path
@@ -20,24 +18,17 @@ from spwrap.config_tree import dump_yaml, flatten
 from spwrap.errors import RunStateError
 from spwrap.storage.archive import Archive, atomic_write
 from spwrap.storage.lock import RunLock
+from spwrap.storage.metrics import (
+    METRIC_FIELDS,
+    append_metrics,
+    last_rows,
+    metrics_path,
+    write_metrics,
+)
 from spwrap.storage.store import RunStore
 from spwrap.training import online_gauntlet
 from spwrap.trust import inside
 
-METRIC_FIELDS = [
-    "round",
-    "team",
-    "population",
-    "version",
-    "timesteps",
-    "episodes",
-    "win_rate",
-    "draw_rate",
-    "mean_reward",
-    "mean_ep_length",
-    "elo",
-    "seconds",
-]
 #: The per-phase statistics written to TensorBoard as ``selfplay/<key>``.
 TB_KEYS = ("win_rate", "draw_rate", "mean_reward", "mean_ep_length", "episodes", "elo")
 
@@ -55,7 +46,7 @@ class RunDirectory:
         self.path = Path(cfg.run_dir)
         self.resuming = resume
         self.lock = RunLock(self.path)
-        self.metrics_path = self.path / "metrics.csv"
+        self.metrics_path = metrics_path(self.path)
         #: the columns of metrics.csv: the gauntlet's too with ``eval_every``
         self.fields = list(METRIC_FIELDS)
         if cfg.raw.eval_every is not None:
@@ -212,12 +203,7 @@ class RunDirectory:
             if "metrics" not in state:  # a run made before phases kept their metrics
                 return
             rows.append(state["metrics"])
-        buf = io.StringIO(newline="")
-        w = csv.DictWriter(buf, fieldnames=self.fields)
-        w.writeheader()
-        for m in rows:
-            w.writerow({k: m.get(k) for k in self.fields})
-        atomic_write(self.metrics_path, buf.getvalue().encode())
+        write_metrics(self.path, rows, self.fields)
 
     def log_phase(self, name: str, metrics: dict[str, Any]) -> None:
         """A committed phase's metrics: to TensorBoard (``selfplay/*`` under ``tb/<name>``, at
@@ -229,25 +215,16 @@ class RunDirectory:
             writer = self._tb[name] = SummaryWriter(log_dir=str(self.path / "tb" / name))
         step = metrics["timesteps"]
         for key in TB_KEYS:
-            writer.add_scalar(f"selfplay/{key}", metrics[key], step)
+            if metrics[key] is not None:  # a rate over no episode is no point
+                writer.add_scalar(f"selfplay/{key}", metrics[key], step)
         writer.add_scalar("selfplay/round", metrics["round"], step)
         for key, value in metrics.items():  # the online gauntlet (eval_every), when due
             if key.startswith(online_gauntlet.PREFIX):
                 ref = key[len(online_gauntlet.PREFIX) :]
                 writer.add_scalar(f"selfplay/gauntlet/{ref}", value, step)
         writer.flush()
-        new = not self.metrics_path.exists()
-        with open(self.metrics_path, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.fields)
-            if new:
-                w.writeheader()
-            w.writerow({k: metrics.get(k) for k in self.fields})
+        append_metrics(self.path, metrics, self.fields)
 
     def last_metrics(self) -> dict[str, dict[str, str]]:
         """Each team's last row of ``metrics.csv`` (none before the first phase)."""
-        last: dict[str, dict[str, str]] = {}
-        if self.metrics_path.exists():
-            with open(self.metrics_path) as f:
-                for row in csv.DictReader(f):
-                    last[row["team"]] = row
-        return last
+        return last_rows(self.path)
