@@ -17,7 +17,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from spwrap.envcopy import (
-    OpponentPool,
+    OpponentSource,
     all_finite,
     call_env,
     describe_exception,
@@ -51,7 +51,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
         env: BatchedEnv,
         teams: TeamSpec | dict[str, list[str]],
         learner: str,
-        opponents: OpponentPool,
+        opponents: OpponentSource,
         switch: Switch = "episode",
         deterministic_opponents: bool = False,
         check_finite: bool = True,

@@ -26,8 +26,11 @@ from spwrap.params import PluginParams
 from spwrap.teams import EpisodeResult, OutcomeRule, TeamSpec, higher_return
 
 
-class OpponentPool(Protocol):
-    """Hands out the opponent that plays a team for the next episode (or rollout)."""
+class OpponentSource(Protocol):
+    """Hands out the opponent that plays a team for the next episode (or rollout): what a
+    self-play VecEnv draws its opponents from. :class:`FixedOpponents` always hands out the
+    same ones; a learner's opponent pool (:class:`~spwrap.pool.ArchivePool`) draws versions
+    from the archive with its samplers."""
 
     def pick(self, team: str) -> tuple[str, Opponent]:
         """Return ``(label, opponent)``: a version id (or bot name) and what acts for it."""
@@ -253,7 +256,7 @@ class EnvCopy:
                     f"observation_space, {self.at()}"
                 )
 
-    def set_opponents(self, pool: OpponentPool) -> None:
+    def set_opponents(self, pool: OpponentSource) -> None:
         self.opponents = {t: pool.pick(t) for t in self.teams if t != self.learner}
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:

@@ -15,7 +15,7 @@ from pettingzoo import ParallelEnv
 
 from spwrap.envcopy import (
     EnvCopy,
-    OpponentPool,
+    OpponentSource,
     all_finite,
     nonfinite_kind,
     resolve_teams,
@@ -48,7 +48,7 @@ class SelfPlayEnv(gym.Env):
         env: ParallelEnv,
         teams: TeamSpec | dict[str, list[str]],
         learner: str,
-        opponents: OpponentPool,
+        opponents: OpponentSource,
         outcome: OutcomeRule = higher_return,
         deterministic_opponents: bool = False,
         check_finite: bool = True,

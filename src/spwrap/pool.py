@@ -82,7 +82,8 @@ class TeamContext:
 
 
 class ArchivePool:
-    """An :class:`~spwrap.envcopy.OpponentPool` drawing from the archive.
+    """A learner's opponent pool: an :class:`~spwrap.envcopy.OpponentSource` whose samplers
+    draw versions from the archive.
 
     Args:
         archive: the run's archive.

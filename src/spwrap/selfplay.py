@@ -2,7 +2,7 @@
 
 Each learner-team agent in each of the E env copies is one slot of the VecEnv (parameter
 sharing: ``num_envs = E * len(learner agents)``). Every other team is played by an opponent
-from an :class:`~spwrap.envcopy.OpponentPool`; all agents that one opponent plays, across all
+from an :class:`~spwrap.envcopy.OpponentSource`; all agents that one opponent plays, across all
 copies, are acted for in ONE batched call per step.
 
 Example:
@@ -26,7 +26,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from spwrap.envcopy import (
     EnvCopy,
-    OpponentPool,
+    OpponentSource,
     all_finite,
     describe_exception,
     first_nonfinite_row,
@@ -66,7 +66,7 @@ class SelfPlayVecEnv(VecEnv):
         env_fns: Sequence[Callable[[], ParallelEnv]],
         teams: TeamSpec | dict[str, list[str]],
         learner: str,
-        opponents: OpponentPool,
+        opponents: OpponentSource,
         outcome: OutcomeRule = higher_return,
         switch: Switch = "episode",
         deterministic_opponents: bool = False,

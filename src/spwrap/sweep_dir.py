@@ -1,6 +1,6 @@
 """The sweep directory as the driver writes it: its lock, ``sweep.yaml``, ``status.json``.
 
-The driver holds ``SWEEP/sweep.lock`` (:class:`SweepLock`), so two drivers never drive one
+The driver holds ``SWEEP/sweep.lock`` (a :class:`~spwrap.storage.lock.FolderLock`), so two drivers never drive one
 sweep. :func:`prepare_dir` creates ``SWEEP`` (or adopts an empty folder, or one holding only
 the sweep's runs), takes the lock and (re)writes ``sweep.yaml``, refusing a folder that
 describes another sweep. :func:`write_status` keeps ``SWEEP/status.json`` (every run's
@@ -9,54 +9,21 @@ status, its one-line error, its progress), written atomically.
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 from collections.abc import Sequence
-from pathlib import Path
 
 from spwrap.config_tree import dump_yaml
-from spwrap.errors import RunLockedError, RunStateError
+from spwrap.errors import RunStateError
 from spwrap.storage.archive import atomic_write, utc_now
+from spwrap.storage.lock import FolderLock
 from spwrap.sweep_plan import check_same_sweep
 from spwrap.sweep_runs import RunRow
 from spwrap.sweep_spec import SWEEP_FILE, Sweep, is_sweep, load_sweep
 
 STATUS_FILE = "status.json"
 LOCK_FILE = "sweep.lock"
-
-
-class SweepLock:
-    """``SWEEP/sweep.lock``: one driver per sweep (freed by the kernel when it dies)."""
-
-    def __init__(self, sweep_dir: Path) -> None:
-        self.path = sweep_dir / LOCK_FILE
-        self._fd: int | None = None
-
-    def acquire(self) -> None:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            try:
-                holder = json.loads(os.pread(fd, 4096, 0) or b"{}")
-            except ValueError:
-                holder = {}
-            os.close(fd)
-            who = f"pid {holder.get('pid', '?')} since {holder.get('since', '?')}"
-            raise RunLockedError(
-                f"sweep {self.path.parent} is driven by {who} (another "
-                f"spwrap sweep); wait for it to finish, or stop it"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps({"pid": os.getpid(), "since": utc_now()}).encode(), 0)
-        self._fd = fd
-
-    def release(self) -> None:
-        if self._fd is not None:
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
-            self._fd = None
+SWEEP_BUSY = "sweep {folder} is driven by {who} (another spwrap sweep)"
 
 
 def write_status(spec: Sweep, rows: Sequence[RunRow]) -> None:
@@ -69,7 +36,7 @@ def write_status(spec: Sweep, rows: Sequence[RunRow]) -> None:
     atomic_write(spec.dir / STATUS_FILE, (json.dumps(data, indent=1) + "\n").encode())
 
 
-def prepare_dir(spec: Sweep) -> SweepLock:
+def prepare_dir(spec: Sweep) -> FolderLock:
     """Create ``SWEEP``, take its lock, (re)write ``sweep.yaml``."""
     d = spec.dir
     if d.exists() and not is_sweep(d):
@@ -86,7 +53,7 @@ def prepare_dir(spec: Sweep) -> SweepLock:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise RunStateError(f"cannot create sweep_dir={d}: {exc.strerror}") from None
-    lock = SweepLock(d)
+    lock = FolderLock(d, LOCK_FILE, SWEEP_BUSY)
     lock.acquire()
     try:
         if is_sweep(d):  # again, under the lock

@@ -30,8 +30,8 @@ from typing import Any, Protocol
 
 from spwrap.config import ResolvedConfig
 from spwrap.errors import RunStateError
-from spwrap.evaluation.matches import TaskFault
 from spwrap.evaluation.ratings import OnlineElo
+from spwrap.executors.tasks import TaskFailed
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore
 from spwrap.threads import one_blas_thread
@@ -321,7 +321,7 @@ class Trainer(RunParts):
             f"in round {task.round}, {who}: the run is kept up to its last committed "
             f"phase; continue with spwrap resume {self.run_dir}"
         )
-        if isinstance(res, TaskFault):
+        if isinstance(res, TaskFailed) and res.raised:
             return res.error(f"on a worker, {keep}")
         return RunStateError(f"{str(getattr(res, 'message', res)).rstrip('.')}; {keep}")
 

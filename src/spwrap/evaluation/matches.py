@@ -6,11 +6,12 @@ The engine is split by concern; this module gathers its public names for callers
 
 - :mod:`.evalrun`: a run opened for evaluation (:class:`EvalRun`) and its env
   (:class:`EnvContext`, evaluation overrides of its parameters);
-- :mod:`.cache`: the match (:class:`Player`, :class:`MatchSpec`) and its rows in the cache;
+- :mod:`.match_types`: the match (:class:`Player`, :class:`MatchSpec`) and what it came to
+  (:class:`EpisodeOutcome`, :class:`MatchResult`);
+- :mod:`.cache`: its rows in the cache;
 - :mod:`.runner`: the batched runner (:class:`MatchRunner`) and a worker's share of it;
-- :mod:`.workers`: ``executor=local|ray`` (:class:`Workers`, :func:`playing_on`,
-  :class:`TaskFault`);
-- :mod:`.scoring`: outcomes and the performance P (:class:`MatchResult`, :class:`Scorer`);
+- :mod:`.workers`: ``executor=local|ray`` (:class:`Workers`, :func:`playing_on`);
+- :mod:`.scoring`: the performance P (:class:`Scorer`);
 - :mod:`.references`: the gauntlet's fixed references.
 
 Example:
@@ -28,7 +29,7 @@ from spwrap.evaluation.evalrun import EnvContext, EvalRun, check_same_env, env_c
 from spwrap.evaluation.match_types import EpisodeOutcome, MatchResult, MatchSpec, Player
 from spwrap.evaluation.runner import MatchRunner, MatchShare, play_share
 from spwrap.evaluation.scoring import Scorer, make_scorer
-from spwrap.evaluation.workers import TaskFault, Workers, playing_on
+from spwrap.evaluation.workers import Workers, playing_on
 
 __all__ = [
     "EnvContext",
@@ -41,7 +42,6 @@ __all__ = [
     "Player",
     "Scorer",
     "StoredMatch",
-    "TaskFault",
     "Workers",
     "all_matches",
     "check_same_env",

@@ -35,7 +35,8 @@ from spwrap.evaluation.cache import save_results, stored_results
 from spwrap.evaluation.copy_runner import PolicyFor, play_episodes
 from spwrap.evaluation.evalrun import EnvContext, EvalRun
 from spwrap.evaluation.match_types import EpisodeOutcome, MatchResult, MatchSpec, Player
-from spwrap.evaluation.workers import TaskFault, Workers, current_workers
+from spwrap.evaluation.workers import Workers, current_workers
+from spwrap.executors.tasks import TaskFailed
 from spwrap.opponents import EpisodeNoise
 from spwrap.policies import FrozenPolicy
 
@@ -76,7 +77,7 @@ class MatchShare:
     batched: bool = False
 
 
-def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome], int] | TaskFault:
+def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome], int] | TaskFailed:
     """On a worker: open the runs read-only, play the share, return its outcomes by
     ``(spec index, episode index)`` and the env steps; store nothing."""
     try:
@@ -94,7 +95,7 @@ def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome]
             new, steps = play(env, share.specs, share.episodes, policies_of(runs), share.n_envs)
         return {(i, k): o for i, eps in new.items() for k, o in eps.items()}, steps
     except Exception as exc:
-        return TaskFault.of(exc)
+        return TaskFailed.of(exc)
 
 
 #: Episodes played between two writes of the match cache (when ``play`` saves): an
@@ -297,11 +298,9 @@ class MatchRunner:
             maps.append(local)
         new: dict[int, dict[int, EpisodeOutcome]] = {}
         done = 0
-        from spwrap.executors.tasks import TaskFailed
-
         with closing(ex.map(play_share, shares)) as results:  # a failure stops the others
             for j, res in results:
-                if isinstance(res, TaskFault):
+                if isinstance(res, TaskFailed) and res.raised:
                     raise res.error("on a match worker")
                 if isinstance(res, TaskFailed):
                     raise RunStateError(

@@ -2,8 +2,7 @@
 
 :class:`Workers` starts its executor only when an episode is to be played (a tournament read
 from the cache starts none); :func:`playing_on` makes every
-:class:`~spwrap.evaluation.runner.MatchRunner` inside play on them; :class:`TaskFault` carries
-an exception raised on a worker back as plain data.
+:class:`~spwrap.evaluation.runner.MatchRunner` inside play on them.
 
 Example:
     >>> with Workers("local", max_parallel=2) as w, playing_on(w):  # doctest: +SKIP
@@ -12,55 +11,10 @@ Example:
 
 from __future__ import annotations
 
-import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
-from dataclasses import dataclass
 from typing import Any
-
-from spwrap import errors as _errors
-from spwrap.errors import RunStateError, SpwrapError
-
-
-@dataclass(frozen=True)
-class TaskFault:
-    """An exception raised on a worker, as plain data; :meth:`error` raises it again here.
-
-    A spwrap error keeps its class and one-line message, an OS error its errno and file (a
-    full disk stays a full disk); anything else becomes a :class:`RunStateError` that names
-    it, with the worker's traceback as its cause.
-    """
-
-    kind: str
-    message: str
-    errno: int | None = None
-    filename: str | None = None
-    traceback: str = ""
-
-    @classmethod
-    def of(cls, exc: BaseException) -> TaskFault:
-        if isinstance(exc, SpwrapError):
-            return cls(type(exc).__name__, str(exc))
-        if isinstance(exc, OSError):
-            return cls(
-                "OSError",
-                exc.strerror or str(exc),
-                exc.errno,
-                None if exc.filename is None else str(exc.filename),
-            )
-        first = str(exc).splitlines()[0] if str(exc) else ""
-        return cls(type(exc).__name__, first, traceback=traceback.format_exc())
-
-    def error(self, where: str = "on a worker") -> BaseException:
-        cls = getattr(_errors, self.kind, None)
-        if isinstance(cls, type) and issubclass(cls, SpwrapError):
-            return cls(self.message)
-        if self.kind == "OSError":
-            return OSError(self.errno, self.message, self.filename)
-        exc = RunStateError(f"{self.kind}: {self.message} ({where})".replace(":  (", " ("))
-        exc.__cause__ = RuntimeError(self.traceback) if self.traceback else None
-        return exc
 
 
 class Workers:

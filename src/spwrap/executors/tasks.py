@@ -20,7 +20,8 @@ from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
-from spwrap.errors import SpwrapError
+from spwrap import errors
+from spwrap.errors import RunStateError, SpwrapError
 from spwrap.threads import one_blas_thread
 
 T = TypeVar("T")
@@ -32,10 +33,49 @@ THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 @dataclass(frozen=True)
 class TaskFailed:
-    """A task that raised: its one-line message and, for an unexpected error, the traceback."""
+    """A task that failed, as plain data: it raised (``kind``, the exception's class), or its
+    worker died or could not send the result back (``kind`` empty).
+
+    ``message`` is one line: a spwrap error's own message, an OS error's ``strerror``, else
+    ``"<class>: <first line>"`` with the worker's ``traceback``. :meth:`error` raises the
+    failure again in the driver: a spwrap error keeps its class, an OS error its errno and
+    file (a full disk stays a full disk), anything else becomes a
+    :class:`~spwrap.errors.RunStateError` that names it, the traceback as its cause.
+    """
 
     message: str
     traceback: str = ""
+    kind: str = ""
+    errno: int | None = None
+    filename: str | None = None
+
+    @classmethod
+    def of(cls, exc: BaseException) -> TaskFailed:
+        """The failure of a task that raised ``exc``."""
+        if isinstance(exc, SpwrapError):
+            return cls(str(exc), kind=type(exc).__name__)
+        if isinstance(exc, OSError):
+            filename = None if exc.filename is None else str(exc.filename)
+            return cls(exc.strerror or str(exc), kind="OSError", errno=exc.errno, filename=filename)
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        message = f"{type(exc).__name__}: {first}".rstrip(": ")
+        return cls(message, traceback.format_exc(), kind=type(exc).__name__)
+
+    @property
+    def raised(self) -> bool:
+        """The task raised (else its worker died or lost the result)."""
+        return bool(self.kind)
+
+    def error(self, where: str = "on a worker") -> BaseException:
+        """The exception to raise in the driver (``where`` names the worker in a message)."""
+        cls = getattr(errors, self.kind, None)
+        if isinstance(cls, type) and issubclass(cls, SpwrapError):
+            return cls(self.message)
+        if self.kind == "OSError":
+            return OSError(self.errno, self.message, self.filename)
+        exc = RunStateError(f"{self.message} ({where})")
+        exc.__cause__ = RuntimeError(self.traceback) if self.traceback else None
+        return exc
 
 
 def cpu_count() -> int:
@@ -65,11 +105,8 @@ def call(fn: Callable[[T], R], item: T, threads: int | None) -> R | TaskFailed:
         set_threads(threads)
     try:
         return fn(item)
-    except SpwrapError as exc:
-        return TaskFailed(str(exc))
     except Exception as exc:
-        first = str(exc).splitlines()[0] if str(exc) else ""
-        return TaskFailed(f"{type(exc).__name__}: {first}".rstrip(": "), traceback.format_exc())
+        return TaskFailed.of(exc)
 
 
 class Executor(Protocol):

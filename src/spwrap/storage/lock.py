@@ -1,4 +1,5 @@
-"""One writer per run directory: an OS file lock on ``RUN/run.lock``.
+"""One writer per run directory (an OS file lock on ``RUN/run.lock``), one driver per sweep
+(``SWEEP/sweep.lock``): :class:`FolderLock`, the one lock of spwrap.
 
 ``spwrap run`` and ``spwrap resume`` hold it while they train; readers (``tournament``,
 ``report``, ``play``, ``crosstest``) never take it and work while a run trains. The kernel
@@ -12,28 +13,33 @@ import fcntl
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from spwrap.errors import RunLockedError, RunStateError
 from spwrap.storage.archive import utc_now
 
 LOCK_NAME = "run.lock"
+RUN_BUSY = "{folder} is in use by {who} (spwrap run or resume trains it)"
 
 
-class RunLock:
-    """The write lock of one run directory.
+class FolderLock:
+    """An OS file lock on ``folder/name``: one holder at a time, across processes.
 
-    Example:
-        >>> with RunLock("runs/toy"):  # doctest: +SKIP
-        ...     train()
+    Args:
+        folder: the folder the lock guards (a run directory, a sweep's folder).
+        name: the lock file's name in it.
+        busy: the message when another process holds it, with ``{folder}`` and ``{who}``
+            (the holder's pid and since when); ``; wait for it to finish, or stop it``
+            follows.
     """
 
-    def __init__(self, run_dir: str | Path) -> None:
-        self.run_dir = Path(run_dir)
-        self.path = self.run_dir / LOCK_NAME
+    def __init__(self, folder: str | Path, name: str, busy: str) -> None:
+        self.folder = Path(folder)
+        self.path = self.folder / name
+        self.busy = busy
         self._fd: int | None = None
 
-    def acquire(self) -> RunLock:
+    def acquire(self) -> Self:
         """Take the lock, or raise :class:`RunLockedError` naming the holder."""
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
@@ -50,8 +56,8 @@ class RunLock:
                 else "another process"
             )
             raise RunLockedError(
-                f"{self.run_dir} is in use by {who} (spwrap run or resume "
-                f"trains it); wait for it to finish, or stop it"
+                self.busy.format(folder=self.folder, who=who)
+                + "; wait for it to finish, or stop it"
             ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps({"pid": os.getpid(), "since": utc_now()}).encode(), 0)
@@ -76,8 +82,21 @@ class RunLock:
     def held(self) -> bool:
         return self._fd is not None
 
-    def __enter__(self) -> RunLock:
+    def __enter__(self) -> Self:
         return self.acquire()
 
     def __exit__(self, *exc: Any) -> None:
         self.release()
+
+
+class RunLock(FolderLock):
+    """The write lock of one run directory (``RUN/run.lock``).
+
+    Example:
+        >>> with RunLock("runs/toy"):  # doctest: +SKIP
+        ...     train()
+    """
+
+    def __init__(self, run_dir: str | Path) -> None:
+        super().__init__(run_dir, LOCK_NAME, RUN_BUSY)
+        self.run_dir = self.folder

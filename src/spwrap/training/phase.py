@@ -25,7 +25,7 @@ from spwrap.config import resolve
 from spwrap.config_tree import normalize
 from spwrap.envcopy import as_env_error
 from spwrap.errors import EnvError
-from spwrap.evaluation.matches import TaskFault
+from spwrap.executors.tasks import TaskFailed
 from spwrap.outcomes import WinStats
 from spwrap.pool import Pick, PickContext
 from spwrap.storage.archive import Archive
@@ -213,13 +213,13 @@ def train_phase(task: PhaseTask) -> PhaseResult:
         store.close()
 
 
-def run_phase_task(task: PhaseTask) -> PhaseResult | TaskFault:
+def run_phase_task(task: PhaseTask) -> PhaseResult | TaskFailed:
     """A worker's entry point: :func:`train_phase`, any exception returned as a
-    :class:`~spwrap.evaluation.matches.TaskFault` for the driver to raise again."""
+    :class:`~spwrap.executors.tasks.TaskFailed` for the driver to raise again."""
     try:
         return train_phase(task)
     except Exception as exc:
-        return TaskFault.of(exc)
+        return TaskFailed.of(exc)
 
 
 def _train(
