@@ -19,13 +19,13 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_any
 from typing import Any, TypeVar
 
-from spwrap.executors.tasks import BaseExecutor, TaskFailed, call, cpu_count, in_flight
+from spwrap.executors.tasks import PoolExecutor, TaskFailed, call, cpu_count
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -114,7 +114,7 @@ def _exit_text(code: int | None) -> str:
     return f"exit code {code}"
 
 
-class ProcessExecutor(BaseExecutor):
+class ProcessExecutor(PoolExecutor):
     """One fresh ``spawn``-ed process per task, ``max_parallel`` at a time (no server).
 
     A task shares nothing with the one before it (no module state, no memory held by a
@@ -129,74 +129,52 @@ class ProcessExecutor(BaseExecutor):
         self._ctx = multiprocessing.get_context("spawn")
         self._live: dict[int, Any] = {}  # pid -> process, of every map in flight
 
-    def map(
-        self,
-        fn: Callable[[T], R],
-        items: Sequence[T],
-        *,
-        on_start: Callable[[int], None] | None = None,
-        tick: Callable[[], None] | None = None,
-        every: float = 1.0,
-    ) -> Iterator[tuple[int, R | TaskFailed]]:
+    def submit(self, fn: Callable[[Any], Any], i: int, item: Any) -> tuple[Any, Connection]:
         # PR_SET_PDEATHSIG follows the thread that starts a process: only the main thread
         # lives as long as the driver.
         pdeathsig = threading.current_thread() is threading.main_thread()
+        recv, send = self._ctx.Pipe(duplex=False)
+        p = self._ctx.Process(
+            target=_task_process,
+            name=f"spwrap-task-{i}",
+            args=(send, fn, item, self.threads, os.getpid(), pdeathsig),
+        )
+        p.start()
+        send.close()
+        assert p.pid is not None  # set by start()
+        self._live[p.pid] = p
+        return p, recv
 
-        def submit(i: int, item: T) -> tuple[Any, Connection]:
-            recv, send = self._ctx.Pipe(duplex=False)
-            p = self._ctx.Process(
-                target=_task_process,
-                name=f"spwrap-task-{i}",
-                args=(send, fn, item, self.threads, os.getpid(), pdeathsig),
-            )
-            p.start()
-            send.close()
-            assert p.pid is not None  # set by start()
-            self._live[p.pid] = p
-            return p, recv
+    def finished(
+        self, running: list[tuple[Any, Connection]], timeout: float
+    ) -> list[tuple[Any, Connection]]:
+        waitables = [w for p, c in running for w in (c, p.sentinel)]
+        ready = set(wait_any(waitables, timeout=timeout))
+        return [(p, c) for p, c in running if c in ready or p.sentinel in ready]
 
-        def finished(
-            running: list[tuple[Any, Connection]], timeout: float
-        ) -> list[tuple[Any, Connection]]:
-            waitables = [w for p, c in running for w in (c, p.sentinel)]
-            ready = set(wait_any(waitables, timeout=timeout))
-            return [(p, c) for p, c in running if c in ready or p.sentinel in ready]
+    def collect(self, task: tuple[Any, Connection]) -> Any:
+        p, conn = task
+        result: Any = None
+        try:
+            if conn.poll():
+                result = conn.recv()
+        except (EOFError, OSError):
+            result = None
+        p.join(None if result is None else 30)
+        if p.is_alive():  # sent its result but does not exit: not our problem
+            p.kill()
+            p.join(5)
+        conn.close()
+        self._live.pop(p.pid, None)
+        if result is None:
+            result = TaskFailed(f"worker process died ({_exit_text(p.exitcode)})")
+        return result
 
-        def collect(task: tuple[Any, Connection]) -> Any:
-            p, conn = task
-            result: Any = None
-            try:
-                if conn.poll():
-                    result = conn.recv()
-            except (EOFError, OSError):
-                result = None
-            p.join(None if result is None else 30)
-            if p.is_alive():  # sent its result but does not exit: not our problem
-                p.kill()
-                p.join(5)
+    def stop(self, running: list[tuple[Any, Connection]]) -> None:
+        _stop([p for p, _ in running])
+        for p, conn in running:
             conn.close()
             self._live.pop(p.pid, None)
-            if result is None:
-                result = TaskFailed(f"worker process died ({_exit_text(p.exitcode)})")
-            return result
-
-        def stop(running: list[tuple[Any, Connection]]) -> None:
-            _stop([p for p, _ in running])
-            for p, conn in running:
-                conn.close()
-                self._live.pop(p.pid, None)
-
-        yield from in_flight(
-            items,
-            self.max_parallel,
-            submit,
-            finished,
-            collect,
-            stop,
-            on_start=on_start,
-            tick=tick,
-            every=every,
-        )
 
     def close(self) -> None:
         """Stop the tasks of a map left unfinished (its generator never closed)."""
@@ -205,7 +183,7 @@ class ProcessExecutor(BaseExecutor):
             self._live.clear()
 
 
-class LocalExecutor(BaseExecutor):
+class LocalExecutor(PoolExecutor):
     """A pool of ``spawn``-ed worker processes on this machine (no server), reused from one
     task to the next: for many short tasks (matches, learner phases).
 
@@ -224,42 +202,21 @@ class LocalExecutor(BaseExecutor):
             initargs=(os.getpid(),),
         )
 
-    def map(
-        self,
-        fn: Callable[[T], R],
-        items: Sequence[T],
-        *,
-        on_start: Callable[[int], None] | None = None,
-        tick: Callable[[], None] | None = None,
-        every: float = 1.0,
-    ) -> Iterator[tuple[int, R | TaskFailed]]:
-        def submit(i: int, item: T) -> Any:
-            return self._pool.submit(call, fn, item, self.threads)
+    def submit(self, fn: Callable[[Any], Any], i: int, item: Any) -> Any:
+        return self._pool.submit(call, fn, item, self.threads)
 
-        def finished(futures: list[Any], timeout: float) -> Iterable[Any]:
-            done, _ = wait(futures, timeout=timeout, return_when=FIRST_COMPLETED)
-            return done
+    def finished(self, futures: list[Any], timeout: float) -> Iterable[Any]:
+        done, _ = wait(futures, timeout=timeout, return_when=FIRST_COMPLETED)
+        return done
 
-        def collect(fut: Any) -> Any:
-            exc = fut.exception()
-            if exc is not None:  # the worker process died (killed, out of memory)
-                return TaskFailed(f"worker process died: {exc}")
-            return fut.result()
+    def collect(self, fut: Any) -> Any:
+        exc = fut.exception()
+        if exc is not None:  # the worker process died (killed, out of memory)
+            return TaskFailed(f"worker process died: {exc}")
+        return fut.result()
 
-        def stop(futures: list[Any]) -> None:
-            self.terminate()
-
-        yield from in_flight(
-            items,
-            self.max_parallel,
-            submit,
-            finished,
-            collect,
-            stop,
-            on_start=on_start,
-            tick=tick,
-            every=every,
-        )
+    def stop(self, futures: list[Any]) -> None:
+        self.terminate()
 
     def terminate(self) -> None:
         """Stop now: cancel what has not started, interrupt and then kill the workers."""

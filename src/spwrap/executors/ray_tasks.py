@@ -7,17 +7,17 @@ cluster; an interrupted ``map`` cancels the tasks still in flight.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 from spwrap.errors import ConfigError
-from spwrap.executors.tasks import BaseExecutor, TaskFailed, call, in_flight
+from spwrap.executors.tasks import PoolExecutor, TaskFailed, call
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 
-class RayExecutor(BaseExecutor):
+class RayExecutor(PoolExecutor):
     """Ray tasks: on a Ray started here (the default) or on a cluster (``address``).
 
     Args:
@@ -71,48 +71,25 @@ class RayExecutor(BaseExecutor):
             options["max_calls"] = 1
         self._remote: Any = ray.remote(**options)(call)
 
-    def map(
-        self,
-        fn: Callable[[T], R],
-        items: Sequence[T],
-        *,
-        on_start: Callable[[int], None] | None = None,
-        tick: Callable[[], None] | None = None,
-        every: float = 1.0,
-    ) -> Iterator[tuple[int, R | TaskFailed]]:
-        ray = self._ray
+    def submit(self, fn: Callable[[Any], Any], i: int, item: Any) -> Any:
+        return self._remote.remote(fn, item, self.threads)
 
-        def submit(i: int, item: T) -> Any:
-            return self._remote.remote(fn, item, self.threads)
+    def finished(self, refs: list[Any], timeout: float) -> list[Any]:
+        done, _ = self._ray.wait(refs, num_returns=1, timeout=timeout)
+        return list(done)
 
-        def finished(refs: list[Any], timeout: float) -> list[Any]:
-            done, _ = ray.wait(refs, num_returns=1, timeout=timeout)
-            return list(done)
+    def collect(self, ref: Any) -> Any:
+        try:
+            return self._ray.get(ref)
+        except self._ray.exceptions.RayError as exc:  # the worker died
+            return TaskFailed(f"Ray task failed: {str(exc).splitlines()[0]}")
 
-        def collect(ref: Any) -> Any:
+    def stop(self, refs: list[Any]) -> None:
+        for ref in refs:  # interrupted: end the tasks still in flight
             try:
-                return ray.get(ref)
-            except ray.exceptions.RayError as exc:  # the worker died
-                return TaskFailed(f"Ray task failed: {str(exc).splitlines()[0]}")
-
-        def stop(refs: list[Any]) -> None:
-            for ref in refs:  # interrupted: end the tasks still in flight
-                try:
-                    ray.cancel(ref, force=True)
-                except Exception:
-                    pass
-
-        yield from in_flight(
-            items,
-            self.max_parallel,
-            submit,
-            finished,
-            collect,
-            stop,
-            on_start=on_start,
-            tick=tick,
-            every=every,
-        )
+                self._ray.cancel(ref, force=True)
+            except Exception:
+                pass
 
     def close(self) -> None:
         if self._started and self._ray.is_initialized():

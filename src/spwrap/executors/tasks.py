@@ -151,6 +151,53 @@ class BaseExecutor:
         self.close()
 
 
+class PoolExecutor(BaseExecutor):
+    """An executor whose tasks run on workers, kept in flight by :func:`in_flight`: a
+    subclass says how a task is handed to a worker (:meth:`submit`), which handles finished
+    (:meth:`finished`), what one came to (:meth:`collect`) and how the tasks still in flight
+    are ended (:meth:`stop`)."""
+
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
+        def submit(i: int, item: T) -> Any:
+            return self.submit(fn, i, item)
+
+        yield from in_flight(
+            items,
+            self.max_parallel,
+            submit,
+            self.finished,
+            self.collect,
+            self.stop,
+            on_start=on_start,
+            tick=tick,
+            every=every,
+        )
+
+    def submit(self, fn: Callable[[Any], Any], i: int, item: Any) -> Any:
+        """Hand task ``i`` (``fn(item)``) to a worker; return its handle."""
+        raise NotImplementedError
+
+    def finished(self, handles: list[Any], timeout: float) -> Iterable[Any]:
+        """Wait up to ``timeout`` seconds; return the handles whose task finished."""
+        raise NotImplementedError
+
+    def collect(self, handle: Any) -> Any:
+        """A finished task's result (a :class:`TaskFailed` when its worker died)."""
+        raise NotImplementedError
+
+    def stop(self, handles: list[Any]) -> None:
+        """End the tasks still in flight (the caller stopped early)."""
+        raise NotImplementedError
+
+
 class _Ticker:
     """Calls ``tick`` at most every ``every`` seconds."""
 

@@ -28,7 +28,8 @@ def train(cfg: ResolvedConfig, reporter: Reporter | None = None) -> dict[str, An
 def load_run_config(
     run_dir: str | Path, overrides: Sequence[str] = (), registry: Registry | None = None
 ) -> ResolvedConfig:
-    """The resolved config of an existing run (from ``RUN/config.yaml``)."""
+    """``RUN/config.yaml`` resolved, with the ``overrides`` a resume may make
+    (:data:`~spwrap.config.RESUMABLE_KEYS`)."""
     from spwrap.runinfo import open_run_config
 
     extra = parse_overrides(overrides)
@@ -44,10 +45,8 @@ def resume(
     reporter: Reporter | None = None,
     registry: Registry | None = None,
 ) -> dict[str, Any]:
-    """Continue an interrupted run after its last complete phase; return its summary.
-
-    ``overrides`` may raise ``rounds`` to train an ended run further.
-    """
+    """Train the run in ``run_dir`` on from its last committed phase (what
+    :func:`spwrap.api.resume` does); a run a wrapper made is refused."""
     cfg = load_run_config(run_dir, overrides, registry)
     refuse_wrapper_run(Path(run_dir))
     from spwrap.trainer import Trainer
