@@ -22,8 +22,8 @@ from itertools import product
 from pathlib import Path
 
 from spwrap import api
-from spwrap.evaluation.match_types import MatchSpec
 from spwrap.evaluation.evalrun import EvalRun
+from spwrap.evaluation.match_types import MatchSpec
 from spwrap.evaluation.runner import MatchRunner
 
 

@@ -35,9 +35,9 @@ import numpy as np
 
 from spwrap import api
 from spwrap.envpack import Opponent
-from spwrap.evaluation.match_types import MatchSpec, Player
 from spwrap.evaluation.evalrun import EvalRun
 from spwrap.evaluation.gauntlet import gauntlet_specs, run_gauntlet
+from spwrap.evaluation.match_types import MatchSpec, Player
 from spwrap.evaluation.options import GauntletOptions
 from spwrap.evaluation.references import RandomPolicy
 from spwrap.evaluation.scoring import IdenticalEpisodes
