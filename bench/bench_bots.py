@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from spwrap.envpack import EnvPack, Opponent
-from spwrap.policies import RandomOpponent
+from spwrap.policies.frozen import RandomOpponent
 from spwrap.registry import get_registry
 from spwrap.teams import EpisodeResult
 

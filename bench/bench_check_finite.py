@@ -28,7 +28,7 @@ import torch
 from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents, all_finite
-from spwrap.policies import RandomOpponent
+from spwrap.policies.frozen import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
 

@@ -4,7 +4,7 @@ Run as ``.venv/bin/python bench/bench_eval_batched.py [--rounds 3] [--episodes 3
 [--copies 64] [--max-cycles 1000]``. It trains a tiny arena run (``rounds + 1`` versions a
 team), then plays its master tournament (every version of each team against every version
 of the other, ``--episodes`` a cell, ``env.randomize=true``) twice in this one process:
-``batched=true`` (:func:`spwrap.evaluation.batched_runner.play_batched_episodes`, one
+``batched=true`` (:func:`spwrap.evaluation.engine.batched_runner.play_batched_episodes`, one
 ``BatchedArena`` of ``--copies`` copies) and ``batched=false`` (an ``ArenaEnv`` per copy),
 each on a fresh copy of the run (an empty match cache, rows written to run.db). It prints
 the env steps per second of each and their ratio; the outcomes of the two are compared too
@@ -22,9 +22,9 @@ from itertools import product
 from pathlib import Path
 
 from spwrap import api
-from spwrap.evaluation.evalrun import EvalRun
-from spwrap.evaluation.match_types import MatchSpec
-from spwrap.evaluation.runner import MatchRunner
+from spwrap.evaluation.engine.evalrun import EvalRun
+from spwrap.evaluation.engine.match_types import MatchSpec
+from spwrap.evaluation.engine.runner import MatchRunner
 
 
 def play(run_dir: Path, env: dict, episodes: int, copies: int, batched: bool) -> tuple:

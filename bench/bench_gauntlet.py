@@ -35,11 +35,11 @@ import numpy as np
 
 from spwrap import api
 from spwrap.envpack import Opponent
-from spwrap.evaluation.evalrun import EvalRun
+from spwrap.evaluation.engine.evalrun import EvalRun
+from spwrap.evaluation.engine.match_types import MatchSpec, Player
+from spwrap.evaluation.engine.references import RandomPolicy
 from spwrap.evaluation.gauntlet import gauntlet_specs, run_gauntlet
-from spwrap.evaluation.match_types import MatchSpec, Player
 from spwrap.evaluation.options import GauntletOptions
-from spwrap.evaluation.references import RandomPolicy
 from spwrap.evaluation.scoring import IdenticalEpisodes
 
 

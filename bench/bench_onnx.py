@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from spwrap import api
-from spwrap.evaluation.matches import EvalRun
+from spwrap.evaluation.engine import EvalRun
 
 SAC = ["algo=sac", "algo.learning_starts=16", "algo.buffer_size=500", "algo.batch_size=16"]
 CASES = {

@@ -32,12 +32,12 @@ import torch
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.batched_wrapping import apply_batched_wrappers
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
-from spwrap.env_wrappers import apply_wrappers, parse_wrappers
+from spwrap.env.batched_wrapping import apply_batched_wrappers
+from spwrap.env.wrappers import apply_wrappers, parse_wrappers
 from spwrap.envcopy import FixedOpponents
-from spwrap.normalize import ObsNormalization, RewardNormalization
-from spwrap.policies import RandomOpponent
+from spwrap.policies.frozen import RandomOpponent
+from spwrap.policies.normalize import ObsNormalization, RewardNormalization
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap_arena.batched import BatchedArena

@@ -19,7 +19,7 @@ import numpy as np
 
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents
-from spwrap.policies import RandomOpponent
+from spwrap.policies.frozen import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap_mpe import plugin as mpe_plugin

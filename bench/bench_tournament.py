@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from spwrap import api
-from spwrap.evaluation.matches import EvalRun
+from spwrap.evaluation.engine import EvalRun
 from spwrap.evaluation.options import TournamentOptions
 from spwrap.evaluation.tournament import picked_players, run_tournament
 

@@ -40,7 +40,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from spwrap.config_tree import parse_value
+from spwrap.config.tree import parse_value
 from spwrap.errors import ConfigError, SpwrapError
 
 PROG = "python scripts/results.py"
@@ -148,8 +148,8 @@ def command_line(args: argparse.Namespace) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; a :class:`~spwrap.errors.SpwrapError` is one ``error:`` line, exit 1."""
     args = parser().parse_args(argv)
-    from spwrap.evaluation.results import evaluate_sweep, read_discussion
-    from spwrap.evaluation.results_page import write_results
+    from spwrap.evaluation.results.evaluate import evaluate_sweep, read_discussion
+    from spwrap.evaluation.results.page import write_results
 
     try:
         for name, v in (

@@ -75,7 +75,7 @@ def spwrap_inproc(*args: str, cwd: str | Path | None = None) -> Result:
     import io
     import traceback
 
-    from spwrap import cli
+    from spwrap.cli import root as cli
 
     out, err = io.StringIO(), io.StringIO()
     argv = sys.argv

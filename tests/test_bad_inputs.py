@@ -116,7 +116,7 @@ def crafted_metadata(field: str, value):
     def setup(run: Path, tmp: Path) -> None:
         import safetensors.numpy
 
-        from spwrap.policies import ARCH_KEY
+        from spwrap.policies.frozen import ARCH_KEY
 
         rel = "archive/prey/prey-p0-v0002.safetensors"
         data = (run / rel).read_bytes()

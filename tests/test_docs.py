@@ -73,7 +73,7 @@ def codes(text: str) -> set[str]:
 
 def run_keys() -> list[str]:
     """Every key of RunConfig, nested models flattened as the CLI takes them."""
-    from spwrap.config import RunConfig
+    from spwrap.config.schema import RunConfig
 
     def is_model(t: object) -> bool:
         return isinstance(t, type) and issubclass(t, BaseModel)
@@ -122,7 +122,7 @@ def test_config_reference_lists_every_key_of_the_run_and_of_the_shipped_plugins(
         missing += [f"env.{f} (env={name})" for f in fields if f"env.{f}" not in here]
     env_common = codes(section(text, "env-common"))
     missing += [k for k in ("env.wrappers",) if k not in env_common]  # the core's env key
-    from spwrap.env_wrappers import WRAPPERS
+    from spwrap.env.wrappers import WRAPPERS
 
     missing += [f"wrapper {w}" for w in WRAPPERS if w not in env_common]
     common = codes(section(text, "sampler-common"))
@@ -145,7 +145,7 @@ def test_config_reference_lists_every_key_of_the_run_and_of_the_shipped_plugins(
 def test_cli_reference_lists_every_command_and_parameter(site):
     import typer.main
 
-    from spwrap.cli import app
+    from spwrap.cli.root import app
 
     text = page(site, "reference/cli")
     group = typer.main.get_command(app)
@@ -161,7 +161,7 @@ def test_cli_reference_lists_every_command_and_parameter(site):
 
 
 def test_every_run_key_has_a_description():
-    from spwrap.config import RayConfig, RunConfig, TeamConfig
+    from spwrap.config.schema import RayConfig, RunConfig, TeamConfig
 
     bare = [
         f"{m.__name__}.{name}"

@@ -99,9 +99,9 @@ def test_the_graph_is_read_from_every_module():
     # a TYPE_CHECKING import is an edge: hookspecs names the spec types for the checker
     assert "spwrap.samplers" in graph["spwrap.hookspecs"]
     # config.load_config builds the default registry: a function-level import is an edge
-    assert "spwrap.registry" in graph["spwrap.config"]
+    assert "spwrap.registry" in graph["spwrap.config.schema"]
     # ``from spwrap import api`` is an edge to the module, not to the package's __init__
-    assert "spwrap.api" in graph["spwrap.cli"]
+    assert "spwrap.api" in graph["spwrap.cli.root"]
 
 
 def test_a_circle_is_found_and_named():

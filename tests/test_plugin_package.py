@@ -128,7 +128,7 @@ def test_spwrap_run_trains_on_the_plugin_in_a_fresh_env(fresh_env):
     res = sh(
         fresh_env["python"],
         "-m",
-        "spwrap.cli",
+        "spwrap.cli.root",
         "run",
         "env=capture",
         "sampler=recent_weighted",

@@ -1,7 +1,7 @@
 """mkdocs hook: the command line and configuration reference pages, generated at build time.
 
 Nothing here is typed by hand: ``reference/cli.md`` walks the commands of the Typer app
-(``spwrap.cli.app``, converted to click by ``typer.main.get_command``) and their parameters;
+(``spwrap.cli.root.app``, converted to click by ``typer.main.get_command``) and their parameters;
 ``reference/config.md`` walks the pydantic models of a run's config (``RunConfig`` and the
 models nested in it, such as ``TeamConfig``) and the parameter model of every registered
 plugin (``spwrap.registry.build_registry()``: samplers, backends, env packs). The pages
@@ -173,7 +173,7 @@ def _source(entry: Any) -> str:
 def wrapper_section() -> list[str]:
     """``env.wrappers``, the key every pack takes (not a pack parameter: the core applies
     it), with every wrapper it can name and that wrapper's arguments."""
-    from spwrap.env_wrappers import EXCLUDED, WRAPPERS, format_signature
+    from spwrap.env.wrappers import EXCLUDED, WRAPPERS, format_signature
 
     lines = [
         "### Every env pack {#env-common}",
@@ -206,8 +206,8 @@ def wrapper_section() -> list[str]:
 
 def config_markdown(registry: Any = None) -> str:
     """The configuration reference: every key ``spwrap run`` accepts."""
-    from spwrap import config
-    from spwrap.config_tree import PLUGIN_SECTIONS
+    from spwrap.config import schema as config
+    from spwrap.config.tree import PLUGIN_SECTIONS
     from spwrap.envpack import EnvPack
     from spwrap.errors import SpwrapError
     from spwrap.params import PluginParams
@@ -240,7 +240,7 @@ def config_markdown(registry: Any = None) -> str:
         "# Configuration keys",
         "",
         "Generated from the pydantic models when the site is built: the run's own keys "
-        "(`spwrap.config.RunConfig` and the models nested in it) and the parameter model of "
+        "(`spwrap.config.schema.RunConfig` and the models nested in it) and the parameter model of "
         "every plugin registered in the environment that built this page "
         "(`spwrap.registry.build_registry()`). `spwrap run KEY=VALUE ...`, a `--config` "
         "file (YAML or TOML) and `spwrap.api.run([...])` take the same keys; later sources "
@@ -357,7 +357,7 @@ def _click_app(app: Any = None) -> Any:
     import typer.main
 
     if app is None:
-        from spwrap.cli import app
+        from spwrap.cli.root import app
     return typer.main.get_command(app)
 
 
@@ -394,7 +394,7 @@ def cli_markdown(app: Any = None) -> str:
     out = [
         "# Command line",
         "",
-        "Generated from the Typer app `spwrap.cli.app` when the site is built: its commands "
+        "Generated from the Typer app `spwrap.cli.root.app` when the site is built: its commands "
         "and their parameters, as `spwrap COMMAND --help` shows them. Every command is a "
         "thin layer over the function of the same name in `spwrap.api` (see the "
         "[Python API](python/api.md)); `key=value` arguments are the "

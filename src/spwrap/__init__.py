@@ -21,9 +21,9 @@ __version__ = "0.1.0"
 _LAZY = {
     "SelfPlayVecEnv": "spwrap.selfplay",
     "SelfPlayEnv": "spwrap.gym_view",
-    "SelfPlayWrapper": "spwrap.wrapper",
-    "FrozenPolicy": "spwrap.policies",
-    "RandomOpponent": "spwrap.policies",
+    "SelfPlayWrapper": "spwrap.wrapper.selfplay_wrapper",
+    "FrozenPolicy": "spwrap.policies.frozen",
+    "RandomOpponent": "spwrap.policies.frozen",
     "Archive": "spwrap.storage.archive",
     "build_registry": "spwrap.registry",
     "get_registry": "spwrap.registry",

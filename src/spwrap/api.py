@@ -18,8 +18,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from spwrap.config import ResolvedConfig, load_config, resolve
-from spwrap.config_tree import load_file, merge, normalize, parse_overrides
+from spwrap.config.schema import ResolvedConfig, load_config, resolve
+from spwrap.config.tree import load_file, merge, normalize, parse_overrides
 from spwrap.errors import ConfigError
 from spwrap.registry import Registry, get_registry
 from spwrap.training import launch
@@ -47,7 +47,7 @@ def run(
             named ``parallel_env`` or ``env``, a ``ParallelEnv`` subclass, or
             ``functools.partial`` of one with keyword arguments. The run records it as
             ``env=pettingzoo env.module=MODULE:NAME env.kwargs=...`` (see
-            :mod:`spwrap.envref`), so ``spwrap resume``, ``tournament``, ``report`` and
+            :mod:`spwrap.env.envref`), so ``spwrap resume``, ``tournament``, ``report`` and
             ``play`` rebuild it by name.
         teams: team -> agent ids or glob patterns (``teams.<team>=`` of the config),
             needed with ``env_fn``; their order is the order the teams train in.
@@ -74,7 +74,7 @@ def _load_with_env(
 ) -> ResolvedConfig:
     """The config of :func:`run` with ``env_fn`` and ``teams`` under the file and the
     overrides (which may not name another env)."""
-    from spwrap.envref import env_ref
+    from spwrap.env.envref import env_ref
 
     lib: dict[str, Any] = {}
     if env_fn is not None:
@@ -136,13 +136,13 @@ def sweep(
 
     Every run is a normal run directory under the sweep's folder; finished runs are skipped,
     interrupted ones resumed. A failed run does not raise: it is in the result's ``failed``.
-    See :func:`spwrap.sweep.run_sweep` and ``docs/scale.md``.
+    See :func:`spwrap.sweep.driver.run_sweep` and ``docs/scale.md``.
 
     Example:
         >>> res = sweep(["env=toy", "seed=0,1", "rounds=2", "sweep_dir=/tmp/s"])  # doctest: +SKIP
         >>> [(r.name, r.status) for r in res.rows]  # doctest: +SKIP
     """
-    from spwrap import sweep as sweeps
+    from spwrap.sweep import driver as sweeps
 
     return sweeps.sweep(args, config_file, display, registry, progress)
 
@@ -242,10 +242,10 @@ def export(
     registry: Registry | None = None,
 ) -> Any:
     """A version's deterministic policy as an ONNX model (``spwrap export RUN team=prey``);
-    needs the ``onnx`` extra. Returns the written :class:`~spwrap.export.ExportedModel` list.
+    needs the ``onnx`` extra. Returns the written :class:`~spwrap.policies.export.ExportedModel` list.
 
-    See :func:`spwrap.export.export`.
+    See :func:`spwrap.policies.export.export`.
     """
-    from spwrap import export as onnx_export
+    from spwrap.policies import export as onnx_export
 
     return onnx_export.export(run_dir, options, registry)

@@ -101,7 +101,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
     def _opponent_groups(self) -> dict[str, list[tuple[Opponent, np.ndarray]]]:
         """Per opponent team: (opponent, the copies it plays), rebuilt only after a pick.
 
-        The rule of :class:`~spwrap.opponents.OpponentBatch` (ONE ``act()`` per distinct
+        The rule of :class:`~spwrap.env.opponents.OpponentBatch` (ONE ``act()`` per distinct
         opponent), in the form a batched core needs: the observations are already one
         ``(B, N, *obs)`` array, so a group is an index of copies that slices its rows out
         (``np.ix_``) and writes its actions back in one assignment, and the groups change

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from spwrap.env_wrappers import WrapperSpec, apply_wrappers
+from spwrap.env.wrappers import WrapperSpec, apply_wrappers
 from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import EnvError, SpwrapError, TeamSpecError
 from spwrap.params import PluginParams
@@ -29,7 +29,7 @@ from spwrap.teams import EpisodeResult, OutcomeRule, TeamSpec, higher_return
 class OpponentSource(Protocol):
     """Hands out the opponent that plays a team for the next episode (or rollout): what a
     self-play VecEnv draws its opponents from. :class:`FixedOpponents` always hands out the
-    same ones; a learner's opponent pool (:class:`~spwrap.pool.ArchivePool`) draws versions
+    same ones; a learner's opponent pool (:class:`~spwrap.policies.pool.ArchivePool`) draws versions
     from the archive with its samplers."""
 
     def pick(self, team: str) -> tuple[str, Opponent]:

@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from spwrap.env.opponents import OpponentBatch
 from spwrap.envcopy import (
     EnvCopy,
     OpponentSource,
@@ -23,7 +24,6 @@ from spwrap.envcopy import (
     zeros_like_space,
 )
 from spwrap.errors import EnvError, TeamSpecError
-from spwrap.opponents import OpponentBatch
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 

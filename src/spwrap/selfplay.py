@@ -24,6 +24,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from spwrap.env.opponents import OpponentBatch
 from spwrap.envcopy import (
     EnvCopy,
     OpponentSource,
@@ -36,7 +37,6 @@ from spwrap.envcopy import (
     zeros_like_space,
 )
 from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
-from spwrap.opponents import OpponentBatch
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 Switch = Literal["episode", "rollout"]
@@ -119,7 +119,7 @@ class SelfPlayVecEnv(VecEnv):
 
     def _opponent_actions(self) -> list[dict[str, Any]]:
         """Actions of every living opponent agent, per copy: ONE act() call per distinct
-        opponent across all copies (:class:`~spwrap.opponents.OpponentBatch`)."""
+        opponent across all copies (:class:`~spwrap.env.opponents.OpponentBatch`)."""
         batch = OpponentBatch[tuple[int, str]]()
         for c, m in enumerate(self.matches):
             for _, agent, opp in m.opponent_agents():

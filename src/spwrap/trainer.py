@@ -9,7 +9,7 @@ The parts, each in :mod:`spwrap.training`: :mod:`~spwrap.training.parts` (what a
 of, and its seats: one learner each), :mod:`~spwrap.training.phase` (one learner's phase,
 here or on a worker), :mod:`~spwrap.training.schedule` (the phases in order, grouped, and
 where they run), :mod:`~spwrap.training.ledger` (what the run has committed, and committing
-a phase) and :mod:`~spwrap.training.rundir` (the directory: lock, store, cleaning after a
+a phase) and :mod:`~spwrap.storage.rundir` (the directory: lock, store, cleaning after a
 kill, logs). The :class:`Trainer` here builds the seats, hands each phase to
 :func:`~spwrap.training.phase.train_phase` (in this process, or on workers for the P phases
 of one team in one round) and commits the results in population order: the run is bit for
@@ -28,11 +28,12 @@ import time
 from collections.abc import Iterator
 from typing import Any, Protocol
 
-from spwrap.config import ResolvedConfig
+from spwrap.config.schema import ResolvedConfig
 from spwrap.errors import RunStateError
-from spwrap.evaluation.ratings import OnlineElo
+from spwrap.evaluation.ratings.elo import OnlineElo
 from spwrap.executors.tasks import TaskFailed
 from spwrap.storage.archive import Archive
+from spwrap.storage.rundir import METRIC_FIELDS, RunDirectory
 from spwrap.storage.store import RunStore
 from spwrap.threads import one_blas_thread
 from spwrap.training import online_gauntlet
@@ -44,7 +45,6 @@ from spwrap.training.phase import (
     run_phase_task,
     train_phase,
 )
-from spwrap.training.rundir import METRIC_FIELDS, RunDirectory
 from spwrap.training.schedule import (
     InProcess,
     Phase,

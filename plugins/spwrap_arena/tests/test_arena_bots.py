@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from spwrap.envpack import Opponent
-from spwrap.policies import RandomOpponent
+from spwrap.policies.frozen import RandomOpponent
 from spwrap.testing import check_env_pack, check_scripted_bots
 from spwrap_arena.plugin import ArenaPack
 

@@ -59,7 +59,7 @@ def test_batched_vec_env_equals_per_copy_vec_env(learner, n_pred, n_prey):
 
 def test_trainer_uses_the_batched_core(tmp_path):
     from spwrap import api
-    from spwrap.config import load_config
+    from spwrap.config.schema import load_config
     from spwrap.trainer import Trainer
 
     cfg = load_config(

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from spwrap.envpack import Opponent
-from spwrap.policies import RandomOpponent
+from spwrap.policies.frozen import RandomOpponent
 from spwrap.testing import check_scripted_bots
 from spwrap_drones.bots import DroneBot
 from spwrap_drones.plugin import BOT_KEYS, DronesPack

@@ -12,7 +12,7 @@ import pytest
 
 from spwrap.envpack import Opponent
 from spwrap.errors import ConfigError
-from spwrap.policies import RandomOpponent
+from spwrap.policies.frozen import RandomOpponent
 from spwrap.testing import check_env_pack, check_scripted_bots
 from spwrap_mpe.bots import MpeBot
 from spwrap_mpe.plugin import MpeTagPack

@@ -3,7 +3,7 @@
 ``latest``, ``uniform``, ``delta_uniform``, ``cyclic``, ``reverse_cyclic``, ``gauss``,
 ``pfsp``, ``competitive``, and over a base sampler ``ensemble`` and ``population``; every
 one also mixes in the newest version (``latest_ratio``) and the env pack's scripted bots
-(``scripted``, ``scripted_ratio``: the pool plays them, see :mod:`spwrap.pool`). They
+(``scripted``, ``scripted_ratio``: the pool plays them, see :mod:`spwrap.policies.pool`). They
 register through ``spwrap_register_samplers``, the hook a third-party package uses
 (``DEFAULT_PLUGINS`` in :mod:`spwrap.registry`).
 """

@@ -4,7 +4,7 @@ SAC, and of any SB3-style algorithm with an MLP policy (sb3-contrib's TRPO and T
 :class:`SB3Learner` wraps an SB3 model: on-policy algorithms with an ``ActorCriticPolicy``
 (PPO, TRPO, A2C) and off-policy ones with a squashed-gaussian actor (SAC, TQC). It adapts
 spwrap's :class:`~spwrap.backends.LearnCallbacks` to an SB3 ``BaseCallback``, exports the
-acting network as :class:`~spwrap.policies.FrozenPolicy` tensors, and saves its full state
+acting network as :class:`~spwrap.policies.frozen.FrozenPolicy` tensors, and saves its full state
 as safetensors and JSON (never pickle) in the format of :mod:`spwrap.builtin.sb3_checkpoint`,
 whose :func:`~spwrap.builtin.sb3_checkpoint.load_learner` reads it back after checking
 every file's sha256. PPO and SAC themselves are made in :mod:`spwrap.builtin.sb3_algos`.
@@ -48,8 +48,8 @@ from spwrap.builtin.sb3_checkpoint import (
     take_tensor,
 )
 from spwrap.errors import ArchiveError, ConfigError
-from spwrap.normalize import ObsNormalizer, restore_vecnormalize, vecnormalize_state
-from spwrap.policies import FrozenPolicy, make_arch
+from spwrap.policies.frozen import FrozenPolicy, make_arch
+from spwrap.policies.normalize import ObsNormalizer, restore_vecnormalize, vecnormalize_state
 from spwrap.storage.archive import atomic_write
 
 _ACTIVATIONS: dict[str, type[th.nn.Module]] = {

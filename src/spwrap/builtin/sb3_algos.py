@@ -18,7 +18,7 @@ from spwrap.backends import rollout_length
 from spwrap.builtin.sb3 import SB3Learner, mlp_policy_kwargs
 from spwrap.builtin.sb3_checkpoint import load_learner
 from spwrap.builtin.sb3_params import PPOParams, SACParams
-from spwrap.running_stats import batch_moments
+from spwrap.policies.running_stats import batch_moments
 
 
 def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
@@ -43,7 +43,7 @@ def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict
 
 class _RunningMeanStd(RunningMeanStd):
     """SB3's running statistics with the batch moments computed in one pass
-    (:func:`spwrap.running_stats.batch_moments`: the same values as ``np.mean``/``np.var``)."""
+    (:func:`spwrap.policies.running_stats.batch_moments`: the same values as ``np.mean``/``np.var``)."""
 
     def update(self, arr: np.ndarray) -> None:
         mean, var = batch_moments(arr)

@@ -9,8 +9,8 @@ from typing import Literal
 
 from pydantic import Field
 
-from spwrap.normalize import CLIP_OBS, CLIP_REWARD
 from spwrap.params import PluginParams
+from spwrap.policies.normalize import CLIP_OBS, CLIP_REWARD
 
 Activation = Literal["tanh", "relu", "elu"]
 

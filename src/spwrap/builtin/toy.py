@@ -9,7 +9,7 @@ otherwise the first catch ends it. At ``max_cycles`` the prey win.
 Observations are asymmetric on purpose: a predator sees its position, every prey's position,
 the time fraction and a bias (``n_prey + 3`` values); a prey sees its position, every
 predator's position and the time fraction (``n_predators + 2`` values). Reward: the thesis
-scheme (:func:`spwrap.rewards.thesis_rewards`).
+scheme (:func:`spwrap.env.rewards.thesis_rewards`).
 """
 
 from __future__ import annotations
@@ -22,11 +22,11 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
+from spwrap.env.rewards import thesis_rewards
 from spwrap.envcopy import space_shape
 from spwrap.envpack import EnvPack
 from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
-from spwrap.rewards import thesis_rewards
 from spwrap.teams import TeamSpec
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from spwrap.errors import ConfigError, reading_runs
-from spwrap.evaluation.evalrun import EvalRun
+from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.options import (
     CrosstestOptions,
     GauntletOptions,
@@ -38,7 +38,7 @@ def _open(
 def _workers(opts: Any) -> Iterator[None]:
     """The matches played inside go to the workers ``opts`` names (``executor=``), started
     when the first episode is to be played and stopped on the way out."""
-    from spwrap.evaluation.workers import Workers, playing_on
+    from spwrap.evaluation.engine.workers import Workers, playing_on
 
     workers = Workers.of(opts)
     with ExitStack() as stack:
@@ -160,8 +160,8 @@ def report(
         options: tournament and crosstest options, and ``out=FOLDER`` (default: the first run,
             or the sweep).
     """
-    from spwrap.evaluation.report import build_report, check_output_folder
-    from spwrap.sweep_spec import is_sweep
+    from spwrap.evaluation.report.runs import build_report, check_output_folder
+    from spwrap.sweep.spec import is_sweep
 
     opts = parse_options(options, ReportOptions, "report")
     if not run_dirs:
@@ -186,8 +186,8 @@ def _sweep_report(
 ) -> Any:
     """The report of a sweep's finished runs (those left out are noted in it)."""
     from spwrap.evaluation.grouped import finished_runs, open_runs
-    from spwrap.evaluation.report_sweep import build_sweep_report
-    from spwrap.sweep_spec import load_sweep
+    from spwrap.evaluation.report.sweep import build_sweep_report
+    from spwrap.sweep.spec import load_sweep
 
     sweep = load_sweep(sweep_dir)
     members, notes = finished_runs(sweep)

@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 
 from spwrap.errors import ConfigError, RunStateError
-from spwrap.evaluation.evalrun import EvalRun, check_same_env
-from spwrap.evaluation.match_types import MatchResult, MatchSpec, Player
+from spwrap.evaluation.engine.evalrun import EvalRun, check_same_env
+from spwrap.evaluation.engine.match_types import MatchResult, MatchSpec, Player
+from spwrap.evaluation.engine.runner import MatchRunner
 from spwrap.evaluation.options import CrosstestOptions
-from spwrap.evaluation.runner import MatchRunner
 from spwrap.evaluation.scoring import Scorer, make_scorer, warn_identical
 from spwrap.storage.archive import atomic_write
 

@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.evaluation.evalrun import EvalRun
-from spwrap.evaluation.match_types import MatchResult, MatchSpec, Player
+from spwrap.evaluation.engine.evalrun import EvalRun
+from spwrap.evaluation.engine.match_types import MatchResult, MatchSpec, Player
+from spwrap.evaluation.engine.references import resolve_references
+from spwrap.evaluation.engine.runner import MatchRunner
 from spwrap.evaluation.options import GauntletOptions
-from spwrap.evaluation.references import resolve_references
-from spwrap.evaluation.runner import MatchRunner
 from spwrap.evaluation.scoring import make_scorer, warn_identical
 from spwrap.evaluation.tournament import picked_players, short_label
 from spwrap.storage.archive import atomic_write

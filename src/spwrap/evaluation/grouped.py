@@ -1,7 +1,7 @@
 """The crosstest of a sweep, grouped by its swept keys: which setting is better, and by how
 much, over seeds?
 
-A sweep (:mod:`spwrap.sweep_spec`) is a grid of ordinary runs. :func:`grouped_crosstest`
+A sweep (:mod:`spwrap.sweep.spec`) is a grid of ordinary runs. :func:`grouped_crosstest`
 crosstests every finished run of it (:mod:`.crosstest`; matches cached per run as always),
 then groups the runs by the values of the swept keys other than ``seed`` (one group per
 sampler in a ``sampler x seed`` grid):
@@ -38,12 +38,12 @@ import numpy as np
 
 from spwrap.errors import RunStateError, reading_runs
 from spwrap.evaluation.crosstest import CrosstestResult, run_crosstest
-from spwrap.evaluation.evalrun import EvalRun
+from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.options import CrosstestOptions, parse_options
 from spwrap.evaluation.stats import MeanCI, mean_ci
 from spwrap.storage.archive import atomic_write
 from spwrap.storage.store import RunStore
-from spwrap.sweep_spec import SWEEP_FILE, Sweep, SweepRun, load_sweep
+from spwrap.sweep.spec import SWEEP_FILE, Sweep, SweepRun, load_sweep
 
 __all__ = [
     "GroupStats",
@@ -329,7 +329,7 @@ def grouped_crosstest(
     than ``seed``; saved to ``SWEEP/crosstest.json``.
 
     Args:
-        sweep: a :class:`~spwrap.sweep_spec.Sweep` or its directory.
+        sweep: a :class:`~spwrap.sweep.spec.Sweep` or its directory.
         options: crosstest options, ``episodes=3 search_radius=3 seed=0 deterministic=true
             metric=win n_envs=64``.
         registry: plugins (the process-wide registry by default).

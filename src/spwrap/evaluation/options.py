@@ -12,8 +12,8 @@ from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from spwrap.config_tree import parse_value, set_dotted
-from spwrap.config_validation import validate_model
+from spwrap.config.tree import parse_value, set_dotted
+from spwrap.config.validation import validate_model
 from spwrap.errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)
@@ -75,7 +75,7 @@ class MatchOptions(_Options):
 
 class ExecutorOptions(_Options):
     """Where the matches are played (``tournament``, ``crosstest``); the command opens
-    :meth:`spwrap.evaluation.matches.Workers.of` these and plays inside ``playing_on``."""
+    :meth:`spwrap.evaluation.engine.Workers.of` these and plays inside ``playing_on``."""
 
     executor: Literal["local", "ray", None] = Field(
         None,

@@ -23,8 +23,8 @@ import numpy as np
 
 from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, describe_exception, nonfinite_kind
 from spwrap.errors import ConfigError, EnvError, SpwrapError
-from spwrap.evaluation.evalrun import EvalRun
-from spwrap.evaluation.match_types import Player
+from spwrap.evaluation.engine.evalrun import EvalRun
+from spwrap.evaluation.engine.match_types import Player
 from spwrap.storage.archive import atomic_write
 
 

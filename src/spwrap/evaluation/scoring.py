@@ -1,7 +1,7 @@
 """The normalised performance P of a team in a match, and the notice of matches whose
 episodes were all one episode.
 
-:class:`Scorer` turns a :class:`~.match_types.MatchResult` into the performance P in [0, 1]
+:class:`Scorer` turns a :class:`~.engine.match_types.MatchResult` into the performance P in [0, 1]
 that tournaments, crosstests and the gauntlet compare (thesis 3.3).
 """
 
@@ -13,10 +13,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from spwrap.errors import ConfigError
-from spwrap.evaluation.match_types import MatchResult
+from spwrap.evaluation.engine.match_types import MatchResult
 
 if TYPE_CHECKING:
-    from spwrap.evaluation.evalrun import EnvContext
+    from spwrap.evaluation.engine.evalrun import EnvContext
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 :func:`mean_ci` gives a :class:`MeanCI`: ``mean +- t((1 + level) / 2, n - 1) * sd / sqrt(n)``
 (``sd`` the sample standard deviation); with one value (n = 1) the interval is undefined and
 shown as such. The grouped crosstest of a sweep (:mod:`.grouped`), the sweep's report
-(:mod:`.report_sweep`) and its results page (:mod:`.results_page`) summarise seeds with it.
+(:mod:`.report.sweep`) and its results page (:mod:`.results.page`) summarise seeds with it.
 
 Example:
     >>> s = mean_ci([0.1, 0.3, 0.2])

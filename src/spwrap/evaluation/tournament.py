@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 
 from spwrap.errors import RunStateError
-from spwrap.evaluation.evalrun import EvalRun
-from spwrap.evaluation.match_types import MatchResult, MatchSpec, Player
+from spwrap.evaluation.engine.evalrun import EvalRun
+from spwrap.evaluation.engine.match_types import MatchResult, MatchSpec, Player
+from spwrap.evaluation.engine.runner import MatchRunner
 from spwrap.evaluation.options import TournamentOptions
-from spwrap.evaluation.runner import MatchRunner
 from spwrap.evaluation.scoring import make_scorer, warn_identical
 from spwrap.storage.archive import atomic_write
 

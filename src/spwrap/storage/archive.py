@@ -22,7 +22,7 @@ import numpy as np
 import safetensors.numpy
 
 from spwrap.errors import ArchiveError
-from spwrap.policies import FrozenPolicy, arch_metadata
+from spwrap.policies.frozen import FrozenPolicy, arch_metadata
 from spwrap.storage.store import RunStore, VersionInfo
 from spwrap.trust import inside
 
@@ -137,7 +137,7 @@ class Archive:
         vid = version_id(team, population, idx)
         rel = Path("archive") / team / f"{vid}.safetensors"
         # Weights as float32 (what inference uses); a version's normalisation statistics
-        # (``obs_rms.*``, spwrap.normalize) stay float64, as the learner kept them.
+        # (``obs_rms.*``, spwrap.policies.normalize) stay float64, as the learner kept them.
         arrays = {
             k: np.ascontiguousarray(v, dtype=np.float64 if k.startswith(STATS) else np.float32)
             for k, v in tensors.items()

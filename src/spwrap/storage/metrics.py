@@ -1,7 +1,7 @@
 """``RUN/metrics.csv``, the run's human-readable training log, written and read here only.
 
 One row per committed phase of ``spwrap run`` (in commit order) or per trained version of a
-:class:`~spwrap.wrapper.SelfPlayWrapper` (in round and team order), columns
+:class:`~spwrap.wrapper.selfplay_wrapper.SelfPlayWrapper` (in round and team order), columns
 :data:`METRIC_FIELDS` (plus the online gauntlet's ``gauntlet_<reference>`` with
 ``eval_every``). An empty cell is a value not measured; ``nan`` a rate over no episode.
 The file is rebuilt whole from ``run.db`` when a run is reopened, so it always matches the

@@ -16,7 +16,7 @@ from spwrap.backends import BackendSpec, LearnCallbacks, Learner
 from spwrap.envcopy import FixedOpponents
 from spwrap.errors import RunStateError
 from spwrap.params import PluginParams
-from spwrap.policies import FrozenPolicy, RandomOpponent
+from spwrap.policies.frozen import FrozenPolicy, RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.testing.envpacks import space_shape
 
@@ -95,7 +95,7 @@ def check_backend(
 
     A learner made by ``spec.make_learner`` satisfies :class:`~spwrap.backends.Learner`;
     it learns ``steps`` timesteps calling its callbacks in order; its export is a copy (not
-    the live weights) that :class:`~spwrap.policies.FrozenPolicy` loads and acts with, one
+    the live weights) that :class:`~spwrap.policies.frozen.FrozenPolicy` loads and acts with, one
     action per row inside the action space; its metrics are numbers; ``save`` writes files
     under the root (none of them pickle or zip) and returns their true sha256;
     ``spec.load_learner`` refuses with a

@@ -20,7 +20,7 @@ from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.envcopy import FixedOpponents
 from spwrap.envpack import EnvPack, Opponent
 from spwrap.gym_view import SelfPlayEnv
-from spwrap.policies import RandomOpponent
+from spwrap.policies.frozen import RandomOpponent
 from spwrap.selfplay import SelfPlayVecEnv
 
 

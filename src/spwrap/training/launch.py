@@ -1,6 +1,6 @@
 """A run trained from its config, or resumed from its directory, in this process: what
 ``spwrap run`` and ``spwrap resume`` do under :mod:`spwrap.api`, and what each task of a sweep
-(:func:`spwrap.sweep.train_run`) does on its worker.
+(:func:`spwrap.sweep.driver.train_run`) does on its worker.
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from spwrap.config import RESUMABLE_KEYS, ResolvedConfig
-from spwrap.config_tree import parse_overrides
+from spwrap.config.schema import RESUMABLE_KEYS, ResolvedConfig
+from spwrap.config.tree import parse_overrides
 from spwrap.errors import ConfigError, RunStateError
 from spwrap.registry import Registry
 
@@ -29,8 +29,8 @@ def load_run_config(
     run_dir: str | Path, overrides: Sequence[str] = (), registry: Registry | None = None
 ) -> ResolvedConfig:
     """``RUN/config.yaml`` resolved, with the ``overrides`` a resume may make
-    (:data:`~spwrap.config.RESUMABLE_KEYS`)."""
-    from spwrap.runinfo import open_run_config
+    (:data:`~spwrap.config.schema.RESUMABLE_KEYS`)."""
+    from spwrap.storage.runinfo import open_run_config
 
     extra = parse_overrides(overrides)
     bad = [k for k in extra if k not in RESUMABLE_KEYS]
@@ -55,9 +55,9 @@ def resume(
 
 
 def refuse_wrapper_run(run_dir: Path) -> None:
-    """A run a :class:`~spwrap.wrapper.SelfPlayWrapper` made has no trainer phases: resume
+    """A run a :class:`~spwrap.wrapper.selfplay_wrapper.SelfPlayWrapper` made has no trainer phases: resume
     would start it over and drop its versions."""
-    from spwrap.wrapper_run import ORIGIN, made_by
+    from spwrap.storage.wrapper_run import ORIGIN, made_by
 
     if not (run_dir / "run.db").is_file():
         return  # the trainer says what is wrong

@@ -16,9 +16,9 @@ from collections.abc import Callable, Iterable
 from dataclasses import replace
 from typing import Any
 
-from spwrap.evaluation.ratings import OnlineElo
-from spwrap.outcomes import WinStats, count_outcome, summarize, win_stats
-from spwrap.pool import ENSEMBLE_SEP
+from spwrap.evaluation.ratings.elo import OnlineElo
+from spwrap.policies.outcomes import WinStats, count_outcome, summarize, win_stats
+from spwrap.policies.pool import ENSEMBLE_SEP
 from spwrap.storage.archive import Archive, utc_now
 from spwrap.storage.store import EpisodeRow, RunStore
 from spwrap.training.parts import Seat
@@ -142,7 +142,7 @@ class Ledger:
             for o in outcomes
         ]
         if res.match_rows:  # the online tournament's matches, into the evaluation cache
-            from spwrap.evaluation.matches import save_results
+            from spwrap.evaluation.engine import save_results
 
             save_results(self.store, res.match_env, [row[1:] for row in res.match_rows])
         with self.store.transaction() as conn:

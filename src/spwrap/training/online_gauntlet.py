@@ -34,7 +34,7 @@ def due(round: int, eval_every: int | None) -> bool:
 
 def references(pack: EnvPack, params: Any) -> list[str]:
     """The reference names of every team's gauntlet: ``random`` and the pack's bots."""
-    from spwrap.evaluation.references import RANDOM
+    from spwrap.evaluation.engine.references import RANDOM
 
     return [RANDOM, *pack.scripted_opponents(params)]
 
@@ -53,9 +53,9 @@ def measured(metrics: dict[str, Any]) -> bool:
 def play(run_dir: Path, store: RunStore, version_id: str, episodes: int) -> dict[str, float]:
     """The gauntlet of one committed version: ``{"gauntlet_<reference>": win rate}``; its
     new matches are stored in the cache through ``store`` (the run's writer)."""
-    from spwrap.evaluation.cache import save_results
+    from spwrap.evaluation.engine import EvalRun
+    from spwrap.evaluation.engine.cache import save_results
     from spwrap.evaluation.gauntlet import version_gauntlet
-    from spwrap.evaluation.matches import EvalRun
 
     with EvalRun(run_dir, defaults=True) as run:
         rates, rows, fingerprint = version_gauntlet(run, version_id, episodes)

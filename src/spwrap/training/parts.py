@@ -18,12 +18,12 @@ import numpy as np
 
 from spwrap.backends import BackendSpec, Learner
 from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.batched_wrapping import wrapped_core
-from spwrap.config import PluginChoice, ResolvedConfig
+from spwrap.config.schema import PluginChoice, ResolvedConfig
+from spwrap.env.batched_wrapping import wrapped_core
 from spwrap.envcopy import make_pack_env
 from spwrap.envpack import BatchedEnv
 from spwrap.errors import ConfigError, TeamSpecError, nearest
-from spwrap.pool import ArchivePool
+from spwrap.policies.pool import ArchivePool
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.storage.archive import Archive
 from spwrap.teams import TeamSpec

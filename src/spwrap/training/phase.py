@@ -21,13 +21,13 @@ from typing import Any
 import numpy as np
 
 from spwrap.backends import LearnCallbacks
-from spwrap.config import resolve
-from spwrap.config_tree import normalize
+from spwrap.config.schema import resolve
+from spwrap.config.tree import normalize
 from spwrap.envcopy import as_env_error
 from spwrap.errors import EnvError
 from spwrap.executors.tasks import TaskFailed
-from spwrap.outcomes import WinStats
-from spwrap.pool import Pick, PickContext
+from spwrap.policies.outcomes import WinStats
+from spwrap.policies.pool import Pick, PickContext
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore, VersionInfo
 from spwrap.training.parts import RunParts, Seat
@@ -147,7 +147,7 @@ class PhaseEvaluator:
         self.env = ""
 
     def __call__(self, opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
-        from spwrap.evaluation.matches import EvalRun, MatchRunner, MatchSpec
+        from spwrap.evaluation.engine import EvalRun, MatchRunner, MatchSpec
 
         team, archive = self.team, self.archive
 

@@ -15,8 +15,8 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from spwrap.config import ResolvedConfig, RunConfig, resolve
-from spwrap.config_tree import normalize
+from spwrap.config.schema import ResolvedConfig, RunConfig, resolve
+from spwrap.config.tree import normalize
 from spwrap.errors import ConfigError
 
 #: ``(seq, round, team, population)`` of one phase.

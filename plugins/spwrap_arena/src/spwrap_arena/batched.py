@@ -26,8 +26,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
+from spwrap.env.rewards import SURVIVAL, TERMINAL
 from spwrap.errors import SpwrapError
-from spwrap.rewards import SURVIVAL, TERMINAL
 from spwrap_arena.params import ArenaParams
 from spwrap_arena.physics import (
     ARENA_SIZE,

@@ -33,7 +33,7 @@ A catch outranks a crash on the same step. The final infos carry ``winner``
 (``"predator"`` or ``"prey"``) and ``reason`` (``"catch"``, ``"crash"`` or ``"time"``) for
 every agent.
 
-**Rewards**: ``"thesis"`` (default): :func:`spwrap.rewards.thesis_rewards`, each step +1 for
+**Rewards**: ``"thesis"`` (default): :func:`spwrap.env.rewards.thesis_rewards`, each step +1 for
 the prey and -1 for the predators, at the end +10 for the winners and -10 for the losers (a
 crash counts like a catch or a time-out: the crashing team -10, the other +10).
 ``"native"``: dense distance shaping, each step every predator gets ``-d / D`` (``d`` the
@@ -59,8 +59,8 @@ import pybullet as p
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from spwrap.env.rewards import TERMINAL, thesis_rewards
 from spwrap.errors import ConfigError
-from spwrap.rewards import TERMINAL, thesis_rewards
 from spwrap_drones.arena import Arena
 from spwrap_drones.control import VelocityPID
 from spwrap_drones.crazyflie import CF2X, MotorCommand, build_drone, step_physics

@@ -4,7 +4,7 @@
 predator (``adversary_*``) touches any prey (``agent_*``), using the scenario's own collision
 test. A catch terminates every agent (the predators win); reaching ``max_cycles`` truncates
 every agent (the prey win). The final infos carry ``winner``. With ``reward="thesis"`` the
-rewards are the thesis scheme (:func:`spwrap.rewards.thesis_rewards`); with ``"native"``
+rewards are the thesis scheme (:func:`spwrap.env.rewards.thesis_rewards`); with ``"native"``
 they are simple_tag's own shaped rewards.
 """
 
@@ -17,8 +17,8 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
+from spwrap.env.rewards import thesis_rewards
 from spwrap.params import PluginParams
-from spwrap.rewards import thesis_rewards
 from spwrap_mpe import bots
 
 

@@ -9,7 +9,7 @@ the higher mean return.
 
 This is also how a run records an env made in Python: ``SelfPlayWrapper(env_fn, ...)`` and
 ``spwrap.api.run(..., env_fn=...)`` write ``env_fn`` as ``env.module=MODULE:NAME`` and
-``env.kwargs`` (:mod:`spwrap.envref`), and accept only the factories this contract calls.
+``env.kwargs`` (:mod:`spwrap.env.envref`), and accept only the factories this contract calls.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from typing import Any
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
+from spwrap.env.envref import FACTORY_NAMES as ENVREF_FACTORY_NAMES
 from spwrap.envpack import EnvPack
-from spwrap.envref import FACTORY_NAMES as ENVREF_FACTORY_NAMES
 from spwrap.errors import ConfigError
 from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
@@ -42,7 +42,7 @@ class PettingZooParams(PluginParams):
 
 
 #: Function names accepted as env factories (PettingZoo's conventions); one list with the
-#: one :mod:`spwrap.envref` records an ``env_fn`` by.
+#: one :mod:`spwrap.env.envref` records an ``env_fn`` by.
 FACTORY_NAMES = ENVREF_FACTORY_NAMES
 
 

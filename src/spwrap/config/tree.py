@@ -1,0 +1,232 @@
+"""A run's config as a plain tree, before it is checked: ``key=value`` arguments parsed,
+YAML and TOML files loaded, sources merged; flattened and dumped for the run directory.
+
+The plugin sections (:data:`PLUGIN_SECTIONS`, and each team's ``algo``) take the plugin's
+name as a plain value: :func:`normalize` expands ``sampler: uniform`` to ``sampler: {name:
+uniform}`` and ``teams.prey: 'agent_*'`` to ``teams.prey: {agents: [agent_*]}``, so that
+trees from every source merge key by key (:func:`merge`). :mod:`spwrap.config.schema` validates
+the merged tree.
+
+Example:
+    >>> parse_overrides(["rounds=2", "sampler=uniform", "algo.learning_rate=3e-4"])
+    {'rounds': 2, 'sampler': {'name': 'uniform'}, 'algo': {'learning_rate': 0.0003}}
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from spwrap.errors import ConfigError
+
+#: The top-level sections that name a plugin (``env=NAME`` for ``env.name=NAME``).
+PLUGIN_SECTIONS = ("env", "sampler", "algo")
+
+
+def parse_value(text: str) -> Any:
+    """A ``key=value`` value: int, float, bool, null, a JSON/YAML list or map, else a string."""
+    s = text.strip()
+    for conv in (int, float):
+        try:
+            return conv(s)
+        except ValueError:
+            pass
+    low = s.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low in ("null", "none", "~"):
+        return None
+    if s[:1] in "[{":
+        try:
+            return json.loads(s)
+        except json.JSONDecodeError:
+            try:
+                return yaml.safe_load(s)
+            except yaml.YAMLError:
+                pass
+    return text
+
+
+def set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
+    """Set ``a.b.c=value`` in ``tree``; a plugin name and its parameters combine in any order.
+
+    Raises:
+        ConfigError: the key goes through a single value (``rounds=1 rounds.x=1``), or a
+            single value would replace keys already set under it (``rounds.x=1 rounds=1``).
+    """
+    parts = key.split(".")
+    node = tree
+    for i, p in enumerate(parts[:-1]):
+        nxt = node.get(p)
+        if nxt is None:
+            nxt = {}
+        elif not isinstance(nxt, dict):
+            nxt = _shorthand(parts[: i + 1], nxt)
+            if not isinstance(nxt, dict):
+                where = ".".join(parts[: i + 1])
+                raise ConfigError(
+                    f"cannot set {key}: {where} is a single value "
+                    f"({where}={node[p]!r}), not a section with keys"
+                )
+        node[p] = nxt
+        node = nxt
+    old, new = node.get(parts[-1]), _shorthand(parts, value)
+    if isinstance(old, dict) and isinstance(new, dict):
+        new = merge(old, new)
+    elif isinstance(old, dict) and old and new is not None:
+        sub = next(iter(old))
+        raise ConfigError(
+            f"cannot set both {key}.{sub} and {key}={value!r}: {key} is a single "
+            f"value here, not a section with keys"
+        )
+    node[parts[-1]] = new
+
+
+def parse_overrides(args: Sequence[str]) -> dict[str, Any]:
+    """``["a.b=1", "c=x"]`` -> ``{"a": {"b": 1}, "c": "x"}`` (shorthands normalised)."""
+    tree: dict[str, Any] = {}
+    for arg in args:
+        key, sep, value = arg.partition("=")
+        key = key.strip()
+        if not sep or not key or any(not p for p in key.split(".")):
+            raise ConfigError(f"expected key=value, got {arg!r} (for example rounds=10)")
+        parts = key.split(".")
+        if not value.strip() and len(parts) == 3 and parts[0] == "teams" and parts[2] == "algo":
+            raise ConfigError(
+                f"{key} needs a backend name: {key}=NAME (see spwrap plugins), "
+                f"or leave it out to use algo"
+            )
+        set_dotted(tree, key, parse_value(value))
+    return normalize(tree)
+
+
+class DuplicateKeyError(yaml.YAMLError):
+    """A YAML mapping holds the same key twice."""
+
+    def __init__(self, key: str, first: int, second: int) -> None:
+        super().__init__(f"key {key!r} appears twice (lines {first} and {second}); keep one")
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key that appears twice in one mapping (PyYAML keeps
+    the last silently). Keys merged in by ``<<: *anchor`` may be overridden, as YAML says."""
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        self._check_keys(node, (), set())
+        return super().construct_document(node)
+
+    def _check_keys(self, node: yaml.Node, path: tuple[str, ...], seen_nodes: set[int]) -> None:
+        if id(node) in seen_nodes:
+            return
+        seen_nodes.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            for i, child in enumerate(node.value):
+                self._check_keys(child, (*path, str(i)), seen_nodes)
+        elif isinstance(node, yaml.MappingNode):
+            lines: dict[str, int] = {}
+            for key_node, value_node in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = None
+                if isinstance(key_node, yaml.ScalarNode):  # as normalize() will see it
+                    key = str(self.construct_object(key_node))
+                    line = key_node.start_mark.line + 1
+                    if key in lines:
+                        raise DuplicateKeyError(".".join((*path, key)), lines[key], line)
+                    lines[key] = line
+                self._check_keys(value_node, (*path, key or "?"), seen_nodes)
+
+
+def load_file(path: str | Path) -> dict[str, Any]:
+    """Read a YAML (``.yaml``/``.yml``) or TOML (``.toml``) config file (UTF-8)."""
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(
+            f"cannot read config file {p}: it is a directory; pass a .yaml, .yml or .toml file"
+        )
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {p}: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"config file {p} is not UTF-8 text: byte {raw[exc.start]:#04x} on "
+            f"line {line}; save it as UTF-8"
+        ) from None
+    try:
+        if p.suffix == ".toml":
+            data = tomllib.loads(text)
+        elif p.suffix in (".yaml", ".yml", ""):
+            data = yaml.load(text, Loader=UniqueKeyLoader) or {}
+        else:
+            raise ConfigError(f"config file {p} must end in .yaml, .yml or .toml")
+    except DuplicateKeyError as exc:
+        raise ConfigError(f"config file {p}: {exc}") from None
+    except (yaml.YAMLError, tomllib.TOMLDecodeError) as exc:
+        msg = str(exc).replace("\n", " ")
+        raise ConfigError(f"config file {p} is not valid: {msg}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {p} must hold a mapping of keys, got {type(data).__name__}")
+    return normalize(data)
+
+
+def _shorthand(path: Sequence[str], value: Any) -> Any:
+    """Expand ``sampler: uniform`` and ``teams.prey: 'agent_*'`` to their mapping form."""
+    if value is None or isinstance(value, dict):
+        return value
+    top = path[0]
+    if len(path) == 1 and top in PLUGIN_SECTIONS:
+        return {"name": value}
+    if top == "teams" and len(path) == 2:
+        return {"agents": value}
+    if top == "teams" and len(path) == 3 and path[2] == "algo":
+        return {"name": value}
+    return value
+
+
+def normalize(tree: Mapping[str, Any], path: tuple[str, ...] = ()) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        v = _shorthand((*path, str(k)), v)
+        if isinstance(v, dict) and not (path[:1] == ("env",) and len(path) >= 1 and k == "kwargs"):
+            v = normalize(v, (*path, str(k)))
+        if path[:1] == ("teams",) and len(path) == 1 and isinstance(v, dict):
+            agents = v.get("agents")
+            if isinstance(agents, str):
+                v["agents"] = [a.strip() for a in agents.split(",") if a.strip()]
+        out[str(k)] = v
+    return out
+
+
+def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """Deep merge; mappings merge key by key, anything else is replaced."""
+    out = dict(base)
+    for k, v in override.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def flatten(tree: Any, prefix: str = "") -> dict[str, str]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": "1"}`` (leaf values as JSON): configs compared key
+    by key."""
+    if isinstance(tree, Mapping):
+        out: dict[str, str] = {}
+        for k, v in tree.items():
+            out |= flatten(v, f"{prefix}.{k}" if prefix else str(k))
+        return out
+    return {prefix: json.dumps(tree, sort_keys=True)}
+
+
+def dump_yaml(data: Mapping[str, Any]) -> str:
+    return yaml.safe_dump(dict(data), sort_keys=False)

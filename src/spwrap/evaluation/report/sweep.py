@@ -1,0 +1,201 @@
+"""The report of a sweep (``spwrap report SWEEP``): the sweep's grid, the grouped crosstest
+(:mod:`.grouped`: mean gain per group over seeds, 95% interval, ranking), training curves
+per group (mean +- std over seeds), progress scores per group, the runs and the crosstest of
+the runs, then every run's sections (:mod:`.sections`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from spwrap.evaluation import plots
+from spwrap.evaluation.engine.evalrun import EvalRun
+from spwrap.evaluation.grouped import (
+    GroupedCrosstest,
+    group_rows,
+    run_grouped_crosstest,
+    save_grouped,
+    vs_rows,
+)
+from spwrap.evaluation.options import ReportOptions
+from spwrap.evaluation.ratings.elo import RunRatings
+from spwrap.evaluation.report.render import Section, to_html, to_markdown
+from spwrap.evaluation.report.runs import ReportResult, check_output_folder
+from spwrap.evaluation.report.sections import crosstest_section, number_text, run_sections
+from spwrap.evaluation.stats import mean_ci
+from spwrap.evaluation.tournament import TournamentResult, run_tournament
+from spwrap.storage.archive import atomic_write
+from spwrap.sweep.spec import Sweep, SweepRun
+
+
+def _values_text(values: dict[str, Any]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in values.items())
+
+
+def _progress_rows(
+    grouped: GroupedCrosstest, names: list[str], tours: Sequence[TournamentResult]
+) -> list[list[str]]:
+    """Per group and team pair: the progress scores of its runs, their mean, sd and range."""
+    by_run = {
+        n: {" vs ".join(m.teams): m.progress for m in t.matrices} for n, t in zip(names, tours)
+    }
+    pairs = list(dict.fromkeys(p for d in by_run.values() for p in d))
+    rows = []
+    for g in grouped.groups:
+        for pair in pairs:
+            vals = [by_run[n].get(pair, float("nan")) for n in g.runs]
+            ok = [v for v in vals if not np.isnan(v)]
+            if not ok:
+                rows.append([g.label, pair, "0", "-", "-", "-", ", ".join("-" for _ in vals)])
+                continue
+            st = mean_ci(ok)
+            rows.append(
+                [
+                    g.label,
+                    pair,
+                    str(st.n),
+                    f"{st.mean:.3f}",
+                    number_text(st.sd, ".3f"),
+                    f"{min(ok):.3f} .. {max(ok):.3f}",
+                    ", ".join(number_text(v, ".2f") for v in vals),
+                ]
+            )
+    return rows
+
+
+def build_sweep_report(
+    sweep: Sweep,
+    members: Sequence[SweepRun],
+    runs: Sequence[EvalRun],
+    opts: ReportOptions,
+    notes: Sequence[str] = (),
+    on_episode: Callable[[int, int], None] | None = None,
+) -> ReportResult:
+    """Evaluate the finished runs of a sweep (``runs[i]`` opened from ``members[i]``) and
+    write ``report.html`` and ``report.md`` (default folder: the sweep) and
+    ``SWEEP/crosstest.json``."""
+    out = check_output_folder(opts.out) if opts.out else sweep.dir
+    # Every match first (a version that cannot be loaded fails here, before any file is
+    # written), then the figures and the report.
+    tours = [run_tournament(r, opts.as_tournament(), on_episode) for r in runs]
+    grouped = run_grouped_crosstest(sweep, members, runs, opts.as_crosstest(), notes, on_episode)
+    saved = save_grouped(grouped)
+    names = [m.name for m in members]
+    labels = [grouped.run_group[n] for n in names]
+    keys = ", ".join(grouped.group_keys)
+    sections: list[Section] = []
+    figures: list[Path] = []
+
+    sw = Section(f"Sweep {sweep.dir.name}")
+    sw.p(
+        f"Sweep directory: {sweep.dir}. {len(sweep.runs)} runs in the grid, {len(members)} "
+        f"finished and evaluated; runs are grouped by "
+        f"{keys or 'nothing (the grid sweeps only the seed): one group of every run'}."
+    )
+    for note in notes:
+        sw.p(note)
+    sw.table(
+        ["swept key", "values"],
+        [
+            [k, ", ".join(map(str, v)) if isinstance(v, list) else str(v)]
+            for k, v in sweep.grid.items()
+        ],
+    )
+    if sweep.base:
+        sw.p("Base config of every run:")
+        sw.pre(yaml.safe_dump(sweep.base, sort_keys=False))
+    sections.append(sw)
+
+    gc = Section("Grouped crosstest")
+    gc.p(
+        "A run's score is its mean total gain against every other run of the sweep "
+        "(gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams); "
+        "a group's mean gain is the mean of its runs' scores (its seeds), with the 95% "
+        "Student-t interval mean +- t(0.975, n-1) * sd / sqrt(n) (undefined for n = 1). "
+        "Groups are ranked by mean gain; intervals that overlap do not separate the groups."
+    )
+    gc.table(*group_rows(grouped))
+    if len(grouped.groups) > 1:
+        gc.p(
+            "Mean total gain of the row group's runs against the column group's runs "
+            "(> 0: the row group is stronger)."
+        )
+        gc.table(*vs_rows(grouped))
+    cr = grouped.crosstest
+    gc.p(f"{cr.played} episodes played now, {cr.cached} from the cache; saved: {saved}.")
+    sections.append(gc)
+
+    cu = Section("Training curves per group")
+    paths = plots.group_curves([r.dir for r in runs], labels, out / "figures")
+    cu.p(
+        "From each run's metrics.csv: mean over the runs (seeds) of each group per round, "
+        "with a band of +- one standard deviation."
+    )
+    titles = dict(plots.GROUP_CURVES)
+    for p_ in paths:
+        key = p_.stem.removeprefix("sweep_")
+        cu.img(p_, f"{titles.get(key, key)} per group, mean +- std over seeds")
+    if not paths:
+        cu.p("No run has a metrics.csv: no curves.")
+    figures += paths
+    sections.append(cu)
+
+    pr = Section("Progress scores per group")
+    pr.p(
+        f"Each run's master tournament progress score (share of cells won by the version "
+        f"trained later; ideal 1; every={opts.every}, {opts.episodes} episodes a cell), "
+        f"their mean, standard deviation and range per group."
+    )
+    pr.table(
+        ["group", "teams", "n", "mean", "sd", "range", "runs"],
+        _progress_rows(grouped, names, tours),
+    )
+    sections.append(pr)
+
+    rs = Section("Runs")
+    rows = []
+    for m, tres in zip(members, tours):
+        prog = ", ".join(number_text(mx.progress, ".2f") for mx in tres.matrices)
+        rel = os.path.relpath(m.dir, out)
+        rows.append(
+            [
+                m.name,
+                grouped.run_group[m.name],
+                _values_text(m.values),
+                f"{grouped.run_scores[m.name]:+.3f}",
+                prog,
+                "complete",
+                rel + "/",
+            ]
+        )
+    left = {r.name for r in sweep.runs} - set(names)
+    for r in sweep.runs:
+        if r.name in left:
+            rows.append([r.name, "-", _values_text(r.values), "-", "-", "left out", "-"])
+    rs.table(["run", "group", "values", "score", "progress", "status", "folder"], rows)
+    rs.p(
+        "Each evaluated run has its own sections below (config, curves, tournament, "
+        "ratings, sampling, an episode)."
+    )
+    sections.append(rs)
+    sections.append(crosstest_section(cr, by_sampler=False, title="Crosstest of the runs"))
+
+    played = cr.played
+    rats: list[RunRatings] = []
+    for run, tres in zip(runs, tours):
+        secs, rr, figs = run_sections(run, opts, run.name, tres)
+        sections += secs
+        figures += figs
+        rats.append(rr)
+        played += tres.played
+    title = f"spwrap report: sweep {sweep.dir.name}"
+    html_path, md_path = out / "report.html", out / "report.md"
+    atomic_write(html_path, to_html(title, sections).encode())
+    atomic_write(md_path, to_markdown(title, sections, out).encode())
+    return ReportResult(html_path, md_path, figures, tours, rats, cr, played, grouped)

@@ -1,0 +1,2 @@
+"""A sweep's results page: evaluated (:mod:`.evaluate`), its figures (:mod:`.figures`) and
+written (:mod:`.page`)."""

@@ -1,0 +1,363 @@
+"""Writing the results page of a sweep (``OUT/results.md``, ``OUT/figures/``) from a
+:class:`~.results.SweepEvaluation`; every number on it comes from that evaluation (the
+figures: :mod:`.figures`).
+
+Numbers are shown with 3 decimals and intervals as ``[lo, hi]`` (95% Student t over the
+seeds of a group, :func:`~.stats.mean_ci`). The page carries no date or timing of its own
+making, so regenerating it from the same sweep gives the same text.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from spwrap.evaluation.results.evaluate import SweepEvaluation, machine_info
+from spwrap.evaluation.results.figures import (
+    gauntlet_figures,
+    heatmap_figure,
+    late_match_gif,
+    showcase_run,
+    teams_references,
+)
+from spwrap.evaluation.stats import MeanCI, mean_ci
+from spwrap.storage.archive import atomic_write
+
+__all__ = ["ResultsPage", "fmt", "fmt_ci", "write_results"]
+
+
+@dataclass
+class ResultsPage:
+    markdown: Path
+    figures: list[Path] = field(default_factory=list)
+
+
+def fmt(x: float | None) -> str:
+    """``0.125`` (3 decimals), ``-`` for a missing value."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return f"{x:.3f}"
+
+
+def fmt_ci(s: MeanCI, bounds: tuple[float, float] | None = None) -> str:
+    """``[0.100, 0.300]``; ``undefined (n=1)`` for a single run. With ``bounds`` (the range
+    of a rate, ``(0, 1)``) the interval is clipped to it: a Student-t interval over three
+    seeds can reach past what the value can be."""
+    iv = s.interval
+    if iv is None:
+        return "undefined (n=1)"
+    lo, hi = iv
+    if bounds is not None:
+        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
+    return f"[{lo:.3f}, {hi:.3f}]"
+
+
+#: The range of a win rate and of a progress score.
+RATE = (0.0, 1.0)
+
+
+def _cell(text: Any) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    out = ["| " + " | ".join(map(_cell, header)) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(map(_cell, r)) + " |" for r in rows]
+    return out + [""]
+
+
+def _opts_text(opts: Mapping[str, Any], keys: Sequence[str]) -> str:
+    def text(v: Any) -> str:
+        if isinstance(v, bool):
+            return str(v).lower()
+        return ",".join(map(str, v)) if isinstance(v, list | tuple) else str(v)
+
+    shown = [f"{k}={text(opts[k])}" for k in keys if k in opts and opts[k] is not None]
+    env = opts.get("env") or {}
+    shown += [f"env.{k}={text(v)}" for k, v in env.items()] or ["no env overrides"]
+    return ", ".join(shown)
+
+
+def _gauntlet_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
+    header = ["group", "team", "reference", "first", "peak", "last", "last 95% CI"]
+    rows = []
+    for label, runs in ev.group_runs().items():
+        for team, refs in teams_references(ev):
+            for ref in refs:
+                first, peak, last = [], [], []
+                for name in runs:
+                    d = ev.gauntlets[name].as_dict()["teams"][team]["references"][ref]
+                    w = d["win_rate"]
+                    first.append(w[0])
+                    peak.append(max(w))
+                    last.append(w[-1])
+                s = mean_ci(last)
+                rows.append(
+                    [
+                        label,
+                        team,
+                        ref,
+                        fmt(float(np.mean(first))),
+                        fmt(float(np.mean(peak))),
+                        fmt(s.mean),
+                        fmt_ci(s, RATE),
+                    ]
+                )
+    return header, rows
+
+
+# --- the page -------------------------------------------------------------------------------
+def _progress_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
+    header = ["group", "teams", "n", "mean", "95% CI", "runs"]
+    rows = []
+    for label, runs in ev.group_runs().items():
+        pairs: dict[str, list[float]] = {}
+        for name in runs:
+            for m in ev.tournaments[name].matrices:
+                pairs.setdefault(" vs ".join(m.teams), []).append(m.progress)
+        for pair, vals in pairs.items():
+            ok = [v for v in vals if not math.isnan(v)]
+            s = mean_ci(ok) if ok else None
+            rows.append(
+                [
+                    label,
+                    pair,
+                    str(len(ok)),
+                    fmt(s.mean if s else None),
+                    fmt_ci(s, RATE) if s else "-",
+                    ", ".join(fmt(v) for v in vals),
+                ]
+            )
+    return header, rows
+
+
+def _time_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
+    header = ["run", "group", "phases", "learner steps", "training s", "first to last commit s"]
+    rows = []
+    for m in ev.members:
+        r = ev.records[m.name]
+        rows.append(
+            [
+                m.name,
+                ev.grouped.run_group[m.name],
+                str(r.phases),
+                str(r.steps),
+                fmt(r.seconds),
+                fmt(r.span),
+            ]
+        )
+    recs = list(ev.records.values())
+    spans = [r.span for r in recs if r.span is not None]
+    rows.append(
+        [
+            "**all runs**",
+            "",
+            str(sum(r.phases for r in recs)),
+            str(sum(r.steps for r in recs)),
+            fmt(sum(r.seconds for r in recs)),
+            fmt(sum(spans)) if spans else "-",
+        ]
+    )
+    return header, rows
+
+
+def _crosstest_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
+    g = ev.grouped
+    header = ["rank", "group", "n", "mean gain", "95% CI"]
+    for t in g.teams:
+        header += [f"{t} gain", f"{t} 95% CI"]
+    rows = []
+    for s in g.groups:
+        row = [str(s.rank), s.label, str(len(s.runs)), fmt(s.gain.mean), fmt_ci(s.gain)]
+        for t in g.teams:
+            row += [fmt(s.team_gains[t].mean), fmt_ci(s.team_gains[t])]
+        rows.append(row)
+    return header, rows
+
+
+def _left_out(ev: SweepEvaluation, most: int = 5) -> list[str]:
+    """A line per run left out (missing, not finished), or with more than ``most`` of them
+    one line naming them (the reasons are in ``SWEEP/status.json`` and the runs)."""
+    if not ev.notes:
+        return []
+    if len(ev.notes) <= most:
+        return [f"- {n}" for n in ev.notes] + [""]
+    done = {m.name for m in ev.members}
+    left = [r.name for r in ev.sweep.runs if r.name not in done]
+    return [
+        f"Left out, missing or not finished ({len(left)} runs): {', '.join(left)}.",
+        "",
+    ]
+
+
+def _rel(path: Path, base: Path) -> str:
+    return os.path.relpath(path, base).replace(os.sep, "/")
+
+
+def write_results(
+    ev: SweepEvaluation,
+    out: str | Path,
+    command: str,
+    discussion: str | None = None,
+    registry: Any = None,
+) -> ResultsPage:
+    """Write ``OUT/results.md`` and its figures under ``OUT/figures/``.
+
+    Args:
+        ev: the sweep's evaluation (:func:`~.results.evaluate_sweep`).
+        out: the folder of the page (created when missing).
+        command: the command line that regenerates the page, shown on it.
+        discussion: markdown included verbatim under "Discussion" (already checked).
+        registry: plugins, for playing the GIF's episode.
+    """
+    out = Path(out)
+    figs = out / "figures"
+    figs.mkdir(parents=True, exist_ok=True)
+    g = ev.grouped
+    sweep = ev.sweep
+    env_name = (sweep.base.get("env") or {}).get("name", "?")
+    figures = gauntlet_figures(ev, figs)
+    shown = showcase_run(ev)
+    heat = heatmap_figure(ev, shown, figs)
+    gif, gif_line = late_match_gif(ev, shown, figs, registry)
+    figures += [heat] + ([gif] if gif else [])
+
+    L: list[str] = [
+        f"# Results: {', '.join(g.group_keys) or 'runs'} compared on {env_name}",
+        "",
+        f"Generated from the sweep `{sweep.dir.name}` by the command at the end of this page; "
+        f"every number below is computed from the sweep's run directories. Do not edit it "
+        f"by hand: regenerate it.",
+        "",
+        f"{len(ev.members)} of {len(sweep.runs)} runs of the grid are finished and "
+        f"evaluated; groups are the values of {', '.join(g.group_keys) or 'nothing'} "
+        f"(seeds pooled).",
+        "",
+    ]
+    L += _left_out(ev)
+
+    L += ["## Evaluation settings", ""]
+    L += _table(
+        ["evaluation", "settings"],
+        [
+            [
+                "gauntlet",
+                _opts_text(
+                    ev.options["gauntlet"],
+                    ["every", "episodes", "deterministic", "seed", "metric", "references"],
+                ),
+            ],
+            [
+                "tournament",
+                _opts_text(
+                    ev.options["tournament"], ["every", "episodes", "deterministic", "seed"]
+                ),
+            ],
+            [
+                "crosstest",
+                _opts_text(
+                    ev.options["crosstest"],
+                    ["episodes", "search_radius", "deterministic", "seed", "metric"],
+                ),
+            ],
+        ],
+    )
+
+    for kind, notes in ev.identical.items():
+        if notes:
+            name, msg = next(iter(notes.items()))
+            L.append(
+                f"- Identical episodes, {kind}: {len(notes)} of "
+                f"{len(ev.members) if kind != 'crosstest' else 1} evaluations noted that "
+                f"every episode of some matches was the same episode (for example {name}: "
+                f"{msg})."
+            )
+    L += ["", "## Crosstest: gain per group", ""]
+    L += [
+        "A run's score is its mean total gain against every other run of the sweep "
+        "(gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total over teams; above "
+        "zero: stronger than the others). A group's mean gain is the mean of its runs' "
+        "scores; the interval is the 95% Student-t interval over its seeds. Groups are "
+        "ranked by mean gain; overlapping intervals do not separate two groups.",
+        "",
+    ]
+    L += _table(*_crosstest_rows(ev))
+    L += [
+        "Ranking: " + "; ".join(f"{s.rank}. {s.label} ({fmt(s.gain.mean)})" for s in g.groups),
+        "",
+    ]
+    if len(g.groups) > 1:
+        labels = [s.label for s in g.groups]
+        L += ["Mean total gain of the row group's runs against the column group's:", ""]
+        L += _table(
+            ["group", *labels],
+            [[a, *["" if a == b else fmt(g.vs[a][b]) for b in labels]] for a in labels],
+        )
+
+    L += ["## Progress score per group", ""]
+    L += [
+        "Each run's master tournament progress score: the share of cells in which the "
+        "version trained later wins (1 is the ideal triangular matrix, about 0.5 no order); "
+        "mean and 95% interval over the group's seeds (Student-t, clipped to [0, 1]).",
+        "",
+    ]
+    L += _table(*_progress_rows(ev))
+
+    L += ["## Gauntlet: against fixed references", ""]
+    L += [
+        "Every picked version of each team against references that never change: a "
+        "uniformly random policy and the pack's scripted bots. The curves are the mean "
+        "over each group's seeds of the win rate of the version trained in each round; "
+        "the table gives the initial version (first), the best version of each run "
+        "(peak, mean over seeds) and the last version, with its 95% interval over seeds "
+        "(Student-t, clipped to [0, 1], the range of a win rate). Peak above last is "
+        "forgetting.",
+        "",
+    ]
+    for p in figures[: len(teams_references(ev))]:
+        L += [f"![{p.stem.replace('_', ' ')}]({_rel(p, out)})", ""]
+    L += _table(*_gauntlet_rows(ev))
+
+    m = ev.tournaments[shown].matrices[0]
+    L += ["## One run's tournament", ""]
+    L += [
+        f"Run {shown} (the best-scoring run of the best-ranked group): {m.teams[0]} win rate "
+        f"of each picked {m.teams[0]} version (x) against each {m.teams[1]} version (y); "
+        f"progress score {fmt(m.progress)}.",
+        "",
+        f"![tournament of {shown}]({_rel(heat, out)})",
+        "",
+    ]
+    L += ["## A late match", "", gif_line, ""]
+    if gif is not None:
+        L += [f"![a late match of {shown}]({_rel(gif, out)})", ""]
+
+    L += ["## Wall time and steps", ""]
+    L += [
+        "From each run's own records: phases and learner steps (every team and population) "
+        "and training seconds from metrics.csv, the time from the first to the last phase "
+        "commit from run.db. A population run trains several learners per team, so it has "
+        "more learner steps than the other runs.",
+        "",
+    ]
+    L += _table(*_time_rows(ev))
+    L += ["## Machine", "", "Where this page was generated (the runs do not record theirs):", ""]
+    L += _table(["", ""], [[k, v] for k, v in machine_info().items()])
+
+    L += ["## Sweep config", "", "Base config of every run, then the grid:", "", "```yaml"]
+    L += yaml.safe_dump({"base": sweep.base, "grid": sweep.grid}, sort_keys=False).splitlines()
+    L += ["```", ""]
+    if discussion is not None:
+        L += ["## Discussion", "", discussion.rstrip(), ""]
+    L += ["## Regenerate", "", "```bash", command, "```", ""]
+
+    md = out / "results.md"
+    atomic_write(md, "\n".join(L).encode())
+    return ResultsPage(md, figures)

@@ -1,0 +1,73 @@
+"""The sweep directory as the driver writes it: its lock, ``sweep.yaml``, ``status.json``.
+
+The driver holds ``SWEEP/sweep.lock`` (a :class:`~spwrap.storage.lock.FolderLock`), so two drivers never drive one
+sweep. :func:`prepare_dir` creates ``SWEEP`` (or adopts an empty folder, or one holding only
+the sweep's runs), takes the lock and (re)writes ``sweep.yaml``, refusing a folder that
+describes another sweep. :func:`write_status` keeps ``SWEEP/status.json`` (every run's
+status, its one-line error, its progress), written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+
+from spwrap.config.tree import dump_yaml
+from spwrap.errors import RunStateError
+from spwrap.storage.archive import atomic_write, utc_now
+from spwrap.storage.lock import FolderLock
+from spwrap.sweep.plan import check_same_sweep
+from spwrap.sweep.runs import RunRow
+from spwrap.sweep.spec import SWEEP_FILE, Sweep, is_sweep, load_sweep
+
+STATUS_FILE = "status.json"
+LOCK_FILE = "sweep.lock"
+SWEEP_BUSY = "sweep {folder} is driven by {who} (another spwrap sweep)"
+
+
+def write_status(spec: Sweep, rows: Sequence[RunRow]) -> None:
+    data = {
+        "sweep": str(spec.dir),
+        "driver_pid": os.getpid(),
+        "updated_at": utc_now(),
+        "runs": {r.name: r.as_dict() for r in rows},
+    }
+    atomic_write(spec.dir / STATUS_FILE, (json.dumps(data, indent=1) + "\n").encode())
+
+
+def prepare_dir(spec: Sweep) -> FolderLock:
+    """Create ``SWEEP``, take its lock, (re)write ``sweep.yaml``."""
+    d = spec.dir
+    if d.exists() and not is_sweep(d):
+        if not d.is_dir():
+            raise RunStateError(f"sweep_dir={d} is a file; choose a folder")
+        ours = {LOCK_FILE, STATUS_FILE, *(r.name for r in spec.runs)}  # adopted runs
+        other = [p.name for p in d.iterdir() if p.name not in ours and not p.name.startswith(".")]
+        if other:
+            raise RunStateError(
+                f"sweep_dir={d} is not a sweep (no {SWEEP_FILE}) and not "
+                f"empty ({other[0]}, ...); choose another sweep_dir="
+            )
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunStateError(f"cannot create sweep_dir={d}: {exc.strerror}") from None
+    lock = FolderLock(d, LOCK_FILE, SWEEP_BUSY)
+    lock.acquire()
+    try:
+        if is_sweep(d):  # again, under the lock
+            check_same_sweep(load_sweep(d), spec)
+        text = yaml_text(spec)
+        path = d / SWEEP_FILE
+        if not path.is_file() or path.read_text(encoding="utf-8") != text:
+            atomic_write(path, text.encode())
+    except BaseException:
+        lock.release()
+        raise
+    return lock
+
+
+def yaml_text(spec: Sweep) -> str:
+    """``sweep.yaml`` of a sweep (plain YAML; ``load_sweep`` reads it back)."""
+    return dump_yaml(spec.as_dict())
