@@ -21,13 +21,17 @@ import argparse
 import math
 import time
 import timeit
+from collections.abc import Callable
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
 from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents, all_finite
+from spwrap.envpack import BatchedEnv, Opponent
 from spwrap.policies.frozen import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
@@ -51,14 +55,17 @@ def ratio(venv, steps: int, reps: int) -> tuple[float, float, float, float]:
     fastest time per vector step with it off)."""
     rng = np.random.default_rng(0)
     space = venv.action_space
-    if hasattr(space, "n"):
-        actions = rng.integers(0, space.n, (steps, venv.num_envs))
+    actions: np.ndarray
+    if isinstance(space, gym.spaces.Discrete):
+        actions = rng.integers(0, int(space.n), (steps, venv.num_envs))
     else:
+        assert isinstance(space, gym.spaces.Box)
         actions = rng.uniform(space.low, space.high, (steps, venv.num_envs, *space.shape))
         actions = actions.astype(np.float32)
     venv.reset()
     block(venv, actions[: steps // 4])  # warm-up
-    ratios, times = [], {True: [], False: []}
+    ratios: list[float] = []
+    times: dict[bool, list[float]] = {True: [], False: []}
     for i in range(reps):
         pair = {}
         for on in (True, False) if i % 2 == 0 else (False, True):
@@ -99,7 +106,7 @@ def direct(venv, per_step_off: float) -> float:
     return best / per_step_off
 
 
-def frozen_opponent(make_venv) -> object:
+def frozen_opponent(make_venv: Callable[[], Any]) -> Opponent:
     return make_ppo(make_venv(), PPOParams(), seed=0).frozen(seed=0)
 
 
@@ -107,6 +114,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=256, help="vector steps per block")
     ap.add_argument("--reps", type=int, default=15, help="on/off pairs")
+    ap.add_argument("--tiny", action="store_true", help="2 copies only: a smoke run")
     args = ap.parse_args()
     torch.set_num_threads(1)
     reg = build_registry()
@@ -124,7 +132,8 @@ def main() -> None:
         )
         venv.close()
 
-    for pack_name, sizes in (("toy", (8, 32)), ("mpe_tag", (8, 32))):
+    sizes = (2,) if args.tiny else (8, 32)
+    for pack_name in ("toy", "mpe_tag"):
         pack = reg.env_pack(pack_name)
         params = pack.params({})
         make = lambda: pack.make_env(params)  # noqa: E731
@@ -141,19 +150,25 @@ def main() -> None:
             )
     pack = reg.env_pack("arena")
     params = pack.params({})
+
+    def batched(params: Any, copies: int) -> BatchedEnv:
+        core = pack.make_batched_env(params, copies)
+        assert core is not None, "the arena has a batched core"
+        return core
+
     probe = pack.make_env(params)
     teams = pack.team_spec(params).resolve(probe.possible_agents)
     bot = RandomOpponent(probe.action_space(teams["predator"][0]), seed=0)
     frozen = frozen_opponent(
         lambda: BatchedSelfPlayVecEnv(
-            pack.make_batched_env(params, 1), teams, "prey", FixedOpponents({"predator": bot})
+            batched(params, 1), teams, "prey", FixedOpponents({"predator": bot})
         )
     )
-    for b in (32, 128):
+    for b in (2,) if args.tiny else (32, 128):
         report(
             f"arena BatchedSelfPlayVecEnv B={b}",
             BatchedSelfPlayVecEnv(
-                pack.make_batched_env(params, b),
+                batched(params, b),
                 teams,
                 "predator",
                 FixedOpponents({"prey": frozen}),

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import numpy as np
 import pybullet as p
@@ -29,7 +30,7 @@ from spwrap_drones.env import DronesParallelEnv
 class EnvLoop:
     """The env stepped with pre-sampled random actions, resetting when an episode ends."""
 
-    def __init__(self, steps: int, **kwargs: object) -> None:
+    def __init__(self, steps: int, **kwargs: Any) -> None:
         self.env = DronesParallelEnv(**kwargs)
         rng = np.random.default_rng(0)
         shape = self.env.action_space(self.env.possible_agents[0]).shape

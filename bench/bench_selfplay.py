@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import gymnasium as gym
 import numpy as np
 
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
@@ -29,6 +30,7 @@ def rate(venv: SelfPlayVecEnv, seconds: float) -> float:
     """Env steps per second (vector steps x copies) over about ``seconds``."""
     rng = np.random.default_rng(0)
     space = venv.action_space
+    assert isinstance(space, gym.spaces.Box)  # mpe_tag's continuous actions
     venv.reset()
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
@@ -59,6 +61,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=1.0, help="per measurement")
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--tiny", action="store_true", help="E = 2 only: a smoke run")
     args = ap.parse_args()
     # Only the pack it measures: another installed plugin cannot stop the benchmark.
     pack = build_registry([mpe_plugin], autoload=False).env_pack("mpe_tag")
@@ -78,7 +81,7 @@ def main() -> None:
     raw = float(np.median([raw_rate(make(), args.seconds) for _ in range(args.reps)]))
     print(f"raw mpe_tag ParallelEnv, 1 copy: {raw:,.0f} env steps/s")
     print(f"{'E':>4} {'random opp steps/s':>20} {'frozen opp steps/s':>20} {'frozen/random':>14}")
-    for e in (1, 8, 32):
+    for e in (2,) if args.tiny else (1, 8, 32):
         rates: dict[str, list[float]] = {"random": [], "frozen": []}
         for _ in range(args.reps):
             for name, opp in (("random", random_prey), ("frozen", frozen_prey)):

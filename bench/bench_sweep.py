@@ -59,11 +59,12 @@ def main() -> None:
         default="sequential,sequential 2 threads,local,ray",
         help="which cases, comma-separated",
     )
+    ap.add_argument("--tiny", action="store_true", help="2 runs (seed=0 only): a smoke run")
     a = ap.parse_args()
     grid = [
         "env=arena",
         "sampler=uniform,latest",
-        "seed=0,1",
+        "seed=0" if a.tiny else "seed=0,1",
         f"rounds={a.rounds}",
         f"steps_per_round={a.steps}",
         "crosstest=false",
@@ -87,7 +88,10 @@ def main() -> None:
     for label in ("sequential", "ray"):
         if label in bits and "local" in bits:
             assert bits[label] == bits["local"], f"{label} trained other bits than local"
-    print(f"4 runs of arena, {a.rounds} rounds x {a.steps} steps (fastest of {a.reps}):")
+    print(
+        f"{2 if a.tiny else 4} runs of arena, {a.rounds} rounds x {a.steps} steps "
+        f"(fastest of {a.reps}):"
+    )
     for label, wall in walls.items():
         print(f"  {label:<22} {wall:6.1f} s")
     if "local" not in walls:

@@ -63,8 +63,10 @@ def raw_rollout(run: EvalRun, pairs: list[tuple], episodes: int, seed: int, copi
         for c, env in enumerate(envs):
             if obs[c] is None:
                 continue
+            players = who[c]
+            assert players is not None  # set with obs[c]
             for a in env.agents:
-                pol = who[c][team_of[a]]
+                pol = players[team_of[a]]
                 groups.setdefault(id(pol), (pol, []))[1].append((c, a))
         actions: list[dict] = [{} for _ in envs]
         for pol, members in groups.values():

@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import cast
 
 import numpy as np
 
 from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents
+from spwrap.envpack import BatchedEnv
 from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.threads import one_blas_thread
 from spwrap_arena.batched import BatchedArena
@@ -42,13 +44,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=16384)
     ap.add_argument("--reps", type=int, default=2)
     ap.add_argument("--blas-unlimited", action="store_true")
+    ap.add_argument("--tiny", action="store_true", help="n_envs = 2 only: a smoke run")
     args = ap.parse_args()
     if not args.blas_unlimited:
         one_blas_thread()  # for the whole process, as the trainer does while it trains
     print(
         f"{'n_envs':>6} {'per-copy steps/s':>17} {'batched steps/s':>16} {'batched/per-copy':>17}"
     )
-    for n in (8, 32, 128):
+    for n in (2,) if args.tiny else (8, 32, 128):
         # the opponent: a frozen (untrained) PPO predator, the same on both sides
         frozen = make_ppo(
             SelfPlayVecEnv([ArenaEnv], TEAMS, "predator", FixedOpponents({"prey": _Still()})),
@@ -61,7 +64,8 @@ def main() -> None:
             v = SelfPlayVecEnv([ArenaEnv] * n, TEAMS, "prey", pool)
             best["single"] = max(best["single"], rate(v, args.steps))
             v.close()
-            b = BatchedSelfPlayVecEnv(BatchedArena(n), TEAMS, "prey", pool)
+            core = cast(BatchedEnv, BatchedArena(n))  # its spaces are Boxes: a BatchedEnv
+            b = BatchedSelfPlayVecEnv(core, TEAMS, "prey", pool)
             best["batched"] = max(best["batched"], rate(b, args.steps))
         print(
             f"{n:>6} {best['single']:>17,.0f} {best['batched']:>16,.0f} "
