@@ -18,12 +18,12 @@ import time
 import gymnasium as gym
 import numpy as np
 
+import spwrap_mpe.plugin as mpe_plugin
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.envcopy import FixedOpponents
 from spwrap.policies.frozen import RandomOpponent
 from spwrap.registry import build_registry
 from spwrap.selfplay import SelfPlayVecEnv
-from spwrap_mpe import plugin as mpe_plugin
 
 
 def rate(venv: SelfPlayVecEnv, seconds: float) -> float:
