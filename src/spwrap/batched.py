@@ -17,7 +17,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from spwrap.envcopy import (
-    OpponentPool,
+    OpponentSource,
     all_finite,
     call_env,
     describe_exception,
@@ -51,7 +51,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
         env: BatchedEnv,
         teams: TeamSpec | dict[str, list[str]],
         learner: str,
-        opponents: OpponentPool,
+        opponents: OpponentSource,
         switch: Switch = "episode",
         deterministic_opponents: bool = False,
         check_finite: bool = True,
@@ -101,7 +101,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
     def _opponent_groups(self) -> dict[str, list[tuple[Opponent, np.ndarray]]]:
         """Per opponent team: (opponent, the copies it plays), rebuilt only after a pick.
 
-        The rule of :class:`~spwrap.opponents.OpponentBatch` (ONE ``act()`` per distinct
+        The rule of :class:`~spwrap.env.opponents.OpponentBatch` (ONE ``act()`` per distinct
         opponent), in the form a batched core needs: the observations are already one
         ``(B, N, *obs)`` array, so a group is an index of copies that slices its rows out
         (``np.ix_``) and writes its actions back in one assignment, and the groups change

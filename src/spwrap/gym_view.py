@@ -13,9 +13,10 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from spwrap.env.opponents import OpponentBatch
 from spwrap.envcopy import (
     EnvCopy,
-    OpponentPool,
+    OpponentSource,
     all_finite,
     nonfinite_kind,
     resolve_teams,
@@ -23,7 +24,6 @@ from spwrap.envcopy import (
     zeros_like_space,
 )
 from spwrap.errors import EnvError, TeamSpecError
-from spwrap.opponents import OpponentBatch
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 
@@ -48,7 +48,7 @@ class SelfPlayEnv(gym.Env):
         env: ParallelEnv,
         teams: TeamSpec | dict[str, list[str]],
         learner: str,
-        opponents: OpponentPool,
+        opponents: OpponentSource,
         outcome: OutcomeRule = higher_return,
         deterministic_opponents: bool = False,
         check_finite: bool = True,

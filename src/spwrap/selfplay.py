@@ -2,7 +2,7 @@
 
 Each learner-team agent in each of the E env copies is one slot of the VecEnv (parameter
 sharing: ``num_envs = E * len(learner agents)``). Every other team is played by an opponent
-from an :class:`~spwrap.envcopy.OpponentPool`; all agents that one opponent plays, across all
+from an :class:`~spwrap.envcopy.OpponentSource`; all agents that one opponent plays, across all
 copies, are acted for in ONE batched call per step.
 
 Example:
@@ -24,9 +24,10 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from spwrap.env.opponents import OpponentBatch
 from spwrap.envcopy import (
     EnvCopy,
-    OpponentPool,
+    OpponentSource,
     all_finite,
     describe_exception,
     first_nonfinite_row,
@@ -36,7 +37,6 @@ from spwrap.envcopy import (
     zeros_like_space,
 )
 from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
-from spwrap.opponents import OpponentBatch
 from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 Switch = Literal["episode", "rollout"]
@@ -66,7 +66,7 @@ class SelfPlayVecEnv(VecEnv):
         env_fns: Sequence[Callable[[], ParallelEnv]],
         teams: TeamSpec | dict[str, list[str]],
         learner: str,
-        opponents: OpponentPool,
+        opponents: OpponentSource,
         outcome: OutcomeRule = higher_return,
         switch: Switch = "episode",
         deterministic_opponents: bool = False,
@@ -119,7 +119,7 @@ class SelfPlayVecEnv(VecEnv):
 
     def _opponent_actions(self) -> list[dict[str, Any]]:
         """Actions of every living opponent agent, per copy: ONE act() call per distinct
-        opponent across all copies (:class:`~spwrap.opponents.OpponentBatch`)."""
+        opponent across all copies (:class:`~spwrap.env.opponents.OpponentBatch`)."""
         batch = OpponentBatch[tuple[int, str]]()
         for c, m in enumerate(self.matches):
             for _, agent, opp in m.opponent_agents():

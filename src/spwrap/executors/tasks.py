@@ -20,7 +20,8 @@ from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
-from spwrap.errors import SpwrapError
+from spwrap import errors
+from spwrap.errors import RunStateError, SpwrapError
 from spwrap.threads import one_blas_thread
 
 T = TypeVar("T")
@@ -32,10 +33,49 @@ THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 @dataclass(frozen=True)
 class TaskFailed:
-    """A task that raised: its one-line message and, for an unexpected error, the traceback."""
+    """A task that failed, as plain data: it raised (``kind``, the exception's class), or its
+    worker died or could not send the result back (``kind`` empty).
+
+    ``message`` is one line: a spwrap error's own message, an OS error's ``strerror``, else
+    ``"<class>: <first line>"`` with the worker's ``traceback``. :meth:`error` raises the
+    failure again in the driver: a spwrap error keeps its class, an OS error its errno and
+    file (a full disk stays a full disk), anything else becomes a
+    :class:`~spwrap.errors.RunStateError` that names it, the traceback as its cause.
+    """
 
     message: str
     traceback: str = ""
+    kind: str = ""
+    errno: int | None = None
+    filename: str | None = None
+
+    @classmethod
+    def of(cls, exc: BaseException) -> TaskFailed:
+        """The failure of a task that raised ``exc``."""
+        if isinstance(exc, SpwrapError):
+            return cls(str(exc), kind=type(exc).__name__)
+        if isinstance(exc, OSError):
+            filename = None if exc.filename is None else str(exc.filename)
+            return cls(exc.strerror or str(exc), kind="OSError", errno=exc.errno, filename=filename)
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        message = f"{type(exc).__name__}: {first}".rstrip(": ")
+        return cls(message, traceback.format_exc(), kind=type(exc).__name__)
+
+    @property
+    def raised(self) -> bool:
+        """The task raised (else its worker died or lost the result)."""
+        return bool(self.kind)
+
+    def error(self, where: str = "on a worker") -> BaseException:
+        """The exception to raise in the driver (``where`` names the worker in a message)."""
+        cls = getattr(errors, self.kind, None)
+        if isinstance(cls, type) and issubclass(cls, SpwrapError):
+            return cls(self.message)
+        if self.kind == "OSError":
+            return OSError(self.errno, self.message, self.filename)
+        exc = RunStateError(f"{self.message} ({where})")
+        exc.__cause__ = RuntimeError(self.traceback) if self.traceback else None
+        return exc
 
 
 def cpu_count() -> int:
@@ -65,11 +105,8 @@ def call(fn: Callable[[T], R], item: T, threads: int | None) -> R | TaskFailed:
         set_threads(threads)
     try:
         return fn(item)
-    except SpwrapError as exc:
-        return TaskFailed(str(exc))
     except Exception as exc:
-        first = str(exc).splitlines()[0] if str(exc) else ""
-        return TaskFailed(f"{type(exc).__name__}: {first}".rstrip(": "), traceback.format_exc())
+        return TaskFailed.of(exc)
 
 
 class Executor(Protocol):
@@ -94,7 +131,10 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
-class _Base:
+class BaseExecutor:
+    """What every :class:`Executor` shares: its size, its threads, ``close`` and the context
+    manager that calls it."""
+
     name = ""
 
     def __init__(self, max_parallel: int, threads: int | None) -> None:
@@ -109,6 +149,53 @@ class _Base:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class PoolExecutor(BaseExecutor):
+    """An executor whose tasks run on workers, kept in flight by :func:`in_flight`: a
+    subclass says how a task is handed to a worker (:meth:`submit`), which handles finished
+    (:meth:`finished`), what one came to (:meth:`collect`) and how the tasks still in flight
+    are ended (:meth:`stop`)."""
+
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        on_start: Callable[[int], None] | None = None,
+        tick: Callable[[], None] | None = None,
+        every: float = 1.0,
+    ) -> Iterator[tuple[int, R | TaskFailed]]:
+        def submit(i: int, item: T) -> Any:
+            return self.submit(fn, i, item)
+
+        yield from in_flight(
+            items,
+            self.max_parallel,
+            submit,
+            self.finished,
+            self.collect,
+            self.stop,
+            on_start=on_start,
+            tick=tick,
+            every=every,
+        )
+
+    def submit(self, fn: Callable[[Any], Any], i: int, item: Any) -> Any:
+        """Hand task ``i`` (``fn(item)``) to a worker; return its handle."""
+        raise NotImplementedError
+
+    def finished(self, handles: list[Any], timeout: float) -> Iterable[Any]:
+        """Wait up to ``timeout`` seconds; return the handles whose task finished."""
+        raise NotImplementedError
+
+    def collect(self, handle: Any) -> Any:
+        """A finished task's result (a :class:`TaskFailed` when its worker died)."""
+        raise NotImplementedError
+
+    def stop(self, handles: list[Any]) -> None:
+        """End the tasks still in flight (the caller stopped early)."""
+        raise NotImplementedError
 
 
 class _Ticker:
@@ -162,7 +249,7 @@ def in_flight(
             stop(list(running))
 
 
-class SerialExecutor(_Base):
+class SerialExecutor(BaseExecutor):
     """Every task in this process, one after another (``max_parallel=1``)."""
 
     name = "local"

@@ -21,12 +21,13 @@ from typing import Any
 import numpy as np
 
 from spwrap.backends import LearnCallbacks
-from spwrap.config import resolve
-from spwrap.config_tree import normalize
+from spwrap.config.schema import resolve
+from spwrap.config.tree import normalize
 from spwrap.envcopy import as_env_error
 from spwrap.errors import EnvError
-from spwrap.evaluation.matches import TaskFault
-from spwrap.pool import ENSEMBLE_SEP, Pick, PickContext
+from spwrap.executors.tasks import TaskFailed
+from spwrap.policies.outcomes import WinStats
+from spwrap.policies.pool import Pick, PickContext
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore, VersionInfo
 from spwrap.training.parts import RunParts, Seat
@@ -64,36 +65,6 @@ class PhaseCallbacks(LearnCallbacks):
     def on_learn_end(self, num_timesteps: int) -> None:
         self.advance(num_timesteps - self._last)
         self._last = num_timesteps
-
-
-def summarize(outcomes: list[dict[str, Any]], team: str) -> dict[str, float]:
-    n = len(outcomes)
-    if n == 0:
-        return {
-            "episodes": 0,
-            "win_rate": float("nan"),
-            "draw_rate": float("nan"),
-            "mean_reward": float("nan"),
-            "mean_ep_length": float("nan"),
-        }
-    return {
-        "episodes": n,
-        "win_rate": float(np.mean([o["winner"] == team for o in outcomes])),
-        "draw_rate": float(np.mean([o["winner"] is None for o in outcomes])),
-        "mean_reward": float(np.mean([o["returns"][team] for o in outcomes])),
-        "mean_ep_length": float(np.mean([o["length"] for o in outcomes])),
-    }
-
-
-WinStats = dict[str, dict[str, tuple[int, int]]]
-
-
-def count_outcome(stats: WinStats, opponents: dict[str, str], won: bool) -> None:
-    """Add one episode to a learner's wins and games against each opponent version."""
-    for team, label in opponents.items():
-        for vid in label.split(ENSEMBLE_SEP):
-            wins, games = stats.setdefault(team, {}).get(vid, (0, 0))
-            stats[team][vid] = (wins + int(won), games + 1)
 
 
 @dataclass
@@ -176,7 +147,7 @@ class PhaseEvaluator:
         self.env = ""
 
     def __call__(self, opp_team: str, version_ids: list[str], episodes: int) -> dict[str, float]:
-        from spwrap.evaluation.matches import EvalRun, MatchRunner, MatchSpec
+        from spwrap.evaluation.engine import EvalRun, MatchRunner, MatchSpec
 
         team, archive = self.team, self.archive
 
@@ -243,13 +214,13 @@ def train_phase(task: PhaseTask) -> PhaseResult:
         store.close()
 
 
-def run_phase_task(task: PhaseTask) -> PhaseResult | TaskFault:
+def run_phase_task(task: PhaseTask) -> PhaseResult | TaskFailed:
     """A worker's entry point: :func:`train_phase`, any exception returned as a
-    :class:`~spwrap.evaluation.matches.TaskFault` for the driver to raise again."""
+    :class:`~spwrap.executors.tasks.TaskFailed` for the driver to raise again."""
     try:
         return train_phase(task)
     except Exception as exc:
-        return TaskFault.of(exc)
+        return TaskFailed.of(exc)
 
 
 def _train(
