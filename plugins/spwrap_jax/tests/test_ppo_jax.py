@@ -350,7 +350,7 @@ def test_mixed_toy_run_resumes_bit_for_bit_and_evaluates(tmp_path, continuous):
     models = api.export(whole, ["team=predator"])
     import onnxruntime as ort
 
-    from spwrap.evaluation.matches import EvalRun
+    from spwrap.evaluation.engine import EvalRun
 
     with EvalRun(whole) as r:
         pol = r.archive.policy(models[0].version)
@@ -416,7 +416,7 @@ def test_every_pack_trains_with_ppo_jax(tmp_path, pack):
 
 
 def _version_algos(run_dir: Path) -> list[str]:
-    from spwrap.evaluation.matches import EvalRun
+    from spwrap.evaluation.engine import EvalRun
 
     with EvalRun(run_dir) as r:
         return [r.archive.policy(vid).arch["algo"] for vid, _ in _versions(run_dir)]
@@ -478,7 +478,7 @@ def test_gym_spaces_other_than_box_observations_are_refused():
 
 
 def test_parity_sweep_file_plans_both_backends_on_both_packs(tmp_path):
-    from spwrap.sweep_plan import plan_sweep
+    from spwrap.sweep.plan import plan_sweep
 
     plan = plan_sweep(
         [f"sweep_dir={tmp_path / 'sw'}"], ROOT / "examples" / "ppo_jax" / "parity.yaml"

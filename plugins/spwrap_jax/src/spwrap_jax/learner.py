@@ -8,7 +8,7 @@ gives a learner (``SelfPlayVecEnv``, the batched core's, in their wrappers): it 
 It collects rollouts as SB3's ``OnPolicyAlgorithm.collect_rollouts`` does (the unclipped
 action stored, the clipped one stepped; ``gamma * V(terminal_observation)`` added to the
 reward of an episode cut by its time limit; ``callbacks.on_step`` after every vec step) and
-normalises as SB3's ``VecNormalize`` would (:mod:`spwrap.normalize`), with
+normalises as SB3's ``VecNormalize`` would (:mod:`spwrap.policies.normalize`), with
 ``algo.normalize_obs`` / ``algo.normalize_reward``.
 
 The random sources are one JAX key (split per rollout into the rollout's action noise,
@@ -29,7 +29,7 @@ import numpy as np
 
 from spwrap.backends import LearnCallbacks, rollout_length
 from spwrap.errors import ArchiveError, ConfigError
-from spwrap.normalize import ObsNormalization, RewardNormalization
+from spwrap.policies.normalize import ObsNormalization, RewardNormalization
 from spwrap.policies import FrozenPolicy, make_arch
 from spwrap_jax import distributions as D
 from spwrap_jax import nets

@@ -26,7 +26,7 @@ from spwrap.backends import (
     LearnerShape,
     rollout_length,
 )
-from spwrap.builtin.sb3_backends import PPOParams
+from spwrap.builtin.sb3_params import PPOParams
 from spwrap_jax import xla
 
 if TYPE_CHECKING:
