@@ -29,8 +29,8 @@ import numpy as np
 
 from spwrap.backends import LearnCallbacks, rollout_length
 from spwrap.errors import ArchiveError, ConfigError
-from spwrap.policies.normalize import ObsNormalization, RewardNormalization
 from spwrap.policies import FrozenPolicy, make_arch
+from spwrap.policies.normalize import ObsNormalization, RewardNormalization
 from spwrap_jax import distributions as D
 from spwrap_jax import nets
 from spwrap_jax.checkpoint import (
