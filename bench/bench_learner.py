@@ -32,7 +32,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from spwrap_jax import xla
 
@@ -51,10 +51,11 @@ def _venv(n_envs: int) -> Any:
     """A VecEnv with the arena's spaces (the update never steps it)."""
     from spwrap.batched import BatchedSelfPlayVecEnv
     from spwrap.envcopy import FixedOpponents
+    from spwrap.envpack import BatchedEnv
     from spwrap.policies import RandomOpponent
     from spwrap_arena.batched import BatchedArena
 
-    core = BatchedArena(n_envs)
+    core = cast(BatchedEnv, BatchedArena(n_envs))  # its spaces are Boxes: a BatchedEnv
     opp = RandomOpponent(core.action_space, seed=0)
     return BatchedSelfPlayVecEnv(
         core,
@@ -81,12 +82,13 @@ def _rollout(n_steps: int, n_envs: int) -> dict[str, np.ndarray]:
 
 def bench_sb3_update(n_steps: int, n_envs: int, epochs: int, reps: int) -> float:
     """Seconds of one ``PPO.train`` on a filled buffer (best of ``reps``)."""
+    from stable_baselines3 import PPO
     from stable_baselines3.common.logger import Logger
 
     from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 
     params = PPOParams(n_steps=n_steps, n_epochs=epochs, net_arch=HIDDEN)
-    model = make_ppo(_venv(n_envs), params, seed=0).model
+    model = cast(PPO, make_ppo(_venv(n_envs), params, seed=0).model)
     model.set_logger(Logger(None, []))
     data = _rollout(n_steps, n_envs)
     buf = model.rollout_buffer
