@@ -43,6 +43,7 @@ TINY = {
         "env steps/s",
     ),
     "bench_train.py": (["--steps", "64", "--reps", "1", "--tiny"], "batched/per-copy"),
+    "bench_learner.py": (["--tiny"], "end to end ratio ppo_jax/ppo"),
 }
 
 

@@ -40,7 +40,7 @@ from spwrap_jax.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from spwrap_jax.plugin import ALGO, PPOJaxParams
+from spwrap_jax.params import ALGO, PPOJaxParams
 from spwrap_jax.ppo import Rollout, UpdateConfig, make_update, optimizer
 from spwrap_jax.runtime import jax, jnp
 
@@ -60,7 +60,7 @@ def _leaf_name(path: tuple[Any, ...]) -> str:
 
 
 class JaxPPOLearner:
-    """PPO on ``venv`` with ``params`` (:class:`~spwrap_jax.plugin.PPOJaxParams`), seeded
+    """PPO on ``venv`` with ``params`` (:class:`~spwrap_jax.params.PPOJaxParams`), seeded
     by ``seed``: a :class:`~spwrap.backends.Learner`.
 
     Args:

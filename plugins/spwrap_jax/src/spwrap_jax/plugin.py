@@ -3,7 +3,7 @@ JAX call, as a spwrap backend.
 
 Registered through ``spwrap_register_backends``, the hook the built-in PPO and SAC use. Its
 parameters are ``ppo``'s, names and defaults (:class:`PPOJaxParams` is
-:class:`~spwrap.builtin.sb3_backends.PPOParams`), so ``algo=ppo,ppo_jax`` sweeps one
+:class:`~spwrap.builtin.sb3_params.PPOParams`, in :mod:`spwrap_jax.params`), so ``algo=ppo,ppo_jax`` sweeps one
 setting. What it needs of the run is in its spec: XLA's threads
 (:func:`spwrap_jax.xla.set_threads`) and its rollout's memory (:func:`memory_estimate`).
 
@@ -14,9 +14,7 @@ This module is light: no JAX (a second's import and XLA's start) until a learner
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
-
-from pydantic import Field
+from typing import TYPE_CHECKING, Any
 
 from spwrap import hookimpl
 from spwrap.backends import (
@@ -26,29 +24,11 @@ from spwrap.backends import (
     LearnerShape,
     rollout_length,
 )
-from spwrap.builtin.sb3_params import PPOParams
 from spwrap_jax import xla
+from spwrap_jax.params import ALGO, ROLLOUT_COPIES, ROLLOUT_EXTRA, PPOJaxParams
 
 if TYPE_CHECKING:
     from spwrap_jax.learner import JaxPPOLearner
-
-#: The backend's name (``algo=ppo_jax``).
-ALGO = "ppo_jax"
-#: Floats per slot and step of the rollout besides observation and action (log-prob,
-#: value, reward, episode start, advantage, return).
-ROLLOUT_EXTRA = 6
-#: Copies of the rollout alive during an update: the host's, the device's, the flattened
-#: samples and an epoch's shuffle of them.
-ROLLOUT_COPIES = 4
-
-
-class PPOJaxParams(PPOParams):
-    """``ppo``'s hyperparameters, the same names and defaults (the thesis': n_epochs 15,
-    gamma 0.95, clip 0.25, ...); ``device`` is where JAX computes."""
-
-    device: Literal["cpu"] = Field(
-        "cpu", description="where JAX computes: cpu (the lock's jaxlib is the CPU build)"
-    )
 
 
 def memory_estimate(params: PPOJaxParams, shape: LearnerShape) -> BufferNeed:
