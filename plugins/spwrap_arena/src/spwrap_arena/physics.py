@@ -20,6 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 
+try:  # the clip ufunc itself: np.clip reaches it through Python layers that cost more
+    # than clipping the few dozen values of a small batch (the same ufunc, the same bits)
+    from numpy._core.umath import clip  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - another numpy layout
+    clip = np.clip
+
 #: Side of the walled square, mm.
 ARENA_SIZE = 3000.0
 #: MarXbot body radius, mm.
@@ -67,17 +73,25 @@ def drive(
         The new ``(B, N, 2)`` centres (inside the walls, not yet checked against the other
         robots) and the new ``(B, N)`` headings.
     """
-    speed = np.clip(wheels, -1.0, 1.0) * top_speed[:, None]
+    speed = clip(wheels, -1.0, 1.0)
+    speed *= top_speed[:, None]
     left = speed[..., 0]
     right = speed[..., 1]
     step = (left + right) * (0.5 * DT)
     turn = (right - left) * (DT / WHEEL_AXLE)
     mid = heading + 0.5 * turn
-    new = np.empty_like(pos)
-    new[..., 0] = pos[..., 0] + step * np.cos(mid)
-    new[..., 1] = pos[..., 1] + step * np.sin(mid)
-    np.clip(new, _LOW, _HIGH, out=new)
-    return new, wrap_angle(heading + turn)
+    # (2, B, N): the cos and sin of the midpoint heading, then the two components of the move
+    move = np.empty((2, *mid.shape))
+    np.cos(mid, out=move[0])
+    np.sin(mid, out=move[1])
+    move *= step
+    new = pos + move.transpose(1, 2, 0)
+    clip(new, _LOW, _HIGH, out=new)
+    heading = heading + turn
+    heading += np.pi
+    np.remainder(heading, 2.0 * np.pi, out=heading)
+    heading -= np.pi
+    return new, heading  # wrap_angle(heading + turn), in place
 
 
 class Pairs:
@@ -100,6 +114,11 @@ class Pairs:
         self.incidence[np.arange(len(first)), first] = 1.0
         self.incidence[np.arange(len(first)), second] = 1.0
         self.hunt = np.flatnonzero((first < n_predators) & (second >= n_predators))
+        self._flat = first * n_agents + second
+
+    def pick(self, full: np.ndarray) -> np.ndarray:
+        """``(B, M)``: the pair entries ``[:, first, second]`` of a ``(B, N, N)`` array."""
+        return full.reshape(len(full), self.n_agents**2).take(self._flat, axis=1)
 
     def distances2(self, pos: np.ndarray) -> np.ndarray:
         """``(B, M)`` squared centre distances of the pairs of every copy."""
@@ -112,20 +131,20 @@ class Pairs:
         return (pair_mask.astype(np.float64) @ self.incidence) > 0.0
 
 
-def pair_offsets(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def pair_offsets(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Offsets and squared distances between all robot pairs of every copy.
 
     Args:
         pos: ``(B, N, 2)`` centres.
 
     Returns:
-        ``dx, dy, d2``, each ``(B, N, N)``: ``dx[b, i, j] = x_j - x_i`` and so on.
+        ``offsets`` ``(B, N, N, 2)`` and ``d2`` ``(B, N, N)``: ``offsets[b, i, j] = pos[b, j] -
+        pos[b, i]``, ``d2`` its squared length (``dx * dx + dy * dy``). ``d2[:, i, j]`` for
+        ``i < j`` equals :meth:`Pairs.distances2` bit for bit (``Pairs.pick`` takes them).
     """
-    x = pos[..., 0]
-    y = pos[..., 1]
-    dx = x[:, None, :] - x[:, :, None]
-    dy = y[:, None, :] - y[:, :, None]
-    return dx, dy, dx * dx + dy * dy
+    offsets = pos[:, None, :, :] - pos[:, :, None, :]
+    sq = offsets * offsets
+    return offsets, sq[..., 0] + sq[..., 1]
 
 
 def overlapping(pos: np.ndarray, pairs: Pairs) -> np.ndarray:

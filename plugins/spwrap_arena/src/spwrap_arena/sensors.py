@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spwrap_arena.physics import ARENA_SIZE, ROBOT_RADIUS, Pairs, pair_offsets
+from spwrap_arena.physics import ARENA_SIZE, ROBOT_RADIUS, Pairs, clip, pair_offsets
 
 N_OBS = 24
 #: Infrared range beyond the body surface, mm.
@@ -54,14 +54,29 @@ BIAS = 23
 _CENTRE = ARENA_SIZE / 2
 _RING_COS = np.cos(RING)
 _RING_SIN = np.sin(RING)
+#: ``[sin, -sin]`` of the ring, ``(2, 1, 1, 8)``: ``(cos h, sin h) * cos r - (sin h, cos h) *
+#: this`` is ``(cos h cos r - sin h sin r, sin h cos r + cos h sin r)`` bit for bit.
+_RING_SIN_SIGNED = np.stack([_RING_SIN, -_RING_SIN])[:, None, None, :]
 _SECTOR = np.arange(8, dtype=np.float64)
 _SIZE_SCALE = 1.0 / (2.0 * np.arcsin(0.5))
 #: Two robots closer than this can see each other with the infrared rays.
 _IR_REACH2 = (2 * ROBOT_RADIUS + IR_RANGE) ** 2
+#: Columns of the floor values: the four ground sensors, then the centre distance.
+_FLOOR = slice(GROUND.start, CENTRE + 1)
+
+# Every function below keeps the arithmetic of the plain formulas in their comments, operation
+# for operation (the observations must not change by a bit); what they save is numpy calls
+# and temporaries, which is what a step of a small batch costs. Arrays laid out component
+# first, ``(2, B, ...)`` for x and y, let one call do both components.
 
 
 def observe(
-    pos: np.ndarray, heading: np.ndarray, pairs: Pairs, n_predators: int, time_fraction: np.ndarray
+    pos: np.ndarray,
+    heading: np.ndarray,
+    pairs: Pairs,
+    n_predators: int,
+    time_fraction: np.ndarray,
+    offsets: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Observations of every robot of every copy.
 
@@ -71,95 +86,143 @@ def observe(
         pairs: the pair layout of a copy.
         n_predators: robots ``0 .. n_predators - 1`` are predators, the rest prey.
         time_fraction: ``(B,)`` elapsed steps over ``max_cycles``.
+        offsets: :func:`~spwrap_arena.physics.pair_offsets` of ``pos`` when the caller has
+            them already (computed here otherwise).
 
     Returns:
         ``(B, N, 24)`` float32, laid out as the module docstring says.
     """
     b, n = heading.shape
+    if offsets is None:
+        offsets = pair_offsets(pos)
     obs = np.empty((b, n, N_OBS), dtype=np.float32)
-    x = pos[..., 0:1]
-    y = pos[..., 1:2]
-    # cos/sin of heading + ring angle by rotation: two trig calls on (B, N) only.
-    ch = np.cos(heading)[..., None]
-    sh = np.sin(heading)[..., None]
-    ux = ch * _RING_COS - sh * _RING_SIN
-    uy = sh * _RING_COS + ch * _RING_SIN
+    # The 8 ring directions of every robot, (2, B, N, 8): cos/sin of heading + ring angle by
+    # rotation, two trig calls on (B, N) only.
+    #   ux = cos h * cos r - sin h * sin r,  uy = sin h * cos r + cos h * sin r
+    trig = np.empty((2, b, n))
+    np.cos(heading, out=trig[0])
+    np.sin(heading, out=trig[1])
+    u = trig[..., None] * _RING_COS
+    u -= trig[::-1, ..., None] * _RING_SIN_SIGNED
+    centres = pos.transpose(2, 0, 1)[..., None]  # (2, B, N, 1)
 
-    obs[..., IR] = _infrared(pos, x, y, ux, uy, pairs)
-    _camera(pos, heading, n_predators, obs)
-
-    gx = x + GROUND_OFFSET * ux[..., 1::2] - _CENTRE
-    gy = y + GROUND_OFFSET * uy[..., 1::2] - _CENTRE
-    obs[..., GROUND] = np.minimum(np.sqrt(gx * gx + gy * gy) * (1.0 / FLOOR_SCALE), 1.0)
-    cx = pos[..., 0] - _CENTRE
-    cy = pos[..., 1] - _CENTRE
-    obs[..., CENTRE] = np.sqrt(cx * cx + cy * cy) * (1.0 / FLOOR_SCALE)
+    _infrared(centres, u, pairs, offsets, obs)
+    _camera(offsets, heading, n_predators, obs)
+    _floor(centres, u, obs)
     obs[..., TIME] = time_fraction[:, None]
     obs[..., BIAS] = 1.0
     return obs
 
 
 def _infrared(
-    pos: np.ndarray, x: np.ndarray, y: np.ndarray, ux: np.ndarray, uy: np.ndarray, pairs: Pairs
-) -> np.ndarray:
-    """Ray casts from every centre along the 8 sensor directions to walls and robots.
+    centres: np.ndarray,
+    u: np.ndarray,
+    pairs: Pairs,
+    offsets: tuple[np.ndarray, np.ndarray],
+    obs: np.ndarray,
+) -> None:
+    """Ray casts from every centre along the 8 sensor directions to walls and robots; the
+    proximity values go to ``obs[..., IR]``.
 
     Only copies where two robots are close enough to feel each other cast rays at robots.
-
-    Returns:
-        ``(B, N, 8)`` proximity values.
     """
+    # to_x = where(ux > 0, size - x, x) / |ux|, to_y alike; reach = min(to_x, to_y)
+    wall = np.where(u > 0.0, ARENA_SIZE - centres, centres)
     with np.errstate(divide="ignore"):
-        to_x = np.where(ux > 0, ARENA_SIZE - x, x) / np.abs(ux)
-        to_y = np.where(uy > 0, ARENA_SIZE - y, y) / np.abs(uy)
-    reach = np.minimum(to_x, to_y)
-    near = pairs.distances2(pos) < _IR_REACH2
-    if near.any():
+        np.divide(wall, np.abs(u), out=wall)
+    reach = np.minimum(wall[0], wall[1])
+    dxy, d2 = offsets
+    near = pairs.pick(d2) < _IR_REACH2
+    if np.count_nonzero(near):
         rows = np.flatnonzero(near.any(axis=1))
-        dx, dy, d2 = pair_offsets(pos[rows])
-        rx = ux[rows]
-        ry = uy[rows]
+        dx = dxy[rows, ..., 0]
+        dy = dxy[rows, ..., 1]
+        rx = u[0][rows]
+        ry = u[1][rows]
         # Ray p + t u against the circle of robot j: t = b - sqrt(b^2 - |m|^2 + R^2), with
         # m = c_j - p and b = m . u. The robot itself has m = 0, so b = 0: left out by b > 0.
         along = dx[:, :, None, :] * rx[..., None] + dy[:, :, None, :] * ry[..., None]
-        disc = along * along - (d2 - ROBOT_RADIUS**2)[:, :, None, :]
+        disc = along * along - (d2[rows] - ROBOT_RADIUS**2)[:, :, None, :]
         hit = (disc >= 0.0) & (along > 0.0)
         t = np.where(hit, along - np.sqrt(np.maximum(disc, 0.0)), np.inf)
         reach[rows] = np.minimum(reach[rows], t.min(axis=-1))
-    return np.clip(1.0 - (reach - ROBOT_RADIUS) * (1.0 / IR_RANGE), 0.0, 1.0)
+    # clip(1 - (reach - R) / range, 0, 1)
+    reach -= ROBOT_RADIUS
+    reach *= 1.0 / IR_RANGE
+    np.subtract(1.0, reach, out=reach)
+    clip(reach, 0.0, 1.0, out=obs[..., IR])
 
 
-def _camera(pos: np.ndarray, heading: np.ndarray, n_predators: int, obs: np.ndarray) -> None:
+def _camera(
+    offsets: tuple[np.ndarray, np.ndarray], heading: np.ndarray, n_predators: int, obs: np.ndarray
+) -> None:
     """Write the camera activations and the nearest opponent's angular size into ``obs``.
 
-    Each team looks at the other one only: predators at ``(B, P, Q)`` offsets to the prey,
-    prey at the same offsets negated and transposed.
+    Each team looks at the other one only: predators at the ``(B, P, Q)`` offsets to the prey,
+    prey at the same offsets negated and transposed. Teams of one size look in one pass.
     """
-    px = pos[:, :n_predators, None, 0]
-    py = pos[:, :n_predators, None, 1]
-    dx = pos[:, None, n_predators:, 0] - px
-    dy = pos[:, None, n_predators:, 1] - py
-    d2 = dx * dx + dy * dy
-    views = (
-        (slice(0, n_predators), dx, dy, d2),
-        (
-            slice(n_predators, None),
-            -dx.transpose(0, 2, 1),
-            -dy.transpose(0, 2, 1),
-            d2.transpose(0, 2, 1),
-        ),
-    )
-    for who, vx, vy, v2 in views:
-        bearing = np.arctan2(vy, vx) - heading[:, who, None]
-        sector = (bearing * (4.0 / np.pi)) % 8.0
-        gap = np.abs(sector[..., None] - _SECTOR)
-        gap = np.minimum(gap, 8.0 - gap)
-        act = np.maximum(1.0 - gap, 0.0)
-        best = act[:, :, 0]
-        nearest = v2[:, :, 0]
-        for j in range(1, act.shape[2]):
-            best = np.maximum(best, act[:, :, j])
-            nearest = np.minimum(nearest, v2[:, :, j])
-        obs[:, who, CAMERA] = best
-        ratio = np.minimum(ROBOT_RADIUS / np.sqrt(nearest), 1.0)
-        obs[:, who, SIZE] = np.minimum(2.0 * np.arcsin(ratio) * _SIZE_SCALE, 1.0)
+    dxy, d2 = offsets
+    b, n = heading.shape
+    p = n_predators
+    q = n - p
+    ahead = dxy[:, :p, p:].transpose(3, 0, 1, 2)  # (2, B, P, Q): prey - predator
+    dist2 = d2[:, :p, p:]
+    if p == q:
+        views = np.empty((2, b, n, q))
+        views[:, :, :p] = ahead
+        np.negative(ahead.transpose(0, 1, 3, 2), out=views[:, :, p:])
+        views2 = np.empty((b, n, q))
+        views2[:, :p] = dist2
+        views2[:, p:] = dist2.transpose(0, 2, 1)
+        _look(views, views2, heading, obs)
+    else:
+        _look(np.ascontiguousarray(ahead), dist2, heading[:, :p], obs[:, :p])
+        _look(-ahead.transpose(0, 1, 3, 2), dist2.transpose(0, 2, 1), heading[:, p:], obs[:, p:])
+
+
+def _look(v: np.ndarray, v2: np.ndarray, heading: np.ndarray, obs: np.ndarray) -> None:
+    """One team's camera: ``v`` the ``(2, B, K, J)`` offsets of the ``J`` robots that each of
+    ``K`` robots sees, ``v2`` their squared lengths; writes ``obs[..., CAMERA]`` and
+    ``obs[..., SIZE]`` of the ``K`` robots."""
+    # sector = ((atan2(vy, vx) - h) * 4 / pi) % 8
+    sector = np.arctan2(v[1], v[0])
+    sector -= heading[..., None]
+    sector *= 4.0 / np.pi
+    np.remainder(sector, 8.0, out=sector)
+    # gap = |sector - k|, gap = min(gap, 8 - gap), act = max(1 - gap, 0); best over j
+    gap = sector[..., None] - _SECTOR
+    np.abs(gap, out=gap)
+    np.minimum(gap, 8.0 - gap, out=gap)
+    np.subtract(1.0, gap, out=gap)
+    np.maximum(gap, 0.0, out=gap)
+    single = v2.shape[2] == 1
+    obs[..., CAMERA] = gap[:, :, 0] if single else gap.max(axis=2)
+    # size = min(2 asin(min(R / sqrt(nearest), 1)) * scale, 1)
+    nearest = v2[:, :, 0] if single else v2.min(axis=2)
+    ratio = np.sqrt(nearest)
+    np.divide(ROBOT_RADIUS, ratio, out=ratio)
+    np.minimum(ratio, 1.0, out=ratio)
+    size = np.arcsin(ratio)
+    size *= 2.0
+    size *= _SIZE_SCALE
+    np.minimum(size, 1.0, out=obs[..., SIZE])
+
+
+def _floor(centres: np.ndarray, u: np.ndarray, obs: np.ndarray) -> None:
+    """The ground sensors' grey levels and the centre's distance to the arena centre.
+
+    Ground: ``min(sqrt(gx^2 + gy^2) / scale, 1)`` with ``gx = x + 60 ux - 1500`` at the
+    sensor slots; centre: ``sqrt(cx^2 + cy^2) / scale`` with ``cx = x - 1500``, always below 1
+    (a centre stays 85 mm inside the walls), so the same ``min`` leaves it as it is.
+    """
+    b, n = u.shape[1:3]
+    g = np.empty((2, b, n, 5))
+    np.multiply(u[..., 1::2], GROUND_OFFSET, out=g[..., :4])
+    np.add(centres, g[..., :4], out=g[..., :4])
+    g[..., 4] = centres[..., 0]
+    g -= _CENTRE
+    g *= g
+    dist = g[0] + g[1]
+    np.sqrt(dist, out=dist)
+    dist *= 1.0 / FLOOR_SCALE
+    np.minimum(dist, 1.0, out=obs[..., _FLOOR])
