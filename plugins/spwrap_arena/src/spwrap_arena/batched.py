@@ -37,10 +37,11 @@ from spwrap_arena.physics import (
     drive,
     inside_walls,
     overlapping,
+    pair_offsets,
     resolve_contacts,
     wrap_angle,
 )
-from spwrap_arena.sensors import N_OBS, observe
+from spwrap_arena.sensors import IR_RANGE, N_OBS, observe
 
 #: ``winner`` codes of :class:`StepResult`, and the team name each stands for.
 RUNNING, PREDATOR_WON, PREY_WON = 0, 1, 2
@@ -49,6 +50,8 @@ WINNER_NAMES: tuple[str | None, ...] = (None, "predator", "prey")
 #: Spacing of the fixed starts of one team along y, mm (shrinks for big teams).
 START_SPACING = 400.0
 _START_TRIES = 10_000
+#: Squared centre distance within which two robots feel each other on the infrared rays.
+_IR_REACH2 = (2 * ROBOT_RADIUS + IR_RANGE) ** 2
 
 
 class ArenaError(SpwrapError):
@@ -168,6 +171,8 @@ class BatchedArena:
         self.done = np.zeros(n_copies, dtype=bool)
         self.caught = np.zeros(n_copies, dtype=bool)
         self.winner = np.zeros(n_copies, dtype=np.int8)
+        self._running_key: tuple[int, str] | None = None
+        self._running = np.zeros(self.n_agents)
         self.obs = self._observe(self.pos, self.heading, self.steps)
 
     # ----------------------------------------------------------------- reset
@@ -239,20 +244,41 @@ class BatchedArena:
                 f"actions must have shape ({self.n_copies}, {self.n_agents}, 2), "
                 f"got {actions.shape}"
             )
-        live = ~self.done
+        # ``live`` is None while every copy runs (the thesis loop resets copies as they end)
+        live = ~self.done if np.count_nonzero(self.done) else None
         old = self.pos
         moved, heading = drive(old, self.heading, actions, self.top_speed)
-        d2 = self.pairs.distances2(moved)
-        caught = catches(d2, self.pairs) & live
-        pos = resolve_contacts(old, moved, self.pairs, d2)
-        steps = self.steps + live
-        time_up = (steps >= self.max_cycles) & live & ~caught
-        if not live.all():
+        offsets: tuple[np.ndarray, np.ndarray] | None = pair_offsets(moved)
+        d2 = self.pairs.pick(offsets[1])
+        # No two robots within infrared reach (beyond contact and catch distance): no catch,
+        # no contact, and the offsets serve the observations. The common case.
+        apart = d2.ravel()[d2.argmin()] >= _IR_REACH2
+        if apart:
+            caught = np.zeros(self.n_copies, dtype=bool)
+            pos = moved
+        else:
+            caught = catches(d2, self.pairs)
+            if live is not None:
+                caught &= live
+            pos = resolve_contacts(old, moved, self.pairs, d2)
+        # steps + live, and time_up = (steps >= max_cycles) & live & ~caught
+        steps = self.steps + (1 if live is None else live)
+        time_up = steps >= self.max_cycles
+        if live is not None:
+            time_up &= live
             pos = np.where(live[:, None, None], pos, old)
             heading = np.where(live[:, None], heading, self.heading)
+        if not apart:
+            time_up &= ~caught
         self.pos, self.heading, self.steps = pos, heading, steps
+        self.obs = self._observe(pos, heading, steps, offsets if pos is moved else None)
+        if live is None and apart and not np.count_nonzero(time_up):
+            # every copy runs on: no reward but the running one, no done flag moves
+            rewards = self._running_rewards()[None].repeat(self.n_copies, axis=0)
+            stay = np.zeros((self.n_copies, self.n_agents), dtype=bool)
+            return StepResult(self.obs, rewards, stay, stay.copy(), self.winner.copy())
         rewards = self._rewards(caught, time_up, steps)
-        if not live.all():
+        if live is not None:
             rewards *= live[:, None]
         self.caught |= caught
         self.done |= caught | time_up
@@ -260,8 +286,16 @@ class BatchedArena:
         self.winner[time_up] = PREY_WON
         terminated = np.repeat(self.caught[:, None], self.n_agents, axis=1)
         truncated = np.repeat((self.done & ~self.caught)[:, None], self.n_agents, axis=1)
-        self.obs = self._observe(pos, heading, steps)
         return StepResult(self.obs, rewards, terminated, truncated, self.winner.copy())
+
+    def _running_rewards(self) -> np.ndarray:
+        """``(N,)`` rewards of a step where nothing ends (what :meth:`_rewards` gives then)."""
+        key = (self.max_cycles, self.params.reward)
+        if self._running_key != key:
+            no = np.zeros(1, dtype=bool)
+            self._running = self._rewards(no, no, np.ones(1, dtype=np.int64))[0]
+            self._running_key = key
+        return self._running
 
     def _rewards(self, caught: np.ndarray, time_up: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """``(B, N)`` rewards of one step under ``params.reward``."""
@@ -273,9 +307,15 @@ class BatchedArena:
             pred = np.where(caught, (self.max_cycles - steps) / self.max_cycles, 0.0)
         return np.where(self.is_predator, pred[:, None], prey[:, None])
 
-    def _observe(self, pos: np.ndarray, heading: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    def _observe(
+        self,
+        pos: np.ndarray,
+        heading: np.ndarray,
+        steps: np.ndarray,
+        offsets: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
         elapsed = np.minimum(steps / self.max_cycles, 1.0)
-        return observe(pos, heading, self.pairs, self.n_predators, elapsed)
+        return observe(pos, heading, self.pairs, self.n_predators, elapsed, offsets)
 
     # ----------------------------------------------------------------- poses
     @property
