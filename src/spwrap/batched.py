@@ -31,6 +31,17 @@ from spwrap.selfplay import Switch
 from spwrap.teams import TeamSpec
 
 
+_NO_COPIES = np.zeros(0, dtype=np.intp)
+
+
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """``idx`` as the slice it spans when it is a run of consecutive indices (basic indexing
+    picks the same elements without fancy indexing's cost), else ``idx`` itself."""
+    if len(idx) and (np.diff(idx) == 1).all():
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
+
+
 class BatchedSelfPlayVecEnv(VecEnv):
     """An SB3 VecEnv over a batched env, training one team against opponents.
 
@@ -72,12 +83,14 @@ class BatchedSelfPlayVecEnv(VecEnv):
         index = {a: i for i, a in enumerate(env.agents)}
         self.idx = {t: np.array([index[a] for a in ags]) for t, ags in self.teams.items()}
         self.learner_idx = self.idx[learner]
+        self._learner_at = _as_slice(self.learner_idx)
         self.k = len(self.learner_agents)
         self.B = env.n_copies
         self.render_mode = None
         super().__init__(self.B * self.k, env.observation_space, env.action_space)
         self.opponents: list[dict[str, tuple[str, Opponent]]] = [{} for _ in range(self.B)]
-        self._groups: dict[str, list[tuple[Opponent, np.ndarray]]] | None = None
+        self._groups: dict[str, list[tuple[Opponent, Any]]] | None = None
+        self._action_shape = space_shape(self.action_space)
         n = len(env.agents)
         self.obs = np.zeros((self.B, n, *space_shape(env.observation_space)), np.float32)
         self.final_obs = np.zeros_like(self.obs)
@@ -98,8 +111,9 @@ class BatchedSelfPlayVecEnv(VecEnv):
         """Pick new opponents for the given copies (all by default), effective immediately."""
         self._pick(range(self.B) if indices is None else indices)
 
-    def _opponent_groups(self) -> dict[str, list[tuple[Opponent, np.ndarray]]]:
-        """Per opponent team: (opponent, the copies it plays), rebuilt only after a pick.
+    def _opponent_groups(self) -> dict[str, list[tuple[Opponent, Any]]]:
+        """Per opponent team: (opponent, the ``np.ix_`` of the copies it plays and the team's
+        agents), rebuilt only after a pick.
 
         The rule of :class:`~spwrap.opponents.OpponentBatch` (ONE ``act()`` per distinct
         opponent), in the form a batched core needs: the observations are already one
@@ -109,7 +123,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
         OpponentBatch does would put back the Python loop over copies this env removes.
         """
         if self._groups is None:
-            groups: dict[str, list[tuple[Opponent, np.ndarray]]] = {}
+            groups: dict[str, list[tuple[Opponent, Any]]] = {}
             for team in self.teams:
                 if team == self.learner:
                     continue
@@ -117,7 +131,8 @@ class BatchedSelfPlayVecEnv(VecEnv):
                 for c in range(self.B):
                     opp = self.opponents[c][team][1]
                     by_id.setdefault(id(opp), (opp, []))[1].append(c)
-                groups[team] = [(opp, np.array(cs)) for opp, cs in by_id.values()]
+                idx = self.idx[team]
+                groups[team] = [(opp, np.ix_(np.array(cs), idx)) for opp, cs in by_id.values()]
             self._groups = groups
         return self._groups
 
@@ -140,15 +155,17 @@ class BatchedSelfPlayVecEnv(VecEnv):
 
     def step_wait(self) -> VecEnvStepReturn:
         assert self._actions is not None, "step_async must be called before step_wait"
-        space, shape = self.action_space, space_shape(self.action_space)
-        acts = np.zeros((self.B, len(self.env.agents), *shape), dtype=space.dtype)
-        acts[:, self.learner_idx] = np.asarray(self._actions).reshape(self.B, self.k, *shape)
-        for team, groups in self._opponent_groups().items():
-            idx = self.idx[team]
-            for opp, copies in groups:
-                rows = self.obs[np.ix_(copies, idx)].reshape(-1, *self.obs.shape[2:])
-                out = opp.act(rows, deterministic=self.deterministic_opponents)
-                acts[np.ix_(copies, idx)] = np.asarray(out).reshape(len(copies), len(idx), *shape)
+        shape = self._action_shape
+        acts = np.zeros((self.B, len(self.env.agents), *shape), dtype=self.action_space.dtype)
+        acts[:, self._learner_at] = np.asarray(self._actions).reshape(self.B, self.k, *shape)
+        for groups in self._opponent_groups().values():
+            for opp, at in groups:
+                rows = self.obs[at]
+                out = opp.act(
+                    rows.reshape(-1, *self.obs.shape[2:]),
+                    deterministic=self.deterministic_opponents,
+                )
+                acts[at] = np.asarray(out).reshape(rows.shape[:2] + shape)
         out = self._call("step()", self.env.step, acts)
         if not isinstance(out, (tuple, list)) or len(out) != 5:
             got = f"{len(out)} values" if isinstance(out, (tuple, list)) else type(out).__name__
@@ -157,7 +174,8 @@ class BatchedSelfPlayVecEnv(VecEnv):
                 f" rewards, terminated, truncated, winner codes)"
             )
         obs, rew, term, trunc, winner = out
-        self.lengths += self.alive.any(axis=1)
+        all_alive = np.count_nonzero(self.alive) == self.alive.size
+        self.lengths += 1 if all_alive else self.alive.any(axis=1)
         obs = self._checked_obs(obs, "step()")
         rew = np.asarray(rew)
         if rew.shape != self.alive.shape:
@@ -170,12 +188,15 @@ class BatchedSelfPlayVecEnv(VecEnv):
             self._nonfinite("reward", rew)
         self.returns += rew
         ended = self.alive & (term | trunc)
-        self.final_obs[ended] = obs[ended]
-        self.terminated[ended] = term[ended]
-        self.alive &= ~ended
-        done_copies = np.flatnonzero(~self.alive.any(axis=1))
+        if np.count_nonzero(ended):
+            self.final_obs[ended] = obs[ended]
+            self.terminated[ended] = term[ended]
+            self.alive &= ~ended
+            done_copies = np.flatnonzero(~self.alive.any(axis=1))
+        else:  # every copy kept an agent alive (copies without one were reset last step)
+            done_copies = _NO_COPIES
         self.obs = obs
-        rewards = rew[:, self.learner_idx].reshape(-1).astype(np.float32)
+        rewards = rew[:, self._learner_at].reshape(-1).astype(np.float32)
         dones = np.zeros(self.num_envs, dtype=bool)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for c in done_copies:
@@ -259,7 +280,8 @@ class BatchedSelfPlayVecEnv(VecEnv):
             }
 
     def _learner_obs(self) -> np.ndarray:
-        obs = self.obs[:, self.learner_idx] * self.alive[:, self.learner_idx, None]
+        at = self._learner_at
+        obs = self.obs[:, at] * self.alive[:, at, None]
         return obs.reshape(self.num_envs, *self.obs.shape[2:]).astype(np.float32, copy=False)
 
     def close(self) -> None:
