@@ -248,7 +248,7 @@ class BatchedArena:
         live = ~self.done if np.count_nonzero(self.done) else None
         old = self.pos
         moved, heading = drive(old, self.heading, actions, self.top_speed)
-        offsets: tuple[np.ndarray, np.ndarray] | None = pair_offsets(moved)
+        offsets = pair_offsets(moved)
         d2 = self.pairs.pick(offsets[1])
         # No two robots within infrared reach (beyond contact and catch distance): no catch,
         # no contact, and the offsets serve the observations. The common case.
@@ -271,7 +271,10 @@ class BatchedArena:
         if not apart:
             time_up &= ~caught
         self.pos, self.heading, self.steps = pos, heading, steps
-        self.obs = self._observe(pos, heading, steps, offsets if pos is moved else None)
+        if pos is moved:
+            self.obs = self._observe(pos, heading, steps, offsets, near=not apart)
+        else:
+            self.obs = self._observe(pos, heading, steps)
         if live is None and apart and not np.count_nonzero(time_up):
             # every copy runs on: no reward but the running one, no done flag moves
             rewards = self._running_rewards()[None].repeat(self.n_copies, axis=0)
@@ -313,9 +316,10 @@ class BatchedArena:
         heading: np.ndarray,
         steps: np.ndarray,
         offsets: tuple[np.ndarray, np.ndarray] | None = None,
+        near: bool | None = None,
     ) -> np.ndarray:
         elapsed = np.minimum(steps / self.max_cycles, 1.0)
-        return observe(pos, heading, self.pairs, self.n_predators, elapsed, offsets)
+        return observe(pos, heading, self.pairs, self.n_predators, elapsed, offsets, near)
 
     # ----------------------------------------------------------------- poses
     @property

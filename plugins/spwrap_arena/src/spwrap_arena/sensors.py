@@ -77,6 +77,7 @@ def observe(
     n_predators: int,
     time_fraction: np.ndarray,
     offsets: tuple[np.ndarray, np.ndarray] | None = None,
+    near: bool | None = None,
 ) -> np.ndarray:
     """Observations of every robot of every copy.
 
@@ -88,6 +89,8 @@ def observe(
         time_fraction: ``(B,)`` elapsed steps over ``max_cycles``.
         offsets: :func:`~spwrap_arena.physics.pair_offsets` of ``pos`` when the caller has
             them already (computed here otherwise).
+        near: whether any two robots of a copy are within infrared reach of each other,
+            when the caller knows (found here otherwise).
 
     Returns:
         ``(B, N, 24)`` float32, laid out as the module docstring says.
@@ -106,7 +109,7 @@ def observe(
     u -= trig[::-1, ..., None] * _RING_SIN_SIGNED
     centres = pos.transpose(2, 0, 1)[..., None]  # (2, B, N, 1)
 
-    _infrared(centres, u, pairs, offsets, obs)
+    _infrared(centres, u, pairs, offsets, near, obs)
     _camera(offsets, heading, n_predators, obs)
     _floor(centres, u, obs)
     obs[..., TIME] = time_fraction[:, None]
@@ -114,11 +117,13 @@ def observe(
     return obs
 
 
+@np.errstate(divide="ignore")  # a ray along a wall: x / 0 = inf, as meant
 def _infrared(
     centres: np.ndarray,
     u: np.ndarray,
     pairs: Pairs,
     offsets: tuple[np.ndarray, np.ndarray],
+    near: bool | None,
     obs: np.ndarray,
 ) -> None:
     """Ray casts from every centre along the 8 sensor directions to walls and robots; the
@@ -128,13 +133,12 @@ def _infrared(
     """
     # to_x = where(ux > 0, size - x, x) / |ux|, to_y alike; reach = min(to_x, to_y)
     wall = np.where(u > 0.0, ARENA_SIZE - centres, centres)
-    with np.errstate(divide="ignore"):
-        np.divide(wall, np.abs(u), out=wall)
+    np.divide(wall, np.abs(u), out=wall)
     reach = np.minimum(wall[0], wall[1])
     dxy, d2 = offsets
-    near = pairs.pick(d2) < _IR_REACH2
-    if np.count_nonzero(near):
-        rows = np.flatnonzero(near.any(axis=1))
+    close = pairs.pick(d2) < _IR_REACH2 if near is None or near else None
+    if close is not None and np.count_nonzero(close):
+        rows = np.flatnonzero(close.any(axis=1))
         dx = dxy[rows, ..., 0]
         dy = dxy[rows, ..., 1]
         rx = u[0][rows]
@@ -150,7 +154,7 @@ def _infrared(
     reach -= ROBOT_RADIUS
     reach *= 1.0 / IR_RANGE
     np.subtract(1.0, reach, out=reach)
-    clip(reach, 0.0, 1.0, out=obs[..., IR])
+    obs[..., IR] = clip(reach, 0.0, 1.0)
 
 
 def _camera(
@@ -205,7 +209,7 @@ def _look(v: np.ndarray, v2: np.ndarray, heading: np.ndarray, obs: np.ndarray) -
     size = np.arcsin(ratio)
     size *= 2.0
     size *= _SIZE_SCALE
-    np.minimum(size, 1.0, out=obs[..., SIZE])
+    obs[..., SIZE] = np.minimum(size, 1.0)
 
 
 def _floor(centres: np.ndarray, u: np.ndarray, obs: np.ndarray) -> None:
@@ -225,4 +229,4 @@ def _floor(centres: np.ndarray, u: np.ndarray, obs: np.ndarray) -> None:
     dist = g[0] + g[1]
     np.sqrt(dist, out=dist)
     dist *= 1.0 / FLOOR_SCALE
-    np.minimum(dist, 1.0, out=obs[..., _FLOOR])
+    obs[..., _FLOOR] = np.minimum(dist, 1.0)
