@@ -19,6 +19,11 @@ import numpy as np
 from spwrap.errors import ArchiveError
 from spwrap.normalize import OBS_PREFIX, ObsNormalizer
 
+try:  # the ufunc np.clip calls (through Python layers that cost more than a small batch)
+    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - another numpy layout
+    _clip = np.clip
+
 ARCH_KEY = "spwrap.arch"
 ARCH_FORMAT = "spwrap.mlp/1"
 DISTS = ("categorical", "gaussian", "squashed_gaussian")
@@ -181,6 +186,8 @@ class FrozenPolicy:
                         f"{tuple(self._head[0].T.shape)} and ({n_out},)"
                     )
         self._width = int(np.prod(self.obs_shape))
+        if self.dist == "gaussian":
+            self._std = np.exp(self._log_std)  # what every stochastic act() scales by
         self.rng = np.random.default_rng(seed)
 
     @staticmethod
@@ -275,8 +282,8 @@ class FrozenPolicy:
             return out.argmax(axis=1)
         if self.dist == "gaussian":
             if not deterministic:
-                out = out + np.exp(self._log_std) * self._noise(out.shape, "normal", rngs)
-            return np.clip(out.reshape((n, *self.action_shape)), self._low, self._high)
+                out = out + self._std * self._noise(out.shape, "normal", rngs)
+            return _clip(out.reshape((n, *self.action_shape)), self._low, self._high)
         # squashed gaussian (SAC)
         if not deterministic:
             lw, lb = self._log_std_head
