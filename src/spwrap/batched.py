@@ -42,6 +42,15 @@ def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
     return idx
 
 
+def _index(copies: np.ndarray, agents: np.ndarray) -> Any:
+    """The index of ``agents`` in ``copies`` of a ``(B, N, ...)`` array: two slices where both
+    are runs of consecutive indices, else ``np.ix_(copies, agents)``."""
+    rows, cols = _as_slice(copies), _as_slice(agents)
+    if isinstance(rows, slice) and isinstance(cols, slice):
+        return rows, cols
+    return np.ix_(copies, agents)
+
+
 class BatchedSelfPlayVecEnv(VecEnv):
     """An SB3 VecEnv over a batched env, training one team against opponents.
 
@@ -112,8 +121,8 @@ class BatchedSelfPlayVecEnv(VecEnv):
         self._pick(range(self.B) if indices is None else indices)
 
     def _opponent_groups(self) -> dict[str, list[tuple[Opponent, Any]]]:
-        """Per opponent team: (opponent, the ``np.ix_`` of the copies it plays and the team's
-        agents), rebuilt only after a pick.
+        """Per opponent team: (opponent, the index of the copies it plays and the team's
+        agents: an ``np.ix_``, or slices where both are runs), rebuilt only after a pick.
 
         The rule of :class:`~spwrap.opponents.OpponentBatch` (ONE ``act()`` per distinct
         opponent), in the form a batched core needs: the observations are already one
@@ -132,7 +141,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
                     opp = self.opponents[c][team][1]
                     by_id.setdefault(id(opp), (opp, []))[1].append(c)
                 idx = self.idx[team]
-                groups[team] = [(opp, np.ix_(np.array(cs), idx)) for opp, cs in by_id.values()]
+                groups[team] = [(opp, _index(np.array(cs), idx)) for opp, cs in by_id.values()]
             self._groups = groups
         return self._groups
 
@@ -160,7 +169,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
         acts[:, self._learner_at] = np.asarray(self._actions).reshape(self.B, self.k, *shape)
         for groups in self._opponent_groups().values():
             for opp, at in groups:
-                rows = self.obs[at]
+                rows = np.ascontiguousarray(self.obs[at])  # (a slice's rows as np.ix_'s)
                 out = opp.act(
                     rows.reshape(-1, *self.obs.shape[2:]),
                     deterministic=self.deterministic_opponents,
@@ -183,7 +192,8 @@ class BatchedSelfPlayVecEnv(VecEnv):
                 f"the batched core's step() returned rewards of shape {rew.shape}, "
                 f"not {self.alive.shape} (copies, agents)"
             )
-        rew = np.where(self.alive, rew, 0.0)
+        # np.where(alive, rew, 0.0), which is a copy of rew in that dtype where all are alive
+        rew = rew.astype(np.result_type(rew, 0.0)) if all_alive else np.where(self.alive, rew, 0.0)
         if self.check_finite and not all_finite(rew):
             self._nonfinite("reward", rew)
         self.returns += rew
