@@ -159,6 +159,7 @@ class BatchedArena:
         self.n_agents = len(self.agents)
         self.is_predator = np.arange(self.n_agents) < p.n_predators
         self.top_speed = np.where(self.is_predator, p.predator_speed, p.prey_speed)
+        self._wheel_top = np.broadcast_to(self.top_speed, (2, n_copies, self.n_agents)).copy()
         self.pairs = Pairs(self.n_agents, p.n_predators)
         self.max_cycles = p.max_cycles
         self.observation_space = spaces.Box(0.0, 1.0, (N_OBS,), np.float32)
@@ -247,7 +248,7 @@ class BatchedArena:
         # ``live`` is None while every copy runs (the thesis loop resets copies as they end)
         live = ~self.done if np.count_nonzero(self.done) else None
         old = self.pos
-        moved, heading = drive(old, self.heading, actions, self.top_speed)
+        moved, heading = drive(old, self.heading, actions, self._wheel_top)
         offsets = pair_offsets(moved)
         d2 = self.pairs.pick(offsets[1])
         # No two robots within infrared reach (beyond contact and catch distance): no catch,

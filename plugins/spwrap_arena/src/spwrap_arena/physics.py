@@ -44,6 +44,19 @@ _HIGH = ARENA_SIZE - ROBOT_RADIUS
 _CONTACT2 = (2.0 * ROBOT_RADIUS) ** 2
 
 
+def scalar(value: float) -> np.ndarray:
+    """``value`` as a 0-d float64 array, for the per-step arithmetic of small batches: a
+    Python float operand makes a ufunc call about half again as slow (NumPy 2's weak-scalar
+    promotion); on float64 arrays the value and the arithmetic are the same."""
+    return np.array(value, dtype=np.float64)
+
+
+_S_MINUS_ONE, _S_ONE = scalar(-1.0), scalar(1.0)
+_S_LOW, _S_HIGH = scalar(_LOW), scalar(_HIGH)
+_S_HALF_DT, _S_TURN, _S_HALF = scalar(0.5 * DT), scalar(DT / WHEEL_AXLE), scalar(0.5)
+_S_PI, _S_TWO_PI = scalar(np.pi), scalar(2.0 * np.pi)
+
+
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
     """Wrap angles to ``[-pi, pi)``.
 
@@ -67,30 +80,35 @@ def drive(
         pos: ``(B, N, 2)`` centres, mm.
         heading: ``(B, N)`` headings, rad.
         wheels: ``(B, N, 2)`` actions, ``[left, right]``, nominally in ``[-1, 1]``.
-        top_speed: ``(N,)`` top wheel speed of each robot, mm/s.
+        top_speed: ``(N,)`` top wheel speed of each robot, mm/s, or that broadcast to
+            ``(2, B, N)`` (which makes a small batch's step faster).
 
     Returns:
         The new ``(B, N, 2)`` centres (inside the walls, not yet checked against the other
         robots) and the new ``(B, N)`` headings.
     """
-    speed = clip(wheels, -1.0, 1.0)
-    speed *= top_speed[:, None]
-    left = speed[..., 0]
-    right = speed[..., 1]
-    step = (left + right) * (0.5 * DT)
-    turn = (right - left) * (DT / WHEEL_AXLE)
-    mid = heading + 0.5 * turn
+    # (2, B, N): left and right wheel speeds, clip(wheels, -1, 1) * top_speed
+    speed = np.empty((2, *heading.shape))
+    clip(wheels.transpose(2, 0, 1), _S_MINUS_ONE, _S_ONE, out=speed)
+    speed *= top_speed
+    left, right = speed
+    step = left + right
+    step *= _S_HALF_DT  # (left + right) * (0.5 * DT)
+    turn = right - left
+    turn *= _S_TURN  # (right - left) * (DT / WHEEL_AXLE)
+    mid = turn * _S_HALF
+    mid += heading  # heading + 0.5 * turn
     # (2, B, N): the cos and sin of the midpoint heading, then the two components of the move
-    move = np.empty((2, *mid.shape))
+    move = np.empty_like(speed)
     np.cos(mid, out=move[0])
     np.sin(mid, out=move[1])
     move *= step
     new = pos + move.transpose(1, 2, 0)
-    clip(new, _LOW, _HIGH, out=new)
+    clip(new, _S_LOW, _S_HIGH, out=new)
     heading = heading + turn
-    heading += np.pi
-    np.remainder(heading, 2.0 * np.pi, out=heading)
-    heading -= np.pi
+    heading += _S_PI
+    np.remainder(heading, _S_TWO_PI, out=heading)
+    heading -= _S_PI
     return new, heading  # wrap_angle(heading + turn), in place
 
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spwrap_arena.physics import ARENA_SIZE, ROBOT_RADIUS, Pairs, clip, pair_offsets
+from spwrap_arena.physics import ARENA_SIZE, ROBOT_RADIUS, Pairs, clip, pair_offsets, scalar
 
 N_OBS = 24
 #: Infrared range beyond the body surface, mm.
@@ -63,6 +63,12 @@ _SIZE_SCALE = 1.0 / (2.0 * np.arcsin(0.5))
 _IR_REACH2 = (2 * ROBOT_RADIUS + IR_RANGE) ** 2
 #: Columns of the floor values: the four ground sensors, then the centre distance.
 _FLOOR = slice(GROUND.start, CENTRE + 1)
+# the scalars of the formulas below (see physics.scalar)
+_S_ZERO, _S_ONE, _S_EIGHT, _S_TWO = scalar(0.0), scalar(1.0), scalar(8.0), scalar(2.0)
+_S_SIZE, _S_RADIUS, _S_CENTRE = scalar(ARENA_SIZE), scalar(ROBOT_RADIUS), scalar(_CENTRE)
+_S_PER_IR, _S_PER_SECTOR = scalar(1.0 / IR_RANGE), scalar(4.0 / np.pi)
+_S_SIZE_SCALE, _S_GROUND = scalar(_SIZE_SCALE), scalar(GROUND_OFFSET)
+_S_PER_FLOOR = scalar(1.0 / FLOOR_SCALE)
 
 # Every function below keeps the arithmetic of the plain formulas in their comments, operation
 # for operation (the observations must not change by a bit); what they save is numpy calls
@@ -132,7 +138,7 @@ def _infrared(
     Only copies where two robots are close enough to feel each other cast rays at robots.
     """
     # to_x = where(ux > 0, size - x, x) / |ux|, to_y alike; reach = min(to_x, to_y)
-    wall = np.where(u > 0.0, ARENA_SIZE - centres, centres)
+    wall = np.where(u > _S_ZERO, _S_SIZE - centres, centres)
     np.divide(wall, np.abs(u), out=wall)
     reach = np.minimum(wall[0], wall[1])
     dxy, d2 = offsets
@@ -151,10 +157,10 @@ def _infrared(
         t = np.where(hit, along - np.sqrt(np.maximum(disc, 0.0)), np.inf)
         reach[rows] = np.minimum(reach[rows], t.min(axis=-1))
     # clip(1 - (reach - R) / range, 0, 1)
-    reach -= ROBOT_RADIUS
-    reach *= 1.0 / IR_RANGE
-    np.subtract(1.0, reach, out=reach)
-    obs[..., IR] = clip(reach, 0.0, 1.0)
+    reach -= _S_RADIUS
+    reach *= _S_PER_IR
+    np.subtract(_S_ONE, reach, out=reach)
+    obs[..., IR] = clip(reach, _S_ZERO, _S_ONE)
 
 
 def _camera(
@@ -191,25 +197,25 @@ def _look(v: np.ndarray, v2: np.ndarray, heading: np.ndarray, obs: np.ndarray) -
     # sector = ((atan2(vy, vx) - h) * 4 / pi) % 8
     sector = np.arctan2(v[1], v[0])
     sector -= heading[..., None]
-    sector *= 4.0 / np.pi
-    np.remainder(sector, 8.0, out=sector)
+    sector *= _S_PER_SECTOR
+    np.remainder(sector, _S_EIGHT, out=sector)
     # gap = |sector - k|, gap = min(gap, 8 - gap), act = max(1 - gap, 0); best over j
     gap = sector[..., None] - _SECTOR
     np.abs(gap, out=gap)
-    np.minimum(gap, 8.0 - gap, out=gap)
-    np.subtract(1.0, gap, out=gap)
-    np.maximum(gap, 0.0, out=gap)
+    np.minimum(gap, _S_EIGHT - gap, out=gap)
+    np.subtract(_S_ONE, gap, out=gap)
+    np.maximum(gap, _S_ZERO, out=gap)
     single = v2.shape[2] == 1
     obs[..., CAMERA] = gap[:, :, 0] if single else gap.max(axis=2)
     # size = min(2 asin(min(R / sqrt(nearest), 1)) * scale, 1)
     nearest = v2[:, :, 0] if single else v2.min(axis=2)
     ratio = np.sqrt(nearest)
-    np.divide(ROBOT_RADIUS, ratio, out=ratio)
-    np.minimum(ratio, 1.0, out=ratio)
+    np.divide(_S_RADIUS, ratio, out=ratio)
+    np.minimum(ratio, _S_ONE, out=ratio)
     size = np.arcsin(ratio)
-    size *= 2.0
-    size *= _SIZE_SCALE
-    obs[..., SIZE] = np.minimum(size, 1.0)
+    size *= _S_TWO
+    size *= _S_SIZE_SCALE
+    obs[..., SIZE] = np.minimum(size, _S_ONE)
 
 
 def _floor(centres: np.ndarray, u: np.ndarray, obs: np.ndarray) -> None:
@@ -221,12 +227,12 @@ def _floor(centres: np.ndarray, u: np.ndarray, obs: np.ndarray) -> None:
     """
     b, n = u.shape[1:3]
     g = np.empty((2, b, n, 5))
-    np.multiply(u[..., 1::2], GROUND_OFFSET, out=g[..., :4])
+    np.multiply(u[..., 1::2], _S_GROUND, out=g[..., :4])
     np.add(centres, g[..., :4], out=g[..., :4])
     g[..., 4] = centres[..., 0]
-    g -= _CENTRE
+    g -= _S_CENTRE
     g *= g
     dist = g[0] + g[1]
     np.sqrt(dist, out=dist)
-    dist *= 1.0 / FLOOR_SCALE
-    obs[..., _FLOOR] = np.minimum(dist, 1.0)
+    dist *= _S_PER_FLOOR
+    obs[..., _FLOOR] = np.minimum(dist, _S_ONE)
