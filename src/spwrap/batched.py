@@ -30,7 +30,6 @@ from spwrap.errors import ConfigError, EnvError, TeamSpecError
 from spwrap.selfplay import Switch
 from spwrap.teams import TeamSpec
 
-
 _NO_COPIES = np.zeros(0, dtype=np.intp)
 
 

@@ -39,6 +39,7 @@ from spwrap_arena.physics import (
     overlapping,
     pair_offsets,
     resolve_contacts,
+    scalar,
     wrap_angle,
 )
 from spwrap_arena.sensors import IR_RANGE, N_OBS, observe
@@ -52,6 +53,7 @@ START_SPACING = 400.0
 _START_TRIES = 10_000
 #: Squared centre distance within which two robots feel each other on the infrared rays.
 _IR_REACH2 = (2 * ROBOT_RADIUS + IR_RANGE) ** 2
+_S_ONE = scalar(1.0)
 
 
 class ArenaError(SpwrapError):
@@ -319,7 +321,7 @@ class BatchedArena:
         offsets: tuple[np.ndarray, np.ndarray] | None = None,
         near: bool | None = None,
     ) -> np.ndarray:
-        elapsed = np.minimum(steps / self.max_cycles, 1.0)
+        elapsed = np.minimum(steps / self.max_cycles, _S_ONE)
         return observe(pos, heading, self.pairs, self.n_predators, elapsed, offsets, near)
 
     # ----------------------------------------------------------------- poses
