@@ -20,6 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 
+try:  # the clip ufunc itself: np.clip reaches it through Python layers that cost more
+    # than clipping the few dozen values of a small batch (the same ufunc, the same bits)
+    from numpy._core.umath import clip  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - another numpy layout
+    clip = np.clip
+
 #: Side of the walled square, mm.
 ARENA_SIZE = 3000.0
 #: MarXbot body radius, mm.
@@ -36,6 +42,19 @@ MAX_SPEED = 850.0
 _LOW = ROBOT_RADIUS
 _HIGH = ARENA_SIZE - ROBOT_RADIUS
 _CONTACT2 = (2.0 * ROBOT_RADIUS) ** 2
+
+
+def scalar(value: float) -> np.ndarray:
+    """``value`` as a 0-d float64 array, for the per-step arithmetic of small batches: a
+    Python float operand makes a ufunc call about half again as slow (NumPy 2's weak-scalar
+    promotion); on float64 arrays the value and the arithmetic are the same."""
+    return np.array(value, dtype=np.float64)
+
+
+_S_MINUS_ONE, _S_ONE = scalar(-1.0), scalar(1.0)
+_S_LOW, _S_HIGH = scalar(_LOW), scalar(_HIGH)
+_S_HALF_DT, _S_TURN, _S_HALF = scalar(0.5 * DT), scalar(DT / WHEEL_AXLE), scalar(0.5)
+_S_PI, _S_TWO_PI = scalar(np.pi), scalar(2.0 * np.pi)
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -61,23 +80,36 @@ def drive(
         pos: ``(B, N, 2)`` centres, mm.
         heading: ``(B, N)`` headings, rad.
         wheels: ``(B, N, 2)`` actions, ``[left, right]``, nominally in ``[-1, 1]``.
-        top_speed: ``(N,)`` top wheel speed of each robot, mm/s.
+        top_speed: ``(N,)`` top wheel speed of each robot, mm/s, or that broadcast to
+            ``(2, B, N)`` (which makes a small batch's step faster).
 
     Returns:
         The new ``(B, N, 2)`` centres (inside the walls, not yet checked against the other
         robots) and the new ``(B, N)`` headings.
     """
-    speed = np.clip(wheels, -1.0, 1.0) * top_speed[:, None]
-    left = speed[..., 0]
-    right = speed[..., 1]
-    step = (left + right) * (0.5 * DT)
-    turn = (right - left) * (DT / WHEEL_AXLE)
-    mid = heading + 0.5 * turn
-    new = np.empty_like(pos)
-    new[..., 0] = pos[..., 0] + step * np.cos(mid)
-    new[..., 1] = pos[..., 1] + step * np.sin(mid)
-    np.clip(new, _LOW, _HIGH, out=new)
-    return new, wrap_angle(heading + turn)
+    # (2, B, N): left and right wheel speeds, clip(wheels, -1, 1) * top_speed
+    speed = np.empty((2, *heading.shape))
+    clip(wheels.transpose(2, 0, 1), _S_MINUS_ONE, _S_ONE, out=speed)
+    speed *= top_speed
+    left, right = speed
+    step = left + right
+    step *= _S_HALF_DT  # (left + right) * (0.5 * DT)
+    turn = right - left
+    turn *= _S_TURN  # (right - left) * (DT / WHEEL_AXLE)
+    mid = turn * _S_HALF
+    mid += heading  # heading + 0.5 * turn
+    # (2, B, N): the cos and sin of the midpoint heading, then the two components of the move
+    move = np.empty_like(speed)
+    np.cos(mid, out=move[0])
+    np.sin(mid, out=move[1])
+    move *= step
+    new = pos + move.transpose(1, 2, 0)
+    clip(new, _S_LOW, _S_HIGH, out=new)
+    heading = heading + turn
+    heading += _S_PI
+    np.remainder(heading, _S_TWO_PI, out=heading)
+    heading -= _S_PI
+    return new, heading  # wrap_angle(heading + turn), in place
 
 
 class Pairs:
@@ -100,6 +132,11 @@ class Pairs:
         self.incidence[np.arange(len(first)), first] = 1.0
         self.incidence[np.arange(len(first)), second] = 1.0
         self.hunt = np.flatnonzero((first < n_predators) & (second >= n_predators))
+        self._flat = first * n_agents + second
+
+    def pick(self, full: np.ndarray) -> np.ndarray:
+        """``(B, M)``: the pair entries ``[:, first, second]`` of a ``(B, N, N)`` array."""
+        return full.reshape(len(full), self.n_agents**2).take(self._flat, axis=1)
 
     def distances2(self, pos: np.ndarray) -> np.ndarray:
         """``(B, M)`` squared centre distances of the pairs of every copy."""
@@ -112,20 +149,20 @@ class Pairs:
         return (pair_mask.astype(np.float64) @ self.incidence) > 0.0
 
 
-def pair_offsets(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def pair_offsets(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Offsets and squared distances between all robot pairs of every copy.
 
     Args:
         pos: ``(B, N, 2)`` centres.
 
     Returns:
-        ``dx, dy, d2``, each ``(B, N, N)``: ``dx[b, i, j] = x_j - x_i`` and so on.
+        ``offsets`` ``(B, N, N, 2)`` and ``d2`` ``(B, N, N)``: ``offsets[b, i, j] = pos[b, j] -
+        pos[b, i]``, ``d2`` its squared length (``dx * dx + dy * dy``). ``d2[:, i, j]`` for
+        ``i < j`` equals :meth:`Pairs.distances2` bit for bit (``Pairs.pick`` takes them).
     """
-    x = pos[..., 0]
-    y = pos[..., 1]
-    dx = x[:, None, :] - x[:, :, None]
-    dy = y[:, None, :] - y[:, :, None]
-    return dx, dy, dx * dx + dy * dy
+    offsets = pos[:, None, :, :] - pos[:, :, None, :]
+    sq = offsets * offsets
+    return offsets, sq[..., 0] + sq[..., 1]
 
 
 def overlapping(pos: np.ndarray, pairs: Pairs) -> np.ndarray:
