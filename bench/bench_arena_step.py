@@ -43,6 +43,12 @@ ROOT = Path(__file__).resolve().parents[1]
 REF = "7fb54fb"
 PACK = "plugins/spwrap_arena/src/spwrap_arena"
 TEAMS = {"predator": ["predator_*"], "prey": ["prey_*"]}
+#: modules of ``ref``'s imports that moved since (the packages by concept)
+MOVED = {
+    "spwrap.rewards ": "spwrap.env.rewards ",
+    "spwrap.normalize ": "spwrap.policies.normalize ",
+    "OpponentPool": "OpponentSource",
+}
 
 
 def load_reference(ref: str) -> tuple[ModuleType, ModuleType, ModuleType]:
@@ -55,10 +61,15 @@ def load_reference(ref: str) -> tuple[ModuleType, ModuleType, ModuleType]:
         text = subprocess.run(
             ["git", "show", f"{ref}:{path}"], cwd=ROOT, check=True, capture_output=True, text=True
         ).stdout
+        for before, after in MOVED.items():  # the package layout changed after ``ref``
+            text = text.replace(before, after)
         (pkg / f"{name}.py").write_text(text.replace("spwrap_arena", "arena_ref"))
     (pkg / "__init__.py").write_text("")
     sys.path.insert(0, str(pkg.parent))
-    return tuple(importlib.import_module(f"arena_ref.{m}") for m in ("batched", "venv", "policies"))
+    batched, venv, policies = (
+        importlib.import_module(f"arena_ref.{m}") for m in ("batched", "venv", "policies")
+    )
+    return batched, venv, policies
 
 
 def frozen(policy_cls: type, seed: int = 0) -> Any:

@@ -44,6 +44,7 @@ TINY = {
     ),
     "bench_train.py": (["--steps", "64", "--reps", "1", "--tiny"], "batched/per-copy"),
     "bench_learner.py": (["--tiny"], "end to end ratio ppo_jax/ppo"),
+    "bench_arena_step.py": (["--copies", "2", "--reps", "1", "--steps", "5"], "speedup"),
 }
 
 
