@@ -5,48 +5,16 @@ only, each beats a random policy, and neither bot wins every episode against the
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import pytest
 
-from spwrap.envpack import Opponent
 from spwrap.errors import ConfigError
-from spwrap.policies.frozen import RandomOpponent
 from spwrap.testing import check_env_pack, check_scripted_bots
+from spwrap.testing.scripted import bot_winners
 from spwrap_mpe.bots import MpeBot
 from spwrap_mpe.plugin import MpeTagPack
 
 PACK = MpeTagPack()
-AGENT = {"predator": "adversary_0", "prey": "agent_0"}
-
-
-def make(name: str, team: str, params: Any, seed: int) -> Opponent:
-    """Bot ``name`` (or ``"random"``) made for ``team``."""
-    env = PACK.make_env(params)
-    obs_space, act_space = env.observation_space(AGENT[team]), env.action_space(AGENT[team])
-    if name == "random":
-        return RandomOpponent(act_space, seed=seed)
-    return PACK.scripted_opponents(params)[name](team, obs_space, act_space, seed)
-
-
-def winners(params: Any, predator: str, prey: str, seeds: range) -> list[str | None]:
-    """The winner of one episode per seed, each team played by one player on its rows."""
-    out = []
-    for seed in seeds:
-        env = PACK.make_env(params)
-        teams = PACK.team_spec(params).resolve(env.possible_agents)
-        players = {"predator": make(predator, "predator", params, seed)}
-        players["prey"] = make(prey, "prey", params, seed)
-        obs, infos = env.reset(seed=seed)
-        while env.agents:
-            actions = {}
-            for team, agents in teams.items():
-                acts = players[team].act(np.stack([obs[a] for a in agents]), True)
-                actions.update(zip(agents, acts, strict=True))
-            obs, _, _, _, infos = env.step(actions)
-        out.append(infos["agent_0"]["winner"])
-    return out
 
 
 def test_pack_registers_a_bot_for_each_role_and_passes_the_kit() -> None:
@@ -90,14 +58,20 @@ def test_pursuit_heads_for_the_prey_and_evasion_runs_once_it_is_near() -> None:
 
 def test_pursuit_catches_a_random_prey() -> None:
     params = PACK.params({"max_cycles": 300})
-    assert winners(params, "pursuit", "random", range(4)) == ["predator"] * 4
+    assert (
+        bot_winners(PACK, params, {"predator": "pursuit", "prey": "random"}, range(4))
+        == ["predator"] * 4
+    )
 
 
 def test_evasion_outlives_a_random_predator() -> None:
     params = PACK.params({"max_cycles": 300})
-    assert winners(params, "random", "evasion", range(4)) == ["prey"] * 4
+    assert (
+        bot_winners(PACK, params, {"predator": "random", "prey": "evasion"}, range(4))
+        == ["prey"] * 4
+    )
 
 
 def test_pursuit_and_evasion_are_a_fair_match() -> None:
-    won = winners(PACK.params(), "pursuit", "evasion", range(8))
+    won = bot_winners(PACK, PACK.params(), {"predator": "pursuit", "prey": "evasion"}, range(8))
     assert 0 < won.count("predator") < 8

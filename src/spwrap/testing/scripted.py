@@ -3,6 +3,7 @@ team's observations in its action space, the same for the same seed."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import gymnasium as gym
@@ -119,3 +120,44 @@ def _act(
             f"{how}: action {np.asarray(act).tolist()} of row {i} not in {row_space}"
         )
     return acts
+
+
+def make_bot(pack: EnvPack, params: Any, name: str, team: str, seed: int) -> Opponent:
+    """Scripted bot ``name`` of ``pack`` (or ``"random"``, a uniformly random policy) made for
+    ``team``, in the spaces of the team's first agent."""
+    env = pack.make_env(params)
+    try:
+        agent = pack.team_spec(params).resolve(env.possible_agents)[team][0]
+        obs_space, act_space = env.observation_space(agent), env.action_space(agent)
+    finally:
+        env.close()
+    if name == "random":
+        from spwrap.policies.frozen import RandomOpponent
+
+        return RandomOpponent(act_space, seed=seed)
+    return pack.scripted_opponents(params)[name](team, obs_space, act_space, seed)
+
+
+def bot_winners(
+    pack: EnvPack, params: Any, bots: dict[str, str], seeds: Iterable[int]
+) -> list[str | None]:
+    """The winner of one episode per seed (reset with it) with every team played by the bot
+    ``bots[team]`` (:func:`make_bot`, seeded alike) acting deterministically on its rows: the
+    ``winner`` the env puts in its final infos, ``None`` where it names none."""
+    out = []
+    for seed in seeds:
+        env = pack.make_env(params)
+        try:
+            teams = pack.team_spec(params).resolve(env.possible_agents)
+            players = {t: make_bot(pack, params, bots[t], t, seed) for t in teams}
+            obs, infos = env.reset(seed=seed)
+            while env.agents:
+                actions: dict[str, Any] = {}
+                for team, agents in teams.items():
+                    acts = players[team].act(np.stack([obs[a] for a in agents]), True)
+                    actions.update(zip(agents, acts, strict=True))
+                obs, _, _, _, infos = env.step(actions)
+        finally:
+            env.close()
+        out.append(next((i["winner"] for i in infos.values() if "winner" in i), None))
+    return out
