@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import subprocess
 import sys
@@ -84,6 +85,7 @@ def test_the_readme_demo_trains_and_shows_its_first_and_last_versions_in_the_gau
         capture_output=True,
         text=True,
         timeout=600,
+        env=dict(os.environ, COLUMNS="400"),  # rich wraps piped output at 80 columns
     )
     assert res.returncode == 0, res.stderr
     out = res.stdout
