@@ -11,7 +11,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-links=$(./.venv/bin/python -m pip config get global.find-links 2>/dev/null || echo /opt/wheels)
+links=${PIP_FIND_LINKS:-/opt/wheels}  # where the CPU build of torch lies
 # The local packages are installed editable by setup.sh, with no hash to check.
 local_pkgs=(spwrap)
 for p in plugins/*/pyproject.toml; do
