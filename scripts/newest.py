@@ -148,6 +148,9 @@ def main() -> int:
                     f"bound ({name}<{bound}) or fix spwrap, then bash scripts/lock.sh"
                 )
                 return 1
+        if not drift:
+            print("error: the smoke tests fail with the lock's own versions: spwrap broke them")
+            return 1
         print(
             "error: the newest releases break spwrap and no single one of these alone: "
             + ", ".join(f"{n} {v} (lock {was})" for n, (v, was) in drift.items())
