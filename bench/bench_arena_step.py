@@ -32,8 +32,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
 from spwrap.policies import FrozenPolicy, make_arch
 from spwrap.threads import one_blas_thread
 from spwrap_arena.batched import BatchedArena

@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.envpack import EnvPack, Opponent
+from spwrap.env.teams import EpisodeResult
+from spwrap.plugins.envpack import EnvPack, Opponent
+from spwrap.plugins.registry import get_registry
 from spwrap.policies.frozen import RandomOpponent
-from spwrap.registry import get_registry
-from spwrap.teams import EpisodeResult
 
 #: Bots that play each role, per pack (the names of ``scripted_opponents``).
 ROLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {

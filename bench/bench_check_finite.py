@@ -9,8 +9,8 @@ each, so 1.010 means the check costs 1% of rollout time. On a busy machine both 
 so the last column times the check's own work per vector step directly (``timeit`` of the
 same ``np.isfinite`` calls on arrays of the same shapes, best of 5) over the fastest block's
 time per step without the check: a stable estimate of the same share. Cases: ``toy`` (the cheapest env, the worst
-case), ``mpe_tag`` over env objects (:class:`~spwrap.selfplay.SelfPlayVecEnv`) and ``arena``'s
-batched core (:class:`~spwrap.batched.BatchedSelfPlayVecEnv`).
+case), ``mpe_tag`` over env objects (:class:`~spwrap.env.vec.selfplay.SelfPlayVecEnv`) and ``arena``'s
+batched core (:class:`~spwrap.env.vec.batched.BatchedSelfPlayVecEnv`).
 
     .venv/bin/python bench/bench_check_finite.py [--steps 256] [--reps 15]
 """
@@ -28,13 +28,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
-from spwrap.envcopy import FixedOpponents, all_finite
-from spwrap.envpack import BatchedEnv, Opponent
+from spwrap.env.copies import FixedOpponents, all_finite
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
+from spwrap.plugins.envpack import BatchedEnv, Opponent
+from spwrap.plugins.registry import build_registry
 from spwrap.policies.frozen import RandomOpponent
-from spwrap.registry import build_registry
-from spwrap.selfplay import SelfPlayVecEnv
 
 
 def set_check(venv, on: bool) -> None:

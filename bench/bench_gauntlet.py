@@ -34,13 +34,13 @@ from pathlib import Path
 import numpy as np
 
 from spwrap import api
-from spwrap.envpack import Opponent
 from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.engine.match_types import MatchSpec, Player
 from spwrap.evaluation.engine.references import RandomPolicy
 from spwrap.evaluation.gauntlet import gauntlet_specs, run_gauntlet
 from spwrap.evaluation.options import GauntletOptions
 from spwrap.evaluation.scoring import IdenticalEpisodes
+from spwrap.plugins.envpack import Opponent
 
 
 def raw_rollout(run: EvalRun, specs: list[MatchSpec], copies: int) -> int:

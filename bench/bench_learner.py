@@ -49,9 +49,9 @@ OBS, ACT, HIDDEN = 24, 2, [64, 64]
 
 def _venv(n_envs: int) -> Any:
     """A VecEnv with the arena's spaces (the update never steps it)."""
-    from spwrap.batched import BatchedSelfPlayVecEnv
-    from spwrap.envcopy import FixedOpponents
-    from spwrap.envpack import BatchedEnv
+    from spwrap.env.copies import FixedOpponents
+    from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+    from spwrap.plugins.envpack import BatchedEnv
     from spwrap.policies import RandomOpponent
     from spwrap_arena.batched import BatchedArena
 

@@ -31,15 +31,15 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
-from spwrap.env.batched_wrapping import apply_batched_wrappers
+from spwrap.env.batched.apply import apply_batched_wrappers
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.env.wrappers import apply_wrappers, parse_wrappers
-from spwrap.envcopy import FixedOpponents
+from spwrap.plugins.registry import build_registry
 from spwrap.policies.frozen import RandomOpponent
 from spwrap.policies.normalize import ObsNormalization, RewardNormalization
-from spwrap.registry import build_registry
-from spwrap.selfplay import SelfPlayVecEnv
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.env import ArenaEnv
 

@@ -20,10 +20,10 @@ import numpy as np
 
 import spwrap_mpe.plugin as mpe_plugin
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
+from spwrap.plugins.registry import build_registry
 from spwrap.policies.frozen import RandomOpponent
-from spwrap.registry import build_registry
-from spwrap.selfplay import SelfPlayVecEnv
 
 
 def rate(venv: SelfPlayVecEnv, seconds: float) -> float:

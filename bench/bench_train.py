@@ -2,8 +2,8 @@
 
 Both sides train the same PPO learner (64x64, n_epochs 1 so that env stepping matters) on
 ``n_envs`` copies of ``arena`` for the same number of timesteps against a frozen opponent:
-once through :class:`~spwrap.batched.BatchedSelfPlayVecEnv` over the pack's numpy core, once
-through :class:`~spwrap.selfplay.SelfPlayVecEnv` over ``n_envs`` ArenaEnv objects. Printed:
+once through :class:`~spwrap.env.vec.batched.BatchedSelfPlayVecEnv` over the pack's numpy core, once
+through :class:`~spwrap.env.vec.selfplay.SelfPlayVecEnv` over ``n_envs`` ArenaEnv objects. Printed:
 timesteps/s of each and the ratio, measured in this one process, alternating. numpy's BLAS
 keeps one thread, as in the trainer (:mod:`spwrap.threads`); ``--blas-unlimited`` leaves it
 as numpy starts it, to see what that limit is worth.
@@ -19,11 +19,11 @@ from typing import cast
 
 import numpy as np
 
-from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
-from spwrap.envcopy import FixedOpponents
-from spwrap.envpack import BatchedEnv
-from spwrap.selfplay import SelfPlayVecEnv
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
+from spwrap.plugins.envpack import BatchedEnv
 from spwrap.threads import one_blas_thread
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.env import ArenaEnv

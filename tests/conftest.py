@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import pytest
 
-from spwrap.registry import build_registry
+from spwrap.plugins.registry import build_registry
 
 
 @pytest.fixture(scope="session")

@@ -105,14 +105,14 @@ def test_the_site_builds_strict_and_renders_the_python_api(site):
         assert (site / uri / "index.html").exists(), uri
     api = page(site, "reference/python/api")
     assert 'id="spwrap.api.run"' in api and 'id="spwrap.api.tournament"' in api
-    assert 'id="spwrap.selfplay.SelfPlayVecEnv"' in page(site, "reference/python/selfplay")
+    assert 'id="spwrap.env.vec.selfplay.SelfPlayVecEnv"' in page(site, "reference/python/selfplay")
     assert 'id="spwrap.testing.check_env_pack"' in page(site, "reference/python/testing")
 
 
 @pytest.mark.slow
 def test_config_reference_lists_every_key_of_the_run_and_of_the_shipped_plugins(site):
-    from spwrap.registry import build_registry
-    from spwrap.samplers import SamplerParams
+    from spwrap.plugins.registry import build_registry
+    from spwrap.plugins.sampler import SamplerParams
 
     text = page(site, "reference/config")
     missing = [k for k in run_keys() if k not in codes(section(text, "run"))]

@@ -8,7 +8,7 @@ inside a function (a later dependency is still a dependency) and under
 ``if TYPE_CHECKING:`` (a type names a module as surely as a call does).
 ``from pkg import mod`` is an edge to ``pkg.mod`` (and to ``pkg`` when it also takes a
 name that is not a module). The registry's ``DEFAULT_PLUGINS`` count as imports of
-``spwrap.registry``: it imports them by name when a registry is built.
+``spwrap.plugins.registry``: it imports them by name when a registry is built.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 import spwrap
-from spwrap.registry import DEFAULT_PLUGINS
+from spwrap.plugins.registry import DEFAULT_PLUGINS
 
 SRC = Path(spwrap.__file__).resolve().parent
 ROOT = SRC.parent.parent
@@ -76,7 +76,7 @@ def import_graph() -> dict[str, set[str]]:
     """Module -> the checked modules it imports."""
     modules = all_modules()
     graph = {m: imported(m, p, modules) for m, p in modules.items()}
-    graph["spwrap.registry"] |= set(DEFAULT_PLUGINS)
+    graph["spwrap.plugins.registry"] |= set(DEFAULT_PLUGINS)
     return graph
 
 
@@ -91,15 +91,15 @@ def circle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_the_graph_is_read_from_every_module():
     graph = import_graph()
-    assert {"spwrap.samplers", "spwrap.registry", "spwrap.builtin.toy"} <= set(graph)
+    assert {"spwrap.plugins.sampler", "spwrap.plugins.registry", "spwrap.builtin.toy"} <= set(graph)
     assert "spwrap_arena.plugin" in graph  # the packs too
-    assert "spwrap.errors" in graph["spwrap.registry"]  # a module-level import
-    assert set(DEFAULT_PLUGINS) <= graph["spwrap.registry"]  # imported by name
-    assert "spwrap.hookspecs" in graph["spwrap.builtin.toy"]
+    assert "spwrap.errors" in graph["spwrap.plugins.registry"]  # a module-level import
+    assert set(DEFAULT_PLUGINS) <= graph["spwrap.plugins.registry"]  # imported by name
+    assert "spwrap.plugins.hookspecs" in graph["spwrap.builtin.toy"]
     # a TYPE_CHECKING import is an edge: hookspecs names the spec types for the checker
-    assert "spwrap.samplers" in graph["spwrap.hookspecs"]
+    assert "spwrap.plugins.sampler" in graph["spwrap.plugins.hookspecs"]
     # config.load_config builds the default registry: a function-level import is an edge
-    assert "spwrap.registry" in graph["spwrap.config.schema"]
+    assert "spwrap.plugins.registry" in graph["spwrap.config.schema"]
     # ``from spwrap import api`` is an edge to the module, not to the package's __init__
     assert "spwrap.api" in graph["spwrap.cli.root"]
 

@@ -8,8 +8,8 @@ import pytest
 from spwrap import hookimpl
 from spwrap.builtin.samplers import Latest
 from spwrap.errors import PluginError
-from spwrap.registry import build_registry
-from spwrap.samplers import SamplerSpec
+from spwrap.plugins.registry import build_registry
+from spwrap.plugins.sampler import SamplerSpec
 
 
 def test_builtins_and_entry_point_packs(registry):
@@ -79,7 +79,7 @@ def test_broken_plugin_names_its_distribution(monkeypatch):
 
 def test_builtin_samplers_register_as_a_plugin_of_the_builtin_package():
     import spwrap.builtin.samplers as catalog
-    import spwrap.samplers as contract
+    import spwrap.plugins.sampler as contract
 
     reg = build_registry(autoload=False)
     assert reg.pm.get_plugin("spwrap.builtin.samplers") is catalog

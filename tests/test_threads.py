@@ -12,7 +12,7 @@ from threadpoolctl import threadpool_info, threadpool_limits
 
 from spwrap import SelfPlayWrapper, api
 from spwrap.executors import make_executor
-from spwrap.trainer import Trainer
+from spwrap.training.trainer import Trainer
 from spwrap_mpe.simple_tag import simple_tag
 
 SIMPLE_TAG = simple_tag()  # mpe2 1.2: simple_tag_v4, before: simple_tag_v3

@@ -4,7 +4,7 @@ Nothing here is typed by hand: ``reference/cli.md`` walks the commands of the Ty
 (``spwrap.cli.root.app``, converted to click by ``typer.main.get_command``) and their parameters;
 ``reference/config.md`` walks the pydantic models of a run's config (``RunConfig`` and the
 models nested in it, such as ``TeamConfig``) and the parameter model of every registered
-plugin (``spwrap.registry.build_registry()``: samplers, backends, env packs). The pages
+plugin (``spwrap.plugins.registry.build_registry()``: samplers, backends, env packs). The pages
 exist only in the build (``on_files`` adds them as generated files); nothing is written into
 ``docs/``.
 
@@ -208,11 +208,11 @@ def config_markdown(registry: Any = None) -> str:
     """The configuration reference: every key ``spwrap run`` accepts."""
     from spwrap.config import schema as config
     from spwrap.config.tree import PLUGIN_SECTIONS
-    from spwrap.envpack import EnvPack
     from spwrap.errors import SpwrapError
     from spwrap.params import PluginParams
-    from spwrap.registry import build_registry
-    from spwrap.samplers import SamplerParams
+    from spwrap.plugins.envpack import EnvPack
+    from spwrap.plugins.registry import build_registry
+    from spwrap.plugins.sampler import SamplerParams
 
     reg = registry or build_registry()
     sections = PLUGIN_SECTIONS
@@ -242,7 +242,7 @@ def config_markdown(registry: Any = None) -> str:
         "Generated from the pydantic models when the site is built: the run's own keys "
         "(`spwrap.config.schema.RunConfig` and the models nested in it) and the parameter model of "
         "every plugin registered in the environment that built this page "
-        "(`spwrap.registry.build_registry()`). `spwrap run KEY=VALUE ...`, a `--config` "
+        "(`spwrap.plugins.registry.build_registry()`). `spwrap run KEY=VALUE ...`, a `--config` "
         "file (YAML or TOML) and `spwrap.api.run([...])` take the same keys; later sources "
         "win, and an unknown key or a parameter the chosen plugin does not have is an "
         "error. Under each type and default are the bounds the model checks.",
@@ -452,7 +452,7 @@ def on_files(files: Any, config: Any) -> Any:
     return files
 
 
-#: A Sphinx role of a docstring as mkdocstrings renders it: ``:class:`~spwrap.teams.TeamSpec` ``.
+#: A Sphinx role of a docstring as mkdocstrings renders it: ``:class:`~spwrap.env.teams.TeamSpec` ``.
 SPHINX_ROLE = re.compile(r":(?:class|meth|func|mod|data|attr|obj|exc):<code>(~?)([\w.]+)</code>")
 
 

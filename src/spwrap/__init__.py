@@ -10,27 +10,27 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from spwrap.envpack import BatchedEnv, EnvPack, Opponent, ScriptedFactory
+from spwrap.env.teams import EpisodeResult, TeamSpec
 from spwrap.errors import SpwrapError
-from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
-from spwrap.teams import EpisodeResult, TeamSpec
+from spwrap.plugins.envpack import BatchedEnv, EnvPack, Opponent, ScriptedFactory
+from spwrap.plugins.hookspecs import hookimpl
 
 __version__ = "0.1.0"
 
 _LAZY = {
-    "SelfPlayVecEnv": "spwrap.selfplay",
-    "SelfPlayEnv": "spwrap.gym_view",
+    "SelfPlayVecEnv": "spwrap.env.vec.selfplay",
+    "SelfPlayEnv": "spwrap.env.vec.gym_view",
     "SelfPlayWrapper": "spwrap.wrapper.selfplay_wrapper",
     "FrozenPolicy": "spwrap.policies.frozen",
     "RandomOpponent": "spwrap.policies.frozen",
     "Archive": "spwrap.storage.archive",
-    "build_registry": "spwrap.registry",
-    "get_registry": "spwrap.registry",
+    "build_registry": "spwrap.plugins.registry",
+    "get_registry": "spwrap.plugins.registry",
     # what a plugin's sampler subclasses, registers and picks from
-    "Sampler": "spwrap.samplers",
-    "SamplerParams": "spwrap.samplers",
-    "SamplerSpec": "spwrap.samplers",
+    "Sampler": "spwrap.plugins.sampler",
+    "SamplerParams": "spwrap.plugins.sampler",
+    "SamplerSpec": "spwrap.plugins.sampler",
     "VersionInfo": "spwrap.storage.store",
 }
 

@@ -21,11 +21,11 @@ from typing import TYPE_CHECKING, Any
 from spwrap.config.schema import ResolvedConfig, load_config, resolve
 from spwrap.config.tree import load_file, merge, normalize, parse_overrides
 from spwrap.errors import ConfigError
-from spwrap.registry import Registry, get_registry
+from spwrap.plugins.registry import Registry, get_registry
 from spwrap.training import launch
 
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
-    from spwrap.trainer import Reporter
+    from spwrap.training.trainer import Reporter
 
 
 def run(

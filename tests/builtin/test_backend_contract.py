@@ -22,12 +22,12 @@ import yaml
 from pydantic import Field
 
 from spwrap import api
-from spwrap.backends import BackendSpec, LearnCallbacks, Learner
 from spwrap.errors import ConfigError, RunStateError
-from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
+from spwrap.plugins.backend import BackendSpec, LearnCallbacks, Learner
+from spwrap.plugins.hookspecs import hookimpl
+from spwrap.plugins.registry import build_registry
 from spwrap.policies.frozen import make_arch
-from spwrap.registry import build_registry
 from spwrap.storage.archive import atomic_write
 from spwrap.testing import check_backend
 
@@ -189,9 +189,9 @@ def test_the_numpy_backend_is_a_learner_and_passes_check_backend():
 
 def _toy_venv():
     from spwrap.builtin.toy import ToyTag
-    from spwrap.envcopy import FixedOpponents
+    from spwrap.env.copies import FixedOpponents
+    from spwrap.env.vec.selfplay import SelfPlayVecEnv
     from spwrap.policies.frozen import RandomOpponent
-    from spwrap.selfplay import SelfPlayVecEnv
 
     teams = {"predator": ["predator_0"], "prey": ["prey_0"]}
     opp = FixedOpponents({"predator": RandomOpponent(ToyTag().action_space("predator_0"), 0)})
@@ -276,7 +276,7 @@ def test_backends_module_is_light():
     import subprocess
     import sys
 
-    code = "import sys, spwrap.backends; print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
+    code = "import sys, spwrap.plugins.backend; print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
 
@@ -312,9 +312,9 @@ def test_a_backends_threads_and_memory_come_from_its_spec(tmp_path):
     the memory estimate counts what the spec says; SB3's defaults stay SB3's."""
     from dataclasses import replace
 
-    from spwrap.backends import BufferNeed, sb3_buffer, torch_threads
-    from spwrap.budget import estimate_memory
     from spwrap.config import load_config
+    from spwrap.plugins.backend import BufferNeed, sb3_buffer, torch_threads
+    from spwrap.training.memory import estimate_memory
 
     calls: list[Any] = []
 

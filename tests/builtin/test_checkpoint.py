@@ -27,10 +27,10 @@ from spwrap.builtin.sb3_backends import (
     make_sac,
 )
 from spwrap.builtin.toy import ToyTag
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.errors import RunStateError
 from spwrap.policies.frozen import RandomOpponent
-from spwrap.selfplay import SelfPlayVecEnv
 
 ROOT = Path(__file__).resolve().parents[2]
 TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}

@@ -15,10 +15,10 @@ from stable_baselines3.common.vec_env import VecNormalize
 from spwrap.builtin.sb3_algos import load_ppo, load_sac
 from spwrap.builtin.sb3_backends import PPOParams, SACParams, make_ppo, make_sac
 from spwrap.builtin.toy import ToyTag
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.errors import ArchiveError, RunStateError
 from spwrap.policies.frozen import FrozenPolicy, RandomOpponent
-from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore
 

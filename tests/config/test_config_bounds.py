@@ -8,12 +8,12 @@ from pathlib import Path
 
 import pytest
 
-from spwrap import budget
-from spwrap.budget import check_memory, estimate_memory
 from spwrap.config.schema import load_config
 from spwrap.config.tree import load_file, parse_overrides
+from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError, TeamSpecError
-from spwrap.teams import TeamSpec
+from spwrap.training import memory as budget
+from spwrap.training.memory import check_memory, estimate_memory
 from spwrap_mpe.simple_tag import module_name
 from tests.faultkit import error_line, spwrap
 

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from spwrap.env.batched_wrapping import (
+from spwrap.env.batched.apply import (
     BATCHED,
     apply_batched_wrappers,
     batched_unsupported,
@@ -194,10 +194,10 @@ class Zeros:
 
 
 def test_batched_self_play_over_wrapped_core_sees_what_per_copy_self_play_sees() -> None:
-    from spwrap.batched import BatchedSelfPlayVecEnv
-    from spwrap.envcopy import FixedOpponents
-    from spwrap.selfplay import SelfPlayVecEnv
-    from spwrap.teams import TeamSpec
+    from spwrap.env.copies import FixedOpponents
+    from spwrap.env.teams import TeamSpec
+    from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+    from spwrap.env.vec.selfplay import SelfPlayVecEnv
 
     specs = parse_wrappers("frame_stack_v1:stack_size=3,clip_actions_v0")
     teams = TeamSpec({"predator": "predator_*", "prey": "prey_*"})

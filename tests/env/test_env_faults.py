@@ -16,14 +16,14 @@ from faultkit import error_line, spwrap
 from runkit import rows
 
 from spwrap import api
-from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+from spwrap.env.vec.gym_view import SelfPlayEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.errors import EnvError
 from spwrap.evaluation.engine import EvalRun, MatchRunner, MatchSpec
 from spwrap.evaluation.play import play_episode
-from spwrap.gym_view import SelfPlayEnv
 from spwrap.policies.frozen import RandomOpponent
-from spwrap.selfplay import SelfPlayVecEnv
 
 TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
 

@@ -284,10 +284,10 @@ def test_every_signature_can_be_shown(name: str) -> None:
 
 
 def test_self_play_over_the_wrapped_mpe_tag_pack_sees_stacked_observations() -> None:
-    from spwrap.envcopy import FixedOpponents
+    from spwrap.env.copies import FixedOpponents
+    from spwrap.env.teams import TeamSpec
+    from spwrap.env.vec.selfplay import SelfPlayVecEnv
     from spwrap.policies.frozen import RandomOpponent
-    from spwrap.selfplay import SelfPlayVecEnv
-    from spwrap.teams import TeamSpec
     from spwrap_mpe.tag import MpeTagParams, make_tag_env
 
     specs = parse_wrappers("frame_stack_v1:stack_size=2")

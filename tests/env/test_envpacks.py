@@ -8,7 +8,7 @@ from pettingzoo.test import parallel_api_test
 
 from spwrap import TeamSpec
 from spwrap.errors import ConfigError
-from spwrap.registry import build_registry
+from spwrap.plugins.registry import build_registry
 from spwrap.testing import check_env_pack
 from spwrap_mpe.simple_tag import module_name
 

@@ -8,12 +8,12 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from spwrap import TeamSpec
 from spwrap.builtin.toy import StillBot, ToyTag
+from spwrap.env.copies import FixedOpponents
 from spwrap.env.opponents import OpponentBatch
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.vec.gym_view import SelfPlayEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.errors import TeamSpecError
-from spwrap.gym_view import SelfPlayEnv
 from spwrap.policies.frozen import RandomOpponent
-from spwrap.selfplay import SelfPlayVecEnv
 
 SPEC = TeamSpec({"predator": "predator_*", "prey": "prey_*"})
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 import pytest
 
 from spwrap.env.rewards import thesis_rewards
+from spwrap.env.teams import EpisodeResult, TeamSpec, higher_return
 from spwrap.errors import TeamSpecError
-from spwrap.teams import EpisodeResult, TeamSpec, higher_return
 
 AGENTS = ["adversary_0", "adversary_1", "agent_0"]
 

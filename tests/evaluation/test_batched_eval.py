@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from spwrap import api
-from spwrap.env import batched_wrapping
+from spwrap.env.batched import apply as batched_wrapping
 from spwrap.env.wrappers import parse_wrappers
 from spwrap.errors import EnvError
 from spwrap.evaluation import commands

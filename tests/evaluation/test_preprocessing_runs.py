@@ -11,7 +11,7 @@ import pytest
 from runkit import Crash, CrashAfter, rows
 
 from spwrap import api
-from spwrap.env import batched_wrapping
+from spwrap.env.batched import apply as batched_wrapping
 from spwrap.env.wrappers import parse_wrappers
 from spwrap.errors import ConfigError
 from spwrap.evaluation import commands
@@ -134,9 +134,9 @@ def test_the_fingerprint_follows_the_wrapper_arguments():
 
 
 def test_a_batched_core_gets_batched_wrappers_or_falls_back_with_one_notice(tmp_path, capsys):
-    from spwrap.batched import BatchedSelfPlayVecEnv
     from spwrap.config.schema import load_config
-    from spwrap.selfplay import SelfPlayVecEnv
+    from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+    from spwrap.env.vec.selfplay import SelfPlayVecEnv
     from spwrap.training import parts as parts_mod
 
     base = ["env=arena", "n_envs=2", f"run_dir={tmp_path}/r"]

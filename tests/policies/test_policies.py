@@ -6,9 +6,9 @@ import pytest
 
 from spwrap.builtin.sb3_backends import PPOParams, SACParams, make_ppo, make_sac
 from spwrap.builtin.toy import ToyTag
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.policies.frozen import FrozenPolicy, RandomOpponent
-from spwrap.selfplay import SelfPlayVecEnv
 
 TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
 

@@ -20,9 +20,9 @@ from spwrap import api, hookimpl
 from spwrap.builtin.samplers import BUILTIN_SAMPLERS, gauss_weights
 from spwrap.config.schema import load_config
 from spwrap.errors import ConfigError, PluginError
+from spwrap.plugins.registry import build_registry
+from spwrap.plugins.sampler import Sampler, SamplerParams, SamplerSpec
 from spwrap.policies.frozen import EnsembleOpponent, FrozenPolicy
-from spwrap.registry import build_registry
-from spwrap.samplers import Sampler, SamplerParams, SamplerSpec
 from spwrap.testing import check_sampler, synthetic_versions
 
 N = 10_000

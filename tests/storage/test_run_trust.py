@@ -96,7 +96,7 @@ def test_resume_of_a_run_killed_before_its_first_phase_starts_it_over(tmp_path, 
     ref = tmp_path / "ref"
     api.run([*TINY, f"run_dir={ref}"])
     from spwrap.storage.store import RunStore
-    from spwrap.trainer import Trainer
+    from spwrap.training.trainer import Trainer
 
     killed = tmp_path / "killed"
 
@@ -286,7 +286,7 @@ def test_a_full_disk_during_setup_removes_the_new_run(tmp_path, monkeypatch):
 
 def test_phases_are_generated_lazily():
     from spwrap.config.schema import load_config
-    from spwrap.trainer import Trainer
+    from spwrap.training.trainer import Trainer
 
     cfg = load_config(["env=toy", f"rounds={10**9}"])
     t = Trainer.__new__(Trainer)

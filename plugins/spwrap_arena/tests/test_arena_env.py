@@ -13,9 +13,9 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from pydantic import ValidationError
 
 import spwrap_arena
-from spwrap import hookspecs
 from spwrap.env.rewards import thesis_rewards
 from spwrap.errors import ConfigError
+from spwrap.plugins import hookspecs
 from spwrap_arena import ArenaEnv, ArenaError, BatchedArena
 from spwrap_arena import plugin as arena_plugin
 from spwrap_arena.bots import camera_bearing, evasion, pursuit

@@ -24,8 +24,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
 from spwrap.policies import FrozenPolicy, RandomOpponent, make_arch
 from spwrap_arena import ArenaEnv, BatchedArena
 from spwrap_arena.bots import pursuit

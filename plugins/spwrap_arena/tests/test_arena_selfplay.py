@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.envcopy import FixedOpponents
-from spwrap.selfplay import SelfPlayVecEnv
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.env import ArenaEnv
 from spwrap_arena.plugin import ArenaPack
@@ -60,7 +60,7 @@ def test_batched_vec_env_equals_per_copy_vec_env(learner, n_pred, n_prey):
 def test_trainer_uses_the_batched_core(tmp_path):
     from spwrap import api
     from spwrap.config.schema import load_config
-    from spwrap.trainer import Trainer
+    from spwrap.training.trainer import Trainer
 
     cfg = load_config(
         [

@@ -13,8 +13,8 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from pydantic import ValidationError
 
 import spwrap_drones
-from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import ConfigError
+from spwrap.plugins.envpack import EnvPack, Opponent
 from spwrap_drones.bots import DroneBot
 from spwrap_drones.crazyflie import CF2X
 from spwrap_drones.env import ANG_VEL_SCALE, LIN_VEL_SCALE, DronesParallelEnv

@@ -18,17 +18,17 @@ import pytest
 import torch as th
 
 from spwrap import api
-from spwrap.backends import LearnCallbacks
-from spwrap.budget import estimate_memory
 from spwrap.builtin.sb3_backends import PPOParams, make_ppo
 from spwrap.builtin.toy import ToyTag
 from spwrap.config import load_config
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.errors import ConfigError, RunStateError
+from spwrap.plugins.backend import LearnCallbacks
+from spwrap.plugins.registry import build_registry
 from spwrap.policies import FrozenPolicy, RandomOpponent
-from spwrap.registry import build_registry
-from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.testing import check_backend
+from spwrap.training.memory import estimate_memory
 from spwrap_jax.plugin import PPO_JAX, PPOJaxParams
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -57,7 +57,7 @@ def learner(continuous: bool, **params: Any) -> Any:
 # --- the plugin ----------------------------------------------------------------------------
 def test_spwrap_and_plugin_discovery_never_import_jax():
     code = (
-        "import sys, spwrap, spwrap_jax.plugin; from spwrap.registry import build_registry; "
+        "import sys, spwrap, spwrap_jax.plugin; from spwrap.plugins.registry import build_registry; "
         "r = build_registry(); assert r.backend('ppo_jax').name == 'ppo_jax'; "
         "print(sorted(m for m in sys.modules if m == 'jax' or m.startswith('jax.')))"
     )

@@ -15,7 +15,7 @@ import yaml
 
 from spwrap import api
 from spwrap.errors import ConfigError
-from spwrap.registry import build_registry
+from spwrap.plugins.registry import build_registry
 from spwrap.testing import check_backend
 from spwrap_sb3_contrib.plugin import TQC, TRPO
 

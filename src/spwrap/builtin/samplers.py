@@ -5,7 +5,7 @@
 one also mixes in the newest version (``latest_ratio``) and the env pack's scripted bots
 (``scripted``, ``scripted_ratio``: the pool plays them, see :mod:`spwrap.policies.pool`). They
 register through ``spwrap_register_samplers``, the hook a third-party package uses
-(``DEFAULT_PLUGINS`` in :mod:`spwrap.registry`).
+(``DEFAULT_PLUGINS`` in :mod:`spwrap.plugins.registry`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from spwrap.hookspecs import hookimpl
-from spwrap.samplers import Meta, MetaParams, Sampler, SamplerParams, SamplerSpec
+from spwrap.plugins.hookspecs import hookimpl
+from spwrap.plugins.sampler import Meta, MetaParams, Sampler, SamplerParams, SamplerSpec
 from spwrap.storage.store import VersionInfo
 
 

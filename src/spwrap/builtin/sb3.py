@@ -1,9 +1,9 @@
-"""Stable-Baselines3 learners: the :class:`~spwrap.backends.Learner` of the built-in PPO and
+"""Stable-Baselines3 learners: the :class:`~spwrap.plugins.backend.Learner` of the built-in PPO and
 SAC, and of any SB3-style algorithm with an MLP policy (sb3-contrib's TRPO and TQC use it).
 
 :class:`SB3Learner` wraps an SB3 model: on-policy algorithms with an ``ActorCriticPolicy``
 (PPO, TRPO, A2C) and off-policy ones with a squashed-gaussian actor (SAC, TQC). It adapts
-spwrap's :class:`~spwrap.backends.LearnCallbacks` to an SB3 ``BaseCallback``, exports the
+spwrap's :class:`~spwrap.plugins.backend.LearnCallbacks` to an SB3 ``BaseCallback``, exports the
 acting network as :class:`~spwrap.policies.frozen.FrozenPolicy` tensors, and saves its full state
 as safetensors and JSON (never pickle) in the format of :mod:`spwrap.builtin.sb3_checkpoint`,
 whose :func:`~spwrap.builtin.sb3_checkpoint.load_learner` reads it back after checking
@@ -31,7 +31,6 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 
-from spwrap.backends import LearnCallbacks
 from spwrap.builtin.sb3_checkpoint import (
     ADAM_STATE,
     BUFFER_FIELDS,
@@ -48,6 +47,7 @@ from spwrap.builtin.sb3_checkpoint import (
     take_tensor,
 )
 from spwrap.errors import ArchiveError, ConfigError
+from spwrap.plugins.backend import LearnCallbacks
 from spwrap.policies.frozen import FrozenPolicy, make_arch
 from spwrap.policies.normalize import ObsNormalizer, restore_vecnormalize, vecnormalize_state
 from spwrap.storage.archive import atomic_write
@@ -111,7 +111,7 @@ def _numbers(values: dict[str, Any]) -> dict[str, float]:
 
 
 class _Callbacks(BaseCallback):
-    """spwrap's :class:`~spwrap.backends.LearnCallbacks` as an SB3 callback."""
+    """spwrap's :class:`~spwrap.plugins.backend.LearnCallbacks` as an SB3 callback."""
 
     def __init__(self, callbacks: LearnCallbacks) -> None:
         super().__init__()
@@ -130,7 +130,7 @@ class _Callbacks(BaseCallback):
 
 class SB3Learner:
     """One team's SB3 model, kept (with its optimizer state) across rounds: a
-    :class:`~spwrap.backends.Learner`.
+    :class:`~spwrap.plugins.backend.Learner`.
 
     Args:
         model: an SB3 model with an MLP policy: on-policy with an ``ActorCriticPolicy``

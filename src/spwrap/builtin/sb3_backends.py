@@ -13,9 +13,9 @@ from typing import TYPE_CHECKING
 
 import gymnasium as gym
 
-from spwrap.backends import BackendSpec
 from spwrap.builtin.sb3_params import PPOParams, SACParams
-from spwrap.hookspecs import hookimpl
+from spwrap.plugins.backend import BackendSpec
+from spwrap.plugins.hookspecs import hookimpl
 
 if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv

@@ -22,12 +22,12 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
+from spwrap.env.copies import space_shape
 from spwrap.env.rewards import thesis_rewards
-from spwrap.envcopy import space_shape
-from spwrap.envpack import EnvPack
-from spwrap.hookspecs import hookimpl
+from spwrap.env.teams import TeamSpec
 from spwrap.params import PluginParams
-from spwrap.teams import TeamSpec
+from spwrap.plugins.envpack import EnvPack
+from spwrap.plugins.hookspecs import hookimpl
 
 
 class ToyTag(ParallelEnv):

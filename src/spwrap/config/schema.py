@@ -19,7 +19,7 @@ Bounds: counts (``rounds``, ``steps_per_round``, ``n_envs``, ...) are at most
 :data:`MAX_COUNT`, as are the phases (``rounds x teams x population_size``) and the versions
 of a team (``rounds x save_every x population_size``); ``seed`` is in ``0..2**32-1``
 (numpy's seed range). Nothing here builds a list from these numbers; the memory a run needs
-is checked by :func:`spwrap.budget.check_memory` once the env's spaces are known.
+is checked by :func:`spwrap.training.memory.check_memory` once the env's spaces are known.
 
 This module holds the schema (:class:`RunConfig` and the models in it) and its resolution
 against the registry (:func:`resolve`, :func:`load_config`, :func:`run_identity`); the raw
@@ -43,13 +43,13 @@ from spwrap.config.validation import PLUGIN_KINDS, Sources, validate_model
 from spwrap.env.wrappers import WrapperSpec, parse_wrappers
 from spwrap.errors import ConfigError, PluginError
 from spwrap.params import PluginParams
-from spwrap.samplers import MetaParams
+from spwrap.plugins.sampler import MetaParams
 
 if TYPE_CHECKING:
-    from spwrap.backends import BackendSpec
-    from spwrap.envpack import EnvPack
-    from spwrap.registry import Catalog, Registry
-    from spwrap.samplers import SamplerSpec
+    from spwrap.plugins.backend import BackendSpec
+    from spwrap.plugins.envpack import EnvPack
+    from spwrap.plugins.registry import Catalog, Registry
+    from spwrap.plugins.sampler import SamplerSpec
 
 T = TypeVar("T")
 
@@ -204,7 +204,7 @@ def split_section(section: Mapping[str, Any], key: str) -> tuple[str, dict[str, 
 @dataclass
 class PluginChoice(Generic[T]):
     """A plugin picked by name, with its validated parameters and the registered item
-    (a :class:`~spwrap.samplers.SamplerSpec`, a backend spec or an env pack)."""
+    (a :class:`~spwrap.plugins.sampler.SamplerSpec`, a backend spec or an env pack)."""
 
     name: str
     params: PluginParams
@@ -394,14 +394,14 @@ def load_config(
         file: a YAML or TOML config file, read before the overrides.
         registry: the plugins to validate against (and that the resolved config's plugins
             come from). When none is given, the process-wide registry is built
-            (:func:`spwrap.registry.get_registry`): a convenience for entry points (the
+            (:func:`spwrap.plugins.registry.get_registry`): a convenience for entry points (the
             CLI, ``spwrap.api``, a user's script) only; code that has a registry passes
             it, and nothing below the entry points looks the process-wide one up.
 
     Example:
         >>> cfg = load_config(["env=toy", "rounds=2"])  # doctest: +SKIP
     """
-    from spwrap.registry import get_registry
+    from spwrap.plugins.registry import get_registry
 
     tree: dict[str, Any] = {"sampler": {"name": "uniform"}, "algo": {"name": "ppo"}}
     sources: list[tuple[str, Mapping[str, Any]]] = []

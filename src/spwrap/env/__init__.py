@@ -1,7 +1,5 @@
-"""The environment side around the self-play VecEnvs: ``env.wrappers`` applied to a pack's env
-(:mod:`.wrappers`) or to its batched core (:mod:`.batched_wrappers`, :mod:`.batched_wrapping`),
-the thesis' reward (:mod:`.rewards`), one ``act()`` per distinct opponent (:mod:`.opponents`)
-and a user's env function named in a run (:mod:`.envref`).
-
-The VecEnvs themselves are :mod:`spwrap.selfplay`, :mod:`spwrap.batched` and
-:mod:`spwrap.gym_view`, one env copy :mod:`spwrap.envcopy`: their import paths are public."""
+"""Everything between a pack's ParallelEnv and a learner: teams and who won (:mod:`.teams`),
+the thesis' reward (:mod:`.rewards`), ``env.wrappers`` on one env (:mod:`.wrappers`) or on a
+batched core (:mod:`.batched`), one running episode seen from a learner team
+(:mod:`.copies`), one ``act()`` per distinct opponent (:mod:`.opponents`), a user's env
+function named in a run (:mod:`.envref`), and the self-play VecEnvs (:mod:`.vec`)."""

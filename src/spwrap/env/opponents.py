@@ -3,9 +3,9 @@
 In one step many opponent agents may be played by the same opponent (the same frozen
 version picked in several env copies, or a team of several agents sharing one policy).
 :class:`OpponentBatch` collects who is to act this step, with their observations, and calls
-each distinct opponent once on the stacked rows. :class:`~spwrap.selfplay.SelfPlayVecEnv`,
-:class:`~spwrap.gym_view.SelfPlayEnv` and the evaluation engine's matches use it; the
-batched core (:class:`~spwrap.batched.BatchedSelfPlayVecEnv`) keeps a vectorised form of the
+each distinct opponent once on the stacked rows. :class:`~spwrap.env.vec.selfplay.SelfPlayVecEnv`,
+:class:`~spwrap.env.vec.gym_view.SelfPlayEnv` and the evaluation engine's matches use it; the
+batched core (:class:`~spwrap.env.vec.batched.BatchedSelfPlayVecEnv`) keeps a vectorised form of the
 same rule (see its ``_opponent_groups``).
 
 Example:
@@ -24,8 +24,8 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from spwrap.envcopy import all_finite
-from spwrap.envpack import Opponent
+from spwrap.env.copies import all_finite
+from spwrap.plugins.envpack import Opponent
 
 K = TypeVar("K", bound=Hashable)
 

@@ -92,7 +92,7 @@ class GauntletResult:
 
 def team_references(run: EvalRun, refs: list[str], team: str) -> list[str]:
     """The references ``team`` plays: the random policy and every bot the pack made for
-    another team (:meth:`~spwrap.envpack.EnvPack.scripted_roles`; an unnamed bot plays all)."""
+    another team (:meth:`~spwrap.plugins.envpack.EnvPack.scripted_roles`; an unnamed bot plays all)."""
     roles = run.env.pack.scripted_roles(run.env.params)
     return [r for r in refs if roles.get(r, "") != team]
 

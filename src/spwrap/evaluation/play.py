@@ -21,7 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, describe_exception, nonfinite_kind
+from spwrap.env.copies import (
+    EnvCopy,
+    FixedOpponents,
+    all_finite,
+    describe_exception,
+    nonfinite_kind,
+)
 from spwrap.errors import ConfigError, EnvError, SpwrapError
 from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.engine.match_types import Player

@@ -13,10 +13,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from spwrap.envpack import Opponent
+from spwrap.plugins.envpack import Opponent
+from spwrap.plugins.sampler import Sampler
 from spwrap.policies.frozen import EnsembleOpponent, FrozenPolicy
 from spwrap.policies.outcomes import ENSEMBLE_SEP, WinStats
-from spwrap.samplers import Sampler
 from spwrap.storage.archive import Archive
 
 SCRIPTED_PREFIX = "scripted:"
@@ -58,7 +58,7 @@ def restore_generator(state: dict[str, Any]) -> np.random.Generator:
 
 class TeamContext:
     """What the sampler of one opponent team may ask of the run: the
-    :class:`~spwrap.samplers.SamplerContext` the pool binds to it (checked where it binds)."""
+    :class:`~spwrap.plugins.sampler.SamplerContext` the pool binds to it (checked where it binds)."""
 
     def __init__(self, pool: ArchivePool, opponent_team: str) -> None:
         self.pool = pool
@@ -82,7 +82,7 @@ class TeamContext:
 
 
 class ArchivePool:
-    """A learner's opponent pool: an :class:`~spwrap.envcopy.OpponentSource` whose samplers
+    """A learner's opponent pool: an :class:`~spwrap.env.copies.OpponentSource` whose samplers
     draw versions from the archive.
 
     Args:

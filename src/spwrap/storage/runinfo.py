@@ -20,13 +20,13 @@ from typing import TYPE_CHECKING, Any
 
 from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import load_file, merge
-from spwrap.envcopy import make_pack_env
+from spwrap.env.copies import make_pack_env
+from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
-from spwrap.teams import TeamSpec
 from spwrap.trust import no_imports_from
 
 if TYPE_CHECKING:
-    from spwrap.registry import Registry
+    from spwrap.plugins.registry import Registry
 
 
 def read_run_tree(run_dir: str | Path, need_db: bool = True) -> dict[str, Any]:
@@ -101,7 +101,7 @@ def open_run_config(
         tree = merge(tree, dict(extra))
         tree["run_dir"] = str(run_dir)
     if registry is None:
-        from spwrap.registry import get_registry
+        from spwrap.plugins.registry import get_registry
 
         registry = get_registry()
     return resolve(tree, registry)

@@ -114,7 +114,7 @@ def train_run(task: RunTask) -> dict[str, Any]:
     use", "message": ...}`` when another process holds the run's lock. Anything else raises
     and comes back as a :class:`~spwrap.executors.tasks.TaskFailed`.
     """
-    from spwrap.registry import get_registry
+    from spwrap.plugins.registry import get_registry
     from spwrap.training import launch
 
     with warnings.catch_warnings(record=True) as caught:

@@ -232,7 +232,7 @@ def plan_sweep(
         ConfigError: a bad key or value (naming the run when only some runs have it), or
             ``sweep_dir`` holds another sweep.
     """
-    from spwrap.registry import get_registry
+    from spwrap.plugins.registry import get_registry
 
     registry = registry or get_registry()
     cli = parse_args(args)

@@ -12,12 +12,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spwrap.backends import BackendSpec, LearnCallbacks, Learner
-from spwrap.envcopy import FixedOpponents
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.errors import RunStateError
 from spwrap.params import PluginParams
+from spwrap.plugins.backend import BackendSpec, LearnCallbacks, Learner
 from spwrap.policies.frozen import FrozenPolicy, RandomOpponent
-from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.testing.envpacks import space_shape
 
 _TOY_TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
@@ -103,7 +103,7 @@ def check_backend(
     """Check a backend through everything spwrap needs of it, on the ``toy`` env's prey
     (two env copies, a random predator), for each action space it learns (Discrete, Box).
 
-    A learner made by ``spec.make_learner`` satisfies :class:`~spwrap.backends.Learner`;
+    A learner made by ``spec.make_learner`` satisfies :class:`~spwrap.plugins.backend.Learner`;
     it learns ``steps`` timesteps calling its callbacks in order; its export is a copy (not
     the live weights) that :class:`~spwrap.policies.frozen.FrozenPolicy` loads and acts with, one
     action per row inside the action space; its metrics are numbers; ``save`` writes files

@@ -16,12 +16,12 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from pettingzoo.test import parallel_api_test
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from spwrap.batched import BatchedSelfPlayVecEnv
-from spwrap.envcopy import FixedOpponents
-from spwrap.envpack import EnvPack, Opponent
-from spwrap.gym_view import SelfPlayEnv
+from spwrap.env.copies import FixedOpponents
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+from spwrap.env.vec.gym_view import SelfPlayEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
+from spwrap.plugins.envpack import EnvPack, Opponent
 from spwrap.policies.frozen import RandomOpponent
-from spwrap.selfplay import SelfPlayVecEnv
 
 
 def check_env_pack(

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.samplers import SamplerSpec
+from spwrap.plugins.sampler import SamplerSpec
 from spwrap.storage.store import VersionInfo
 
 

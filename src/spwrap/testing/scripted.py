@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spwrap.envpack import EnvPack, Opponent
+from spwrap.plugins.envpack import EnvPack, Opponent
 
 
 def check_scripted_bots(
@@ -26,7 +26,7 @@ def check_scripted_bots(
     one of the pack's teams. Each factory is defined in ``package`` (the gauntlet hashes a
     reference with the version of the package its factory is in). Then, for every bot and
     every team, ``factory(team, obs_space, act_space, seed)`` must return an
-    :class:`~spwrap.envpack.Opponent` that acts on a batch of the team's observations (one
+    :class:`~spwrap.plugins.envpack.Opponent` that acts on a batch of the team's observations (one
     row per agent of the team, after ``resets`` resets of the env) with an array of one
     action per row: shape ``(rows, *space.shape)``, a dtype that casts safely to the
     space's, each action in its agent's space, with ``deterministic`` true and false.

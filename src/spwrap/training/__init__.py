@@ -1,3 +1,4 @@
-"""The parts of the trainer (:mod:`spwrap.trainer`): a run's seats (``parts``), one phase
-(``phase``), the schedule of phases (``schedule``), the committed state (``ledger``) and the
-run directory (``rundir``)."""
+"""The alternating self-play loop (:mod:`.trainer`) and its parts: a run's seats (``parts``),
+one phase (``phase``), the schedule of phases (``schedule``), the committed state (``ledger``),
+the in-training gauntlet (``online_gauntlet``), starting a run (``launch``) and the memory
+estimate made before anything is built (``memory``)."""

@@ -12,15 +12,15 @@ from typing import TYPE_CHECKING, Any
 from spwrap.config.schema import RESUMABLE_KEYS, ResolvedConfig
 from spwrap.config.tree import parse_overrides
 from spwrap.errors import ConfigError, RunStateError
-from spwrap.registry import Registry
+from spwrap.plugins.registry import Registry
 
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
-    from spwrap.trainer import Reporter
+    from spwrap.training.trainer import Reporter
 
 
 def train(cfg: ResolvedConfig, reporter: Reporter | None = None) -> dict[str, Any]:
     """Start the run of ``cfg`` and train it to the end; return its summary."""
-    from spwrap.trainer import Trainer
+    from spwrap.training.trainer import Trainer
 
     return Trainer(cfg, reporter=reporter).run()
 
@@ -49,7 +49,7 @@ def resume(
     :func:`spwrap.api.resume` does); a run a wrapper made is refused."""
     cfg = load_run_config(run_dir, overrides, registry)
     refuse_wrapper_run(Path(run_dir))
-    from spwrap.trainer import Trainer
+    from spwrap.training.trainer import Trainer
 
     return Trainer(cfg, reporter=reporter, resume=True).run()
 

@@ -9,7 +9,7 @@ the env): its matches go into the run's match cache under the keys that command 
 a later gauntlet plays none of them again. The win rates join the phase's metrics, stored
 with the phase in ``run.db`` and written to ``metrics.csv`` (``gauntlet_<reference>``) and
 TensorBoard (``selfplay/gauntlet/<reference>``). A run killed between the commit and the
-gauntlet measures it when it is resumed (:meth:`~spwrap.trainer.Trainer` catches up), so
+gauntlet measures it when it is resumed (:meth:`~spwrap.training.trainer.Trainer` catches up), so
 every due phase has its numbers.
 """
 
@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from spwrap.envpack import EnvPack
+from spwrap.plugins.envpack import EnvPack
 from spwrap.storage.store import RunStore
 
 #: The prefix of a gauntlet win rate among a phase's metrics (and a column of metrics.csv).

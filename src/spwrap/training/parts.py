@@ -2,9 +2,9 @@
 
 :class:`RunParts` reads a resolved config into the pack, its teams and their order, the
 population and the sampler's parameters, and makes a :class:`Seat`: one learner of the run,
-a (team, population) with its env copies, opponent pool and :class:`~spwrap.backends.Learner`
+a (team, population) with its env copies, opponent pool and :class:`~spwrap.plugins.backend.Learner`
 (new, or loaded from a checkpoint after checking every file's sha256). The driver
-(:class:`spwrap.trainer.Trainer`) and every worker make their seats through it.
+(:class:`spwrap.training.trainer.Trainer`) and every worker make their seats through it.
 """
 
 from __future__ import annotations
@@ -16,17 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.backends import BackendSpec, Learner
-from spwrap.batched import BatchedSelfPlayVecEnv
 from spwrap.config.schema import PluginChoice, ResolvedConfig
-from spwrap.env.batched_wrapping import wrapped_core
-from spwrap.envcopy import make_pack_env
-from spwrap.envpack import BatchedEnv
+from spwrap.env.batched.apply import wrapped_core
+from spwrap.env.copies import make_pack_env
+from spwrap.env.teams import TeamSpec
+from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.errors import ConfigError, TeamSpecError, nearest
+from spwrap.plugins.backend import BackendSpec, Learner
+from spwrap.plugins.envpack import BatchedEnv
 from spwrap.policies.pool import ArchivePool
-from spwrap.selfplay import SelfPlayVecEnv
 from spwrap.storage.archive import Archive
-from spwrap.teams import TeamSpec
 
 #: fallback notices printed in this process (each is printed once)
 

@@ -6,7 +6,7 @@ the resolved config as plain data, the phase, and the checkpoint, pool state and
 statistics it starts from). It trains, writes the phase's version files and learner
 checkpoint (files only, never ``run.db``) and returns a :class:`PhaseResult`: outcomes,
 picks, the pool's new state, the versions' metadata and the checkpoint's hashes, for the
-driver to commit. The learner is used only through the :class:`~spwrap.backends.Learner`
+driver to commit. The learner is used only through the :class:`~spwrap.plugins.backend.Learner`
 protocol; :class:`PhaseCallbacks` is what it reports to while it learns.
 """
 
@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.backends import LearnCallbacks
 from spwrap.config.schema import resolve
 from spwrap.config.tree import normalize
-from spwrap.envcopy import as_env_error
+from spwrap.env.copies import as_env_error
 from spwrap.errors import EnvError
 from spwrap.executors.tasks import TaskFailed
+from spwrap.plugins.backend import LearnCallbacks
 from spwrap.policies.outcomes import WinStats
 from spwrap.policies.pool import Pick, PickContext
 from spwrap.storage.archive import Archive
@@ -182,7 +182,7 @@ class PhaseEvaluator:
 def _open_parts(task: PhaseTask) -> RunParts:
     """A worker's view of the run: the driver's resolved config, resolved again here."""
     no_imports_from(task.run_dir)  # a module shipped inside the run is never imported
-    from spwrap.registry import get_registry
+    from spwrap.plugins.registry import get_registry
 
     return RunParts(resolve(normalize(task.config), get_registry()))
 

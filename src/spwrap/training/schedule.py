@@ -65,7 +65,7 @@ def check_workers_resolve(cfg: ResolvedConfig, why: str | None = None) -> None:
         cfg: the resolved config.
         why: what needs it and the way out (default: the workers of ``executor``).
     """
-    from spwrap.registry import get_registry
+    from spwrap.plugins.registry import get_registry
 
     try:
         resolve(normalize(cfg.as_dict()), get_registry())

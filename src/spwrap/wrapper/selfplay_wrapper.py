@@ -26,14 +26,15 @@ import numpy as np
 
 from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import normalize
+from spwrap.env.copies import make_pack_env, team_space
 from spwrap.env.envref import env_ref
-from spwrap.envcopy import make_pack_env, team_space
+from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.plugins.registry import Registry, get_registry
+from spwrap.plugins.sampler import SamplerParams
 from spwrap.policies.freeze import freeze_model
 from spwrap.policies.outcomes import count_outcome, summarize, win_stats
 from spwrap.policies.pool import ArchivePool, Evaluator, PickContext
-from spwrap.registry import Registry, get_registry
-from spwrap.samplers import SamplerParams
 from spwrap.storage.archive import Archive
 from spwrap.storage.lock import RunLock
 from spwrap.storage.store import EpisodeRow, RunStore
@@ -44,7 +45,6 @@ from spwrap.storage.wrapper_run import (
     load_wrapper_config,
     write_metrics,
 )
-from spwrap.teams import TeamSpec
 from spwrap.wrapper.callback import SelfPlayCallback
 from spwrap.wrapper.vec_env import TurnHooks, WrapperVecEnv
 

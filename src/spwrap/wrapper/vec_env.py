@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.selfplay import SelfPlayVecEnv
+from spwrap.env.vec.selfplay import SelfPlayVecEnv
 
 
 @dataclass(frozen=True)

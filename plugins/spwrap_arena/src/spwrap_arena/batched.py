@@ -147,7 +147,7 @@ class BatchedArena:
         observation_space, action_space: the spaces of one robot (the same for all).
     """
 
-    #: team name of each ``winner`` code (the batched-env protocol of spwrap.envpack)
+    #: team name of each ``winner`` code (the batched-env protocol of spwrap.plugins.envpack)
     winner_names = WINNER_NAMES
 
     def __init__(self, n_copies: int, **params: Any) -> None:

@@ -225,7 +225,7 @@ def pursuit(
     turn_gain: float = TURN_GAIN,
     noise: float = NOISE,
 ) -> PursuitBot:
-    """Factory of the ``"pursuit"`` scripted opponent (:data:`spwrap.envpack.ScriptedFactory`)."""
+    """Factory of the ``"pursuit"`` scripted opponent (:data:`spwrap.plugins.envpack.ScriptedFactory`)."""
     return PursuitBot(team, observation_space, action_space, seed, turn_gain, noise)
 
 
@@ -239,7 +239,7 @@ def evasion(
     reaction: float = REACTION,
     speed: float = SPEED,
 ) -> EvasionBot:
-    """Factory of the ``"evasion"`` scripted opponent (:data:`spwrap.envpack.ScriptedFactory`)."""
+    """Factory of the ``"evasion"`` scripted opponent (:data:`spwrap.plugins.envpack.ScriptedFactory`)."""
     return EvasionBot(
         team, observation_space, action_space, seed, turn_gain, noise, reaction, speed
     )

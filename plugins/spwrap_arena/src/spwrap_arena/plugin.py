@@ -19,9 +19,9 @@ from typing import ClassVar, cast
 
 import gymnasium as gym
 
-from spwrap.envpack import BatchedEnv, EnvPack, Opponent, ScriptedFactory
-from spwrap.hookspecs import hookimpl
-from spwrap.teams import TeamSpec
+from spwrap.env.teams import TeamSpec
+from spwrap.plugins.envpack import BatchedEnv, EnvPack, Opponent, ScriptedFactory
+from spwrap.plugins.hookspecs import hookimpl
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.bots import evasion, pursuit
 from spwrap_arena.env import ArenaEnv

@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import gymnasium as gym
 from pydantic import Field, model_validator
 
-from spwrap.envpack import EnvPack, Opponent, ScriptedFactory
-from spwrap.hookspecs import hookimpl
+from spwrap.env.teams import TeamSpec
 from spwrap.params import PluginParams
-from spwrap.teams import TeamSpec
+from spwrap.plugins.envpack import EnvPack, Opponent, ScriptedFactory
+from spwrap.plugins.hookspecs import hookimpl
 
 if TYPE_CHECKING:  # pybullet loads only when an env or a bot is made
     from spwrap_drones.env import DronesParallelEnv

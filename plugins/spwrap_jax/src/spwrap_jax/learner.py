@@ -2,7 +2,7 @@
 update of each rollout as one jitted JAX call (:mod:`spwrap_jax.ppo`), export as an ordinary
 ``spwrap.mlp/1`` version, and its whole state saved and put back without pickle.
 
-:class:`JaxPPOLearner` is a :class:`~spwrap.backends.Learner` over any VecEnv the trainer
+:class:`JaxPPOLearner` is a :class:`~spwrap.plugins.backend.Learner` over any VecEnv the trainer
 gives a learner (``SelfPlayVecEnv``, the batched core's, in their wrappers): it only calls
 ``reset`` and ``step``, so every env pack, sampler, opponent and wrapper works unchanged.
 It collects rollouts as SB3's ``OnPolicyAlgorithm.collect_rollouts`` does (the unclipped
@@ -27,8 +27,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spwrap.backends import LearnCallbacks, rollout_length
 from spwrap.errors import ArchiveError, ConfigError
+from spwrap.plugins.backend import LearnCallbacks, rollout_length
 from spwrap.policies import FrozenPolicy, make_arch
 from spwrap.policies.normalize import ObsNormalization, RewardNormalization
 from spwrap_jax import distributions as D
@@ -61,14 +61,14 @@ def _leaf_name(path: tuple[Any, ...]) -> str:
 
 class JaxPPOLearner:
     """PPO on ``venv`` with ``params`` (:class:`~spwrap_jax.params.PPOJaxParams`), seeded
-    by ``seed``: a :class:`~spwrap.backends.Learner`.
+    by ``seed``: a :class:`~spwrap.plugins.backend.Learner`.
 
     Args:
         venv: the team's VecEnv (Box observations; Box or Discrete actions).
         params: the hyperparameters.
         seed: seeds the initial weights and the first key.
         steps_hint: learner steps between two saved versions (an unset ``n_steps`` shrinks
-            to fit, :func:`~spwrap.backends.rollout_length`).
+            to fit, :func:`~spwrap.plugins.backend.rollout_length`).
     """
 
     algo = ALGO

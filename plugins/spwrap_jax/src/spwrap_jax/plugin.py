@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from spwrap import hookimpl
-from spwrap.backends import (
+from spwrap.plugins.backend import (
     FLOAT_BYTES,
     BackendSpec,
     BufferNeed,

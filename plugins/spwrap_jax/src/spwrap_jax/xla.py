@@ -65,7 +65,7 @@ def _keep() -> None:
 
 
 def set_threads(n: int) -> Callable[[], None]:
-    """The ``ppo_jax`` :attr:`~spwrap.backends.BackendSpec.set_threads`: XLA's CPU threads
+    """The ``ppo_jax`` :attr:`~spwrap.plugins.backend.BackendSpec.set_threads`: XLA's CPU threads
     of this process (see the module docstring).
 
     Raises:

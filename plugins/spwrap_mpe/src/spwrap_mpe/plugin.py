@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from spwrap.envpack import EnvPack, Opponent, ScriptedFactory
-from spwrap.hookspecs import hookimpl
-from spwrap.teams import TeamSpec
+from spwrap.env.teams import TeamSpec
+from spwrap.plugins.envpack import EnvPack, Opponent, ScriptedFactory
+from spwrap.plugins.hookspecs import hookimpl
 from spwrap_mpe.bots import MpeBot
 from spwrap_mpe.tag import MpeTagParams, TagEpisode, make_tag_env
 

@@ -23,11 +23,11 @@ from pettingzoo import ParallelEnv
 from pydantic import Field
 
 from spwrap.env.envref import FACTORY_NAMES as ENVREF_FACTORY_NAMES
-from spwrap.envpack import EnvPack
+from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError
-from spwrap.hookspecs import hookimpl
 from spwrap.params import PluginParams
-from spwrap.teams import TeamSpec
+from spwrap.plugins.envpack import EnvPack
+from spwrap.plugins.hookspecs import hookimpl
 
 
 class PettingZooParams(PluginParams):

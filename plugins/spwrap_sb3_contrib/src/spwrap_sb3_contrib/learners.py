@@ -11,8 +11,8 @@ from __future__ import annotations
 from sb3_contrib import TQC, TRPO
 from stable_baselines3.common.vec_env import VecEnv
 
-from spwrap.backends import rollout_length
 from spwrap.builtin.sb3 import SB3Learner, mlp_policy_kwargs
+from spwrap.plugins.backend import rollout_length
 from spwrap_sb3_contrib.params import TQCParams, TRPOParams
 
 

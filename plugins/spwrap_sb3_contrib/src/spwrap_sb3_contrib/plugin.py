@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import gymnasium as gym
 
 from spwrap import hookimpl
-from spwrap.backends import BackendSpec
+from spwrap.plugins.backend import BackendSpec
 from spwrap_sb3_contrib.params import TQCParams, TRPOParams
 
 if TYPE_CHECKING:

@@ -3,7 +3,7 @@
 :func:`play_batched_episodes` has the contract of :func:`~.copy_runner.play_episodes` (the
 episodes ``(spec index, episode index)`` of ``specs`` in ``n_envs`` env copies -> their
 outcomes and the env steps), but the copies are the rows of ONE
-:class:`~spwrap.envpack.BatchedEnv` (``EnvPack.make_batched_env``, wrapped in the run's
+:class:`~spwrap.plugins.envpack.BatchedEnv` (``EnvPack.make_batched_env``, wrapped in the run's
 ``env.wrappers`` when each has a batched equivalent) instead of one env object each.
 
 What it keeps from the per-copy path, so that the two record the same outcome for the same
@@ -39,13 +39,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from spwrap.env.batched_wrapping import wrapped_core
+from spwrap.env.batched.apply import wrapped_core
+from spwrap.env.copies import all_finite, call_env, nonfinite_kind, space_shape
 from spwrap.env.opponents import EpisodeNoise
-from spwrap.envcopy import all_finite, call_env, nonfinite_kind, space_shape
-from spwrap.envpack import BatchedEnv, Opponent
 from spwrap.errors import EnvError, RunStateError
 from spwrap.evaluation.engine.copy_runner import PolicyFor, match_error
 from spwrap.evaluation.engine.match_types import EpisodeOutcome
+from spwrap.plugins.envpack import BatchedEnv, Opponent
 
 if TYPE_CHECKING:
     from spwrap.evaluation.engine.evalrun import EnvContext

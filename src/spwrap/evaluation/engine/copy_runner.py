@@ -1,9 +1,9 @@
 """Matches played in one env object per copy: the path of :class:`~.runner.MatchRunner` for
 a pack without a batched core (or with ``batched=false``).
 
-Every copy is a :class:`~spwrap.envcopy.EnvCopy` over its own ParallelEnv; all copies are
+Every copy is a :class:`~spwrap.env.copies.EnvCopy` over its own ParallelEnv; all copies are
 stepped together, with ONE ``act()`` per distinct policy per step across the copies
-(:class:`~spwrap.env.opponents.OpponentBatch`), as :class:`~spwrap.selfplay.SelfPlayVecEnv`
+(:class:`~spwrap.env.opponents.OpponentBatch`), as :class:`~spwrap.env.vec.selfplay.SelfPlayVecEnv`
 does in training. :func:`~.batched_runner.play_batched_episodes` is the same contract on a
 pack's batched core.
 """
@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from spwrap.env.copies import EnvCopy, FixedOpponents, all_finite, nonfinite_kind
 from spwrap.env.opponents import OpponentBatch
-from spwrap.envcopy import EnvCopy, FixedOpponents, all_finite, nonfinite_kind
-from spwrap.envpack import Opponent
 from spwrap.errors import EnvError
 from spwrap.evaluation.engine.evalrun import EnvContext
 from spwrap.evaluation.engine.match_types import EpisodeOutcome, MatchSpec, Player
+from spwrap.plugins.envpack import Opponent
 
 #: ``policy(player, episode seed, deterministic)``: the policy that plays ``player`` in an
 #: episode reset with that seed (a reference's randomness is seeded by it, so an episode's

@@ -26,19 +26,19 @@ from pettingzoo import ParallelEnv
 
 from spwrap.config.schema import ResolvedConfig
 from spwrap.config.validation import validate_model
+from spwrap.env.copies import make_pack_env
 from spwrap.env.wrappers import WrapperSpec, canonical_json, format_wrappers_cli
-from spwrap.envcopy import make_pack_env
-from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import ArchiveError, ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.evaluation.engine.match_types import Player
 from spwrap.evaluation.engine.references import PREFIX, RANDOM, make_reference, reference_sha256
+from spwrap.plugins.envpack import EnvPack, Opponent
 from spwrap.policies.frozen import FrozenPolicy
 from spwrap.storage.archive import Archive
 from spwrap.storage.runinfo import open_run_config, run_teams
 from spwrap.storage.store import RunStore, VersionInfo
 
 if TYPE_CHECKING:
-    from spwrap.registry import Registry
+    from spwrap.plugins.registry import Registry
 
 
 @dataclass

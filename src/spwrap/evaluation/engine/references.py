@@ -27,8 +27,8 @@ from importlib import metadata
 import gymnasium as gym
 import numpy as np
 
-from spwrap.envpack import EnvPack, Opponent, ScriptedFactory
 from spwrap.errors import ConfigError, nearest
+from spwrap.plugins.envpack import EnvPack, Opponent, ScriptedFactory
 
 #: The reference that acts uniformly at random.
 RANDOM = "random"

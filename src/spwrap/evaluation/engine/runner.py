@@ -4,8 +4,8 @@
 missing episodes, and stores them. It plays them in one batched set of env copies, with ONE
 ``act()`` call per distinct policy per step across every copy: on the pack's batched core
 when it has one (:func:`~.batched_runner.play_batched_episodes`, ``batched=True``), else a
-:class:`~spwrap.envcopy.EnvCopy` per copy, all copies stepped together
-(:func:`~.copy_runner.play_episodes`), as :class:`~spwrap.selfplay.SelfPlayVecEnv` does in training. With workers (``executor=local|ray``,
+:class:`~spwrap.env.copies.EnvCopy` per copy, all copies stepped together
+(:func:`~.copy_runner.play_episodes`), as :class:`~spwrap.env.vec.selfplay.SelfPlayVecEnv` does in training. With workers (``executor=local|ray``,
 :mod:`.workers`) the episodes still to play are split into one :class:`MatchShare` per
 worker; each worker opens the run(s) read-only, plays its share and returns the outcomes,
 and this process, the one writer, stores them in the cache: the same rows, under the same
@@ -29,7 +29,6 @@ from typing import Any
 import numpy as np
 
 from spwrap.env.opponents import EpisodeNoise
-from spwrap.envpack import Opponent
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError
 from spwrap.evaluation.engine.batched_runner import has_batched_core, play_batched_episodes
 from spwrap.evaluation.engine.cache import save_results, stored_results
@@ -38,6 +37,7 @@ from spwrap.evaluation.engine.evalrun import EnvContext, EvalRun
 from spwrap.evaluation.engine.match_types import EpisodeOutcome, MatchResult, MatchSpec, Player
 from spwrap.evaluation.engine.workers import Workers, current_workers
 from spwrap.executors.tasks import TaskFailed
+from spwrap.plugins.envpack import Opponent
 from spwrap.policies.frozen import FrozenPolicy
 
 

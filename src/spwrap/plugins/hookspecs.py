@@ -24,9 +24,9 @@ from typing import TYPE_CHECKING
 import pluggy
 
 if TYPE_CHECKING:
-    from spwrap.backends import BackendSpec
-    from spwrap.envpack import EnvPack
-    from spwrap.samplers import SamplerSpec
+    from spwrap.plugins.backend import BackendSpec
+    from spwrap.plugins.envpack import EnvPack
+    from spwrap.plugins.sampler import SamplerSpec
 
 PROJECT_NAME = "spwrap"
 
@@ -39,7 +39,7 @@ def spwrap_register_samplers() -> list[SamplerSpec]:
     """Register opponent samplers.
 
     Returns:
-        A list of :class:`spwrap.samplers.SamplerSpec`, each naming a sampler a user can
+        A list of :class:`spwrap.plugins.sampler.SamplerSpec`, each naming a sampler a user can
         select with ``sampler=<name>``, its parameter model and its factory.
     """
     raise NotImplementedError  # a spec: pluggy calls the implementations
@@ -50,7 +50,7 @@ def spwrap_register_backends() -> list[BackendSpec]:
     """Register RL backends (the adapters to an RL library).
 
     Returns:
-        A list of :class:`spwrap.backends.BackendSpec`, each selectable with
+        A list of :class:`spwrap.plugins.backend.BackendSpec`, each selectable with
         ``algo=<name>`` or ``teams.<team>.algo=<name>``.
     """
     raise NotImplementedError  # a spec: pluggy calls the implementations
@@ -61,7 +61,7 @@ def spwrap_register_env_packs() -> list[EnvPack]:
     """Register environment packs.
 
     Returns:
-        A list of :class:`spwrap.envpack.EnvPack` instances, each selectable with
+        A list of :class:`spwrap.plugins.envpack.EnvPack` instances, each selectable with
         ``env=<name>``: it makes the ParallelEnv, names its teams and decides who won.
     """
     raise NotImplementedError  # a spec: pluggy calls the implementations

@@ -18,13 +18,13 @@ from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import pluggy
 
-from spwrap import hookspecs
 from spwrap.errors import PluginError, unknown_name_message
+from spwrap.plugins import hookspecs
 
 if TYPE_CHECKING:
-    from spwrap.backends import BackendSpec
-    from spwrap.envpack import EnvPack
-    from spwrap.samplers import SamplerSpec
+    from spwrap.plugins.backend import BackendSpec
+    from spwrap.plugins.envpack import EnvPack
+    from spwrap.plugins.sampler import SamplerSpec
 
 #: Modules of spwrap itself that register through the hooks, like datasette's DEFAULT_PLUGINS.
 DEFAULT_PLUGINS: tuple[str, ...] = (

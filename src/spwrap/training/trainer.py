@@ -14,7 +14,7 @@ kill, logs). The :class:`Trainer` here builds the seats, hands each phase to
 :func:`~spwrap.training.phase.train_phase` (in this process, or on workers for the P phases
 of one team in one round) and commits the results in population order: the run is bit for
 bit the one ``executor=null`` trains in this process, one phase after another. Learners are
-used only through the :class:`~spwrap.backends.Learner` protocol.
+used only through the :class:`~spwrap.plugins.backend.Learner` protocol.
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ class Trainer(RunParts):
 
     def _check_memory(self) -> None:
         """Refuse a run whose buffers cannot fit in memory, before anything is allocated."""
-        from spwrap.budget import check_memory
+        from spwrap.training.memory import check_memory
 
         probe = self.make_env()
         try:

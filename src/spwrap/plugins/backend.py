@@ -15,7 +15,7 @@ register through ``spwrap_register_backends`` like any third-party one; the plug
 
 What a backend needs of the run beyond its learner is a part of its spec, never an ``if`` on
 its name in core: :attr:`BackendSpec.memory_estimate` (the buffer one learner keeps, for
-:mod:`spwrap.budget`) and :attr:`BackendSpec.set_threads` (its library's threads, which the
+:mod:`spwrap.training.memory`) and :attr:`BackendSpec.set_threads` (its library's threads, which the
 trained weights depend on). Their defaults are what SB3-style backends need.
 
 This module is light: it imports neither torch nor an RL library.
@@ -302,7 +302,7 @@ def rollout_length(n_steps: int | None, steps_hint: int | None, slots: int) -> i
 
     ``null`` is what ``config.yaml`` keeps, so a run rebuilt from its own config (resume)
     makes the same choice as the run that wrote it. Used by PPO and TRPO, and by
-    :mod:`spwrap.budget` to size their rollout buffers.
+    :mod:`spwrap.training.memory` to size their rollout buffers.
     """
     if n_steps is not None:
         return n_steps

@@ -2,7 +2,7 @@
 and wrapping the core in them.
 
 :data:`BATCHED` maps each SuperSuit wrapper name of :mod:`spwrap.env.wrappers` that has a
-numpy equivalent (:mod:`spwrap.env.batched_wrappers`) to the function that wraps a batched env in
+numpy equivalent (:mod:`spwrap.env.batched.wrappers`) to the function that wraps a batched env in
 it. What a caller does with a spec list (the per-copy path is the fallback)::
 
     reasons = batched_unsupported(specs, core.observation_space, core.action_space)
@@ -20,7 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spwrap.env.batched_wrappers import (
+from spwrap.env.batched.wrappers import (
     CastObs,
     ClipActions,
     ClipReward,
@@ -35,8 +35,8 @@ from spwrap.env.batched_wrappers import (
     Unsupported,
 )
 from spwrap.env.wrappers import WrapperSpec
-from spwrap.envpack import BatchedEnv
 from spwrap.errors import ConfigError
+from spwrap.plugins.envpack import BatchedEnv
 
 #: ``(env, args) -> wrapped env`` for every wrapper that has a batched equivalent. The two
 #: padding wrappers are the identity here: every agent of a batched core shares its spaces.
@@ -135,7 +135,7 @@ def wrapped_core(
     per-copy envs). A core that cannot be made is one :class:`~spwrap.errors.EnvError`."""
     import sys
 
-    from spwrap.envcopy import describe_exception
+    from spwrap.env.copies import describe_exception
     from spwrap.errors import EnvError, SpwrapError
 
     try:

@@ -1,5 +1,5 @@
 """One running episode of a ParallelEnv seen from a learner team: the shared core of
-:class:`~spwrap.selfplay.SelfPlayVecEnv` and the single-copy :class:`~spwrap.gym_view.SelfPlayEnv`.
+:class:`~spwrap.env.vec.selfplay.SelfPlayVecEnv` and the single-copy :class:`~spwrap.env.vec.gym_view.SelfPlayEnv`.
 
 An env copy keeps the last observation of every agent, who is still alive, the returns so far,
 and which opponent plays each opponent team. It does not choose opponent actions itself: its
@@ -19,11 +19,11 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from spwrap.env.teams import EpisodeResult, OutcomeRule, TeamSpec, higher_return
 from spwrap.env.wrappers import WrapperSpec, apply_wrappers
-from spwrap.envpack import EnvPack, Opponent
 from spwrap.errors import EnvError, SpwrapError, TeamSpecError
 from spwrap.params import PluginParams
-from spwrap.teams import EpisodeResult, OutcomeRule, TeamSpec, higher_return
+from spwrap.plugins.envpack import EnvPack, Opponent
 
 
 class OpponentSource(Protocol):

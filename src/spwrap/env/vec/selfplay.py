@@ -2,12 +2,12 @@
 
 Each learner-team agent in each of the E env copies is one slot of the VecEnv (parameter
 sharing: ``num_envs = E * len(learner agents)``). Every other team is played by an opponent
-from an :class:`~spwrap.envcopy.OpponentSource`; all agents that one opponent plays, across all
+from an :class:`~spwrap.env.copies.OpponentSource`; all agents that one opponent plays, across all
 copies, are acted for in ONE batched call per step.
 
 Example:
     >>> from spwrap import SelfPlayVecEnv, TeamSpec, RandomOpponent  # doctest: +SKIP
-    >>> from spwrap.envcopy import FixedOpponents
+    >>> from spwrap.env.copies import FixedOpponents
     >>> venv = SelfPlayVecEnv([make_env] * 8, TeamSpec({"pred": "adversary_*", "prey": "agent_*"}),
     ...                       learner="pred", opponents=FixedOpponents({"prey": bot}))
     >>> PPO("MlpPolicy", venv).learn(10_000)
@@ -24,8 +24,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from spwrap.env.opponents import OpponentBatch
-from spwrap.envcopy import (
+from spwrap.env.copies import (
     EnvCopy,
     OpponentSource,
     all_finite,
@@ -36,8 +35,9 @@ from spwrap.envcopy import (
     team_space,
     zeros_like_space,
 )
+from spwrap.env.opponents import OpponentBatch
+from spwrap.env.teams import OutcomeRule, TeamSpec, higher_return
 from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
-from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 Switch = Literal["episode", "rollout"]
 

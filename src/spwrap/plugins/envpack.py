@@ -1,7 +1,7 @@
 """Env packs: the plugin kind that makes environments.
 
 An env pack makes a PettingZoo ``ParallelEnv`` from its parameters, names its teams
-(:class:`~spwrap.teams.TeamSpec`), decides who won a finished episode, and may ship scripted
+(:class:`~spwrap.env.teams.TeamSpec`), decides who won a finished episode, and may ship scripted
 opponents. Register an instance through the ``spwrap_register_env_packs`` hook::
 
     class MyPack(EnvPack):
@@ -26,8 +26,8 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from spwrap.env.teams import EpisodeResult, TeamSpec, higher_return
 from spwrap.params import PluginParams
-from spwrap.teams import EpisodeResult, TeamSpec, higher_return
 
 
 @runtime_checkable

@@ -13,8 +13,7 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from spwrap.env.opponents import OpponentBatch
-from spwrap.envcopy import (
+from spwrap.env.copies import (
     EnvCopy,
     OpponentSource,
     all_finite,
@@ -23,8 +22,9 @@ from spwrap.envcopy import (
     team_space,
     zeros_like_space,
 )
+from spwrap.env.opponents import OpponentBatch
+from spwrap.env.teams import OutcomeRule, TeamSpec, higher_return
 from spwrap.errors import EnvError, TeamSpecError
-from spwrap.teams import OutcomeRule, TeamSpec, higher_return
 
 
 class SelfPlayEnv(gym.Env):

@@ -1,8 +1,8 @@
 """BatchedSelfPlayVecEnv: self-play over a pack's batched core (no Python loop over copies).
 
-The same contract as :class:`~spwrap.selfplay.SelfPlayVecEnv` (slots, batched opponents,
+The same contract as :class:`~spwrap.env.vec.selfplay.SelfPlayVecEnv` (slots, batched opponents,
 masking, SB3 auto-reset, ``outcome`` infos), but the env is one
-:class:`~spwrap.envpack.BatchedEnv` that steps all B copies with array operations. spwrap uses
+:class:`~spwrap.plugins.envpack.BatchedEnv` that steps all B copies with array operations. spwrap uses
 it automatically when an env pack offers ``make_batched_env``.
 """
 
@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from spwrap.envcopy import (
+from spwrap.env.copies import (
     OpponentSource,
     all_finite,
     call_env,
@@ -25,10 +25,10 @@ from spwrap.envcopy import (
     outcome_record,
     space_shape,
 )
-from spwrap.envpack import BatchedEnv, Opponent
+from spwrap.env.teams import TeamSpec
+from spwrap.env.vec.selfplay import Switch
 from spwrap.errors import ConfigError, EnvError, TeamSpecError
-from spwrap.selfplay import Switch
-from spwrap.teams import TeamSpec
+from spwrap.plugins.envpack import BatchedEnv, Opponent
 
 _NO_COPIES = np.zeros(0, dtype=np.intp)
 
@@ -58,7 +58,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
         teams: a TeamSpec, or team -> agent ids.
         learner: the team that learns.
         opponents: where the opponents of the other teams come from.
-        switch: ``"episode"`` or ``"rollout"`` (see :class:`~spwrap.selfplay.SelfPlayVecEnv`).
+        switch: ``"episode"`` or ``"rollout"`` (see :class:`~spwrap.env.vec.selfplay.SelfPlayVecEnv`).
         deterministic_opponents: opponents act deterministically.
         check_finite: stop with an :class:`~spwrap.errors.EnvError` naming the agent, step and
             copy when an observation or reward is NaN or infinite (one ``np.isfinite`` per

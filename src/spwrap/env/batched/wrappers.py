@@ -1,6 +1,6 @@
 """Batched equivalents of the config's env wrappers, for a pack's batched core.
 
-A pack's :class:`~spwrap.envpack.BatchedEnv` steps B copies with array operations; the
+A pack's :class:`~spwrap.plugins.envpack.BatchedEnv` steps B copies with array operations; the
 SuperSuit wrappers of ``env.wrappers`` (:mod:`spwrap.env.wrappers`) wrap one ParallelEnv each.
 This module has numpy versions of the cheap ones that give exactly what SuperSuit gives each
 copy (tests/test_batched_wrappers.py compares them on the arena's batched core against
@@ -10,7 +10,7 @@ the SuperSuit list. Observation history (frame stacks, delays, maxima) is kept p
 agent, and starts again for the copies that :meth:`BatchedWrapper.reset_copies` resets.
 A wrapper raises :class:`Unsupported` for arguments or spaces it has no batched form for.
 The table of the names that have one, the check of a spec list against a core's spaces and
-the wrapping of a core in it are in :mod:`spwrap.env.batched_wrapping`.
+the wrapping of a core in it are in :mod:`spwrap.env.batched.apply`.
 
 One difference is deliberate and invisible to training: an agent that has finished while its
 copy goes on keeps receiving frames here (SuperSuit stops updating it), and self-play masks
@@ -25,8 +25,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spwrap.envpack import BatchedEnv
 from spwrap.errors import ConfigError
+from spwrap.plugins.envpack import BatchedEnv
 
 
 class Unsupported(Exception):
