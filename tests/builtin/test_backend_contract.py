@@ -252,10 +252,7 @@ def test_builtin_backends_register_through_the_hook_like_any_plugin():
     assert registry.backend("sac").action_spaces == (gym.spaces.Box,)
 
 
-TRAINER_FILES: Sequence[Path] = [
-    ROOT / "src/spwrap/trainer.py",
-    *sorted((ROOT / "src/spwrap/training").glob("*.py")),
-]
+TRAINER_FILES: Sequence[Path] = sorted((ROOT / "src/spwrap/training").glob("*.py"))
 
 
 @pytest.mark.parametrize("path", TRAINER_FILES, ids=lambda p: p.name)

@@ -365,7 +365,7 @@ def test_any_other_exception_out_of_the_env_is_converted(faulty, tmp_path):
         msg
     )
     assert re.search(
-        r"\(at envcopy\.py:\d+ in step\(\)\); in round 0, team predator: the run is "
+        r"\(at copies\.py:\d+ in step\(\)\); in round 0, team predator: the run is "
         r"kept",
         msg,
     ), msg

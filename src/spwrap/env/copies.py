@@ -135,7 +135,15 @@ def make_pack_env(
         raise
 
 
-_CORE = ("envcopy.py", "selfplay.py", "batched.py", "gym_view.py")
+_HERE = Path(__file__).resolve().parent
+#: the files of the stepping core: this module and the self-play VecEnvs
+_CORE = frozenset(
+    str(path)
+    for path in (
+        _HERE / "copies.py",
+        *(_HERE / "vec" / n for n in ("selfplay.py", "batched.py", "gym_view.py")),
+    )
+)
 
 
 def as_env_error(exc: BaseException) -> EnvError | None:
@@ -146,10 +154,8 @@ def as_env_error(exc: BaseException) -> EnvError | None:
         return exc
     if isinstance(exc, SpwrapError) or not isinstance(exc, Exception):
         return None
-    here = Path(__file__).resolve().parent
-    core = {str(here / name) for name in _CORE}
     frames = list(traceback.walk_tb(exc.__traceback__))
-    if not any(str(Path(f.f_code.co_filename).resolve()) in core for f, _ in frames):
+    if not any(str(Path(f.f_code.co_filename).resolve()) in _CORE for f, _ in frames):
         return None
     f, line = frames[-1]
     where = f"{Path(f.f_code.co_filename).name}:{line} in {f.f_code.co_name}()"
