@@ -18,8 +18,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from spwrap.config.schema import ResolvedConfig, load_config, resolve
-from spwrap.config.tree import load_file, merge, normalize, parse_overrides
+from spwrap.config.schema import ResolvedConfig, default_tree, load_config, resolve, user_sources
+from spwrap.config.tree import merge, normalize
 from spwrap.errors import ConfigError
 from spwrap.plugins.registry import Registry, get_registry
 from spwrap.training import launch
@@ -85,17 +85,12 @@ def _load_with_env(
         lib["teams"] = {
             t: {"agents": [p] if isinstance(p, str) else list(p)} for t, p in teams.items()
         }
-    tree: dict[str, Any] = {"sampler": {"name": "uniform"}, "algo": {"name": "ppo"}}
     sources: list[tuple[str, Any]] = [("env_fn and teams", normalize(lib))]
-    tree = merge(tree, sources[0][1])
+    tree = merge(default_tree(), sources[0][1])
     later: dict[str, Any] = {}
-    if config_file is not None:
-        from_file = load_file(config_file)
-        later = merge(later, from_file)
-        sources.append((f"config file {config_file}", from_file))
-    from_args = parse_overrides(overrides)
-    later = merge(later, from_args)
-    sources.append(("the overrides", from_args))
+    for source in user_sources(config_file, overrides):
+        later = merge(later, source[1])
+        sources.append(source)
     if env_fn is not None and "env" in later:
         raise ConfigError(
             "env_fn and env= both name the env: give one (env_fn records itself as "

@@ -12,8 +12,7 @@ import safetensors.numpy
 import torch as th
 from stable_baselines3.common.vec_env import VecNormalize
 
-from spwrap.builtin.sb3_algos import load_ppo, load_sac
-from spwrap.builtin.sb3_backends import PPOParams, SACParams, make_ppo, make_sac
+from spwrap.builtin.sb3_backends import PPOParams, SACParams, load_ppo, load_sac, make_ppo, make_sac
 from spwrap.builtin.toy import ToyTag
 from spwrap.env.copies import FixedOpponents
 from spwrap.env.vec.selfplay import SelfPlayVecEnv

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from spwrap.testing import check_env_pack, check_scripted_bots
-from spwrap.testing.scripted import bot_winners, make_bot
+from spwrap.testing.scripted import bot_winners, check_bots_beat_random, make_bot
 from spwrap_arena.plugin import ArenaPack
 
 PACK = ArenaPack()
@@ -40,20 +40,10 @@ def test_bot_knobs_are_pack_params_the_env_never_sees() -> None:
     np.testing.assert_array_equal(calm.act(row, True), [[0.0, 0.0]])  # too far to run
 
 
-def test_pursuit_catches_a_random_prey() -> None:
+@pytest.mark.parametrize(("team", "bot"), [("predator", "pursuit"), ("prey", "evasion")])
+def test_each_bot_beats_a_random_policy(team: str, bot: str) -> None:
     params = PACK.params({"randomize": True, "max_cycles": 300})
-    assert (
-        bot_winners(PACK, params, {"predator": "pursuit", "prey": "random"}, range(4))
-        == ["predator"] * 4
-    )
-
-
-def test_evasion_outlives_a_random_predator() -> None:
-    params = PACK.params({"randomize": True, "max_cycles": 300})
-    assert (
-        bot_winners(PACK, params, {"predator": "random", "prey": "evasion"}, range(4))
-        == ["prey"] * 4
-    )
+    check_bots_beat_random(PACK, params, {team: bot})
 
 
 @pytest.mark.slow  # 8 episodes, most of them 1000 steps: 2-5 s

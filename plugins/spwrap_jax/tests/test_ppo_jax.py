@@ -6,7 +6,6 @@ toy (fast) and arena (slow) that resume bit for bit and evaluate."""
 from __future__ import annotations
 
 import json
-import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -27,7 +26,7 @@ from spwrap.errors import ConfigError, RunStateError
 from spwrap.plugins.backend import LearnCallbacks
 from spwrap.plugins.registry import build_registry
 from spwrap.policies import FrozenPolicy, RandomOpponent
-from spwrap.testing import check_backend
+from spwrap.testing import check_backend, version_hashes
 from spwrap.training.memory import estimate_memory
 from spwrap_jax.plugin import PPO_JAX, PPOJaxParams
 
@@ -315,14 +314,6 @@ class _CrashAfter:
             raise KeyboardInterrupt
 
 
-def _versions(run_dir: Path) -> list[tuple[str, str]]:
-    conn = sqlite3.connect(run_dir / "run.db")
-    try:
-        return conn.execute("SELECT id, sha256 FROM versions ORDER BY id").fetchall()
-    finally:
-        conn.close()
-
-
 MIXED = [
     "teams.predator.algo=ppo_jax",
     "teams.predator.algo.n_epochs=2",
@@ -342,8 +333,10 @@ def test_mixed_toy_run_resumes_bit_for_bit_and_evaluates(tmp_path, continuous):
     with pytest.raises(KeyboardInterrupt):
         api.run([*base, "rounds=3", f"run_dir={part}"], reporter=_CrashAfter(3))
     api.resume(part)
-    assert _versions(part) == _versions(whole)
-    assert len({h for _, h in _versions(whole)}) == len(_versions(whole))  # all trained apart
+    assert version_hashes(part) == version_hashes(whole)
+    assert len({h for _, h in version_hashes(whole)}) == len(
+        version_hashes(whole)
+    )  # all trained apart
     result = api.tournament(whole, ["every=1", "episodes=1"])
     (matrix,) = result.matrices
     assert matrix.perf.shape == (4, 4)
@@ -384,7 +377,7 @@ def test_arena_mixed_run_trains_resumes_and_plays_the_gauntlet(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         api.run([*base, "rounds=2", f"run_dir={part}"], reporter=_CrashAfter(2), registry=registry)
     api.resume(part, registry=registry)
-    assert _versions(part) == _versions(whole)
+    assert version_hashes(part) == version_hashes(whole)
     result = api.tournament(whole, ["every=1", "episodes=1"], registry=registry)
     assert result.matrices[0].perf.shape == (3, 3)
     gauntlet = api.gauntlet(whole, ["episodes=2"], registry=registry)
@@ -419,7 +412,7 @@ def _version_algos(run_dir: Path) -> list[str]:
     from spwrap.evaluation.engine import EvalRun
 
     with EvalRun(run_dir) as r:
-        return [r.archive.policy(vid).arch["algo"] for vid, _ in _versions(run_dir)]
+        return [r.archive.policy(vid).arch["algo"] for vid, _ in version_hashes(run_dir)]
 
 
 @pytest.mark.slow
@@ -429,7 +422,7 @@ def test_a_population_on_worker_processes_learns_the_bits_of_one_process(tmp_pat
     base += ["population_size=2", "seed=0"]
     api.run([*base, "executor=null", f"run_dir={tmp_path / 'here'}"])
     api.run([*base, "executor=local", "max_parallel=2", f"run_dir={tmp_path / 'workers'}"])
-    assert _versions(tmp_path / "workers") == _versions(tmp_path / "here")
+    assert version_hashes(tmp_path / "workers") == version_hashes(tmp_path / "here")
 
 
 @pytest.mark.slow
@@ -451,7 +444,7 @@ def test_cli_run_with_ppo_jax_everywhere(tmp_path):
         text=True,
     )
     assert out.returncode == 0, out.stderr
-    assert len(_versions(tmp_path / "r")) == 4
+    assert len(version_hashes(tmp_path / "r")) == 4
 
 
 @pytest.mark.slow

@@ -4,10 +4,8 @@ training on toy (fast) and on arena (slow), resume bit for bit."""
 from __future__ import annotations
 
 import json
-import sqlite3
 import subprocess
 import sys
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -16,7 +14,7 @@ import yaml
 from spwrap import api
 from spwrap.errors import ConfigError
 from spwrap.plugins.registry import build_registry
-from spwrap.testing import check_backend
+from spwrap.testing import check_backend, version_hashes
 from spwrap_sb3_contrib.plugin import TQC, TRPO
 
 TINY_TQC = {"learning_starts": 8, "buffer_size": 500, "batch_size": 16, "net_arch": [16]}
@@ -59,14 +57,6 @@ def _args(teams: dict[str, tuple[str, dict[str, Any]]]) -> list[str]:
     return out
 
 
-def _versions(run_dir: Path) -> list[tuple[str, str]]:
-    conn = sqlite3.connect(run_dir / "run.db")
-    try:
-        return conn.execute("SELECT id, sha256 FROM versions ORDER BY id").fetchall()
-    finally:
-        conn.close()
-
-
 def test_toy_trains_each_team_with_its_own_contrib_backend_and_resumes_bit_for_bit(tmp_path):
     """The fast smoke: on continuous toy the predator learns with TRPO, the prey with TQC."""
     base = [
@@ -90,7 +80,7 @@ def test_toy_trains_each_team_with_its_own_contrib_backend_and_resumes_bit_for_b
     part = tmp_path / "part"
     api.run([*base, "rounds=1", f"run_dir={part}"])
     api.resume(part, ["rounds=2"])
-    assert _versions(part) == _versions(whole)
+    assert version_hashes(part) == version_hashes(whole)
 
 
 @pytest.mark.slow

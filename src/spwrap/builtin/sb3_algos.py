@@ -1,12 +1,13 @@
 """The built-in backends' learners: SB3 PPO and SAC made from their parameter models
-(:mod:`spwrap.builtin.sb3_backends` registers them) as :class:`~spwrap.builtin.sb3.SB3Learner`,
-and loaded back from a checkpoint; :class:`LearnerNormalize`, the ``VecNormalize`` a learner
+(:mod:`spwrap.builtin.sb3_backends` registers them and loads them back from a checkpoint) as
+:class:`~spwrap.builtin.sb3.SB3Learner`, with the keyword arguments every SB3-style
+on-policy or off-policy model takes (:func:`rollout_kwargs`, :func:`off_policy_kwargs`,
+used by sb3-contrib's TRPO and TQC too); :class:`LearnerNormalize`, the ``VecNormalize`` a learner
 with ``algo.normalize_obs`` or ``algo.normalize_reward`` learns through.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,27 +16,40 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from spwrap.builtin.sb3 import SB3Learner, mlp_policy_kwargs
-from spwrap.builtin.sb3_checkpoint import load_learner
-from spwrap.builtin.sb3_params import PPOParams, SACParams
+from spwrap.builtin.sb3_params import OffPolicyParams, OnPolicyParams, PPOParams, SACParams
 from spwrap.plugins.backend import rollout_length
 from spwrap.policies.running_stats import batch_moments
 
 
-def _ppo_kwargs(params: PPOParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
+def rollout_kwargs(params: OnPolicyParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
+    """The keyword arguments of an SB3-style on-policy model (PPO, TRPO) that come from
+    :class:`~spwrap.builtin.sb3_params.OnPolicyParams`: the rollout's ``n_steps``
+    (:func:`rollout_length`), the minibatch capped at the rollout, the MLP policy."""
     n_steps = rollout_length(params.n_steps, steps_hint, venv.num_envs)
-    batch = params.batch_size
-    batch = min(batch, n_steps * venv.num_envs)
     return dict(
         learning_rate=params.learning_rate,
         n_steps=n_steps,
-        batch_size=batch,
-        n_epochs=params.n_epochs,
+        batch_size=min(params.batch_size, n_steps * venv.num_envs),
         gamma=params.gamma,
         gae_lambda=params.gae_lambda,
-        clip_range=params.clip_range,
+        device=params.device,
+        policy_kwargs=mlp_policy_kwargs(params.net_arch, params.activation),
+    )
+
+
+def off_policy_kwargs(params: OffPolicyParams) -> dict[str, Any]:
+    """The keyword arguments of an SB3-style off-policy model (SAC, TQC) that come from
+    :class:`~spwrap.builtin.sb3_params.OffPolicyParams`."""
+    return dict(
+        learning_rate=params.learning_rate,
+        buffer_size=params.buffer_size,
+        batch_size=params.batch_size,
+        gamma=params.gamma,
+        tau=params.tau,
+        learning_starts=params.learning_starts,
+        train_freq=params.train_freq,
+        gradient_steps=params.gradient_steps,
         ent_coef=params.ent_coef,
-        vf_coef=params.vf_coef,
-        max_grad_norm=params.max_grad_norm,
         device=params.device,
         policy_kwargs=mlp_policy_kwargs(params.net_arch, params.activation),
     )
@@ -99,60 +113,28 @@ def normalized(venv: VecEnv, params: PPOParams | SACParams) -> VecEnv:
     )
 
 
-def make_ppo(
-    venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
-) -> SB3Learner:
-    kwargs = _ppo_kwargs(params, venv, steps_hint)
-    model = PPO("MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **kwargs)
-    return SB3Learner(model)
-
-
-def load_ppo(
-    path: str | Path,
-    venv: VecEnv,
-    params: PPOParams,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A PPO learner made as :func:`make_ppo` makes it, with the state saved at ``path``."""
-    return load_learner(make_ppo, False, path, venv, params, seed, team, steps_hint, hashes)
-
-
-def _sac_kwargs(params: SACParams) -> dict[str, Any]:
-    ent = params.ent_coef
-    return dict(
-        learning_rate=params.learning_rate,
-        buffer_size=params.buffer_size,
-        batch_size=params.batch_size,
-        gamma=params.gamma,
-        tau=params.tau,
-        learning_starts=params.learning_starts,
-        train_freq=params.train_freq,
-        gradient_steps=params.gradient_steps,
-        ent_coef=ent,
-        device=params.device,
-        policy_kwargs=mlp_policy_kwargs(params.net_arch, params.activation),
+def ppo_learner(venv: VecEnv, params: PPOParams, seed: int, steps_hint: int | None) -> SB3Learner:
+    """A new SB3 PPO model on ``venv`` (under :func:`normalized`), as an :class:`SB3Learner`;
+    the backend's factories are :data:`spwrap.builtin.sb3_backends.make_ppo` and ``load_ppo``."""
+    model = PPO(
+        "MlpPolicy",
+        normalized(venv, params),
+        seed=seed,
+        verbose=0,
+        n_epochs=params.n_epochs,
+        clip_range=params.clip_range,
+        ent_coef=params.ent_coef,
+        vf_coef=params.vf_coef,
+        max_grad_norm=params.max_grad_norm,
+        **rollout_kwargs(params, venv, steps_hint),
     )
-
-
-def make_sac(
-    venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
-) -> SB3Learner:
-    model = SAC("MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **_sac_kwargs(params))
     return SB3Learner(model)
 
 
-def load_sac(
-    path: str | Path,
-    venv: VecEnv,
-    params: SACParams,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A SAC learner made as :func:`make_sac` makes it, with the state (replay buffer
-    included) saved at ``path``."""
-    return load_learner(make_sac, True, path, venv, params, seed, team, steps_hint, hashes)
+def sac_learner(venv: VecEnv, params: SACParams, seed: int, steps_hint: int | None) -> SB3Learner:
+    """A new SB3 SAC model on ``venv`` (under :func:`normalized`), as an :class:`SB3Learner`;
+    the backend's factories are :data:`spwrap.builtin.sb3_backends.make_sac` and ``load_sac``."""
+    model = SAC(
+        "MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **off_policy_kwargs(params)
+    )
+    return SB3Learner(model)

@@ -8,8 +8,9 @@ work) is imported only when a learner is made.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
@@ -22,80 +23,102 @@ if TYPE_CHECKING:
 
     from spwrap.builtin.sb3 import SB3Learner
 
-
-def make_ppo(
-    venv: VecEnv, params: PPOParams, seed: int, team: str = "learner", steps_hint: int | None = None
-) -> SB3Learner:
-    """A new SB3 PPO learner on ``venv``."""
-    from spwrap.builtin import sb3_algos
-
-    _spec("ppo").check_spaces(venv.action_space, team)
-    return sb3_algos.make_ppo(venv, params, seed, team=team, steps_hint=steps_hint)
+#: ``new_learner(venv, params, seed, steps_hint)`` -> a new :class:`~spwrap.builtin.sb3.SB3Learner`
+#: (the SB3 code itself: :func:`spwrap.builtin.sb3_algos.ppo_learner` and its kind).
+NewLearner = Callable[[Any, Any, int, "int | None"], "SB3Learner"]
 
 
-def load_ppo(
-    path: str | Path,
-    venv: VecEnv,
-    params: PPOParams,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A PPO learner made on ``venv`` as ``make_ppo`` made it, with the state saved at
-    ``path`` (no pickle; every file checked against ``hashes`` first)."""
-    from spwrap.builtin import sb3_algos
+def sb3_backend(
+    name: str,
+    Params: type[Any],
+    learner: Callable[[], NewLearner],
+    *,
+    off_policy: bool,
+    doc: str,
+    action_spaces: tuple[type[gym.Space[Any]], ...] = (gym.spaces.Box, gym.spaces.Discrete),
+) -> BackendSpec:
+    """The :class:`BackendSpec` of an SB3-style algorithm (SB3's own, sb3-contrib's): its
+    ``make_learner`` refuses an action space it cannot learn, then calls the learner factory
+    that ``learner()`` returns (a function that imports the SB3 code, so that registration
+    stays light); its ``load_learner`` rebuilds the learner so and reads back the state that
+    :meth:`SB3Learner.save` wrote (:func:`spwrap.builtin.sb3_checkpoint.load_learner`; the
+    replay buffer too where ``off_policy``).
+    """
 
-    return sb3_algos.load_ppo(
-        path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes
+    def make_learner(
+        venv: VecEnv, params: Any, seed: int, team: str = "learner", steps_hint: int | None = None
+    ) -> SB3Learner:
+        spec.check_spaces(venv.action_space, team)
+        return learner()(venv, params, seed, steps_hint)
+
+    def load_learner(
+        path: str | Path,
+        venv: VecEnv,
+        params: Any,
+        seed: int,
+        team: str = "learner",
+        steps_hint: int | None = None,
+        hashes: dict[str, str] | None = None,
+    ) -> SB3Learner:
+        from spwrap.builtin.sb3_checkpoint import load_learner
+
+        args = (path, venv, params, seed, team, steps_hint, hashes)
+        return load_learner(make_learner, off_policy, *args)
+
+    make_learner.__doc__ = f"A new {doc} learner on ``venv``."
+    load_learner.__doc__ = (
+        f"A {doc} learner made on ``venv`` as ``make_learner`` makes it, with the state saved "
+        "at ``path`` (no pickle; every file checked against ``hashes`` first)."
     )
-
-
-def make_sac(
-    venv: VecEnv, params: SACParams, seed: int, team: str = "learner", steps_hint: int | None = None
-) -> SB3Learner:
-    """A new SB3 SAC learner on ``venv``."""
-    from spwrap.builtin import sb3_algos
-
-    _spec("sac").check_spaces(venv.action_space, team)
-    return sb3_algos.make_sac(venv, params, seed, team=team, steps_hint=steps_hint)
-
-
-def load_sac(
-    path: str | Path,
-    venv: VecEnv,
-    params: SACParams,
-    seed: int,
-    team: str = "learner",
-    steps_hint: int | None = None,
-    hashes: dict[str, str] | None = None,
-) -> SB3Learner:
-    """A SAC learner made on ``venv`` as ``make_sac`` made it, with the state saved at
-    ``path`` (no pickle; every file checked against ``hashes`` first)."""
-    from spwrap.builtin import sb3_algos
-
-    return sb3_algos.load_sac(
-        path, venv, params, seed, team=team, steps_hint=steps_hint, hashes=hashes
+    spec = BackendSpec(
+        name, make_learner, load_learner, Params, doc=doc, action_spaces=action_spaces
     )
+    return spec
 
 
-SB3_BACKENDS = [
-    BackendSpec("ppo", make_ppo, load_ppo, PPOParams, doc="Stable-Baselines3 PPO"),
-    BackendSpec(
-        "sac",
-        make_sac,
-        load_sac,
-        SACParams,
-        doc="Stable-Baselines3 SAC (Box actions)",
-        action_spaces=(gym.spaces.Box,),
-    ),
-]
+def _ppo() -> NewLearner:
+    from spwrap.builtin.sb3_algos import ppo_learner
+
+    return ppo_learner
 
 
-def _spec(name: str) -> BackendSpec:
-    return next(b for b in SB3_BACKENDS if b.name == name)
+def _sac() -> NewLearner:
+    from spwrap.builtin.sb3_algos import sac_learner
+
+    return sac_learner
+
+
+PPO = sb3_backend("ppo", PPOParams, _ppo, off_policy=False, doc="Stable-Baselines3 PPO")
+SAC = sb3_backend(
+    "sac",
+    SACParams,
+    _sac,
+    off_policy=True,
+    doc="Stable-Baselines3 SAC (Box actions)",
+    action_spaces=(gym.spaces.Box,),
+)
+SB3_BACKENDS = [PPO, SAC]
+
+#: The built-in backends' factories (:class:`~spwrap.plugins.backend.MakeLearner`,
+#: :class:`~spwrap.plugins.backend.LoadLearner`), for code that makes a learner itself.
+make_ppo, load_ppo = PPO.make_learner, PPO.load_learner
+make_sac, load_sac = SAC.make_learner, SAC.load_learner
 
 
 @hookimpl
 def spwrap_register_backends() -> list[BackendSpec]:
     return list(SB3_BACKENDS)
+
+
+__all__ = [
+    "PPO",
+    "SAC",
+    "SB3_BACKENDS",
+    "PPOParams",
+    "SACParams",
+    "load_ppo",
+    "load_sac",
+    "make_ppo",
+    "make_sac",
+    "sb3_backend",
+]

@@ -15,30 +15,15 @@ from spwrap.policies.normalize import CLIP_OBS, CLIP_REWARD
 Activation = Literal["tanh", "relu", "elu"]
 
 
-class PPOParams(PluginParams):
-    """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
+class SB3Params(PluginParams):
+    """What every SB3-style model with an MLP policy takes (sb3-contrib's too): its device."""
 
-    learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
-    n_steps: int | None = Field(
-        None,
-        ge=1,
-        description="rollout length per slot; null "
-        "(default): 2048, shrunk to fit steps_per_round / save_every",
-    )
-    batch_size: int = Field(128, ge=1, description="minibatch size (capped at the rollout)")
-    n_epochs: int = Field(15, ge=1, description="passes over each rollout")
-    gamma: float = Field(0.95, gt=0, le=1, description="discount factor")
-    gae_lambda: float = Field(0.95, gt=0, le=1, description="GAE bias/variance trade-off")
-    clip_range: float = Field(0.25, gt=0, description="PPO's policy ratio clip")
-    ent_coef: float = Field(1e-5, ge=0, description="entropy bonus weight")
-    vf_coef: float = Field(0.5, ge=0, description="value loss weight")
-    max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
-    net_arch: list[int] = Field(
-        default_factory=lambda: [64, 64],
-        description="hidden layer sizes of the policy and value MLPs",
-    )
-    activation: Activation = Field("tanh", description="hidden activation: tanh, relu or elu")
     device: str = Field("cpu", description="torch device of the learner")
+
+
+class NormalizeParams(PluginParams):
+    """The ``VecNormalize`` a learner may learn through (PPO's and SAC's ``algo.normalize_*``)."""
+
     normalize_obs: bool = Field(
         False,
         description="normalise the learner's observations by running statistics (VecNormalize); "
@@ -51,8 +36,32 @@ class PPOParams(PluginParams):
     clip_reward: float = Field(CLIP_REWARD, gt=0, description="bound of normalised rewards")
 
 
-class SACParams(PluginParams):
-    """SAC hyperparameters; defaults are the thesis' (batch 256, gamma 0.99, buffer 1e6)."""
+class OnPolicyParams(SB3Params):
+    """An on-policy rollout (PPO, TRPO): its length per slot, unset by default (see
+    :func:`spwrap.builtin.sb3_algos.rollout_kwargs`), and the MLPs of the thesis' PPO; each
+    algorithm gives the step size, minibatch and discount their defaults."""
+
+    learning_rate: float
+    batch_size: int
+    gamma: float
+
+    n_steps: int | None = Field(
+        None,
+        ge=1,
+        description="rollout length per slot; null "
+        "(default): 2048, shrunk to fit steps_per_round / save_every",
+    )
+    gae_lambda: float = Field(0.95, gt=0, le=1, description="GAE bias/variance trade-off")
+    net_arch: list[int] = Field(
+        default_factory=lambda: [64, 64],
+        description="hidden layer sizes of the policy and value MLPs",
+    )
+    activation: Activation = Field("tanh", description="hidden activation: tanh, relu or elu")
+
+
+class OffPolicyParams(SB3Params):
+    """An off-policy learner with a replay buffer and soft-updated critics (SAC, TQC);
+    defaults are SAC's in SB3 (batch 256, gamma 0.99, buffer 1e6)."""
 
     learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
     buffer_size: int = Field(1_000_000, ge=1, description="replay buffer transitions")
@@ -70,14 +79,20 @@ class SACParams(PluginParams):
         description="hidden layer sizes of the actor and critic MLPs",
     )
     activation: Activation = Field("relu", description="hidden activation: tanh, relu or elu")
-    device: str = Field("cpu", description="torch device of the learner")
-    normalize_obs: bool = Field(
-        False,
-        description="normalise the learner's observations by running statistics (VecNormalize); "
-        "every exported version carries and applies them",
-    )
-    normalize_reward: bool = Field(
-        False, description="scale the learner's rewards by the running std of its returns"
-    )
-    clip_obs: float = Field(CLIP_OBS, gt=0, description="bound of normalised observations")
-    clip_reward: float = Field(CLIP_REWARD, gt=0, description="bound of normalised rewards")
+
+
+class PPOParams(NormalizeParams, OnPolicyParams):
+    """PPO hyperparameters; defaults are the thesis' (n_epochs 15, gamma 0.95, clip 0.25)."""
+
+    learning_rate: float = Field(3e-4, gt=0, description="Adam step size")
+    batch_size: int = Field(128, ge=1, description="minibatch size (capped at the rollout)")
+    n_epochs: int = Field(15, ge=1, description="passes over each rollout")
+    gamma: float = Field(0.95, gt=0, le=1, description="discount factor")
+    clip_range: float = Field(0.25, gt=0, description="PPO's policy ratio clip")
+    ent_coef: float = Field(1e-5, ge=0, description="entropy bonus weight")
+    vf_coef: float = Field(0.5, ge=0, description="value loss weight")
+    max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
+
+
+class SACParams(NormalizeParams, OffPolicyParams):
+    """SAC hyperparameters; defaults are the thesis' (batch 256, gamma 0.99, buffer 1e6)."""

@@ -1,5 +1,5 @@
 """The terminal side shared by the ``spwrap`` commands: the two consoles (results on
-stdout, progress and messages on stderr), the one-line ``error:`` exit, the progress bar of
+stdout, progress and messages on stderr), the one-line ``error:`` and ``interrupted:`` exits, the progress bar of
 evaluation episodes and evaluation's notices as ``warning:`` lines.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, NoReturn
 
 import typer
 from rich.console import Console
@@ -29,6 +29,15 @@ def fail(exc: BaseException) -> None:
     no traceback (every command catches :class:`~spwrap.errors.SpwrapError` into this)."""
     err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(1)
+
+
+def interrupted(keeps: str, resume: str) -> NoReturn:
+    """End a command that Ctrl-C stopped: what the work ``keeps`` and the command that
+    continues it (``resume``) as one ``interrupted:`` line on stderr, exit code 130."""
+    err.print(
+        f"interrupted: {keeps}; continue {resume}", markup=False, highlight=False, soft_wrap=True
+    )
+    raise typer.Exit(130) from None
 
 
 class EpisodeProgress:

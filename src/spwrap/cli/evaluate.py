@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -18,6 +19,20 @@ def _runs_and_options(args: list[str]) -> tuple[list[str], list[str]]:
     from spwrap.evaluation.options import split_runs_and_options
 
     return split_runs_and_options(args)
+
+
+def _played(res: Any, saved: str) -> None:
+    """The line every measure ends with: episodes played and cached, where it was saved."""
+    out.print(
+        f"{res.played} episodes played, {res.cached} from the cache; {saved}",
+        markup=False,
+        highlight=False,
+    )
+
+
+def _paths(what: str, paths: list[Path]) -> None:
+    for f in paths:
+        out.print(f"{what}: {f}", markup=False, highlight=False)
 
 
 def tournament(
@@ -47,14 +62,8 @@ def tournament(
             f"by the version trained later; ideal 1)",
             highlight=False,
         )
-    out.print(
-        f"{res.played} episodes played, {res.cached} from the cache; matrix: "
-        f"{res.run_dir / 'evaluation' / 'tournament.json'}",
-        markup=False,
-        highlight=False,
-    )
-    for f in res.figures:
-        out.print(f"heatmap: {f}", markup=False, highlight=False)
+    _played(res, f"matrix: {res.run_dir / 'evaluation' / 'tournament.json'}")
+    _paths("heatmap", res.figures)
 
 
 def gauntlet(
@@ -78,14 +87,8 @@ def gauntlet(
         fail(exc)
     for table in rich_tables(res):
         out.print(table)
-    out.print(
-        f"{res.played} episodes played, {res.cached} from the cache; curves: "
-        f"{res.run_dir / 'evaluation' / 'gauntlet.json'}",
-        markup=False,
-        highlight=False,
-    )
-    for f in res.figures:
-        out.print(f"curve: {f}", markup=False, highlight=False)
+    _played(res, f"curves: {res.run_dir / 'evaluation' / 'gauntlet.json'}")
+    _paths("curve", res.figures)
 
 
 def crosstest(
@@ -108,12 +111,7 @@ def crosstest(
         fail(exc)
     for table in rich_tables(res):
         out.print(table)
-    out.print(
-        f"{res.played} episodes played, {res.cached} from the cache; saved: "
-        f"{res.runs[0] / 'evaluation' / 'crosstest.json'}",
-        markup=False,
-        highlight=False,
-    )
+    _played(res, f"saved: {res.runs[0] / 'evaluation' / 'crosstest.json'}")
 
 
 def report(

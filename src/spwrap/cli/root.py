@@ -35,7 +35,7 @@ try:  # typer vendors click since 0.2x; its usage errors derive from TyperExcept
     from typer import TyperException as CliError
 except ImportError:  # pragma: no cover - older typer on real click
     from click import ClickException as CliError  # type: ignore[assignment]
-from spwrap.cli.console import err, fail, out
+from spwrap.cli.console import err, fail, interrupted, out
 from spwrap.cli.evaluate import crosstest, export, gauntlet, play, report, tournament
 from spwrap.cli.sweep import sweep
 from spwrap.errors import SpwrapError
@@ -105,6 +105,10 @@ def _print_summary(summary: dict[str, Any]) -> None:
         )
 
 
+#: What an interrupted run keeps (the ``interrupted:`` line of ``spwrap run`` and ``resume``).
+RUN_KEEPS = "the run keeps every completed phase"
+
+
 @app.command(context_settings={"ignore_unknown_options": True})
 def run(
     overrides: list[str] | None = typer.Argument(
@@ -123,14 +127,7 @@ def run(
         fail(exc)
     except KeyboardInterrupt:
         where = cfg.run_dir if cfg is not None else "RUN"
-        err.print(
-            f"interrupted: the run keeps every completed phase; continue it with "
-            f"spwrap resume {where}",
-            markup=False,
-            highlight=False,
-            soft_wrap=True,
-        )
-        raise typer.Exit(130) from None
+        interrupted(RUN_KEEPS, f"it with spwrap resume {where}")
     _print_summary(summary)
 
 
@@ -147,14 +144,7 @@ def resume(
     except SpwrapError as exc:
         fail(exc)
     except KeyboardInterrupt:
-        err.print(
-            f"interrupted: the run keeps every completed phase; continue it with "
-            f"spwrap resume {run_dir}",
-            markup=False,
-            highlight=False,
-            soft_wrap=True,
-        )
-        raise typer.Exit(130) from None
+        interrupted(RUN_KEEPS, f"it with spwrap resume {run_dir}")
     _print_summary(summary)
 
 

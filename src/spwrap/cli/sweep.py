@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from spwrap import api
-from spwrap.cli.console import EpisodeProgress, err, fail, out
+from spwrap.cli.console import EpisodeProgress, err, fail, interrupted, out
 from spwrap.errors import SpwrapError
 
 
@@ -160,14 +160,9 @@ def sweep(
         fail(exc)
     except KeyboardInterrupt:
         where = display.sweep_dir or "SWEEP"
-        err.print(
-            f"interrupted: every run keeps its committed phases; continue the sweep "
-            f"with spwrap sweep sweep_dir={where}",
-            markup=False,
-            highlight=False,
-            soft_wrap=True,
+        interrupted(
+            "every run keeps its committed phases", f"the sweep with spwrap sweep sweep_dir={where}"
         )
-        raise typer.Exit(130) from None
     finally:
         display.close()
     out.print(_sweep_table(res.rows, final=True))

@@ -403,16 +403,28 @@ def load_config(
     """
     from spwrap.plugins.registry import get_registry
 
-    tree: dict[str, Any] = {"sampler": {"name": "uniform"}, "algo": {"name": "ppo"}}
+    sources = user_sources(file, overrides)
+    tree = default_tree()
+    for _, values in sources:
+        tree = merge(tree, values)
+    return resolve(tree, registry or get_registry(), sources)
+
+
+def default_tree() -> dict[str, Any]:
+    """What a config starts from before its sources: the default sampler and backend."""
+    return {"sampler": {"name": "uniform"}, "algo": {"name": "ppo"}}
+
+
+def user_sources(
+    file: str | Path | None, overrides: Sequence[str]
+) -> list[tuple[str, Mapping[str, Any]]]:
+    """The config a user gives, as ``(what it is called in a message, values)`` in the order
+    they win: the config ``file`` (if any), then the ``key=value`` ``overrides``."""
     sources: list[tuple[str, Mapping[str, Any]]] = []
     if file is not None:
-        from_file = load_file(file)
-        tree = merge(tree, from_file)
-        sources.append((f"config file {file}", from_file))
-    from_args = parse_overrides(overrides)
-    tree = merge(tree, from_args)
-    sources.append(("the overrides", from_args))
-    return resolve(tree, registry or get_registry(), sources)
+        sources.append((f"config file {file}", load_file(file)))
+    sources.append(("the overrides", parse_overrides(overrides)))
+    return sources
 
 
 #: Keys that ``resume`` may change: everything else would make the run a different run.

@@ -48,6 +48,18 @@ def _workers(opts: Any) -> Iterator[None]:
         yield
 
 
+@contextmanager
+def _measuring(run_dir: str | Path, opts: Any, registry: Any) -> Iterator[EvalRun]:
+    """``run_dir`` opened for one measure of it (``opts.env`` overrides, the evaluation
+    defaults; a team without a version refused), its matches on the workers ``opts`` names."""
+    with (
+        reading_runs([run_dir]),
+        EvalRun(run_dir, registry, opts.env, defaults=True) as run,
+        _workers(opts),
+    ):
+        yield run.require_versions()
+
+
 def tournament(
     run_dir: str | Path,
     options: Options = (),
@@ -69,12 +81,7 @@ def tournament(
     from spwrap.evaluation.tournament import run_tournament, save_tournament
 
     opts = parse_options(options, TournamentOptions, "tournament")
-    with (
-        reading_runs([run_dir]),
-        EvalRun(run_dir, registry, opts.env, defaults=True) as run,
-        _workers(opts),
-    ):
-        run.require_versions()
+    with _measuring(run_dir, opts, registry) as run:
         res = run_tournament(run, opts, progress)
         save_tournament(res)
         res.figures = [p for m in res.matrices for p in tournament_heatmaps(m, run.dir / "figures")]
@@ -102,12 +109,7 @@ def gauntlet(
     from spwrap.evaluation.plots import gauntlet_plots
 
     opts = parse_options(options, GauntletOptions, "gauntlet")
-    with (
-        reading_runs([run_dir]),
-        EvalRun(run_dir, registry, opts.env, defaults=True) as run,
-        _workers(opts),
-    ):
-        run.require_versions()
+    with _measuring(run_dir, opts, registry) as run:
         res = run_gauntlet(run, opts, progress)
         save_gauntlet(res)
         res.figures = gauntlet_plots(res.curves, run.dir / "figures")

@@ -14,7 +14,7 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +22,7 @@ from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import load_file, merge
 from spwrap.env.copies import make_pack_env
 from spwrap.env.teams import TeamSpec
+from spwrap.env.wrappers import WrapperSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.trust import no_imports_from
 
@@ -107,7 +108,9 @@ def open_run_config(
     return resolve(tree, registry)
 
 
-def run_teams(cfg: ResolvedConfig, params: Any = None) -> dict[str, list[str]]:
+def run_teams(
+    cfg: ResolvedConfig, params: Any = None, wrappers: Sequence[WrapperSpec] = ()
+) -> dict[str, list[str]]:
     """Team -> agent ids of the run's env (``teams.*.agents`` of the config, else the pack's
     team spec), in the order the spec resolves them (``team_order`` is the caller's: the
     trainer checks it, evaluation plays in it).
@@ -115,6 +118,7 @@ def run_teams(cfg: ResolvedConfig, params: Any = None) -> dict[str, list[str]]:
     Args:
         cfg: the run's resolved config.
         params: env parameters to make the env with (default: the run's).
+        wrappers: the env's ``env.wrappers`` to make it in (the trainer's; default: none).
 
     Raises:
         TeamSpecError: a ``teams.<name>`` of the config names no team of the env.
@@ -122,7 +126,7 @@ def run_teams(cfg: ResolvedConfig, params: Any = None) -> dict[str, list[str]]:
     pack, params = cfg.env.item, params if params is not None else cfg.env.params
     cfg_teams = {t: tc.agents for t, tc in cfg.raw.teams.items() if tc.agents}
     spec = TeamSpec(cfg_teams) if cfg_teams else pack.team_spec(params)
-    env = make_pack_env(pack, params)
+    env = make_pack_env(pack, params, None, wrappers)
     try:
         teams = spec.resolve(env.possible_agents)
     finally:

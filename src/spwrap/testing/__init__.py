@@ -19,12 +19,13 @@ Run your env pack, its scripted bots, sampler or backend through the same checks
 
 The checks live in ``envpacks`` (:func:`check_env_pack`, :func:`check_batched_core`),
 ``scripted`` (:func:`check_scripted_bots`), ``samplers`` (:func:`check_sampler`,
-:func:`synthetic_versions`) and ``backends`` (:func:`check_backend`); import them from here.
+:func:`synthetic_versions`) and ``backends`` (:func:`check_backend`, and
+:func:`version_hashes` to compare two runs bit for bit); import them from here.
 """
 
 from __future__ import annotations
 
-from spwrap.testing.backends import check_backend
+from spwrap.testing.backends import check_backend, version_hashes
 from spwrap.testing.envpacks import check_batched_core, check_batched_env, check_env_pack
 from spwrap.testing.samplers import check_sampler, synthetic_versions
 from spwrap.testing.scripted import check_scripted_bots
@@ -37,4 +38,5 @@ __all__ = [  # noqa: RUF022 - the reference page shows them in this order (membe
     "synthetic_versions",
     "check_sampler",
     "check_backend",
+    "version_hashes",
 ]

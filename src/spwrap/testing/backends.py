@@ -229,3 +229,16 @@ def _check_backend_on(
         lrn.close()
     venv.close()
     resumed_phase.venv.close()
+
+
+def version_hashes(run_dir: str | Path) -> list[tuple[str, str]]:
+    """``(version id, sha256)`` of every version of the run in ``run_dir``, in id order: two
+    runs that trained the same bits have the same list (a resumed run and an uninterrupted
+    one, a run on workers and one in this process)."""
+    from spwrap.storage.store import RunStore
+
+    store = RunStore.reader(Path(run_dir) / "run.db")
+    try:
+        return sorted((v.id, v.sha256) for v in store.versions())
+    finally:
+        store.close()

@@ -3,7 +3,7 @@ team's observations in its action space, the same for the same seed."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -161,3 +161,23 @@ def bot_winners(
             env.close()
         out.append(next((i["winner"] for i in infos.values() if "winner" in i), None))
     return out
+
+
+def check_bots_beat_random(
+    pack: EnvPack, params: Any, bots: Mapping[str, str], seeds: Iterable[int] = range(4)
+) -> None:
+    """Each bot of ``bots`` (team -> bot name) wins the episode of every seed against
+    ``"random"`` playing every other team (:func:`bot_winners`): the least a scripted
+    reference must do to be one.
+
+    Raises:
+        AssertionError: naming the bot, its team and the winners it got.
+    """
+    seeds = list(seeds)
+    teams = pack.team_spec(params).names
+    for team, bot in bots.items():
+        players = {t: bot if t == team else "random" for t in teams}
+        winners = bot_winners(pack, params, players, seeds)
+        assert winners == [team] * len(seeds), (
+            f"bot {bot!r} of team {team!r} against random: winners {winners} over seeds {seeds}"
+        )

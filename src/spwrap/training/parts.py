@@ -19,14 +19,14 @@ import numpy as np
 from spwrap.config.schema import PluginChoice, ResolvedConfig
 from spwrap.env.batched.apply import wrapped_core
 from spwrap.env.copies import make_pack_env
-from spwrap.env.teams import TeamSpec
 from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
 from spwrap.env.vec.selfplay import SelfPlayVecEnv
-from spwrap.errors import ConfigError, TeamSpecError, nearest
+from spwrap.errors import ConfigError, nearest
 from spwrap.plugins.backend import BackendSpec, Learner
 from spwrap.plugins.envpack import BatchedEnv
 from spwrap.policies.pool import ArchivePool
 from spwrap.storage.archive import Archive
+from spwrap.storage.runinfo import run_teams
 
 #: fallback notices printed in this process (each is printed once)
 
@@ -73,7 +73,7 @@ class RunParts:
         self.pack = cfg.env.item
         self.env_params = cfg.env.params
         self.wrappers = tuple(cfg.wrappers)
-        self.teams = self._resolve_teams()
+        self.teams = run_teams(cfg, self.env_params, self.wrappers)
         self.team_order = self._team_order()
         self.population_size = self._population_size()
         self.sampler_params = self._sampler_params()
@@ -82,21 +82,6 @@ class RunParts:
         """A new env of the run's pack in its ``env.wrappers``; a constructor that raises is an
         EnvError naming it."""
         return make_pack_env(self.pack, self.env_params, render_mode, self.wrappers)
-
-    def _resolve_teams(self) -> dict[str, list[str]]:
-        cfg_teams = {t: tc.agents for t, tc in self.raw.teams.items() if tc.agents}
-        spec = TeamSpec(cfg_teams) if cfg_teams else self.pack.team_spec(self.env_params)
-        env = self.make_env()
-        try:
-            teams = spec.resolve(env.possible_agents)
-        finally:
-            env.close()
-        for t in self.raw.teams:
-            if t not in teams:
-                raise TeamSpecError(
-                    f"teams.{t}: no such team; teams: " + ", ".join(nearest(t, teams))
-                )
-        return teams
 
     def _team_order(self) -> list[str]:
         order = self.raw.team_order or list(self.teams)
