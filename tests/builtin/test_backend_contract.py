@@ -309,8 +309,9 @@ def test_a_backends_threads_and_memory_come_from_its_spec(tmp_path):
     the memory estimate counts what the spec says; SB3's defaults stay SB3's."""
     from dataclasses import replace
 
+    from spwrap.builtin.sb3_backends import PPO, sb3_buffer
     from spwrap.config import load_config
-    from spwrap.plugins.backend import BufferNeed, sb3_buffer, torch_threads
+    from spwrap.plugins.backend import BufferNeed, no_buffer, torch_threads
     from spwrap.training.memory import estimate_memory
 
     calls: list[Any] = []
@@ -347,7 +348,8 @@ def test_a_backends_threads_and_memory_come_from_its_spec(tmp_path):
         [*args, "rounds=1", "steps_per_round=24", f"run_dir={tmp_path / 'r'}"], registry=registry
     )
     assert calls[0] == 2 and calls[-1] == "restored" and calls.count(2) == 1
-    assert SEARCH.set_threads is torch_threads and SEARCH.memory_estimate is sb3_buffer
+    assert SEARCH.set_threads is torch_threads and SEARCH.memory_estimate is no_buffer
+    assert PPO.memory_estimate is sb3_buffer  # SB3's buffers are the SB3 backend's own
 
 
 def test_check_backend_tells_safetensors_from_pickle_and_zip():

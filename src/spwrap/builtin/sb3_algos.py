@@ -16,8 +16,13 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from spwrap.builtin.sb3 import SB3Learner, mlp_policy_kwargs
-from spwrap.builtin.sb3_params import OffPolicyParams, OnPolicyParams, PPOParams, SACParams
-from spwrap.plugins.backend import rollout_length
+from spwrap.builtin.sb3_params import (
+    OffPolicyParams,
+    OnPolicyParams,
+    PPOParams,
+    SACParams,
+    rollout_length,
+)
 from spwrap.policies.running_stats import batch_moments
 
 

@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
-from spwrap.builtin.sb3_params import PPOParams, SACParams
-from spwrap.plugins.backend import BackendSpec
+from spwrap.builtin.sb3_params import PPOParams, SACParams, rollout_length
+from spwrap.plugins.backend import FLOAT_BYTES, BackendSpec, BufferNeed, LearnerShape
 from spwrap.plugins.hookspecs import hookimpl
 
 if TYPE_CHECKING:
@@ -26,6 +26,37 @@ if TYPE_CHECKING:
 #: ``new_learner(venv, params, seed, steps_hint)`` -> a new :class:`~spwrap.builtin.sb3.SB3Learner`
 #: (the SB3 code itself: :func:`spwrap.builtin.sb3_algos.ppo_learner` and its kind).
 NewLearner = Callable[[Any, Any, int, "int | None"], "SB3Learner"]
+
+
+#: SB3's PPO rollout buffer holds 6 floats per slot and step besides observation and action.
+ROLLOUT_EXTRA = 6
+#: SB3's replay buffer holds rewards, dones and timeouts besides observations and actions.
+REPLAY_EXTRA = 3
+
+
+def sb3_buffer(params: Any, shape: LearnerShape) -> BufferNeed | None:
+    """The :attr:`~spwrap.plugins.backend.BackendSpec.memory_estimate` of an SB3-style
+    backend (:func:`sb3_backend`): SB3's buffers, known by the parameters that size them.
+
+    - ``buffer_size`` (off-policy): SB3's replay buffer, ``rows x (2 obs + act + 3) x 4``
+      bytes, allocated whole (``buffer_size`` rows over the slots) and filled as the run goes
+      (at most ``run_steps`` rows);
+    - ``n_steps`` (on-policy): SB3's rollout buffer, written in full every rollout,
+      ``n_steps x slots x (obs + act + 6) x 4`` bytes, ``n_steps`` shrunk as
+      :func:`~spwrap.builtin.sb3_params.rollout_length` does when it is not set.
+    """
+    fields = type(params).model_fields
+    if "buffer_size" in fields:
+        per_slot = max(int(params.buffer_size) // shape.slots, 1)
+        rows = per_slot * shape.slots
+        row = (2 * shape.obs + shape.act + REPLAY_EXTRA) * FLOAT_BYTES
+        filled = min(rows, -(-shape.run_steps // shape.slots) * shape.slots)
+        return BufferNeed("replay buffer", filled * row, rows * row, ("buffer_size",))
+    if "n_steps" in fields:
+        n_steps = rollout_length(params.n_steps, shape.steps_hint, shape.slots)
+        size = n_steps * shape.slots * (shape.obs + shape.act + ROLLOUT_EXTRA) * FLOAT_BYTES
+        return BufferNeed("rollout buffer", size, size, ("n_steps",), ("n_envs",))
+    return None
 
 
 def sb3_backend(
@@ -42,7 +73,8 @@ def sb3_backend(
     that ``learner()`` returns (a function that imports the SB3 code, so that registration
     stays light); its ``load_learner`` rebuilds the learner so and reads back the state that
     :meth:`SB3Learner.save` wrote (:func:`spwrap.builtin.sb3_checkpoint.load_learner`; the
-    replay buffer too where ``off_policy``).
+    replay buffer too where ``off_policy``); its memory estimate is SB3's buffers
+    (:func:`sb3_buffer`).
     """
 
     def make_learner(
@@ -71,7 +103,13 @@ def sb3_backend(
         "at ``path`` (no pickle; every file checked against ``hashes`` first)."
     )
     spec = BackendSpec(
-        name, make_learner, load_learner, Params, doc=doc, action_spaces=action_spaces
+        name,
+        make_learner,
+        load_learner,
+        Params,
+        doc=doc,
+        action_spaces=action_spaces,
+        memory_estimate=sb3_buffer,
     )
     return spec
 
@@ -121,4 +159,5 @@ __all__ = [
     "make_ppo",
     "make_sac",
     "sb3_backend",
+    "sb3_buffer",
 ]

@@ -14,6 +14,26 @@ from spwrap.policies.normalize import CLIP_OBS, CLIP_REWARD
 
 Activation = Literal["tanh", "relu", "elu"]
 
+#: An on-policy rollout's length per slot when ``n_steps`` is left unset (the thesis' PPO).
+PPO_N_STEPS = 2048
+
+
+def rollout_length(n_steps: int | None, steps_hint: int | None, slots: int) -> int:
+    """An on-policy rollout's length per slot: ``n_steps`` if set, else 2048 shrunk so one
+    rollout fits ``steps_hint`` (the steps between two saved versions) over ``slots`` env
+    slots.
+
+    ``null`` is what ``config.yaml`` keeps, so a run rebuilt from its own config (resume)
+    makes the same choice as the run that wrote it. SB3's rule for PPO (and sb3-contrib's
+    TRPO, and ``ppo_jax``, whose parameters are PPO's), used by their learners and by
+    :func:`spwrap.builtin.sb3_backends.sb3_buffer` to size their rollout buffers.
+    """
+    if n_steps is not None:
+        return n_steps
+    if not steps_hint:
+        return PPO_N_STEPS
+    return max(8, min(PPO_N_STEPS, steps_hint // slots))
+
 
 class SB3Params(PluginParams):
     """What every SB3-style model with an MLP policy takes (sb3-contrib's too): its device."""
@@ -38,7 +58,7 @@ class NormalizeParams(PluginParams):
 
 class OnPolicyParams(SB3Params):
     """An on-policy rollout (PPO, TRPO): its length per slot, unset by default (see
-    :func:`spwrap.builtin.sb3_algos.rollout_kwargs`), and the MLPs of the thesis' PPO; each
+    :func:`rollout_length`), and the MLPs of the thesis' PPO; each
     algorithm gives the step size, minibatch and discount their defaults."""
 
     learning_rate: float

@@ -15,8 +15,9 @@ register through ``spwrap_register_backends`` like any third-party one; the plug
 
 What a backend needs of the run beyond its learner is a part of its spec, never an ``if`` on
 its name in core: :attr:`BackendSpec.memory_estimate` (the buffer one learner keeps, for
-:mod:`spwrap.training.memory`) and :attr:`BackendSpec.set_threads` (its library's threads, which the
-trained weights depend on). Their defaults are what SB3-style backends need.
+:mod:`spwrap.training.memory`; none by default) and :attr:`BackendSpec.set_threads` (its
+library's threads, which the trained weights depend on; torch's by default). What a rollout
+left unset means is the backend's own rule, in its own package.
 
 This module is light: it imports neither torch nor an RL library.
 """
@@ -121,7 +122,7 @@ class MakeLearner(Protocol):
 
     ``params`` is the backend's own parameter model; ``team`` names the team in messages;
     ``steps_hint``: the learner steps between two saved versions (an on-policy rollout left
-    unset may shrink to fit it, as :func:`rollout_length` does).
+    unset may shrink to fit it: what an unset rollout means is the backend's own rule).
     """
 
     def __call__(
@@ -151,12 +152,8 @@ class LoadLearner(Protocol):
     ) -> Learner: ...
 
 
-#: Bytes of one float32 value.
+#: Bytes of one float32 value (for a memory estimate's arithmetic).
 FLOAT_BYTES = 4
-#: SB3's PPO rollout buffer holds 6 floats per slot and step besides observation and action.
-ROLLOUT_EXTRA = 6
-#: SB3's replay buffer holds rewards, dones and timeouts besides observations and actions.
-REPLAY_EXTRA = 3
 
 
 @dataclass(frozen=True)
@@ -206,33 +203,14 @@ MemoryEstimate = Callable[[Any, LearnerShape], "BufferNeed | None"]
 SetThreads = Callable[[int], Callable[[], None]]
 
 
-def sb3_buffer(params: Any, shape: LearnerShape) -> BufferNeed | None:
-    """The default :attr:`BackendSpec.memory_estimate`: SB3's buffers, known by the
-    parameters that size them.
-
-    - ``buffer_size`` (off-policy): SB3's replay buffer, ``rows x (2 obs + act + 3) x 4``
-      bytes, allocated whole (``buffer_size`` rows over the slots) and filled as the run goes
-      (at most ``run_steps`` rows);
-    - ``n_steps`` (on-policy): SB3's rollout buffer, written in full every rollout,
-      ``n_steps x slots x (obs + act + 6) x 4`` bytes, ``n_steps`` shrunk as
-      :func:`rollout_length` does when it is not set.
-    """
-    fields = type(params).model_fields
-    if "buffer_size" in fields:
-        per_slot = max(int(params.buffer_size) // shape.slots, 1)
-        rows = per_slot * shape.slots
-        row = (2 * shape.obs + shape.act + REPLAY_EXTRA) * FLOAT_BYTES
-        filled = min(rows, -(-shape.run_steps // shape.slots) * shape.slots)
-        return BufferNeed("replay buffer", filled * row, rows * row, ("buffer_size",))
-    if "n_steps" in fields:
-        n_steps = rollout_length(params.n_steps, shape.steps_hint, shape.slots)
-        size = n_steps * shape.slots * (shape.obs + shape.act + ROLLOUT_EXTRA) * FLOAT_BYTES
-        return BufferNeed("rollout buffer", size, size, ("n_steps",), ("n_envs",))
+def no_buffer(params: Any, shape: LearnerShape) -> BufferNeed | None:
+    """The default :attr:`BackendSpec.memory_estimate`: no buffer worth counting (a backend
+    that keeps one says so in its spec)."""
     return None
 
 
 def torch_threads(n: int) -> Callable[[], None]:
-    """The default :attr:`BackendSpec.set_threads`: torch's intra-op threads (SB3's
+    """The default :attr:`BackendSpec.set_threads`: torch's intra-op threads (of any torch
     learners); returns what puts the previous count back."""
     import torch
 
@@ -258,8 +236,8 @@ class BackendSpec:
         Params: the parameter model (a :class:`~spwrap.params.PluginParams`).
         doc: one line for ``spwrap plugins``.
         action_spaces: the action space types the backend learns.
-        memory_estimate: see :data:`MemoryEstimate`; by default SB3's buffers
-            (:func:`sb3_buffer`).
+        memory_estimate: see :data:`MemoryEstimate`; by default none
+            (:func:`no_buffer`).
         set_threads: see :data:`SetThreads`; by default torch's threads
             (:func:`torch_threads`).
     """
@@ -270,7 +248,7 @@ class BackendSpec:
     Params: type[PluginParams]
     doc: str = ""
     action_spaces: tuple[type[gym.Space[Any]], ...] = (gym.spaces.Box, gym.spaces.Discrete)
-    memory_estimate: MemoryEstimate = sb3_buffer
+    memory_estimate: MemoryEstimate = no_buffer
     set_threads: SetThreads = torch_threads
 
     def params(self, values: dict[str, Any] | None = None) -> PluginParams:
@@ -291,28 +269,8 @@ class BackendSpec:
             )
 
 
-#: An on-policy rollout's length per slot when ``n_steps`` is left unset (the thesis' PPO).
-PPO_N_STEPS = 2048
-
-
-def rollout_length(n_steps: int | None, steps_hint: int | None, slots: int) -> int:
-    """An on-policy rollout's length per slot: ``n_steps`` if set, else 2048 shrunk so one
-    rollout fits ``steps_hint`` (the steps between two saved versions) over ``slots`` env
-    slots.
-
-    ``null`` is what ``config.yaml`` keeps, so a run rebuilt from its own config (resume)
-    makes the same choice as the run that wrote it. Used by PPO and TRPO, and by
-    :mod:`spwrap.training.memory` to size their rollout buffers.
-    """
-    if n_steps is not None:
-        return n_steps
-    if not steps_hint:
-        return PPO_N_STEPS
-    return max(8, min(PPO_N_STEPS, steps_hint // slots))
-
-
 __all__ = [
-    "PPO_N_STEPS",
+    "FLOAT_BYTES",
     "BackendSpec",
     "BufferNeed",
     "LearnCallbacks",
@@ -322,7 +280,6 @@ __all__ = [
     "MakeLearner",
     "MemoryEstimate",
     "SetThreads",
-    "rollout_length",
-    "sb3_buffer",
+    "no_buffer",
     "torch_threads",
 ]

@@ -17,13 +17,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from spwrap import hookimpl
-from spwrap.plugins.backend import (
-    FLOAT_BYTES,
-    BackendSpec,
-    BufferNeed,
-    LearnerShape,
-    rollout_length,
-)
+from spwrap.builtin.sb3_params import rollout_length
+from spwrap.plugins.backend import FLOAT_BYTES, BackendSpec, BufferNeed, LearnerShape
 from spwrap_jax import xla
 from spwrap_jax.params import ALGO, ROLLOUT_COPIES, ROLLOUT_EXTRA, PPOJaxParams
 
