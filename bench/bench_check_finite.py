@@ -28,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from spwrap.builtin.sb3_backends import PPOParams, make_ppo
+from spwrap.builtin.sb3.register import PPOParams, make_ppo
 from spwrap.env.copies import FixedOpponents, all_finite
 from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
 from spwrap.env.vec.selfplay import SelfPlayVecEnv

@@ -85,7 +85,7 @@ def bench_sb3_update(n_steps: int, n_envs: int, epochs: int, reps: int) -> float
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import Logger
 
-    from spwrap.builtin.sb3_backends import PPOParams, make_ppo
+    from spwrap.builtin.sb3.register import PPOParams, make_ppo
 
     params = PPOParams(n_steps=n_steps, n_epochs=epochs, net_arch=HIDDEN)
     model = cast(PPO, make_ppo(_venv(n_envs), params, seed=0).model)

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from spwrap.builtin.sb3_backends import PPOParams, make_ppo
+from spwrap.builtin.sb3.register import PPOParams, make_ppo
 from spwrap.env.batched.apply import apply_batched_wrappers
 from spwrap.env.copies import FixedOpponents
 from spwrap.env.vec.batched import BatchedSelfPlayVecEnv

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 import spwrap_mpe.plugin as mpe_plugin
-from spwrap.builtin.sb3_backends import PPOParams, make_ppo
+from spwrap.builtin.sb3.register import PPOParams, make_ppo
 from spwrap.env.copies import FixedOpponents
 from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.plugins.registry import build_registry

@@ -19,7 +19,7 @@ from typing import cast
 
 import numpy as np
 
-from spwrap.builtin.sb3_backends import PPOParams, make_ppo
+from spwrap.builtin.sb3.register import PPOParams, make_ppo
 from spwrap.env.copies import FixedOpponents
 from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
 from spwrap.env.vec.selfplay import SelfPlayVecEnv

@@ -248,7 +248,7 @@ def test_builtin_backends_register_through_the_hook_like_any_plugin():
     entries = {e.name: e for e in registry.backends.entries()}
     assert {"ppo", "sac"} <= set(entries)
     assert entries["ppo"].package == "spwrap"
-    assert registry.pm.get_plugin("spwrap.builtin.sb3_backends") is not None
+    assert registry.pm.get_plugin("spwrap.builtin.sb3.register") is not None
     assert registry.backend("sac").action_spaces == (gym.spaces.Box,)
 
 
@@ -309,7 +309,7 @@ def test_a_backends_threads_and_memory_come_from_its_spec(tmp_path):
     the memory estimate counts what the spec says; SB3's defaults stay SB3's."""
     from dataclasses import replace
 
-    from spwrap.builtin.sb3_backends import PPO, sb3_buffer
+    from spwrap.builtin.sb3.register import PPO, sb3_buffer
     from spwrap.config import load_config
     from spwrap.plugins.backend import BufferNeed, no_buffer, torch_threads
     from spwrap.training.memory import estimate_memory

@@ -137,18 +137,18 @@ def test_a_batched_core_gets_batched_wrappers_or_falls_back_with_one_notice(tmp_
     from spwrap.config.schema import load_config
     from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
     from spwrap.env.vec.selfplay import SelfPlayVecEnv
-    from spwrap.training import parts as parts_mod
+    from spwrap.training import seats
 
     base = ["env=arena", "n_envs=2", f"run_dir={tmp_path}/r"]
-    plain = parts_mod.RunParts(load_config(base))
-    stacked = parts_mod.RunParts(load_config([*base, "env.wrappers=frame_stack_v1:stack_size=2"]))
+    plain = seats.RunParts(load_config(base))
+    stacked = seats.RunParts(load_config([*base, "env.wrappers=frame_stack_v1:stack_size=2"]))
     venvs = [p.make_venv("prey", None) for p in (plain, stacked)]
     assert all(isinstance(v, BatchedSelfPlayVecEnv) for v in venvs)
     (raw,) = venvs[0].observation_space.shape
     assert venvs[1].observation_space.shape == (2 * raw,)
     assert capsys.readouterr().err == ""
     batched_wrapping._NOTICED.clear()
-    indicated = parts_mod.RunParts(load_config([*base, "env.wrappers=agent_indicator_v0"]))
+    indicated = seats.RunParts(load_config([*base, "env.wrappers=agent_indicator_v0"]))
     more = [indicated.make_venv(t, None) for t in ("prey", "predator")]
     assert all(isinstance(v, SelfPlayVecEnv) for v in more)
     err = capsys.readouterr().err.splitlines()

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from spwrap.builtin.sb3_backends import PPOParams, SACParams, make_ppo, make_sac
+from spwrap.builtin.sb3.register import PPOParams, SACParams, make_ppo, make_sac
 from spwrap.builtin.toy import ToyTag
 from spwrap.env.copies import FixedOpponents
 from spwrap.env.vec.selfplay import SelfPlayVecEnv

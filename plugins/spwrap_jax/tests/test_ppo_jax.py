@@ -17,7 +17,7 @@ import pytest
 import torch as th
 
 from spwrap import api
-from spwrap.builtin.sb3_backends import PPOParams, make_ppo
+from spwrap.builtin.sb3.register import PPOParams, make_ppo
 from spwrap.builtin.toy import ToyTag
 from spwrap.config import load_config
 from spwrap.env.copies import FixedOpponents

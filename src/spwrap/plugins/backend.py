@@ -8,7 +8,7 @@ with the phase's seed, lets it learn for a number of steps with the phase's
 see :mod:`spwrap.policies`) into the archive, and saves its full state (files and their
 sha256, never pickle) so that a run can resume bit for bit, in this process or on a worker.
 
-The built-in backends (Stable-Baselines3 PPO and SAC, :mod:`spwrap.builtin.sb3_backends`)
+The built-in backends (Stable-Baselines3 PPO and SAC, :mod:`spwrap.builtin.sb3.register`)
 register through ``spwrap_register_backends`` like any third-party one; the plugin package
 ``plugins/spwrap_sb3_contrib`` adds sb3-contrib's TQC and TRPO the same way, and
 :func:`spwrap.testing.check_backend` runs a backend through everything spwrap needs of it.

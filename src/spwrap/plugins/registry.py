@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 #: Modules of spwrap itself that register through the hooks, like datasette's DEFAULT_PLUGINS.
 DEFAULT_PLUGINS: tuple[str, ...] = (
     "spwrap.builtin.samplers",
-    "spwrap.builtin.sb3_backends",
+    "spwrap.builtin.sb3.register",
     "spwrap.builtin.toy",
 )
 ENTRY_POINT_GROUP = "spwrap"

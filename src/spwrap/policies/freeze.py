@@ -1,6 +1,6 @@
 """Freeze any SB3 model's MLP policy into the archive's pickle-free format.
 
-The trainer's learners export through :class:`spwrap.builtin.sb3.SB3Learner` (PPO and SAC);
+The trainer's learners export through :class:`spwrap.builtin.sb3.learner.SB3Learner` (PPO and SAC);
 a user's own loop may train with any SB3 algorithm. :func:`freeze_model` reads the acting
 network of the policy families whose acting path is a plain MLP and writes it as the
 ``spwrap.mlp/1`` tensors and architecture that :class:`~spwrap.policies.frozen.FrozenPolicy` runs:

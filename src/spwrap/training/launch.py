@@ -30,7 +30,7 @@ def load_run_config(
 ) -> ResolvedConfig:
     """``RUN/config.yaml`` resolved, with the ``overrides`` a resume may make
     (:data:`~spwrap.config.schema.RESUMABLE_KEYS`)."""
-    from spwrap.storage.runinfo import open_run_config
+    from spwrap.storage.run_reader import open_run_config
 
     extra = parse_overrides(overrides)
     bad = [k for k in extra if k not in RESUMABLE_KEYS]

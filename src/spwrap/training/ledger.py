@@ -21,8 +21,8 @@ from spwrap.policies.outcomes import WinStats, count_outcome, summarize, win_sta
 from spwrap.policies.pool import ENSEMBLE_SEP
 from spwrap.storage.archive import Archive, utc_now
 from spwrap.storage.store import EpisodeRow, RunStore
-from spwrap.training.parts import Seat
 from spwrap.training.phase import PhaseResult, PhaseTask
+from spwrap.training.seats import Seat
 
 
 class Ledger:

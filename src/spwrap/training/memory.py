@@ -4,7 +4,7 @@ Every learner of every team is built at once (``population_size`` x teams), each
 buffer and its own ``n_envs`` env copies. The estimate counts, per learner:
 
 - the buffer its backend says it keeps (:attr:`~spwrap.plugins.backend.BackendSpec.memory_estimate`;
-  SB3's, :func:`~spwrap.builtin.sb3_backends.sb3_buffer`: PPO's rollout buffer, written in
+  SB3's backends say: PPO's rollout buffer, written in
   full every rollout, and SAC's replay buffer, allocated whole up front and counted as
   resident for the rows the run can fill, ``rounds x steps_per_round``), where
   ``slots = n_envs x team size``; the whole allocation of one learner must fit in the

@@ -30,7 +30,7 @@ from spwrap.policies.outcomes import WinStats
 from spwrap.policies.pool import Pick, PickContext
 from spwrap.storage.archive import Archive
 from spwrap.storage.store import RunStore, VersionInfo
-from spwrap.training.parts import RunParts, Seat
+from spwrap.training.seats import RunParts, Seat
 from spwrap.trust import no_imports_from
 
 

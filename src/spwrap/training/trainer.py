@@ -5,11 +5,11 @@ For each round, for each team in ``team_order``, for each population: train
 ``save_every`` versions, and commit the phase (episodes, picks, sampler state, learner
 checkpoint) in one transaction. A killed run resumes after its last committed phase.
 
-The parts, each in :mod:`spwrap.training`: :mod:`~spwrap.training.parts` (what a run is made
+The parts, each in :mod:`spwrap.training`: :mod:`~spwrap.training.seats` (what a run is made
 of, and its seats: one learner each), :mod:`~spwrap.training.phase` (one learner's phase,
 here or on a worker), :mod:`~spwrap.training.schedule` (the phases in order, grouped, and
 where they run), :mod:`~spwrap.training.ledger` (what the run has committed, and committing
-a phase) and :mod:`~spwrap.storage.rundir` (the directory: lock, store, cleaning after a
+a phase) and :mod:`~spwrap.storage.run_writer` (the directory: lock, store, cleaning after a
 kill, logs). The :class:`Trainer` here builds the seats, hands each phase to
 :func:`~spwrap.training.phase.train_phase` (in this process, or on workers for the P phases
 of one team in one round) and commits the results in population order: the run is bit for
@@ -33,12 +33,11 @@ from spwrap.errors import RunStateError
 from spwrap.evaluation.ratings.elo import OnlineElo
 from spwrap.executors.tasks import TaskFailed
 from spwrap.storage.archive import Archive
-from spwrap.storage.rundir import METRIC_FIELDS, RunDirectory
+from spwrap.storage.run_writer import METRIC_FIELDS, RunDirectory
 from spwrap.storage.store import RunStore
 from spwrap.threads import one_blas_thread
 from spwrap.training import online_gauntlet
 from spwrap.training.ledger import Ledger
-from spwrap.training.parts import RunParts, Seat
 from spwrap.training.phase import (
     PhaseResult,
     PhaseTask,
@@ -53,6 +52,7 @@ from spwrap.training.schedule import (
     open_executor,
     uses_workers,
 )
+from spwrap.training.seats import RunParts, Seat
 
 __all__ = ["METRIC_FIELDS", "InProcess", "Reporter", "SilentReporter", "Trainer"]
 

@@ -27,7 +27,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spwrap.builtin.sb3_params import rollout_length
+from spwrap.builtin.sb3.params import rollout_length
 from spwrap.errors import ArchiveError, ConfigError
 from spwrap.plugins.backend import LearnCallbacks
 from spwrap.policies import FrozenPolicy, make_arch
@@ -69,7 +69,7 @@ class JaxPPOLearner:
         params: the hyperparameters.
         seed: seeds the initial weights and the first key.
         steps_hint: learner steps between two saved versions (an unset ``n_steps`` shrinks
-            to fit, :func:`~spwrap.builtin.sb3_params.rollout_length`).
+            to fit, :func:`~spwrap.builtin.sb3.params.rollout_length`).
     """
 
     algo = ALGO

@@ -9,7 +9,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from spwrap.builtin.sb3_params import PPOParams
+from spwrap.builtin.sb3.params import PPOParams
 
 #: The backend's name (``algo=ppo_jax``).
 ALGO = "ppo_jax"

@@ -3,7 +3,7 @@ JAX call, as a spwrap backend.
 
 Registered through ``spwrap_register_backends``, the hook the built-in PPO and SAC use. Its
 parameters are ``ppo``'s, names and defaults (:class:`PPOJaxParams` is
-:class:`~spwrap.builtin.sb3_params.PPOParams`, in :mod:`spwrap_jax.params`), so ``algo=ppo,ppo_jax`` sweeps one
+:class:`~spwrap.builtin.sb3.params.PPOParams`, in :mod:`spwrap_jax.params`), so ``algo=ppo,ppo_jax`` sweeps one
 setting. What it needs of the run is in its spec: XLA's threads
 (:func:`spwrap_jax.xla.set_threads`) and its rollout's memory (:func:`memory_estimate`).
 
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from spwrap import hookimpl
-from spwrap.builtin.sb3_params import rollout_length
+from spwrap.builtin.sb3.params import rollout_length
 from spwrap.plugins.backend import FLOAT_BYTES, BackendSpec, BufferNeed, LearnerShape
 from spwrap_jax import xla
 from spwrap_jax.params import ALGO, ROLLOUT_COPIES, ROLLOUT_EXTRA, PPOJaxParams

@@ -1,6 +1,6 @@
 """TQC and TRPO models from sb3-contrib, wrapped as spwrap learners.
 
-spwrap's :class:`~spwrap.builtin.sb3.SB3Learner` serves any SB3-style model with an MLP
+spwrap's :class:`~spwrap.builtin.sb3.learner.SB3Learner` serves any SB3-style model with an MLP
 policy: TRPO's ``ActorCriticPolicy`` exports as PPO's does (a gaussian or categorical head),
 TQC's actor as SAC's (a squashed gaussian), and both save and load their full state the
 way PPO and SAC do (safetensors and JSON, TQC's replay buffer included, never pickle).
@@ -11,8 +11,8 @@ from __future__ import annotations
 from sb3_contrib import TQC, TRPO
 from stable_baselines3.common.vec_env import VecEnv
 
-from spwrap.builtin.sb3 import SB3Learner
-from spwrap.builtin.sb3_algos import off_policy_kwargs, rollout_kwargs
+from spwrap.builtin.sb3.algos import off_policy_kwargs, rollout_kwargs
+from spwrap.builtin.sb3.learner import SB3Learner
 from spwrap_sb3_contrib.params import TQCParams, TRPOParams
 
 

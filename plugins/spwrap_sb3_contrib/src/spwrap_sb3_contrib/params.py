@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from spwrap.builtin.sb3_params import OffPolicyParams, OnPolicyParams
+from spwrap.builtin.sb3.params import OffPolicyParams, OnPolicyParams
 
 
 class TQCParams(OffPolicyParams):

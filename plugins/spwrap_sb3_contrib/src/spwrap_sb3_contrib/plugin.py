@@ -10,7 +10,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from spwrap import hookimpl
-from spwrap.builtin.sb3_backends import NewLearner, sb3_backend
+from spwrap.builtin.sb3.register import NewLearner, sb3_backend
 from spwrap.plugins.backend import BackendSpec
 from spwrap_sb3_contrib.params import TQCParams, TRPOParams
 

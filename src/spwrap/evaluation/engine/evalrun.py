@@ -1,7 +1,7 @@
 """A run opened for evaluation (:class:`EvalRun`) and the env its matches are played on
 (:class:`EnvContext`).
 
-An :class:`EvalRun` reads the run's config and teams (:mod:`spwrap.storage.runinfo`), opens its store
+An :class:`EvalRun` reads the run's config and teams (:mod:`spwrap.storage.run_reader`), opens its store
 read-only (it may write only the ``matches`` cache) and its archive, and hands out
 :class:`~spwrap.evaluation.engine.cache.Player` objects and their policies. Evaluation may play on an
 env that differs from training's in its parameters (``env.randomize=true``): the overrides
@@ -34,7 +34,7 @@ from spwrap.evaluation.engine.references import PREFIX, RANDOM, make_reference, 
 from spwrap.plugins.envpack import EnvPack, Opponent
 from spwrap.policies.frozen import FrozenPolicy
 from spwrap.storage.archive import Archive
-from spwrap.storage.runinfo import open_run_config, run_teams
+from spwrap.storage.run_reader import open_run_config, run_teams
 from spwrap.storage.store import RunStore, VersionInfo
 
 if TYPE_CHECKING:

@@ -1,6 +1,6 @@
 """The parameter models of the built-in backends, SB3 PPO and SAC (``algo.*`` keys): their
-fields, bounds and defaults, apart from registration (:mod:`spwrap.builtin.sb3_backends`)
-and from the SB3 code that uses them (:mod:`spwrap.builtin.sb3_algos`). Light: no torch.
+fields, bounds and defaults, apart from registration (:mod:`spwrap.builtin.sb3.register`)
+and from the SB3 code that uses them (:mod:`spwrap.builtin.sb3.algos`). Light: no torch.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def rollout_length(n_steps: int | None, steps_hint: int | None, slots: int) -> i
     ``null`` is what ``config.yaml`` keeps, so a run rebuilt from its own config (resume)
     makes the same choice as the run that wrote it. SB3's rule for PPO (and sb3-contrib's
     TRPO, and ``ppo_jax``, whose parameters are PPO's), used by their learners and by
-    :func:`spwrap.builtin.sb3_backends.sb3_buffer` to size their rollout buffers.
+    :func:`spwrap.builtin.sb3.register.sb3_buffer` to size their rollout buffers.
     """
     if n_steps is not None:
         return n_steps

@@ -2,7 +2,7 @@
 
 This module registers them through ``spwrap_register_backends``, the hook any third-party
 backend uses (see ``plugins/spwrap_sb3_contrib`` for one), with their parameter models
-(:mod:`spwrap.builtin.sb3_params`, re-exported here). It is light: the SB3 code (:mod:`spwrap.builtin.sb3_algos`, which imports torch, a second's
+(:mod:`spwrap.builtin.sb3.params`, re-exported here). It is light: the SB3 code (:mod:`spwrap.builtin.sb3.algos`, which imports torch, a second's
 work) is imported only when a learner is made.
 """
 
@@ -10,21 +10,21 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import gymnasium as gym
 
-from spwrap.builtin.sb3_params import PPOParams, SACParams, rollout_length
+from spwrap.builtin.sb3.params import PPOParams, SACParams, rollout_length
 from spwrap.plugins.backend import FLOAT_BYTES, BackendSpec, BufferNeed, LearnerShape
 from spwrap.plugins.hookspecs import hookimpl
 
 if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv
 
-    from spwrap.builtin.sb3 import SB3Learner
+    from spwrap.builtin.sb3.learner import SB3Learner
 
-#: ``new_learner(venv, params, seed, steps_hint)`` -> a new :class:`~spwrap.builtin.sb3.SB3Learner`
-#: (the SB3 code itself: :func:`spwrap.builtin.sb3_algos.ppo_learner` and its kind).
+#: ``new_learner(venv, params, seed, steps_hint)`` -> a new :class:`~spwrap.builtin.sb3.learner.SB3Learner`
+#: (the SB3 code itself: :func:`spwrap.builtin.sb3.algos.ppo_learner` and its kind).
 NewLearner = Callable[[Any, Any, int, "int | None"], "SB3Learner"]
 
 
@@ -43,7 +43,7 @@ def sb3_buffer(params: Any, shape: LearnerShape) -> BufferNeed | None:
       (at most ``run_steps`` rows);
     - ``n_steps`` (on-policy): SB3's rollout buffer, written in full every rollout,
       ``n_steps x slots x (obs + act + 6) x 4`` bytes, ``n_steps`` shrunk as
-      :func:`~spwrap.builtin.sb3_params.rollout_length` does when it is not set.
+      :func:`~spwrap.builtin.sb3.params.rollout_length` does when it is not set.
     """
     fields = type(params).model_fields
     if "buffer_size" in fields:
@@ -72,7 +72,7 @@ def sb3_backend(
     ``make_learner`` refuses an action space it cannot learn, then calls the learner factory
     that ``learner()`` returns (a function that imports the SB3 code, so that registration
     stays light); its ``load_learner`` rebuilds the learner so and reads back the state that
-    :meth:`SB3Learner.save` wrote (:func:`spwrap.builtin.sb3_checkpoint.load_learner`; the
+    :meth:`SB3Learner.save` wrote (:func:`spwrap.builtin.sb3.checkpoint.load_learner`; the
     replay buffer too where ``off_policy``); its memory estimate is SB3's buffers
     (:func:`sb3_buffer`).
     """
@@ -92,7 +92,7 @@ def sb3_backend(
         steps_hint: int | None = None,
         hashes: dict[str, str] | None = None,
     ) -> SB3Learner:
-        from spwrap.builtin.sb3_checkpoint import load_learner
+        from spwrap.builtin.sb3.checkpoint import load_learner
 
         args = (path, venv, params, seed, team, steps_hint, hashes)
         return load_learner(make_learner, off_policy, *args)
@@ -115,13 +115,13 @@ def sb3_backend(
 
 
 def _ppo() -> NewLearner:
-    from spwrap.builtin.sb3_algos import ppo_learner
+    from spwrap.builtin.sb3.algos import ppo_learner
 
     return ppo_learner
 
 
 def _sac() -> NewLearner:
-    from spwrap.builtin.sb3_algos import sac_learner
+    from spwrap.builtin.sb3.algos import sac_learner
 
     return sac_learner
 
@@ -137,10 +137,36 @@ SAC = sb3_backend(
 )
 SB3_BACKENDS = [PPO, SAC]
 
-#: The built-in backends' factories (:class:`~spwrap.plugins.backend.MakeLearner`,
-#: :class:`~spwrap.plugins.backend.LoadLearner`), for code that makes a learner itself.
-make_ppo, load_ppo = PPO.make_learner, PPO.load_learner
-make_sac, load_sac = SAC.make_learner, SAC.load_learner
+
+class MakeSB3Learner(Protocol):
+    """:class:`~spwrap.plugins.backend.MakeLearner` of an SB3-style backend."""
+
+    def __call__(
+        self, venv: Any, params: Any, seed: int, team: str = ..., steps_hint: int | None = ...
+    ) -> SB3Learner: ...
+
+
+class LoadSB3Learner(Protocol):
+    """:class:`~spwrap.plugins.backend.LoadLearner` of an SB3-style backend."""
+
+    def __call__(
+        self,
+        path: str | Path,
+        venv: Any,
+        params: Any,
+        seed: int,
+        team: str = ...,
+        steps_hint: int | None = ...,
+        hashes: dict[str, str] | None = ...,
+    ) -> SB3Learner: ...
+
+
+#: The built-in backends' factories (the specs' own, typed as making an
+#: :class:`~spwrap.builtin.sb3.learner.SB3Learner`), for code that makes a learner itself.
+make_ppo = cast(MakeSB3Learner, PPO.make_learner)
+load_ppo = cast(LoadSB3Learner, PPO.load_learner)
+make_sac = cast(MakeSB3Learner, SAC.make_learner)
+load_sac = cast(LoadSB3Learner, SAC.load_learner)
 
 
 @hookimpl

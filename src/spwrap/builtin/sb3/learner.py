@@ -5,9 +5,9 @@ SAC, and of any SB3-style algorithm with an MLP policy (sb3-contrib's TRPO and T
 (PPO, TRPO, A2C) and off-policy ones with a squashed-gaussian actor (SAC, TQC). It adapts
 spwrap's :class:`~spwrap.plugins.backend.LearnCallbacks` to an SB3 ``BaseCallback``, exports the
 acting network as :class:`~spwrap.policies.frozen.FrozenPolicy` tensors, and saves its full state
-as safetensors and JSON (never pickle) in the format of :mod:`spwrap.builtin.sb3_checkpoint`,
-whose :func:`~spwrap.builtin.sb3_checkpoint.load_learner` reads it back after checking
-every file's sha256. PPO and SAC themselves are made in :mod:`spwrap.builtin.sb3_algos`.
+as safetensors and JSON (never pickle) in the format of :mod:`spwrap.builtin.sb3.checkpoint`,
+whose :func:`~spwrap.builtin.sb3.checkpoint.load_learner` reads it back after checking
+every file's sha256. PPO and SAC themselves are made in :mod:`spwrap.builtin.sb3.algos`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 
-from spwrap.builtin.sb3_checkpoint import (
+from spwrap.builtin.sb3.checkpoint import (
     ADAM_STATE,
     BUFFER_FIELDS,
     CHECKPOINT_FORMAT,

@@ -18,7 +18,7 @@ import pytest
 import torch as th
 
 from spwrap import api
-from spwrap.builtin.sb3_backends import (
+from spwrap.builtin.sb3.register import (
     PPOParams,
     SACParams,
     load_ppo,
@@ -32,7 +32,7 @@ from spwrap.env.vec.selfplay import SelfPlayVecEnv
 from spwrap.errors import RunStateError
 from spwrap.policies.frozen import RandomOpponent
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 TEAMS = {"predator": ["predator_0"], "prey": ["prey_0"]}
 SAC_PARAMS = SACParams(learning_starts=8, buffer_size=500, batch_size=16, net_arch=[32, 32])
 
@@ -361,7 +361,7 @@ def test_no_code_path_can_unpickle():
         for p in (ROOT / d).rglob("*.py")
         if "tests" not in p.relative_to(ROOT).parts
     ]
-    assert any(p.name == "sb3.py" for p in files)
+    assert any(p.parts[-2:] == ("sb3", "learner.py") for p in files)
     hits = []
     for p in files:
         for n, line in enumerate(p.read_text().splitlines(), 1):

@@ -12,7 +12,7 @@ import safetensors.numpy
 import torch as th
 from stable_baselines3.common.vec_env import VecNormalize
 
-from spwrap.builtin.sb3_backends import PPOParams, SACParams, load_ppo, load_sac, make_ppo, make_sac
+from spwrap.builtin.sb3.register import PPOParams, SACParams, load_ppo, load_sac, make_ppo, make_sac
 from spwrap.builtin.toy import ToyTag
 from spwrap.env.copies import FixedOpponents
 from spwrap.env.vec.selfplay import SelfPlayVecEnv
@@ -204,7 +204,7 @@ def test_state_files_are_plain(tmp_path: Path):
 
 
 def test_the_learners_vecnormalize_gives_sb3s_numbers_bit_for_bit():
-    from spwrap.builtin.sb3_algos import LearnerNormalize
+    from spwrap.builtin.sb3.algos import LearnerNormalize
 
     kw = dict(norm_obs=True, norm_reward=True, gamma=0.9, clip_obs=2.0, clip_reward=3.0)
     ours, theirs = LearnerNormalize(_venv(True), **kw), VecNormalize(_venv(True), **kw)

@@ -1,6 +1,6 @@
 """The built-in backends' learners: SB3 PPO and SAC made from their parameter models
-(:mod:`spwrap.builtin.sb3_backends` registers them and loads them back from a checkpoint) as
-:class:`~spwrap.builtin.sb3.SB3Learner`, with the keyword arguments every SB3-style
+(:mod:`spwrap.builtin.sb3.register` registers them and loads them back from a checkpoint) as
+:class:`~spwrap.builtin.sb3.learner.SB3Learner`, with the keyword arguments every SB3-style
 on-policy or off-policy model takes (:func:`rollout_kwargs`, :func:`off_policy_kwargs`,
 used by sb3-contrib's TRPO and TQC too); :class:`LearnerNormalize`, the ``VecNormalize`` a learner
 with ``algo.normalize_obs`` or ``algo.normalize_reward`` learns through.
@@ -15,8 +15,8 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from spwrap.builtin.sb3 import SB3Learner, mlp_policy_kwargs
-from spwrap.builtin.sb3_params import (
+from spwrap.builtin.sb3.learner import SB3Learner, mlp_policy_kwargs
+from spwrap.builtin.sb3.params import (
     OffPolicyParams,
     OnPolicyParams,
     PPOParams,
@@ -28,7 +28,7 @@ from spwrap.policies.running_stats import batch_moments
 
 def rollout_kwargs(params: OnPolicyParams, venv: VecEnv, steps_hint: int | None) -> dict[str, Any]:
     """The keyword arguments of an SB3-style on-policy model (PPO, TRPO) that come from
-    :class:`~spwrap.builtin.sb3_params.OnPolicyParams`: the rollout's ``n_steps``
+    :class:`~spwrap.builtin.sb3.params.OnPolicyParams`: the rollout's ``n_steps``
     (:func:`rollout_length`), the minibatch capped at the rollout, the MLP policy."""
     n_steps = rollout_length(params.n_steps, steps_hint, venv.num_envs)
     return dict(
@@ -44,7 +44,7 @@ def rollout_kwargs(params: OnPolicyParams, venv: VecEnv, steps_hint: int | None)
 
 def off_policy_kwargs(params: OffPolicyParams) -> dict[str, Any]:
     """The keyword arguments of an SB3-style off-policy model (SAC, TQC) that come from
-    :class:`~spwrap.builtin.sb3_params.OffPolicyParams`."""
+    :class:`~spwrap.builtin.sb3.params.OffPolicyParams`."""
     return dict(
         learning_rate=params.learning_rate,
         buffer_size=params.buffer_size,
@@ -72,7 +72,7 @@ class _RunningMeanStd(RunningMeanStd):
 class LearnerNormalize(VecNormalize):
     """SB3's ``VecNormalize`` with the same numbers in fewer numpy calls: the moments of each
     batch computed once (:class:`_RunningMeanStd`), the clips as two ufuncs, no copy of an
-    observation array that is replaced anyway (tests/test_learner_normalize.py compares the
+    observation array that is replaced anyway (tests/builtin/sb3/test_learner_normalize.py compares the
     two bit for bit)."""
 
     def __init__(self, venv: VecEnv, **kwargs: Any) -> None:
@@ -120,7 +120,7 @@ def normalized(venv: VecEnv, params: PPOParams | SACParams) -> VecEnv:
 
 def ppo_learner(venv: VecEnv, params: PPOParams, seed: int, steps_hint: int | None) -> SB3Learner:
     """A new SB3 PPO model on ``venv`` (under :func:`normalized`), as an :class:`SB3Learner`;
-    the backend's factories are :data:`spwrap.builtin.sb3_backends.make_ppo` and ``load_ppo``."""
+    the backend's factories are :data:`spwrap.builtin.sb3.register.make_ppo` and ``load_ppo``."""
     model = PPO(
         "MlpPolicy",
         normalized(venv, params),
@@ -138,7 +138,7 @@ def ppo_learner(venv: VecEnv, params: PPOParams, seed: int, steps_hint: int | No
 
 def sac_learner(venv: VecEnv, params: SACParams, seed: int, steps_hint: int | None) -> SB3Learner:
     """A new SB3 SAC model on ``venv`` (under :func:`normalized`), as an :class:`SB3Learner`;
-    the backend's factories are :data:`spwrap.builtin.sb3_backends.make_sac` and ``load_sac``."""
+    the backend's factories are :data:`spwrap.builtin.sb3.register.make_sac` and ``load_sac``."""
     model = SAC(
         "MlpPolicy", normalized(venv, params), seed=seed, verbose=0, **off_policy_kwargs(params)
     )

@@ -1,9 +1,9 @@
-"""The checkpoint format of an :class:`~spwrap.builtin.sb3.SB3Learner`, and reading it back.
+"""The checkpoint format of an :class:`~spwrap.builtin.sb3.learner.SB3Learner`, and reading it back.
 
 A checkpoint is files sharing one stem (:func:`checkpoint_files`): ``<stem>.safetensors``
 (the tensors), ``<stem>.json`` (sizes, counters, optimizer scalars) and, off-policy,
 ``<stem>.buffer.safetensors`` (the replay buffer); :meth:`SB3Learner.save
-<spwrap.builtin.sb3.SB3Learner.save>` writes them (each atomically, :func:`~spwrap.storage.archive.atomic_write`).
+<spwrap.builtin.sb3.learner.SB3Learner.save>` writes them (each atomically, :func:`~spwrap.storage.archive.atomic_write`).
 :func:`load_learner` reads them back without pickle: each file checked against the sha256
 the run recorded before it is parsed, the document and every tensor checked against the
 model the run's config makes (keys, shapes, dtypes, types) before anything is loaded.
@@ -27,7 +27,7 @@ from spwrap.errors import RunStateError
 
 class Restorable(Protocol):
     """What :func:`load_learner` puts a checked state into: a freshly made learner
-    (:class:`~spwrap.builtin.sb3.SB3Learner`)."""
+    (:class:`~spwrap.builtin.sb3.learner.SB3Learner`)."""
 
     def load_state(
         self,

@@ -26,7 +26,7 @@ from spwrap.plugins.backend import BackendSpec, Learner
 from spwrap.plugins.envpack import BatchedEnv
 from spwrap.policies.pool import ArchivePool
 from spwrap.storage.archive import Archive
-from spwrap.storage.runinfo import run_teams
+from spwrap.storage.run_reader import run_teams
 
 #: fallback notices printed in this process (each is printed once)
 
