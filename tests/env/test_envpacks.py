@@ -4,15 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test
 
-from spwrap import TeamSpec
-from spwrap.errors import ConfigError
 from spwrap.plugins.registry import build_registry
 from spwrap.testing import check_env_pack
-from spwrap_mpe.simple_tag import module_name
-
-TAG = module_name()
 
 # Short episodes keep the suite fast; packs not listed run with their defaults.
 FAST = {
@@ -21,7 +15,7 @@ FAST = {
     "drones": {"max_cycles": 50},
     "toy": {"n_prey": 2, "leave": True},
 }
-NEEDS_SETUP = {"pettingzoo"}  # needs env.module and teams; tested below
+NEEDS_SETUP = {"pettingzoo"}  # needs env.module and teams: plugins/spwrap_pettingzoo/tests
 
 PACKS = [n for n in build_registry().env_packs.names() if n not in NEEDS_SETUP]
 
@@ -77,37 +71,3 @@ def test_mpe_tag_n_vs_m(registry, n_pred, n_prey, continuous):
     env = pack.make_env(params)
     teams = pack.team_spec(params).resolve(env.possible_agents)
     assert len(teams["predator"]) == n_pred and len(teams["prey"]) == n_prey
-
-
-def test_pettingzoo_pack_wraps_any_parallel_env(registry):
-    pack = registry.env_pack("pettingzoo")
-    params = pack.params({"module": TAG, "kwargs": {"num_obstacles": 0, "max_cycles": 25}})
-    env = pack.make_env(params)
-    assert TeamSpec({"predator": "adversary_*", "prey": "agent_*"}).resolve(env.possible_agents)
-    parallel_api_test(pack.make_env(params), num_cycles=30)
-    with pytest.raises(ConfigError, match="teams.<team>=PATTERNS"):
-        pack.team_spec(params)
-    for bad, msg in [
-        ({"module": ""}, "needs env.module"),
-        ({"module": "no_such_module_xyz"}, "cannot be imported"),
-        ({"module": "json:nothing"}, "has no 'nothing'"),
-        ({"module": "os:system"}, "not an env factory"),
-        ({"module": "builtins:eval"}, "not an env factory"),
-        ({"module": "json:loads"}, "not an env factory"),
-        ({"module": "os:"}, "not a module path"),
-        ({"module": "../evil"}, "not a module path"),
-        ({"module": "json:a.b"}, "is not a name"),
-        ({"module": TAG, "kwargs": {"bogus": 1}}, "rejected"),
-    ]:
-        with pytest.raises(ConfigError, match=msg):
-            pack.make_env(pack.params(bad))
-
-
-def test_pettingzoo_pack_accepts_a_parallel_env_class_and_env_function(registry):
-    pack = registry.env_pack("pettingzoo")
-    env = pack.make_env(pack.params({"module": "spwrap.builtin.toy:ToyTag"}))
-    assert env.possible_agents
-    env = pack.make_env(
-        pack.params({"module": f"{TAG}:parallel_env", "kwargs": {"num_obstacles": 0}})
-    )
-    assert "adversary_0" in env.possible_agents
