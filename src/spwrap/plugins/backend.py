@@ -27,7 +27,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
@@ -117,7 +117,11 @@ class Learner(Protocol):
         ...
 
 
-class MakeLearner(Protocol):
+#: The learner a factory makes (:class:`Learner` in the contract; a backend may name its own).
+L_co = TypeVar("L_co", bound=Learner, covariant=True)
+
+
+class MakeLearner(Protocol[L_co]):
     """``make_learner(venv, params, seed, team=, steps_hint=)`` -> a new :class:`Learner`.
 
     ``params`` is the backend's own parameter model; ``team`` names the team in messages;
@@ -127,10 +131,10 @@ class MakeLearner(Protocol):
 
     def __call__(
         self, venv: Any, params: Any, seed: int, team: str = ..., steps_hint: int | None = ...
-    ) -> Learner: ...
+    ) -> L_co: ...
 
 
-class LoadLearner(Protocol):
+class LoadLearner(Protocol[L_co]):
     """``load_learner(path, venv, params, seed, team=, steps_hint=, hashes=)`` -> the learner
     that ``make_learner`` makes with the same arguments, its state read from the checkpoint
     whose state file is ``path``.
@@ -149,7 +153,7 @@ class LoadLearner(Protocol):
         team: str = ...,
         steps_hint: int | None = ...,
         hashes: dict[str, str] | None = ...,
-    ) -> Learner: ...
+    ) -> L_co: ...
 
 
 #: Bytes of one float32 value (for a memory estimate's arithmetic).
@@ -243,8 +247,8 @@ class BackendSpec:
     """
 
     name: str
-    make_learner: MakeLearner
-    load_learner: LoadLearner
+    make_learner: MakeLearner[Learner]
+    load_learner: LoadLearner[Learner]
     Params: type[PluginParams]
     doc: str = ""
     action_spaces: tuple[type[gym.Space[Any]], ...] = (gym.spaces.Box, gym.spaces.Discrete)

@@ -32,6 +32,8 @@ Example:
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
@@ -181,17 +183,9 @@ class EvasionBot(ScriptedBot):
     CENTRE_WEIGHT = 1.5
 
     def __init__(
-        self,
-        team: str,
-        observation_space: gymnasium.Space,
-        action_space: gymnasium.Space,
-        seed: int,
-        turn_gain: float = TURN_GAIN,
-        noise: float = NOISE,
-        reaction: float = REACTION,
-        speed: float = SPEED,
+        self, *args: Any, reaction: float = REACTION, speed: float = SPEED, **kwargs: Any
     ) -> None:
-        super().__init__(team, observation_space, action_space, seed, turn_gain, noise)
+        super().__init__(*args, **kwargs)
         self.reaction = reaction
         self.speed = speed
         self._alarm = size_reading(reaction)
@@ -217,29 +211,9 @@ def _avoidance(obs: np.ndarray) -> np.ndarray:
     return -(obs[:, IR] @ _RING_XY)
 
 
-def pursuit(
-    team: str,
-    observation_space: gymnasium.Space,
-    action_space: gymnasium.Space,
-    seed: int,
-    turn_gain: float = TURN_GAIN,
-    noise: float = NOISE,
-) -> PursuitBot:
-    """Factory of the ``"pursuit"`` scripted opponent (:data:`spwrap.plugins.envpack.ScriptedFactory`)."""
-    return PursuitBot(team, observation_space, action_space, seed, turn_gain, noise)
-
-
-def evasion(
-    team: str,
-    observation_space: gymnasium.Space,
-    action_space: gymnasium.Space,
-    seed: int,
-    turn_gain: float = TURN_GAIN,
-    noise: float = NOISE,
-    reaction: float = REACTION,
-    speed: float = SPEED,
-) -> EvasionBot:
-    """Factory of the ``"evasion"`` scripted opponent (:data:`spwrap.plugins.envpack.ScriptedFactory`)."""
-    return EvasionBot(
-        team, observation_space, action_space, seed, turn_gain, noise, reaction, speed
-    )
+#: Factory of the ``"pursuit"`` scripted opponent (:data:`spwrap.plugins.envpack.ScriptedFactory`):
+#: the class, called as ``pursuit(team, observation_space, action_space, seed, turn_gain, noise)``.
+pursuit = PursuitBot
+#: Factory of the ``"evasion"`` scripted opponent, called as :data:`pursuit` is, plus the
+#: keywords ``reaction`` and ``speed``.
+evasion = EvasionBot

@@ -15,12 +15,11 @@ Example:
 
 from __future__ import annotations
 
+from functools import partial
 from typing import ClassVar, cast
 
-import gymnasium as gym
-
 from spwrap.env.teams import TeamSpec
-from spwrap.plugins.envpack import BatchedEnv, EnvPack, Opponent, ScriptedFactory
+from spwrap.plugins.envpack import BatchedEnv, EnvPack, ScriptedFactory
 from spwrap.plugins.hookspecs import hookimpl
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.bots import evasion, pursuit
@@ -57,25 +56,14 @@ class ArenaPack(EnvPack):
         the ``bot_*`` knobs of ``params``; either plays either team."""
         gain, noise = params.bot_turn_gain, params.bot_noise
 
-        def chaser(
-            team: str, observation_space: gym.Space, action_space: gym.Space, seed: int
-        ) -> Opponent:
-            return pursuit(team, observation_space, action_space, seed, gain, noise)
-
-        def runner(
-            team: str, observation_space: gym.Space, action_space: gym.Space, seed: int
-        ) -> Opponent:
-            return evasion(
-                team,
-                observation_space,
-                action_space,
-                seed,
-                gain,
-                noise,
-                params.bot_reaction,
-                params.bot_speed,
-            )
-
+        chaser = partial(pursuit, turn_gain=gain, noise=noise)
+        runner = partial(
+            evasion,
+            turn_gain=gain,
+            noise=noise,
+            reaction=params.bot_reaction,
+            speed=params.bot_speed,
+        )
         return {"pursuit": chaser, "evasion": runner}
 
     def scripted_roles(self, params: ArenaPackParams) -> dict[str, str]:

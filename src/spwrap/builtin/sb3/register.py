@@ -10,12 +10,19 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 
 from spwrap.builtin.sb3.params import PPOParams, SACParams, rollout_length
-from spwrap.plugins.backend import FLOAT_BYTES, BackendSpec, BufferNeed, LearnerShape
+from spwrap.plugins.backend import (
+    FLOAT_BYTES,
+    BackendSpec,
+    BufferNeed,
+    LearnerShape,
+    LoadLearner,
+    MakeLearner,
+)
 from spwrap.plugins.hookspecs import hookimpl
 
 if TYPE_CHECKING:
@@ -138,35 +145,12 @@ SAC = sb3_backend(
 SB3_BACKENDS = [PPO, SAC]
 
 
-class MakeSB3Learner(Protocol):
-    """:class:`~spwrap.plugins.backend.MakeLearner` of an SB3-style backend."""
-
-    def __call__(
-        self, venv: Any, params: Any, seed: int, team: str = ..., steps_hint: int | None = ...
-    ) -> SB3Learner: ...
-
-
-class LoadSB3Learner(Protocol):
-    """:class:`~spwrap.plugins.backend.LoadLearner` of an SB3-style backend."""
-
-    def __call__(
-        self,
-        path: str | Path,
-        venv: Any,
-        params: Any,
-        seed: int,
-        team: str = ...,
-        steps_hint: int | None = ...,
-        hashes: dict[str, str] | None = ...,
-    ) -> SB3Learner: ...
-
-
 #: The built-in backends' factories (the specs' own, typed as making an
 #: :class:`~spwrap.builtin.sb3.learner.SB3Learner`), for code that makes a learner itself.
-make_ppo = cast(MakeSB3Learner, PPO.make_learner)
-load_ppo = cast(LoadSB3Learner, PPO.load_learner)
-make_sac = cast(MakeSB3Learner, SAC.make_learner)
-load_sac = cast(LoadSB3Learner, SAC.load_learner)
+make_ppo = cast("MakeLearner[SB3Learner]", PPO.make_learner)
+load_ppo = cast("LoadLearner[SB3Learner]", PPO.load_learner)
+make_sac = cast("MakeLearner[SB3Learner]", SAC.make_learner)
+load_sac = cast("LoadLearner[SB3Learner]", SAC.load_learner)
 
 
 @hookimpl
