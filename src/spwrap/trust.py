@@ -9,8 +9,11 @@ shipped with the run).
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 
 from spwrap.errors import RunStateError
@@ -53,3 +56,135 @@ def no_imports_from(run_dir: str | Path) -> None:
             continue
         keep.append(entry)
     sys.path[:] = keep
+
+
+# --- the files of a run: regular files and folders, never links -------------------------------
+#: What spwrap itself keeps in a run directory (the report files and the user's own files aside).
+RUN_ENTRIES = (
+    "run.db",
+    "run.db-wal",
+    "run.db-shm",
+    "run.db-journal",
+    "run.lock",
+    "config.yaml",
+    "metrics.csv",
+    "archive",
+    "learners",
+    "evaluation",
+    "figures",
+    "tb",
+    "export",
+    "report.html",
+    "report.md",
+)
+#: The folders that hold a run's data: no report (``out=``) may be written into them.
+DATA_FOLDERS = ("archive", "learners", "evaluation", "tb", "export")
+
+LINKS = "spwrap reads and writes a run's files only inside it, never through a link"
+
+
+def _kind(mode: int) -> str:
+    if stat.S_ISLNK(mode):
+        return "a symbolic link"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    return "not a regular file"
+
+
+def check_entry(path: str | Path, what: str = "") -> None:
+    """Refuse ``path`` if it exists and is not a plain folder or a regular file (a symbolic
+    link, a FIFO, a device, a socket)."""
+    p = Path(path)
+    try:
+        mode = os.lstat(p).st_mode
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise RunStateError(f"cannot read {what or p}: {exc.strerror}") from None
+    if stat.S_ISDIR(mode) or stat.S_ISREG(mode):
+        return
+    raise RunStateError(f"{what or p} is {_kind(mode)}; {LINKS}, and reads regular files only")
+
+
+def check_run_files(run_dir: str | Path) -> None:
+    """Refuse a run directory whose own entries (:data:`RUN_ENTRIES`, everything under its
+    folders) hold a symbolic link or anything else that is not a folder or a regular file.
+
+    Every command that opens a run calls this before it reads or writes anything, so no
+    write goes through a link to elsewhere and no read blocks on a FIFO.
+
+    Raises:
+        RunStateError: one line naming the entry.
+    """
+    base = Path(run_dir)
+    for name in RUN_ENTRIES:
+        top = base / name
+        check_entry(top, f"{base}/{name}")
+        if not top.is_dir() or top.is_symlink():
+            continue
+        for folder, dirs, files in os.walk(top, followlinks=False):
+            for n in (*dirs, *files):
+                check_entry(Path(folder) / n)
+
+
+def check_new_folder(path: str | Path, option: str, ours: Iterable[str] = ()) -> None:
+    """A new run or sweep starts only in a new or an empty folder (names in ``ours`` and
+    hidden files aside: the sweep's own files, its adopted runs).
+
+    Raises:
+        RunStateError: ``path`` is a file, a link to elsewhere below it, or a folder that
+            holds something else.
+    """
+    p = Path(path)
+    if not p.exists():
+        return
+    if not p.is_dir():
+        raise RunStateError(f"{option}{p} is a file; choose a new or an empty folder")
+    keep = set(ours)
+    try:
+        other = sorted(n for n in os.listdir(p) if n not in keep and not n.startswith("."))
+    except OSError as exc:
+        raise RunStateError(f"cannot read {option}{p}: {exc.strerror}") from None
+    if other:
+        shown = ", ".join(other[:3]) + (", ..." if len(other) > 3 else "")
+        raise RunStateError(
+            f"{option}{p} is not empty ({shown}) and holds no spwrap run; a run starts "
+            f"only in a new or an empty folder: choose another {option}"
+        )
+
+
+def check_out_folder(out: str | Path, run_dirs: Iterable[str | Path], option: str = "out=") -> None:
+    """Refuse an output folder inside a run's data folders (:data:`DATA_FOLDERS`)."""
+    target = Path(out).resolve()
+    for d in run_dirs:
+        base = Path(d).resolve()
+        for f in DATA_FOLDERS:
+            if target == base / f or target.is_relative_to(base / f):
+                raise RunStateError(
+                    f"{option}{out} lies inside the run's {f}/ folder ({base / f}), "
+                    f"which holds the run's data; choose a folder outside it (or the run "
+                    f"itself)"
+                )
+
+
+def read_regular(path: str | Path) -> bytes:
+    """The bytes of ``path``, which must be a regular file (not a link, a FIFO, a device):
+    checked before it is opened, so a FIFO never blocks the read.
+
+    Raises:
+        OSError: the file cannot be read, or is not a regular file (``strerror`` says
+            what it is).
+    """
+    p = Path(path)
+    mode = os.lstat(p).st_mode
+    if not stat.S_ISREG(mode):
+        raise OSError(errno.EINVAL, f"{_kind(mode)}, not a regular file", str(p))
+    fd = os.open(p, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):  # swapped since the lstat
+            raise OSError(errno.EINVAL, "not a regular file", str(p))
+        return f.read()

@@ -23,6 +23,7 @@ import torch as th
 from stable_baselines3.common.vec_env import VecEnv
 
 from spwrap.errors import RunStateError
+from spwrap.trust import read_regular
 
 
 class Restorable(Protocol):
@@ -204,7 +205,7 @@ def _read_checked(
         if rel is None:
             raise checkpoint_error(shown[role], "has no recorded sha256 in run.db")
         try:
-            data = f.read_bytes()
+            data = read_regular(f)
         except FileNotFoundError:
             raise checkpoint_error(shown[role], "is missing") from None
         except OSError as exc:

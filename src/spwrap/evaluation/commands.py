@@ -19,6 +19,7 @@ from spwrap.evaluation.options import (
     TournamentOptions,
     parse_options,
 )
+from spwrap.trust import check_out_folder
 
 Progress = Callable[[int, int], None]
 Options = Sequence[str] | Mapping[str, Any]
@@ -176,6 +177,8 @@ def report(
         check_output_folder(opts.out, "report: out=")
     if sweeps:
         return _sweep_report(sweeps[0], opts, registry, progress)
+    if opts.out:  # never into a run's data folders
+        check_out_folder(opts.out, run_dirs, "report: out=")
     with reading_runs(run_dirs), ExitStack() as stack:
         runs = [_open(stack, d, registry, opts.env) for d in run_dirs]
         return build_report(runs, opts, progress)
@@ -190,6 +193,8 @@ def _sweep_report(
     from spwrap.sweep.spec import load_sweep
 
     sweep = load_sweep(sweep_dir)
+    if opts.out:  # never into a run's data folders
+        check_out_folder(opts.out, [sweep.dir / r.name for r in sweep.runs], "report: out=")
     members, notes = finished_runs(sweep)
     with reading_runs([m.dir for m in members]), open_runs(members, registry, opts.env) as runs:
         return build_sweep_report(sweep, members, runs, opts, notes, progress)

@@ -7,6 +7,7 @@ cluster; an interrupted ``map`` cancels the tasks still in flight.
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -51,6 +52,8 @@ class RayExecutor(PoolExecutor):
             ) from None
         self._ray = ray
         self._started = not ray.is_initialized()
+        if self._started and address is not None:
+            check_reachable(address)  # ray.init would retry an unreachable one for minutes
         if self._started:
             try:
                 ray.init(
@@ -66,6 +69,11 @@ class RayExecutor(PoolExecutor):
                     f"({str(exc).splitlines()[0] if str(exc) else exc}); start "
                     f"one with 'ray start --head' or leave ray.address unset"
                 ) from None
+        try:
+            check_feasible(ray, num_cpus_per_task)  # a task Ray can never place waits forever
+        except BaseException:
+            self.close()
+            raise
         options: dict[str, Any] = {"num_cpus": num_cpus_per_task, "max_retries": 0}
         if fresh:
             options["max_calls"] = 1
@@ -94,3 +102,51 @@ class RayExecutor(PoolExecutor):
     def close(self) -> None:
         if self._started and self._ray.is_initialized():
             self._ray.shutdown()
+
+
+#: Seconds to wait for a TCP connection to a Ray cluster's address before giving up.
+CONNECT_TIMEOUT = 5.0
+
+
+def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT) -> None:
+    """Refuse a ``host:port`` (or ``ray://host:port``) address where nothing answers, within
+    ``timeout`` seconds (``auto`` is found by Ray itself, at once).
+
+    Raises:
+        ConfigError: nothing listens there, or the port is not a number.
+    """
+    if address == "auto" or address == "local":
+        return
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host:
+        return  # no port to try: Ray says what it makes of it
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(
+            f"ray.address={address!r}: the port {port!r} is not a number 1..65535; give "
+            f"host:port (127.0.0.1:6379), ray://host:10001 or auto"
+        )
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        why = exc.strerror or ("timed out" if isinstance(exc, TimeoutError) else str(exc))
+        raise ConfigError(
+            f"ray.address={address!r}: cannot reach a Ray cluster there ({why}, waited at "
+            f"most {timeout:g} s); start one with 'ray start --head' or leave ray.address unset"
+        ) from None
+
+
+def check_feasible(ray: Any, num_cpus_per_task: float) -> None:
+    """Refuse tasks that need more CPUs than the whole Ray cluster has: Ray would queue them
+    for ever.
+
+    Raises:
+        ConfigError: one line with both numbers and the keys to change.
+    """
+    have = float(ray.cluster_resources().get("CPU", 0))
+    if num_cpus_per_task > have:
+        raise ConfigError(
+            f"ray.num_cpus_per_run={num_cpus_per_task:g} is more than the {have:g} CPUs of "
+            f"the Ray cluster: no run could ever start; lower ray.num_cpus_per_run (or "
+            f"threads=, its default), or raise ray.num_cpus"
+        )

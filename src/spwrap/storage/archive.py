@@ -8,6 +8,7 @@ in a transaction. Reading verifies the file's sha256 against the row.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
@@ -24,7 +25,7 @@ import safetensors.numpy
 from spwrap.errors import ArchiveError
 from spwrap.policies.frozen import FrozenPolicy, arch_metadata
 from spwrap.storage.store import RunStore, VersionInfo
-from spwrap.trust import inside
+from spwrap.trust import inside, read_regular
 
 
 def utc_now() -> str:
@@ -32,14 +33,22 @@ def utc_now() -> str:
 
 
 def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a crash leaves either the old file or the new one."""
+    """Write ``data`` to ``path`` so that a crash leaves either the old file or the new one
+    (and a failed write no temp file). A link at ``path`` is replaced, never written
+    through."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_dir() and not path.is_symlink():  # os.replace would fail after the write
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a failed write leaves no temp file behind
+        raise
     dir_fd = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(dir_fd)
@@ -171,7 +180,7 @@ class Archive:
         info = self.get(vid)
         path = self.file(info)
         try:
-            data = path.read_bytes()
+            data = read_regular(path)
         except OSError as exc:
             raise ArchiveError(f"cannot read version {vid} at {path}: {exc.strerror}") from None
         digest = hashlib.sha256(data).hexdigest()

@@ -23,7 +23,7 @@ from spwrap.config.tree import load_file, merge
 from spwrap.env.copies import make_pack_env
 from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
-from spwrap.trust import no_imports_from
+from spwrap.trust import check_run_files, no_imports_from
 
 if TYPE_CHECKING:
     from spwrap.plugins.registry import Registry
@@ -57,6 +57,7 @@ def read_run_tree(run_dir: str | Path, need_db: bool = True) -> dict[str, Any]:
             f"{run_dir} is not a spwrap run: it has no {' and no '.join(missing)}"
             f" (a run holds config.yaml and run.db; make one with spwrap run)"
         )
+    check_run_files(run_dir)  # no link, no FIFO among the run's files: before any read
     if not path.is_file():
         raise RunStateError(
             f"{path} is not a file: the run's config must be the YAML file "

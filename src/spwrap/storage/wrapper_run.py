@@ -21,7 +21,7 @@ from spwrap.errors import RunStateError
 from spwrap.storage.archive import atomic_write
 from spwrap.storage.metrics import write_metrics as write_rows
 from spwrap.storage.store import RunStore
-from spwrap.trust import no_imports_from
+from spwrap.trust import check_run_files, no_imports_from
 
 #: ``run.db`` meta key that marks a run made by the wrapper (``spwrap run`` runs lack it).
 ORIGIN_KEY = "made_by"
@@ -62,6 +62,7 @@ def create_store(cfg: ResolvedConfig) -> RunStore:
 def load_wrapper_config(run_dir: Path, registry: Any) -> ResolvedConfig:
     """The resolved config of a wrapper's run, after checking that it is one."""
     no_imports_from(run_dir)  # a module shipped inside the run is never imported
+    check_run_files(run_dir)  # no link, no FIFO among the run's files
     if not (run_dir / "run.db").is_file() or not (run_dir / "config.yaml").is_file():
         raise RunStateError(
             f"{run_dir} is not a spwrap run (no run.db and config.yaml); make one with "

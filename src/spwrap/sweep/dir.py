@@ -20,6 +20,7 @@ from spwrap.storage.lock import FolderLock
 from spwrap.sweep.plan import check_same_sweep
 from spwrap.sweep.runs import RunRow
 from spwrap.sweep.spec import SWEEP_FILE, Sweep, is_sweep, load_sweep
+from spwrap.trust import check_entry, check_new_folder
 
 STATUS_FILE = "status.json"
 LOCK_FILE = "sweep.lock"
@@ -33,22 +34,34 @@ def write_status(spec: Sweep, rows: Sequence[RunRow]) -> None:
         "updated_at": utc_now(),
         "runs": {r.name: r.as_dict() for r in rows},
     }
-    atomic_write(spec.dir / STATUS_FILE, (json.dumps(data, indent=1) + "\n").encode())
+    path = spec.dir / STATUS_FILE
+    try:
+        atomic_write(path, (json.dumps(data, indent=1) + "\n").encode())
+    except OSError as exc:
+        raise RunStateError(
+            f"cannot write {path}: {exc.strerror or exc}; check the free disk space and "
+            f"that it is a file (every run keeps its committed phases; run the sweep again "
+            f"to continue it)"
+        ) from None
+
+
+def check_sweep_files(spec: Sweep) -> None:
+    """Refuse a sweep whose own files (``sweep.yaml``, ``status.json``, ``sweep.lock``) or run
+    folders are links, FIFOs or devices: the sweep writes only inside itself, never through a
+    link."""
+    d = spec.dir
+    if d.is_dir():
+        for name in (SWEEP_FILE, STATUS_FILE, LOCK_FILE, *(r.name for r in spec.runs)):
+            check_entry(d / name, f"{d}/{name}")
 
 
 def prepare_dir(spec: Sweep) -> FolderLock:
     """Create ``SWEEP``, take its lock, (re)write ``sweep.yaml``."""
     d = spec.dir
+    check_sweep_files(spec)
     if d.exists() and not is_sweep(d):
-        if not d.is_dir():
-            raise RunStateError(f"sweep_dir={d} is a file; choose a folder")
-        ours = {LOCK_FILE, STATUS_FILE, *(r.name for r in spec.runs)}  # adopted runs
-        other = [p.name for p in d.iterdir() if p.name not in ours and not p.name.startswith(".")]
-        if other:
-            raise RunStateError(
-                f"sweep_dir={d} is not a sweep (no {SWEEP_FILE}) and not "
-                f"empty ({other[0]}, ...); choose another sweep_dir="
-            )
+        # the sweep's own files and adopted runs aside, only a new or an empty folder
+        check_new_folder(d, "sweep_dir=", {LOCK_FILE, STATUS_FILE, *(r.name for r in spec.runs)})
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -37,7 +37,7 @@ from spwrap.config.schema import resolve
 from spwrap.errors import RunLockedError, SpwrapError
 from spwrap.executors import make_executor
 from spwrap.executors.tasks import TaskFailed, cpu_count
-from spwrap.sweep.dir import prepare_dir, write_status
+from spwrap.sweep.dir import check_sweep_files, prepare_dir, write_status
 from spwrap.sweep.plan import Cell, SweepPlan, plan_sweep
 from spwrap.sweep.runs import RunRow, inspect_run, refresh
 from spwrap.sweep.spec import Sweep, SweepSettings, load_sweep
@@ -165,6 +165,7 @@ def run_sweep(
     display = display or SilentDisplay()
     spec, cells = plan.spec, plan.cells
     rows = [RunRow(c.name, c.dir, c.cfg.raw.rounds, c.cfg.raw.steps_per_round) for c in cells]
+    check_sweep_files(spec)  # no link among its files and run folders: before any read
     states = [inspect_run(c) for c in cells]  # read only: nothing is written yet
     executor = None
     if any(s in ("new", "resume") for s, _ in states):
@@ -205,7 +206,7 @@ def run_sweep(
                 row.status, row.ended = "interrupted", time.time()
         try:
             write_status(spec, rows)
-        except OSError:
+        except SpwrapError:  # the error that brought us here says more
             pass
         raise
     finally:

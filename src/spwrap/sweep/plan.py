@@ -243,6 +243,7 @@ def plan_sweep(
         file_base, file_grid, settings_tree = read_sweep_file(config_file)
     settings_tree = merge(settings_tree, cli.settings)
     settings = validate_model(SweepSettings, settings_tree)
+    check_ray_cpus(settings)
     stored = (
         load_sweep(settings.sweep_dir)
         if settings.sweep_dir and is_sweep(settings.sweep_dir)
@@ -323,4 +324,24 @@ def check_same_sweep(stored: Sweep, new: Sweep) -> None:
             f"{stored.dir / SWEEP_FILE} describes another sweep ({shown}); "
             f"give the same grid and base to continue it, or choose another "
             f"sweep_dir="
+        )
+
+
+def check_ray_cpus(settings: SweepSettings) -> None:
+    """Refuse runs that need more CPUs than the Ray started here has (``ray.num_cpus_per_run``,
+    or ``threads`` by default, above ``ray.num_cpus``): Ray would queue them for ever. A
+    cluster's CPUs are checked when the sweep joins it.
+
+    Raises:
+        ConfigError: one line with both numbers.
+    """
+    ray = settings.ray
+    if settings.executor != "ray" or ray.address is not None or ray.num_cpus is None:
+        return
+    per = ray.num_cpus_per_run or float(settings.threads)
+    if per > ray.num_cpus:
+        key = "ray.num_cpus_per_run" if ray.num_cpus_per_run else "threads"
+        raise ConfigError(
+            f"{key}={per:g} is more than ray.num_cpus={ray.num_cpus}: no run could ever "
+            f"start; lower {key} or raise ray.num_cpus"
         )

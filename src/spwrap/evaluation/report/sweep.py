@@ -14,10 +14,13 @@ from typing import Any
 import numpy as np
 import yaml
 
+from spwrap.errors import ConfigError
 from spwrap.evaluation import plots
-from spwrap.evaluation.engine.evalrun import EvalRun
+from spwrap.evaluation.engine.evalrun import EvalRun, check_same_env
 from spwrap.evaluation.grouped import (
     GroupedCrosstest,
+    group_keys,
+    group_label,
     group_rows,
     run_grouped_crosstest,
     save_grouped,
@@ -39,25 +42,28 @@ def _values_text(values: dict[str, Any]) -> str:
 
 
 def _progress_rows(
-    grouped: GroupedCrosstest, names: list[str], tours: Sequence[TournamentResult]
+    groups: Sequence[tuple[str, Sequence[str]]],
+    names: list[str],
+    tours: Sequence[TournamentResult],
 ) -> list[list[str]]:
-    """Per group and team pair: the progress scores of its runs, their mean, sd and range."""
+    """Per group (label, its runs) and team pair: the progress scores of its runs, their
+    mean, sd and range."""
     by_run = {
         n: {" vs ".join(m.teams): m.progress for m in t.matrices} for n, t in zip(names, tours)
     }
     pairs = list(dict.fromkeys(p for d in by_run.values() for p in d))
     rows = []
-    for g in grouped.groups:
+    for label, members in groups:
         for pair in pairs:
-            vals = [by_run[n].get(pair, float("nan")) for n in g.runs]
+            vals = [by_run[n].get(pair, float("nan")) for n in members]
             ok = [v for v in vals if not np.isnan(v)]
             if not ok:
-                rows.append([g.label, pair, "0", "-", "-", "-", ", ".join("-" for _ in vals)])
+                rows.append([label, pair, "0", "-", "-", "-", ", ".join("-" for _ in vals)])
                 continue
             st = mean_ci(ok)
             rows.append(
                 [
-                    g.label,
+                    label,
                     pair,
                     str(st.n),
                     f"{st.mean:.3f}",
@@ -67,6 +73,42 @@ def _progress_rows(
                 ]
             )
     return rows
+
+
+def different_envs(members: Sequence[SweepRun], runs: Sequence[EvalRun]) -> str | None:
+    """``None`` when every run was trained on one env (a crosstest can play them), else a
+    short note naming the envs (``toy in a, b; arena in c``)."""
+    try:
+        check_same_env(runs)
+        return None
+    except ConfigError:
+        pass
+    by_env: dict[str, list[str]] = {}
+    for m, r in zip(members, runs):
+        by_env.setdefault(r.env.pack.name, []).append(m.name)
+    return "; ".join(f"{env} in {', '.join(names)}" for env, names in by_env.items())
+
+
+def _grouped_section(grouped: GroupedCrosstest, saved: Path) -> Section:
+    """The grouped crosstest: the ranked groups, group against group, what was played."""
+    gc = Section("Grouped crosstest")
+    gc.p(
+        "A run's score is its mean total gain against every other run of the sweep "
+        "(gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams); "
+        "a group's mean gain is the mean of its runs' scores (its seeds), with the 95% "
+        "Student-t interval mean +- t(0.975, n-1) * sd / sqrt(n) (undefined for n = 1). "
+        "Groups are ranked by mean gain; intervals that overlap do not separate the groups."
+    )
+    gc.table(*group_rows(grouped))
+    if len(grouped.groups) > 1:
+        gc.p(
+            "Mean total gain of the row group's runs against the column group's runs "
+            "(> 0: the row group is stronger)."
+        )
+        gc.table(*vs_rows(grouped))
+    cr = grouped.crosstest
+    gc.p(f"{cr.played} episodes played now, {cr.cached} from the cache; saved: {saved}.")
+    return gc
 
 
 def build_sweep_report(
@@ -79,16 +121,23 @@ def build_sweep_report(
 ) -> ReportResult:
     """Evaluate the finished runs of a sweep (``runs[i]`` opened from ``members[i]``) and
     write ``report.html`` and ``report.md`` (default folder: the sweep) and
-    ``SWEEP/crosstest.json``."""
+    ``SWEEP/crosstest.json``. A sweep over several envs (``env=toy,arena``) has no grouped
+    crosstest, as ``spwrap sweep`` has none: the report says why and shows the rest."""
     out = check_output_folder(opts.out) if opts.out else sweep.dir
     # Every match first (a version that cannot be loaded fails here, before any file is
     # written), then the figures and the report.
     tours = [run_tournament(r, opts.as_tournament(), on_episode) for r in runs]
-    grouped = run_grouped_crosstest(sweep, members, runs, opts.as_crosstest(), notes, on_episode)
-    saved = save_grouped(grouped)
+    envs = different_envs(members, runs)
+    grouped = None
+    if envs is None:
+        grouped = run_grouped_crosstest(
+            sweep, members, runs, opts.as_crosstest(), notes, on_episode
+        )
+        saved = save_grouped(grouped)
     names = [m.name for m in members]
-    labels = [grouped.run_group[n] for n in names]
-    keys = ", ".join(grouped.group_keys)
+    gkeys = group_keys(sweep)
+    labels = [group_label(m.values, gkeys) for m in members]
+    keys = ", ".join(gkeys)
     sections: list[Section] = []
     figures: list[Path] = []
 
@@ -112,24 +161,16 @@ def build_sweep_report(
         sw.pre(yaml.safe_dump(sweep.base, sort_keys=False))
     sections.append(sw)
 
-    gc = Section("Grouped crosstest")
-    gc.p(
-        "A run's score is its mean total gain against every other run of the sweep "
-        "(gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total = sum over teams); "
-        "a group's mean gain is the mean of its runs' scores (its seeds), with the 95% "
-        "Student-t interval mean +- t(0.975, n-1) * sd / sqrt(n) (undefined for n = 1). "
-        "Groups are ranked by mean gain; intervals that overlap do not separate the groups."
-    )
-    gc.table(*group_rows(grouped))
-    if len(grouped.groups) > 1:
+    if grouped is None:
+        gc = Section("Grouped crosstest")
         gc.p(
-            "Mean total gain of the row group's runs against the column group's runs "
-            "(> 0: the row group is stronger)."
+            f"Not computed: the runs were trained on different envs ({envs}), and a "
+            f"crosstest plays runs of one env against each other (spwrap sweep skipped it "
+            f"too). Each run's tournament, ratings and curves below stand on their own."
         )
-        gc.table(*vs_rows(grouped))
-    cr = grouped.crosstest
-    gc.p(f"{cr.played} episodes played now, {cr.cached} from the cache; saved: {saved}.")
-    sections.append(gc)
+        sections.append(gc)
+    else:
+        sections.append(_grouped_section(grouped, saved))
 
     cu = Section("Training curves per group")
     paths = plots.group_curves([r.dir for r in runs], labels, out / "figures")
@@ -146,6 +187,9 @@ def build_sweep_report(
     figures += paths
     sections.append(cu)
 
+    groups = [(g, [n for n, lab in zip(names, labels) if lab == g]) for g in dict.fromkeys(labels)]
+    if grouped is not None:  # ranked by mean gain
+        groups = [(g.label, g.runs) for g in grouped.groups]
     pr = Section("Progress scores per group")
     pr.p(
         f"Each run's master tournament progress score (share of cells won by the version "
@@ -154,26 +198,17 @@ def build_sweep_report(
     )
     pr.table(
         ["group", "teams", "n", "mean", "sd", "range", "runs"],
-        _progress_rows(grouped, names, tours),
+        _progress_rows(groups, names, tours),
     )
     sections.append(pr)
 
     rs = Section("Runs")
     rows = []
-    for m, tres in zip(members, tours):
+    for m, lab, tres in zip(members, labels, tours):
         prog = ", ".join(number_text(mx.progress, ".2f") for mx in tres.matrices)
         rel = os.path.relpath(m.dir, out)
-        rows.append(
-            [
-                m.name,
-                grouped.run_group[m.name],
-                _values_text(m.values),
-                f"{grouped.run_scores[m.name]:+.3f}",
-                prog,
-                "complete",
-                rel + "/",
-            ]
-        )
+        score = "-" if grouped is None else f"{grouped.run_scores[m.name]:+.3f}"
+        rows.append([m.name, lab, _values_text(m.values), score, prog, "complete", rel + "/"])
     left = {r.name for r in sweep.runs} - set(names)
     for r in sweep.runs:
         if r.name in left:
@@ -184,9 +219,12 @@ def build_sweep_report(
         "ratings, sampling, an episode)."
     )
     sections.append(rs)
-    sections.append(crosstest_section(cr, by_sampler=False, title="Crosstest of the runs"))
+    cr = None if grouped is None else grouped.crosstest
+    played = 0
+    if cr is not None:
+        sections.append(crosstest_section(cr, by_sampler=False, title="Crosstest of the runs"))
+        played = cr.played
 
-    played = cr.played
     rats: list[RunRatings] = []
     for run, tres in zip(runs, tours):
         secs, rr, figs = run_sections(run, opts, run.name, tres)
