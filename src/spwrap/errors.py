@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import difflib
 import re
+import signal
 import sqlite3
+import threading
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 
 class SpwrapError(Exception):
@@ -91,3 +94,26 @@ def reading_runs(run_dirs: Sequence[str | Path]) -> Iterator[None]:
             f"{runs}: {exc} (another process may hold it for longer than the "
             f"30 s timeout; try again)"
         ) from None
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, taken as an interrupt (Ctrl-C): the same clean stop, exit code 143."""
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While inside, SIGTERM raises :class:`Terminated` (a ``KeyboardInterrupt``) in the main
+    thread, so ``kill PID`` stops as cleanly as Ctrl-C does; the old handler comes back on
+    exit. Elsewhere than the main thread it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: Any) -> None:
+        raise Terminated()
+
+    old = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)

@@ -107,7 +107,18 @@ def check_entry(path: str | Path, what: str = "") -> None:
         raise RunStateError(f"cannot read {what or p}: {exc.strerror}") from None
     if stat.S_ISDIR(mode) or stat.S_ISREG(mode):
         return
-    raise RunStateError(f"{what or p} is {_kind(mode)}; {LINKS}, and reads regular files only")
+    why = LINKS if stat.S_ISLNK(mode) else "spwrap opens only folders and regular files of a run"
+    raise RunStateError(f"{what or p} is {_kind(mode)}; {why} (put back what spwrap wrote there)")
+
+
+def check_file(path: str | Path, what: str = "") -> None:
+    """Refuse ``path`` if it exists and is not a regular file (a folder, a link, a FIFO)."""
+    check_entry(path, what)
+    p = Path(path)
+    if p.is_dir():
+        raise RunStateError(
+            f"{what or p} is a folder, not a file; remove it (spwrap writes a file there)"
+        )
 
 
 def check_run_files(run_dir: str | Path) -> None:

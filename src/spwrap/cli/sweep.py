@@ -14,7 +14,7 @@ from rich.table import Table
 
 from spwrap import api
 from spwrap.cli.console import EpisodeProgress, err, fail, out
-from spwrap.errors import SpwrapError
+from spwrap.errors import SpwrapError, Terminated
 
 
 def _win_text(rates: dict[str, float]) -> str:
@@ -158,7 +158,7 @@ def sweep(
         )
     except SpwrapError as exc:
         fail(exc)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         where = display.sweep_dir or "SWEEP"
         err.print(
             f"interrupted: every run keeps its committed phases; continue the sweep "
@@ -167,7 +167,7 @@ def sweep(
             highlight=False,
             soft_wrap=True,
         )
-        raise typer.Exit(130) from None
+        raise typer.Exit(143 if isinstance(exc, Terminated) else 130) from None
     finally:
         display.close()
     out.print(_sweep_table(res.rows, final=True))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +55,7 @@ class RunDirectory:
         self._created = False
         self._existing: set[str] = set()
         self._tb: dict[str, Any] = {}
+        self._hook: Any = None
         self.store: RunStore | None = None
 
     # --- opening ----------------------------------------------------------------------
@@ -138,9 +140,15 @@ class RunDirectory:
     # --- closing ----------------------------------------------------------------------
     def close(self) -> None:
         """Close the logs and the store, release the lock."""
-        for writer in self._tb.values():
-            writer.close()
-        self._tb = {}
+        try:
+            for writer in self._tb.values():
+                writer.close()
+        except OSError:
+            pass  # a log that cannot be flushed (a full disk) is no reason to keep the lock
+        finally:
+            self._tb = {}
+            if self._hook is not None:
+                threading.excepthook, self._hook = self._hook, None
         if self.store is not None:
             self.store.close()
         self.lock.release()
@@ -192,6 +200,23 @@ class RunDirectory:
                 p.unlink(missing_ok=True)
 
     # --- logs -------------------------------------------------------------------------
+    def _quiet_tb_threads(self) -> None:
+        """TensorBoard writes its events in a thread of its own; an error there (a full disk)
+        is raised again in this thread at the next flush, where the trainer makes it one
+        line. Until :meth:`close`, that thread's error prints no traceback of its own."""
+        if self._hook is not None:
+            return
+        previous = self._hook = threading.excepthook
+
+        def hook(args: threading.ExceptHookArgs) -> None:
+            if type(args.thread).__name__ == "_AsyncWriterThread" and isinstance(
+                args.exc_value, OSError
+            ):
+                return
+            previous(args)
+
+        threading.excepthook = hook
+
     def rebuild_metrics(self, store: RunStore) -> None:
         """``metrics.csv`` from the committed phases: a run killed between a commit and the
         row it appends, or after the row of a phase it then lost, reads as an uninterrupted
@@ -213,6 +238,7 @@ class RunDirectory:
         if writer is None:
             from torch.utils.tensorboard import SummaryWriter
 
+            self._quiet_tb_threads()
             writer = self._tb[name] = SummaryWriter(log_dir=str(self.path / "tb" / name))
         step = metrics["timesteps"]
         for key in TB_KEYS:

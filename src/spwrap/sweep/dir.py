@@ -20,7 +20,7 @@ from spwrap.storage.lock import FolderLock
 from spwrap.sweep.plan import check_same_sweep
 from spwrap.sweep.runs import RunRow
 from spwrap.sweep.spec import SWEEP_FILE, Sweep, is_sweep, load_sweep
-from spwrap.trust import check_entry, check_new_folder
+from spwrap.trust import check_entry, check_file, check_new_folder
 
 STATUS_FILE = "status.json"
 LOCK_FILE = "sweep.lock"
@@ -51,7 +51,9 @@ def check_sweep_files(spec: Sweep) -> None:
     link."""
     d = spec.dir
     if d.is_dir():
-        for name in (SWEEP_FILE, STATUS_FILE, LOCK_FILE, *(r.name for r in spec.runs)):
+        for name in (SWEEP_FILE, STATUS_FILE, LOCK_FILE):
+            check_file(d / name, f"{d}/{name}")
+        for name in (r.name for r in spec.runs):
             check_entry(d / name, f"{d}/{name}")
 
 

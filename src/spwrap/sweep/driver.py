@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from spwrap.config.schema import resolve
-from spwrap.errors import RunLockedError, SpwrapError
+from spwrap.errors import RunLockedError, SpwrapError, sigterm_as_interrupt
 from spwrap.executors import make_executor
 from spwrap.executors.tasks import TaskFailed, cpu_count
 from spwrap.sweep.dir import check_sweep_files, prepare_dir, write_status
@@ -318,4 +318,5 @@ def sweep(
 ) -> SweepResult:
     """Plan, validate and run a sweep (``spwrap sweep ...``); see :func:`run_sweep`."""
     plan = plan_sweep(args, config_file, registry)
-    return run_sweep(plan, display, registry, progress)
+    with sigterm_as_interrupt():  # kill PID stops the sweep as Ctrl-C does
+        return run_sweep(plan, display, registry, progress)

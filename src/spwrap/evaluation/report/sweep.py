@@ -77,15 +77,19 @@ def _progress_rows(
 
 def different_envs(members: Sequence[SweepRun], runs: Sequence[EvalRun]) -> str | None:
     """``None`` when every run was trained on one env (a crosstest can play them), else a
-    short note naming the envs (``toy in a, b; arena in c``)."""
+    short note naming the envs (``toy with env.size=5 in a; toy with env.size=6 in b``)."""
     try:
         check_same_env(runs)
         return None
     except ConfigError:
         pass
+    params = [r.env.params.model_dump(mode="json") for r in runs]
+    differ = sorted({k for p in params for k in p if any(q.get(k) != p.get(k) for q in params)})
     by_env: dict[str, list[str]] = {}
-    for m, r in zip(members, runs):
-        by_env.setdefault(r.env.pack.name, []).append(m.name)
+    for m, r, p in zip(members, runs, params):
+        shown = ", ".join(f"env.{k}={p.get(k)}" for k in differ)
+        label = f"{r.env.pack.name}" + (f" with {shown}" if shown else "")
+        by_env.setdefault(label, []).append(m.name)
     return "; ".join(f"{env} in {', '.join(names)}" for env, names in by_env.items())
 
 
