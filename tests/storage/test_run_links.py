@@ -226,11 +226,14 @@ def test_the_wrapper_starts_only_in_an_empty_folder_and_opens_no_link(base_run, 
     busy.mkdir()
     (busy / "thesis.tex").write_text("mine")
     with pytest.raises(SpwrapError, match="not empty"):
-        SelfPlayWrapper(lambda: ToyTag(), {"predator": "predator_*", "prey": "prey_*"}, busy)
+        SelfPlayWrapper(ToyTag, {"predator": "predator_*", "prey": "prey_*"}, run_dir=busy)
     assert os.listdir(busy) == ["thesis.tex"]
-    with pytest.raises(SpwrapError, match="symbolic link"):
-        run, outside = _prepared(base_run, tmp_path / "w", link_file("run.db"))
+    (tmp_path / "w").mkdir()
+    run, outside = _prepared(base_run, tmp_path / "w", link_file("run.db"))
+    seen = snapshot(outside)
+    with pytest.raises(SpwrapError, match="run.db is a symbolic link"):
         SelfPlayWrapper.open(run)
+    assert snapshot(outside) == seen
 
 
 def test_an_empty_folder_and_a_hidden_file_are_fine_for_a_new_run(tmp_path):
@@ -305,16 +308,21 @@ def test_a_sweep_writes_only_inside_itself(tmp_path, name, setup, fragment):
     assert not any(p.name.startswith(".") for p in sw.iterdir())
 
 
-def test_a_full_disk_at_status_json_is_one_line(tmp_path, monkeypatch):
+@pytest.mark.parametrize("name", ["status.json", "sweep.yaml"])
+def test_a_full_disk_at_the_sweeps_own_files_is_one_line(tmp_path, monkeypatch, name):
     import spwrap.sweep.dir as sweep_dir
 
+    write = sweep_dir.atomic_write
+
     def full(path, data):
-        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        if path.name == name:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        write(path, data)
 
     monkeypatch.setattr(sweep_dir, "atomic_write", full)
     sw = tmp_path / "sweep"
     line = error_line(spwrap_inproc("sweep", *SWEEP, f"sweep_dir={sw}"))
-    assert "status.json: No space left on device" in line, line
+    assert f"{name}: No space left on device" in line, line
     assert not (sw / "seed-0").exists()  # refused before any run trained
 
 

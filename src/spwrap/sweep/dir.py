@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
+from pathlib import Path
 
 from spwrap.config.tree import dump_yaml
 from spwrap.errors import RunStateError
@@ -34,9 +35,14 @@ def write_status(spec: Sweep, rows: Sequence[RunRow]) -> None:
         "updated_at": utc_now(),
         "runs": {r.name: r.as_dict() for r in rows},
     }
-    path = spec.dir / STATUS_FILE
+    write_file(spec.dir / STATUS_FILE, (json.dumps(data, indent=1) + "\n").encode())
+
+
+def write_file(path: Path, data: bytes) -> None:
+    """One of the sweep's own files, written atomically; a file system that refuses (a full
+    disk) is one line."""
     try:
-        atomic_write(path, (json.dumps(data, indent=1) + "\n").encode())
+        atomic_write(path, data)
     except OSError as exc:
         raise RunStateError(
             f"cannot write {path}: {exc.strerror or exc}; check the free disk space and "
@@ -76,7 +82,7 @@ def prepare_dir(spec: Sweep) -> FolderLock:
         text = yaml_text(spec)
         path = d / SWEEP_FILE
         if not path.is_file() or path.read_text(encoding="utf-8") != text:
-            atomic_write(path, text.encode())
+            write_file(path, text.encode())
     except BaseException:
         lock.release()
         raise

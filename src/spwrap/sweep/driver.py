@@ -187,11 +187,11 @@ def run_sweep(
                 row.status, row.error = "failed", why
             else:
                 todo.append(i)
+        write_status(spec, rows)  # a sweep that cannot keep its status.json says only that
         display.start(spec.dir, rows)
         for row in rows:
             if row.status != "pending":
                 display.run_ended(row)
-        write_status(spec, rows)
         if todo and executor is None:
             executor = _executor(plan.settings, len(todo))
         if todo:
