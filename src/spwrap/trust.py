@@ -168,12 +168,18 @@ def check_new_folder(path: str | Path, option: str, ours: Iterable[str] = ()) ->
         )
 
 
-def check_out_folder(out: str | Path, run_dirs: Iterable[str | Path], option: str = "out=") -> None:
-    """Refuse an output folder inside a run's data folders (:data:`DATA_FOLDERS`)."""
+def check_out_folder(
+    out: str | Path,
+    run_dirs: Iterable[str | Path],
+    option: str = "out=",
+    folders: Iterable[str] = DATA_FOLDERS,
+) -> None:
+    """Refuse an output folder inside a run's data folders (:data:`DATA_FOLDERS`, or
+    ``folders``)."""
     target = Path(out).resolve()
     for d in run_dirs:
         base = Path(d).resolve()
-        for f in DATA_FOLDERS:
+        for f in folders:
             if target == base / f or target.is_relative_to(base / f):
                 raise RunStateError(
                     f"{option}{out} lies inside the run's {f}/ folder ({base / f}), "

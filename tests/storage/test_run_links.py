@@ -155,6 +155,18 @@ CASES = [
     ("report-out-learners", nothing, ["report", R, "out={run}/learners/x"], "learners/ folder"),
     ("report-out-tb", nothing, ["report", R, "out={run}/tb"], "tb/ folder"),
     ("report-out-evaluation", nothing, ["report", R, "out={run}/evaluation"], "evaluation/"),
+    (
+        "export-out-archive",
+        nothing,
+        ["export", R, "team=prey", "out={run}/archive/prey/p.onnx"],
+        "archive/ folder",
+    ),
+    (
+        "export-out-learners",
+        nothing,
+        ["export", R, "team=prey", "out={run}/learners/p.onnx"],
+        "learners/",
+    ),
 ]
 
 

@@ -67,6 +67,7 @@ def _task_process(
     pdeathsig: bool,
 ) -> None:
     """The body of one task's process: run it, send the result back, exit."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # ignored while it started
     die_with_parent(parent, pdeathsig)
     try:
         result = call(fn, item, threads)
@@ -139,7 +140,16 @@ class ProcessExecutor(PoolExecutor):
             name=f"spwrap-task-{i}",
             args=(send, fn, item, self.threads, os.getpid(), pdeathsig),
         )
-        p.start()
+        # The worker starts with SIGINT ignored (inherited across exec) and takes it again
+        # once its task begins: an interrupt while it still imports would print a
+        # traceback of the imports; it is stopped as any worker (after GRACE_S, killed).
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            p.start()
+        finally:
+            if old is not None:
+                signal.signal(signal.SIGINT, old)
         send.close()
         assert p.pid is not None  # set by start()
         self._live[p.pid] = p

@@ -250,7 +250,7 @@ def export(
     from spwrap.evaluation.engine import EvalRun
     from spwrap.evaluation.options import parse_options
     from spwrap.evaluation.play import check_output_file
-    from spwrap.trust import inside
+    from spwrap.trust import DATA_FOLDERS, check_out_folder, inside
 
     opts = parse_options(options, ExportOptions, "export")
     if isinstance(opts.version, bool) or not isinstance(opts.version, (int, str)):
@@ -267,6 +267,9 @@ def export(
                 f".onnx, e.g. {Path(opts.out) / 'policy.onnx'}"
             )
         out = check_output_file(opts.out, "export: out=", SUFFIXES)
+        # never among the run's data (its export/ folder is where export writes by default)
+        keep = tuple(f for f in DATA_FOLDERS if f != "export")
+        check_out_folder(out.parent, [run_dir], "export: out=", keep)
     if out is not None and opts.team is None:
         raise ConfigError(
             f"export: out={out} names one file; add team=TEAM, or leave out out= "
