@@ -142,6 +142,13 @@ def check_run_files(run_dir: str | Path) -> None:
                 check_entry(Path(folder) / n)
 
 
+def leftovers(path: str | Path) -> tuple[str, ...]:
+    """What a new run killed before its ``run.db`` appeared leaves (its lock and
+    ``config.yaml``): its folder is still a new run's, to start again."""
+    p = Path(path)
+    return ("run.lock", "config.yaml") if (p / "run.lock").is_file() else ()
+
+
 def check_new_folder(path: str | Path, option: str, ours: Iterable[str] = ()) -> None:
     """A new run or sweep starts only in a new or an empty folder (names in ``ours`` and
     hidden files aside: the sweep's own files, its adopted runs).

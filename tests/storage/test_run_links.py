@@ -102,6 +102,12 @@ def a_file_in(rel: str):
     return setup
 
 
+def config_only(run: Path, outside: Path) -> None:
+    """A user's folder holding only a config.yaml (no run.lock: not a killed new run)."""
+    (outside / "cfg").mkdir()
+    (outside / "cfg" / "config.yaml").write_text("env: toy\n")
+
+
 R = "{run}"
 OUT = "{outside}"
 CASES = [
@@ -149,6 +155,12 @@ CASES = [
     ("run-in-outside", nothing, ["run", *BASE, f"run_dir={OUT}"], "sentinel.txt"),
     ("run-in-archive", nothing, ["run", *BASE, "run_dir={run}/archive"], "not empty"),
     ("run-in-user-folder", a_file_in("mine"), ["run", *BASE, "run_dir={run}/mine"], "notes.txt"),
+    (
+        "run-in-folder-with-a-config",
+        config_only,
+        ["run", *BASE, f"run_dir={OUT}/cfg"],
+        "config.yaml",
+    ),
     # out= never inside a run's data folders
     ("report-out-archive", nothing, ["report", R, "out={run}/archive"], "archive/ folder"),
     ("report-out-archive-team", nothing, ["report", R, "out={run}/archive/prey"], "archive/"),
@@ -256,6 +268,12 @@ def test_an_empty_folder_and_a_hidden_file_are_fine_for_a_new_run(tmp_path):
     (d / ".keep").write_text("")
     api.run([*BASE, "rounds=1", f"run_dir={d}"])
     assert (d / "run.db").is_file() and (d / ".keep").is_file()
+    killed = tmp_path / "killed"  # a new run killed before its run.db appeared
+    killed.mkdir()
+    (killed / "run.lock").write_text("{}")
+    (killed / "config.yaml").write_text("env: toy\n")
+    api.run([*BASE, "rounds=1", f"run_dir={killed}"])
+    assert (killed / "run.db").is_file()
 
 
 # --- sweeps ----------------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from spwrap.storage.metrics import (
 )
 from spwrap.storage.store import RunStore
 from spwrap.training import online_gauntlet
-from spwrap.trust import check_new_folder, inside
+from spwrap.trust import check_new_folder, inside, leftovers
 
 #: The per-phase statistics written to TensorBoard as ``selfplay/<key>``.
 TB_KEYS = ("win_rate", "draw_rate", "mean_reward", "mean_ep_length", "episodes", "elo")
@@ -81,7 +81,9 @@ class RunDirectory:
                 f"run directory {d} already holds a run; continue it with "
                 f"'spwrap resume {d}' or choose another run_dir="
             )
-        check_new_folder(d, "run_dir=")  # a run starts only in a new or an empty folder
+        check_new_folder(
+            d, "run_dir=", leftovers(d)
+        )  # a run starts only in a new or an empty folder
         self._created = not d.exists()
         self._existing = set(os.listdir(d)) if d.is_dir() else set()
         try:

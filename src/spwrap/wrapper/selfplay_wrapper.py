@@ -45,7 +45,7 @@ from spwrap.storage.wrapper_run import (
     load_wrapper_config,
     write_metrics,
 )
-from spwrap.trust import check_new_folder
+from spwrap.trust import check_new_folder, leftovers
 from spwrap.wrapper.callback import SelfPlayCallback
 from spwrap.wrapper.vec_env import TurnHooks, WrapperVecEnv
 
@@ -173,7 +173,9 @@ class SelfPlayWrapper:
                 f"run directory {d} already holds a run; reopen it with "
                 f"SelfPlayWrapper.open({str(d)!r}) or choose another run_dir"
             )
-        check_new_folder(d, "run_dir=")  # a run starts only in a new or an empty folder
+        check_new_folder(
+            d, "run_dir=", leftovers(d)
+        )  # a run starts only in a new or an empty folder
         try:
             d.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
