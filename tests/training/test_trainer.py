@@ -75,12 +75,17 @@ def test_failed_setup_leaves_no_run_dir(tmp_path):
     with pytest.raises(ConfigError, match="sac"):
         api.run(["env=toy", "teams.prey.algo=sac", f"run_dir={tmp_path}/r"])
     assert not (tmp_path / "r").exists()
-    # a folder that existed keeps what it had, and only that
+    # a folder that existed keeps what it had, and only that (a run starts only in a new or
+    # an empty folder, hidden files aside: a folder with files of its own is refused)
     (tmp_path / "mine").mkdir()
-    (tmp_path / "mine" / "notes.txt").write_text("keep")
+    (tmp_path / "mine" / ".notes").write_text("keep")
     with pytest.raises(ConfigError, match="sac"):
         api.run(["env=toy", "teams.prey.algo=sac", f"run_dir={tmp_path}/mine"])
-    assert [p.name for p in (tmp_path / "mine").iterdir()] == ["notes.txt"]
+    assert [p.name for p in (tmp_path / "mine").iterdir()] == [".notes"]
+    (tmp_path / "mine" / "notes.txt").write_text("keep")
+    with pytest.raises(RunStateError, match="not empty"):
+        api.run(["env=toy", "rounds=1", f"run_dir={tmp_path}/mine"])
+    assert sorted(p.name for p in (tmp_path / "mine").iterdir()) == [".notes", "notes.txt"]
 
 
 def test_mixed_algorithms_per_team(tmp_path):
