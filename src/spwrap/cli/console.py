@@ -31,13 +31,14 @@ def fail(exc: BaseException) -> None:
     raise typer.Exit(1)
 
 
-def interrupted(keeps: str, resume: str) -> NoReturn:
-    """End a command that Ctrl-C stopped: what the work ``keeps`` and the command that
-    continues it (``resume``) as one ``interrupted:`` line on stderr, exit code 130."""
+def interrupted(keeps: str, resume: str, code: int = 130) -> NoReturn:
+    """End a command that Ctrl-C (or SIGTERM) stopped: what the work ``keeps`` and the
+    command that continues it (``resume``) as one ``interrupted:`` line on stderr, exit code
+    ``code`` (130 for Ctrl-C, 143 for SIGTERM)."""
     err.print(
         f"interrupted: {keeps}; continue {resume}", markup=False, highlight=False, soft_wrap=True
     )
-    raise typer.Exit(130) from None
+    raise typer.Exit(code) from None
 
 
 class EpisodeProgress:

@@ -14,7 +14,7 @@ from rich.table import Table
 
 from spwrap import api
 from spwrap.cli.console import EpisodeProgress, err, fail, interrupted, out
-from spwrap.errors import SpwrapError
+from spwrap.errors import SpwrapError, Terminated
 
 
 def _win_text(rates: dict[str, float]) -> str:
@@ -158,10 +158,12 @@ def sweep(
         )
     except SpwrapError as exc:
         fail(exc)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         where = display.sweep_dir or "SWEEP"
         interrupted(
-            "every run keeps its committed phases", f"the sweep with spwrap sweep sweep_dir={where}"
+            "every run keeps its committed phases",
+            f"the sweep with spwrap sweep sweep_dir={where}",
+            143 if isinstance(exc, Terminated) else 130,
         )
     finally:
         display.close()

@@ -34,10 +34,10 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from spwrap.config.schema import resolve
-from spwrap.errors import RunLockedError, SpwrapError
+from spwrap.errors import RunLockedError, SpwrapError, sigterm_as_interrupt
 from spwrap.executors import make_executor
 from spwrap.executors.tasks import TaskFailed, cpu_count
-from spwrap.sweep.dir import prepare_dir, write_status
+from spwrap.sweep.dir import check_sweep_files, prepare_dir, write_status
 from spwrap.sweep.plan import Cell, SweepPlan, plan_sweep
 from spwrap.sweep.runs import RunRow, inspect_run, refresh
 from spwrap.sweep.spec import Sweep, SweepSettings, load_sweep
@@ -165,6 +165,7 @@ def run_sweep(
     display = display or SilentDisplay()
     spec, cells = plan.spec, plan.cells
     rows = [RunRow(c.name, c.dir, c.cfg.raw.rounds, c.cfg.raw.steps_per_round) for c in cells]
+    check_sweep_files(spec)  # no link among its files and run folders: before any read
     states = [inspect_run(c) for c in cells]  # read only: nothing is written yet
     executor = None
     if any(s in ("new", "resume") for s, _ in states):
@@ -186,11 +187,11 @@ def run_sweep(
                 row.status, row.error = "failed", why
             else:
                 todo.append(i)
+        write_status(spec, rows)  # a sweep that cannot keep its status.json says only that
         display.start(spec.dir, rows)
         for row in rows:
             if row.status != "pending":
                 display.run_ended(row)
-        write_status(spec, rows)
         if todo and executor is None:
             executor = _executor(plan.settings, len(todo))
         if todo:
@@ -205,7 +206,7 @@ def run_sweep(
                 row.status, row.ended = "interrupted", time.time()
         try:
             write_status(spec, rows)
-        except OSError:
+        except SpwrapError:  # the error that brought us here says more
             pass
         raise
     finally:
@@ -317,4 +318,5 @@ def sweep(
 ) -> SweepResult:
     """Plan, validate and run a sweep (``spwrap sweep ...``); see :func:`run_sweep`."""
     plan = plan_sweep(args, config_file, registry)
-    return run_sweep(plan, display, registry, progress)
+    with sigterm_as_interrupt():  # kill PID stops the sweep as Ctrl-C does
+        return run_sweep(plan, display, registry, progress)
