@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import gymnasium as gym
 
 from spwrap.env.teams import TeamSpec
-from spwrap.plugins.envpack import EnvPack, Opponent, ScriptedFactory
+from spwrap.plugins.envpack import BatchedEnv, EnvPack, Opponent, ScriptedFactory
 from spwrap.plugins.hookspecs import hookimpl
+from spwrap_mpe.batched import BatchedTag
 from spwrap_mpe.bots import MpeBot
 from spwrap_mpe.tag import MpeTagParams, TagEpisode, make_tag_env
 
@@ -23,6 +26,12 @@ class MpeTagPack(EnvPack):
     def make_env(self, params: MpeTagParams, render_mode: str | None = None) -> TagEpisode:
         """A new :class:`~spwrap_mpe.tag.TagEpisode` for ``params``."""
         return make_tag_env(params, render_mode=render_mode)
+
+    def make_batched_env(self, params: MpeTagParams, n: int) -> BatchedEnv:
+        """A :class:`~spwrap_mpe.batched.BatchedTag` of ``n`` copies for ``params``: the same
+        episodes as :meth:`make_env`'s, step for step, with numpy array operations."""
+        # the protocol declares plain mutable attributes: a cast, not a conversion
+        return cast(BatchedEnv, BatchedTag(n, params))
 
     def team_spec(self, params: MpeTagParams) -> TeamSpec:
         """Predators ``adversary_*`` against prey ``agent_*``."""
