@@ -45,6 +45,10 @@ TINY = {
     "bench_train.py": (["--steps", "64", "--reps", "1", "--tiny"], "batched/per-copy"),
     "bench_learner.py": (["--tiny"], "end to end ratio ppo_jax/ppo"),
     "bench_arena_step.py": (["--copies", "2", "--reps", "1", "--steps", "5"], "speedup"),
+    "bench_mpe_step.py": (
+        ["--copies", "2", "--steps", "20", "--reps", "1", "--train-steps", "64"],
+        "end to end ratio batched/per-copy",
+    ),
 }
 
 

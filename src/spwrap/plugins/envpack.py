@@ -47,6 +47,12 @@ class BatchedEnv(Protocol):
     Every agent of a copy shares ``observation_space`` and ``action_space``; arrays are laid
     out ``(B, N, ...)`` with agents in the order of ``agents``. A finished copy stays frozen
     (zero rewards) until :meth:`reset_copies` resets it.
+
+    A core whose agents observe different lengths (simple_tag: a predator sees one more
+    prey velocity than a prey) may also have ``observation_spaces``, agent -> 1-D Box: its
+    rows are still ``observation_space``'s (the longest), an agent's own numbers first and
+    zeros after them (as SuperSuit's ``pad_observations_v0``), and spwrap hands each team
+    only its own part (:func:`agent_observation_spaces`).
     """
 
     agents: list[str]
@@ -69,6 +75,15 @@ class BatchedEnv(Protocol):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(obs, rewards (B, N), terminated (B, N), truncated (B, N), winner codes (B,))``."""
         ...
+
+
+def agent_observation_spaces(env: Any) -> list[gym.Space]:
+    """Each agent's observation space in a batched env, in the order of ``env.agents``: its
+    entry of the optional ``observation_spaces``, else the shared ``observation_space``."""
+    own = getattr(env, "observation_spaces", None)
+    if own is None:
+        return [env.observation_space for _ in env.agents]
+    return [own[a] for a in env.agents]
 
 
 #: ``factory(team, observation_space, action_space, seed) -> Opponent``

@@ -20,7 +20,7 @@ from spwrap.env.copies import FixedOpponents
 from spwrap.env.vec.batched import BatchedSelfPlayVecEnv
 from spwrap.env.vec.gym_view import SelfPlayEnv
 from spwrap.env.vec.selfplay import SelfPlayVecEnv
-from spwrap.plugins.envpack import EnvPack, Opponent
+from spwrap.plugins.envpack import EnvPack, Opponent, agent_observation_spaces
 from spwrap.policies.frozen import RandomOpponent
 
 
@@ -140,13 +140,12 @@ def check_batched_core(
     assert list(core.agents) == list(probe.possible_agents), (
         f"the core's agents {list(core.agents)} are not the env's {probe.possible_agents}"
     )
-    for a in probe.possible_agents:
-        assert probe.observation_space(a) == core.observation_space, (
-            f"observation space of {a}: env {probe.observation_space(a)}, "
-            f"core {core.observation_space}"
+    for agent, own in zip(core.agents, agent_observation_spaces(core)):
+        assert probe.observation_space(agent) == own, (
+            f"observation space of {agent}: env {probe.observation_space(agent)}, core {own}"
         )
-        assert probe.action_space(a) == core.action_space, (
-            f"action space of {a}: env {probe.action_space(a)}, core {core.action_space}"
+        assert probe.action_space(agent) == core.action_space, (
+            f"action space of {agent}: env {probe.action_space(agent)}, core {core.action_space}"
         )
     teams = pack.team_spec(params).resolve(probe.possible_agents)
     probe.close()

@@ -335,7 +335,7 @@ class BatchedTag:
         return dist < self._catch_min[:P, P:]
 
     def _caught(self, pos: np.ndarray) -> np.ndarray:
-        return self._touching(pos).any(axis=(1, 2))
+        return np.asarray(self._touching(pos).any(axis=(1, 2)))
 
     def _rewards(
         self, pos: np.ndarray, won: np.ndarray, time_up: np.ndarray, caught: np.ndarray

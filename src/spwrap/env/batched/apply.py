@@ -5,7 +5,9 @@ and wrapping the core in them.
 numpy equivalent (:mod:`spwrap.env.batched.wrappers`) to the function that wraps a batched env in
 it. What a caller does with a spec list (the per-copy path is the fallback)::
 
-    reasons = batched_unsupported(specs, core.observation_space, core.action_space)
+    reasons = batched_unsupported(
+        specs, core.observation_space, core.action_space, getattr(core, "observation_spaces", None)
+    )
     if reasons:
         notice(fallback_notice(reasons))  # one line, then train on per-copy envs
     else:
@@ -21,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 from spwrap.env.batched.wrappers import (
+    BatchedWrapper,
     CastObs,
     ClipActions,
     ClipReward,
@@ -36,7 +39,7 @@ from spwrap.env.batched.wrappers import (
 )
 from spwrap.env.wrappers import WrapperSpec
 from spwrap.errors import ConfigError
-from spwrap.plugins.envpack import BatchedEnv
+from spwrap.plugins.envpack import BatchedEnv, agent_observation_spaces
 
 #: ``(env, args) -> wrapped env`` for every wrapper that has a batched equivalent. The two
 #: padding wrappers are the identity here: every agent of a batched core shares its spaces.
@@ -61,36 +64,83 @@ BATCHED: dict[str, Callable[[BatchedEnv, Mapping[str, Any]], BatchedEnv]] = {
 }
 
 
+#: The wrappers that leave observations alone: the only ones that run on a core whose agents'
+#: rows are padded to one length (``observation_spaces``, spwrap.plugins.envpack.BatchedEnv)
+#: before a ``pad_observations_v0`` makes every agent observe the padded rows.
+KEEP_OBSERVATIONS = frozenset(
+    {
+        "frame_skip_v0",
+        "clip_actions_v0",
+        "scale_actions_v0",
+        "nan_zeros_v0",
+        "clip_reward_v0",
+        "pad_action_space_v0",
+    }
+)
+
+
 class _Spaces:
     """Just the spaces of a batched env: what :func:`batched_unsupported` checks against."""
 
-    agents = ["agent"]
     n_copies = 1
     winner_names: tuple[str | None, ...] = (None,)
 
-    def __init__(self, observation_space: gym.Space, action_space: gym.Space) -> None:
+    def __init__(
+        self,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        observation_spaces: Mapping[str, gym.Space] | None = None,
+    ) -> None:
         self.observation_space, self.action_space = observation_space, action_space
+        self.agents = list(observation_spaces) if observation_spaces else ["agent"]
+        if observation_spaces is not None:
+            self.observation_spaces = dict(observation_spaces)
+
+
+def _padded(env: Any) -> dict[str, gym.Space] | None:
+    """The per-agent spaces of a core whose rows are padded (some agent observes less)."""
+    own = agent_observation_spaces(env)
+    if all(space == env.observation_space for space in own):
+        return None
+    return dict(zip(env.agents, own))
 
 
 def _wrap(env: Any, spec: WrapperSpec) -> Any:
     if spec.name not in BATCHED:
         raise Unsupported(f"{spec.name} has no batched equivalent")
-    return BATCHED[spec.name](env, spec.call_args())
+    own = _padded(env)
+    if own is None:
+        return BATCHED[spec.name](env, spec.call_args())
+    if spec.name == "pad_observations_v0":
+        return BatchedWrapper(env)  # every agent now gets the padded rows, SuperSuit's layout
+    if spec.name not in KEEP_OBSERVATIONS:
+        raise Unsupported(
+            f"{spec.name} has no batched equivalent on a core whose agents observe different "
+            f"lengths (pad_observations_v0 before it would give one)"
+        )
+    wrapped: Any = BATCHED[spec.name](env, spec.call_args())
+    wrapped.observation_spaces = own  # they leave the rows as they are
+    return wrapped
 
 
 def batched_unsupported(
-    specs: Sequence[WrapperSpec], observation_space: gym.Space, action_space: gym.Space
+    specs: Sequence[WrapperSpec],
+    observation_space: gym.Space,
+    action_space: gym.Space,
+    observation_spaces: Mapping[str, gym.Space] | None = None,
 ) -> list[str]:
     """Why ``specs`` cannot run on a batched core with these spaces; ``[]`` when they can.
 
     Each entry is checked against the spaces the entries before it produce. A wrapper that
     does not fit the spaces at all raises, as :func:`~spwrap.env.wrappers.apply_wrappers` would.
+    ``observation_spaces`` are the core's per-agent spaces where it has them: on rows padded
+    per agent only :data:`KEEP_OBSERVATIONS` run, until a ``pad_observations_v0``.
 
     Raises:
         ConfigError: a wrapper does not fit the spaces (``normalize_obs_v0`` on unbounded
             observations, ``reshape_v0`` to the wrong size).
     """
-    env: Any = _Spaces(observation_space, action_space)
+    env: Any = _Spaces(observation_space, action_space, observation_spaces)
     reasons = []
     for spec in specs:
         try:
@@ -149,7 +199,9 @@ def wrapped_core(
         ) from exc
     if core is None or not specs:
         return core
-    reasons = batched_unsupported(specs, core.observation_space, core.action_space)
+    reasons = batched_unsupported(
+        specs, core.observation_space, core.action_space, getattr(core, "observation_spaces", None)
+    )
     if reasons:
         close = getattr(core, "close", None)
         if callable(close):

@@ -28,7 +28,7 @@ from spwrap.env.copies import (
 from spwrap.env.teams import TeamSpec
 from spwrap.env.vec.selfplay import Switch
 from spwrap.errors import ConfigError, EnvError, TeamSpecError
-from spwrap.plugins.envpack import BatchedEnv, Opponent
+from spwrap.plugins.envpack import BatchedEnv, Opponent, agent_observation_spaces
 
 _NO_COPIES = np.zeros(0, dtype=np.intp)
 
@@ -95,7 +95,18 @@ class BatchedSelfPlayVecEnv(VecEnv):
         self.k = len(self.learner_agents)
         self.B = env.n_copies
         self.render_mode = None
-        super().__init__(self.B * self.k, env.observation_space, env.action_space)
+        # a team's own row length where the core pads rows (None: the whole row)
+        own = agent_observation_spaces(env)
+        self._width: dict[str, int | None] = {}
+        for t, ix in self.idx.items():
+            space = own[ix[0]]
+            if any(own[i] != space for i in ix):
+                raise TeamSpecError(
+                    f"team {t!r} mixes observation spaces in the batched core "
+                    f"({', '.join(str(own[i]) for i in ix)}); a team's agents must observe alike"
+                )
+            self._width[t] = None if space == env.observation_space else space_shape(space)[0]
+        super().__init__(self.B * self.k, own[self.learner_idx[0]], env.action_space)
         self.opponents: list[dict[str, tuple[str, Opponent]]] = [{} for _ in range(self.B)]
         self._groups: dict[str, list[tuple[Opponent, Any]]] | None = None
         self._action_shape = space_shape(self.action_space)
@@ -166,11 +177,13 @@ class BatchedSelfPlayVecEnv(VecEnv):
         shape = self._action_shape
         acts = np.zeros((self.B, len(self.env.agents), *shape), dtype=self.action_space.dtype)
         acts[:, self._learner_at] = np.asarray(self._actions).reshape(self.B, self.k, *shape)
-        for groups in self._opponent_groups().values():
+        for team, groups in self._opponent_groups().items():
+            width = self._width[team]
             for opp, at in groups:
-                rows = np.ascontiguousarray(self.obs[at])  # (a slice's rows as np.ix_'s)
+                rows = self.obs[at] if width is None else self.obs[at][..., :width]
+                rows = np.ascontiguousarray(rows)  # (a slice's rows as np.ix_'s)
                 out = opp.act(
-                    rows.reshape(-1, *self.obs.shape[2:]),
+                    rows.reshape(-1, *rows.shape[2:]),
                     deterministic=self.deterministic_opponents,
                 )
                 acts[at] = np.asarray(out).reshape(rows.shape[:2] + shape)
@@ -270,7 +283,7 @@ class BatchedSelfPlayVecEnv(VecEnv):
             slot = c * self.k + j
             dones[slot] = True
             infos[slot] = {
-                "terminal_observation": self.final_obs[c, a].copy(),
+                "terminal_observation": self.final_obs[c, a, : self._width[self.learner]].copy(),
                 "TimeLimit.truncated": not bool(self.terminated[c, a]),
                 "outcome": outcome_record(
                     self.learner,
@@ -290,8 +303,10 @@ class BatchedSelfPlayVecEnv(VecEnv):
 
     def _learner_obs(self) -> np.ndarray:
         at = self._learner_at
-        obs = self.obs[:, at] * self.alive[:, at, None]
-        return obs.reshape(self.num_envs, *self.obs.shape[2:]).astype(np.float32, copy=False)
+        width = self._width[self.learner]
+        rows = self.obs[:, at] if width is None else self.obs[:, at][..., :width]
+        obs = rows * self.alive[:, at, None]
+        return obs.reshape(self.num_envs, *rows.shape[2:]).astype(np.float32, copy=False)
 
     def close(self) -> None:
         close = getattr(self.env, "close", None)

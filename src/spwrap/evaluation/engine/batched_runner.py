@@ -45,7 +45,7 @@ from spwrap.env.opponents import EpisodeNoise
 from spwrap.errors import EnvError, RunStateError
 from spwrap.evaluation.engine.copy_runner import PolicyFor, match_error
 from spwrap.evaluation.engine.match_types import EpisodeOutcome
-from spwrap.plugins.envpack import BatchedEnv, Opponent
+from spwrap.plugins.envpack import BatchedEnv, Opponent, agent_observation_spaces
 
 if TYPE_CHECKING:
     from spwrap.evaluation.engine.evalrun import EnvContext
@@ -120,6 +120,10 @@ def _play(
     idx = {t: np.array([index[a] for a in ags], dtype=np.int64) for t, ags in env.teams.items()}
     where = f"of the batched core of {B} copies"
     obs_shape = (B, len(agents), *space_shape(core.observation_space))
+    own = agent_observation_spaces(core)
+    widths = None
+    if any(sp != core.observation_space for sp in own):
+        widths = [space_shape(sp)[0] for sp in own]
     space = core.action_space
     act_shape = space_shape(space)
     # float64 holds a policy's float32 or float64 actions exactly, as the per-copy env gets them
@@ -209,6 +213,8 @@ def _play(
         acts = np.zeros((B, len(agents), *act_shape), dtype=act_dtype)
         for opp, det, cs, ags, rngs in groups:
             rows = obs[cs, ags]
+            if widths is not None:  # a team's own part of the core's padded rows
+                rows = rows[:, : widths[ags[0]]]
             if check and not all_finite(rows):
                 nonfinite("observation", rows, cs, ags)
             if rngs is None:
