@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from spwrap.config.schema import ResolvedConfig, load_config, resolve
-from spwrap.config.tree import load_file, merge, normalize, parse_overrides
+from spwrap.config.tree import as_overrides, format_value, load_file, merge, normalize, parse_overrides
+from spwrap.env.envref import record, supplied, with_factory
 from spwrap.errors import ConfigError
 from spwrap.plugins.registry import Registry, get_registry
 from spwrap.training import launch
@@ -29,40 +30,54 @@ if TYPE_CHECKING:  # the trainer imports torch: load it only when training start
 
 
 def run(
-    overrides: Sequence[str] | ResolvedConfig = (),
+    overrides: Sequence[str] | Mapping[str, Any] | ResolvedConfig = (),
     config_file: str | Path | None = None,
     reporter: Reporter | None = None,
     registry: Registry | None = None,
     env_fn: Callable[..., Any] | None = None,
     teams: Mapping[str, str | Sequence[str]] | None = None,
+    **options: Any,
 ) -> dict[str, Any]:
     """Start a self-play run and train it to the end; return its summary.
 
     Args:
-        overrides: ``key=value`` strings (or an already resolved config).
+        overrides: ``key=value`` strings, or a mapping of the same keys (nested or dotted:
+            ``{"algo": {"name": "ppo", "learning_rate": 3e-4}}``), or an already resolved
+            config.
         config_file: a YAML or TOML file read before the overrides.
         reporter: progress display (none by default).
         registry: plugins to use (the process-wide registry by default).
-        env_fn: an env factory of your own instead of ``env=``: a module-level function
-            named ``parallel_env`` or ``env``, a ``ParallelEnv`` subclass, or
-            ``functools.partial`` of one with keyword arguments. The run records it as
-            ``env=pettingzoo env.module=MODULE:NAME env.kwargs=...`` (see
-            :mod:`spwrap.env.envref`), so ``spwrap resume``, ``tournament``, ``report`` and
-            ``play`` rebuild it by name.
+        env_fn: an env factory of your own instead of ``env=``: any callable that returns a
+            new PettingZoo ``ParallelEnv`` (a lambda, a function of your script,
+            ``functools.partial``, a class); it makes every env of the run in this process.
+            The run records it as ``env=pettingzoo env.module=MODULE:NAME env.kwargs=...``
+            when it has a name another process can import (:mod:`spwrap.env.envref` says
+            which), so ``spwrap resume``, ``tournament``, ``report`` and ``play`` rebuild it;
+            else ``env.unnamed`` says why, and those need ``env_fn=`` again.
         teams: team -> agent ids or glob patterns (``teams.<team>=`` of the config),
             needed with ``env_fn``; their order is the order the teams train in.
+        **options: config keys as keyword arguments (``rounds=20``, ``algo="sac"``,
+            ``algo={"name": "ppo", "n_epochs": 5}``), over ``overrides``; checked as
+            ``key=value`` arguments are, with the same one-line errors.
+
+    Example:
+        >>> api.run(env="toy", rounds=1, steps_per_round=64,
+        ...         algo={"name": "ppo", "learning_rate": 3e-4})  # doctest: +SKIP
     """
-    if env_fn is not None or teams is not None:
-        if isinstance(overrides, ResolvedConfig):
+    if isinstance(overrides, ResolvedConfig):
+        if env_fn is not None or teams is not None or options:
             raise ConfigError(
-                "give env_fn and teams with key=value overrides, not a resolved config"
+                "give env_fn, teams and config keys with key=value overrides, not a "
+                "resolved config"
             )
-        cfg = _load_with_env(overrides, config_file, registry, env_fn, teams)
-    elif isinstance(overrides, ResolvedConfig):
-        cfg = overrides
+        return launch.train(overrides, reporter)
+    args = as_overrides(overrides, options)
+    if env_fn is not None or teams is not None:
+        cfg = _load_with_env(args, config_file, registry, env_fn, teams)
     else:
-        cfg = load_config(overrides, config_file, registry)
-    return launch.train(cfg, reporter)
+        cfg = load_config(args, config_file, registry)
+    with supplied([cfg.run_dir], env_fn):  # what the run opens itself (its evaluations)
+        return launch.train(with_factory(cfg, env_fn), reporter)
 
 
 def _load_with_env(
@@ -74,11 +89,9 @@ def _load_with_env(
 ) -> ResolvedConfig:
     """The config of :func:`run` with ``env_fn`` and ``teams`` under the file and the
     overrides (which may not name another env)."""
-    from spwrap.env.envref import env_ref
-
     lib: dict[str, Any] = {}
     if env_fn is not None:
-        lib["env"] = env_ref(env_fn).config()
+        lib["env"] = record(env_fn).config()
     if teams is not None:
         if not teams:
             raise ConfigError("teams needs at least two teams: {team: agent patterns}")
@@ -114,37 +127,54 @@ def load_run_config(
 
 def resume(
     run_dir: str | Path,
-    overrides: Sequence[str] = (),
+    overrides: Sequence[str] | Mapping[str, Any] = (),
     reporter: Reporter | None = None,
     registry: Registry | None = None,
+    env_fn: Callable[..., Any] | None = None,
+    **options: Any,
 ) -> dict[str, Any]:
     """Continue an interrupted run after its last complete phase; return its summary.
 
-    ``overrides`` may raise ``rounds`` to train an ended run further.
+    ``overrides`` (``key=value`` strings, a mapping or keyword arguments) may raise
+    ``rounds`` to train an ended run further. ``env_fn`` makes the run's envs (needed when
+    the run recorded no env reference: ``env.unnamed`` in its ``config.yaml``).
     """
-    return launch.resume(run_dir, overrides, reporter, registry)
+    with supplied([run_dir], env_fn):
+        return launch.resume(run_dir, as_overrides(overrides, options), reporter, registry)
 
 
 def sweep(
-    args: Sequence[str] = (),
+    args: Sequence[str] | Mapping[str, Any] = (),
     config_file: str | Path | None = None,
     display: Any = None,
     registry: Registry | None = None,
     progress: Any = None,
+    **options: Any,
 ) -> Any:
     """Train a grid of runs, or continue one (``spwrap sweep env=arena seed=0,1,2``).
 
     Every run is a normal run directory under the sweep's folder; finished runs are skipped,
     interrupted ones resumed. A failed run does not raise: it is in the result's ``failed``.
-    See :func:`spwrap.sweep.driver.run_sweep` and ``docs/scale.md``.
+    See :func:`spwrap.sweep.driver.run_sweep` and ``docs/scale.md``. ``args`` may be a
+    mapping and keys may be keyword arguments; a list value is an axis of the grid
+    (``seed=[0, 1, 2]`` is ``seed=0,1,2``).
 
     Example:
-        >>> res = sweep(["env=toy", "seed=0,1", "rounds=2", "sweep_dir=/tmp/s"])  # doctest: +SKIP
+        >>> res = sweep(env="toy", seed=[0, 1], rounds=2, sweep_dir="/tmp/s")  # doctest: +SKIP
         >>> [(r.name, r.status) for r in res.rows]  # doctest: +SKIP
     """
     from spwrap.sweep import driver as sweeps
 
+    args = as_overrides(args, options, leaf=_grid_value)
     return sweeps.sweep(args, config_file, display, registry, progress)
+
+
+def _grid_value(value: Any) -> str:
+    """A sweep's value: a list is the grid's values (commas; a value with one quoted)."""
+    if not isinstance(value, (list, tuple)):
+        return format_value(value)
+    texts = [format_value(v) for v in value]
+    return ",".join(f"'{t}'" if "," in t and t[:1] not in "[{" else t for t in texts)
 
 
 def plugins(registry: Registry | None = None) -> dict[str, list[dict[str, str]]]:
@@ -152,42 +182,66 @@ def plugins(registry: Registry | None = None) -> dict[str, list[dict[str, str]]]
     return (registry or get_registry()).as_json()
 
 
+Options = Sequence[str] | Mapping[str, Any]
+
+
+def _options(options: Options, keywords: Mapping[str, Any]) -> Options:
+    """An evaluation command's options with its keyword arguments over them."""
+    if not keywords:
+        return options
+    if isinstance(options, Mapping):
+        return {**options, **keywords}
+    return as_overrides(options, keywords)
+
+
 # --- evaluation (spwrap.evaluation; imported on use: matplotlib loads only when needed) ----
+# ``env_fn``: makes the envs of a run that recorded no env reference (``env.unnamed`` in its
+# config.yaml: its factory was a lambda or a function of a script run by path).
 def tournament(
     run_dir: str | Path,
-    options: Sequence[str] | dict[str, Any] = (),
+    options: Options = (),
     registry: Registry | None = None,
     progress: Any = None,
+    env_fn: Callable[..., Any] | None = None,
+    **keywords: Any,
 ) -> Any:
-    """The master tournament of a run (``spwrap tournament RUN every=3 episodes=3``).
+    """The master tournament of a run (``spwrap tournament RUN every=3 episodes=3``);
+    options as ``key=value`` strings, a mapping or keyword arguments (``every=3``).
 
     See :func:`spwrap.evaluation.commands.tournament`.
     """
     from spwrap.evaluation import commands
 
-    return commands.tournament(run_dir, options, registry, progress)
+    with supplied([run_dir], env_fn):
+        return commands.tournament(run_dir, _options(options, keywords), registry, progress)
 
 
 def crosstest(
     run_dirs: Sequence[str | Path],
-    options: Sequence[str] | dict[str, Any] = (),
+    options: Options = (),
     registry: Registry | None = None,
     progress: Any = None,
+    env_fn: Callable[..., Any] | None = None,
+    **keywords: Any,
 ) -> Any:
-    """Best versions of several runs against each other (``spwrap crosstest RUN_1 RUN_2``).
+    """Best versions of several runs against each other (``spwrap crosstest RUN_1 RUN_2``);
+    ``env_fn`` makes the env of every run that needs one.
 
     See :func:`spwrap.evaluation.commands.crosstest`.
     """
     from spwrap.evaluation import commands
 
-    return commands.crosstest(run_dirs, options, registry, progress)
+    with supplied(run_dirs, env_fn):
+        return commands.crosstest(run_dirs, _options(options, keywords), registry, progress)
 
 
 def report(
     run_dirs: Sequence[str | Path],
-    options: Sequence[str] | dict[str, Any] = (),
+    options: Options = (),
     registry: Registry | None = None,
     progress: Any = None,
+    env_fn: Callable[..., Any] | None = None,
+    **keywords: Any,
 ) -> Any:
     """The HTML and Markdown report of one or several runs (``spwrap report RUN...``).
 
@@ -195,14 +249,17 @@ def report(
     """
     from spwrap.evaluation import commands
 
-    return commands.report(run_dirs, options, registry, progress)
+    with supplied(run_dirs, env_fn):
+        return commands.report(run_dirs, _options(options, keywords), registry, progress)
 
 
 def gauntlet(
     run_dir: str | Path,
-    options: Sequence[str] | dict[str, Any] = (),
+    options: Options = (),
     registry: Registry | None = None,
     progress: Any = None,
+    env_fn: Callable[..., Any] | None = None,
+    **keywords: Any,
 ) -> Any:
     """Every version of every team against fixed references (``spwrap gauntlet RUN``).
 
@@ -210,7 +267,8 @@ def gauntlet(
     """
     from spwrap.evaluation import commands
 
-    return commands.gauntlet(run_dir, options, registry, progress)
+    with supplied([run_dir], env_fn):
+        return commands.gauntlet(run_dir, _options(options, keywords), registry, progress)
 
 
 def play(
@@ -223,23 +281,28 @@ def play(
     fps: float = 10.0,
     registry: Registry | None = None,
     env: dict[str, Any] | None = None,
+    env_fn: Callable[..., Any] | None = None,
 ) -> Any:
     """Play one episode of a run, as a GIF and a trajectory plot (``spwrap play RUN --gif``);
-    ``env`` overrides the run's env parameters as ``env.KEY=VALUE`` does on the command line.
+    ``env`` overrides the run's env parameters as ``env.KEY=VALUE`` does on the command line;
+    ``env_fn`` makes the env (a GIF needs it to take ``render_mode``).
 
     See :func:`spwrap.evaluation.commands.play`.
     """
     from spwrap.evaluation import commands
 
-    return commands.play(
-        run_dir, versions, gif, trajectory, seed, deterministic, fps, registry, env
-    )
+    with supplied([run_dir], env_fn):
+        return commands.play(
+            run_dir, versions, gif, trajectory, seed, deterministic, fps, registry, env
+        )
 
 
 def export(
     run_dir: str | Path,
-    options: Sequence[str] | dict[str, Any] = (),
+    options: Options = (),
     registry: Registry | None = None,
+    env_fn: Callable[..., Any] | None = None,
+    **keywords: Any,
 ) -> Any:
     """A version's deterministic policy as an ONNX model (``spwrap export RUN team=prey``);
     needs the ``onnx`` extra. Returns the written :class:`~spwrap.policies.export.ExportedModel` list.
@@ -248,4 +311,5 @@ def export(
     """
     from spwrap.policies import export as onnx_export
 
-    return onnx_export.export(run_dir, options, registry)
+    with supplied([run_dir], env_fn):
+        return onnx_export.export(run_dir, _options(options, keywords), registry)

@@ -105,6 +105,61 @@ def parse_overrides(args: Sequence[str]) -> dict[str, Any]:
     return normalize(tree)
 
 
+def format_value(value: Any) -> str:
+    """A Python value as the ``value`` of a ``key=value`` argument that :func:`parse_value`
+    reads back (``True`` -> ``true``, ``None`` -> ``null``, lists and mappings as JSON)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, (list, tuple, dict)):
+        try:
+            return json.dumps(value)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"value {value!r} cannot be written as JSON: {exc}") from None
+    if isinstance(value, Path):
+        return str(value)
+    return str(value) if isinstance(value, str) else repr(value)
+
+
+def as_overrides(
+    values: Sequence[str] | Mapping[str, Any] = (),
+    keywords: Mapping[str, Any] | None = None,
+    leaf: Any = format_value,
+) -> list[str]:
+    """``key=value`` strings from strings, a mapping or keyword arguments (later wins): what
+    ``spwrap.api`` takes, checked as the command line's are.
+
+    A nested mapping becomes dotted keys (``{"algo": {"name": "ppo", "n_epochs": 5}}`` ->
+    ``algo.name=ppo algo.n_epochs=5``), except ``env.kwargs``, kept whole; ``leaf`` formats
+    a value.
+
+    Example:
+        >>> as_overrides(["rounds=2"], {"algo": {"name": "ppo", "learning_rate": 3e-4}})
+        ['rounds=2', 'algo.name=ppo', 'algo.learning_rate=0.0003']
+    """
+    if isinstance(values, str):
+        raise ConfigError(f"give the overrides as a list of key=value strings, not {values!r}")
+    out: list[str] = []
+
+    def add(prefix: str, tree: Mapping[Any, Any]) -> None:
+        for k, v in tree.items():
+            if not isinstance(k, str) or not k:
+                raise ConfigError(f"config keys are strings; got {k!r} under {prefix or 'top'}")
+            key = f"{prefix}.{k}" if prefix else k
+            if isinstance(v, Mapping) and v and key != "env.kwargs":
+                add(key, v)
+            else:
+                out.append(f"{key}={leaf(dict(v) if isinstance(v, Mapping) else v)}")
+
+    if isinstance(values, Mapping):
+        add("", values)
+    else:
+        out.extend(str(v) for v in values)
+    add("", dict(keywords or {}))
+    return out
+
+
 class DuplicateKeyError(yaml.YAMLError):
     """A YAML mapping holds the same key twice."""
 

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import load_file, merge
 from spwrap.env.copies import make_pack_env
+from spwrap.env.envref import apply_supplied
 from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.trust import no_imports_from
@@ -104,7 +105,7 @@ def open_run_config(
         from spwrap.plugins.registry import get_registry
 
         registry = get_registry()
-    return resolve(tree, registry)
+    return apply_supplied(resolve(tree, registry))  # an env_fn given to spwrap.api for it
 
 
 def run_teams(cfg: ResolvedConfig, params: Any = None) -> dict[str, list[str]]:

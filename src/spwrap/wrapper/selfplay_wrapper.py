@@ -27,7 +27,7 @@ import numpy as np
 from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import normalize
 from spwrap.env.copies import make_pack_env, team_space
-from spwrap.env.envref import env_ref
+from spwrap.env import envref
 from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.plugins.registry import Registry, get_registry
@@ -64,9 +64,11 @@ class SelfPlayWrapper:
     """Self-play over a PettingZoo ParallelEnv for a training loop of your own.
 
     Args:
-        env_fn: makes one env: a module-level function named ``parallel_env`` or ``env``, a
-            ``ParallelEnv`` subclass, or ``functools.partial`` of one with keyword
-            arguments (the run records it by name; see :mod:`spwrap.env.envref`).
+        env_fn: any callable that returns a new ``ParallelEnv`` (a lambda, a function,
+            ``functools.partial``, a class); it makes every env of this wrapper. The run
+            records its name when it has one another process can import (a module-level
+            function, see :mod:`spwrap.env.envref`); else ``env.unnamed`` says why, with an
+            :class:`~spwrap.env.envref.UnnamedEnvWarning`.
         teams: team -> agent ids or glob patterns (``{"prey": "agent_*"}``); the order is
             the order the teams take turns in.
         sampler: the opponent sampler's name (``spwrap plugins`` lists them).
@@ -80,7 +82,7 @@ class SelfPlayWrapper:
         registry: the plugins (the process-wide registry by default).
 
     Raises:
-        ConfigError: ``env_fn`` cannot be recorded, or a setting is invalid.
+        ConfigError: ``env_fn`` is not callable, or a setting is invalid.
         RunStateError: ``run_dir`` already holds a run.
     """
 
@@ -100,7 +102,7 @@ class SelfPlayWrapper:
         if not teams:
             raise ConfigError("teams needs at least two teams: {team: agent patterns}")
         tree = {
-            "env": env_ref(env_fn).config(),
+            "env": envref.record(env_fn).config(),
             "teams": {t: {"agents": _patterns(t, p)} for t, p in teams.items()},
             "team_order": list(teams),
             "sampler": {"name": sampler, **dict(sampler_params or {})},
@@ -111,13 +113,24 @@ class SelfPlayWrapper:
             "run_dir": str(run_dir),
         }
         cfg = resolve(normalize(tree), registry or get_registry())
-        self._setup(cfg)
+        self._setup(envref.with_factory(cfg, env_fn))
         self._create()
 
     @classmethod
-    def open(cls, run_dir: str | Path, registry: Registry | None = None) -> SelfPlayWrapper:
+    def open(
+        cls,
+        run_dir: str | Path,
+        registry: Registry | None = None,
+        env_fn: Callable[..., Any] | None = None,
+    ) -> SelfPlayWrapper:
         """Reopen a run a wrapper made, to train it further: the archive, the samplers'
         state and the episode log continue where they were.
+
+        Args:
+            run_dir: the run directory.
+            registry: the plugins (the process-wide registry by default).
+            env_fn: the env factory (needed when the run recorded none, ``env.unnamed`` in
+                its ``config.yaml``; else its recorded ``env.module`` is used).
 
         Raises:
             RunStateError: ``run_dir`` is not a run, is in use, or was made by ``spwrap run``
@@ -125,8 +138,10 @@ class SelfPlayWrapper:
         """
         run_dir = Path(run_dir)
         self = cls.__new__(cls)
-        self._setup(load_wrapper_config(run_dir, registry or get_registry()))
+        cfg = load_wrapper_config(run_dir, registry or get_registry())
+        self._setup(envref.with_factory(cfg, env_fn))
         self.lock.acquire()
+        envref.supply(run_dir, getattr(self.cfg.env.item, "env_fn", None))  # for what it opens
         try:
             self.store = RunStore(run_dir / "run.db")
             check_identity(self.store, self.cfg)
@@ -177,15 +192,16 @@ class SelfPlayWrapper:
         except OSError as exc:
             raise RunStateError(f"cannot create run directory {d}: {exc.strerror}") from None
         self.lock.acquire()
+        envref.supply(d, getattr(self.cfg.env.item, "env_fn", None))  # for what it opens
         try:
             self.store = create_store(self.cfg)
             self.archive = Archive(d, self.store, cache_size=self.cfg.raw.opponent_cache)
         except BaseException:
-            self.lock.release()
+            self.close()
             raise
 
     def make_env(self, render_mode: str | None = None) -> Any:
-        """A new env, made as every spwrap command that opens this run makes it."""
+        """A new env, made by the wrapper's ``env_fn``."""
         return make_pack_env(self.cfg.env.item, self.cfg.env.params, render_mode)
 
     def _check_team(self, team: str) -> str:
@@ -418,6 +434,8 @@ class SelfPlayWrapper:
                 for t in self._teams.values():
                     t.venv.close()
                 self.store.close()
+        if self.lock.held:
+            envref.withdraw(self.run_dir)
         self.lock.release()
 
     def __enter__(self) -> SelfPlayWrapper:

@@ -2,26 +2,26 @@
 
 ``env.module`` names a module (``mpe2.simple_tag_v4``), whose ``parallel_env`` function is
 called, or ``module:attr`` (``my_pkg.envs:PursuitEnv``) where ``attr`` is a ParallelEnv
-subclass or a function named ``parallel_env`` or ``env``; nothing else is ever called. The
+subclass, a function named ``parallel_env`` or ``env``, or a function of any name defined at
+the top level of a module of your own (``myenvs:make_env``; not of the standard library or an
+installed package: :mod:`spwrap.env.envref` has the rule); nothing else is ever called. The
 factory gets ``env.kwargs`` and must return a PettingZoo ParallelEnv. Teams come from the config: ``teams.<team>=PATTERNS``.
 The winner is the ``winner`` key of the env's final infos if it sets one, else the team with
 the higher mean return.
 
 This is also how a run records an env made in Python: ``SelfPlayWrapper(env_fn, ...)`` and
 ``spwrap.api.run(..., env_fn=...)`` write ``env_fn`` as ``env.module=MODULE:NAME`` and
-``env.kwargs`` (:mod:`spwrap.env.envref`), and accept only the factories this contract calls.
+``env.kwargs`` (:mod:`spwrap.env.envref`) when it has such a name, else ``env.unnamed``.
 """
 
 from __future__ import annotations
 
-import importlib
-import inspect
-from collections.abc import Callable
 from typing import Any
 
 from pettingzoo import ParallelEnv
 from pydantic import Field
 
+from spwrap.env import envref
 from spwrap.env.envref import FACTORY_NAMES as ENVREF_FACTORY_NAMES
 from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError
@@ -35,62 +35,31 @@ class PettingZooParams(PluginParams):
 
     module: str = Field(
         "",
-        description="module (its parallel_env function) or module:attr, "
-        "attr a ParallelEnv subclass or a function named parallel_env or env",
+        description="module (its parallel_env function) or module:attr, attr a ParallelEnv "
+        "subclass, a function named parallel_env or env, or a function of a module of your own",
     )
     kwargs: dict[str, Any] = Field(default_factory=dict, description="arguments of the factory")
+    unnamed: str = Field(
+        "",
+        description="set when the run was made with an env_fn that has no importable name "
+        "(a lambda, a function of a script run by path): why; the evaluation commands then "
+        "need env_fn= (spwrap.api) or env.module=",
+    )
 
 
-#: Function names accepted as env factories (PettingZoo's conventions); one list with the
-#: one :mod:`spwrap.env.envref` records an ``env_fn`` by.
+#: Function names accepted as env factories anywhere (PettingZoo's conventions); one list
+#: with the one :mod:`spwrap.env.envref` records an ``env_fn`` by.
 FACTORY_NAMES = ENVREF_FACTORY_NAMES
 
-
-def resolve_factory(spec: str) -> Callable[..., Any]:
-    """The env factory ``spec`` names, checked against the contract before anything is called.
-
-    ``spec`` is ``module`` (its ``parallel_env`` function) or ``module:attr`` where ``attr`` is
-    a :class:`pettingzoo.ParallelEnv` subclass or a function named ``parallel_env`` or
-    ``env``. Anything else (``os:system``, ``builtins:eval``) is refused: a run's config is
-    data, and the only code it may lead to is an env module's constructor.
-    """
-    modname, sep, attr = spec.partition(":")
-    if not modname or (sep and not attr) or not all(p.isidentifier() for p in modname.split(".")):
-        raise ConfigError(
-            f"env.module={spec!r} is not a module path: give MODULE or "
-            f"MODULE:ATTR (for example mpe2.simple_tag_v4)"
-        )
-    if sep and not attr.isidentifier():
-        raise ConfigError(
-            f"env.module={spec!r}: {attr!r} is not a name in {modname}; give a "
-            f"ParallelEnv subclass or a function named parallel_env or env"
-        )
-    try:
-        module = importlib.import_module(modname)
-    except ImportError as exc:
-        raise ConfigError(f"env.module={spec!r} cannot be imported: {exc}") from None
-    name = attr or "parallel_env"
-    factory = getattr(module, name, None)
-    if factory is None:
-        raise ConfigError(
-            f"env.module={spec!r}: {modname} has no {name!r}; give "
-            f"{modname}:ATTR with a ParallelEnv subclass or a function named "
-            f"parallel_env or env"
-        )
-    if isinstance(factory, type):
-        if issubclass(factory, ParallelEnv):
-            return factory
-    elif inspect.isfunction(factory) and name in FACTORY_NAMES:
-        return factory  # a Python function (never a builtin such as os.system)
-    raise ConfigError(
-        f"env.module={spec!r}: {modname}.{name} is not an env factory; spwrap "
-        f"calls only a pettingzoo.ParallelEnv subclass or a function named "
-        f"parallel_env or env"
-    )
+#: ``module`` or ``module:attr`` -> the factory, refused unless :mod:`spwrap.env.envref`'s
+#: rule allows it (``os:system``, ``builtins:eval``, ``subprocess:run`` never are).
+resolve_factory = envref.resolve_factory
 
 
 def make_parallel_env(params: PettingZooParams, render_mode: str | None = None) -> ParallelEnv:
     """Import ``params.module`` and call its env factory with ``params.kwargs``."""
+    if not params.module and params.unnamed:
+        raise ConfigError(envref.unnamed_message(params.unnamed))
     if not params.module:
         raise ConfigError(
             "env=pettingzoo needs env.module=MODULE (for example env.module=mpe2.simple_tag_v4)"
@@ -105,11 +74,7 @@ def make_parallel_env(params: PettingZooParams, render_mode: str | None = None) 
         raise ConfigError(
             f"env.kwargs {params.kwargs} rejected by {params.module}: {exc}"
         ) from None
-    if not isinstance(env, ParallelEnv) and not hasattr(env, "possible_agents"):
-        raise ConfigError(
-            f"{params.module} returned {type(env).__name__}, not a PettingZoo ParallelEnv"
-        )
-    return env
+    return envref.checked_env(env, params.module)
 
 
 class PettingZooPack(EnvPack):
