@@ -19,7 +19,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from spwrap.config.schema import ResolvedConfig, load_config, resolve
-from spwrap.config.tree import as_overrides, format_value, load_file, merge, normalize, parse_overrides
+from spwrap.config.tree import (
+    as_overrides,
+    format_value,
+    load_file,
+    merge,
+    normalize,
+    parse_overrides,
+)
 from spwrap.env.envref import record, supplied, with_factory
 from spwrap.errors import ConfigError
 from spwrap.plugins.registry import Registry, get_registry
@@ -67,8 +74,7 @@ def run(
     if isinstance(overrides, ResolvedConfig):
         if env_fn is not None or teams is not None or options:
             raise ConfigError(
-                "give env_fn, teams and config keys with key=value overrides, not a "
-                "resolved config"
+                "give env_fn, teams and config keys with key=value overrides, not a resolved config"
             )
         return launch.train(overrides, reporter)
     args = as_overrides(overrides, options)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sqlite3
 import subprocess
 import sys
@@ -219,42 +220,18 @@ def test_runs_of_the_wrapper_and_of_the_trainer_do_not_mix(tmp_path):
         SelfPlayWrapper.open(trained)
 
 
-def env_factory():  # a name the pettingzoo pack would never call
-    return ENV_FN()
-
-
-def test_env_fn_that_a_run_cannot_name_is_refused_before_anything_is_written(tmp_path):
-    def parallel_env():
-        return ENV_FN()
-
-    cases = {
-        "lambda": (lambda: ENV_FN(), "is a lambda"),
-        "nested": (parallel_env, "inside a function"),
-        "name": (env_factory, "not named parallel_env or env"),
-        "positional": (partial(SIMPLE_TAG.parallel_env, 1), "positional"),
-        "kwargs": (partial(SIMPLE_TAG.parallel_env, max_cycles=(25,)), "change when written"),
-        "builtin": (print, "not a function or a class"),
-    }
-    for name, (fn, why) in cases.items():
-        with pytest.raises(ConfigError, match=why):
-            SelfPlayWrapper(fn, TEAMS, run_dir=tmp_path / name)
-        assert not (tmp_path / name).exists()
-    with pytest.raises(ConfigError, match="is a lambda"):
-        api.run([f"run_dir={tmp_path / 'api'}"], env_fn=lambda: ENV_FN(), teams=TEAMS)
-
-
 SCRIPT = """
 from spwrap_mpe.simple_tag import simple_tag
 from stable_baselines3 import PPO
 from spwrap import SelfPlayWrapper
 
 
-def parallel_env(**kwargs):
+def make_env(render_mode=None):
     return simple_tag().parallel_env(num_obstacles=0, max_cycles=10, continuous_actions=True)
 
 
 if __name__ == "__main__":
-    with SelfPlayWrapper(parallel_env, {"predator": "adversary_*", "prey": "agent_*"},
+    with SelfPlayWrapper(make_env, {"predator": "adversary_*", "prey": "agent_*"},
                          run_dir="run", n_envs=1) as sp:
         for team in ("predator", "prey"):
             sp.add_version(team, PPO("MlpPolicy", sp.vec_env(team), n_steps=8))
@@ -262,27 +239,32 @@ if __name__ == "__main__":
 
 
 @pytest.mark.slow
-def test_an_env_fn_of_the_script_is_recorded_when_run_as_a_module(tmp_path):
+def test_a_factory_of_the_script_trains_by_path_and_is_recorded_as_a_module(tmp_path):
     (tmp_path / "train.py").write_text(SCRIPT)
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    spwrap = [sys.executable, "-m", "spwrap.cli", "play", "run"]
     by_path = subprocess.run(
         [sys.executable, "train.py"], cwd=tmp_path, capture_output=True, text=True, env=env
     )
-    assert by_path.returncode == 1 and not (tmp_path / "run").exists()
-    assert "python -m MODULE" in by_path.stderr.splitlines()[-1]
+    assert by_path.returncode == 0, by_path.stderr
+    assert "UnnamedEnvWarning" in by_path.stderr and "python -m MODULE" in by_path.stderr
+    assert (
+        "unnamed: env_fn 'make_env' is defined in train.py"
+        in (tmp_path / "run" / "config.yaml").read_text()
+    )
+    refused = subprocess.run(spwrap, cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert refused.returncode == 1
+    line = refused.stderr.strip()
+    assert "\n" not in line and "env_fn=" in line and "env.module=MODULE:NAME" in line
+    shutil.rmtree(tmp_path / "run")
     as_module = subprocess.run(
         [sys.executable, "-m", "train"], cwd=tmp_path, capture_output=True, text=True, env=env
     )
     assert as_module.returncode == 0, as_module.stderr
-    assert "module: train:parallel_env" in (tmp_path / "run" / "config.yaml").read_text()
-    play = subprocess.run(  # another process rebuilds the env by name
-        [sys.executable, "-m", "spwrap.cli", "play", "run"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        env=env,
-    )
-    assert play.returncode == 0, play.stderr
+    assert "UnnamedEnvWarning" not in as_module.stderr
+    assert "module: train:make_env" in (tmp_path / "run" / "config.yaml").read_text()
+    play = subprocess.run(spwrap, cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert play.returncode == 0, play.stderr  # another process rebuilds the env by name
     assert "after 10 steps" in " ".join(play.stdout.split())
 
 

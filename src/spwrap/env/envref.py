@@ -303,7 +303,9 @@ def env_ref(env_fn: Callable[..., Any]) -> EnvRef:
             return EnvRef(f"{modname}:{attr}", kwargs)
     if not inspect.isfunction(fn):
         what = fn.__qualname__ if isinstance(fn, type) else repr(fn)
-        return EnvRef("", unnamed=f"env_fn {what} is not a Python function or a ParallelEnv subclass")
+        return EnvRef(
+            "", unnamed=f"env_fn {what} is not a Python function or a ParallelEnv subclass"
+        )
     ref, why = _own_place(fn)
     return EnvRef(ref, kwargs) if ref else EnvRef("", unnamed=why)
 
