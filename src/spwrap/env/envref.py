@@ -292,7 +292,7 @@ def env_ref(env_fn: Callable[..., Any]) -> EnvRef:
         )
     fn, kwargs, args = _unwrap(env_fn)
     if args:
-        return EnvRef("", unnamed=f"env_fn is functools.partial with positional arguments")
+        return EnvRef("", unnamed="env_fn is functools.partial with positional arguments")
     bad = _recordable(kwargs)
     if bad:
         return EnvRef("", unnamed=bad)

@@ -26,8 +26,8 @@ import numpy as np
 
 from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import normalize
-from spwrap.env.copies import make_pack_env, team_space
 from spwrap.env import envref
+from spwrap.env.copies import make_pack_env, team_space
 from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
 from spwrap.plugins.registry import Registry, get_registry
