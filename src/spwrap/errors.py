@@ -65,8 +65,9 @@ def unknown_name_message(kind: str, name: str, choices: Iterable[str]) -> str:
     ordered = nearest(name, choices)
     if not ordered:
         return f"unknown {kind} {name!r}: none are registered"
-    close = difflib.get_close_matches(name, ordered, n=1, cutoff=0.5)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    by_lower = {c.lower(): c for c in ordered}
+    close = difflib.get_close_matches(name.lower(), list(by_lower), n=1, cutoff=0.5)
+    hint = f" (did you mean {by_lower[close[0]]!r}?)" if close else ""
     return f"unknown {kind} {name!r}{hint}; available: {', '.join(ordered)}"
 
 

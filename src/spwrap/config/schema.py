@@ -262,11 +262,28 @@ def _choose(
     if not isinstance(name, str) or not name:
         raise _needs_name(key, PLUGIN_KINDS[key.split(".")[-1]], catalog, name)
     values = {k: v for k, v in section.items() if k != "name"}
+    name = canonical_name(catalog, name)
     try:
         item = catalog.get(name)
     except PluginError as exc:
-        raise ConfigError(f"{key}: {exc}") from None
+        msg = f"{key}: {exc}"
+        if key == "env" and ("." in name or ":" in name) and "pettingzoo" in catalog:
+            msg += (
+                f"; for an importable ParallelEnv give env=pettingzoo env.module={name} "
+                f"teams.<team>=PATTERNS"
+            )
+        raise ConfigError(msg) from None
     return PluginChoice(name, validate_model(item.Params, values, key, sources, name), item)
+
+
+def canonical_name(catalog: Catalog[Any], name: str) -> str:
+    """``name`` as registered: ``PPO`` is ``ppo`` when one registered name matches it with
+    case and ``-``/``_`` ignored (else ``name``, for the catalog to refuse)."""
+    if name in catalog:
+        return name
+    fold = name.lower().replace("-", "_")
+    same = [n for n in catalog.names() if n.lower().replace("-", "_") == fold]
+    return same[0] if len(same) == 1 else name
 
 
 def _check_empty(raw: Mapping[str, Any], catalogs: Mapping[str, Any]) -> None:
@@ -369,7 +386,7 @@ def resolve(
         if tc.algo is None:
             continue
         section = dict(tc.algo)
-        if section.get("name", algo.name) == algo.name:
+        if canonical_name(registry.backends, section.get("name", algo.name)) == algo.name:
             section = {**cfg.algo, **section, "name": algo.name}
         team_algos[team] = _choose(registry.backends, section, f"teams.{team}.algo", sources)
     if cfg.run_dir:

@@ -12,10 +12,56 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from spwrap.errors import ConfigError, nearest
+from spwrap.errors import ConfigError
 
 #: What each plugin section names, for the messages.
 PLUGIN_KINDS = {"env": "pack", "sampler": "sampler", "algo": "backend"}
+
+
+#: SB3's names for what spwrap calls otherwise (``model.learn(total_timesteps)``, a
+#: ``make_vec_env(env_kwargs=...)``, ``PPO(policy_kwargs=...)``): the key a user means.
+SB3_RENAMES = {
+    "total_timesteps": "steps_per_round",
+    "timesteps": "steps_per_round",
+    "n_timesteps": "steps_per_round",
+    "env_kwargs": "env.KEY",
+    "policy_kwargs": "algo.net_arch",
+    "num_envs": "n_envs",
+}
+#: SB3's PPO and SAC hyperparameters that spwrap's backends take as ``algo.<name>``.
+SB3_HYPERPARAMETERS = frozenset(
+    "learning_rate n_steps batch_size n_epochs gamma gae_lambda clip_range ent_coef vf_coef "
+    "max_grad_norm buffer_size tau learning_starts train_freq gradient_steps device "
+    "net_arch activation".split()
+)
+#: SB3 arguments spwrap's backends do not take (said so, rather than "unknown").
+SB3_UNSUPPORTED = frozenset(
+    "clip_range_vf normalize_advantage use_sde sde_sample_freq target_kl stats_window_size "
+    "target_update_interval target_entropy use_sde_at_warmup optimize_memory_usage "
+    "action_noise replay_buffer_class replay_buffer_kwargs rollout_buffer_class "
+    "rollout_buffer_kwargs tensorboard_log verbose policy".split()
+)
+
+
+def sb3_hint(key: str, prefix: str) -> str:
+    """``": did you mean steps_per_round? ..."`` when ``key`` (under section ``prefix``) is
+    SB3's name of a spwrap key, else ``""``."""
+    if key in SB3_RENAMES and (not prefix or key == "total_timesteps"):
+        new = SB3_RENAMES[key]
+        why = {
+            "steps_per_round": " (SB3's learn(total_timesteps): here each team trains "
+            "steps_per_round env steps a round, for rounds rounds)",
+            "env.KEY": " (the env pack's parameters, e.g. env.max_cycles=50)",
+            "algo.net_arch": " (and algo.activation: the policy's layers and activation)",
+        }.get(new, "")
+        return f" (an SB3 name): did you mean {new}?{why}"
+    like = difflib.get_close_matches(key, sorted(SB3_HYPERPARAMETERS), n=1, cutoff=0.8)
+    if not prefix and like:
+        what = "an SB3 hyperparameter" if like[0] == key else f"like SB3's {like[0]}"
+        return f" ({what}): did you mean algo.{like[0]}? (hyperparameters are set under algo.)"
+    if prefix in ("", "algo") and key in SB3_UNSUPPORTED:
+        return " (an SB3 argument spwrap's backends do not take);"
+    return ""
 
 
 def _model_keys(model: type[BaseModel]) -> list[str]:
@@ -23,6 +69,18 @@ def _model_keys(model: type[BaseModel]) -> list[str]:
 
 
 Sources = Sequence[tuple[str, Mapping[str, Any]]]
+
+
+def nearest_keys(key: str, valid: Sequence[str], n: int = 5) -> list[str]:
+    """The ``n`` valid keys most like ``key`` (difflib's ratio, case ignored), nearest first.
+
+    Example:
+        >>> nearest_keys("lerning_rate", ["gamma", "learning_rate", "n_steps"], n=2)
+        ['learning_rate', 'n_steps']
+    """
+    by_lower = {v.lower(): v for v in valid}
+    close = difflib.get_close_matches(key.lower(), list(by_lower), n=n, cutoff=0.0)
+    return [by_lower[c] for c in close]
 
 
 def _lookup(tree: Any, parts: Sequence[str]) -> Any:
@@ -95,11 +153,14 @@ def _format_error(
         if prefix and len(loc) == 1 and "name" not in valid:
             valid = ["name", *valid]
         base = ".".join([prefix, *loc[:-1]] if prefix else loc[:-1])
-        near = [f"{base}.{v}" if base else v for v in nearest(loc[-1], valid)]
+        near = [f"{base}.{v}" if base else v for v in nearest_keys(loc[-1], valid)]
         close = difflib.get_close_matches(loc[-1], valid, n=1, cutoff=0.5)
         hint = f"; did you mean {base + '.' if base else ''}{close[0]}?" if close else ";"
-        shown = ", ".join(near[:8]) + (", ..." if len(near) > 8 else "")
-        return f"unknown config key {key!r}{note}{hint} valid keys here: {shown}"
+        sb3 = sb3_hint(loc[-1], prefix) if len(loc) == 1 else ""
+        if sb3 and not sb3.endswith(";"):
+            return f"unknown config key {key!r}{note}{sb3}"
+        hint = sb3 or hint
+        return f"unknown config key {key!r}{note}{hint} nearest valid keys here: {', '.join(near)}"
     value = err.get("input")
     expected = ""
     fld = model.model_fields.get(loc[0]) if loc else None
