@@ -103,6 +103,8 @@ def _print_summary(summary: dict[str, Any]) -> None:
             f"mean episode length {ln}",
             highlight=False,
         )
+    for team, path in summary.get("export", {}).items():
+        out.print(f"  {team}: exported {path}", markup=False, highlight=False)
 
 
 @app.command(context_settings={"ignore_unknown_options": True})

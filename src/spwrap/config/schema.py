@@ -191,6 +191,12 @@ class RunConfig(BaseModel):
         "or Ray's CPUs / ray.num_cpus_per_task)",
     )
     ray: RayConfig = Field(default_factory=RayConfig, description="executor=ray settings")
+    export: Literal["onnx", None] = Field(
+        None,
+        description="when the run ends (also a resumed one): onnx writes each team's last "
+        "version as RUN/export/<version>.onnx, as spwrap export RUN does (needs the onnx "
+        "extra), and lists the files in the run's summary; null: none",
+    )
 
 
 def split_section(section: Mapping[str, Any], key: str) -> tuple[str, dict[str, Any]]:
@@ -441,6 +447,7 @@ RESUMABLE_KEYS = (
     "ray",
     "eval_every",
     "eval_episodes",
+    "export",
 )
 
 

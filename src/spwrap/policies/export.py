@@ -89,6 +89,15 @@ class ExportedModel:
         }[self.dist]
 
 
+def require_onnx(what: str = "spwrap export") -> None:
+    """Raise :class:`ExportError` (one line, naming ``what`` needs it) unless the ``onnx``
+    package is installed."""
+    try:
+        _onnx()
+    except ExportError:
+        raise ExportError(f"{what} needs the onnx package: pip install 'spwrap[onnx]'") from None
+
+
 def _onnx() -> Any:
     try:
         import onnx

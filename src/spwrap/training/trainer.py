@@ -99,6 +99,12 @@ class Trainer(RunParts):
             check_workers_resolve(cfg)  # before the run directory is touched
         if cfg.raw.eval_every is not None:
             check_workers_resolve(cfg, "eval_every: the gauntlet opens the run as evaluation does")
+        if cfg.raw.export == "onnx":
+            from spwrap.policies.export import require_onnx
+
+            require_onnx(
+                "export=onnx"
+            )  # before the run directory is touched, not after the training
         self.dir = RunDirectory(cfg, resume)
         self.store = self.dir.open()  # takes the lock
         self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)
@@ -261,7 +267,13 @@ class Trainer(RunParts):
             finally:
                 self.reporter.stop()
                 self.close()
-        return self.summary(time.time() - t0)
+        summary = self.summary(time.time() - t0)
+        if self.raw.export == "onnx":  # the run is complete: each team's last version
+            from spwrap.policies.export import export
+
+            written = export(self.run_dir)  # opened as spwrap export opens it
+            summary["export"] = {m.team: str(m.path) for m in written}
+        return summary
 
     def _task(self, seq: int, rnd: int, team: str, pop: int, in_process: bool) -> PhaseTask:
         name = f"{team}-p{pop}"
