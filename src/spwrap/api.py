@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING, Any
 from spwrap.config.schema import ResolvedConfig, load_config, resolve
 from spwrap.config.tree import (
     as_overrides,
-    format_value,
     load_file,
     merge,
     normalize,
@@ -162,25 +161,17 @@ def sweep(
     Every run is a normal run directory under the sweep's folder; finished runs are skipped,
     interrupted ones resumed. A failed run does not raise: it is in the result's ``failed``.
     See :func:`spwrap.sweep.driver.run_sweep` and ``docs/scale.md``. ``args`` may be a
-    mapping and keys may be keyword arguments; a list value is an axis of the grid
-    (``seed=[0, 1, 2]`` is ``seed=0,1,2``).
+    mapping and keys may be keyword arguments; ``grid={"seed": [0, 1, 2]}`` gives the axes
+    (as a sweep file's ``grid:`` does; ``seed=0,1,2`` as a string is one too).
 
     Example:
-        >>> res = sweep(env="toy", seed=[0, 1], rounds=2, sweep_dir="/tmp/s")  # doctest: +SKIP
+        >>> res = sweep(env="toy", rounds=2, grid={"seed": [0, 1]}, sweep_dir="/tmp/s")  # doctest: +SKIP
         >>> [(r.name, r.status) for r in res.rows]  # doctest: +SKIP
     """
     from spwrap.sweep import driver as sweeps
+    from spwrap.sweep.plan import as_sweep_args
 
-    args = as_overrides(args, options, leaf=_grid_value)
-    return sweeps.sweep(args, config_file, display, registry, progress)
-
-
-def _grid_value(value: Any) -> str:
-    """A sweep's value: a list is the grid's values (commas; a value with one quoted)."""
-    if not isinstance(value, (list, tuple)):
-        return format_value(value)
-    texts = [format_value(v) for v in value]
-    return ",".join(f"'{t}'" if "," in t and t[:1] not in "[{" else t for t in texts)
+    return sweeps.sweep(as_sweep_args(args, options), config_file, display, registry, progress)
 
 
 def plugins(registry: Registry | None = None) -> dict[str, list[dict[str, str]]]:

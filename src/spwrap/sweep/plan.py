@@ -21,7 +21,9 @@ from typing import Any
 
 from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import (
+    as_overrides,
     flatten,
+    format_value,
     load_file,
     merge,
     normalize,
@@ -139,6 +141,38 @@ def read_sweep_file(
     for key in [k for k in base if k in SETTING_KEYS]:
         settings.setdefault(key, base.pop(key))
     return base, _flat_grid(grid, f"sweep file {path}"), settings
+
+
+def as_sweep_args(
+    values: Sequence[str] | Mapping[str, Any], keywords: Mapping[str, Any]
+) -> list[str]:
+    """``spwrap sweep`` arguments from strings, a mapping and keyword arguments (what
+    :func:`spwrap.api.sweep` takes): ``grid`` maps keys to the values of an axis, every other
+    value is one value (a list is a list, as ``algo.net_arch=[64,64]``).
+
+    Example:
+        >>> as_sweep_args([], {"rounds": 2, "grid": {"seed": [0, 1], "sampler": ["a,b", "c"]}})
+        ['rounds=2', 'seed=0,1', "sampler='a,b',c"]
+    """
+    keywords = dict(keywords)
+    grid = keywords.pop("grid", None)
+    if isinstance(values, Mapping) and "grid" in values:
+        values = dict(values)
+        grid = {**values.pop("grid"), **(grid or {})}
+    out = as_overrides(values, keywords)
+    if grid is None:
+        return out
+    if not isinstance(grid, Mapping):
+        raise ConfigError("grid maps keys to lists of values, e.g. grid={'seed': [0, 1]}")
+    for key, axis in _flat_grid(grid, "grid").items():
+        texts = [format_value(v) for v in axis]
+        if len(texts) == 1:
+            out.append(f"{key}={texts[0]}")
+            continue
+        out.append(
+            f"{key}=" + ",".join(f"'{t}'" if "," in t and t[:1] not in "[{" else t for t in texts)
+        )
+    return out
 
 
 def parse_args(args: Sequence[str]) -> CommandLine:
