@@ -144,8 +144,10 @@ def env_factory(module: str, **kwargs):
         data["env"] = {
             "name": "pettingzoo",
             "module": module,
-            "kwargs": {k: v.format(tmp=tmp) for k, v in kwargs.items()},
+            "kwargs": {k: v.format(tmp=tmp) for k, v in kwargs.items() if k != "unnamed"},
         }
+        if "unnamed" in kwargs:
+            data["env"]["unnamed"] = kwargs["unnamed"]
         data["teams"] = {
             "predator": {"agents": ["predator_*"], "algo": None},
             "prey": {"agents": ["prey_*"], "algo": None},
@@ -285,6 +287,31 @@ CASES = [
         ["run", "env=pettingzoo", "env.module=os:system", "teams.a=x", NEW],
         "not an env factory",
     ),
+    (
+        "subprocess-run-factory",
+        nothing,
+        ["run", "env=pettingzoo", "env.module=subprocess:run", "teams.a=x", NEW],
+        "standard library",
+    ),
+    (
+        "sb3-total-timesteps",
+        nothing,
+        ["run", "env=toy", "total_timesteps=100", NEW],
+        "steps_per_round",
+    ),
+    (
+        "sb3-learning-rate",
+        nothing,
+        ["run", "env=toy", "learning_rate=1e-3", NEW],
+        "algo.learning_rate",
+    ),
+    (
+        "module-path-as-env",
+        nothing,
+        ["run", "env=mpe2.simple_tag_v3", NEW],
+        "env=pettingzoo env.module=",
+    ),
+    ("export-unknown-format", nothing, ["run", "env=toy", "export=tflite", NEW], "export"),
     (
         "factory-not-importable",
         nothing,
@@ -430,6 +457,18 @@ CASES = [
         env_factory("os:system", command="touch {tmp}/pwned"),
         ["tournament", R],
         "not an env factory",
+    ),
+    (
+        "tournament-shutil-rmtree",
+        env_factory("shutil:rmtree", path="{tmp}"),
+        ["tournament", R],
+        "not an env factory",
+    ),
+    (
+        "tournament-unnamed-factory",
+        env_factory("", unnamed="env_fn is a lambda of train"),
+        ["tournament", R],
+        "env_fn=",
     ),
     (
         "tournament-config-invalid",

@@ -30,6 +30,7 @@ from spwrap.env.envref import record, supplied, with_factory
 from spwrap.errors import ConfigError
 from spwrap.plugins.registry import Registry, get_registry
 from spwrap.training import launch
+from spwrap.training.schedule import uses_workers
 
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
     from spwrap.training.trainer import Reporter
@@ -81,6 +82,13 @@ def run(
         cfg = _load_with_env(args, config_file, registry, env_fn, teams)
     else:
         cfg = load_config(args, config_file, registry)
+    unnamed = getattr(cfg.env.params, "unnamed", "") if env_fn is not None else ""
+    if unnamed and uses_workers(cfg.raw, cfg.population_size):
+        raise ConfigError(
+            f"executor={cfg.raw.executor}: the learners train in other processes, which "
+            f"cannot rebuild this env_fn ({unnamed}); train with executor=null, or give "
+            f"env_fn a name they can import (a function of a module of your own)"
+        )
     with supplied([cfg.run_dir], env_fn):  # what the run opens itself (its evaluations)
         return launch.train(with_factory(cfg, env_fn), reporter)
 

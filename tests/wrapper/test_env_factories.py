@@ -216,3 +216,17 @@ def test_readme_library_snippet_runs(tmp_path, monkeypatch):
         exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
     assert (tmp_path / "runs" / "lambda" / "run.db").is_file()
     assert (tmp_path / "runs" / "local" / "run.db").is_file()
+
+
+def test_a_factory_without_a_name_is_refused_for_workers_before_anything_is_written(tmp_path):
+    run = tmp_path / "workers"
+    with pytest.warns(UnnamedEnvWarning), pytest.raises(ConfigError, match="cannot rebuild"):
+        api.run(
+            env_fn=lambda: SIMPLE_TAG.parallel_env(),
+            teams=TEAMS,
+            executor="local",
+            population_size=2,
+            max_parallel=2,
+            run_dir=str(run),
+        )
+    assert not run.exists()
