@@ -102,9 +102,7 @@ class Trainer(RunParts):
         if cfg.raw.export == "onnx":
             from spwrap.policies.export import require_onnx
 
-            require_onnx(
-                "export=onnx"
-            )  # before the run directory is touched, not after the training
+            require_onnx("export=onnx")  # before the run directory is touched
         self.dir = RunDirectory(cfg, resume)
         self.store = self.dir.open()  # takes the lock
         self.archive = Archive(self.run_dir, self.store, cache_size=self.raw.opponent_cache)
