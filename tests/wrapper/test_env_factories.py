@@ -230,3 +230,21 @@ def test_a_factory_without_a_name_is_refused_for_workers_before_anything_is_writ
             run_dir=str(run),
         )
     assert not run.exists()
+
+
+def test_a_script_run_as_a_module_records_its_factory_and_by_path_says_why(tmp_path):
+    import subprocess
+
+    (tmp_path / "train.py").write_text(
+        "from spwrap.env.envref import env_ref\n\n\ndef make_env():\n    pass\n\n\n"
+        'if __name__ == "__main__":\n    ref = env_ref(make_env)\n'
+        "    print(ref.module or ref.unnamed)\n"
+    )
+    out = {
+        how: subprocess.run(
+            [sys.executable, *args], cwd=tmp_path, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        for how, args in {"module": ["-m", "train"], "path": ["train.py"]}.items()
+    }
+    assert out["module"] == "train:make_env"
+    assert "train.py run by path" in out["path"] and "python -m MODULE" in out["path"]

@@ -130,9 +130,13 @@ def own_module_problem(modname: str, origin: str | None) -> str | None:
     return None
 
 
-def factory_problem(modname: str, attr: str, obj: Any, origin: str | None) -> str | None:
+def factory_problem(
+    modname: str, attr: str, obj: Any, origin: str | None, running_as: str | None = None
+) -> str | None:
     """Why ``modname:attr`` (the object ``obj``, its module's file ``origin``) may not be
-    called as an env factory, or ``None`` when it may (the two rules of :mod:`.envref`)."""
+    called as an env factory, or ``None`` when it may (the two rules of :mod:`.envref`).
+    ``running_as`` is the module's name in this process when it differs (``__main__`` for
+    the script run as ``python -m modname``)."""
     if isinstance(obj, type):
         if issubclass(obj, ParallelEnv):
             return None
@@ -141,7 +145,7 @@ def factory_problem(modname: str, attr: str, obj: Any, origin: str | None) -> st
         return f"{modname}.{attr} is not a Python function or a ParallelEnv subclass"
     if attr in FACTORY_NAMES:
         return None
-    if obj.__module__ != modname or obj.__qualname__ != attr:
+    if obj.__module__ != (running_as or modname) or obj.__qualname__ != attr:
         return (
             f"{modname}.{attr} is {obj.__module__}.{obj.__qualname__}, defined elsewhere: "
             f"only a function defined at the top level of its own module is called"
@@ -247,6 +251,7 @@ def _own_place(fn: Any) -> tuple[str | None, str]:
     if "<locals>" in qual:
         return None, f"env_fn {qual!r} is defined inside a function"
     module = sys.modules.get(modname or "")
+    running_as = modname
     if modname == "__main__":
         modname = _main_name()
         if modname is None:
@@ -258,7 +263,7 @@ def _own_place(fn: Any) -> tuple[str | None, str]:
             )
     if module is None or modname is None or getattr(module, qual, None) is not fn:
         return None, f"env_fn {qual!r} is not found under its name in module {modname}"
-    why = factory_problem(modname, qual, fn, getattr(module, "__file__", None))
+    why = factory_problem(modname, qual, fn, getattr(module, "__file__", None), running_as)
     return (None, f"env_fn: {why}") if why else (f"{modname}:{qual}", "")
 
 
