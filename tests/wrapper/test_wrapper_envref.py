@@ -50,6 +50,8 @@ def test_the_recorded_name_leads_the_pack_back_to_the_same_factory(env_fn, ref, 
     assert got.config() == {"name": "pettingzoo", "module": ref.module, "kwargs": ref.kwargs}
 
 
-def test_a_class_that_is_not_a_parallel_env_is_refused():
-    with pytest.raises(ConfigError, match="not a ParallelEnv subclass"):
-        env_ref(dict)
+def test_a_class_that_is_not_a_parallel_env_has_no_reference():
+    ref = env_ref(dict)  # trains if it returns a ParallelEnv; a run cannot name it
+    assert ref.module == "" and "not a Python function or a ParallelEnv subclass" in ref.unnamed
+    with pytest.raises(ConfigError, match="is a class but not a pettingzoo.ParallelEnv"):
+        resolve_factory("collections:OrderedDict")

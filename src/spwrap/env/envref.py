@@ -301,7 +301,7 @@ def env_ref(env_fn: Callable[..., Any]) -> EnvRef:
     bad = _recordable(kwargs)
     if bad:
         return EnvRef("", unnamed=bad)
-    if isinstance(fn, type) or inspect.isfunction(fn):
+    if (isinstance(fn, type) and issubclass(fn, ParallelEnv)) or inspect.isfunction(fn):
         places = _places(fn)
         if places:
             modname, attr = places[0]
