@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import load_file, merge
 from spwrap.env.copies import make_pack_env
+from spwrap.env.envref import apply_supplied
 from spwrap.env.teams import TeamSpec
 from spwrap.env.wrappers import WrapperSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
@@ -106,7 +107,7 @@ def open_run_config(
         from spwrap.plugins.registry import get_registry
 
         registry = get_registry()
-    return resolve(tree, registry)
+    return apply_supplied(resolve(tree, registry))  # an env_fn given to spwrap.api for it
 
 
 def run_teams(
