@@ -15,8 +15,37 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+#: Longest value an error message shows (:func:`cut`), and longest message.
+MAX_SHOWN = 200
+MAX_MESSAGE = 2000
+
+
+def cut(value: object, limit: int = MAX_SHOWN) -> str:
+    """``repr(value)`` (a string as itself) cut to ``limit`` characters with an ellipsis
+    and the length left out: what an error line shows of a value a user gave.
+
+    Example:
+        >>> cut("x" * 500, 20)
+        "'xxxxxxxxxxxxxxxxxx... (483 more characters)"
+    """
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    return f"{text[: limit - 1]}... ({len(text) - limit + 1} more characters)"
+
+
 class SpwrapError(Exception):
-    """Base class of every error spwrap raises for bad input or a bad run directory."""
+    """Base class of every error spwrap raises for bad input or a bad run directory.
+
+    Its message is one line of at most :data:`MAX_MESSAGE` characters: a longer one (a
+    value echoed whole) keeps its start and its end, what was wrong and what is accepted."""
+
+    def __str__(self) -> str:
+        msg = super().__str__()
+        if len(msg) <= MAX_MESSAGE:
+            return msg
+        half = MAX_MESSAGE // 2
+        return f"{msg[:half]} ... ({len(msg) - 2 * half} characters left out) ... {msg[-half:]}"
 
 
 class ConfigError(SpwrapError):
@@ -62,12 +91,12 @@ def nearest(name: str, choices: Iterable[str], n: int = 3) -> list[str]:
 
 def unknown_name_message(kind: str, name: str, choices: Iterable[str]) -> str:
     """One-line message for an unknown name, listing the valid ones nearest first."""
-    ordered = nearest(name, choices)
+    ordered = nearest(name[:MAX_SHOWN], choices)
     if not ordered:
-        return f"unknown {kind} {name!r}: none are registered"
-    close = difflib.get_close_matches(name, ordered, n=1, cutoff=0.5)
+        return f"unknown {kind} {cut(name)}: none are registered"
+    close = difflib.get_close_matches(name[:MAX_SHOWN], ordered, n=1, cutoff=0.5)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"unknown {kind} {name!r}{hint}; available: {', '.join(ordered)}"
+    return f"unknown {kind} {cut(name)}{hint}; available: {', '.join(ordered)}"
 
 
 @contextmanager

@@ -15,14 +15,21 @@ Example:
 from __future__ import annotations
 
 import json
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from spwrap.errors import ConfigError
+from spwrap.config.files import (
+    MAX_DEPTH,
+    check_depth,
+    decode_utf8,
+    load_toml_text,
+    load_yaml_text,
+    read_bounded,
+)
+from spwrap.errors import ConfigError, cut
 
 #: The top-level sections that name a plugin (``env=NAME`` for ``env.name=NAME``).
 PLUGIN_SECTIONS = ("env", "sampler", "algo")
@@ -43,12 +50,16 @@ def parse_value(text: str) -> Any:
         return None
     if s[:1] in "[{":
         try:
-            return json.loads(s)
+            return check_depth(json.loads(s), f"the value {cut(text, 60)}")
         except json.JSONDecodeError:
-            try:
-                return yaml.safe_load(s)
-            except yaml.YAMLError:
-                pass
+            pass
+        except RecursionError:
+            raise ConfigError(f"{cut(text)}: nests deeper than {MAX_DEPTH} levels") from None
+        try:
+            return load_yaml_text(s, "the value")
+        except ConfigError as exc:
+            if "refused" in str(exc) or "deeper" in str(exc):
+                raise ConfigError(f"{cut(text)}: {exc}") from None
     return text
 
 
@@ -71,7 +82,7 @@ def set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
                 where = ".".join(parts[: i + 1])
                 raise ConfigError(
                     f"cannot set {key}: {where} is a single value "
-                    f"({where}={node[p]!r}), not a section with keys"
+                    f"({where}={cut(node[p])}), not a section with keys"
                 )
         node[p] = nxt
         node = nxt
@@ -81,7 +92,7 @@ def set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
     elif isinstance(old, dict) and old and new is not None:
         sub = next(iter(old))
         raise ConfigError(
-            f"cannot set both {key}.{sub} and {key}={value!r}: {key} is a single "
+            f"cannot set both {key}.{sub} and {key}={cut(value)}: {key} is a single "
             f"value here, not a section with keys"
         )
     node[parts[-1]] = new
@@ -94,7 +105,7 @@ def parse_overrides(args: Sequence[str]) -> dict[str, Any]:
         key, sep, value = arg.partition("=")
         key = key.strip()
         if not sep or not key or any(not p for p in key.split(".")):
-            raise ConfigError(f"expected key=value, got {arg!r} (for example rounds=10)")
+            raise ConfigError(f"expected key=value, got {cut(arg)} (for example rounds=10)")
         parts = key.split(".")
         if not value.strip() and len(parts) == 3 and parts[0] == "teams" and parts[2] == "algo":
             raise ConfigError(
@@ -105,74 +116,20 @@ def parse_overrides(args: Sequence[str]) -> dict[str, Any]:
     return normalize(tree)
 
 
-class DuplicateKeyError(yaml.YAMLError):
-    """A YAML mapping holds the same key twice."""
-
-    def __init__(self, key: str, first: int, second: int) -> None:
-        super().__init__(f"key {key!r} appears twice (lines {first} and {second}); keep one")
-
-
-class UniqueKeyLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, refusing a key that appears twice in one mapping (PyYAML keeps
-    the last silently). Keys merged in by ``<<: *anchor`` may be overridden, as YAML says."""
-
-    def construct_document(self, node: yaml.Node) -> Any:
-        self._check_keys(node, (), set())
-        return super().construct_document(node)
-
-    def _check_keys(self, node: yaml.Node, path: tuple[str, ...], seen_nodes: set[int]) -> None:
-        if id(node) in seen_nodes:
-            return
-        seen_nodes.add(id(node))
-        if isinstance(node, yaml.SequenceNode):
-            for i, child in enumerate(node.value):
-                self._check_keys(child, (*path, str(i)), seen_nodes)
-        elif isinstance(node, yaml.MappingNode):
-            lines: dict[str, int] = {}
-            for key_node, value_node in node.value:
-                if key_node.tag == "tag:yaml.org,2002:merge":
-                    continue
-                key = None
-                if isinstance(key_node, yaml.ScalarNode):  # as normalize() will see it
-                    key = str(self.construct_object(key_node))
-                    line = key_node.start_mark.line + 1
-                    if key in lines:
-                        raise DuplicateKeyError(".".join((*path, key)), lines[key], line)
-                    lines[key] = line
-                self._check_keys(value_node, (*path, key or "?"), seen_nodes)
-
-
 def load_file(path: str | Path) -> dict[str, Any]:
-    """Read a YAML (``.yaml``/``.yml``) or TOML (``.toml``) config file (UTF-8)."""
+    """Read a YAML (``.yaml``/``.yml``) or TOML (``.toml``) config file (UTF-8), bounded as
+    every file spwrap reads (:mod:`spwrap.config.files`: a regular file, at most
+    :data:`~spwrap.config.files.MAX_CONFIG_BYTES`, nesting and aliases limited)."""
     p = Path(path)
-    if p.is_dir():
-        raise ConfigError(
-            f"cannot read config file {p}: it is a directory; pass a .yaml, .yml or .toml file"
-        )
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read config file {p}: {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(
-            f"config file {p} is not UTF-8 text: byte {raw[exc.start]:#04x} on "
-            f"line {line}; save it as UTF-8"
-        ) from None
-    try:
-        if p.suffix == ".toml":
-            data = tomllib.loads(text)
-        elif p.suffix in (".yaml", ".yml", ""):
-            data = yaml.load(text, Loader=UniqueKeyLoader) or {}
-        else:
-            raise ConfigError(f"config file {p} must end in .yaml, .yml or .toml")
-    except DuplicateKeyError as exc:
-        raise ConfigError(f"config file {p}: {exc}") from None
-    except (yaml.YAMLError, tomllib.TOMLDecodeError) as exc:
-        msg = str(exc).replace("\n", " ")
-        raise ConfigError(f"config file {p} is not valid: {msg}") from None
+    if p.suffix not in (".toml", ".yaml", ".yml", ""):
+        raise ConfigError(f"config file {p} must end in .yaml, .yml or .toml")
+    what = f"config file {p}"
+    text = decode_utf8(read_bounded(p, "config file"), what)
+    if p.suffix == ".toml":
+        data = load_toml_text(text, what)
+    else:
+        data = load_yaml_text(text, what)
+        data = {} if data is None else data
     if not isinstance(data, dict):
         raise ConfigError(f"config file {p} must hold a mapping of keys, got {type(data).__name__}")
     return normalize(data)

@@ -12,7 +12,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from spwrap.errors import ConfigError, nearest
+from spwrap.errors import ConfigError, cut, nearest
 
 #: What each plugin section names, for the messages.
 PLUGIN_KINDS = {"env": "pack", "sampler": "sampler", "algo": "backend"}
@@ -120,7 +120,7 @@ def _format_error(
                 f"cannot set {key}.{sub}{note}: {key} is a single value{expected[:-1]}), "
                 f"not a section with keys"
             )
-    return f"bad value for {key}: {value!r}{note}: {err['msg']}{expected}"
+    return f"bad value for {key}: {cut(value)}{note}: {err['msg']}{expected}"
 
 
 def validate_model(

@@ -34,10 +34,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import yaml
 from pettingzoo import ParallelEnv
 
-from spwrap.errors import ConfigError, unknown_name_message
+from spwrap.errors import ConfigError, cut, unknown_name_message
 
 #: Each allowed wrapper and what it does (SuperSuit 3.11; every one applied to mpe2
 #: simple_tag passes PettingZoo's ``parallel_api_test``, tests/test_env_wrappers.py). Those
@@ -312,9 +311,13 @@ def _split_top(text: str) -> list[str]:
 
 
 def _cli_value(text: str) -> Any:
+    from spwrap.config.files import load_yaml_text
+
     try:
-        return yaml.safe_load(text) if text.strip() else ""
-    except yaml.YAMLError:
+        return load_yaml_text(text, "the value") if text.strip() else ""
+    except ConfigError as exc:
+        if "refused" in str(exc):
+            raise ConfigError(f"env.wrappers value {cut(text)}: {exc}") from None
         return text
 
 
@@ -338,10 +341,9 @@ def parse_wrappers_cli(text: str) -> list[WrapperSpec]:
     if not text:
         return []
     if text[0] in "[{":
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"env.wrappers {text!r} is not valid YAML: {exc}") from None
+        from spwrap.config.files import load_yaml_text
+
+        data = load_yaml_text(text, f"env.wrappers {cut(text)}")
         return parse_wrappers([data] if isinstance(data, dict) else data)
     entries: list[tuple[str, dict[str, Any]]] = []
     for token in _split_top(text):

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from spwrap.config.files import read_json_file
 from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.engine.match_types import MatchResult, MatchSpec, Player
 from spwrap.evaluation.engine.references import resolve_references
@@ -215,7 +216,7 @@ def save_gauntlet(result: GauntletResult) -> Path:
 def load_gauntlet(run_dir: str | Path) -> dict[str, Any] | None:
     """The saved ``RUN/evaluation/gauntlet.json``, or ``None`` when there is none."""
     path = Path(run_dir) / "evaluation" / "gauntlet.json"
-    return json.loads(path.read_text()) if path.is_file() else None
+    return read_json_file(path, "gauntlet results") if path.exists() else None
 
 
 def table_rows(curve: GauntletCurve) -> tuple[list[str], list[list[str]]]:

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from spwrap.config.tree import parse_value, set_dotted
 from spwrap.config.validation import validate_model
-from spwrap.errors import ConfigError
+from spwrap.errors import ConfigError, cut
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -172,7 +172,7 @@ def parse_options(args: Sequence[str] | Mapping[str, Any], model: type[M], comma
             key, sep, value = str(arg).partition("=")
             if not sep or not key.strip():
                 raise ConfigError(
-                    f"{command}: expected key=value, got {arg!r}; keys: "
+                    f"{command}: expected key=value, got {cut(arg)}; keys: "
                     + ", ".join(model.model_fields)
                 )
             pairs.append((key.strip(), parse_value(value)))

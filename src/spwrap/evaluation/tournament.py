@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from spwrap.config.files import read_json_file
 from spwrap.errors import RunStateError
 from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.engine.match_types import MatchResult, MatchSpec, Player
@@ -248,7 +249,7 @@ def save_tournament(result: TournamentResult) -> Path:
 
 def load_tournament(run_dir: str | Path) -> dict[str, Any] | None:
     path = Path(run_dir) / "evaluation" / "tournament.json"
-    return json.loads(path.read_text()) if path.exists() else None
+    return read_json_file(path, "tournament results") if path.exists() else None
 
 
 def short_label(p: Player) -> str:

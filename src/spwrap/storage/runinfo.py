@@ -63,13 +63,7 @@ def read_run_tree(run_dir: str | Path, need_db: bool = True) -> dict[str, Any]:
             f"spwrap run wrote; restore it"
         )
     try:
-        path.read_bytes().decode("utf-8")
-        tree = load_file(path)
-    except UnicodeDecodeError as exc:
-        raise RunStateError(
-            f"{path} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at "
-            f"offset {exc.start}); restore the YAML file spwrap run wrote"
-        ) from None
+        tree = load_file(path)  # bounded: a regular file, its size, nesting and aliases
     except OSError as exc:
         raise RunStateError(f"cannot read {path}: {exc.strerror}") from None
     except ConfigError as exc:

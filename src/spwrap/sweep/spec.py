@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
+from spwrap.config.files import decode_utf8, load_yaml_text, read_bounded
 from spwrap.config.schema import MAX_COUNT
 from spwrap.errors import ConfigError, RunStateError
 
@@ -89,13 +89,12 @@ def load_sweep(path: str | Path) -> Sweep:
     """Read ``SWEEP/sweep.yaml``; every run folder name must stay inside the sweep."""
     d = Path(path)
     f = d / SWEEP_FILE
+    if not f.exists():
+        raise RunStateError(f"{d} is not a sweep: it has no {f.name}")
     try:
-        data = yaml.safe_load(f.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise RunStateError(f"{d} is not a sweep: cannot read {f.name} ({exc.strerror})") from None
-    except (UnicodeDecodeError, yaml.YAMLError) as exc:
-        msg = " ".join(str(exc).split())
-        raise RunStateError(f"{f} is not a valid sweep file: {msg}") from None
+        data = load_yaml_text(decode_utf8(read_bounded(f, "sweep file"), str(f)), str(f))
+    except ConfigError as exc:
+        raise RunStateError(f"{f} is not a valid sweep file: {exc}") from None
     if (
         not isinstance(data, dict)
         or not isinstance(data.get("runs"), list)
