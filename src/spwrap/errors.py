@@ -14,7 +14,6 @@ from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-
 #: Longest value an error message shows (:func:`cut`), and longest message.
 MAX_SHOWN = 200
 MAX_MESSAGE = 2000

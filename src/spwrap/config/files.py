@@ -171,9 +171,7 @@ def _expanded_size(node: yaml.Node, sizes: dict[int, int]) -> int:
         on_stack.discard(id(n))
         total = 1 + sum(sizes[id(k)] for k in kids)
         if total > MAX_NODES:
-            raise LimitError(
-                f"its aliases expand to more than {MAX_NODES} values (an alias bomb?)"
-            )
+            raise LimitError(f"its aliases expand to more than {MAX_NODES} values (an alias bomb?)")
         sizes[id(n)] = total
     return sizes[id(node)]
 

@@ -32,7 +32,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
-from spwrap.errors import RunStateError
+from spwrap.errors import RunStateError, cut
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS versions(
@@ -84,6 +84,48 @@ def _schema_columns() -> dict[str, list[str]]:
 
 #: table -> its columns, in order.
 TABLES = _schema_columns()
+
+
+def _column_types() -> dict[str, tuple[type, bool]]:
+    """column name -> (the Python type SQLite returns for its declared type, may be NULL),
+    for every column whose name means the same type in every table (``id`` is TEXT in
+    ``versions`` and INTEGER elsewhere: checked by :class:`VersionInfo`)."""
+    conn = sqlite3.connect(":memory:")
+    try:
+        conn.executescript(SCHEMA)
+        seen: dict[str, set[tuple[type, bool]]] = {}
+        for name in TABLES:
+            for r in conn.execute(f"PRAGMA table_info({name})"):
+                kind = int if r[2] == "INTEGER" else str
+                nullable = not r[3] and not r[5]
+                seen.setdefault(r[1], set()).add((kind, nullable))
+        return {c: next(iter(v)) for c, v in seen.items() if len(v) == 1}
+    finally:
+        conn.close()
+
+
+#: column -> (type, nullable): what every value read back must be (:func:`_checked_row`).
+COLUMN_TYPES = _column_types()
+
+
+def _checked_row(cursor: sqlite3.Cursor, values: tuple[Any, ...]) -> sqlite3.Row:
+    """The row factory of every connection: a value of the wrong type in a column (a text
+    ``round``, a float ``length``: a crafted or edited run.db) is one
+    :class:`~spwrap.errors.RunStateError`, never a TypeError further on."""
+    for (name, *_), value in zip(cursor.description, values, strict=True):
+        want = COLUMN_TYPES.get(name)
+        if want is None or (value is None and want[1]):
+            continue
+        kind = want[0]
+        if type(value) is not kind:
+            shown = cut(value, 40)
+            raise RunStateError(
+                f"run.db holds {shown} ({type(value).__name__}) in column {name!r}, where "
+                f"spwrap writes {'an integer' if kind is int else 'text'}: the run database "
+                f"was edited or crafted; restore run.db from a backup"
+            )
+    return sqlite3.Row(cursor, values)
+
 
 # What a reader's connection may do besides reading (sqlite3 authorizer action codes).
 _READER_ALLOWED = {
@@ -138,7 +180,28 @@ class VersionInfo:
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> VersionInfo:
         d = dict(row)
-        d["metrics"] = _loads(d["metrics"] or "{}", f"metrics of version {d.get('id')!r}")
+        d["metrics"] = _loads(d["metrics"] or "{}", f"metrics of version {cut(d.get('id'))}")
+        bad = next(
+            (
+                k
+                for k, ok in (
+                    ("id", isinstance(d["id"], str) and d["id"]),
+                    ("metrics", isinstance(d["metrics"], dict)),
+                    ("round", -1 <= d["round"] < 2**31),
+                    ("population", 0 <= d["population"] < 2**31),
+                    ("idx", 0 <= d["idx"] < 2**31),
+                    ("timesteps", 0 <= d["timesteps"] < 2**63),
+                )
+                if not ok
+            ),
+            None,
+        )
+        if bad is not None:
+            raise RunStateError(
+                f"run.db holds version {cut(d['id'], 40)} with {bad} {cut(d[bad], 40)}, which "
+                f"spwrap never writes: the run database was edited or crafted; restore run.db "
+                f"from a backup"
+            )
         return cls(**d)
 
 
@@ -223,7 +286,7 @@ class RunStore:
             )
         except sqlite3.Error as exc:
             raise RunStateError(f"cannot open {self.path}: {exc}") from None
-        conn.row_factory = sqlite3.Row
+        conn.row_factory = _checked_row
         return conn
 
     def _check_schema(self) -> None:

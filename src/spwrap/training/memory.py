@@ -193,3 +193,23 @@ def check_memory(
             + " or ".join(est.keys[part])
         )
     return est
+
+
+def check_env_copies(copies: int, key: str = "n_envs", available: int | None = None) -> int:
+    """Refuse ``copies`` env copies (built by a
+    :class:`~spwrap.wrapper.selfplay_wrapper.SelfPlayWrapper`'s VecEnvs, one set per team)
+    that cannot fit in the machine's available memory at :data:`ENV_COPY_BYTES` each;
+    return the estimate in bytes. ``key`` names the setting to lower.
+
+    Raises:
+        ConfigError: the estimate exceeds ``available`` (measured when ``None``).
+    """
+    need = copies * ENV_COPY_BYTES
+    if available is None:
+        available = machine_memory()[0]
+    if available is not None and need > available:
+        raise ConfigError(
+            f"{key}: {copies} env copies need about {_fmt(need)} of memory, but this "
+            f"machine has {_fmt(available)} available: lower {key}"
+        )
+    return need

@@ -24,12 +24,12 @@ from typing import Any, cast
 
 import numpy as np
 
-from spwrap.config.schema import ResolvedConfig, resolve
+from spwrap.config.schema import MAX_COUNT, MAX_SEED, ResolvedConfig, resolve
 from spwrap.config.tree import normalize
 from spwrap.env.copies import make_pack_env, team_space
 from spwrap.env.envref import env_ref
 from spwrap.env.teams import TeamSpec
-from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.errors import ConfigError, RunStateError, TeamSpecError, cut, nearest
 from spwrap.plugins.registry import Registry, get_registry
 from spwrap.plugins.sampler import SamplerParams
 from spwrap.policies.freeze import freeze_model
@@ -45,6 +45,7 @@ from spwrap.storage.wrapper_run import (
     load_wrapper_config,
     write_metrics,
 )
+from spwrap.training.memory import check_env_copies
 from spwrap.wrapper.callback import SelfPlayCallback
 from spwrap.wrapper.vec_env import TurnHooks, WrapperVecEnv
 
@@ -97,8 +98,9 @@ class SelfPlayWrapper:
         deterministic_opponents: bool = False,
         registry: Registry | None = None,
     ) -> None:
-        if not teams:
-            raise ConfigError("teams needs at least two teams: {team: agent patterns}")
+        _check_arguments(
+            teams, sampler, sampler_params, run_dir, n_envs, switch, seed, deterministic_opponents
+        )
         tree = {
             "env": env_ref(env_fn).config(),
             "teams": {t: {"agents": _patterns(t, p)} for t, p in teams.items()},
@@ -111,6 +113,7 @@ class SelfPlayWrapper:
             "run_dir": str(run_dir),
         }
         cfg = resolve(normalize(tree), registry or get_registry())
+        check_env_copies(len(teams) * cfg.raw.n_envs)  # every team's VecEnv, before any is built
         self._setup(cfg)
         self._create()
 
@@ -123,6 +126,10 @@ class SelfPlayWrapper:
             RunStateError: ``run_dir`` is not a run, is in use, or was made by ``spwrap run``
                 (continue those with ``spwrap resume``).
         """
+        if not isinstance(run_dir, str | Path) or not str(run_dir):
+            raise ConfigError(
+                f"SelfPlayWrapper.open: run_dir must be a path (str or Path), got {cut(run_dir)}"
+            )
         run_dir = Path(run_dir)
         self = cls.__new__(cls)
         self._setup(load_wrapper_config(run_dir, registry or get_registry()))
@@ -189,7 +196,12 @@ class SelfPlayWrapper:
         return make_pack_env(self.cfg.env.item, self.cfg.env.params, render_mode)
 
     def _check_team(self, team: str) -> str:
-        if team not in self.teams:
+        if not isinstance(team, str) or team not in self.teams:
+            if not isinstance(team, str):
+                raise TeamSpecError(
+                    f"team must be a team name (str), got {cut(team)}; teams: "
+                    + ", ".join(self.teams)
+                )
             raise TeamSpecError(
                 f"unknown team {team!r}; teams: " + ", ".join(nearest(team, self.teams))
             )
@@ -366,6 +378,13 @@ class SelfPlayWrapper:
         """
         self._check_open()
         self._check_team(team)
+        if round is not None:
+            round = _count("round", round, lo=-1, where=f"add_version({team!r})")
+        if not hasattr(model, "policy") or not hasattr(model, "observation_space"):
+            raise ConfigError(
+                f"add_version({team!r}): model must be an SB3 model (PPO, SAC, ...) trained "
+                f"on sp.vec_env({team!r}), got {cut(model)}"
+            )
         tensors, arch = freeze_model(model)
         obs_space, act_space = self.spaces[team]
         if model.observation_space.shape != obs_space.shape or model.action_space != act_space:
@@ -404,8 +423,9 @@ class SelfPlayWrapper:
             >>> model.learn(30_000, callback=sp.callback("prey", save_every=10_000))  # doctest: +SKIP
         """
         self._check_team(team)
-        if save_every is not None and save_every < 1:
-            raise ConfigError(f"save_every={save_every}: give a number of timesteps >= 1")
+        if save_every is not None:
+            save_every = _count("save_every", save_every, lo=1, where=f"callback({team!r})")
+        verbose = _count("verbose", verbose, lo=0, where=f"callback({team!r})")
         return SelfPlayCallback(self, team, save_every, verbose)
 
     # --- closing ------------------------------------------------------------------------
@@ -428,9 +448,72 @@ class SelfPlayWrapper:
 
 
 def _patterns(team: str, value: str | Sequence[str]) -> list[str]:
-    items = [value] if isinstance(value, str) else list(value)
+    items = (
+        [value]
+        if isinstance(value, str)
+        else list(value)
+        if isinstance(value, list | tuple)
+        else []
+    )
     if not items or not all(isinstance(p, str) and p for p in items):
         raise ConfigError(
-            f"teams[{team!r}] needs agent ids or glob patterns, e.g. 'adversary_*'; got {value!r}"
+            f"teams[{team!r}] needs agent ids or glob patterns, e.g. 'adversary_*'; "
+            f"got {cut(value)}"
         )
     return items
+
+
+def _count(name: str, value: Any, lo: int, where: str) -> int:
+    """``value`` as an int in ``lo..MAX_COUNT`` (never a bool, a float or a string)."""
+    if not isinstance(value, int | np.integer) or isinstance(value, bool | np.bool_):
+        raise ConfigError(
+            f"{where}: {name} must be an int, got {cut(value)} ({type(value).__name__})"
+        )
+    if not lo <= int(value) <= MAX_COUNT:
+        raise ConfigError(f"{where}: {name}={cut(value)} is out of range ({lo} to {MAX_COUNT})")
+    return int(value)
+
+
+def _check_arguments(
+    teams: Any,
+    sampler: Any,
+    sampler_params: Any,
+    run_dir: Any,
+    n_envs: Any,
+    switch: Any,
+    seed: Any,
+    deterministic_opponents: Any,
+) -> None:
+    """The constructor's arguments, each of its type and range, before anything is made."""
+    where = "SelfPlayWrapper"
+    if not isinstance(teams, Mapping) or len(teams) < 2:
+        raise ConfigError(
+            f"{where}: teams must be a mapping of at least two teams to agent patterns, "
+            f"e.g. {{'predator': 'adversary_*', 'prey': 'agent_*'}}; got {cut(teams)}"
+        )
+    for team in teams:
+        if not isinstance(team, str) or not team or "." in team:
+            raise ConfigError(
+                f"{where}: team names must be non-empty strings without '.', got {cut(team)}"
+            )
+    if not isinstance(sampler, str) or not sampler:
+        raise ConfigError(f"{where}: sampler must be a sampler's name (str), got {cut(sampler)}")
+    if sampler_params is not None and not isinstance(sampler_params, Mapping):
+        raise ConfigError(
+            f"{where}: sampler_params must be a mapping of the sampler's parameters or None, "
+            f"got {cut(sampler_params)}"
+        )
+    if not isinstance(run_dir, str | Path) or not str(run_dir):
+        raise ConfigError(f"{where}: run_dir must be a path (str or Path), got {cut(run_dir)}")
+    _count("n_envs", n_envs, lo=1, where=where)
+    if not isinstance(switch, str):
+        raise ConfigError(f"{where}: switch must be 'episode' or 'rollout', got {cut(switch)}")
+    if not isinstance(seed, int | np.integer) or isinstance(seed, bool | np.bool_):
+        raise ConfigError(f"{where}: seed must be an int, got {cut(seed)}")
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise ConfigError(f"{where}: seed={seed} is out of range (0 to {MAX_SEED})")
+    if not isinstance(deterministic_opponents, bool | np.bool_):
+        raise ConfigError(
+            f"{where}: deterministic_opponents must be True or False, "
+            f"got {cut(deterministic_opponents)}"
+        )
