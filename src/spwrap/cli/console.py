@@ -8,6 +8,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -20,6 +21,8 @@ from rich.progress import (
     TimeElapsedColumn,
 )
 
+from spwrap.errors import ConfigError
+
 out = Console()
 err = Console(stderr=True)
 
@@ -29,6 +32,19 @@ def fail(exc: BaseException) -> None:
     no traceback (every command catches :class:`~spwrap.errors.SpwrapError` into this)."""
     err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(1)
+
+
+def one_config(files: list[Path] | None) -> Path | None:
+    """The one ``--config FILE`` of ``run`` and ``sweep``: given twice, the second would
+    silently replace the first, so it is refused (put further settings as key=value)."""
+    if not files:
+        return None
+    if len(files) > 1:
+        raise ConfigError(
+            f"--config is given {len(files)} times ({', '.join(map(str, files))}); give one "
+            f"config file, and further settings as key=value (they win over the file)"
+        )
+    return files[0]
 
 
 class EpisodeProgress:

@@ -35,7 +35,7 @@ try:  # typer vendors click since 0.2x; its usage errors derive from TyperExcept
     from typer import TyperException as CliError
 except ImportError:  # pragma: no cover - older typer on real click
     from click import ClickException as CliError  # type: ignore[assignment]
-from spwrap.cli.console import err, fail, out
+from spwrap.cli.console import err, fail, one_config, out
 from spwrap.cli.evaluate import crosstest, export, gauntlet, play, report, tournament
 from spwrap.cli.sweep import sweep
 from spwrap.errors import SpwrapError
@@ -110,14 +110,16 @@ def run(
     overrides: list[str] | None = typer.Argument(
         None, help="key=value settings, e.g. env=arena rounds=10"
     ),
-    config: Path | None = typer.Option(None, "--config", "-c", help="YAML or TOML config file"),
+    config: list[Path] | None = typer.Option(
+        None, "--config", "-c", help="YAML or TOML config file"
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Train a self-play run to the end and print its directory and a summary."""
     reporter = None if quiet else RichReporter(err)
     cfg = None
     try:
-        cfg = api.load_config(overrides or [], config)
+        cfg = api.load_config(overrides or [], one_config(config))
         summary = api.run(cfg, reporter=reporter)
     except SpwrapError as exc:
         fail(exc)

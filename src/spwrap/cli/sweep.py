@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from spwrap import api
-from spwrap.cli.console import EpisodeProgress, err, fail, out
+from spwrap.cli.console import EpisodeProgress, err, fail, one_config, out
 from spwrap.errors import SpwrapError
 
 
@@ -145,7 +145,7 @@ def sweep(
         "sweep_dir=DIR executor=local|ray max_parallel=N threads=1 crosstest=true "
         "ray.address=auto ray.num_cpus_per_run=1",
     ),
-    config: Path | None = typer.Option(
+    config: list[Path] | None = typer.Option(
         None, "--config", "-c", help="a sweep file (base: and grid:) or a run config file"
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="one line per run as it ends"),
@@ -154,7 +154,10 @@ def sweep(
     display = SweepProgress(err, quiet)
     try:
         res = api.sweep(
-            overrides or [], config, display=display, progress=display.crosstest_progress
+            overrides or [],
+            one_config(config),
+            display=display,
+            progress=display.crosstest_progress,
         )
     except SpwrapError as exc:
         fail(exc)

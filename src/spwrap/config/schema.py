@@ -42,7 +42,7 @@ from spwrap.config.tree import PLUGIN_SECTIONS, load_file, merge, parse_override
 from spwrap.config.validation import PLUGIN_KINDS, Sources, validate_model
 from spwrap.env.wrappers import WrapperSpec, parse_wrappers
 from spwrap.errors import ConfigError, PluginError
-from spwrap.params import PluginParams
+from spwrap.params import PluginParams, StrictCounts
 from spwrap.plugins.sampler import MetaParams
 
 if TYPE_CHECKING:
@@ -94,7 +94,7 @@ class RayConfig(BaseModel):
     )
 
 
-class RunConfig(BaseModel):
+class RunConfig(StrictCounts):
     """Every top-level key of a run's config."""
 
     model_config = ConfigDict(extra="forbid")

@@ -7,6 +7,7 @@ written for, when another one is chosen).
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -101,6 +102,11 @@ def _format_error(
         shown = ", ".join(near[:8]) + (", ..." if len(near) > 8 else "")
         return f"unknown config key {key!r}{note}{hint} valid keys here: {shown}"
     value = err.get("input")
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    if not loc:  # a check of the section as a whole: its message says it all
+        return f"{prefix + ': ' if prefix else ''}{msg}{note}"
+    if isinstance(value, float) and not math.isfinite(value):
+        msg = f"{value} is not a number"
     expected = ""
     fld = model.model_fields.get(loc[0]) if loc else None
     if fld is not None and len(loc) == 1:
@@ -120,7 +126,7 @@ def _format_error(
                 f"cannot set {key}.{sub}{note}: {key} is a single value{expected[:-1]}), "
                 f"not a section with keys"
             )
-    return f"bad value for {key}: {cut(value)}{note}: {err['msg']}{expected}"
+    return f"bad value for {key}: {cut(value)}{note}: {msg}{expected}"
 
 
 def validate_model(

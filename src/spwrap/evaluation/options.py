@@ -10,11 +10,13 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from spwrap.config.schema import MAX_SEED
 from spwrap.config.tree import parse_value, set_dotted
 from spwrap.config.validation import validate_model
 from spwrap.errors import ConfigError, cut
+from spwrap.params import StrictCounts
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -30,7 +32,7 @@ def _env_mapping(value: Any) -> Any:
     return value
 
 
-class _Options(BaseModel):
+class _Options(StrictCounts):
     model_config = ConfigDict(extra="forbid")
 
 
@@ -47,13 +49,25 @@ class RayOptions(_Options):
     )
 
 
+#: Most episodes of one match (``episodes=``): its seeds and results are held in memory.
+MAX_EPISODES = 1_000_000
+#: Most env copies an evaluation steps together (``n_envs=``).
+MAX_EVAL_ENVS = 4096
+
+
 class MatchOptions(_Options):
     """Settings shared by every command that plays matches."""
 
-    episodes: int = Field(3, ge=1, description="episodes per match (per cell)")
-    seed: int = Field(0, description="episode k of a match resets the env with seed + k")
+    episodes: int = Field(3, ge=1, le=MAX_EPISODES, description="episodes per match (per cell)")
+    seed: int = Field(
+        0,
+        ge=0,
+        le=MAX_SEED,
+        description="episode k of a match resets the env with seed + k (seed + episodes "
+        "stays within 0..2**32-1, numpy's seed range)",
+    )
     deterministic: bool = Field(True, description="policies act deterministically")
-    n_envs: int = Field(64, ge=1, description="env copies stepped together")
+    n_envs: int = Field(64, ge=1, le=MAX_EVAL_ENVS, description="env copies stepped together")
     batched: bool = Field(
         True,
         description="play on the env pack's batched core when it has one (and every "
@@ -71,6 +85,16 @@ class MatchOptions(_Options):
     )
 
     _env_is_a_mapping = field_validator("env", mode="before")(_env_mapping)
+
+    @model_validator(mode="after")
+    def _seeds_in_range(self) -> MatchOptions:
+        last = self.seed + self.episodes - 1
+        if last > MAX_SEED:
+            raise ValueError(
+                f"seed={self.seed} with episodes={self.episodes} reaches seed {last}, past "
+                f"{MAX_SEED}: lower seed or episodes"
+            )
+        return self
 
 
 class ExecutorOptions(_Options):
@@ -111,9 +135,14 @@ class CrosstestOptions(ExecutorOptions, _CrosstestKeys):
 
 
 def _names(value: Any) -> Any:
-    """``"random,bots"`` -> ``["random", "bots"]``."""
+    """``"random,bots"`` -> ``["random", "bots"]``; an empty value says what is accepted."""
     if isinstance(value, str):
-        return [v.strip() for v in value.split(",") if v.strip()]
+        value = [v.strip() for v in value.split(",") if v.strip()]
+    if value is None or value == []:
+        raise ValueError(
+            "references= is empty: give random (a uniformly random policy), bots (every "
+            "scripted bot of the env pack) or a bot's name, comma-separated"
+        )
     return value
 
 

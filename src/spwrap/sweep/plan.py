@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from spwrap.config.schema import ResolvedConfig, resolve
+from spwrap.config.schema import ResolvedConfig, resolve, run_identity
 from spwrap.config.tree import (
     flatten,
     load_file,
@@ -30,7 +31,7 @@ from spwrap.config.tree import (
     set_dotted,
 )
 from spwrap.config.validation import validate_model
-from spwrap.errors import ConfigError
+from spwrap.errors import ConfigError, cut
 from spwrap.sweep.spec import (
     SETTING_KEYS,
     SWEEP_FILE,
@@ -49,6 +50,8 @@ from spwrap.sweep.spec import (
 DEFAULTS = {"sampler": {"name": "uniform"}, "algo": {"name": "ppo"}}
 #: Run keys a sweep may change when it is run again: its runs are resumed to them.
 GROWABLE = ("rounds", "check_finite")
+#: Most runs one sweep may hold (the product of its grid's axes), checked before expanding.
+MAX_RUNS = 10_000
 
 
 @dataclass(frozen=True)
@@ -91,7 +94,7 @@ def _distinct(key: str, values: Sequence[Any]) -> list[Any]:
     for v in values:
         text = json.dumps(v, sort_keys=True, default=str)
         if text in seen:
-            raise ConfigError(f"grid {key} lists {v!r} twice; give each value once")
+            raise ConfigError(f"grid {key} lists {cut(v)} twice; give each value once")
         seen.add(text)
     return list(values)
 
@@ -102,11 +105,20 @@ def _flat_grid(tree: Mapping[str, Any], where: str, prefix: str = "") -> dict[st
     for k, v in tree.items():
         key = f"{prefix}{k}"
         if isinstance(v, Mapping):
-            out |= _flat_grid(v, where, key + ".")
+            inner = _flat_grid(v, where, key + ".")
         elif isinstance(v, list) and v:
-            out[key] = _distinct(key, v)
+            inner = {key: _distinct(key, v)}
         else:
-            raise ConfigError(f"{where}: grid.{key} must be a non-empty list of values, got {v!r}")
+            raise ConfigError(
+                f"{where}: grid.{key} must be a non-empty list of values, got {cut(v)}"
+            )
+        for k in inner:  # {env: {max_cycles: [..]}} and env.max_cycles: [..] are one key
+            if k in out or k.lower() in {o.lower() for o in out}:
+                raise ConfigError(
+                    f"{where}: grid sets {k} twice (nested and dotted, or twice dotted); "
+                    f"give each key once"
+                )
+        out |= inner
     return out
 
 
@@ -269,6 +281,13 @@ def plan_sweep(
                 f"grid key {key!r} is a setting of the sweep, not of its runs; give it one value"
             )
     sweep_dir = Path(settings.sweep_dir) if settings.sweep_dir else _default_dir(base, grid)
+    size = math.prod(len(v) for v in grid.values())
+    if size > MAX_RUNS:
+        shown = " x ".join(f"{len(v)} {k}" for k, v in grid.items())
+        raise ConfigError(
+            f"the grid has {size} runs ({shown}), more than the {MAX_RUNS} a sweep may "
+            f"hold: give fewer values, or split it into several sweeps"
+        )
     cells_values = expand(grid)
     sources = [(f"config file {config_file}", file_base)] if config_file else []
     sources.append(("the overrides", cli.tree))
@@ -287,6 +306,8 @@ def plan_sweep(
             errors.append((name, str(exc)))
             continue
         cells.append(Cell(name, values, tree, cfg, sweep_dir / name))
+    if not errors:
+        errors = _check_cells(cells)
     if errors:
         name, msg = errors[0]
         if len(errors) == len(cells_values) and len({m for _, m in errors}) == 1:
@@ -301,6 +322,46 @@ def plan_sweep(
     if stored is not None:
         check_same_sweep(stored, spec)
     return SweepPlan(spec, settings, cells)
+
+
+def _check_cells(cells: Sequence[Cell]) -> list[tuple[str, str]]:
+    """What resolving a run's config cannot tell, for every cell before any folder is made:
+    two cells that are the same run once their values are parsed (``seed=1,1.0``), and each
+    distinct env's team patterns and factory (the env is made once per distinct env
+    config, as the trainer makes it)."""
+    from spwrap.errors import SpwrapError
+    from spwrap.storage.runinfo import run_teams
+
+    errors: list[tuple[str, str]] = []
+    seen: dict[str, str] = {}
+    checked: dict[str, str | None] = {}
+    for c in cells:
+        identity = json.dumps(run_identity(c.cfg), sort_keys=True, default=str)
+        if identity in seen:
+            errors.append(
+                (
+                    c.name,
+                    f"runs {seen[identity]} and {c.name} are the same run once their values "
+                    f"are read ({', '.join(f'{k}={cut(v, 40)}' for k, v in c.values.items())}); "
+                    f"give each value once",
+                )
+            )
+            continue
+        seen[identity] = c.name
+        env_key = json.dumps(
+            [c.cfg.env.as_dict(), {t: tc.agents for t, tc in c.cfg.raw.teams.items()}],
+            sort_keys=True,
+            default=str,
+        )
+        if env_key not in checked:
+            try:
+                run_teams(c.cfg)
+                checked[env_key] = None
+            except SpwrapError as exc:
+                checked[env_key] = str(exc)
+        if checked[env_key] is not None:
+            errors.append((c.name, str(checked[env_key])))
+    return errors
 
 
 def check_same_sweep(stored: Sweep, new: Sweep) -> None:

@@ -38,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from spwrap.config.files import decode_utf8, load_yaml_text, read_bounded
 from spwrap.config.schema import MAX_COUNT
 from spwrap.errors import ConfigError, RunStateError
+from spwrap.params import StrictCounts
 
 SWEEP_FILE = "sweep.yaml"
 #: Characters kept as they are in a run's folder name; any other is written %XX.
@@ -237,7 +238,7 @@ class RaySettings(BaseModel):
     )
 
 
-class SweepSettings(BaseModel):
+class SweepSettings(StrictCounts):
     """The sweep's own keys: never part of a run's config."""
 
     model_config = ConfigDict(extra="forbid")
