@@ -34,12 +34,34 @@ def inside(root: str | Path, rel: str, folders: tuple[str, ...], what: str) -> P
     allowed = [base / f for f in folders]
     if p.is_absolute() or not any(target.is_relative_to(a) and target != a for a in allowed):
         where = " or ".join(f"{f}/" for f in folders)
+        link = _link_on_the_way(base, p)
+        if link is not None and not p.is_absolute():
+            raise RunStateError(
+                f"{what}: {link} is a symbolic link (to {os.readlink(link)!r}), which leads "
+                f"outside the run's {where}; spwrap reads only files inside the run: put the "
+                f"file itself in place of the link"
+            )
+        where = " or ".join(f"{f}/" for f in folders)
         raise RunStateError(
             f"{what} points to {rel!r}, outside the run's {where}: the run "
             f"database was edited or crafted; spwrap reads and deletes files "
             f"only inside the run"
         )
     return base / p
+
+
+def _link_on_the_way(base: Path, rel: Path) -> Path | None:
+    """The first symbolic link among ``base / rel`` and the folders above it (up to
+    ``base``), when ``rel`` itself stays inside ``base`` written out; else ``None``."""
+    lexical = Path(os.path.normpath(base / rel))
+    if not lexical.is_relative_to(base):
+        return None
+    p = base
+    for part in lexical.relative_to(base).parts:
+        p = p / part
+        if p.is_symlink():
+            return p
+    return None
 
 
 def no_imports_from(run_dir: str | Path) -> None:

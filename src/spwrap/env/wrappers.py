@@ -91,7 +91,7 @@ def _is_int(x: Any) -> bool:
 
 
 def _is_number(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def _is_dtype(x: Any) -> bool:
@@ -119,11 +119,11 @@ ARG_CHECKS: dict[str, tuple[_Check, str]] = {
     "delay": (lambda x: _is_int(x) and x >= 0, "an int >= 0"),
     "memory": (lambda x: _is_int(x) and x >= 1, "an int >= 1"),
     "num_frames": (_is_skip, "an int >= 1 or [low, high] ints with 1 <= low <= high"),
-    "lower_bound": (_is_number, "a number"),
-    "upper_bound": (_is_number, "a number"),
-    "env_min": (_is_number, "a number"),
-    "env_max": (_is_number, "a number"),
-    "scale": (_is_number, "a number"),
+    "lower_bound": (_is_number, "a finite number"),
+    "upper_bound": (_is_number, "a finite number"),
+    "env_min": (_is_number, "a finite number"),
+    "env_max": (_is_number, "a finite number"),
+    "scale": (_is_number, "a finite number"),
     "dtype": (_is_dtype, "a numpy number dtype name such as float32"),
     "shape": (
         lambda x: isinstance(x, (list, tuple)) and len(x) > 0 and all(_is_int(v) for v in x),
@@ -254,6 +254,13 @@ def make_spec(name: Any, args: Mapping[str, Any] | None = None) -> WrapperSpec:
         if check is not None and not check[0](value):
             raise ConfigError(
                 f"{name}: {key} must be {check[1]}, got {value!r}; "
+                f"signature: {format_signature(name)}"
+            )
+    got = bound.arguments
+    for lo, hi in (("lower_bound", "upper_bound"), ("env_min", "env_max")):
+        if lo in got and hi in got and got[lo] > got[hi]:
+            raise ConfigError(
+                f"{name}: {lo}={got[lo]} is above {hi}={got[hi]}; give {lo} <= {hi}; "
                 f"signature: {format_signature(name)}"
             )
     return WrapperSpec(name, {k: _plain(v) for k, v in bound.arguments.items()})
@@ -408,6 +415,45 @@ def _need_box_actions(env: ParallelEnv, name: str) -> None:
             )
 
 
+#: Most bytes the frames one wrapper keeps (``frame_stack``'s ``stack_size``, ``delay``'s
+#: queue, ``max_observation``'s ``memory``) may take in one env copy: checked from the
+#: env's observation spaces before the wrapper allocates anything.
+MAX_WINDOW_BYTES = 1 << 30
+_WINDOWS = {"stack_size": 1, "delay": 1, "memory": 1}
+
+
+def _check_window(env: ParallelEnv, spec: WrapperSpec) -> None:
+    """Refuse a wrapper whose kept frames would not fit :data:`MAX_WINDOW_BYTES`."""
+    k = max((int(v) for a, v in spec.args.items() if a in _WINDOWS and _is_int(v)), default=0)
+    if k <= 1:
+        return
+    frame = 0
+    for agent in env.possible_agents:
+        space = env.observation_space(agent)
+        shape = getattr(space, "shape", None) or ()
+        itemsize = getattr(getattr(space, "dtype", None), "itemsize", 8) or 8
+        frame += math.prod(int(d) for d in shape) * itemsize
+    need = frame * (k + 1)  # the kept frames and the stacked observation
+    if need > MAX_WINDOW_BYTES:
+        raise ConfigError(
+            f"env wrapper {spec.name} keeps {k} frames of {frame} bytes (every agent's "
+            f"observation) in each env copy, about {need / (1 << 30):.1f} GiB, more than "
+            f"{MAX_WINDOW_BYTES >> 20} MiB: lower "
+            + ", ".join(a for a in spec.args if a in _WINDOWS)
+        )
+
+
+def _spaces_of(env: ParallelEnv) -> str:
+    """SuperSuit's check failed without a message: say what the env has."""
+    agent = next(iter(env.possible_agents), None)
+    if agent is None:
+        return "the env has no agents"
+    return (
+        f"its check of the spaces failed ({agent} observes {env.observation_space(agent)} "
+        f"and acts in {env.action_space(agent)})"
+    )
+
+
 def apply_wrappers(env: ParallelEnv, specs: Sequence[WrapperSpec]) -> ParallelEnv:
     """Wrap ``env`` in each wrapper of ``specs``, in order; returns the outermost env.
 
@@ -418,13 +464,14 @@ def apply_wrappers(env: ParallelEnv, specs: Sequence[WrapperSpec]) -> ParallelEn
         fn = wrapper_function(spec.name)
         if spec.name in _BOX_ACTIONS:
             _need_box_actions(env, spec.name)
+        _check_window(env, spec)
         try:
             wrapped = fn(env, **spec.call_args())
             for agent in getattr(wrapped, "possible_agents", []):  # spaces are built lazily
                 wrapped.observation_space(agent)
                 wrapped.action_space(agent)
         except (AssertionError, ValueError, TypeError, AttributeError) as exc:
-            reason = " ".join(str(exc).split()) or type(exc).__name__
+            reason = " ".join(str(exc).split()) or _spaces_of(env)
             raise ConfigError(
                 f"env wrapper {spec.name} does not fit this env: {reason} ({WRAPPERS[spec.name]})"
             ) from None

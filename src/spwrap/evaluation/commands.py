@@ -10,7 +10,8 @@ from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
-from spwrap.errors import ConfigError, reading_runs
+from spwrap.config.schema import MAX_SEED
+from spwrap.errors import ConfigError, cut, reading_runs
 from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.options import (
     CrosstestOptions,
@@ -236,8 +237,8 @@ def play(
     # Every argument is checked before the episode is played.
     if not math.isfinite(fps) or fps <= 0:
         raise ConfigError(f"--fps {fps}: must be a positive number of frames per second")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"--seed {seed}: must be a non-negative integer")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"--seed {cut(seed)}: must be an integer from 0 to {MAX_SEED}")
     if gif is not None:
         gif = check_output_file(gif, "--gif", GIF_SUFFIXES)
     if trajectory is not None:

@@ -165,6 +165,7 @@ class RunDirectory:
         keep: set[str] = set()
         for seq in store.phase_seqs():
             keep.update(store.phase_state(seq)["versions"])
+        store.check_values()  # every value's type, before anything is changed
         archive.verify(keep)  # every committed version, before anything is changed
         archive.discard_after(keep)
         if last is None:  # killed before its first phase: it starts again from nothing

@@ -24,6 +24,7 @@ another process's write instead of failing with "database is locked".
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
@@ -240,6 +241,10 @@ class RunStore:
             raise ValueError(f"mode={mode!r}: use 'write' or 'read'")
         self.path = Path(path)
         self.mode = mode
+        #: the run (its folder or run.db) cannot be written: a reader reads it as it is
+        self.read_only = self.path.exists() and not (
+            os.access(self.path, os.W_OK) and os.access(self.path.parent, os.W_OK)
+        )
         self.conn = self._connect(busy_timeout)
         try:
             self._check_schema()
@@ -277,8 +282,17 @@ class RunStore:
                 raise RunStateError(
                     f"{self.path} does not exist: not a spwrap run (make one with spwrap run)"
                 )
-            target, uri = self.path.resolve().as_uri() + "?mode=rw", True
+            if self.read_only:  # nothing may write here: read it as it is, cache aside
+                target = self.path.resolve().as_uri() + "?mode=ro&immutable=1"
+            else:
+                target = self.path.resolve().as_uri() + "?mode=rw"
+            uri = True
         else:
+            if self.read_only and self.path.exists():
+                raise RunStateError(
+                    f"{self.path.parent} is read-only: this command writes into the run; "
+                    f"make it writable (chmod -R u+w) or work on a copy"
+                )
             target, uri = str(self.path), False
         try:
             conn = sqlite3.connect(
@@ -339,13 +353,23 @@ class RunStore:
                 f"{self.path} has schema version {version}, newer than this "
                 f"spwrap's {SCHEMA_VERSION}: upgrade spwrap to read it"
             )
-        if CACHE_TABLE not in tables:
+        if CACHE_TABLE not in tables and not self.read_only:
             # A run from before the evaluation cache: the cache table is the one a reader
             # may add, since it is the one it may write.
             stmt = next(s for s in SCHEMA.split(";") if f" {CACHE_TABLE}(" in s)
             self.conn.execute(stmt)
         if self.mode == "write" and row is None:
             self.set_meta("schema_version", SCHEMA_VERSION)
+
+    def check_values(self) -> None:
+        """Read every row of the run's tables (the evaluation cache aside) through the row
+        factory's type checks, and every version's ranges: a writer calls it before it
+        changes anything, so an edited run.db is refused whole, not half-way."""
+        for table in TABLES:
+            if table != CACHE_TABLE:
+                for _ in self.conn.execute(f"SELECT * FROM {table}"):  # our own table names
+                    pass
+        self.versions()
 
     def close(self) -> None:
         self.conn.close()
@@ -527,6 +551,11 @@ class RunStore:
     def save_matches(self, rows: Sequence[MatchRow]) -> None:
         """Insert or extend match rows in one transaction; a row keeps its first
         ``created_at``."""
+        if self.read_only and rows:
+            raise RunStateError(
+                f"{self.path.parent} is read-only: the matches played cannot be stored in its "
+                f"run.db; make it writable (chmod -R u+w) or work on a copy"
+            )
         now = _utc_now()
         with self.transaction() as conn:
             for m in rows:

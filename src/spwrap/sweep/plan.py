@@ -20,7 +20,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from spwrap.config.schema import ResolvedConfig, resolve, run_identity
+from spwrap.config.schema import ResolvedConfig, resolve
 from spwrap.config.tree import (
     flatten,
     load_file,
@@ -336,7 +336,8 @@ def _check_cells(cells: Sequence[Cell]) -> list[tuple[str, str]]:
     seen: dict[str, str] = {}
     checked: dict[str, str | None] = {}
     for c in cells:
-        identity = json.dumps(run_identity(c.cfg), sort_keys=True, default=str)
+        resolved = {k: v for k, v in c.cfg.as_dict().items() if k != "run_dir"}
+        identity = json.dumps(resolved, sort_keys=True, default=str)
         if identity in seen:
             errors.append(
                 (

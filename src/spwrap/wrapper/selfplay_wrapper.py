@@ -136,6 +136,7 @@ class SelfPlayWrapper:
         self.lock.acquire()
         try:
             self.store = RunStore(run_dir / "run.db")
+            self.store.check_values()  # an edited run.db is refused before it is used
             check_identity(self.store, self.cfg)
             self.archive = Archive(run_dir, self.store, cache_size=self.cfg.raw.opponent_cache)
             self.archive.verify()  # every version, before the run relies on one
@@ -328,6 +329,8 @@ class SelfPlayWrapper:
         """Store the finished episodes and the picks not yet stored (of one team or all),
         with the samplers' state; win statistics (``pfsp``) count them from now on."""
         self._check_open()
+        if team is not None:
+            self._check_team(team)
         for name in [team] if team is not None else list(self._teams):
             t = self._teams.get(name)
             if t is None or not (t.pending or t.pool.picks):
