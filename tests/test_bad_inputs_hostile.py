@@ -526,6 +526,9 @@ CTOR_CASES = [
     ("run-dir-int", ctor(run_dir=5), "run_dir must be a path"),
     ("switch-int", ctor(switch=1), "switch must be"),
     ("deterministic-text", ctor(deterministic_opponents="yes"), "True or False"),
+    ("registry-int", ctor(registry=5), "registry must be"),
+    ("sampler-unknown", ctor(sampler="unifrom"), "did you mean 'uniform'"),
+    ("sampler-param-bool-count", ctor(sampler="ensemble", sampler_params={"k": True}), "boolean"),
 ]
 
 

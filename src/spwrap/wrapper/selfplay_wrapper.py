@@ -112,6 +112,11 @@ class SelfPlayWrapper:
             "deterministic_opponents": deterministic_opponents,
             "run_dir": str(run_dir),
         }
+        if registry is not None and not isinstance(registry, Registry):
+            raise ConfigError(
+                f"SelfPlayWrapper: registry must be a spwrap Registry (build_registry()) or "
+                f"None, got {cut(registry)}"
+            )
         cfg = resolve(normalize(tree), registry or get_registry())
         check_env_copies(len(teams) * cfg.raw.n_envs)  # every team's VecEnv, before any is built
         self._setup(cfg)

@@ -31,6 +31,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from spwrap.config.files import decode_utf8, read_bounded
 from spwrap.errors import ConfigError
 from spwrap.evaluation.grouped import GroupedCrosstest, finished_runs, grouped_crosstest
 from spwrap.storage.metrics import read_metrics
@@ -275,13 +276,10 @@ def read_discussion(path: str | Path) -> str:
         ConfigError: the file cannot be read, or it carries a number.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        why = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
-        raise ConfigError(
-            f"--discussion {p}: cannot read it ({why}); give a markdown file"
-        ) from None
+    try:  # bounded as every file spwrap reads: a regular file, at most 1 MiB
+        text = decode_utf8(read_bounded(p, "--discussion"), f"--discussion {p}")
+    except ConfigError as exc:
+        raise ConfigError(f"{exc}; give a markdown file") from None
     return check_discussion(text, f"--discussion {p}")
 
 
