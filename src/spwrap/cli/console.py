@@ -8,6 +8,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, NoReturn
 
 import typer
@@ -19,6 +20,8 @@ from rich.progress import (
     TextColumn,
     TimeElapsedColumn,
 )
+
+from spwrap.errors import ConfigError
 
 out = Console()
 err = Console(stderr=True)
@@ -39,6 +42,19 @@ def interrupted(keeps: str, resume: str, code: int = 130) -> NoReturn:
         f"interrupted: {keeps}; continue {resume}", markup=False, highlight=False, soft_wrap=True
     )
     raise typer.Exit(code) from None
+
+
+def one_config(files: list[Path] | None) -> Path | None:
+    """The one ``--config FILE`` of ``run`` and ``sweep``: given twice, the second would
+    silently replace the first, so it is refused (put further settings as key=value)."""
+    if not files:
+        return None
+    if len(files) > 1:
+        raise ConfigError(
+            f"--config is given {len(files)} times ({', '.join(map(str, files))}); give one "
+            f"config file, and further settings as key=value (they win over the file)"
+        )
+    return files[0]
 
 
 class EpisodeProgress:

@@ -7,12 +7,13 @@ written for, when another one is chosen).
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from spwrap.errors import ConfigError
+from spwrap.errors import ConfigError, cut
 
 #: What each plugin section names, for the messages.
 PLUGIN_KINDS = {"env": "pack", "sampler": "sampler", "algo": "backend"}
@@ -162,6 +163,11 @@ def _format_error(
         hint = sb3 or hint
         return f"unknown config key {key!r}{note}{hint} nearest valid keys here: {', '.join(near)}"
     value = err.get("input")
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    if not loc:  # a check of the section as a whole: its message says it all
+        return f"{prefix + ': ' if prefix else ''}{msg}{note}"
+    if isinstance(value, float) and not math.isfinite(value):
+        msg = f"{value} is not a number"
     expected = ""
     fld = model.model_fields.get(loc[0]) if loc else None
     if fld is not None and len(loc) == 1:
@@ -181,7 +187,7 @@ def _format_error(
                 f"cannot set {key}.{sub}{note}: {key} is a single value{expected[:-1]}), "
                 f"not a section with keys"
             )
-    return f"bad value for {key}: {value!r}{note}: {err['msg']}{expected}"
+    return f"bad value for {key}: {cut(value)}{note}: {msg}{expected}"
 
 
 def validate_model(

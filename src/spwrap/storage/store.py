@@ -24,6 +24,7 @@ another process's write instead of failing with "database is locked".
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
@@ -32,7 +33,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
-from spwrap.errors import RunStateError
+from spwrap.errors import RunStateError, cut
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS versions(
@@ -84,6 +85,48 @@ def _schema_columns() -> dict[str, list[str]]:
 
 #: table -> its columns, in order.
 TABLES = _schema_columns()
+
+
+def _column_types() -> dict[str, tuple[type, bool]]:
+    """column name -> (the Python type SQLite returns for its declared type, may be NULL),
+    for every column whose name means the same type in every table (``id`` is TEXT in
+    ``versions`` and INTEGER elsewhere: checked by :class:`VersionInfo`)."""
+    conn = sqlite3.connect(":memory:")
+    try:
+        conn.executescript(SCHEMA)
+        seen: dict[str, set[tuple[type, bool]]] = {}
+        for name in TABLES:
+            for r in conn.execute(f"PRAGMA table_info({name})"):
+                kind = int if r[2] == "INTEGER" else str
+                nullable = not r[3] and not r[5]
+                seen.setdefault(r[1], set()).add((kind, nullable))
+        return {c: next(iter(v)) for c, v in seen.items() if len(v) == 1}
+    finally:
+        conn.close()
+
+
+#: column -> (type, nullable): what every value read back must be (:func:`_checked_row`).
+COLUMN_TYPES = _column_types()
+
+
+def _checked_row(cursor: sqlite3.Cursor, values: tuple[Any, ...]) -> sqlite3.Row:
+    """The row factory of every connection: a value of the wrong type in a column (a text
+    ``round``, a float ``length``: a crafted or edited run.db) is one
+    :class:`~spwrap.errors.RunStateError`, never a TypeError further on."""
+    for (name, *_), value in zip(cursor.description, values, strict=True):
+        want = COLUMN_TYPES.get(name)
+        if want is None or (value is None and want[1]):
+            continue
+        kind = want[0]
+        if type(value) is not kind:
+            shown = cut(value, 40)
+            raise RunStateError(
+                f"run.db holds {shown} ({type(value).__name__}) in column {name!r}, where "
+                f"spwrap writes {'an integer' if kind is int else 'text'}: the run database "
+                f"was edited or crafted; restore run.db from a backup"
+            )
+    return sqlite3.Row(cursor, values)
+
 
 # What a reader's connection may do besides reading (sqlite3 authorizer action codes).
 _READER_ALLOWED = {
@@ -138,7 +181,28 @@ class VersionInfo:
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> VersionInfo:
         d = dict(row)
-        d["metrics"] = _loads(d["metrics"] or "{}", f"metrics of version {d.get('id')!r}")
+        d["metrics"] = _loads(d["metrics"] or "{}", f"metrics of version {cut(d.get('id'))}")
+        bad = next(
+            (
+                k
+                for k, ok in (
+                    ("id", isinstance(d["id"], str) and d["id"]),
+                    ("metrics", isinstance(d["metrics"], dict)),
+                    ("round", -1 <= d["round"] < 2**31),
+                    ("population", 0 <= d["population"] < 2**31),
+                    ("idx", 0 <= d["idx"] < 2**31),
+                    ("timesteps", 0 <= d["timesteps"] < 2**63),
+                )
+                if not ok
+            ),
+            None,
+        )
+        if bad is not None:
+            raise RunStateError(
+                f"run.db holds version {cut(d['id'], 40)} with {bad} {cut(d[bad], 40)}, which "
+                f"spwrap never writes: the run database was edited or crafted; restore run.db "
+                f"from a backup"
+            )
         return cls(**d)
 
 
@@ -177,6 +241,10 @@ class RunStore:
             raise ValueError(f"mode={mode!r}: use 'write' or 'read'")
         self.path = Path(path)
         self.mode = mode
+        #: the run (its folder or run.db) cannot be written: a reader reads it as it is
+        self.read_only = self.path.exists() and not (
+            os.access(self.path, os.W_OK) and os.access(self.path.parent, os.W_OK)
+        )
         self.conn = self._connect(busy_timeout)
         try:
             self._check_schema()
@@ -214,8 +282,17 @@ class RunStore:
                 raise RunStateError(
                     f"{self.path} does not exist: not a spwrap run (make one with spwrap run)"
                 )
-            target, uri = self.path.resolve().as_uri() + "?mode=rw", True
+            if self.read_only:  # nothing may write here: read it as it is, cache aside
+                target = self.path.resolve().as_uri() + "?mode=ro&immutable=1"
+            else:
+                target = self.path.resolve().as_uri() + "?mode=rw"
+            uri = True
         else:
+            if self.read_only and self.path.exists():
+                raise RunStateError(
+                    f"{self.path.parent} is read-only: this command writes into the run; "
+                    f"make it writable (chmod -R u+w) or work on a copy"
+                )
             target, uri = str(self.path), False
         try:
             conn = sqlite3.connect(
@@ -223,7 +300,7 @@ class RunStore:
             )
         except sqlite3.Error as exc:
             raise RunStateError(f"cannot open {self.path}: {exc}") from None
-        conn.row_factory = sqlite3.Row
+        conn.row_factory = _checked_row
         return conn
 
     def _check_schema(self) -> None:
@@ -276,13 +353,23 @@ class RunStore:
                 f"{self.path} has schema version {version}, newer than this "
                 f"spwrap's {SCHEMA_VERSION}: upgrade spwrap to read it"
             )
-        if CACHE_TABLE not in tables:
+        if CACHE_TABLE not in tables and not self.read_only:
             # A run from before the evaluation cache: the cache table is the one a reader
             # may add, since it is the one it may write.
             stmt = next(s for s in SCHEMA.split(";") if f" {CACHE_TABLE}(" in s)
             self.conn.execute(stmt)
         if self.mode == "write" and row is None:
             self.set_meta("schema_version", SCHEMA_VERSION)
+
+    def check_values(self) -> None:
+        """Read every row of the run's tables (the evaluation cache aside) through the row
+        factory's type checks, and every version's ranges: a writer calls it before it
+        changes anything, so an edited run.db is refused whole, not half-way."""
+        for table in TABLES:
+            if table != CACHE_TABLE:
+                for _ in self.conn.execute(f"SELECT * FROM {table}"):  # our own table names
+                    pass
+        self.versions()
 
     def close(self) -> None:
         self.conn.close()
@@ -464,6 +551,11 @@ class RunStore:
     def save_matches(self, rows: Sequence[MatchRow]) -> None:
         """Insert or extend match rows in one transaction; a row keeps its first
         ``created_at``."""
+        if self.read_only and rows:
+            raise RunStateError(
+                f"{self.path.parent} is read-only: the matches played cannot be stored in its "
+                f"run.db; make it writable (chmod -R u+w) or work on a copy"
+            )
         now = _utc_now()
         with self.transaction() as conn:
             for m in rows:

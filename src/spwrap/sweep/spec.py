@@ -33,11 +33,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
+from spwrap.config.files import decode_utf8, load_yaml_text, read_bounded
 from spwrap.config.schema import MAX_COUNT
 from spwrap.errors import ConfigError, RunStateError
+from spwrap.params import StrictCounts
 
 SWEEP_FILE = "sweep.yaml"
 #: Characters kept as they are in a run's folder name; any other is written %XX.
@@ -89,13 +90,12 @@ def load_sweep(path: str | Path) -> Sweep:
     """Read ``SWEEP/sweep.yaml``; every run folder name must stay inside the sweep."""
     d = Path(path)
     f = d / SWEEP_FILE
+    if not f.exists():
+        raise RunStateError(f"{d} is not a sweep: it has no {f.name}")
     try:
-        data = yaml.safe_load(f.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise RunStateError(f"{d} is not a sweep: cannot read {f.name} ({exc.strerror})") from None
-    except (UnicodeDecodeError, yaml.YAMLError) as exc:
-        msg = " ".join(str(exc).split())
-        raise RunStateError(f"{f} is not a valid sweep file: {msg}") from None
+        data = load_yaml_text(decode_utf8(read_bounded(f, "sweep file"), str(f)), str(f))
+    except ConfigError as exc:
+        raise RunStateError(f"{f} is not a valid sweep file: {exc}") from None
     if (
         not isinstance(data, dict)
         or not isinstance(data.get("runs"), list)
@@ -238,7 +238,7 @@ class RaySettings(BaseModel):
     )
 
 
-class SweepSettings(BaseModel):
+class SweepSettings(StrictCounts):
     """The sweep's own keys: never part of a run's config."""
 
     model_config = ConfigDict(extra="forbid")
