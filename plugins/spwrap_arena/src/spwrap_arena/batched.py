@@ -48,6 +48,9 @@ from spwrap_arena.sensors import IR_RANGE, N_OBS, observe
 RUNNING, PREDATOR_WON, PREY_WON = 0, 1, 2
 WINNER_NAMES: tuple[str | None, ...] = (None, "predator", "prey")
 
+#: The arena's diagonal, mm: the scale of the distance term of ``shaping``.
+ARENA_DIAGONAL = float(np.hypot(ARENA_SIZE, ARENA_SIZE))
+
 #: Spacing of the fixed starts of one team along y, mm (shrinks for big teams).
 START_SPACING = 400.0
 _START_TRIES = 10_000
@@ -281,9 +284,13 @@ class BatchedArena:
         if live is None and apart and not np.count_nonzero(time_up):
             # every copy runs on: no reward but the running one, no done flag moves
             rewards = self._running_rewards()[None].repeat(self.n_copies, axis=0)
+            if self.params.shaping:
+                rewards += self._shaping(pos)
             stay = np.zeros((self.n_copies, self.n_agents), dtype=bool)
             return StepResult(self.obs, rewards, stay, stay.copy(), self.winner.copy())
         rewards = self._rewards(caught, time_up, steps)
+        if self.params.shaping:
+            rewards += self._shaping(pos)
         if live is not None:
             rewards *= live[:, None]
         self.caught |= caught
@@ -302,6 +309,14 @@ class BatchedArena:
             self._running = self._rewards(no, no, np.ones(1, dtype=np.int64))[0]
             self._running_key = key
         return self._running
+
+    def _shaping(self, pos: np.ndarray) -> np.ndarray:
+        """``(B, N)`` distance term of ``params.shaping``: the smallest predator-prey centre
+        distance of each copy over the arena's diagonal, times ``shaping``, taken from each
+        predator and given to each prey (zero-sum as the thesis scheme is)."""
+        near = np.sqrt(self.pairs.distances2(pos)[:, self.pairs.hunt].min(axis=1))
+        term = self.params.shaping * near / ARENA_DIAGONAL
+        return np.where(self.is_predator, -term[:, None], term[:, None])
 
     def _rewards(self, caught: np.ndarray, time_up: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """``(B, N)`` rewards of one step under ``params.reward``."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, SerializerFunctionWrapHandler, model_serializer, model_validator
 
 from spwrap.params import PluginParams
 from spwrap_arena import bots
@@ -68,6 +68,25 @@ class ArenaParams(PluginParams):
         "1/max_cycles and at a catch the predators get the fraction of time left, so an "
         "episode's predator and prey returns sum to 1.",
     )
+    shaping: float = Field(
+        0.0,
+        ge=0.0,
+        description="Weight of a distance term added to the reward every step: each "
+        "predator gets -shaping x d / D and each prey +shaping x d / D, where d is the "
+        "smallest predator-prey centre distance of the step (after the move) and D the "
+        "arena's diagonal (4243 mm), so the thesis scheme stays zero-sum; 0 (the default) "
+        "is the thesis' sparse reward, bit for bit.",
+    )
+
+    @model_serializer(mode="wrap")
+    def _without_new_defaults(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """The dump leaves out ``shaping`` at its default: the parameters are part of every
+        evaluation cache key (the env's fingerprint), so the matches cached by runs made
+        before ``shaping`` existed stay valid."""
+        data: dict[str, Any] = handler(self)
+        if self.shaping == 0.0:
+            data.pop("shaping", None)
+        return data
 
     @model_validator(mode="after")
     def _room_for_everyone(self) -> ArenaParams:
@@ -99,7 +118,8 @@ class ArenaPackParams(ArenaParams):
         bots.SPEED,
         gt=0.0,
         le=1.0,
-        description="Fraction of its top wheel speed at which the 'evasion' bot runs.",
+        description="Fraction of its top wheel speed at which the 'evasion' bot runs "
+        "(lower is a weaker prey reference: at 0.8 it is as fast as the predator).",
     )
     bot_turn_gain: float = Field(
         bots.TURN_GAIN,
