@@ -25,10 +25,26 @@ default the cores): the same results and cache rows, sooner on several cores.
 carry numbers: a digit outside a code span or code block is refused with one line (the
 numbers are in the generated tables, where they cannot go stale).
 
+``--slim CMD`` then makes the sweep a slim copy of itself, as ``results/`` keeps it in git
+(:mod:`spwrap.evaluation.results.slim`): every run keeps its ``run.db`` (the versions' rows
+and hashes, the phases, the match cache), ``config.yaml``, ``metrics.csv``, its evaluation
+outputs and the weights of the versions the page plays (its GIF's); the weights of every
+other version, the learner checkpoints, the TensorBoard logs and the cached matches the page
+did not read are removed. ``CMD`` is the sweep command that rebuilds the full sweep; each
+run records it and the page names it. On a slim copy, this command with the same settings
+plays nothing and writes the same page (the match cache answers). What needs the full
+sweep, and says so in one line naming ``CMD`` (``version X's weights are not in this slim
+copy ...; rerun the sweep: CMD``): this command with other settings (``--episodes``,
+``--every``, ``--search-radius``, ``--env``: matches not in the cache), ``spwrap play``,
+``export``, ``resume`` and ``sweep`` (training further), and a gauntlet, tournament or
+crosstest with other settings.
+
 Example::
 
     spwrap sweep --config examples/thesis/arena-small.yaml sweep_dir=sweeps/thesis-arena-small
     python scripts/results.py sweeps/thesis-arena-small --out docs --discussion notes.md
+    python scripts/results.py sweeps/thesis-arena-small --out docs --discussion notes.md \
+        --slim "spwrap sweep --config examples/thesis/arena-small.yaml sweep_dir=..."
 """
 
 from __future__ import annotations
@@ -99,6 +115,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-parallel", type=int, default=None, help="workers at once (default: the cores)"
     )
+    p.add_argument(
+        "--slim",
+        metavar="CMD",
+        default=None,
+        help="after writing the page, remove from the sweep every weight file, learner "
+        "checkpoint, log and cached match the page did not read; CMD is the sweep command "
+        "that rebuilds the full sweep (recorded in each run, named on the page and by "
+        "every command that needs a removed file)",
+    )
     return p
 
 
@@ -148,8 +173,10 @@ def command_line(args: argparse.Namespace) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; a :class:`~spwrap.errors.SpwrapError` is one ``error:`` line, exit 1."""
     args = parser().parse_args(argv)
+    from spwrap.evaluation.engine.cache import recording
     from spwrap.evaluation.results.evaluate import evaluate_sweep, read_discussion
     from spwrap.evaluation.results.page import write_results
+    from spwrap.evaluation.results.slim import slim_sweep
 
     try:
         for name, v in (
@@ -160,22 +187,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         ):
             if v is not None and v < 1:
                 raise ConfigError(f"{name} {v}: must be a positive integer")
+        if args.slim is not None and not args.slim.strip():
+            raise ConfigError(
+                "--slim '': give the sweep command that rebuilds the full sweep, e.g. "
+                '--slim "spwrap sweep --config examples/thesis/arena-small.yaml '
+                'sweep_dir=sweeps/thesis-arena-small"'
+            )
         check_out(args.out)
         discussion = read_discussion(args.discussion) if args.discussion is not None else None
         env = _env(args.env)
         executor = [f"executor={args.executor}"] if args.executor else []
         if args.max_parallel is not None:
             executor.append(f"max_parallel={args.max_parallel}")
-        ev = evaluate_sweep(
-            args.sweep,
-            args.episodes,
-            args.every,
-            env,
-            log=lambda line: print(line, flush=True),
-            executor=executor,
-            search_radius=args.search_radius,
-        )
-        page = write_results(ev, args.out, command_line(args), discussion)
+        with recording() as read:  # the matches the page reads
+            ev = evaluate_sweep(
+                args.sweep,
+                args.episodes,
+                args.every,
+                env,
+                log=lambda line: print(line, flush=True),
+                executor=executor,
+                search_radius=args.search_radius,
+            )
+        if args.slim is not None:  # the page names the command that rebuilds the sweep
+            for r in ev.records.values():
+                r.rebuild = args.slim.strip()
+        with recording() as plays:  # the versions the page plays (its GIF)
+            page = write_results(ev, args.out, command_line(args), discussion)
+        slim = None
+        if args.slim is not None:
+            slim = slim_sweep(
+                ev.members, read.lookups | plays.lookups, plays.versions, args.slim.strip()
+            )
     except SpwrapError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -190,6 +233,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 130
     print(f"wrote {page.markdown} and {len(page.figures)} figures under {args.out / 'figures'}")
+    if slim is not None:
+        print(slim.line())
     return 0
 
 

@@ -183,6 +183,18 @@ def gif_folder(run: Path, tmp: Path) -> None:
     (tmp / "out.gif").mkdir()
 
 
+def slim(run: Path, tmp: Path) -> None:
+    """Make the run a slim copy with no weights (``scripts/results.py --slim``)."""
+    from spwrap.storage.archive import Archive
+    from spwrap.storage.store import RunStore
+
+    store = RunStore(run / "run.db")
+    try:
+        Archive(run, store).prune(set(), "spwrap sweep env=toy sweep_dir=full")
+    finally:
+        store.close()
+
+
 # --- the table -------------------------------------------------------------------------
 R = "{run}"
 NEW = "run_dir={tmp}/new"
@@ -487,6 +499,10 @@ CASES = [
     ("export-unknown-team", nothing, ["export", R, "team=wolf"], "wolf"),
     ("export-out-folder", nothing, ["export", R, "team=prey", "out={tmp}"], ".onnx"),
     ("export-unknown-version", nothing, ["export", R, "team=prey", "version=99"], "99"),
+    # a slim copy (scripts/results.py --slim): what needs a removed file names the sweep
+    ("slim-play", slim, ["play", R], "not in this slim copy"),
+    ("slim-export", slim, ["export", R, "team=prey"], "rerun the sweep: spwrap sweep env=toy"),
+    ("slim-resume", slim, ["resume", R, "rounds=3"], "is a slim copy of a run"),
 ]
 
 

@@ -4,6 +4,11 @@ Weights live in ``RUN/archive/<team>/<version-id>.safetensors`` (no pickle: load
 can never run code); the index lives in the ``versions`` table of ``run.db``. A version is
 written atomically (temp file, fsync, rename, fsync of the folder) and only then gets its row,
 in a transaction. Reading verifies the file's sha256 against the row.
+
+A slim copy of a run (:meth:`Archive.prune`, ``python scripts/results.py --slim``) keeps
+every row but only the files its results page reads; the store records which files were
+removed and the sweep command that rebuilds them, so that loading one of them is one line
+that names that command (:func:`pruned_message`), not a missing-file fault.
 """
 
 from __future__ import annotations
@@ -53,6 +58,14 @@ def _safetensors_metadata(data: bytes) -> dict[str, str]:
     return dict(header.get("__metadata__") or {})
 
 
+def pruned_message(vid: str, root: Path, command: str) -> str:
+    """The one line of a command that needs version ``vid``'s weights in a slim copy."""
+    return (
+        f"version {vid}'s weights are not in this slim copy ({root} keeps only what its "
+        f"results page reads); rerun the sweep: {command}"
+    )
+
+
 def version_id(team: str, population: int, idx: int) -> str:
     return f"{team}-p{population}-v{idx:04d}"
 
@@ -78,6 +91,8 @@ class Archive:
         self._index: dict[str, list[VersionInfo]] = {}
         for v in store.versions():
             self._index.setdefault(v.team, []).append(v)
+        #: what a slim copy removed on purpose (``None``: a full run)
+        self.slim = store.slim()
 
     def versions(self, team: str, population: int | None = None) -> list[VersionInfo]:
         """The versions of ``team`` (of one population if given), oldest first."""
@@ -170,6 +185,8 @@ class Archive:
         """Tensors and metadata of a version, after checking its hash."""
         info = self.get(vid)
         path = self.file(info)
+        if self.slim is not None and vid in self.slim.pruned:
+            raise ArchiveError(pruned_message(vid, self.root, self.slim.command))
         try:
             data = path.read_bytes()
         except OSError as exc:
@@ -211,6 +228,22 @@ class Archive:
                 if ids is None or v.id in ids:
                     tensors, meta = self.load(v.id)
                     FrozenPolicy.from_metadata(tensors, meta)
+
+    def prune(self, keep: set[str], command: str) -> list[VersionInfo]:
+        """Make this run a slim copy: delete the weight files of every version not in
+        ``keep`` (their rows, hashes and cached matches stay) and record them, with the
+        sweep ``command`` that rebuilds them, in the store; return the versions pruned.
+        The record is written before any file goes, so an interrupted prune leaves a
+        copy whose every missing file is one that the record names."""
+        gone = [v for vs in self._index.values() for v in vs if v.id not in keep]
+        files = [self.file(v) for v in gone]  # every path checked before anything is deleted
+        before = self.slim.pruned if self.slim is not None else frozenset()
+        self.store.mark_slim(command, before | {v.id for v in gone})
+        self.slim = self.store.slim()
+        for v, f in zip(gone, files):
+            f.unlink(missing_ok=True)
+            self._cache.pop(v.id, None)
+        return gone
 
     def discard_after(self, keep: set[str]) -> list[VersionInfo]:
         """Delete versions not in ``keep`` (those of an interrupted phase); return them."""

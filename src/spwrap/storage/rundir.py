@@ -69,6 +69,13 @@ class RunDirectory:
             try:
                 RunStore.reader(d / "run.db").close()  # a spwrap database, as a reader sees it
                 self.store = RunStore(d / "run.db")
+                slim = self.store.slim()
+                if slim is not None:  # before anything is written
+                    raise RunStateError(
+                        f"{d} is a slim copy of a run (its learner checkpoints and the "
+                        f"weights of {len(slim.pruned)} versions were removed): it cannot "
+                        f"train further; rerun the sweep: {slim.command}"
+                    )
                 self._check_config(self.store)
             except BaseException:
                 self.close()

@@ -518,6 +518,56 @@ class RunStore:
         """Delete the ``versions`` rows of ``ids`` (the archive deletes their files)."""
         (conn or self.conn).executemany("DELETE FROM versions WHERE id = ?", [(i,) for i in ids])
 
+    # === slim copies: a run without the weight files its results page does not read ======
+    # (spwrap.evaluation.results.slim and storage/archive.py; the versions keep their rows)
+    def slim(self) -> SlimRecord | None:
+        """What :meth:`mark_slim` recorded (``None``: a full run, every file present)."""
+        value = self.meta(SLIM_KEY)
+        if value is None:
+            return None
+        if (
+            not isinstance(value, dict)
+            or not isinstance(value.get("command"), str)
+            or not isinstance(value.get("pruned"), list)
+            or not all(isinstance(v, str) for v in value["pruned"])
+        ):
+            raise RunStateError(
+                f"run.db holds a corrupt {SLIM_KEY!r} record in meta ({str(value)[:40]!r}); "
+                f"restore run.db from a backup"
+            )
+        return SlimRecord(value["command"], frozenset(value["pruned"]))
+
+    def mark_slim(self, command: str, pruned: Iterable[str]) -> None:
+        """Record that the files of versions ``pruned`` (and every learner checkpoint) were
+        removed on purpose, and the sweep command that rebuilds them."""
+        with self.transaction() as conn:
+            self.set_meta(SLIM_KEY, {"command": command, "pruned": sorted(set(pruned))}, conn)
+
+    def match_keys(self) -> list[str]:
+        """The key of every stored match."""
+        return [r["key"] for r in self.conn.execute("SELECT key FROM matches ORDER BY key")]
+
+    def delete_matches(self, keys: Sequence[str]) -> None:
+        """Delete the ``matches`` rows of ``keys``, in one transaction."""
+        with self.transaction() as conn:
+            conn.executemany("DELETE FROM matches WHERE key = ?", [(k,) for k in keys])
+
+    def compact(self) -> None:
+        """Give the pages of deleted rows back to the file system (SQLite's VACUUM)."""
+        self.conn.execute("VACUUM")
+
+
+#: The ``meta`` key of a slim copy's record (:meth:`RunStore.mark_slim`).
+SLIM_KEY = "slim"
+
+
+class SlimRecord(NamedTuple):
+    """A slim copy's record: the sweep command that rebuilds the full run, and the versions
+    whose weight files were removed (their rows, hashes and cached matches stay)."""
+
+    command: str
+    pruned: frozenset[str]
+
 
 class RunProgress(NamedTuple):
     """How far a run has trained (:meth:`RunStore.progress`)."""

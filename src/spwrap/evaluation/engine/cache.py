@@ -8,16 +8,66 @@ played is never played again, and asking for more episodes than are stored plays
 missing ones (episode ``k`` resets the env with ``seed + k``, so ``n`` episodes are a prefix
 of ``n + m``). The SQL lives in :class:`~spwrap.storage.store.RunStore`; this module turns
 its rows into outcomes and back.
+
+:func:`recording` notes what an evaluation read: the keys it looked up and the versions
+whose weights it loaded (a results page's slim copy keeps just those,
+:mod:`spwrap.evaluation.results.slim`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from typing import Any
 
 from spwrap.evaluation.engine.match_types import EpisodeOutcome, MatchSpec
 from spwrap.storage.store import MatchRow, RunStore
+
+
+@dataclass
+class ReadLog:
+    """What the evaluations inside :func:`recording` read, in this process: each lookup of
+    a match (its key and the ``run.db`` files it was looked up in: a match is read from
+    the cache of every run that owns one of its players), and ``(run dir, version id)`` of
+    every version whose weights were loaded to play."""
+
+    lookups: set[tuple[str, tuple[str, ...]]] = field(default_factory=set)
+    versions: set[tuple[str, str]] = field(default_factory=set)
+
+
+_LOGS: list[ReadLog] = []
+
+
+@contextmanager
+def recording() -> Iterator[ReadLog]:
+    """Note, in the :class:`ReadLog` it yields, every cache lookup and version load made
+    inside (they may nest)."""
+    log = ReadLog()
+    _LOGS.append(log)
+    try:
+        yield log
+    finally:
+        _LOGS.remove(log)
+
+
+def note_version(run_dir: str, version: str) -> None:
+    """A version's weights were loaded to play (noted by every open :func:`recording`)."""
+    for log in _LOGS:
+        log.versions.add((run_dir, version))
+
+
+def best_stored(stores: Sequence[RunStore], key: str) -> list[EpisodeOutcome]:
+    """The most episodes of match ``key`` that any of ``stores`` (the caches of the runs
+    that own its players) holds (none: an empty list)."""
+    for log in _LOGS:
+        log.lookups.add((key, tuple(str(s.path.resolve()) for s in stores)))
+    best: list[EpisodeOutcome] = []
+    for store in stores:
+        got = stored_results(store, key)
+        if len(got) > len(best):
+            best = got
+    return best
 
 
 def stored_results(store: RunStore, key: str) -> list[EpisodeOutcome]:

@@ -29,6 +29,7 @@ from spwrap.config.validation import validate_model
 from spwrap.env.copies import make_pack_env
 from spwrap.env.wrappers import WrapperSpec, canonical_json, format_wrappers_cli
 from spwrap.errors import ArchiveError, ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.evaluation.engine.cache import note_version
 from spwrap.evaluation.engine.match_types import Player
 from spwrap.evaluation.engine.references import PREFIX, RANDOM, make_reference, reference_sha256
 from spwrap.plugins.envpack import EnvPack, Opponent
@@ -290,6 +291,7 @@ class EvalRun:
         )
 
     def policy(self, p: Player) -> Opponent:
+        note_version(str(self.dir), p.version)
         pol = self.archive.policy(p.version)
         self._check_spaces(p, pol)
         return pol

@@ -31,7 +31,7 @@ import numpy as np
 from spwrap.env.opponents import EpisodeNoise
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError
 from spwrap.evaluation.engine.batched_runner import has_batched_core, play_batched_episodes
-from spwrap.evaluation.engine.cache import save_results, stored_results
+from spwrap.evaluation.engine.cache import best_stored, save_results
 from spwrap.evaluation.engine.copy_runner import PolicyFor, play_episodes
 from spwrap.evaluation.engine.evalrun import EnvContext, EvalRun
 from spwrap.evaluation.engine.match_types import EpisodeOutcome, MatchResult, MatchSpec, Player
@@ -197,12 +197,8 @@ class MatchRunner:
         specs = [unique[k] for k in keys]
         have: list[list[EpisodeOutcome]] = []
         for s, key in zip(specs, keys):
-            best: list[EpisodeOutcome] = []
-            for run_dir in dict.fromkeys(p.run for p in s.players):
-                got = stored_results(by_dir[run_dir].store, key)
-                if len(got) > len(best):
-                    best = got
-            have.append(best)
+            owners = dict.fromkeys(p.run for p in s.players)
+            have.append(best_stored([by_dir[d].store for d in owners], key))
         queue = [(i, k) for i, s in enumerate(specs) for k in range(len(have[i]), s.episodes)]
         env_dir = next((d for d, r in by_dir.items() if r.env is self.env), None) or next(
             (d for d, r in by_dir.items() if r.env.fingerprint == self.env.fingerprint), None

@@ -56,7 +56,8 @@ class RunRecord:
     ``seconds`` is the sum of the ``seconds`` column of ``metrics.csv`` (each phase's
     training time); ``span`` the time from the run's first to its last phase commit in
     ``run.db`` (training plus saving, the online tournament and any pause between a stop
-    and a resume); ``steps`` the learner timesteps of every team and population.
+    and a resume); ``steps`` the learner timesteps of every team and population;
+    ``rebuild`` the sweep command of a slim copy (:mod:`.slim`).
     """
 
     name: str
@@ -64,6 +65,8 @@ class RunRecord:
     steps: int
     seconds: float
     span: float | None
+    #: the sweep command that rebuilds the run, when it is a slim copy (else ``None``)
+    rebuild: str | None = None
 
 
 @dataclass
@@ -110,10 +113,16 @@ def run_record(run: SweepRun) -> RunRecord:
     store = RunStore.reader(run.dir / "run.db")
     try:
         first, end = store.phase_span()
+        slim = store.slim()
     finally:
         store.close()
     return RunRecord(
-        run.name, len(rows), int(sum(last.values())), seconds, _seconds_between(first, end)
+        run.name,
+        len(rows),
+        int(sum(last.values())),
+        seconds,
+        _seconds_between(first, end),
+        slim.command if slim is not None else None,
     )
 
 

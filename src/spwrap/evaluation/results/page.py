@@ -197,6 +197,27 @@ def _left_out(ev: SweepEvaluation, most: int = 5) -> list[str]:
     ]
 
 
+def _slim_note(ev: SweepEvaluation) -> list[str]:
+    """What a slim copy of the sweep can and cannot do, and the command that rebuilds it
+    (nothing for a full sweep)."""
+    rebuild = sorted({r.rebuild for r in ev.records.values() if r.rebuild is not None})
+    if not rebuild:
+        return []
+    return [
+        "The sweep's runs are a slim copy (`scripts/results.py --slim`): each keeps its "
+        "run.db with the match cache, config.yaml, metrics.csv and the weights of the "
+        "versions this page plays, so the command above plays nothing. A command that "
+        "needs another version's weights or a learner checkpoint (`spwrap play`, "
+        "`export`, `resume`, `sweep`, an evaluation with other settings) says so in one "
+        "line; the full sweep is rebuilt with:",
+        "",
+        "```bash",
+        *rebuild,
+        "```",
+        "",
+    ]
+
+
 def _rel(path: Path, base: Path) -> str:
     return os.path.relpath(path, base).replace(os.sep, "/")
 
@@ -357,6 +378,7 @@ def write_results(
     if discussion is not None:
         L += ["## Discussion", "", discussion.rstrip(), ""]
     L += ["## Regenerate", "", "```bash", command, "```", ""]
+    L += _slim_note(ev)
 
     md = out / "results.md"
     atomic_write(md, "\n".join(L).encode())
