@@ -180,3 +180,16 @@ def test_the_page_with_other_settings_says_it_needs_the_full_sweep(slim, monkeyp
 def test_an_empty_slim_command_is_refused(full, capsys):
     assert results.main([str(full / "sweep"), "--out", str(full / "x"), "--slim", " "]) == 1
     assert "give the sweep command" in capsys.readouterr().err
+
+
+def test_the_report_of_a_slim_run_says_why_it_plays_no_episode(slim, tmp_path):
+    # the run the page does not show keeps no weights at all, its latest versions neither
+    for run in sorted((slim / "sweep").glob("sampler-*")):
+        if not list((run / "archive").rglob("*.safetensors")):
+            break
+    else:
+        raise AssertionError("every run kept weights")
+    out = tmp_path / "report"
+    api.report([run], ["episodes=2", "every=1", f"out={out}"])
+    md = (out / "report.md").read_text()
+    assert "No episode: version " in md and f"rerun the sweep: {REBUILD}" in md

@@ -20,7 +20,7 @@ from spwrap.evaluation.play import play_episode
 from spwrap.evaluation.ratings.elo import RunRatings, run_ratings
 from spwrap.evaluation.report.render import Section
 from spwrap.evaluation.tournament import TournamentResult, save_tournament, short_label
-from spwrap.storage.archive import atomic_write
+from spwrap.storage.archive import atomic_write, pruned_message
 
 
 def number_text(x: float | None, spec: str = ".2f") -> str:
@@ -129,19 +129,24 @@ def run_sections(
         samp.p("No opponent picks recorded.")
 
     traj = Section(f"An episode{head}")
-    rec = play_episode(run, {}, seed=opts.seed, deterministic=opts.deterministic, render=False)
-    traj.p(
-        f"Latest versions ({', '.join(p.version for p in rec.players.values())}), seed "
-        f"{opts.seed}: winner {rec.winner or 'none (draw)'} after {rec.length} steps."
-    )
+    slim = run.archive.slim
+    gone = [v for v in (run.latest(t).version for t in run.teams) if slim and v in slim.pruned]
     path = None
-    if rec.trajectory is not None:
-        path = plots.trajectory_plot(
-            rec.trajectory, run.env.teams, figs / "trajectory.png", rec.trajectory_dims
+    if slim is not None and gone:  # a slim copy without the latest weights plays nothing
+        traj.p(f"No episode: {pruned_message(gone[0], run.dir, slim.command)}.")
+    else:
+        rec = play_episode(run, {}, seed=opts.seed, deterministic=opts.deterministic, render=False)
+        traj.p(
+            f"Latest versions ({', '.join(p.version for p in rec.players.values())}), seed "
+            f"{opts.seed}: winner {rec.winner or 'none (draw)'} after {rec.length} steps."
         )
-    if path is None:
-        traj.p("The env exposes no trajectory of positions: no trajectory plot.")
-    traj.img(path, "trajectories of the episode")
+        if rec.trajectory is not None:
+            path = plots.trajectory_plot(
+                rec.trajectory, run.env.teams, figs / "trajectory.png", rec.trajectory_dims
+            )
+        if path is None:
+            traj.p("The env exposes no trajectory of positions: no trajectory plot.")
+        traj.img(path, "trajectories of the episode")
     figures += [p for p in (figs / "curves.png", figs / "ratings.png", path) if p and p.exists()]
     return [cfg, curves, tour, gaunt, rat, samp, traj], ratings, figures
 
