@@ -332,7 +332,7 @@ CASES = [
         id="trajectory_unsupported_env",
     ),
     pytest.param(noop, [*P, "--fps", "0"], "--fps 0.0: must be a positive", id="fps_zero"),
-    pytest.param(noop, [*P, "--seed", "-1"], "--seed -1: must be a non-negative", id="seed"),
+    pytest.param(noop, [*P, "--seed", "-1"], "--seed -1: must be an integer from 0 to 4294967295", id="seed"),
     pytest.param(
         file_in_tmp,
         ["report", "{run}", "out={tmp}/afile"],

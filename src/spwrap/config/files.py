@@ -189,14 +189,14 @@ def check_depth(data: Any, what: str) -> Any:
     return data
 
 
-def load_yaml_text(text: str, what: str, loader: type[BoundedLoader] = BoundedLoader) -> Any:
-    """``text`` as YAML through ``loader`` (a :class:`BoundedLoader`); errors name ``what``.
+def load_yaml_text(text: str, what: str) -> Any:
+    """``text`` as YAML through :class:`BoundedLoader`; errors name ``what``.
 
     Raises:
         ConfigError: the YAML is invalid or past a limit.
     """
     try:
-        return yaml.load(text, Loader=loader)
+        return yaml.load(text, Loader=BoundedLoader)
     except LimitError as exc:
         raise ConfigError(f"{what} is refused: {exc}") from None
     except DuplicateKeyError as exc:

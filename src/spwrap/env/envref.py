@@ -386,7 +386,7 @@ def _key(run_dir: str | Path) -> str:
 @contextmanager
 def supplied(run_dirs: Iterable[str | Path], env_fn: Callable[..., Any] | None) -> Iterator[None]:
     """While inside, every run of ``run_dirs`` opened in this process
-    (:func:`~spwrap.storage.runinfo.open_run_config`) makes its envs with ``env_fn``."""
+    (:func:`~spwrap.storage.run_reader.open_run_config`) makes its envs with ``env_fn``."""
     if env_fn is None:
         yield
         return

@@ -365,7 +365,7 @@ def _check_cells(cells: Sequence[Cell]) -> list[tuple[str, str]]:
     distinct env's team patterns and factory (the env is made once per distinct env
     config, as the trainer makes it)."""
     from spwrap.errors import SpwrapError
-    from spwrap.storage.runinfo import run_teams
+    from spwrap.storage.run_reader import run_teams
 
     errors: list[tuple[str, str]] = []
     seen: dict[str, str] = {}
