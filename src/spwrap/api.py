@@ -23,6 +23,7 @@ from spwrap.config.tree import load_file, merge, normalize, parse_overrides
 from spwrap.errors import ConfigError
 from spwrap.plugins.registry import Registry, get_registry
 from spwrap.training import launch
+from spwrap.training.progress import api_reporter
 
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
     from spwrap.training.trainer import Reporter
@@ -35,14 +36,23 @@ def run(
     registry: Registry | None = None,
     env_fn: Callable[..., Any] | None = None,
     teams: Mapping[str, str | Sequence[str]] | None = None,
+    verbose: int = 0,
+    progress_bar: bool = False,
 ) -> dict[str, Any]:
     """Start a self-play run and train it to the end; return its summary.
 
     Args:
         overrides: ``key=value`` strings (or an already resolved config).
         config_file: a YAML or TOML file read before the overrides.
-        reporter: progress display (none by default).
+        reporter: progress display of your own (a
+            :class:`~spwrap.training.trainer.Reporter`); overrides ``verbose`` and
+            ``progress_bar``.
         registry: plugins to use (the process-wide registry by default).
+        verbose: as SB3's ``verbose``: 0 (the default) prints nothing, 1 prints one line
+            per finished phase (round, team, win rate, reward, episode length, online Elo),
+            as ``spwrap run`` does.
+        progress_bar: as SB3's ``learn(progress_bar=True)``: a progress bar of the run's
+            env steps, with the time left.
         env_fn: an env factory of your own instead of ``env=``: a module-level function
             named ``parallel_env`` or ``env``, a ``ParallelEnv`` subclass, or
             ``functools.partial`` of one with keyword arguments. The run records it as
@@ -52,6 +62,7 @@ def run(
         teams: team -> agent ids or glob patterns (``teams.<team>=`` of the config),
             needed with ``env_fn``; their order is the order the teams train in.
     """
+    reporter = reporter or api_reporter(verbose, progress_bar)
     if env_fn is not None or teams is not None:
         if isinstance(overrides, ResolvedConfig):
             raise ConfigError(
@@ -117,12 +128,17 @@ def resume(
     overrides: Sequence[str] = (),
     reporter: Reporter | None = None,
     registry: Registry | None = None,
+    verbose: int = 0,
+    progress_bar: bool = False,
 ) -> dict[str, Any]:
     """Continue an interrupted run after its last complete phase; return its summary.
 
-    ``overrides`` may raise ``rounds`` to train an ended run further.
+    ``overrides`` may raise ``rounds`` to train an ended run further; ``verbose`` and
+    ``progress_bar`` are :func:`run`'s.
     """
-    return launch.resume(run_dir, overrides, reporter, registry)
+    return launch.resume(
+        run_dir, overrides, reporter or api_reporter(verbose, progress_bar), registry
+    )
 
 
 def sweep(

@@ -155,9 +155,9 @@ def test_callback_saves_every_n_steps_and_logs_selfplay(tmp_path):
             tmp_path / "cb", "SELECT DISTINCT round FROM versions WHERE team = 'predator'"
         ) == [(0,)]
         logged = {k for d in capture.dumps for k in d}
-        for key in ("win_rate", "ep_length", "episodes", "opponent_round/prey", "versions"):
+        for key in ("win_rate", "mean_ep_length", "episodes", "opponent_round/prey", "versions"):
             assert f"selfplay/{key}" in logged
-        assert any(d.get("selfplay/ep_length") == 25 for d in capture.dumps)
+        assert any(d.get("selfplay/mean_ep_length") == 25 for d in capture.dumps)
         with pytest.raises(ConfigError, match="does not train on"):
             prey.learn(16, callback=sp.callback("predator"))
     finally:

@@ -1,7 +1,8 @@
 """The ``spwrap`` command line: thin Typer commands over :mod:`spwrap.api`.
 
 This module holds the Typer ``app`` (``spwrap.cli.root:app``), the training commands (``run``,
-``resume``) and ``plugins``, and the console script (``spwrap.cli.root:main``); it registers
+``resume``, their progress display from :mod:`spwrap.training.progress`) and ``plugins``, and
+the console script (``spwrap.cli.root:main``); it registers
 ``sweep`` (:mod:`spwrap.cli.sweep`) and the evaluation commands (:mod:`spwrap.cli.evaluate`) in
 the order ``spwrap --help`` lists them. The consoles, the ``error:`` line and the
 evaluation progress bar are in :mod:`spwrap.cli.console`.
@@ -18,15 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 from rich.table import Table
 
 from spwrap import api
@@ -39,6 +31,7 @@ from spwrap.cli.console import err, fail, out
 from spwrap.cli.evaluate import crosstest, export, gauntlet, play, report, tournament
 from spwrap.cli.sweep import sweep
 from spwrap.errors import SpwrapError
+from spwrap.training.progress import ConsoleReporter
 
 app = typer.Typer(
     add_completion=False,
@@ -46,47 +39,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Self-play reinforcement learning for competitive PettingZoo envs.",
 )
-
-
-class RichReporter:
-    """Progress bar plus one line per finished phase."""
-
-    def __init__(self, console: Console) -> None:
-        self.console = console
-        self.progress = Progress(
-            TextColumn("{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=console,
-            transient=True,
-        )
-        self.task: Any = None
-
-    def start(self, total_steps: int, done_steps: int) -> None:
-        self.progress.start()
-        self.task = self.progress.add_task("training", total=total_steps, completed=done_steps)
-
-    def advance(self, steps: int, description: str) -> None:
-        self.progress.update(self.task, advance=steps, description=description)
-
-    def phase_done(self, m: dict[str, Any]) -> None:
-        def num(key: str, width: int, digits: int) -> str:  # no episode: None, shown "-"
-            v = m[key]
-            return f"{v:{width}.{digits}f}" if v is not None else f"{'-':>{width}}"
-
-        self.console.print(
-            f"round {m['round']:>3} {m['team']:<10} p{m['population']} "
-            f"win {num('win_rate', 0, 2)}  reward {num('mean_reward', 9, 2)}  "
-            f"ep_len {num('mean_ep_length', 7, 1)}  elo {m['elo']:7.1f}  "
-            f"episodes {m['episodes']:>4}  {m['seconds']:.1f}s",
-            soft_wrap=True,
-            highlight=False,
-        )
-
-    def stop(self) -> None:
-        self.progress.stop()
 
 
 def _print_summary(summary: dict[str, Any]) -> None:
@@ -114,7 +66,7 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Train a self-play run to the end and print its directory and a summary."""
-    reporter = None if quiet else RichReporter(err)
+    reporter = None if quiet else ConsoleReporter(err)
     cfg = None
     try:
         cfg = api.load_config(overrides or [], config)
@@ -141,7 +93,7 @@ def resume(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Continue an interrupted run from its last complete phase."""
-    reporter = None if quiet else RichReporter(err)
+    reporter = None if quiet else ConsoleReporter(err)
     try:
         summary = api.resume(run_dir, overrides or [], reporter=reporter)
     except SpwrapError as exc:

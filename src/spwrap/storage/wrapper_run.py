@@ -6,6 +6,12 @@ config in ``meta``, ``config.yaml``, ``archive/``, ``metrics.csv``) and one more
 ``SelfPlayWrapper.open`` refuses a trainer's run. ``run.db`` appears by a rename once it holds
 its schema and config and ``config.yaml`` is written, as in the trainer: a folder with a
 ``run.db`` is a whole run.
+
+Its ``config.yaml`` holds only what the wrapper knows and uses (:data:`WRAPPER_KEYS`: the env,
+the teams, the sampler, ``n_envs``, ``seed``, ...), none of the trainer's settings (rounds,
+``steps_per_round``, ``algo``), which never applied to the user's own models: what each of
+them was is recorded with each version (:mod:`spwrap.wrapper.models`). The run's online Elo
+(``meta`` key :data:`ELO_KEY`) is the trainer's :class:`~spwrap.evaluation.ratings.elo.OnlineElo`.
 """
 
 from __future__ import annotations
@@ -28,6 +34,32 @@ ORIGIN_KEY = "made_by"
 ORIGIN = "SelfPlayWrapper"
 #: ``run.db`` meta key holding each team's pool state (sampler state, generator).
 POOLS_KEY = "wrapper_pools"
+#: ``run.db`` meta key holding the online Elo's state (``OnlineElo.state_dict``).
+ELO_KEY = "wrapper_elo"
+#: The keys of a wrapper run's ``config.yaml``: the settings a wrapper has and applies.
+WRAPPER_KEYS = (
+    "env",
+    "teams",
+    "team_order",
+    "sampler",
+    "n_envs",
+    "switch",
+    "seed",
+    "deterministic_opponents",
+    "opponent_cache",
+    "elo_k",
+    "check_finite",
+    "run_dir",
+)
+
+
+def wrapper_config(cfg: ResolvedConfig) -> dict[str, Any]:
+    """The config a wrapper's run records: :data:`WRAPPER_KEYS` of the resolved config, each
+    team with its agents only (its ``algo`` is the user's model, not a setting)."""
+    d = cfg.as_dict()
+    out = {k: d[k] for k in WRAPPER_KEYS if k in d}
+    out["teams"] = {t: {"agents": tc.get("agents")} for t, tc in d["teams"].items()}
+    return out
 
 
 def made_by(run_dir: Path) -> Any:
@@ -49,12 +81,14 @@ def create_store(cfg: ResolvedConfig) -> RunStore:
     new = d / ".run.db.new"
     for leftover in (new, d / ".run.db.new-wal", d / ".run.db.new-shm"):
         leftover.unlink(missing_ok=True)
+    recorded = wrapper_config(cfg)
     store = RunStore(new)
-    store.set_meta("config", run_identity(cfg))
+    identity = run_identity(cfg)  # what resume may change and run_dir left out, as the trainer
+    store.set_meta("config", {k: v for k, v in recorded.items() if k in identity})
     store.set_meta(ORIGIN_KEY, ORIGIN)
     store.set_meta("status", "running")
     store.close()
-    atomic_write(d / "config.yaml", dump_yaml(cfg.as_dict()).encode())
+    atomic_write(d / "config.yaml", dump_yaml(recorded).encode())
     os.replace(new, d / "run.db")
     return RunStore(d / "run.db")
 
@@ -79,7 +113,8 @@ def load_wrapper_config(run_dir: Path, registry: Any) -> ResolvedConfig:
 
 def check_identity(store: RunStore, cfg: ResolvedConfig) -> None:
     """Refuse a ``config.yaml`` edited since the run was made (a key spwrap added since,
-    with its default, is not an edit)."""
+    with its default, is not an edit; only the keys the run recorded are compared, so a run
+    made before :data:`WRAPPER_KEYS`, which recorded every key, compares them all)."""
     old, new = flatten(store.meta("config") or {}), flatten(run_identity(cfg))
     edited = sorted(k for k in old if old[k] != new.get(k, old[k]) or k not in new)
     if edited:

@@ -4,13 +4,15 @@ outcomes during ``model.learn``.
 ``sp.callback(team, save_every=N)`` adds a version of the team every N timesteps of each
 ``learn`` call (the first at N, so ``learn(k * N)`` adds k), switches the opponents at each
 rollout start with ``switch="rollout"``, stores episodes and picks at each rollout end, and
-records to the model's logger (TensorBoard with ``tensorboard_log=``), like the trainer:
+records to the model's logger (TensorBoard with ``tensorboard_log=``) under the trainer's
+names for the same things (:data:`~spwrap.storage.rundir.TB_KEYS`):
 
 - ``selfplay/win_rate``, ``selfplay/draw_rate``, ``selfplay/mean_reward``,
-  ``selfplay/ep_length``, ``selfplay/episodes``: the episodes finished in the rollout;
-- ``selfplay/opponent_round/<team>``: the mean round of the opponent versions they played,
-  ``selfplay/opponent_latest/<team>``: the share of them played by the newest version;
-- ``selfplay/versions``: the team's versions in the archive.
+  ``selfplay/mean_ep_length``, ``selfplay/episodes``: the episodes finished in the rollout;
+- ``selfplay/elo``: the learner's online Elo after them; ``selfplay/round``: the team's turn;
+- and what only the wrapper logs: ``selfplay/opponent_round/<team>``, the mean round of the
+  opponent versions they played, ``selfplay/opponent_latest/<team>``, the share of them
+  played by the newest version, and ``selfplay/versions``, the team's versions in the archive.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from spwrap.errors import ConfigError
 from spwrap.policies.outcomes import summarize
 from spwrap.policies.pool import ENSEMBLE_SEP, SCRIPTED_PREFIX
 from spwrap.storage.archive import Archive
+from spwrap.storage.rundir import TB_KEYS
 from spwrap.threads import one_blas_thread
 from spwrap.wrapper.vec_env import WrapperVecEnv
 
@@ -46,6 +49,8 @@ class WrapperRun(Protocol):
     def flush(self, team: str | None = None) -> None: ...
 
     def versions(self, team: str) -> list[str]: ...
+
+    def elo(self, team: str) -> float: ...
 
 
 class SelfPlayCallback(BaseCallback):
@@ -116,12 +121,12 @@ class SelfPlayCallback(BaseCallback):
     def _log(self) -> None:
         outcomes, self._outcomes = self._outcomes, []
         self.logger.record("selfplay/versions", len(self.wrapper.versions(self.team)))
+        self.logger.record("selfplay/round", self.wrapper.vec_env(self.team).pool.context.round)
         if not outcomes:
             return
-        m = summarize(outcomes, self.team)
-        for key in ("win_rate", "draw_rate", "mean_reward", "episodes"):
+        m = dict(summarize(outcomes, self.team)) | {"elo": self.wrapper.elo(self.team)}
+        for key in TB_KEYS:  # the trainer's names (storage.rundir), in its order
             self.logger.record(f"selfplay/{key}", m[key])
-        self.logger.record("selfplay/ep_length", m["mean_ep_length"])
         archive = self.wrapper.archive
         for opp in self.wrapper.team_order:
             if opp == self.team:

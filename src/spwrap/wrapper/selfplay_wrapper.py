@@ -30,15 +30,17 @@ from spwrap.env.copies import make_pack_env, team_space
 from spwrap.env.envref import env_ref
 from spwrap.env.teams import TeamSpec
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError, nearest
+from spwrap.evaluation.ratings.elo import OnlineElo
 from spwrap.plugins.registry import Registry, get_registry
 from spwrap.plugins.sampler import SamplerParams
 from spwrap.policies.freeze import freeze_model
-from spwrap.policies.outcomes import count_outcome, summarize, win_stats
+from spwrap.policies.outcomes import ENSEMBLE_SEP, count_outcome, summarize, win_stats
 from spwrap.policies.pool import ArchivePool, Evaluator, PickContext
 from spwrap.storage.archive import Archive
 from spwrap.storage.lock import RunLock
 from spwrap.storage.store import EpisodeRow, RunStore
 from spwrap.storage.wrapper_run import (
+    ELO_KEY,
     POOLS_KEY,
     check_identity,
     create_store,
@@ -46,6 +48,7 @@ from spwrap.storage.wrapper_run import (
     write_metrics,
 )
 from spwrap.wrapper.callback import SelfPlayCallback
+from spwrap.wrapper.models import model_record
 from spwrap.wrapper.vec_env import TurnHooks, WrapperVecEnv
 
 
@@ -133,6 +136,7 @@ class SelfPlayWrapper:
             self.archive = Archive(run_dir, self.store, cache_size=self.cfg.raw.opponent_cache)
             self.archive.verify()  # every version, before the run relies on one
             self.archive.discard_orphans()  # files of a version a killed wrapper never added
+            self._load_elo()
             write_metrics(self.store, self.run_dir, self.team_order)
         except BaseException:
             self.close()
@@ -147,6 +151,7 @@ class SelfPlayWrapper:
         self._teams: dict[str, _Team] = {}
         self._round: dict[str, int] = {}  # team -> the round of its current turn
         self._last: str | None = None  # the team that stepped last
+        self.online_elo = OnlineElo(k=cfg.raw.elo_k)  # the trainer's, learner "<team>-p0"
         spec = TeamSpec({t: tc.agents for t, tc in cfg.raw.teams.items() if tc.agents})
         env = self.make_env()
         try:
@@ -339,10 +344,15 @@ class SelfPlayWrapper:
             picks = pool.take_picks()
             states = dict(self.store.meta(POOLS_KEY) or {})
             states[name] = pool.state_dict()
+            for o in t.pending:  # the online Elo, episode by episode, as the trainer's ledger
+                self.online_elo.record_outcome(
+                    f"{name}-p0", name, o["opponents"], o["winner"], sep=ENSEMBLE_SEP
+                )
             with self.store.transaction() as conn:
                 self.store.add_episodes(rows, conn)
                 self.store.add_picks(picks, conn)
                 self.store.set_meta(POOLS_KEY, states, conn)
+                self.store.set_meta(ELO_KEY, self.online_elo.state_dict(), conn)
             for o in t.pending:
                 count_outcome(pool.win_stats, o["opponents"], o["winner"] == name)
             t.pending = []
@@ -380,8 +390,15 @@ class SelfPlayWrapper:
         if team in self._teams:
             self.flush(team)
         outcomes = self._teams[team].since_version if team in self._teams else []
-        metrics = summarize(outcomes, team) | {"algo": arch.get("algo")}
+        learner = f"{team}-p0"
+        metrics = summarize(outcomes, team) | {
+            "algo": arch.get("algo"),
+            "elo": self.online_elo.rating(learner),  # the version starts from it
+            "model": model_record(model),
+        }
         info = self.archive.add(team, 0, round, trained, tensors, arch, metrics)
+        self.online_elo.add_version(learner, info.id)
+        self.store.set_meta(ELO_KEY, self.online_elo.state_dict())
         if round >= 0:
             write_metrics(self.store, self.run_dir, self.team_order)
         if team in self._teams:
@@ -390,6 +407,22 @@ class SelfPlayWrapper:
             self._set_context(t)
         return info.id
 
+    def elo(self, team: str) -> float:
+        """The online Elo of ``team``'s learner now: the trainer's
+        (:class:`~spwrap.evaluation.ratings.elo.OnlineElo`, ``k`` 16), updated after each
+        stored episode against the version it played; each version starts from the rating
+        its learner had when it was added (``metrics.csv``'s ``elo``)."""
+        return self.online_elo.rating(f"{self._check_team(team)}-p0")
+
+    def _load_elo(self) -> None:
+        """The online Elo as last stored; a version added after that (a wrapper killed
+        between the version and the rating) rates from its metrics' ``elo``."""
+        self.online_elo.load_state_dict(self.store.meta(ELO_KEY) or {})
+        for v in self.store.versions():
+            start = v.metrics.get("elo")
+            if v.id not in self.online_elo.versions and isinstance(start, int | float):
+                self.online_elo.versions[v.id] = float(start)
+
     def versions(self, team: str) -> list[str]:
         """The version ids of ``team``, oldest first."""
         return [v.id for v in self.archive.versions(self._check_team(team))]
@@ -397,8 +430,9 @@ class SelfPlayWrapper:
     def callback(self, team: str, save_every: int | None = None, verbose: int = 0) -> Any:
         """An SB3 callback for ``model.learn``: adds a version of ``team`` every
         ``save_every`` timesteps, switches opponents per rollout with ``switch="rollout"``,
-        stores episodes and picks, and logs ``selfplay/win_rate``, ``selfplay/ep_length``,
-        ``selfplay/episodes`` and the opponents' versions to the model's logger.
+        stores episodes and picks, and logs ``selfplay/win_rate``, ``selfplay/mean_ep_length``,
+        ``selfplay/elo``, ... (the trainer's TensorBoard names) and the opponents' versions to
+        the model's logger.
 
         Example:
             >>> model.learn(30_000, callback=sp.callback("prey", save_every=10_000))  # doctest: +SKIP

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from spwrap.evaluation.ratings.elo import RunRatings, run_ratings
 from spwrap.evaluation.report.render import Section
 from spwrap.evaluation.tournament import TournamentResult, save_tournament, short_label
 from spwrap.storage.archive import atomic_write
+from spwrap.storage.wrapper_run import ORIGIN, ORIGIN_KEY
 
 
 def number_text(x: float | None, spec: str = ".2f") -> str:
@@ -40,6 +42,8 @@ def run_sections(
     cfg = Section(f"Config{head}")
     cfg.p(f"Run directory: {run.dir}")
     cfg.pre((run.dir / "config.yaml").read_text(encoding="utf-8", errors="replace"))
+    if run.store.meta(ORIGIN_KEY) == ORIGIN:
+        _models(run, cfg)
 
     curves = Section(f"Training curves{head}")
     path = plots.training_curves([run.dir], figs / "curves.png")
@@ -144,6 +148,35 @@ def run_sections(
     traj.img(path, "trajectories of the episode")
     figures += [p for p in (figs / "curves.png", figs / "ratings.png", path) if p and p.exists()]
     return [cfg, curves, tour, gaunt, rat, samp, traj], ratings, figures
+
+
+def _models(run: EvalRun, sec: Section) -> None:
+    """A wrapper's run: the user's models, as recorded with each version (the config holds
+    no algorithm): one row per team and run of versions with the same model record."""
+    sec.p(
+        "Made by SelfPlayWrapper: the config above holds the wrapper's settings only; the "
+        "models were the user's own, their algorithm and hyperparameters as SB3 kept them "
+        "when each version was added:"
+    )
+    rows: list[list[str]] = []
+    for team in run.teams:
+        groups: list[tuple[Any, list[str]]] = []
+        for v in run.versions(team):
+            rec = v.metrics.get("model")
+            if groups and groups[-1][0] == rec:
+                groups[-1][1].append(v.id)
+            else:
+                groups.append((rec, [v.id]))
+        for rec, ids in groups:
+            span = ids[0] if len(ids) == 1 else f"{ids[0]} .. {ids[-1]} ({len(ids)})"
+            if not isinstance(rec, dict):
+                rows.append([team, span, "not recorded", "-"])
+                continue
+            hp = rec.get("hyperparameters") or {}
+            text = ", ".join(f"{k}={json.dumps(x)}" for k, x in hp.items())
+            algo = f"{str(rec.get('class', '?')).rsplit('.', 1)[-1]} ({rec.get('policy', '?')})"
+            rows.append([team, span, algo, text])
+    sec.table(["team", "versions", "algorithm (policy)", "hyperparameters"], rows)
 
 
 def _gauntlet_section(run: EvalRun, head: str) -> Section:
