@@ -239,16 +239,29 @@ def play(
     fps: float = 10.0,
     registry: Registry | None = None,
     env: dict[str, Any] | None = None,
+    frame_stride: int = 1,
+    progress: Any = None,
 ) -> Any:
     """Play one episode of a run, as a GIF and a trajectory plot (``spwrap play RUN --gif``);
-    ``env`` overrides the run's env parameters as ``env.KEY=VALUE`` does on the command line.
+    ``env`` overrides the run's env parameters as ``env.KEY=VALUE`` does on the command line;
+    ``frame_stride=N`` keeps every N-th frame (``--every N``).
 
     See :func:`spwrap.evaluation.commands.play`.
     """
     from spwrap.evaluation import commands
 
     return commands.play(
-        run_dir, versions, gif, trajectory, seed, deterministic, fps, registry, env
+        run_dir,
+        versions,
+        gif,
+        trajectory,
+        seed,
+        deterministic,
+        fps,
+        registry,
+        env,
+        frame_stride=frame_stride,
+        progress=progress,
     )
 
 

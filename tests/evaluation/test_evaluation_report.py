@@ -97,6 +97,32 @@ def test_play_writes_a_gif_of_the_whole_episode(runs, tmp_path):
         save_gif([], tmp_path / "none.gif")
 
 
+def test_play_keeps_every_nth_frame_and_reports_progress(runs, tmp_path):
+    seen: list[tuple[str, int, int | None]] = []
+    rec = api.play(
+        runs[0],
+        gif=tmp_path / "s.gif",
+        frame_stride=3,
+        progress=lambda stage, done, total: seen.append((stage, done, total)),
+    )
+    kept = [i for i in range(rec.length + 1) if i % 3 == 0 or i == rec.length]
+    assert len(rec.frames) == len(kept)
+    with Image.open(tmp_path / "s.gif") as img:
+        assert img.n_frames == len(kept)
+    played = [d for st, d, _ in seen if st == "playing"]
+    written = [(d, t) for st, d, t in seen if st == "writing GIF"]
+    assert played == list(range(1, rec.length + 1))
+    assert written == [(i, len(kept)) for i in range(1, len(kept) + 1)]
+    gif = tmp_path / "c.gif"
+    res = runner.invoke(app, ["play", str(runs[0]), "--gif", str(gif), "--every", "3"])
+    assert res.exit_code == 0, res.output
+    assert f"({len(kept)} frames)" in res.stdout
+    res = runner.invoke(app, ["play", str(runs[0]), "--gif", str(gif), "--every", "0"])
+    assert res.exit_code == 1 and "error: --every 0" in res.output
+    help_text = " ".join(runner.invoke(app, ["play", "--help"]).output.split())
+    assert "--every" in help_text and "N-th frame" in help_text
+
+
 def test_report_of_one_run_is_self_contained(runs):
     res = api.report([runs[0]], ["every=2", "episodes=2"])
     html = res.html.read_text()

@@ -5,13 +5,14 @@ evaluation episodes and evaluation's notices as ``warning:`` lines.
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import typer
-from rich.console import Console
+from rich.console import Console, ConsoleDimensions
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -20,8 +21,35 @@ from rich.progress import (
     TimeElapsedColumn,
 )
 
-out = Console()
-err = Console(stderr=True)
+from spwrap.training.progress import interactive
+
+#: The width of a console that is no terminal (a pipe, a file) where ``COLUMNS`` sets none.
+PIPE_WIDTH = 1000
+
+
+class CommandConsole(Console):
+    """A rich console for the commands' output: printed lines never wrap (a path stays whole
+    on its line for the terminal to wrap and for ``grep`` to find), and where the output is
+    no terminal and ``COLUMNS`` is not set, tables take their natural width up to
+    :data:`PIPE_WIDTH` instead of rich's 80 columns."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(soft_wrap=True, **kwargs)
+
+    @property
+    def size(self) -> ConsoleDimensions:
+        size = Console.size.fget(self)  # type: ignore[attr-defined]
+        if self.is_terminal or os.environ.get("COLUMNS", "").isdigit():
+            return size
+        return ConsoleDimensions(max(size.width, PIPE_WIDTH), size.height)
+
+    @size.setter
+    def size(self, new_size: tuple[int, int]) -> None:
+        Console.size.fset(self, new_size)  # type: ignore[attr-defined]
+
+
+out = CommandConsole()
+err = CommandConsole(stderr=True)
 
 
 def fail(exc: BaseException) -> None:
@@ -32,12 +60,13 @@ def fail(exc: BaseException) -> None:
 
 
 class EpisodeProgress:
-    """A transient progress bar of evaluation episodes (on stderr)."""
+    """A transient progress bar of evaluation episodes (on stderr, where
+    :func:`~spwrap.training.progress.interactive`)."""
 
     def __init__(self, console: Console, quiet: bool) -> None:
         self.progress = (
             None
-            if quiet
+            if quiet or not interactive(console)
             else Progress(
                 TextColumn("{task.description}"),
                 BarColumn(),
@@ -60,6 +89,43 @@ class EpisodeProgress:
             if self.task is None:
                 self.task = progress.add_task("episodes", total=total)
             progress.update(self.task, completed=done, total=total)
+
+        return update
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+
+class StageProgress:
+    """A transient progress bar per stage of a command (``spwrap play``: the steps played,
+    then the GIF's frames written), on stderr; ``total`` None is a count with no end."""
+
+    def __init__(self, console: Console, quiet: bool) -> None:
+        self.progress = (
+            None
+            if quiet or not interactive(console)
+            else Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                console=console,
+                transient=True,
+            )
+        )
+        self.tasks: dict[str, Any] = {}
+
+    def __enter__(self) -> Any:
+        if self.progress is None:
+            return None
+        self.progress.start()
+        progress = self.progress
+
+        def update(stage: str, done: int, total: int | None) -> None:
+            if stage not in self.tasks:
+                self.tasks[stage] = progress.add_task(stage, total=total)
+            progress.update(self.tasks[stage], completed=done, total=total)
 
         return update
 

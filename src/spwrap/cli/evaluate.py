@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from spwrap import api
-from spwrap.cli.console import EpisodeProgress, err, fail, notices, out
+from spwrap.cli.console import EpisodeProgress, StageProgress, err, fail, notices, out
 from spwrap.errors import ConfigError, SpwrapError
 
 
@@ -158,6 +158,14 @@ def play(
     seed: int = typer.Option(0, "--seed", help="env reset seed"),
     stochastic: bool = typer.Option(False, "--stochastic", help="sample actions"),
     fps: float = typer.Option(10.0, "--fps", help="GIF frames per second"),
+    every: int = typer.Option(
+        1,
+        "--every",
+        help="keep every N-th frame of the GIF (the first and the last always; the other "
+        "steps are not rendered): a shorter GIF, made faster, that plays N times faster "
+        "at the same --fps",
+    ),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Play one episode between chosen versions; render it as a GIF."""
     try:
@@ -172,16 +180,19 @@ def play(
         from spwrap.evaluation.options import PlayOptions, parse_options
 
         env = parse_options(options or [], PlayOptions, "play").env
-        rec = api.play(
-            run_dir,
-            versions,
-            gif=gif,
-            trajectory=trajectory,
-            seed=seed,
-            deterministic=not stochastic,
-            fps=fps,
-            env=env,
-        )
+        with StageProgress(err, quiet) as progress:
+            rec = api.play(
+                run_dir,
+                versions,
+                gif=gif,
+                trajectory=trajectory,
+                seed=seed,
+                deterministic=not stochastic,
+                fps=fps,
+                env=env,
+                frame_stride=every,
+                progress=progress,
+            )
     except SpwrapError as exc:
         fail(exc)
     players = ", ".join(f"{t}={p.version}" for t, p in rec.players.items())
@@ -204,7 +215,7 @@ def export(
         "out=FILE.onnx (default: RUN/export/VERSION.onnx)",
     ),
 ) -> None:
-    """Write a version's deterministic policy as an ONNX model (needs spwrap[onnx])."""
+    """Write a version's deterministic policy as an ONNX model (needs spwrap\\[onnx])."""
     try:
         models = api.export(run_dir, options or [])
     except SpwrapError as exc:

@@ -41,6 +41,27 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from spwrap import __version__
+
+        out.print(f"spwrap {__version__}", markup=False, highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        help="print spwrap's version and exit",
+        is_eager=True,
+        callback=_print_version,
+    ),
+) -> None:
+    """Self-play reinforcement learning for competitive PettingZoo envs."""
+
+
 def _print_summary(summary: dict[str, Any]) -> None:
     out.print(f"run: {summary['run_dir']}", markup=False, highlight=False)
     out.print(

@@ -205,6 +205,8 @@ def play(
     fps: float = 10.0,
     registry: Any = None,
     env: Mapping[str, Any] | None = None,
+    frame_stride: int = 1,
+    progress: Any = None,
 ) -> Any:
     """Play one episode; write it as a GIF and its trajectories as a PNG if asked.
 
@@ -218,6 +220,11 @@ def play(
         fps: GIF frames per second.
         env: evaluation overrides of the env's parameters (``{"randomize": False}``); the
             evaluation defaults apply under them, as for :func:`tournament`.
+        frame_stride: keep every N-th frame of the GIF (``spwrap play --every N``; the first
+            and the last always); the other steps are not rendered. At the same ``fps`` the
+            GIF plays N times faster.
+        progress: ``progress(stage, done, total)`` of the steps played, then of the GIF's
+            frames written (:data:`~.play.PlayProgress`).
 
     Returns:
         The :class:`~.play.EpisodeRecording`, with ``gif`` and ``trajectory_plot`` set to the
@@ -238,6 +245,10 @@ def play(
         raise ConfigError(f"--fps {fps}: must be a positive number of frames per second")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"--seed {seed}: must be a non-negative integer")
+    if isinstance(frame_stride, bool) or not isinstance(frame_stride, int) or frame_stride < 1:
+        raise ConfigError(
+            f"--every {frame_stride}: keep every N-th frame; give an integer >= 1 (1: all)"
+        )
     if gif is not None:
         gif = check_output_file(gif, "--gif", GIF_SUFFIXES)
     if trajectory is not None:
@@ -246,7 +257,13 @@ def play(
             raise ConfigError(f"--gif and --trajectory name the same file {gif}")
     with reading_runs([run_dir]), EvalRun(run_dir, registry, env, defaults=True) as run:
         rec = play_episode(
-            run, versions, seed=seed, deterministic=deterministic, render=gif is not None
+            run,
+            versions,
+            seed=seed,
+            deterministic=deterministic,
+            render=gif is not None,
+            frame_stride=frame_stride,
+            progress=progress,
         )
         rec.trajectory_plot = None
         if trajectory is not None and rec.trajectory is None:
@@ -254,7 +271,7 @@ def play(
                 f"env {run.env.pack.name!r} exposes no trajectory of "
                 f"positions; play without --trajectory"
             )
-        rec.gif = save_gif(rec.frames, gif, fps=fps) if gif is not None else None
+        rec.gif = save_gif(rec.frames, gif, fps=fps, progress=progress) if gif is not None else None
         if trajectory is not None:
             title = " vs ".join(p.version for p in rec.players.values())
             traj = rec.trajectory

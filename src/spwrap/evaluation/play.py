@@ -14,7 +14,7 @@ from __future__ import annotations
 import io
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -69,6 +69,8 @@ def play_episode(
     deterministic: bool = True,
     render: bool = True,
     max_frames: int = 2000,
+    frame_stride: int = 1,
+    progress: PlayProgress | None = None,
 ) -> EpisodeRecording:
     """Play one episode of ``run``'s env.
 
@@ -80,7 +82,12 @@ def play_episode(
         deterministic: the policies act deterministically.
         render: collect ``rgb_array`` frames.
         max_frames: keep at most this many frames (evenly thinned).
+        frame_stride: render every ``frame_stride``-th step only (the first and the last
+            frame always), which also saves the time of the other renders.
+        progress: told of each step played (:data:`PlayProgress`).
     """
+    if isinstance(frame_stride, bool) or not isinstance(frame_stride, int) or frame_stride < 1:
+        raise ConfigError(f"frame stride {frame_stride!r}: give an integer >= 1 (1: every frame)")
     versions = dict(versions or {})
     for t in versions:
         run.check_team(t)
@@ -104,8 +111,8 @@ def play_episode(
         )
         frames: list[np.ndarray] = []
 
-        def grab() -> None:
-            if render:
+        def grab(last: bool = False) -> None:
+            if render and (last or m.length % frame_stride == 0):
                 try:
                     frame = env.render()
                 except SpwrapError:
@@ -121,6 +128,7 @@ def play_episode(
                     )
                 frames.append(np.asarray(frame, dtype=np.uint8))
 
+        limit = run.env.max_length()
         try:
             m.reset(seed=seed)
             grab()
@@ -132,9 +140,12 @@ def play_episode(
                         raise EnvError(f"observation of {agent} is {nonfinite_kind(obs)} {m.at()}")
                     actions[agent] = opp.act(obs[None], deterministic=deterministic)[0]
                 out = m.step(actions)
-                grab()
+                if progress is not None:
+                    progress("playing", m.length, limit)
                 if out.done:
+                    grab(last=True)
                     break
+                grab()
         except EnvError as exc:
             names = " vs ".join(f"{t} {p.version}" for t, p in players.items())
             raise EnvError(f"{exc}, playing {names} (seed {seed})") from exc
@@ -148,6 +159,10 @@ def play_episode(
 
 
 GIF_SUFFIXES = (".gif",)
+#: ``progress(stage, done, total)``: ``"playing"`` steps of the episode (``total`` the env's step
+#: limit, or None when its parameters name none), then ``"writing GIF"`` frames.
+PlayProgress = Callable[[str, int, int | None], None]
+
 #: What ``--trajectory`` writes (matplotlib picks the format from the suffix).
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
@@ -185,10 +200,15 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...]) 
 
 
 def save_gif(
-    frames: list[np.ndarray], path: str | Path, fps: float = 10.0, min_width: int = 240
+    frames: list[np.ndarray],
+    path: str | Path,
+    fps: float = 10.0,
+    min_width: int = 240,
+    progress: PlayProgress | None = None,
 ) -> Path:
     """Write frames as an animated GIF, atomically; small frames are scaled up (nearest
-    neighbour). Missing parent folders are created."""
+    neighbour). Missing parent folders are created; ``progress`` is told of each frame
+    converted (stage ``"writing GIF"``)."""
     from PIL import Image
 
     if not frames:
@@ -199,11 +219,13 @@ def save_gif(
     h, w = frames[0].shape[:2]
     scale = max(1, int(np.ceil(min_width / max(1, w))))
     images = []
-    for f in frames:
+    for i, f in enumerate(frames, 1):
         img = Image.fromarray(np.ascontiguousarray(f[..., :3]))
         if scale > 1:
             img = img.resize((w * scale, h * scale), Image.Resampling.NEAREST)
         images.append(img.convert("P", palette=Image.Palette.ADAPTIVE))
+        if progress is not None:
+            progress("writing GIF", i, len(frames))
     buf = io.BytesIO()
     images[0].save(
         buf,

@@ -26,6 +26,13 @@ from rich.progress import (
 )
 
 
+def interactive(console: Console) -> bool:
+    """Whether a live display (a progress bar) shows on ``console``: a terminal or a
+    notebook. Elsewhere (a pipe, a file, a CI log) it is left out: rich would leave a blank
+    line where the bar was."""
+    return bool(console.is_terminal or console.is_jupyter)
+
+
 def phase_line(m: dict[str, Any]) -> str:
     """One finished phase's metrics (a row of ``metrics.csv``) as one line."""
 
@@ -48,8 +55,8 @@ class ConsoleReporter:
     Args:
         console: where to write (``spwrap run``: stderr; :func:`spwrap.api.run`: stdout, as
             SB3 prints its logs).
-        bar: show the transient progress bar (on a terminal or in a notebook; rich leaves it
-            out where the output is a file or a pipe).
+        bar: show the transient progress bar (where :func:`interactive`: on a terminal or in
+            a notebook, not in a file or a pipe).
         lines: print one line per finished phase.
     """
 
@@ -66,7 +73,7 @@ class ConsoleReporter:
                 console=console,
                 transient=True,
             )
-            if bar
+            if bar and interactive(console)
             else None
         )
         self.task: Any = None
