@@ -13,7 +13,10 @@ policy's latency per tick and the actions it sent.
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
+import inspect
+import itertools
 import json
 import sys
 import time
@@ -115,14 +118,32 @@ def main(args: Args) -> dict[str, float]:
     return {"median_us": float(np.median(us)), "ticks": float(args.steps)}
 
 
+def field_help() -> dict[str, str]:
+    """The docstring under each field of :class:`Args`, read from this file's source."""
+    body = ast.parse(inspect.getsource(Args)).body[0].body  # type: ignore[attr-defined]
+    out = {}
+    for node, after in itertools.pairwise(body):
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
+                out[node.target.id] = " ".join(str(after.value.value).split())
+    return out
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """The whole module docstring as the description, each option's default after its help."""
+
+
 def parse(argv: list[str] | None = None) -> Args:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    helps = field_help()
     for f in dataclasses.fields(Args):
         flag = f"--{f.name.replace('_', '-')}"
         if isinstance(f.default, bool):
-            parser.add_argument(flag, action="store_true", help=f"{f.name}")
+            parser.add_argument(flag, action="store_true", help=helps.get(f.name))
         else:
-            parser.add_argument(flag, type=type(f.default), default=f.default)
+            parser.add_argument(
+                flag, type=type(f.default), default=f.default, help=helps.get(f.name)
+            )
     return Args(**vars(parser.parse_args(argv)))
 
 

@@ -95,3 +95,11 @@ def test_the_readme_demo_trains_and_shows_its_first_and_last_versions_in_the_gau
         assert "vs random" in out and bot in out
     assert "v0 init" in out and "v1 r0" in out  # the first and the last version
     assert (run / "evaluation" / "gauntlet.json").is_file()
+
+
+def test_deploy_onnx_help_has_the_whole_description_and_each_options_help():
+    text = run_example("deploy_onnx.py", "--help").stdout
+    assert "policy's latency per tick and the actions it sent." in text  # the last line
+    flat = " ".join(text.split())
+    assert "--steps STEPS control ticks to run (default: 200)" in flat
+    assert "--print-modules print the top-level modules" in flat
