@@ -57,8 +57,9 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.inlinehilite
   - pymdownx.superfences
+  # snippets from the repository root, wherever `mkdocs build -f .../mkdocs.yml` runs
   - pymdownx.snippets:
-      base_path: ["."]
+      base_path: [!relative $config_dir]
       check_paths: true
 
 plugins:

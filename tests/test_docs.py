@@ -40,9 +40,11 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
     docs_before = _snapshot(ROOT / "docs")
     had_site = (ROOT / "site").exists()
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "NO_MKDOCS_2_WARNING": "1"}
+    elsewhere = tmp_path_factory.mktemp("cwd")  # the docs build from any folder
     proc = subprocess.run(
-        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
-        cwd=ROOT,
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-f", str(ROOT / "mkdocs.yml")]
+        + ["--site-dir", str(out)],
+        cwd=elsewhere,
         env=env,
         capture_output=True,
         text=True,
@@ -52,6 +54,19 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert _snapshot(ROOT / "docs") == docs_before, "the build wrote into docs/"
     assert (ROOT / "site").exists() == had_site, "the build wrote site/ into the repository"
     return out
+
+
+def test_every_path_of_the_config_is_relative_to_it(tmp_path, monkeypatch):
+    """``mkdocs build -f /path/to/mkdocs.yml`` from another folder finds the snippets (their
+    base path is the config's folder, not the current one), the docs, hooks and sources."""
+    from mkdocs.config import load_config
+
+    monkeypatch.chdir(tmp_path)
+    cfg = load_config(config_file=str(ROOT / "mkdocs.yml"))
+    base = [Path(os.fspath(p)) for p in cfg["mdx_configs"]["pymdownx.snippets"]["base_path"]]
+    assert base == [ROOT]
+    assert Path(cfg["docs_dir"]) == ROOT / "docs"
+    assert all(Path(w).is_relative_to(ROOT) for w in cfg["watch"])
 
 
 def page(site: Path, uri: str) -> str:
