@@ -277,7 +277,9 @@ def play(
             traj = rec.trajectory
             assert traj is not None  # checked above
             rec.trajectory_plot = _atomic_plot(
-                lambda tmp: trajectory_plot(traj, run.env.teams, tmp, rec.trajectory_dims, title),
+                lambda tmp: trajectory_plot(
+                    traj, run.env.teams, tmp, rec.trajectory_dims, title, rec.trajectory_bounds
+                ),
                 Path(trajectory),
             )
     return rec

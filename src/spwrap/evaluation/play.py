@@ -2,7 +2,9 @@
 
 Frames come from the env's ``render()`` with ``render_mode="rgb_array"``; the trajectory from
 an env's ``trajectory`` property (agent -> array ``(T, >= 2)`` of positions), when it has one.
-An env whose positions are 3D says so with ``trajectory_dims = 3`` (attribute or metadata).
+An env whose positions are 3D says so with ``trajectory_dims = 3`` (attribute or metadata); an
+env with walls gives them as ``trajectory_bounds``, one ``(low, high)`` per axis (attribute or
+metadata; the arena pack's: its 3000 x 3000 mm square), which the trajectory plot draws.
 
 Example:
     >>> rec = play_episode(EvalRun("runs/toy"), {"predator": "latest", "prey": 0})  # doctest: +SKIP
@@ -47,6 +49,7 @@ class EpisodeRecording:
     trajectory: dict[str, np.ndarray] | None = None
     trajectory_dims: int = 2
     gif: Path | None = None
+    trajectory_bounds: list[tuple[float, float]] | None = None
     trajectory_plot: Path | None = None
 
 
@@ -60,6 +63,18 @@ def _trajectory(env: Any) -> tuple[dict[str, np.ndarray] | None, int]:
     if not isinstance(traj, Mapping):
         return None, int(dims)
     return {a: np.asarray(x) for a, x in traj.items()}, int(dims)
+
+
+def _bounds(env: Any) -> list[tuple[float, float]] | None:
+    """The env's walls, ``trajectory_bounds`` (attribute or metadata), if it says."""
+    raw = getattr(env, "trajectory_bounds", None) or (getattr(env, "metadata", None) or {}).get(
+        "trajectory_bounds"
+    )
+    try:
+        bounds = [(float(lo), float(hi)) for lo, hi in raw]
+    except (TypeError, ValueError):
+        return None
+    return bounds if bounds and all(lo < hi for lo, hi in bounds) else None
 
 
 def play_episode(
@@ -150,12 +165,15 @@ def play_episode(
             names = " vs ".join(f"{t} {p.version}" for t, p in players.items())
             raise EnvError(f"{exc}, playing {names} (seed {seed})") from exc
         traj, dims = _trajectory(env)
+        bounds = _bounds(env)
     finally:
         env.close()
     if len(frames) > max_frames:
         keep = np.linspace(0, len(frames) - 1, max_frames).round().astype(int)
         frames = [frames[i] for i in keep]
-    return EpisodeRecording(players, out.winner, m.length, frames, traj, dims)
+    return EpisodeRecording(
+        players, out.winner, m.length, frames, traj, dims, trajectory_bounds=bounds
+    )
 
 
 GIF_SUFFIXES = (".gif",)

@@ -71,6 +71,19 @@ def curve_stats(
     return np.array(rounds), np.array(mean), np.array(std)
 
 
+def _has_values(data: Sequence[list[dict[str, Any]]], key: str) -> bool:
+    return any(
+        isinstance(r.get(key), float) and not np.isnan(r[key]) for rows in data for r in rows
+    )
+
+
+def curve_keys(run_dirs: Sequence[Path]) -> list[str]:
+    """The :data:`CURVES` that :func:`training_curves` draws for these runs: each one a
+    ``metrics.csv`` has a number of (one panel each, in this order)."""
+    data = [read_metrics(d) for d in run_dirs]
+    return [k for k, _ in CURVES if _has_values(data, k)]
+
+
 def training_curves(
     run_dirs: Sequence[Path], path: Path, groups: Sequence[str] | None = None
 ) -> Path | None:
@@ -80,7 +93,9 @@ def training_curves(
     if not any(data):
         return None
     groups = list(groups) if groups is not None else ["" for _ in run_dirs]
-    keys = [(k, t) for k, t in CURVES if any(k in r for rows in data for r in rows)]
+    keys = [(k, t) for k, t in CURVES if _has_values(data, k)]
+    if not keys:  # rows, but not one number in them (no phase finished an episode)
+        return None
     teams = list(dict.fromkeys(r["team"] for rows in data for r in rows))
     fig = Figure(figsize=(4.2 * len(keys), 3.4))
     axes = fig.subplots(1, len(keys), squeeze=False)[0]
@@ -162,8 +177,9 @@ def _heatmap(
     vmin: float | None,
     vmax: float | None,
     fmt: str,
+    origin: str = "lower",
 ) -> Any:
-    im = ax.imshow(data, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
+    im = ax.imshow(data, origin=origin, cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
     ax.set_xticks(range(len(xlabels)), xlabels, rotation=60, fontsize=7)
     ax.set_yticks(range(len(ylabels)), ylabels, fontsize=7)
     if data.size <= 400:
@@ -184,18 +200,20 @@ def _heatmap(
 
 
 def tournament_heatmaps(m: TournamentMatrix, folder: Path) -> list[Path]:
-    """Heatmaps of team A's win rate and of the mean episode length, team A on the x-axis."""
+    """Heatmaps of team A's win rate (a draw is no win) and of the mean episode length, team
+    A on the x-axis, team B's versions top-down in training order as in the tournament's
+    table."""
     ta, tb = m.teams
     xl, yl = [short_label(p) for p in m.a], [short_label(p) for p in m.b]
     paths = []
     size = (max(4.5, 0.45 * len(xl) + 2.5), max(3.8, 0.4 * len(yl) + 2))
     for name, data, title, cmap, vmin, vmax, fmt in (
-        ("win_rate", m.win_a.T, f"{ta} win rate", "RdBu_r", 0.0, 1.0, ".2f"),
+        ("win_rate", m.win_a.T, f"{ta} win rate (a draw is no win)", "RdBu_r", 0.0, 1.0, ".2f"),
         ("episode_length", m.length.T, "mean episode length", "viridis", None, None, ".0f"),
     ):
         fig = Figure(figsize=size)
         ax = fig.subplots()
-        im = _heatmap(ax, data, xl, yl, cmap, vmin, vmax, fmt)
+        im = _heatmap(ax, data, xl, yl, cmap, vmin, vmax, fmt, origin="upper")
         fig.colorbar(im, ax=ax)
         ax.set_xlabel(f"{ta} version")
         ax.set_ylabel(f"{tb} version")
@@ -300,8 +318,10 @@ def trajectory_plot(
     path: Path,
     dims: int = 2,
     title: str = "",
+    bounds: Sequence[tuple[float, float]] | None = None,
 ) -> Path | None:
-    """Paths of every agent in one episode; None when the arrays are not positions."""
+    """Paths of every agent in one episode, inside the env's walls when ``bounds`` gives
+    them (``(low, high)`` per axis; drawn in 2D); None when the arrays are not positions."""
     arrays = {a: np.asarray(x, dtype=np.float64) for a, x in traj.items()}
     if not arrays or any(x.ndim != 2 or x.shape[1] < dims or len(x) == 0 for x in arrays.values()):
         return None
@@ -315,7 +335,16 @@ def trajectory_plot(
         ax.plot(*cols, color=c, lw=1.2, label=f"{agent}")
         for at, marker, size in ((0, "o", 25), (-1, "x", 40)):
             ax.scatter(*[[v[at]] for v in cols], color=c, marker=marker, s=size)  # type: ignore[misc]
-    if dims == 2:
+    if dims == 2 and bounds is not None and len(bounds) >= 2:
+        from matplotlib.patches import Rectangle
+
+        (x0, x1), (y0, y1) = bounds[0], bounds[1]
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.2", lw=2.5))
+        pad = 0.03 * max(x1 - x0, y1 - y0)
+        ax.set_xlim(x0 - pad, x1 + pad)
+        ax.set_ylim(y0 - pad, y1 + pad)
+        ax.set_aspect("equal")
+    elif dims == 2:
         ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(title or "trajectories (o start, x end)", fontsize=9)
     ax.legend(fontsize=7)

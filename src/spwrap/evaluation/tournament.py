@@ -263,14 +263,23 @@ def rich_table(m: TournamentMatrix) -> Any:
     from rich.table import Table
 
     ta, tb = m.teams
-    what = "win rate" if m.metric == "win" else "length score"
-    table = Table(title=f"{ta} {what} (columns: {ta}, rows: {tb}); progress {_fmt(m.progress)}")
+    table = Table(
+        title=f"{ta} {cell_legend(m.metric)} (columns: {ta}, rows: {tb}); "
+        f"progress {_fmt(m.progress)}"
+    )
     table.add_column(f"{tb} \\ {ta}")
     for p in m.a:
         table.add_column(short_label(p), justify="right")
     for j, pb in enumerate(m.b):
         table.add_row(short_label(pb), *[_fmt(m.perf[i, j]) for i in range(len(m.a))])
     return table
+
+
+def cell_legend(metric: str) -> str:
+    """What a cell of the tournament's table holds: team A's performance P."""
+    if metric == "win":
+        return "win rate, a draw counted as half a win"
+    return "length score (episode length over the step limit; 1 - that for the catching team)"
 
 
 def _fmt(x: float) -> str:

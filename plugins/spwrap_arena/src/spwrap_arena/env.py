@@ -27,6 +27,7 @@ from pettingzoo import ParallelEnv
 
 from spwrap_arena.batched import WINNER_NAMES, ArenaError, BatchedArena
 from spwrap_arena.params import ArenaParams
+from spwrap_arena.physics import ARENA_SIZE
 from spwrap_arena.render import render_frame
 
 
@@ -48,6 +49,8 @@ class ArenaEnv(ParallelEnv):
         "name": "arena_v0",
         "is_parallelizable": True,
         "render_fps": 10,
+        # the walls, for spwrap's trajectory plot: (x_min, x_max), (y_min, y_max) in mm
+        "trajectory_bounds": [[0.0, ARENA_SIZE], [0.0, ARENA_SIZE]],
     }
 
     def __init__(

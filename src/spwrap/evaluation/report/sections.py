@@ -20,7 +20,12 @@ from spwrap.evaluation.options import ReportOptions
 from spwrap.evaluation.play import play_episode
 from spwrap.evaluation.ratings.elo import RunRatings, run_ratings
 from spwrap.evaluation.report.render import Section
-from spwrap.evaluation.tournament import TournamentResult, save_tournament, short_label
+from spwrap.evaluation.tournament import (
+    TournamentResult,
+    cell_legend,
+    save_tournament,
+    short_label,
+)
 from spwrap.storage.archive import atomic_write
 from spwrap.storage.wrapper_run import ORIGIN, ORIGIN_KEY
 
@@ -47,7 +52,8 @@ def run_sections(
 
     curves = Section(f"Training curves{head}")
     path = plots.training_curves([run.dir], figs / "curves.png")
-    curves.img(path, "win rate, mean reward and mean episode length per round")
+    shown = [title for key, title in plots.CURVES if key in plots.curve_keys([run.dir])]
+    curves.img(path, f"{', '.join(shown)} per round and team")
     if path is None:
         curves.p("No metrics.csv yet: the run has finished no training phase.")
 
@@ -64,7 +70,9 @@ def run_sections(
         ta, tb = m.teams
         tour.p(
             f"{ta} vs {tb}: progress score {number_text(m.progress)} (share of cells in which the "
-            f"version trained later wins; 1 is the ideal triangular matrix)."
+            f"version trained later wins; 1 is the ideal triangular matrix). The table's cells: "
+            f"{ta}'s {cell_legend(m.metric)}; rows {tb}'s versions in training order, top-down "
+            f"as in the heatmaps."
         )
         for p_ in plots.tournament_heatmaps(m, figs):
             figures.append(p_)
@@ -141,7 +149,11 @@ def run_sections(
     path = None
     if rec.trajectory is not None:
         path = plots.trajectory_plot(
-            rec.trajectory, run.env.teams, figs / "trajectory.png", rec.trajectory_dims
+            rec.trajectory,
+            run.env.teams,
+            figs / "trajectory.png",
+            rec.trajectory_dims,
+            bounds=rec.trajectory_bounds,
         )
     if path is None:
         traj.p("The env exposes no trajectory of positions: no trajectory plot.")
