@@ -18,6 +18,10 @@ exclude_docs: |
 hooks:
   - docs/hooks/gen_ref.py
 
+# long lines of code blocks wrap in the column (docs/stylesheets/extra.css)
+extra_css:
+  - stylesheets/extra.css
+
 validation:
   absolute_links: warn
   unrecognized_links: warn

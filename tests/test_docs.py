@@ -67,6 +67,8 @@ def test_every_path_of_the_config_is_relative_to_it(tmp_path, monkeypatch):
     assert base == [ROOT]
     assert Path(cfg["docs_dir"]) == ROOT / "docs"
     assert all(Path(w).is_relative_to(ROOT) for w in cfg["watch"])
+    for css in cfg["extra_css"]:  # the home page's code blocks wrap in the column
+        assert "white-space: pre-wrap" in (ROOT / "docs" / css).read_text()
 
 
 def page(site: Path, uri: str) -> str:

@@ -79,7 +79,10 @@ def gauntlet_figures(ev: SweepEvaluation, folder: Path) -> list[Path]:
     paths = []
     groups = ev.group_runs()
     for team, refs in teams_references(ev):
-        fig = Figure(figsize=(4.4 * len(refs) + 1.8, 3.6))
+        ncol = min(4, max(1, len(groups)))
+        legend_rows = -(-len(groups) // ncol)
+        legend_h = 0.22 * legend_rows + 0.3  # inches under the axes for the legend
+        fig = Figure(figsize=(max(4.6 * len(refs), 7.5), 3.6 + legend_h))
         axes = fig.subplots(1, len(refs), squeeze=False)[0]
         for ax, ref in zip(axes, refs):
             for k, (label, runs) in enumerate(groups.items()):
@@ -104,15 +107,19 @@ def gauntlet_figures(ev: SweepEvaluation, folder: Path) -> list[Path]:
             ax.set_title(f"{team} vs {ref}", fontsize=9)
             ax.grid(alpha=0.3)
         axes[0].set_ylabel("win rate, mean over seeds")
-        axes[-1].legend(
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(  # under the axes, across the figure, at a readable size
+            handles,
+            labels,
             title=", ".join(ev.grouped.group_keys) or None,
-            title_fontsize=7,
-            fontsize=6,
-            loc="center left",
-            bbox_to_anchor=(1.02, 0.5),
+            title_fontsize=9,
+            fontsize=9,
+            loc="lower center",
+            ncol=ncol,
+            frameon=False,
         )
         fig.suptitle(f"gauntlet of the {team}: win rate against fixed references", fontsize=10)
-        fig.tight_layout()
+        fig.tight_layout(rect=(0.0, legend_h / (3.6 + legend_h), 1.0, 1.0))
         paths.append(_save_png(fig, folder / f"gauntlet_{team}.png"))
     return paths
 
