@@ -70,6 +70,8 @@ def _bounds(env: Any) -> list[tuple[float, float]] | None:
     raw = getattr(env, "trajectory_bounds", None) or (getattr(env, "metadata", None) or {}).get(
         "trajectory_bounds"
     )
+    if raw is None:
+        return None
     try:
         bounds = [(float(lo), float(hi)) for lo, hi in raw]
     except (TypeError, ValueError):

@@ -52,6 +52,8 @@ class WrapperRun(Protocol):
 
     def elo(self, team: str) -> float: ...
 
+    def current_round(self, team: str) -> int: ...
+
 
 class SelfPlayCallback(BaseCallback):
     """Adds versions during ``learn`` and logs self-play outcomes (see the module).
@@ -121,7 +123,7 @@ class SelfPlayCallback(BaseCallback):
     def _log(self) -> None:
         outcomes, self._outcomes = self._outcomes, []
         self.logger.record("selfplay/versions", len(self.wrapper.versions(self.team)))
-        self.logger.record("selfplay/round", self.wrapper.vec_env(self.team).pool.context.round)
+        self.logger.record("selfplay/round", self.wrapper.current_round(self.team))
         if not outcomes:
             return
         m = dict(summarize(outcomes, self.team)) | {"elo": self.wrapper.elo(self.team)}

@@ -282,6 +282,10 @@ class SelfPlayWrapper:
         latest = self.archive.latest(team)
         return 0 if latest is None else max(latest.round, -1) + 1
 
+    def current_round(self, team: str) -> int:
+        """The round of ``team``'s current turn (of its next, before it steps)."""
+        return self._round.get(self._check_team(team), self.next_round(team))
+
     def _set_context(self, team: str) -> None:
         latest = self.archive.latest(team)
         rnd = self._round.get(team, self.next_round(team))
