@@ -220,3 +220,13 @@ def test_report_opens_in_headless_chromium_with_every_figure(runs, tmp_path):
     assert found, dom.stderr[-2000:]
     assert int(found.group(2)) == n_imgs >= 6
     assert found.group(1) == found.group(2), "some figures did not load"
+
+
+def test_tables_and_captions_say_what_they_show(runs):
+    res = runner.invoke(app, ["tournament", str(runs[0]), "episodes=1", "-q"])
+    assert res.exit_code == 0, res.output
+    assert "predator win rate, a draw counted as half a win" in res.stdout
+    md = api.report([runs[0]], ["every=2", "episodes=1"]).markdown.read_text()
+    # the trainer's metrics.csv has four curves: the caption names the four panels
+    assert "![win rate, mean reward, mean episode length, online Elo per round and team]" in md
+    assert "a draw counted as half a win; rows prey's versions in training order, top-down" in md
