@@ -18,6 +18,10 @@ exclude_docs: |
 hooks:
   - docs/hooks/gen_ref.py
 
+# long lines of code blocks wrap in the column (docs/stylesheets/extra.css)
+extra_css:
+  - stylesheets/extra.css
+
 validation:
   absolute_links: warn
   unrecognized_links: warn
@@ -57,8 +61,9 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.inlinehilite
   - pymdownx.superfences
+  # snippets from the repository root, wherever `mkdocs build -f .../mkdocs.yml` runs
   - pymdownx.snippets:
-      base_path: ["."]
+      base_path: [!relative $config_dir]
       check_paths: true
 
 plugins:

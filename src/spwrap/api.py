@@ -24,6 +24,7 @@ from spwrap.env.envref import record, supplied, with_factory
 from spwrap.errors import ConfigError
 from spwrap.plugins.registry import Registry, get_registry
 from spwrap.training import launch
+from spwrap.training.progress import api_reporter
 from spwrap.training.schedule import uses_workers
 
 if TYPE_CHECKING:  # the trainer imports torch: load it only when training starts
@@ -37,6 +38,8 @@ def run(
     registry: Registry | None = None,
     env_fn: Callable[..., Any] | None = None,
     teams: Mapping[str, str | Sequence[str]] | None = None,
+    verbose: int = 0,
+    progress_bar: bool = False,
     **options: Any,
 ) -> dict[str, Any]:
     """Start a self-play run and train it to the end; return its summary.
@@ -46,8 +49,15 @@ def run(
             ``{"algo": {"name": "ppo", "learning_rate": 3e-4}}``), or an already resolved
             config.
         config_file: a YAML or TOML file read before the overrides.
-        reporter: progress display (none by default).
+        reporter: progress display of your own (a
+            :class:`~spwrap.training.trainer.Reporter`); overrides ``verbose`` and
+            ``progress_bar``.
         registry: plugins to use (the process-wide registry by default).
+        verbose: as SB3's ``verbose``: 0 (the default) prints nothing, 1 prints one line
+            per finished phase (round, team, win rate, reward, episode length, online Elo),
+            as ``spwrap run`` does.
+        progress_bar: as SB3's ``learn(progress_bar=True)``: a progress bar of the run's
+            env steps, with the time left.
         env_fn: an env factory of your own instead of ``env=``: any callable that returns a
             new PettingZoo ``ParallelEnv`` (a lambda, a function of your script,
             ``functools.partial``, a class); it makes every env of the run in this process.
@@ -65,6 +75,7 @@ def run(
         >>> api.run(env="toy", rounds=1, steps_per_round=64,
         ...         algo={"name": "ppo", "learning_rate": 3e-4})  # doctest: +SKIP
     """
+    reporter = reporter or api_reporter(verbose, progress_bar)
     if isinstance(overrides, ResolvedConfig):
         if env_fn is not None or teams is not None or options:
             raise ConfigError(
@@ -133,16 +144,24 @@ def resume(
     reporter: Reporter | None = None,
     registry: Registry | None = None,
     env_fn: Callable[..., Any] | None = None,
+    verbose: int = 0,
+    progress_bar: bool = False,
     **options: Any,
 ) -> dict[str, Any]:
     """Continue an interrupted run after its last complete phase; return its summary.
 
     ``overrides`` (``key=value`` strings, a mapping or keyword arguments) may raise
     ``rounds`` to train an ended run further. ``env_fn`` makes the run's envs (needed when
-    the run recorded no env reference: ``env.unnamed`` in its ``config.yaml``).
+    the run recorded no env reference: ``env.unnamed`` in its ``config.yaml``); ``verbose``
+    and ``progress_bar`` are :func:`run`'s.
     """
     with supplied([run_dir], env_fn):
-        return launch.resume(run_dir, as_overrides(overrides, options), reporter, registry)
+        return launch.resume(
+            run_dir,
+            as_overrides(overrides, options),
+            reporter or api_reporter(verbose, progress_bar),
+            registry,
+        )
 
 
 def sweep(
@@ -276,10 +295,13 @@ def play(
     registry: Registry | None = None,
     env: dict[str, Any] | None = None,
     env_fn: Callable[..., Any] | None = None,
+    frame_stride: int = 1,
+    progress: Any = None,
 ) -> Any:
     """Play one episode of a run, as a GIF and a trajectory plot (``spwrap play RUN --gif``);
     ``env`` overrides the run's env parameters as ``env.KEY=VALUE`` does on the command line;
-    ``env_fn`` makes the env (a GIF needs it to take ``render_mode``).
+    ``env_fn`` makes the env (a GIF needs it to take ``render_mode``); ``frame_stride=N``
+    keeps every N-th frame (``--every N``).
 
     See :func:`spwrap.evaluation.commands.play`.
     """
@@ -287,7 +309,17 @@ def play(
 
     with supplied([run_dir], env_fn):
         return commands.play(
-            run_dir, versions, gif, trajectory, seed, deterministic, fps, registry, env
+            run_dir,
+            versions,
+            gif,
+            trajectory,
+            seed,
+            deterministic,
+            fps,
+            registry,
+            env,
+            frame_stride=frame_stride,
+            progress=progress,
         )
 
 

@@ -97,6 +97,32 @@ def test_play_writes_a_gif_of_the_whole_episode(runs, tmp_path):
         save_gif([], tmp_path / "none.gif")
 
 
+def test_play_keeps_every_nth_frame_and_reports_progress(runs, tmp_path):
+    seen: list[tuple[str, int, int | None]] = []
+    rec = api.play(
+        runs[0],
+        gif=tmp_path / "s.gif",
+        frame_stride=3,
+        progress=lambda stage, done, total: seen.append((stage, done, total)),
+    )
+    kept = [i for i in range(rec.length + 1) if i % 3 == 0 or i == rec.length]
+    assert len(rec.frames) == len(kept)
+    with Image.open(tmp_path / "s.gif") as img:
+        assert img.n_frames == len(kept)
+    played = [d for st, d, _ in seen if st == "playing"]
+    written = [(d, t) for st, d, t in seen if st == "writing GIF"]
+    assert played == list(range(1, rec.length + 1))
+    assert written == [(i, len(kept)) for i in range(1, len(kept) + 1)]
+    gif = tmp_path / "c.gif"
+    res = runner.invoke(app, ["play", str(runs[0]), "--gif", str(gif), "--every", "3"])
+    assert res.exit_code == 0, res.output
+    assert f"({len(kept)} frames)" in res.stdout
+    res = runner.invoke(app, ["play", str(runs[0]), "--gif", str(gif), "--every", "0"])
+    assert res.exit_code == 1 and "error: --every 0" in res.output
+    help_text = " ".join(runner.invoke(app, ["play", "--help"]).output.split())
+    assert "--every" in help_text and "N-th frame" in help_text
+
+
 def test_report_of_one_run_is_self_contained(runs):
     res = api.report([runs[0]], ["every=2", "episodes=2"])
     html = res.html.read_text()
@@ -194,3 +220,13 @@ def test_report_opens_in_headless_chromium_with_every_figure(runs, tmp_path):
     assert found, dom.stderr[-2000:]
     assert int(found.group(2)) == n_imgs >= 6
     assert found.group(1) == found.group(2), "some figures did not load"
+
+
+def test_tables_and_captions_say_what_they_show(runs):
+    res = runner.invoke(app, ["tournament", str(runs[0]), "episodes=1", "-q"])
+    assert res.exit_code == 0, res.output
+    assert "predator win rate, a draw counted as half a win" in res.stdout
+    md = api.report([runs[0]], ["every=2", "episodes=1"]).markdown.read_text()
+    # the trainer's metrics.csv has four curves: the caption names the four panels
+    assert "![win rate, mean reward, mean episode length, online Elo per round and team]" in md
+    assert "a draw counted as half a win; rows prey's versions in training order, top-down" in md

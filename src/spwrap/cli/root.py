@@ -1,7 +1,8 @@
 """The ``spwrap`` command line: thin Typer commands over :mod:`spwrap.api`.
 
 This module holds the Typer ``app`` (``spwrap.cli.root:app``), the training commands (``run``,
-``resume``) and ``plugins``, and the console script (``spwrap.cli.root:main``); it registers
+``resume``, their progress display from :mod:`spwrap.training.progress`) and ``plugins``, and
+the console script (``spwrap.cli.root:main``); it registers
 ``sweep`` (:mod:`spwrap.cli.sweep`) and the evaluation commands (:mod:`spwrap.cli.evaluate`) in
 the order ``spwrap --help`` lists them. The consoles, the ``error:`` line and the
 evaluation progress bar are in :mod:`spwrap.cli.console`.
@@ -18,15 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 from rich.table import Table
 
 from spwrap import api
@@ -39,6 +31,7 @@ from spwrap.cli.console import err, fail, interrupted, one_config, out
 from spwrap.cli.evaluate import crosstest, export, gauntlet, play, report, tournament
 from spwrap.cli.sweep import sweep
 from spwrap.errors import SpwrapError
+from spwrap.training.progress import ConsoleReporter
 
 app = typer.Typer(
     add_completion=False,
@@ -48,45 +41,25 @@ app = typer.Typer(
 )
 
 
-class RichReporter:
-    """Progress bar plus one line per finished phase."""
+def _print_version(value: bool) -> None:
+    if value:
+        from spwrap import __version__
 
-    def __init__(self, console: Console) -> None:
-        self.console = console
-        self.progress = Progress(
-            TextColumn("{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=console,
-            transient=True,
-        )
-        self.task: Any = None
+        out.print(f"spwrap {__version__}", markup=False, highlight=False)
+        raise typer.Exit()
 
-    def start(self, total_steps: int, done_steps: int) -> None:
-        self.progress.start()
-        self.task = self.progress.add_task("training", total=total_steps, completed=done_steps)
 
-    def advance(self, steps: int, description: str) -> None:
-        self.progress.update(self.task, advance=steps, description=description)
-
-    def phase_done(self, m: dict[str, Any]) -> None:
-        def num(key: str, width: int, digits: int) -> str:  # no episode: None, shown "-"
-            v = m[key]
-            return f"{v:{width}.{digits}f}" if v is not None else f"{'-':>{width}}"
-
-        self.console.print(
-            f"round {m['round']:>3} {m['team']:<10} p{m['population']} "
-            f"win {num('win_rate', 0, 2)}  reward {num('mean_reward', 9, 2)}  "
-            f"ep_len {num('mean_ep_length', 7, 1)}  elo {m['elo']:7.1f}  "
-            f"episodes {m['episodes']:>4}  {m['seconds']:.1f}s",
-            soft_wrap=True,
-            highlight=False,
-        )
-
-    def stop(self) -> None:
-        self.progress.stop()
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        help="print spwrap's version and exit",
+        is_eager=True,
+        callback=_print_version,
+    ),
+) -> None:
+    """Self-play reinforcement learning for competitive PettingZoo envs."""
 
 
 def _print_summary(summary: dict[str, Any]) -> None:
@@ -122,7 +95,7 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Train a self-play run to the end and print its directory and a summary."""
-    reporter = None if quiet else RichReporter(err)
+    reporter = None if quiet else ConsoleReporter(err)
     cfg = None
     try:
         cfg = api.load_config(overrides or [], one_config(config))
@@ -142,7 +115,7 @@ def resume(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
 ) -> None:
     """Continue an interrupted run from its last complete phase."""
-    reporter = None if quiet else RichReporter(err)
+    reporter = None if quiet else ConsoleReporter(err)
     try:
         summary = api.resume(run_dir, overrides or [], reporter=reporter)
     except SpwrapError as exc:

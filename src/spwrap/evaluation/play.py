@@ -2,7 +2,9 @@
 
 Frames come from the env's ``render()`` with ``render_mode="rgb_array"``; the trajectory from
 an env's ``trajectory`` property (agent -> array ``(T, >= 2)`` of positions), when it has one.
-An env whose positions are 3D says so with ``trajectory_dims = 3`` (attribute or metadata).
+An env whose positions are 3D says so with ``trajectory_dims = 3`` (attribute or metadata); an
+env with walls gives them as ``trajectory_bounds``, one ``(low, high)`` per axis (attribute or
+metadata; the arena pack's: its 3000 x 3000 mm square), which the trajectory plot draws.
 
 Example:
     >>> rec = play_episode(EvalRun("runs/toy"), {"predator": "latest", "prey": 0})  # doctest: +SKIP
@@ -14,7 +16,7 @@ from __future__ import annotations
 import io
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +49,7 @@ class EpisodeRecording:
     trajectory: dict[str, np.ndarray] | None = None
     trajectory_dims: int = 2
     gif: Path | None = None
+    trajectory_bounds: list[tuple[float, float]] | None = None
     trajectory_plot: Path | None = None
 
 
@@ -62,6 +65,20 @@ def _trajectory(env: Any) -> tuple[dict[str, np.ndarray] | None, int]:
     return {a: np.asarray(x) for a, x in traj.items()}, int(dims)
 
 
+def _bounds(env: Any) -> list[tuple[float, float]] | None:
+    """The env's walls, ``trajectory_bounds`` (attribute or metadata), if it says."""
+    raw = getattr(env, "trajectory_bounds", None) or (getattr(env, "metadata", None) or {}).get(
+        "trajectory_bounds"
+    )
+    if raw is None:
+        return None
+    try:
+        bounds = [(float(lo), float(hi)) for lo, hi in raw]
+    except (TypeError, ValueError):
+        return None
+    return bounds if bounds and all(lo < hi for lo, hi in bounds) else None
+
+
 def play_episode(
     run: EvalRun,
     versions: Mapping[str, str | int] | None = None,
@@ -69,6 +86,8 @@ def play_episode(
     deterministic: bool = True,
     render: bool = True,
     max_frames: int = 2000,
+    frame_stride: int = 1,
+    progress: PlayProgress | None = None,
 ) -> EpisodeRecording:
     """Play one episode of ``run``'s env.
 
@@ -80,7 +99,12 @@ def play_episode(
         deterministic: the policies act deterministically.
         render: collect ``rgb_array`` frames.
         max_frames: keep at most this many frames (evenly thinned).
+        frame_stride: render every ``frame_stride``-th step only (the first and the last
+            frame always), which also saves the time of the other renders.
+        progress: told of each step played (:data:`PlayProgress`).
     """
+    if isinstance(frame_stride, bool) or not isinstance(frame_stride, int) or frame_stride < 1:
+        raise ConfigError(f"frame stride {frame_stride!r}: give an integer >= 1 (1: every frame)")
     versions = dict(versions or {})
     for t in versions:
         run.check_team(t)
@@ -104,8 +128,8 @@ def play_episode(
         )
         frames: list[np.ndarray] = []
 
-        def grab() -> None:
-            if render:
+        def grab(last: bool = False) -> None:
+            if render and (last or m.length % frame_stride == 0):
                 try:
                     frame = env.render()
                 except SpwrapError:
@@ -121,6 +145,7 @@ def play_episode(
                     )
                 frames.append(np.asarray(frame, dtype=np.uint8))
 
+        limit = run.env.max_length()
         try:
             m.reset(seed=seed)
             grab()
@@ -132,22 +157,32 @@ def play_episode(
                         raise EnvError(f"observation of {agent} is {nonfinite_kind(obs)} {m.at()}")
                     actions[agent] = opp.act(obs[None], deterministic=deterministic)[0]
                 out = m.step(actions)
-                grab()
+                if progress is not None:
+                    progress("playing", m.length, limit)
                 if out.done:
+                    grab(last=True)
                     break
+                grab()
         except EnvError as exc:
             names = " vs ".join(f"{t} {p.version}" for t, p in players.items())
             raise EnvError(f"{exc}, playing {names} (seed {seed})") from exc
         traj, dims = _trajectory(env)
+        bounds = _bounds(env)
     finally:
         env.close()
     if len(frames) > max_frames:
         keep = np.linspace(0, len(frames) - 1, max_frames).round().astype(int)
         frames = [frames[i] for i in keep]
-    return EpisodeRecording(players, out.winner, m.length, frames, traj, dims)
+    return EpisodeRecording(
+        players, out.winner, m.length, frames, traj, dims, trajectory_bounds=bounds
+    )
 
 
 GIF_SUFFIXES = (".gif",)
+#: ``progress(stage, done, total)``: ``"playing"`` steps of the episode (``total`` the env's step
+#: limit, or None when its parameters name none), then ``"writing GIF"`` frames.
+PlayProgress = Callable[[str, int, int | None], None]
+
 #: What ``--trajectory`` writes (matplotlib picks the format from the suffix).
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
@@ -185,10 +220,15 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...]) 
 
 
 def save_gif(
-    frames: list[np.ndarray], path: str | Path, fps: float = 10.0, min_width: int = 240
+    frames: list[np.ndarray],
+    path: str | Path,
+    fps: float = 10.0,
+    min_width: int = 240,
+    progress: PlayProgress | None = None,
 ) -> Path:
     """Write frames as an animated GIF, atomically; small frames are scaled up (nearest
-    neighbour). Missing parent folders are created."""
+    neighbour). Missing parent folders are created; ``progress`` is told of each frame
+    converted (stage ``"writing GIF"``)."""
     from PIL import Image
 
     if not frames:
@@ -199,11 +239,13 @@ def save_gif(
     h, w = frames[0].shape[:2]
     scale = max(1, int(np.ceil(min_width / max(1, w))))
     images = []
-    for f in frames:
+    for i, f in enumerate(frames, 1):
         img = Image.fromarray(np.ascontiguousarray(f[..., :3]))
         if scale > 1:
             img = img.resize((w * scale, h * scale), Image.Resampling.NEAREST)
         images.append(img.convert("P", palette=Image.Palette.ADAPTIVE))
+        if progress is not None:
+            progress("writing GIF", i, len(frames))
     buf = io.BytesIO()
     images[0].save(
         buf,
