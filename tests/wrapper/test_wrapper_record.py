@@ -17,7 +17,7 @@ from stable_baselines3.common.logger import KVWriter, Logger
 
 from spwrap import SelfPlayWrapper, api
 from spwrap.evaluation.ratings.elo import OnlineElo
-from spwrap.storage.rundir import TB_KEYS
+from spwrap.storage.run_writer import TB_KEYS
 from spwrap.storage.store import RunStore
 from spwrap.storage.wrapper_run import WRAPPER_KEYS
 from spwrap_mpe.simple_tag import simple_tag

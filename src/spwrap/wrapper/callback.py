@@ -5,7 +5,7 @@ outcomes during ``model.learn``.
 ``learn`` call (the first at N, so ``learn(k * N)`` adds k), switches the opponents at each
 rollout start with ``switch="rollout"``, stores episodes and picks at each rollout end, and
 records to the model's logger (TensorBoard with ``tensorboard_log=``) under the trainer's
-names for the same things (:data:`~spwrap.storage.rundir.TB_KEYS`):
+names for the same things (:data:`~spwrap.storage.run_writer.TB_KEYS`):
 
 - ``selfplay/win_rate``, ``selfplay/draw_rate``, ``selfplay/mean_reward``,
   ``selfplay/mean_ep_length``, ``selfplay/episodes``: the episodes finished in the rollout;
@@ -27,7 +27,7 @@ from spwrap.errors import ConfigError
 from spwrap.policies.outcomes import summarize
 from spwrap.policies.pool import ENSEMBLE_SEP, SCRIPTED_PREFIX
 from spwrap.storage.archive import Archive
-from spwrap.storage.rundir import TB_KEYS
+from spwrap.storage.run_writer import TB_KEYS
 from spwrap.threads import one_blas_thread
 from spwrap.wrapper.vec_env import WrapperVecEnv
 
@@ -127,7 +127,7 @@ class SelfPlayCallback(BaseCallback):
         if not outcomes:
             return
         m = dict(summarize(outcomes, self.team)) | {"elo": self.wrapper.elo(self.team)}
-        for key in TB_KEYS:  # the trainer's names (storage.rundir), in its order
+        for key in TB_KEYS:  # the trainer's names (storage.run_writer), in its order
             self.logger.record(f"selfplay/{key}", m[key])
         archive = self.wrapper.archive
         for opp in self.wrapper.team_order:
