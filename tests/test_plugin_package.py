@@ -123,6 +123,7 @@ def test_the_wheel_registers_the_pack_and_the_sampler_in_a_fresh_env(fresh_env):
     assert any(s["name"] == "uniform" and s["package"] == "spwrap" for s in listed["samplers"])
 
 
+@pytest.mark.slow  # installs the plugin into a fresh environment
 def test_spwrap_run_trains_on_the_plugin_in_a_fresh_env(fresh_env):
     run = fresh_env["tmp"] / "run"
     res = sh(

@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 from typer.testing import CliRunner
 
 import spwrap
@@ -37,6 +38,7 @@ def test_help_names_the_onnx_extra_whole():
         assert "spwrap[onnx]" in text and "needs spwrap)" not in text, text
 
 
+@pytest.mark.slow  # a real run in a subprocess
 def test_piped_output_keeps_a_long_path_on_one_line(tmp_path):
     run = tmp_path / ("a-run-directory-with-a-long-name-" * 3) / "toy"
     assert len(str(run)) > 100

@@ -19,7 +19,10 @@ def _venv(continuous):
     return SelfPlayVecEnv([lambda: ToyTag(continuous=continuous)] * 2, TEAMS, "prey", opp)
 
 
-@pytest.mark.parametrize("algo, continuous", [("ppo", False), ("ppo", True), ("sac", True)])
+@pytest.mark.parametrize(
+    "algo, continuous",
+    [("ppo", False), ("ppo", True), pytest.param("sac", True, marks=pytest.mark.slow)],
+)
 def test_frozen_policy_matches_sb3_predict(algo, continuous):
     venv = _venv(continuous)
     if algo == "ppo":

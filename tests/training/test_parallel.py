@@ -132,7 +132,7 @@ def _cache(run_dir):
     return rows(run_dir, FACTS["matches"])
 
 
-@pytest.mark.parametrize("executor", ["local", "ray"])
+@pytest.mark.parametrize("executor", ["local", pytest.param("ray", marks=pytest.mark.slow)])
 def test_a_tournament_on_workers_fills_the_cache_identically(
     reference, tmp_path, executor, request
 ):

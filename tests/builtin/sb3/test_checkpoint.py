@@ -61,10 +61,14 @@ def _assert_same_state(a, b) -> None:
     assert da == db
 
 
-CASES = [("ppo", False), ("ppo", True), ("sac", True)]
+CASES = [
+    pytest.param("ppo", False, id="ppo-discrete"),
+    pytest.param("ppo", True, id="ppo-box"),
+    pytest.param("sac", True, id="sac", marks=pytest.mark.slow),  # SAC's 1e6 buffer
+]
 
 
-@pytest.mark.parametrize("algo, continuous", CASES, ids=["ppo-discrete", "ppo-box", "sac"])
+@pytest.mark.parametrize("algo, continuous", CASES)
 def test_save_load_roundtrip_is_exact(tmp_path, algo, continuous):
     make, load, params = (
         (make_ppo, load_ppo, PPOParams(n_epochs=1))
