@@ -48,6 +48,18 @@ MOVED = {
     "spwrap.rewards ": "spwrap.env.rewards ",
     "spwrap.normalize ": "spwrap.policies.normalize ",
     "OpponentPool": "OpponentSource",
+    "spwrap.envcopy ": "spwrap.env.copies ",
+    "spwrap.envpack ": "spwrap.plugins.envpack ",
+    "spwrap.teams ": "spwrap.env.teams ",
+    "spwrap.selfplay ": "spwrap.env.vec.selfplay ",
+    "spwrap.batched ": "spwrap.env.vec.batched ",
+    "spwrap.gym_view ": "spwrap.env.vec.gym_view ",
+    "spwrap.backends ": "spwrap.plugins.backend ",
+    "spwrap.registry ": "spwrap.plugins.registry ",
+    "spwrap.samplers ": "spwrap.plugins.sampler ",
+    "spwrap.hookspecs ": "spwrap.plugins.hookspecs ",
+    "spwrap.budget ": "spwrap.training.memory ",
+    "spwrap.trainer ": "spwrap.training.trainer ",
 }
 
 
