@@ -55,6 +55,7 @@ import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from spwrap.config.tree import parse_value
 from spwrap.errors import ConfigError, SpwrapError
@@ -69,7 +70,13 @@ def parser() -> argparse.ArgumentParser:
         epilog="--discussion FILE must carry no digits outside `code` spans and code "
         "blocks: the numbers are in the generated tables; a file with one is refused.",
     )
-    p.add_argument("sweep", type=Path, help="the sweep directory (holds sweep.yaml)")
+    p.add_argument(
+        "sweeps",
+        type=Path,
+        nargs="+",
+        metavar="SWEEP",
+        help="the sweep directories (each holds sweep.yaml), one per game; one page for all",
+    )
     p.add_argument("--out", type=Path, default=Path("docs"), help="folder of results.md")
     p.add_argument(
         "--discussion",
@@ -106,6 +113,23 @@ def parser() -> argparse.ArgumentParser:
         "where the pack has it); repeatable",
     )
     p.add_argument(
+        "--stall",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="SWEEP",
+        help="a stall hypothesis trained in a sweep of its own (its base config is a group "
+        "of the SWEEP of the same env, the baseline); gauntlet only; repeatable",
+    )
+    p.add_argument(
+        "--stall-env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a stall hypothesis in evaluation only: the baseline's runs' gauntlet with this "
+        "env parameter (e.g. bot_speed=0.5); repeatable, one hypothesis each",
+    )
+    p.add_argument(
         "--executor",
         choices=["local", "ray"],
         default=None,
@@ -138,6 +162,25 @@ def _env(pairs: Sequence[str]) -> dict[str, object]:
     return out
 
 
+def baseline_game(evs: Sequence[Any], stall: Sequence[Path]) -> Any:
+    """The game whose sweep holds the stall hypotheses' baseline: the first of the env the
+    stall sweeps train (the first game without stall sweeps)."""
+    from spwrap.evaluation.results.answer import env_name
+    from spwrap.sweep.spec import load_sweep
+
+    if not stall:
+        return evs[0]
+    env = load_sweep(stall[0]).base.get("env")
+    name = env.get("name") if isinstance(env, dict) else env
+    for ev in evs:
+        if env_name(ev) == name:
+            return ev
+    raise ConfigError(
+        f"--stall {stall[0]}: trains env {name}, which no SWEEP of the page plays "
+        f"({', '.join(env_name(ev) for ev in evs)}); give the sweep of its baseline too"
+    )
+
+
 def check_out(out: Path) -> None:
     """``--out`` is a folder that exists or can be made, and can be written (checked before
     any evaluation)."""
@@ -156,7 +199,7 @@ def check_out(out: Path) -> None:
 def command_line(args: argparse.Namespace) -> str:
     """The command that regenerates the page with the same settings (``--executor`` and
     ``--max-parallel`` change where the matches are played, never the page: left out)."""
-    parts = [*shlex.split(PROG), str(args.sweep), "--out", str(args.out)]
+    parts = [*shlex.split(PROG), *map(str, args.sweeps), "--out", str(args.out)]
     if args.discussion is not None:
         parts += ["--discussion", str(args.discussion)]
     if args.episodes is not None:
@@ -167,6 +210,10 @@ def command_line(args: argparse.Namespace) -> str:
         parts += ["--search-radius", str(args.search_radius)]
     for e in args.env:
         parts += ["--env", e]
+    for st in args.stall:
+        parts += ["--stall", str(st)]
+    for e in args.stall_env:
+        parts += ["--stall-env", e]
     return shlex.join(parts)
 
 
@@ -177,6 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from spwrap.evaluation.results.evaluate import evaluate_sweep, read_discussion
     from spwrap.evaluation.results.page import write_results
     from spwrap.evaluation.results.slim import slim_sweep
+    from spwrap.evaluation.results.stall import evaluate_stall
 
     try:
         for name, v in (
@@ -199,26 +247,36 @@ def main(argv: Sequence[str] | None = None) -> int:
         executor = [f"executor={args.executor}"] if args.executor else []
         if args.max_parallel is not None:
             executor.append(f"max_parallel={args.max_parallel}")
+        stall_envs = [_env([e]) for e in args.stall_env]
+        say = lambda line: print(line, flush=True)  # noqa: E731
         with recording() as read:  # the matches the page reads
-            ev = evaluate_sweep(
-                args.sweep,
-                args.episodes,
-                args.every,
-                env,
-                log=lambda line: print(line, flush=True),
-                executor=executor,
-                search_radius=args.search_radius,
-            )
+            evs = [
+                evaluate_sweep(
+                    sweep,
+                    args.episodes,
+                    args.every,
+                    env,
+                    log=say,
+                    executor=executor,
+                    search_radius=args.search_radius,
+                )
+                for sweep in args.sweeps
+            ]
+            hyps = evaluate_stall(baseline_game(evs, args.stall), args.stall, stall_envs, say)
         if args.slim is not None:  # the page names the command that rebuilds the sweep
-            for r in ev.records.values():
-                r.rebuild = args.slim.strip()
+            for ev in evs:
+                for r in ev.records.values():
+                    r.rebuild = args.slim.strip()
         with recording() as plays:  # the versions the page plays (its GIF)
-            page = write_results(ev, args.out, command_line(args), discussion)
-        slim = None
+            page = write_results(evs, args.out, command_line(args), discussion, stall=hyps)
+        slims = []
         if args.slim is not None:
-            slim = slim_sweep(
-                ev.members, read.lookups | plays.lookups, plays.versions, args.slim.strip()
-            )
+            for ev in evs:
+                slims.append(
+                    slim_sweep(
+                        ev.members, read.lookups | plays.lookups, plays.versions, args.slim.strip()
+                    )
+                )
     except SpwrapError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -233,7 +291,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 130
     print(f"wrote {page.markdown} and {len(page.figures)} figures under {args.out / 'figures'}")
-    if slim is not None:
+    for slim in slims:
         print(slim.line())
     return 0
 

@@ -272,3 +272,43 @@ def test_the_published_page_is_what_the_documented_command_makes_of_the_kept_swe
         assert section(made, title) == section(published, title), title
     for fig in re.findall(r"\]\((figures/[^)]+)\)", published):
         assert (out / fig).is_file(), fig
+
+
+def test_the_first_paragraph_answers_from_the_tables(sweep, page):
+    """The page opens with the answer: the crosstest's first and last group with the numbers
+    of its table, whether any pair separates, the progress range and the bots' levels."""
+    md = (page / "results.md").read_text()
+    first = md.split("\n\n")[1]
+    assert first.startswith(
+        "- **toy** (4 of 4 runs, 2 groups, up to 2 seeds each): The crosstest ranks "
+    )
+    rows = table(section(md, "Crosstest: gain per group"))
+    top, bottom = rows[0], rows[-1]
+    assert f"ranks {top[1].removeprefix('sampler=')} first (mean gain {top[3]} {top[4]})" in first
+    assert f"and {bottom[1].removeprefix('sampler=')} last ({bottom[3]} {bottom[4]})" in first
+    lo = [float(x) for x in top[4].strip("[]").split(", ")]
+    hi = [float(x) for x in bottom[4].strip("[]").split(", ")]
+    if lo[0] > hi[1]:
+        assert "1 of its 1 pairs of groups separate" in first
+    else:
+        assert "no pair of its 2 groups separates" in first
+    prog = [float(r[3]) for r in table(section(md, "Progress score per group"))]
+    assert f"from {min(prog):.3f} (" in first and f"to {max(prog):.3f} (" in first
+    gt = table(section(md, "Gauntlet: against fixed references"))
+    still = [float(r[5]) for r in gt if r[1] == "predator" and r[2] == "still"]
+    assert f"predator against still from {min(still):.3f} (" in first
+    assert "A run trains in " in first
+
+
+def test_summary_separations_need_disjoint_intervals():
+    from spwrap.evaluation.results.summary import gauntlet_levels, separations
+
+    a, b, c = mean_ci([0.8, 0.9, 1.0]), mean_ci([0.0, 0.1, 0.2]), mean_ci([0.0, 0.5, 1.0])
+    assert separations([("a", a), ("b", b), ("c", c)]) == [("a", "b")]
+    assert separations([("a", a), ("one", mean_ci([0.0]))]) == []  # one seed: no interval
+    g = {"teams": {"predator": {"references": {"still": {"win_rate": [0.0, 1.0, 0.5]}}}}}
+    h = {"teams": {"predator": {"references": {"still": {"win_rate": [0.2, 0.4, 0.4]}}}}}
+    (lv,) = gauntlet_levels([g, h])
+    assert (lv.team, lv.reference, lv.scripted) == ("predator", "still", True)
+    assert lv.first == pytest.approx(0.1) and lv.peak == pytest.approx(0.7)
+    assert lv.last.mean == pytest.approx(0.45) and lv.last.n == 2

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from spwrap.evaluation.results.answer import answer_lines, env_name, game_names
 from spwrap.evaluation.results.evaluate import SweepEvaluation, machine_info
 from spwrap.evaluation.results.figures import (
     gauntlet_figures,
@@ -27,6 +28,7 @@ from spwrap.evaluation.results.figures import (
     showcase_run,
     teams_references,
 )
+from spwrap.evaluation.results.stall import Hypothesis
 from spwrap.evaluation.stats import MeanCI, mean_ci
 from spwrap.storage.archive import atomic_write
 
@@ -222,28 +224,55 @@ def _rel(path: Path, base: Path) -> str:
     return os.path.relpath(path, base).replace(os.sep, "/")
 
 
-def write_results(
-    ev: SweepEvaluation,
-    out: str | Path,
-    command: str,
-    discussion: str | None = None,
-    registry: Any = None,
-) -> ResultsPage:
-    """Write ``OUT/results.md`` and its figures under ``OUT/figures/``.
+def _stall_rows(hyps: Sequence[Hypothesis]) -> tuple[list[str], list[list[str]]]:
+    header = ["hypothesis", "changed in", "runs", "team", "reference", "first", "peak"]
+    header += ["last", "last 95% CI"]
+    rows = []
+    for h in hyps:
+        for lv in h.levels:
+            if not lv.scripted:
+                continue
+            rows.append(
+                [
+                    h.label,
+                    h.kind,
+                    f"{len(h.runs)} ({h.source})",
+                    lv.team,
+                    lv.reference,
+                    fmt(lv.first),
+                    fmt(lv.peak),
+                    fmt(lv.last.mean),
+                    fmt_ci(lv.last, RATE),
+                ]
+            )
+    return header, rows
 
-    Args:
-        ev: the sweep's evaluation (:func:`~.results.evaluate_sweep`).
-        out: the folder of the page (created when missing).
-        command: the command line that regenerates the page, shown on it.
-        discussion: markdown included verbatim under "Discussion" (already checked).
-        registry: plugins, for playing the GIF's episode.
-    """
-    out = Path(out)
-    figs = out / "figures"
-    figs.mkdir(parents=True, exist_ok=True)
+
+def _stall_section(hyps: Sequence[Hypothesis]) -> list[str]:
+    if not hyps:
+        return []
+    L = ["## Where learning stalls", ""]
+    L += [
+        "Each hypothesis changes one thing of the baseline group (the same config and "
+        "seeds) and is measured as the baseline is, by its gauntlet against the pack's "
+        "scripted bots: in training (a sweep of its own: a shaped reward, random starts) "
+        "or in evaluation only (the baseline's runs played again against a changed bot). "
+        "First, peak and last as in the gauntlet table above; a hypothesis whose last "
+        "interval lies above the baseline's lifts that team, an overlapping one is not told "
+        "apart from it.",
+        "",
+    ]
+    return L + _table(*_stall_rows(hyps))
+
+
+def _game_section(
+    ev: SweepEvaluation, out: Path, figs: Path, head: str, registry: Any
+) -> tuple[list[str], list[Path]]:
+    """The sections of one sweep: settings, crosstest, progress, gauntlet, one run's
+    tournament and a late match, wall time; ``head`` prefixes their titles."""
     g = ev.grouped
     sweep = ev.sweep
-    env_name = (sweep.base.get("env") or {}).get("name", "?")
+    figs.mkdir(parents=True, exist_ok=True)
     figures = gauntlet_figures(ev, figs)
     shown = showcase_run(ev)
     heat = heatmap_figure(ev, shown, figs)
@@ -251,20 +280,14 @@ def write_results(
     figures += [heat] + ([gif] if gif else [])
 
     L: list[str] = [
-        f"# Results: {', '.join(g.group_keys) or 'runs'} compared on {env_name}",
+        f"## {head}Evaluation settings",
         "",
-        f"Generated from the sweep `{sweep.dir.name}` by the command at the end of this page; "
-        f"every number below is computed from the sweep's run directories. Do not edit it "
-        f"by hand: regenerate it.",
-        "",
-        f"{len(ev.members)} of {len(sweep.runs)} runs of the grid are finished and "
-        f"evaluated; groups are the values of {', '.join(g.group_keys) or 'nothing'} "
-        f"(seeds pooled).",
+        f"{len(ev.members)} of {len(sweep.runs)} runs of the grid of `{sweep.dir.name}` are "
+        f"finished and evaluated; groups are the values of "
+        f"{', '.join(g.group_keys) or 'nothing'} (seeds pooled).",
         "",
     ]
     L += _left_out(ev)
-
-    L += ["## Evaluation settings", ""]
     L += _table(
         ["evaluation", "settings"],
         [
@@ -300,7 +323,7 @@ def write_results(
                 f"every episode of some matches was the same episode (for example {name}: "
                 f"{msg})."
             )
-    L += ["", "## Crosstest: gain per group", ""]
+    L += ["", f"## {head}Crosstest: gain per group", ""]
     L += [
         "A run's score is its mean total gain against every other run of the sweep "
         "(gain_T(i, j) = P(T_i vs others_j) - P(T_i vs others_i), total over teams; above "
@@ -322,7 +345,7 @@ def write_results(
             [[a, *["" if a == b else fmt(g.vs[a][b]) for b in labels]] for a in labels],
         )
 
-    L += ["## Progress score per group", ""]
+    L += [f"## {head}Progress score per group", ""]
     L += [
         "Each run's master tournament progress score: the share of cells in which the "
         "version trained later wins (1 is the ideal triangular matrix, about 0.5 no order); "
@@ -331,7 +354,7 @@ def write_results(
     ]
     L += _table(*_progress_rows(ev))
 
-    L += ["## Gauntlet: against fixed references", ""]
+    L += [f"## {head}Gauntlet: against fixed references", ""]
     L += [
         "Every picked version of each team against references that never change: a "
         "uniformly random policy and the pack's scripted bots. The curves are the mean "
@@ -347,7 +370,7 @@ def write_results(
     L += _table(*_gauntlet_rows(ev))
 
     m = ev.tournaments[shown].matrices[0]
-    L += ["## One run's tournament", ""]
+    L += [f"## {head}One run's tournament", ""]
     L += [
         f"Run {shown} (the best-scoring run of the best-ranked group): {m.teams[0]} win rate "
         f"of each picked {m.teams[0]} version (x) against each {m.teams[1]} version (y); "
@@ -356,11 +379,11 @@ def write_results(
         f"![tournament of {shown}]({_rel(heat, out)})",
         "",
     ]
-    L += ["## A late match", "", gif_line, ""]
+    L += [f"## {head}A late match", "", gif_line, ""]
     if gif is not None:
         L += [f"![a late match of {shown}]({_rel(gif, out)})", ""]
 
-    L += ["## Wall time and steps", ""]
+    L += [f"## {head}Wall time and steps", ""]
     L += [
         "From each run's own records: phases and learner steps (every team and population) "
         "and training seconds from metrics.csv, the time from the first to the last phase "
@@ -369,16 +392,73 @@ def write_results(
         "",
     ]
     L += _table(*_time_rows(ev))
+    return L, figures
+
+
+def write_results(
+    games: SweepEvaluation | Sequence[SweepEvaluation],
+    out: str | Path,
+    command: str,
+    discussion: str | None = None,
+    registry: Any = None,
+    stall: Sequence[Hypothesis] = (),
+) -> ResultsPage:
+    """Write ``OUT/results.md`` and its figures under ``OUT/figures/``.
+
+    The page opens with the answer its tables give (:func:`~.answer.answer_lines`), then
+    the sections of each sweep (titles prefixed with the sweep's env when there are
+    several, figures in ``figures/<sweep>/``), the stall hypotheses, the machine, the
+    sweeps' configs, the discussion and the command.
+
+    Args:
+        games: the sweeps' evaluations (:func:`~.evaluate.evaluate_sweep`), one per game.
+        out: the folder of the page (created when missing).
+        command: the command line that regenerates the page, shown on it.
+        discussion: markdown included verbatim under "Discussion" (already checked).
+        registry: plugins, for playing the GIF's episode.
+        stall: the baseline and hypotheses of :func:`~.stall.evaluate_stall`.
+    """
+    evs = [games] if isinstance(games, SweepEvaluation) else list(games)
+    out = Path(out)
+    figs = out / "figures"
+    figs.mkdir(parents=True, exist_ok=True)
+    names = list(dict.fromkeys(env_name(ev) for ev in evs))
+    keys = list(dict.fromkeys(k for ev in evs for k in ev.grouped.group_keys))
+    sweeps = ", ".join(f"`{ev.sweep.dir.name}`" for ev in evs)
+    L: list[str] = [
+        f"# Results: {', '.join(keys) or 'runs'} compared on {' and '.join(names)}",
+        "",
+        *answer_lines(evs, stall),
+        f"Generated from the sweep{'s' if len(evs) > 1 else ''} {sweeps} by the command at "
+        f"the end of this page; every number on it, the paragraph above included, is "
+        f"computed from the sweeps' run directories. Do not edit it by hand: regenerate it.",
+        "",
+    ]
+    figures: list[Path] = []
+    several = len(evs) > 1
+    names = game_names(evs)
+    for ev, name in zip(evs, names):
+        head = f"{name}: " if several else ""
+        lines, made = _game_section(
+            ev, out, figs / ev.sweep.dir.name if several else figs, head, registry
+        )
+        L += lines
+        figures += made
+    L += _stall_section(stall)
     L += ["## Machine", "", "Where this page was generated (the runs do not record theirs):", ""]
     L += _table(["", ""], [[k, v] for k, v in machine_info().items()])
 
-    L += ["## Sweep config", "", "Base config of every run, then the grid:", "", "```yaml"]
-    L += yaml.safe_dump({"base": sweep.base, "grid": sweep.grid}, sort_keys=False).splitlines()
-    L += ["```", ""]
+    for ev, name in zip(evs, names):
+        title = "Sweep config" if len(evs) == 1 else f"{name}: sweep config"
+        L += [f"## {title}", "", "Base config of every run, then the grid:", "", "```yaml"]
+        grid = {"base": ev.sweep.base, "grid": ev.sweep.grid}
+        L += yaml.safe_dump(grid, sort_keys=False).splitlines()
+        L += ["```", ""]
     if discussion is not None:
         L += ["## Discussion", "", discussion.rstrip(), ""]
     L += ["## Regenerate", "", "```bash", command, "```", ""]
-    L += _slim_note(ev)
+    for ev in evs:
+        L += _slim_note(ev)
 
     md = out / "results.md"
     atomic_write(md, "\n".join(L).encode())
