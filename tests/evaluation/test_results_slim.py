@@ -117,9 +117,13 @@ def test_a_slim_run_keeps_its_rows_and_only_the_played_weights(full, slim):
         try:
             rec = store.slim()
             versions = store.versions()
+            progress = store.progress()
+            picks = len(store.pick_counts())
         finally:
             store.close()
         assert rec is not None and rec.command == REBUILD
+        assert progress.episodes == 0 and picks == 0  # no per-episode training log
+        assert progress.phases == 4 and len(versions) == 6  # the phases and versions stay
         files = {p.stem for p in (run / "archive").rglob("*.safetensors")}
         assert files == {v.id for v in versions} - rec.pruned  # the GIF's, at most
         assert len(files) <= 2 and len(versions) == 6  # every row stays
@@ -193,3 +197,4 @@ def test_the_report_of_a_slim_run_says_why_it_plays_no_episode(slim, tmp_path):
     api.report([run], ["episodes=2", "every=1", f"out={out}"])
     md = (out / "report.md").read_text()
     assert "No episode: version " in md and f"rerun the sweep: {REBUILD}" in md
+    assert "The opponent picks are not in this slim copy" in md

@@ -644,6 +644,14 @@ class RunStore:
         with self.transaction() as conn:
             conn.executemany("DELETE FROM matches WHERE key = ?", [(k,) for k in keys])
 
+    def delete_training_log(self) -> None:
+        """Delete every ``episodes`` and ``picks`` row, in one transaction: the training's
+        per-episode log, which a slim copy drops (``metrics.csv`` keeps each phase's
+        summary; evaluation and the results page read neither table)."""
+        with self.transaction() as conn:
+            conn.execute("DELETE FROM episodes")
+            conn.execute("DELETE FROM picks")
+
     def compact(self) -> None:
         """Give the pages of deleted rows back to the file system (SQLite's VACUUM)."""
         self.conn.execute("VACUUM")

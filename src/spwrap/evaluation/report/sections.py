@@ -137,7 +137,12 @@ def run_sections(
     for p_ in plots.sampling_heatmaps(run.store, figs):
         figures.append(p_)
         samp.img(p_, p_.stem.replace("_", " "))
-    if not samp.blocks:
+    if not samp.blocks and run.archive.slim is not None:
+        samp.p(
+            "The opponent picks are not in this slim copy (it keeps no per-episode training "
+            f"log); rerun the sweep: {run.archive.slim.command}"
+        )
+    elif not samp.blocks:
         samp.p("No opponent picks recorded.")
 
     traj = Section(f"An episode{head}")

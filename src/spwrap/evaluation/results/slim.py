@@ -10,6 +10,9 @@ run's ``run.db`` (the versions' rows and hashes, the phases, the match cache),
   so a command that needs one says so in one line);
 - the learner checkpoints (``learners/``) and the TensorBoard logs (``tb/``): a slim run
   cannot train further (``spwrap resume`` says so in one line);
+- the training's per-episode log in run.db (the ``episodes`` and ``picks`` rows; each
+  phase's summary stays in ``metrics.csv``), so ``spwrap report`` of a slim run has no
+  opponent-sampling heatmap and says why;
 - the cached matches the page did not read, except the run's own matches between its own
   versions (the ratings of ``spwrap report`` read them all); a match the page looked up in
   the caches of several runs (one between two runs' versions) is kept in one of them.
@@ -50,7 +53,8 @@ class SlimReport:
         return (
             f"slimmed {self.runs} runs: kept the weights of {self.versions_kept} versions "
             f"(removed {self.versions_pruned}), {self.matches_kept} cached matches "
-            f"(removed {self.matches_removed}), no learner checkpoints or TensorBoard logs"
+            f"(removed {self.matches_removed}), no learner checkpoints, TensorBoard logs or "
+            f"per-episode training log"
         )
 
 
@@ -122,6 +126,7 @@ def slim_sweep(
                 store = RunStore(m.dir / "run.db")
                 try:
                     store.delete_matches(drop)
+                    store.delete_training_log()
                     archive = Archive(m.dir, store)
                     gone = archive.prune(keep, command)
                     for name in DROPPED:
