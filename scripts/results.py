@@ -1,10 +1,19 @@
-"""Write a sweep's results page: ``OUT/results.md`` and its figures, no number typed by hand.
+"""Write a results page of one or more sweeps: ``OUT/results.md`` and its figures, no number
+typed by hand.
 
 Usage::
 
-    python scripts/results.py SWEEP [--out docs] [--discussion FILE] [--episodes N]
-                              [--every K] [--search-radius R] [--env KEY=VALUE ...]
-                              [--executor local] [--max-parallel N]
+    python scripts/results.py SWEEP [SWEEP ...] [--out docs] [--discussion FILE]
+                              [--episodes N] [--every K] [--search-radius R]
+                              [--env KEY=VALUE ...] [--stall SWEEP ...]
+                              [--stall-env KEY=VALUE ...] [--executor local]
+                              [--max-parallel N] [--slim CMD]
+
+Each SWEEP is one game (one env pack's sampler grid); the page has a section of each, titled
+with its env. The page opens with the answer its tables give, generated from them
+(:mod:`spwrap.evaluation.results.answer`): per game, which groups the crosstest separates
+(95% intervals disjoint) and that the others are not told apart, the progress scores, the
+last versions' levels against the scripted bots and the cost of a run.
 
 It runs, on every finished run of the sweep, the gauntlet (``spwrap gauntlet RUN``) and
 the master tournament (``spwrap tournament RUN``), then the grouped crosstest of the sweep
@@ -20,6 +29,15 @@ from the runs' own records; the machine; the sweep's config; this command.
 
 ``--executor local`` plays the matches on a pool of processes (``--max-parallel`` of them,
 default the cores): the same results and cache rows, sooner on several cores.
+
+``--stall SWEEP`` adds a stall hypothesis trained in a sweep of its own: the config of one
+group of the SWEEP of the same env (its baseline, e.g. ``sampler=latest``) with one thing
+changed in training (``env.shaping=1.0``, ``env.randomize=true``); its runs get the gauntlet
+only. ``--stall-env KEY=VALUE`` adds one changed in evaluation only: the baseline's runs'
+gauntlet with that env parameter (``bot_speed=0.5``, a weaker scripted bot), played from
+the cache without rewriting the runs' own ``gauntlet.json``. Without ``--stall`` the
+baseline is the first SWEEP's best-ranked group. The section "Where learning stalls" shows
+each against the baseline (:mod:`spwrap.evaluation.results.stall`).
 
 ``--discussion FILE`` includes a human's markdown verbatim under "Discussion". It must not
 carry numbers: a digit outside a code span or code block is refused with one line (the
@@ -142,11 +160,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--slim",
         metavar="CMD",
+        action="append",
         default=None,
-        help="after writing the page, remove from the sweep every weight file, learner "
+        help="after writing the page, remove from the sweeps every weight file, learner "
         "checkpoint, log and cached match the page did not read; CMD is the sweep command "
         "that rebuilds the full sweep (recorded in each run, named on the page and by "
-        "every command that needs a removed file)",
+        "every command that needs a removed file); one per SWEEP, then one per --stall "
+        "SWEEP, in order",
     )
     return p
 
@@ -179,6 +199,31 @@ def baseline_game(evs: Sequence[Any], stall: Sequence[Path]) -> Any:
         f"--stall {stall[0]}: trains env {name}, which no SWEEP of the page plays "
         f"({', '.join(env_name(ev) for ev in evs)}); give the sweep of its baseline too"
     )
+
+
+def slim_commands(args: argparse.Namespace) -> list[str]:
+    """The ``--slim`` commands, one per SWEEP then one per ``--stall`` SWEEP (none: no slim
+    copy).
+
+    Raises:
+        ConfigError: an empty command, or not one per sweep.
+    """
+    if args.slim is None:
+        return []
+    cmds = [c.strip() for c in args.slim]
+    if not all(cmds):
+        raise ConfigError(
+            "--slim '': give the sweep command that rebuilds the full sweep, e.g. "
+            '--slim "spwrap sweep --config examples/thesis/arena-small.yaml '
+            'sweep_dir=sweeps/thesis-arena-small"'
+        )
+    sweeps = [*args.sweeps, *args.stall]
+    if len(cmds) != len(sweeps):
+        raise ConfigError(
+            f"--slim: {len(cmds)} commands for {len(sweeps)} sweeps; give one per sweep, in "
+            f"this order: {', '.join(map(str, sweeps))}"
+        )
+    return cmds
 
 
 def check_out(out: Path) -> None:
@@ -221,10 +266,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; a :class:`~spwrap.errors.SpwrapError` is one ``error:`` line, exit 1."""
     args = parser().parse_args(argv)
     from spwrap.evaluation.engine.cache import recording
+    from spwrap.evaluation.grouped import finished_runs
     from spwrap.evaluation.results.evaluate import evaluate_sweep, read_discussion
     from spwrap.evaluation.results.page import write_results
     from spwrap.evaluation.results.slim import slim_sweep
     from spwrap.evaluation.results.stall import evaluate_stall
+    from spwrap.sweep.spec import load_sweep
 
     try:
         for name, v in (
@@ -235,12 +282,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ):
             if v is not None and v < 1:
                 raise ConfigError(f"{name} {v}: must be a positive integer")
-        if args.slim is not None and not args.slim.strip():
-            raise ConfigError(
-                "--slim '': give the sweep command that rebuilds the full sweep, e.g. "
-                '--slim "spwrap sweep --config examples/thesis/arena-small.yaml '
-                'sweep_dir=sweeps/thesis-arena-small"'
-            )
+        rebuild = slim_commands(args)
         check_out(args.out)
         discussion = read_discussion(args.discussion) if args.discussion is not None else None
         env = _env(args.env)
@@ -263,20 +305,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 for sweep in args.sweeps
             ]
             hyps = evaluate_stall(baseline_game(evs, args.stall), args.stall, stall_envs, say)
-        if args.slim is not None:  # the page names the command that rebuilds the sweep
-            for ev in evs:
-                for r in ev.records.values():
-                    r.rebuild = args.slim.strip()
+        for ev, cmd in zip(evs, rebuild):  # the page names the command that rebuilds it
+            for r in ev.records.values():
+                r.rebuild = cmd
         with recording() as plays:  # the versions the page plays (its GIF)
             page = write_results(evs, args.out, command_line(args), discussion, stall=hyps)
-        slims = []
-        if args.slim is not None:
-            for ev in evs:
-                slims.append(
-                    slim_sweep(
-                        ev.members, read.lookups | plays.lookups, plays.versions, args.slim.strip()
-                    )
-                )
+        members = [ev.members for ev in evs]
+        members += [finished_runs(load_sweep(s))[0] for s in args.stall] if rebuild else []
+        looked = read.lookups | plays.lookups
+        slims = [
+            slim_sweep(runs, looked, plays.versions, cmd) for runs, cmd in zip(members, rebuild)
+        ]
     except SpwrapError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -312,3 +312,13 @@ def test_summary_separations_need_disjoint_intervals():
     assert (lv.team, lv.reference, lv.scripted) == ("predator", "still", True)
     assert lv.first == pytest.approx(0.1) and lv.peak == pytest.approx(0.7)
     assert lv.last.mean == pytest.approx(0.45) and lv.last.n == 2
+
+
+def test_one_slim_command_per_sweep_is_checked_before_anything_is_played(tmp_path, capsys):
+    argv = ["a", "b", "--stall", "c", "--out", str(tmp_path / "docs"), "--slim", "spwrap sweep"]
+    assert results.main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "error: --slim: 1 commands for 3 sweeps; give one per sweep, in this order: a, b, c"
+    ]
+    assert not (tmp_path / "docs").exists()
