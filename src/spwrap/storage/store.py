@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Collection, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -651,6 +651,20 @@ class RunStore:
         with self.transaction() as conn:
             conn.execute("DELETE FROM episodes")
             conn.execute("DELETE FROM picks")
+
+    def trim_phase_states(self, keep: Collection[str]) -> None:
+        """Keep only the keys ``keep`` of every committed phase's state but the last, in one
+        transaction: a slim copy's phases need their versions and metrics, not the
+        learners, pools and ratings that resuming from them would (the last phase keeps
+        its whole state)."""
+        with self.transaction() as conn:
+            rows = conn.execute("SELECT seq, state FROM phases ORDER BY seq").fetchall()
+            for row in rows[:-1]:
+                state = _loads(row["state"], f"state of phase {row['seq']}")
+                kept = {k: v for k, v in state.items() if k in keep}
+                conn.execute(
+                    "UPDATE phases SET state = ? WHERE seq = ?", (json.dumps(kept), row["seq"])
+                )
 
     def compact(self) -> None:
         """Give the pages of deleted rows back to the file system (SQLite's VACUUM)."""

@@ -12,7 +12,8 @@ run's ``run.db`` (the versions' rows and hashes, the phases, the match cache),
   cannot train further (``spwrap resume`` says so in one line);
 - the training's per-episode log in run.db (the ``episodes`` and ``picks`` rows; each
   phase's summary stays in ``metrics.csv``), so ``spwrap report`` of a slim run has no
-  opponent-sampling heatmap and says why;
+  opponent-sampling heatmap and says why; and of each phase's state but the last's, what
+  only resuming reads (the learners' files, the samplers' pools, the online ratings);
 - the cached matches the page did not read, except the run's own matches between its own
   versions (the ratings of ``spwrap report`` read them all); a match the page looked up in
   the caches of several runs (one between two runs' versions) is kept in one of them.
@@ -35,6 +36,8 @@ from spwrap.sweep.spec import SweepRun
 
 __all__ = ["SlimReport", "slim_sweep"]
 
+#: What a slim copy keeps of each phase's state but the last's (the rest serves resuming).
+PHASE_KEYS = ("versions", "metrics")
 #: Folders of a run that a slim copy drops whole (nothing the page or a reader needs).
 DROPPED = ("learners", "tb")
 
@@ -127,6 +130,7 @@ def slim_sweep(
                 try:
                     store.delete_matches(drop)
                     store.delete_training_log()
+                    store.trim_phase_states(PHASE_KEYS)
                     archive = Archive(m.dir, store)
                     gone = archive.prune(keep, command)
                     for name in DROPPED:
