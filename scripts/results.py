@@ -4,7 +4,8 @@ typed by hand.
 Usage::
 
     python scripts/results.py SWEEP [SWEEP ...] [--out docs] [--discussion FILE]
-                              [--episodes N] [--every K] [--search-radius R]
+                              [--episodes N] [--every K | --versions N]
+                              [--search-radius R]
                               [--env KEY=VALUE ...] [--stall SWEEP ...]
                               [--stall-env KEY=VALUE ...] [--executor local]
                               [--max-parallel N] [--slim CMD]
@@ -116,6 +117,15 @@ def parser() -> argparse.ArgumentParser:
         help="every k-th version in the gauntlet and the tournament (default: 1 and 3)",
     )
     p.add_argument(
+        "--versions",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instead of --every: about N versions of each team in the gauntlet and the "
+        "tournament, in each sweep (every = its rounds // N, at least 1), so games of "
+        "different lengths are sampled alike",
+    )
+    p.add_argument(
         "--search-radius",
         type=int,
         default=None,
@@ -201,6 +211,26 @@ def baseline_game(evs: Sequence[Any], stall: Sequence[Path]) -> Any:
     )
 
 
+def every_of(sweep: Path, args: argparse.Namespace) -> int | None:
+    """The ``every`` of ``sweep``'s gauntlet and tournament: ``--every``, or its rounds //
+    ``--versions`` (at least 1), or None (the evaluations' defaults).
+
+    Raises:
+        ConfigError: both options given.
+    """
+    if args.versions is None:
+        return args.every
+    if args.every is not None:
+        raise ConfigError(
+            f"--every {args.every} and --versions {args.versions}: give one of them (--every "
+            f"for all sweeps alike, --versions for about N versions of each)"
+        )
+    from spwrap.sweep.spec import load_sweep
+
+    rounds = load_sweep(sweep).base.get("rounds")
+    return max(1, int(rounds) // args.versions) if isinstance(rounds, int) else None
+
+
 def slim_commands(args: argparse.Namespace) -> list[str]:
     """The ``--slim`` commands, one per SWEEP then one per ``--stall`` SWEEP (none: no slim
     copy).
@@ -251,6 +281,8 @@ def command_line(args: argparse.Namespace) -> str:
         parts += ["--episodes", str(args.episodes)]
     if args.every is not None:
         parts += ["--every", str(args.every)]
+    if args.versions is not None:
+        parts += ["--versions", str(args.versions)]
     if args.search_radius is not None:
         parts += ["--search-radius", str(args.search_radius)]
     for e in args.env:
@@ -277,6 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name, v in (
             ("--episodes", args.episodes),
             ("--every", args.every),
+            ("--versions", args.versions),
             ("--search-radius", args.search_radius),
             ("--max-parallel", args.max_parallel),
         ):
@@ -296,7 +329,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 evaluate_sweep(
                     sweep,
                     args.episodes,
-                    args.every,
+                    every_of(sweep, args),
                     env,
                     log=say,
                     executor=executor,

@@ -297,7 +297,7 @@ def test_the_first_paragraph_answers_from_the_tables(sweep, page):
     gt = table(section(md, "Gauntlet: against fixed references"))
     still = [float(r[5]) for r in gt if r[1] == "predator" and r[2] == "still"]
     assert f"predator against still from {min(still):.3f} (" in first
-    assert "A run trains in " in first
+    assert "A run's training took " in first and "(the fastest run: " in first
 
 
 def test_summary_separations_need_disjoint_intervals():
@@ -322,3 +322,16 @@ def test_one_slim_command_per_sweep_is_checked_before_anything_is_played(tmp_pat
         "error: --slim: 1 commands for 3 sweeps; give one per sweep, in this order: a, b, c"
     ]
     assert not (tmp_path / "docs").exists()
+
+
+def test_versions_sets_each_sweeps_every_from_its_rounds(sweep, tmp_path, capsys):
+    from argparse import Namespace
+
+    every = [results.every_of(sweep, Namespace(every=None, versions=n)) for n in (1, 2, 5)]
+    assert every == [2, 1, 1]  # rounds=2: every 2, then 1 (never 0)
+    assert results.every_of(sweep, Namespace(every=3, versions=None)) == 3
+    argv = [str(sweep), "--out", str(tmp_path / "o"), "--every", "1", "--versions", "4"]
+    assert results.main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --every 1 and --versions 4: give one")
+    assert not (tmp_path / "o" / "results.md").exists()

@@ -60,10 +60,16 @@ def _rate(s: MeanCI) -> str:
     return f"{_num(s.mean)} [{_num(max(iv[0], 0.0))}, {_num(min(iv[1], 1.0))}]"
 
 
+def _groups(n: int) -> str:
+    return f"{n} group" if n == 1 else f"{n} groups"
+
+
 def _crosstest_sentence(ev: SweepEvaluation) -> str:
     g = ev.grouped
     groups = [(s.label, s.gain) for s in g.groups]
     n = len(groups)
+    if n < 2:
+        return "the crosstest has one group only: there is nothing to tell apart"
     pairs = n * (n - 1) // 2
     prefix = f"{g.group_keys[0]}=" if len(g.group_keys) == 1 else ""
     seps = separations(groups)
@@ -126,6 +132,10 @@ def _gauntlet_sentence(ev: SweepEvaluation) -> str | None:
     return "the last versions' win rate against the scripted bots: " + "; ".join(parts)
 
 
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f} min"
+
+
 def _cost_sentence(ev: SweepEvaluation) -> str | None:
     per_group = []
     for label, runs in ev.group_runs().items():
@@ -135,10 +145,14 @@ def _cost_sentence(ev: SweepEvaluation) -> str | None:
     if not per_group:
         return None
     lo, hi = min(per_group), max(per_group)
+    fastest = min(
+        (ev.records[m.name].seconds, m.name) for m in ev.members if ev.records[m.name].seconds > 0
+    )
     steps = max(ev.records[m.name].steps for m in ev.members)
     return (
-        f"a run trains in {_num(lo[0])} s ({lo[1]}) to {_num(hi[0])} s ({hi[1]}) on "
-        f"average, up to {steps:,} learner steps"
+        f"a run's training took {_minutes(lo[0])} ({lo[1]}) to {_minutes(hi[0])} ({hi[1]}) "
+        f"on average, for up to {steps:,} learner steps (the fastest run: "
+        f"{_minutes(fastest[0])}, {fastest[1]})"
     )
 
 
@@ -147,8 +161,8 @@ def game_line(ev: SweepEvaluation, name: str) -> str:
     n_groups = len(ev.grouped.groups)
     seeds = max(len(g.runs) for g in ev.grouped.groups)
     head = (
-        f"- **{name}** ({len(ev.members)} of {len(ev.sweep.runs)} runs, {n_groups} "
-        f"groups, up to {seeds} seeds each): "
+        f"- **{name}** ({len(ev.members)} of {len(ev.sweep.runs)} runs, {_groups(n_groups)}, "
+        f"up to {seeds} seeds each): "
     )
     parts = [_crosstest_sentence(ev)]
     parts += [p for p in (_progress_sentence(ev), _gauntlet_sentence(ev), _cost_sentence(ev)) if p]
