@@ -25,7 +25,7 @@ from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_any
 from typing import Any, TypeVar
 
-from spwrap.executors.tasks import PoolExecutor, TaskFailed, call, cpu_count
+from spwrap.executors.tasks import Executor, TaskFailed, call, cpu_count
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -115,7 +115,7 @@ def _exit_text(code: int | None) -> str:
     return f"exit code {code}"
 
 
-class ProcessExecutor(PoolExecutor):
+class ProcessExecutor(Executor):
     """One fresh ``spawn``-ed process per task, ``max_parallel`` at a time (no server).
 
     A task shares nothing with the one before it (no module state, no memory held by a
@@ -193,7 +193,7 @@ class ProcessExecutor(PoolExecutor):
             self._live.clear()
 
 
-class LocalExecutor(PoolExecutor):
+class LocalExecutor(Executor):
     """A pool of ``spawn``-ed worker processes on this machine (no server), reused from one
     task to the next: for many short tasks (matches, learner phases).
 

@@ -12,13 +12,13 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from spwrap.errors import ConfigError
-from spwrap.executors.tasks import PoolExecutor, TaskFailed, call
+from spwrap.executors.tasks import Executor, TaskFailed, call
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 
-class RayExecutor(PoolExecutor):
+class RayExecutor(Executor):
     """Ray tasks: on a Ray started here (the default) or on a cluster (``address``).
 
     Args:

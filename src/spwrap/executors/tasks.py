@@ -3,8 +3,8 @@
 A task is a plain top-level function and its argument. :func:`call` runs it in a worker with
 the worker's threads set (:func:`set_threads`) and turns an exception into a
 :class:`TaskFailed` with a one-line message, so one failing task never stops the others.
-:func:`in_flight` is the bookkeeping of every pool (:mod:`spwrap.executors.local`,
-:mod:`spwrap.executors.ray_tasks`): at most ``max_parallel`` tasks in flight, ``on_start(i)``
+:class:`Executor` is what every executor is, its ``map`` the bookkeeping of
+:func:`in_flight`: at most ``max_parallel`` tasks in flight, ``on_start(i)``
 as task ``i`` is handed to a worker, ``tick()`` about every ``every`` seconds, and the tasks
 still in flight stopped when the caller stops early. :class:`SerialExecutor` runs every task
 in this process.
@@ -18,7 +18,7 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, TypeVar
+from typing import Any, TypeVar
 
 from spwrap import errors
 from spwrap.errors import RunStateError, SpwrapError
@@ -109,12 +109,18 @@ def call(fn: Callable[[T], R], item: T, threads: int | None) -> R | TaskFailed:
         return TaskFailed.of(exc)
 
 
-class Executor(Protocol):
-    """Runs ``fn`` over items, at most ``max_parallel`` at once."""
+class Executor:
+    """Runs ``fn`` over items, at most ``max_parallel`` at once: the one ``map`` every
+    executor has, kept in flight by :func:`in_flight`. A subclass says how a task is handed
+    to a worker (:meth:`submit`), which handles finished (:meth:`finished`), what one came
+    to (:meth:`collect`) and how the tasks still in flight are ended (:meth:`stop`);
+    :meth:`close` (also on leaving a ``with`` block) releases its workers."""
 
-    name: str
-    max_parallel: int
-    threads: int | None
+    name = ""
+
+    def __init__(self, max_parallel: int, threads: int | None) -> None:
+        self.max_parallel = max_parallel
+        self.threads = threads
 
     def map(
         self,
@@ -126,46 +132,7 @@ class Executor(Protocol):
         every: float = 1.0,
     ) -> Iterator[tuple[int, R | TaskFailed]]:
         """Yield ``(index, result)`` for every item as its task finishes, in any order."""
-        ...
 
-    def close(self) -> None: ...
-
-
-class BaseExecutor:
-    """What every :class:`Executor` shares: its size, its threads, ``close`` and the context
-    manager that calls it."""
-
-    name = ""
-
-    def __init__(self, max_parallel: int, threads: int | None) -> None:
-        self.max_parallel = max_parallel
-        self.threads = threads
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self) -> Any:
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-
-class PoolExecutor(BaseExecutor):
-    """An executor whose tasks run on workers, kept in flight by :func:`in_flight`: a
-    subclass says how a task is handed to a worker (:meth:`submit`), which handles finished
-    (:meth:`finished`), what one came to (:meth:`collect`) and how the tasks still in flight
-    are ended (:meth:`stop`)."""
-
-    def map(
-        self,
-        fn: Callable[[T], R],
-        items: Sequence[T],
-        *,
-        on_start: Callable[[int], None] | None = None,
-        tick: Callable[[], None] | None = None,
-        every: float = 1.0,
-    ) -> Iterator[tuple[int, R | TaskFailed]]:
         def submit(i: int, item: T) -> Any:
             return self.submit(fn, i, item)
 
@@ -196,6 +163,15 @@ class PoolExecutor(BaseExecutor):
     def stop(self, handles: list[Any]) -> None:
         """End the tasks still in flight (the caller stopped early)."""
         raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
 
 
 class _Ticker:
@@ -249,26 +225,27 @@ def in_flight(
             stop(list(running))
 
 
-class SerialExecutor(BaseExecutor):
-    """Every task in this process, one after another (``max_parallel=1``)."""
+class SerialExecutor(Executor):
+    """Every task in this process, one after another (``max_parallel=1``): a task is run
+    when its result is collected, after ``on_start``."""
 
     name = "local"
 
     def __init__(self, threads: int | None = None) -> None:
         super().__init__(1, threads)
+        self._tasks: dict[int, tuple[Callable[[Any], Any], Any]] = {}
 
-    def map(
-        self,
-        fn: Callable[[T], R],
-        items: Sequence[T],
-        *,
-        on_start: Callable[[int], None] | None = None,
-        tick: Callable[[], None] | None = None,
-        every: float = 1.0,
-    ) -> Iterator[tuple[int, R | TaskFailed]]:
-        for i, item in enumerate(items):
-            if on_start is not None:
-                on_start(i)
-            yield i, call(fn, item, self.threads)
-            if tick is not None:
-                tick()
+    def submit(self, fn: Callable[[Any], Any], i: int, item: Any) -> int:
+        self._tasks[i] = (fn, item)
+        return i
+
+    def finished(self, handles: list[int], timeout: float) -> list[int]:
+        return handles
+
+    def collect(self, handle: int) -> Any:
+        fn, item = self._tasks.pop(handle)
+        return call(fn, item, self.threads)
+
+    def stop(self, handles: list[int]) -> None:
+        for i in handles:
+            self._tasks.pop(i, None)
