@@ -13,6 +13,7 @@ from typing import Any
 from spwrap.config.schema import MAX_SEED
 from spwrap.errors import ConfigError, cut, reading_runs
 from spwrap.evaluation.engine.evalrun import EvalRun
+from spwrap.evaluation.engine.workers import playing_as
 from spwrap.evaluation.options import (
     CrosstestOptions,
     GauntletOptions,
@@ -37,27 +38,13 @@ def _open(
 
 
 @contextmanager
-def _workers(opts: Any) -> Iterator[None]:
-    """The matches played inside go to the workers ``opts`` names (``executor=``), started
-    when the first episode is to be played and stopped on the way out."""
-    from spwrap.evaluation.engine.workers import Workers, playing_on
-
-    workers = Workers.of(opts)
-    with ExitStack() as stack:
-        if workers is not None:
-            stack.enter_context(workers)
-        stack.enter_context(playing_on(workers))
-        yield
-
-
-@contextmanager
 def _measuring(run_dir: str | Path, opts: Any, registry: Any) -> Iterator[EvalRun]:
     """``run_dir`` opened for one measure of it (``opts.env`` overrides, the evaluation
     defaults; a team without a version refused), its matches on the workers ``opts`` names."""
     with (
         reading_runs([run_dir]),
         EvalRun(run_dir, registry, opts.env, defaults=True) as run,
-        _workers(opts),
+        playing_as(opts),
     ):
         yield run.require_versions()
 
@@ -142,7 +129,7 @@ def crosstest(
         )
     with reading_runs(run_dirs), ExitStack() as stack:
         runs = [_open(stack, d, registry, opts.env) for d in run_dirs]
-        stack.enter_context(_workers(opts))
+        stack.enter_context(playing_as(opts))
         res = run_crosstest(runs, opts, progress)
         save_crosstest(res, runs[0].dir)
     return res

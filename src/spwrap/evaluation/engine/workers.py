@@ -2,7 +2,8 @@
 
 :class:`Workers` starts its executor only when an episode is to be played (a tournament read
 from the cache starts none); :func:`playing_on` makes every
-:class:`~spwrap.evaluation.engine.runner.MatchRunner` inside play on them.
+:class:`~spwrap.evaluation.engine.runner.MatchRunner` inside play on them, and
+:func:`playing_as` does both for a command's options.
 
 Example:
     >>> with Workers("local", max_parallel=2) as w, playing_on(w):  # doctest: +SKIP
@@ -12,7 +13,7 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from contextvars import ContextVar
 from typing import Any
 
@@ -85,6 +86,19 @@ def playing_on(workers: Any) -> Iterator[None]:
         yield
     finally:
         _WORKERS.reset(token)
+
+
+@contextmanager
+def playing_as(opts: Any) -> Iterator[None]:
+    """Every match played inside goes to the workers the options ``opts`` name
+    (``executor=``, :meth:`Workers.of`; none: this process), started when the first episode
+    is to be played and stopped on the way out."""
+    workers = Workers.of(opts)
+    with ExitStack() as stack:
+        if workers is not None:
+            stack.enter_context(workers)
+        stack.enter_context(playing_on(workers))
+        yield
 
 
 def current_workers() -> Any:

@@ -25,7 +25,7 @@ import os
 import platform
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -213,19 +213,13 @@ def evaluate_sweep(
     )
 
 
-@contextmanager
-def _workers(options: Sequence[str]) -> Iterator[None]:
+def _workers(options: Sequence[str]) -> AbstractContextManager[None]:
     """The matches played inside go to the workers ``options`` name (``executor=``), as the
     tournament and gauntlet commands do for themselves."""
-    from spwrap.evaluation.engine.workers import Workers, playing_on
+    from spwrap.evaluation.engine.workers import playing_as
     from spwrap.evaluation.options import CrosstestOptions, parse_options
 
-    workers = Workers.of(parse_options(options, CrosstestOptions, "crosstest"))
-    with ExitStack() as stack:
-        if workers is not None:
-            stack.enter_context(workers)
-        stack.enter_context(playing_on(workers))
-        yield
+    return playing_as(parse_options(options, CrosstestOptions, "crosstest"))
 
 
 @contextmanager
