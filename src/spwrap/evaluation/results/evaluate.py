@@ -72,9 +72,9 @@ class RunRecord:
 
 @dataclass
 class SweepEvaluation:
-    """The evaluations of a sweep's finished runs (``runs[i]`` is ``members[i]``)."""
+    """The evaluations of a sweep's finished runs (``runs[i]`` is ``members[i]``); the
+    sweep is the grouped crosstest's (:attr:`sweep`)."""
 
-    sweep: Sweep
     members: list[SweepRun]
     notes: list[str]
     gauntlets: dict[str, Any]
@@ -86,6 +86,10 @@ class SweepEvaluation:
     #: evaluation (gauntlet, tournament, crosstest) -> run (or the sweep) -> the notice that
     #: every episode of some matches was the same episode
     identical: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def sweep(self) -> Sweep:
+        return self.grouped.sweep
 
     def group_runs(self) -> dict[str, list[str]]:
         """Group label -> its runs, in rank order (best group first)."""
@@ -209,7 +213,7 @@ def evaluate_sweep(
     }
     records = {m.name: run_record(m) for m in members}
     return SweepEvaluation(
-        sweep, members, notes, gauntlets, tournaments, grouped, records, options, played, identical
+        members, notes, gauntlets, tournaments, grouped, records, options, played, identical
     )
 
 
