@@ -39,7 +39,7 @@ from typing import Literal
 
 from spwrap.errors import ConfigError
 from spwrap.executors.local import LocalExecutor, ProcessExecutor
-from spwrap.executors.ray_tasks import RayExecutor
+from spwrap.executors.ray_tasks import RayCluster, RayExecutor
 from spwrap.executors.tasks import Executor, SerialExecutor, cpu_count
 
 ExecutorName = Literal["local", "ray"]
@@ -48,19 +48,17 @@ ExecutorName = Literal["local", "ray"]
 def make_executor(
     name: str = "local",
     max_parallel: int | None = None,
-    address: str | None = None,
-    num_cpus_per_task: float = 1.0,
-    num_cpus: int | None = None,
+    ray: RayCluster | None = None,
     *,
     threads: int | None = None,
     fresh: bool = False,
 ) -> Executor:
-    """The executor ``executor=<name>`` names.
+    """The executor ``executor=<name>`` names (``ray``: on the Ray ``ray`` says).
 
     ``max_parallel`` defaults to the cores this machine has divided by ``threads`` (``local``)
-    or the CPUs Ray offers divided by ``num_cpus_per_task`` (``ray``). ``threads`` (torch
+    or the CPUs Ray offers divided by ``ray.num_cpus_per_task`` (``ray``). ``threads`` (torch
     threads per task) defaults to the cores divided by ``max_parallel`` (``local``) or
-    ``num_cpus_per_task`` (``ray``). ``fresh``: every task in a new process
+    ``ray.num_cpus_per_task`` (``ray``). ``fresh``: every task in a new process
     (:class:`ProcessExecutor`, Ray's ``max_calls=1``); otherwise ``local`` with one task at
     a time runs in this process and more reuse a pool of workers.
     """
@@ -70,10 +68,11 @@ def make_executor(
             return ProcessExecutor(n, threads)
         return SerialExecutor(threads) if n == 1 else LocalExecutor(n, threads)
     if name == "ray":
-        ex = RayExecutor(max_parallel or 1, address, num_cpus_per_task, num_cpus, threads, fresh)
+        cluster = ray or RayCluster()
+        ex = RayExecutor(max_parallel or 1, cluster, threads, fresh)
         if max_parallel is None:
             total = ex._ray.cluster_resources().get("CPU", 1)
-            ex.max_parallel = max(1, int(total // max(num_cpus_per_task, 1e-9)))
+            ex.max_parallel = max(1, int(total // max(cluster.num_cpus_per_task, 1e-9)))
         return ex
     raise ConfigError(
         f"executor={name!r}: use executor=local (this machine, the default) or executor=ray"

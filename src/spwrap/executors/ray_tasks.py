@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import socket
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from spwrap.errors import ConfigError
@@ -18,16 +19,29 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
-class RayExecutor(Executor):
-    """Ray tasks: on a Ray started here (the default) or on a cluster (``address``).
+@dataclass(frozen=True)
+class RayCluster:
+    """Which Ray runs the tasks and what each task reserves (``ray.*`` of a config).
 
     Args:
-        max_parallel: tasks in flight at once (Ray queues the rest).
         address: ``None`` starts a local Ray for this command; ``"auto"`` or
             ``"ray://host:10001"`` joins a running cluster.
         num_cpus_per_task: CPUs Ray reserves for each task.
         num_cpus: CPUs of a local Ray started here (all cores by default).
-        threads: torch threads of each task (default: ``num_cpus_per_task``).
+    """
+
+    address: str | None = None
+    num_cpus_per_task: float = 1.0
+    num_cpus: int | None = None
+
+
+class RayExecutor(Executor):
+    """Ray tasks: on a Ray started here (the default) or on a cluster (``cluster.address``).
+
+    Args:
+        max_parallel: tasks in flight at once (Ray queues the rest).
+        cluster: the Ray and the CPUs of a task.
+        threads: torch threads of each task (default: ``cluster.num_cpus_per_task``).
         fresh: a new worker process for every task (Ray's ``max_calls=1``), as
             :class:`~spwrap.executors.local.ProcessExecutor` does.
     """
@@ -37,12 +51,11 @@ class RayExecutor(Executor):
     def __init__(
         self,
         max_parallel: int,
-        address: str | None = None,
-        num_cpus_per_task: float = 1.0,
-        num_cpus: int | None = None,
+        cluster: RayCluster = RayCluster(),
         threads: int | None = None,
         fresh: bool = False,
     ) -> None:
+        address, num_cpus_per_task = cluster.address, cluster.num_cpus_per_task
         super().__init__(max_parallel, threads or max(1, int(num_cpus_per_task)))
         try:
             import ray
@@ -58,7 +71,7 @@ class RayExecutor(Executor):
             try:
                 ray.init(
                     address=address,
-                    num_cpus=num_cpus if address is None else None,
+                    num_cpus=cluster.num_cpus if address is None else None,
                     include_dashboard=False,
                     log_to_driver=False,
                     configure_logging=False,

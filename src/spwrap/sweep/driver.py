@@ -36,6 +36,7 @@ from typing import Any, Protocol
 from spwrap.config.schema import resolve
 from spwrap.errors import RunLockedError, SpwrapError, sigterm_as_interrupt
 from spwrap.executors import make_executor
+from spwrap.executors.ray_tasks import RayCluster
 from spwrap.executors.tasks import TaskFailed, cpu_count
 from spwrap.sweep.dir import check_sweep_files, prepare_dir, write_status
 from spwrap.sweep.plan import Cell, SweepPlan, plan_sweep
@@ -136,15 +137,8 @@ def _executor(settings: SweepSettings, n_tasks: int) -> Any:
     threads = settings.threads
     if settings.executor == "ray":
         cpus = settings.ray.num_cpus_per_run or float(threads)
-        return make_executor(
-            "ray",
-            settings.max_parallel,
-            settings.ray.address,
-            cpus,
-            settings.ray.num_cpus,
-            threads=threads,
-            fresh=False,
-        )
+        ray = RayCluster(settings.ray.address, cpus, settings.ray.num_cpus)
+        return make_executor("ray", settings.max_parallel, ray, threads=threads, fresh=False)
     n = settings.max_parallel or max(1, cpu_count() // threads)
     return make_executor("local", min(n, max(1, n_tasks)), threads=threads, fresh=True)
 

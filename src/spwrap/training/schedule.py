@@ -92,12 +92,14 @@ def open_executor(raw: RunConfig, population_size: int) -> Any:
         # executor=null, or local with nothing at once: here (the same run either way)
         return InProcess()
     from spwrap.executors import make_executor
+    from spwrap.executors.ray_tasks import RayCluster
 
     name, most = raw.executor, raw.max_parallel
     assert name is not None
     if name == "local":  # the cores shared by the learners that train at once
         most = _local_parallel(raw, population_size)
-    ex = make_executor(name, most, raw.ray.address, raw.ray.num_cpus_per_task, threads=raw.threads)
+    ray = RayCluster(raw.ray.address, raw.ray.num_cpus_per_task)
+    ex = make_executor(name, most, ray, threads=raw.threads)
     ex.max_parallel = min(ex.max_parallel, population_size)
     return ex
 

@@ -55,10 +55,10 @@ class Workers:
     def executor(self) -> Any:
         if self._executor is None:
             from spwrap.executors import make_executor
+            from spwrap.executors.ray_tasks import RayCluster
 
-            self._executor = make_executor(
-                self.name, self.max_parallel, self.address, self.num_cpus_per_task
-            )
+            ray = RayCluster(self.address, self.num_cpus_per_task)
+            self._executor = make_executor(self.name, self.max_parallel, ray)
         return self._executor
 
     def close(self) -> None:
