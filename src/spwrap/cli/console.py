@@ -1,6 +1,6 @@
 """The terminal side shared by the ``spwrap`` commands: the two consoles (results on
-stdout, progress and messages on stderr), the one-line ``error:`` and ``interrupted:`` exits, the progress bar of
-evaluation episodes and evaluation's notices as ``warning:`` lines.
+stdout, progress and messages on stderr), the one-line ``error:`` and ``interrupted:`` exits, the progress bars of
+evaluation episodes and stages, and evaluation's notices as ``warning:`` lines.
 """
 
 from __future__ import annotations
@@ -84,47 +84,10 @@ def one_config(files: list[Path] | None) -> Path | None:
     return files[0]
 
 
-class EpisodeProgress:
-    """A transient progress bar of evaluation episodes (on stderr, where
-    :func:`~spwrap.training.progress.interactive`)."""
-
-    def __init__(self, console: Console, quiet: bool) -> None:
-        self.progress = (
-            None
-            if quiet or not interactive(console)
-            else Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeElapsedColumn(),
-                console=console,
-                transient=True,
-            )
-        )
-        self.task: Any = None
-
-    def __enter__(self) -> Any:
-        if self.progress is None:
-            return None
-        self.progress.start()
-
-        progress = self.progress
-
-        def update(done: int, total: int) -> None:
-            if self.task is None:
-                self.task = progress.add_task("episodes", total=total)
-            progress.update(self.task, completed=done, total=total)
-
-        return update
-
-    def __exit__(self, *exc: Any) -> None:
-        if self.progress is not None:
-            self.progress.stop()
-
-
 class StageProgress:
     """A transient progress bar per stage of a command (``spwrap play``: the steps played,
-    then the GIF's frames written), on stderr; ``total`` None is a count with no end."""
+    then the GIF's frames written), on stderr where
+    :func:`~spwrap.training.progress.interactive`; ``total`` None is a count with no end."""
 
     def __init__(self, console: Console, quiet: bool) -> None:
         self.progress = (
@@ -157,6 +120,21 @@ class StageProgress:
     def __exit__(self, *exc: Any) -> None:
         if self.progress is not None:
             self.progress.stop()
+
+
+class EpisodeProgress(StageProgress):
+    """A transient progress bar of evaluation episodes: the one stage ``episodes``, updated
+    as ``update(done, total)``."""
+
+    def __enter__(self) -> Any:
+        stage = super().__enter__()
+        if stage is None:
+            return None
+
+        def update(done: int, total: int) -> None:
+            stage("episodes", done, total)
+
+        return update
 
 
 @contextmanager
