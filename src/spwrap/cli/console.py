@@ -1,5 +1,6 @@
 """The terminal side shared by the ``spwrap`` commands: the two consoles (results on
-stdout, progress and messages on stderr), the one-line ``error:`` and ``interrupted:`` exits, the progress bars of
+stdout, progress and messages on stderr), the arguments several commands take (:data:`RunDir`,
+:data:`Quiet`), the one-line ``error:`` and ``interrupted:`` exits, the progress bars of
 evaluation episodes and stages, and evaluation's notices as ``warning:`` lines.
 """
 
@@ -10,7 +11,7 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Annotated, Any, NoReturn
 
 import typer
 from rich.console import Console, ConsoleDimensions
@@ -24,6 +25,11 @@ from rich.progress import (
 
 from spwrap.errors import ConfigError
 from spwrap.training.progress import interactive
+
+#: The run directory argument of the commands that take one run.
+RunDir = Annotated[Path, typer.Argument(help="the run directory")]
+#: ``--quiet``/``-q`` of the commands with a progress display.
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress display")]
 
 #: The width of a console that is no terminal (a pipe, a file) where ``COLUMNS`` sets none.
 PIPE_WIDTH = 1000

@@ -5,13 +5,23 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import typer
 
 from spwrap import api
-from spwrap.cli.console import EpisodeProgress, StageProgress, err, fail, notices, out
+from spwrap.cli.console import (
+    EpisodeProgress,
+    Quiet,
+    RunDir,
+    StageProgress,
+    err,
+    fail,
+    notices,
+    out,
+)
 from spwrap.errors import ConfigError, SpwrapError
 
 
@@ -30,13 +40,23 @@ def _played(res: Any, saved: str) -> None:
     )
 
 
+def _measure(quiet: bool, measure: Callable[[Any], Any]) -> Any:
+    """``measure(progress)`` (an evaluation over episodes) with a bar of its episodes and
+    evaluation's notices on stderr; a spwrap error ends the command as ``error: ...``."""
+    try:
+        with notices(), EpisodeProgress(err, quiet) as progress:
+            return measure(progress)
+    except SpwrapError as exc:
+        fail(exc)
+
+
 def _paths(what: str, paths: list[Path]) -> None:
     for f in paths:
         out.print(f"{what}: {f}", markup=False, highlight=False)
 
 
 def tournament(
-    run_dir: Path = typer.Argument(..., help="the run directory"),
+    run_dir: RunDir,
     options: list[str] | None = typer.Argument(
         None,
         help="every=3 episodes=3 seed=0 deterministic=true metric=win|length n_envs=64 "
@@ -44,16 +64,14 @@ def tournament(
         "env.randomize=true where the pack has it) "
         "executor=local|ray max_parallel=N ray.address=auto (play on workers)",
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    quiet: Quiet = False,
 ) -> None:
     """Master tournament: every k-th version of each team against the other team's."""
     from spwrap.evaluation.tournament import rich_table
 
-    try:
-        with notices(), EpisodeProgress(err, quiet) as progress:
-            res = api.tournament(run_dir, options or [], progress=progress)
-    except SpwrapError as exc:
-        fail(exc)
+    res = _measure(
+        quiet, lambda progress: api.tournament(run_dir, options or [], progress=progress)
+    )
     for m in res.matrices:
         out.print(rich_table(m))
         score = "-" if m.progress != m.progress else f"{m.progress:.3f}"
@@ -67,24 +85,20 @@ def tournament(
 
 
 def gauntlet(
-    run_dir: Path = typer.Argument(..., help="the run directory"),
+    run_dir: RunDir,
     options: list[str] | None = typer.Argument(
         None,
         help="every=1 episodes=20 references=random,bots (or bot names) seed=0 "
         "deterministic=true metric=win|length n_envs=64 env.KEY=VALUE "
         "executor=local|ray max_parallel=N ray.address=auto",
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    quiet: Quiet = False,
 ) -> None:
     """Every version of every team against fixed references: a random policy and the
     pack's scripted bots (shows forgetting and cycling a tournament hides)."""
     from spwrap.evaluation.gauntlet import rich_tables
 
-    try:
-        with notices(), EpisodeProgress(err, quiet) as progress:
-            res = api.gauntlet(run_dir, options or [], progress=progress)
-    except SpwrapError as exc:
-        fail(exc)
+    res = _measure(quiet, lambda progress: api.gauntlet(run_dir, options or [], progress=progress))
     for table in rich_tables(res):
         out.print(table)
     _played(res, f"curves: {res.run_dir / 'evaluation' / 'gauntlet.json'}")
@@ -98,17 +112,13 @@ def crosstest(
         "deterministic=true metric=win|length env.KEY=VALUE executor=local|ray "
         "max_parallel=N ray.address=auto",
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    quiet: Quiet = False,
 ) -> None:
     """Best version of each team of each run against the others: gains and a ranking."""
     from spwrap.evaluation.crosstest import rich_tables
 
     runs, options = _runs_and_options(args)
-    try:
-        with notices(), EpisodeProgress(err, quiet) as progress:
-            res = api.crosstest(runs, options, progress=progress)
-    except SpwrapError as exc:
-        fail(exc)
+    res = _measure(quiet, lambda progress: api.crosstest(runs, options, progress=progress))
     for table in rich_tables(res):
         out.print(table)
     _played(res, f"saved: {res.runs[0] / 'evaluation' / 'crosstest.json'}")
@@ -120,23 +130,19 @@ def report(
         help="one or more run directories, or one sweep directory, then "
         "tournament/crosstest options and out=FOLDER",
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    quiet: Quiet = False,
 ) -> None:
     """Write a self-contained HTML report and a Markdown summary of runs or of a sweep
     (grouped crosstest with 95% intervals over seeds, curves and progress per group)."""
     runs, options = _runs_and_options(args)
-    try:
-        with notices(), EpisodeProgress(err, quiet) as progress:
-            res = api.report(runs, options, progress=progress)
-    except SpwrapError as exc:
-        fail(exc)
+    res = _measure(quiet, lambda progress: api.report(runs, options, progress=progress))
     out.print(f"report: {res.html}", markup=False, highlight=False)
     out.print(f"summary: {res.markdown}", markup=False, highlight=False)
     out.print(f"{len(res.figures)} figures, {res.played} episodes played")
 
 
 def play(
-    run_dir: Path = typer.Argument(..., help="the run directory"),
+    run_dir: RunDir,
     options: list[str] | None = typer.Argument(
         None,
         help="env.KEY=VALUE: evaluation overrides of the env's parameters (default: "
@@ -163,7 +169,7 @@ def play(
         "steps are not rendered): a shorter GIF, made faster, that plays N times faster "
         "at the same --fps",
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    quiet: Quiet = False,
 ) -> None:
     """Play one episode between chosen versions; render it as a GIF."""
     try:
@@ -206,7 +212,7 @@ def play(
 
 
 def export(
-    run_dir: Path = typer.Argument(..., help="the run directory"),
+    run_dir: RunDir,
     options: list[str] | None = typer.Argument(
         None,
         help="team=TEAM (default: every team) version=latest|INDEX|ID "

@@ -27,7 +27,7 @@ try:  # typer vendors click since 0.2x; its usage errors derive from TyperExcept
     from typer import TyperException as CliError
 except ImportError:  # pragma: no cover - older typer on real click
     from click import ClickException as CliError  # type: ignore[assignment]
-from spwrap.cli.console import err, fail, interrupted, one_config, out
+from spwrap.cli.console import Quiet, RunDir, err, fail, interrupted, one_config, out
 from spwrap.cli.evaluate import crosstest, export, gauntlet, play, report, tournament
 from spwrap.cli.sweep import sweep
 from spwrap.errors import SpwrapError
@@ -92,7 +92,7 @@ def run(
     config: list[Path] | None = typer.Option(
         None, "--config", "-c", help="YAML or TOML config file"
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    quiet: Quiet = False,
 ) -> None:
     """Train a self-play run to the end and print its directory and a summary."""
     reporter = None if quiet else ConsoleReporter(err)
@@ -110,9 +110,9 @@ def run(
 
 @app.command()
 def resume(
-    run_dir: Path = typer.Argument(..., help="the run directory"),
+    run_dir: RunDir,
     overrides: list[str] | None = typer.Argument(None, help="rounds=N to train further"),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display"),
+    quiet: Quiet = False,
 ) -> None:
     """Continue an interrupted run from its last complete phase."""
     reporter = None if quiet else ConsoleReporter(err)
