@@ -18,7 +18,6 @@ Example:
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,15 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.config.files import read_json_file
 from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.engine.match_types import MatchResult, MatchSpec, Player
 from spwrap.evaluation.engine.references import resolve_references
 from spwrap.evaluation.engine.runner import MatchRunner
+from spwrap.evaluation.measure import MeasureResult, load_result, play_matches
 from spwrap.evaluation.options import GauntletOptions
-from spwrap.evaluation.scoring import make_scorer, warn_identical
+from spwrap.evaluation.scoring import make_scorer
 from spwrap.evaluation.tournament import picked_players, short_label
-from spwrap.storage.archive import atomic_write
 
 
 @dataclass
@@ -70,25 +68,14 @@ class GauntletCurve:
 
 
 @dataclass
-class GauntletResult:
-    """The gauntlet of one run."""
+class GauntletResult(MeasureResult):
+    """The gauntlet of one run: a curve per team."""
 
-    run_dir: Path
-    curves: list[GauntletCurve]
-    played: int
-    cached: int
-    env_steps: int
-    options: dict[str, Any] = field(default_factory=dict)
-    figures: list[Path] = field(default_factory=list)
+    curves: list[GauntletCurve] = field(default_factory=list)
+    name = "gauntlet"
 
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "run_dir": str(self.run_dir),
-            "options": self.options,
-            "played": self.played,
-            "cached": self.cached,
-            "teams": {c.team: c.as_dict() for c in self.curves},
-        }
+    def measured(self) -> dict[str, Any]:
+        return {"teams": {c.team: c.as_dict() for c in self.curves}}
 
 
 def team_references(run: EvalRun, refs: list[str], team: str) -> list[str]:
@@ -161,15 +148,9 @@ def run_gauntlet(
     """Play (or read from the cache) the gauntlet of an opened run."""
     scorer = make_scorer(run.env, opts.metric, opts.long_team)
     refs, picks, cells = gauntlet_specs(run, opts)
-    specs = [s for *_, s in cells]
-    total = sum(s.episodes for s in specs)
-    runner = MatchRunner(run.env, opts.n_envs, batched=opts.batched)
-    results = runner.play(
-        specs, [run], None if on_episode is None else (lambda n: on_episode(n, total))
-    )
-    warn_identical(results, run.env, opts.deterministic)
+    matches = play_matches(run, [s for *_, s in cells], opts, on_episode)
     by_cell: dict[tuple[str, int, str], list[MatchResult]] = {}
-    for (team, i, ref, _), res in zip(cells, results):
+    for (team, i, ref, _), res in zip(cells, matches.results):
         by_cell.setdefault((team, i, ref), []).append(res)
     curves = []
     for team in run.teams:
@@ -201,22 +182,20 @@ def run_gauntlet(
                 series(MatchResult.mean_length),
             )
         )
-    played = sum(r.played for r in results)
     options = opts.model_dump() | {"env": run.env.overrides, "references": refs}
-    return GauntletResult(run.dir, curves, played, total - played, runner.env_steps, options)
+    return GauntletResult(
+        run.dir, matches.played, matches.cached, matches.env_steps, options=options, curves=curves
+    )
 
 
 def save_gauntlet(result: GauntletResult) -> Path:
     """Write the curves to ``RUN/evaluation/gauntlet.json`` (atomically); return its path."""
-    path = result.run_dir / "evaluation" / "gauntlet.json"
-    atomic_write(path, json.dumps(result.as_dict(), indent=1).encode())
-    return path
+    return result.save()
 
 
 def load_gauntlet(run_dir: str | Path) -> dict[str, Any] | None:
     """The saved ``RUN/evaluation/gauntlet.json``, or ``None`` when there is none."""
-    path = Path(run_dir) / "evaluation" / "gauntlet.json"
-    return read_json_file(path, "gauntlet results") if path.exists() else None
+    return load_result(run_dir, "gauntlet")
 
 
 def table_rows(curve: GauntletCurve) -> tuple[list[str], list[list[str]]]:

@@ -23,7 +23,6 @@ Example:
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import combinations, product
@@ -32,14 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from spwrap.config.files import read_json_file
 from spwrap.errors import RunStateError
 from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.engine.match_types import MatchResult, MatchSpec, Player
-from spwrap.evaluation.engine.runner import MatchRunner
+from spwrap.evaluation.measure import MeasureResult, load_result, play_matches
 from spwrap.evaluation.options import TournamentOptions
-from spwrap.evaluation.scoring import make_scorer, warn_identical
-from spwrap.storage.archive import atomic_write
+from spwrap.evaluation.scoring import make_scorer
 
 
 def select_indices(n: int, every: int) -> list[int]:
@@ -133,25 +130,14 @@ def _nan_none(x: float) -> float | None:
 
 
 @dataclass
-class TournamentResult:
-    """The tournament of one run."""
+class TournamentResult(MeasureResult):
+    """The tournament of one run: a matrix per pair of teams."""
 
-    run_dir: Path
-    matrices: list[TournamentMatrix]
-    played: int
-    cached: int
-    env_steps: int
-    options: dict[str, Any] = field(default_factory=dict)
-    figures: list[Path] = field(default_factory=list)
+    matrices: list[TournamentMatrix] = field(default_factory=list)
+    name = "tournament"
 
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "run_dir": str(self.run_dir),
-            "options": self.options,
-            "played": self.played,
-            "cached": self.cached,
-            "matrices": [m.as_dict() for m in self.matrices],
-        }
+    def measured(self) -> dict[str, Any]:
+        return {"matrices": [m.as_dict() for m in self.matrices]}
 
 
 def _later(a: Player, b: Player, order: list[str]) -> float:
@@ -192,12 +178,8 @@ def run_tournament(
                 specs.append(
                     MatchSpec((pa, pb, *others), opts.episodes, opts.seed, opts.deterministic)
                 )
-    total = sum(s.episodes for s in specs)
-    runner = MatchRunner(run.env, opts.n_envs, batched=opts.batched)
-    results = runner.play(
-        specs, [run], None if on_episode is None else (lambda n: on_episode(n, total))
-    )
-    warn_identical(results, run.env, opts.deterministic)
+    matches = play_matches(run, specs, opts, on_episode)
+    results = matches.results
     matrices = []
     for pi, (ta, tb) in enumerate(pairs):
         na, nb = len(picks[ta]), len(picks[tb])
@@ -229,27 +211,25 @@ def run_tournament(
                 opts.episodes,
             )
         )
-    played = sum(r.played for r in results)
+    options = opts.model_dump() | {"env": run.env.overrides}
     return TournamentResult(
         run.dir,
-        matrices,
-        played,
-        total - played,
-        runner.env_steps,
-        opts.model_dump() | {"env": run.env.overrides},
+        matches.played,
+        matches.cached,
+        matches.env_steps,
+        options=options,
+        matrices=matrices,
     )
 
 
 def save_tournament(result: TournamentResult) -> Path:
     """Write the matrices to ``RUN/evaluation/tournament.json`` and return its path."""
-    path = result.run_dir / "evaluation" / "tournament.json"
-    atomic_write(path, json.dumps(result.as_dict(), indent=1).encode())
-    return path
+    return result.save()
 
 
 def load_tournament(run_dir: str | Path) -> dict[str, Any] | None:
-    path = Path(run_dir) / "evaluation" / "tournament.json"
-    return read_json_file(path, "tournament results") if path.exists() else None
+    """The saved ``RUN/evaluation/tournament.json``, or ``None`` when there is none."""
+    return load_result(run_dir, "tournament")
 
 
 def short_label(p: Player) -> str:
