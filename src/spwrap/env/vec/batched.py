@@ -9,12 +9,11 @@ it automatically when an env pack offers ``make_batched_env``.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from spwrap.env.copies import (
     OpponentSource,
@@ -26,8 +25,8 @@ from spwrap.env.copies import (
     space_shape,
 )
 from spwrap.env.teams import TeamSpec
-from spwrap.env.vec.selfplay import Switch
-from spwrap.errors import ConfigError, EnvError, TeamSpecError
+from spwrap.env.vec.base import Switch, TeamVecEnv, check_switch
+from spwrap.errors import EnvError, TeamSpecError
 from spwrap.plugins.envpack import BatchedEnv, Opponent, agent_observation_spaces
 
 _NO_COPIES = np.zeros(0, dtype=np.intp)
@@ -50,7 +49,7 @@ def _index(copies: np.ndarray, agents: np.ndarray) -> Any:
     return np.ix_(copies, agents)
 
 
-class BatchedSelfPlayVecEnv(VecEnv):
+class BatchedSelfPlayVecEnv(TeamVecEnv):
     """An SB3 VecEnv over a batched env, training one team against opponents.
 
     Args:
@@ -75,19 +74,11 @@ class BatchedSelfPlayVecEnv(VecEnv):
         deterministic_opponents: bool = False,
         check_finite: bool = True,
     ) -> None:
-        if switch not in ("episode", "rollout"):
-            raise ConfigError(f"switch must be 'episode' or 'rollout', got {switch!r}")
+        check_switch(switch)
         spec = teams if isinstance(teams, TeamSpec) else TeamSpec(teams)
-        self.teams = spec.resolve(env.agents)
-        if learner not in self.teams:
-            raise TeamSpecError(f"unknown learner team {learner!r}; teams: {sorted(self.teams)}")
+        resolved = spec.resolve(env.agents)
+        self._learn(resolved, learner, opponents, switch, deterministic_opponents, check_finite)
         self.env = env
-        self.learner = learner
-        self.learner_agents = self.teams[learner]
-        self.pool = opponents
-        self.switch = switch
-        self.deterministic_opponents = deterministic_opponents
-        self.check_finite = check_finite
         index = {a: i for i, a in enumerate(env.agents)}
         self.idx = {t: np.array([index[a] for a in ags]) for t, ags in self.teams.items()}
         self.learner_idx = self.idx[learner]
@@ -117,7 +108,6 @@ class BatchedSelfPlayVecEnv(VecEnv):
         self.terminated = np.zeros((self.B, n), dtype=bool)
         self.returns = np.zeros((self.B, n))
         self.lengths = np.zeros(self.B, dtype=np.int64)
-        self._actions: np.ndarray | None = None
         self._t0 = time.time()
 
     # --- opponents ----------------------------------------------------------------------
@@ -169,14 +159,10 @@ class BatchedSelfPlayVecEnv(VecEnv):
         self._reset_options()
         return self._learner_obs()
 
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
-
-    def step_wait(self) -> VecEnvStepReturn:
-        assert self._actions is not None, "step_async must be called before step_wait"
+    def _step(self, actions: np.ndarray) -> VecEnvStepReturn:
         shape = self._action_shape
         acts = np.zeros((self.B, len(self.env.agents), *shape), dtype=self.action_space.dtype)
-        acts[:, self._learner_at] = np.asarray(self._actions).reshape(self.B, self.k, *shape)
+        acts[:, self._learner_at] = np.asarray(actions).reshape(self.B, self.k, *shape)
         for team, groups in self._opponent_groups().items():
             width = self._width[team]
             for opp, at in groups:
@@ -235,7 +221,6 @@ class BatchedSelfPlayVecEnv(VecEnv):
             self.alive[done_copies] = True
             self.terminated[done_copies] = False
             self.returns[done_copies] = 0.0
-        self._actions = None
         return self._learner_obs(), rewards, dones, infos
 
     # --- env faults -----------------------------------------------------------------------
@@ -313,28 +298,17 @@ class BatchedSelfPlayVecEnv(VecEnv):
         if callable(close):
             close()
 
+    def _on_envs(self, fn: Callable[[Any], Any], indices: VecEnvIndices) -> list[Any]:
+        result = fn(self.env)  # one env object behind every slot
+        return [result for _ in self._get_indices(indices)]
+
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         if attr_name == "render_mode":  # batched cores do not render
             return [getattr(self.env, attr_name, None) for _ in self._get_indices(indices)]
-        return [getattr(self.env, attr_name) for _ in self._get_indices(indices)]
+        return super().get_attr(attr_name, indices)
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         setattr(self.env, attr_name, value)
-
-    def env_method(
-        self,
-        method_name: str,
-        *method_args: Any,
-        indices: VecEnvIndices = None,
-        **method_kwargs: Any,
-    ) -> list[Any]:
-        result = getattr(self.env, method_name)(*method_args, **method_kwargs)
-        return [result for _ in self._get_indices(indices)]
-
-    def env_is_wrapped(
-        self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
-    ) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None for _ in range(self.B)]

@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any, Literal
+from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from spwrap.env.copies import (
     EnvCopy,
@@ -37,12 +36,11 @@ from spwrap.env.copies import (
 )
 from spwrap.env.opponents import OpponentBatch
 from spwrap.env.teams import OutcomeRule, TeamSpec, higher_return
-from spwrap.errors import ConfigError, EnvError, SpwrapError, TeamSpecError
+from spwrap.env.vec.base import Switch, TeamVecEnv, check_switch
+from spwrap.errors import ConfigError, EnvError, SpwrapError
 
-Switch = Literal["episode", "rollout"]
 
-
-class SelfPlayVecEnv(VecEnv):
+class SelfPlayVecEnv(TeamVecEnv):
     """An SB3 VecEnv over E copies of a ParallelEnv, training one team against opponents.
 
     Args:
@@ -74,8 +72,7 @@ class SelfPlayVecEnv(VecEnv):
     ) -> None:
         if not env_fns:
             raise ConfigError("SelfPlayVecEnv needs at least one env factory")
-        if switch not in ("episode", "rollout"):
-            raise ConfigError(f"switch must be 'episode' or 'rollout', got {switch!r}")
+        check_switch(switch)
         envs = []
         for c, fn in enumerate(env_fns):
             try:
@@ -86,15 +83,8 @@ class SelfPlayVecEnv(VecEnv):
                 raise EnvError(
                     f"the env factory of copy {c} raised {describe_exception(exc)}"
                 ) from exc
-        self.teams = resolve_teams(envs[0], teams)
-        if learner not in self.teams:
-            raise TeamSpecError(f"unknown learner team {learner!r}; teams: {sorted(self.teams)}")
-        self.learner = learner
-        self.learner_agents = self.teams[learner]
-        self.pool = opponents
-        self.switch = switch
-        self.deterministic_opponents = deterministic_opponents
-        self.check_finite = check_finite
+        resolved = resolve_teams(envs[0], teams)
+        self._learn(resolved, learner, opponents, switch, deterministic_opponents, check_finite)
         self.matches = [
             EnvCopy(env, self.teams, learner, outcome, where=f"copy {c}", check_finite=check_finite)
             for c, env in enumerate(envs)
@@ -108,7 +98,6 @@ class SelfPlayVecEnv(VecEnv):
         self.render_mode = getattr(envs[0], "render_mode", None)
         super().__init__(len(envs) * self.k, obs_space, act_space)
         self._zero_obs = zeros_like_space(obs_space)
-        self._actions: np.ndarray | None = None
         self._t0 = time.time()
 
     # --- opponents ----------------------------------------------------------------------
@@ -138,12 +127,7 @@ class SelfPlayVecEnv(VecEnv):
         self._reset_options()
         return self._observations()
 
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
-
-    def step_wait(self) -> VecEnvStepReturn:
-        assert self._actions is not None, "step_async must be called before step_wait"
-        actions = self._actions
+    def _step(self, actions: np.ndarray) -> VecEnvStepReturn:
         per_copy = self._opponent_actions()
         rewards = np.zeros(self.num_envs, dtype=np.float32)
         dones = np.zeros(self.num_envs, dtype=bool)
@@ -176,7 +160,6 @@ class SelfPlayVecEnv(VecEnv):
                 if self.switch == "episode":
                     m.set_opponents(self.pool)
                 m.reset()
-        self._actions = None
         return self._observations(), rewards, dones, infos
 
     def _observations(self) -> np.ndarray:
@@ -208,29 +191,12 @@ class SelfPlayVecEnv(VecEnv):
     def _copies(self, indices: VecEnvIndices) -> list[int]:
         return [i // self.k for i in self._get_indices(indices)]
 
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self.matches[c].env, attr_name) for c in self._copies(indices)]
+    def _on_envs(self, fn: Callable[[Any], Any], indices: VecEnvIndices) -> list[Any]:
+        return [fn(self.matches[c].env) for c in self._copies(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         for c in sorted(set(self._copies(indices))):
             setattr(self.matches[c].env, attr_name, value)
-
-    def env_method(
-        self,
-        method_name: str,
-        *method_args: Any,
-        indices: VecEnvIndices = None,
-        **method_kwargs: Any,
-    ) -> list[Any]:
-        return [
-            getattr(self.matches[c].env, method_name)(*method_args, **method_kwargs)
-            for c in self._copies(indices)
-        ]
-
-    def env_is_wrapped(
-        self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
-    ) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [m.env.render() for m in self.matches]
