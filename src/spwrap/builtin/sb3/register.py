@@ -9,7 +9,6 @@ work) is imported only when a learner is made.
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
@@ -90,19 +89,12 @@ def sb3_backend(
         spec.check_spaces(venv.action_space, team)
         return learner()(venv, params, seed, steps_hint)
 
-    def load_learner(
-        path: str | Path,
-        venv: VecEnv,
-        params: Any,
-        seed: int,
-        team: str = "learner",
-        steps_hint: int | None = None,
-        hashes: dict[str, str] | None = None,
-    ) -> SB3Learner:
+    def load_learner(*args: Any, **kwargs: Any) -> SB3Learner:
+        # the arguments of LoadLearner, read by the checkpoint's loader (imported here:
+        # it needs torch)
         from spwrap.builtin.sb3.checkpoint import load_learner
 
-        args = (path, venv, params, seed, team, steps_hint, hashes)
-        return load_learner(make_learner, off_policy, *args)
+        return load_learner(make_learner, off_policy, *args, **kwargs)
 
     make_learner.__doc__ = f"A new {doc} learner on ``venv``."
     load_learner.__doc__ = (
