@@ -22,15 +22,22 @@ from spwrap.plugins.sampler import Meta, MetaParams, Sampler, SamplerParams, Sam
 from spwrap.storage.store import VersionInfo
 
 
-def _draw(
-    versions: Sequence[VersionInfo], weights: np.ndarray, rng: np.random.Generator
-) -> list[VersionInfo]:
-    """One version drawn with probability proportional to ``weights`` (uniform if all 0)."""
-    w = np.asarray(weights, dtype=np.float64)
-    total = w.sum()
-    if not np.isfinite(total) or total <= 0.0:
-        return [versions[int(rng.integers(len(versions)))]]
-    return [versions[int(rng.choice(len(versions), p=w / total))]]
+class Weighted(Sampler):
+    """A sampler that draws one version with probability proportional to its weight
+    (:meth:`weights`; uniform where no weight is positive)."""
+
+    def weights(self, versions: Sequence[VersionInfo]) -> np.ndarray:
+        """One weight >= 0 per version of ``versions`` (training order)."""
+        raise NotImplementedError
+
+    def choose(
+        self, versions: Sequence[VersionInfo], rng: np.random.Generator
+    ) -> list[VersionInfo]:
+        w = np.asarray(self.weights(versions), dtype=np.float64)
+        total = w.sum()
+        if not np.isfinite(total) or total <= 0.0:
+            return [versions[int(rng.integers(len(versions)))]]
+        return [versions[int(rng.choice(len(versions), p=w / total))]]
 
 
 class Latest(Sampler):
@@ -151,17 +158,14 @@ def gauss_weights(n: int, mean: float, sigma: float) -> np.ndarray:
     return w / w.sum()
 
 
-class Gauss(Sampler):
+class Gauss(Weighted):
     """Gauss-prob (thesis 3.2.6): a discretised normal over the version index."""
 
     Params = GaussParams
     params: GaussParams
 
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        p = self.params
-        return _draw(versions, gauss_weights(len(versions), p.mean, p.sigma), rng)
+    def weights(self, versions: Sequence[VersionInfo]) -> np.ndarray:
+        return gauss_weights(len(versions), self.params.mean, self.params.sigma)
 
 
 class PFSPParams(SamplerParams):
@@ -186,16 +190,14 @@ def pfsp_weights(x: np.ndarray, weighting: str, p: float) -> np.ndarray:
     return 1.0 - x
 
 
-class PFSP(Sampler):
+class PFSP(Weighted):
     """Prioritised fictitious self-play (AlphaStar): versions the learner beats less often
     are drawn more often. Win rates come from the run's episodes, with a prior."""
 
     Params = PFSPParams
     params: PFSPParams
 
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
+    def weights(self, versions: Sequence[VersionInfo]) -> np.ndarray:
         p = self.params
         stats = self.context.win_stats() if self.context else {}
         x = np.array(
@@ -205,7 +207,7 @@ class PFSP(Sampler):
                 for v in versions
             ]
         )
-        return _draw(versions, pfsp_weights(x, p.weighting, p.p), rng)
+        return pfsp_weights(x, p.weighting, p.p)
 
 
 class CompetitiveParams(SamplerParams):
@@ -214,7 +216,7 @@ class CompetitiveParams(SamplerParams):
     floor: float = Field(default=0.05, ge=0.0, description="weight every version keeps")
 
 
-class Competitive(Sampler):
+class Competitive(Weighted):
     """Competitive-based (thesis 3.2.9): an online master tournament every ``eval_every``
     rounds plays the current learner against the archive; versions are then drawn in
     proportion to how hard they are to beat (1 - the learner's win rate, plus a floor)."""
@@ -245,11 +247,8 @@ class Competitive(Sampler):
         if round - self.evaluated_round >= p.eval_every:
             self.evaluated_round = round
 
-    def choose(
-        self, versions: Sequence[VersionInfo], rng: np.random.Generator
-    ) -> list[VersionInfo]:
-        w = np.array([1.0 - self.scores.get(v.id, 0.5) + self.params.floor for v in versions])
-        return _draw(versions, w, rng)
+    def weights(self, versions: Sequence[VersionInfo]) -> np.ndarray:
+        return np.array([1.0 - self.scores.get(v.id, 0.5) + self.params.floor for v in versions])
 
     def state_dict(self) -> dict[str, Any]:
         return {"scores": dict(self.scores), "evaluated_round": self.evaluated_round}
