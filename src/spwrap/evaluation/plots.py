@@ -199,6 +199,31 @@ def _heatmap(
     return im
 
 
+#: What :func:`_heatmap` draws: data, x and y tick labels, colour map, its range, cell format.
+_HeatmapData = tuple[np.ndarray, list[str], list[str], str, float | None, float | None, str]
+
+
+def _heatmap_figure(
+    size: tuple[float, float],
+    heatmap: _HeatmapData,
+    labels: tuple[str, str, str],
+    colorbar: str = "",
+    origin: str = "lower",
+) -> Figure:
+    """A figure of ``size`` inches holding one annotated :func:`_heatmap` with its colour bar
+    (labelled ``colorbar``) and ``labels``: the x-axis, the y-axis and the title."""
+    fig = Figure(figsize=size)
+    ax = fig.subplots()
+    im = _heatmap(ax, *heatmap, origin=origin)
+    fig.colorbar(im, ax=ax, label=colorbar)
+    xlabel, ylabel, title = labels
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 def tournament_heatmaps(m: TournamentMatrix, folder: Path) -> list[Path]:
     """Heatmaps of team A's win rate (a draw is no win) and of the mean episode length, team
     A on the x-axis, team B's versions top-down in training order as in the tournament's
@@ -211,14 +236,12 @@ def tournament_heatmaps(m: TournamentMatrix, folder: Path) -> list[Path]:
         ("win_rate", m.win_a.T, f"{ta} win rate (a draw is no win)", "RdBu_r", 0.0, 1.0, ".2f"),
         ("episode_length", m.length.T, "mean episode length", "viridis", None, None, ".0f"),
     ):
-        fig = Figure(figsize=size)
-        ax = fig.subplots()
-        im = _heatmap(ax, data, xl, yl, cmap, vmin, vmax, fmt, origin="upper")
-        fig.colorbar(im, ax=ax)
-        ax.set_xlabel(f"{ta} version")
-        ax.set_ylabel(f"{tb} version")
-        ax.set_title(f"{title}  ({m.episodes} episodes a cell)", fontsize=9)
-        fig.tight_layout()
+        fig = _heatmap_figure(
+            size,
+            (data, xl, yl, cmap, vmin, vmax, fmt),
+            (f"{ta} version", f"{tb} version", f"{title}  ({m.episodes} episodes a cell)"),
+            origin="upper",
+        )
         paths.append(_save(fig, folder / f"tournament_{ta}_vs_{tb}_{name}.png"))
     return paths
 
@@ -254,19 +277,17 @@ def sampling_heatmaps(store: RunStore, folder: Path) -> list[Path]:
     """One heatmap per (learner, opponent team): opponent version x round."""
     paths = []
     for (team, opp), (mat, vids, rounds) in sampling_frequencies(store).items():
-        fig = Figure(figsize=(max(4.5, 0.3 * len(rounds) + 3), max(3.5, 0.2 * len(vids) + 2)))
-        ax = fig.subplots()
         pops = {v.rsplit("-", 2)[-2] for v in vids if v.count("-") >= 2}
         labels = [
             v.rsplit("-", 1)[-1] if len(pops) <= 1 else "-".join(v.rsplit("-", 2)[-2:])
             for v in vids
         ]
-        im = _heatmap(ax, mat, [str(r) for r in rounds], labels, "magma", 0.0, None, ".2f")
-        fig.colorbar(im, ax=ax, label="share of picks")
-        ax.set_xlabel(f"round ({team} training)")
-        ax.set_ylabel(f"{opp} version picked")
-        ax.set_title(f"opponents sampled for {team}", fontsize=9)
-        fig.tight_layout()
+        fig = _heatmap_figure(
+            (max(4.5, 0.3 * len(rounds) + 3), max(3.5, 0.2 * len(vids) + 2)),
+            (mat, [str(r) for r in rounds], labels, "magma", 0.0, None, ".2f"),
+            (f"round ({team} training)", f"{opp} version picked", f"opponents sampled for {team}"),
+            colorbar="share of picks",
+        )
         paths.append(_save(fig, folder / f"sampling_{team}_vs_{opp}.png"))
     return paths
 
