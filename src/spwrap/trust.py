@@ -197,6 +197,35 @@ def check_new_folder(path: str | Path, option: str, ours: Iterable[str] = ()) ->
         )
 
 
+def make_folder(path: Path, shown: str) -> None:
+    """Make the folder ``path`` and its parents (nothing where it exists).
+
+    Raises:
+        RunStateError: it cannot be made (``cannot create <shown>: <the OS's reason>``).
+    """
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunStateError(f"cannot create {shown}: {exc.strerror}") from None
+
+
+def new_run_folder(path: Path, hint: str) -> tuple[bool, set[str]]:
+    """Make the folder of a new run: refused where it already holds a run (``hint``: how to
+    go on with that one, or to choose another folder) or anything but what a new run killed
+    early leaves (:func:`leftovers`, :func:`check_new_folder`).
+
+    Returns:
+        Whether the folder was created, and the names it held before.
+    """
+    if (path / "run.db").exists():
+        raise RunStateError(f"run directory {path} already holds a run; {hint}")
+    check_new_folder(path, "run_dir=", leftovers(path))  # only a new or an empty folder
+    created = not path.exists()
+    existing = set(os.listdir(path)) if path.is_dir() else set()
+    make_folder(path, f"run directory {path}")
+    return created, existing
+
+
 def check_out_folder(
     out: str | Path,
     run_dirs: Iterable[str | Path],

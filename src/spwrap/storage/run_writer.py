@@ -28,7 +28,7 @@ from spwrap.storage.metrics import (
 )
 from spwrap.storage.store import RunStore
 from spwrap.training import online_gauntlet
-from spwrap.trust import check_new_folder, inside, leftovers
+from spwrap.trust import inside, new_run_folder
 
 #: The per-phase statistics written to TensorBoard as ``selfplay/<key>``.
 TB_KEYS = ("win_rate", "draw_rate", "mean_reward", "mean_ep_length", "episodes", "elo")
@@ -83,20 +83,9 @@ class RunDirectory:
                 self.close()
                 raise
             return self.store
-        if (d / "run.db").exists():
-            raise RunStateError(
-                f"run directory {d} already holds a run; continue it with "
-                f"'spwrap resume {d}' or choose another run_dir="
-            )
-        check_new_folder(
-            d, "run_dir=", leftovers(d)
-        )  # a run starts only in a new or an empty folder
-        self._created = not d.exists()
-        self._existing = set(os.listdir(d)) if d.is_dir() else set()
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise RunStateError(f"cannot create run directory {d}: {exc.strerror}") from None
+        self._created, self._existing = new_run_folder(
+            d, f"continue it with 'spwrap resume {d}' or choose another run_dir="
+        )
         self.lock.acquire()
         if (d / "run.db").exists():  # another process made it between our check and the lock
             self.lock.release()

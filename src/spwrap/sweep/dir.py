@@ -21,7 +21,7 @@ from spwrap.storage.lock import FolderLock
 from spwrap.sweep.plan import check_same_sweep
 from spwrap.sweep.runs import RunRow
 from spwrap.sweep.spec import SWEEP_FILE, Sweep, is_sweep, load_sweep
-from spwrap.trust import check_entry, check_file, check_new_folder
+from spwrap.trust import check_entry, check_file, check_new_folder, make_folder
 
 STATUS_FILE = "status.json"
 LOCK_FILE = "sweep.lock"
@@ -70,10 +70,7 @@ def prepare_dir(spec: Sweep) -> FolderLock:
     if d.exists() and not is_sweep(d):
         # the sweep's own files and adopted runs aside, only a new or an empty folder
         check_new_folder(d, "sweep_dir=", {LOCK_FILE, STATUS_FILE, *(r.name for r in spec.runs)})
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RunStateError(f"cannot create sweep_dir={d}: {exc.strerror}") from None
+    make_folder(d, f"sweep_dir={d}")
     lock = FolderLock(d, LOCK_FILE, SWEEP_BUSY)
     lock.acquire()
     try:

@@ -48,7 +48,7 @@ from spwrap.storage.wrapper_run import (
     write_metrics,
 )
 from spwrap.training.memory import check_env_copies
-from spwrap.trust import check_new_folder, leftovers
+from spwrap.trust import new_run_folder
 from spwrap.wrapper.callback import SelfPlayCallback
 from spwrap.wrapper.models import model_record
 from spwrap.wrapper.vec_env import TurnHooks, WrapperVecEnv
@@ -201,18 +201,9 @@ class SelfPlayWrapper:
 
     def _create(self) -> None:
         d = self.run_dir
-        if (d / "run.db").exists():
-            raise RunStateError(
-                f"run directory {d} already holds a run; reopen it with "
-                f"SelfPlayWrapper.open({str(d)!r}) or choose another run_dir"
-            )
-        check_new_folder(
-            d, "run_dir=", leftovers(d)
-        )  # a run starts only in a new or an empty folder
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise RunStateError(f"cannot create run directory {d}: {exc.strerror}") from None
+        new_run_folder(
+            d, f"reopen it with SelfPlayWrapper.open({str(d)!r}) or choose another run_dir"
+        )
         self.lock.acquire()
         envref.supply(d, getattr(self.cfg.env.item, "env_fn", None))  # for what it opens
         try:
