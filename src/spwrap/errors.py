@@ -79,15 +79,30 @@ class EnvError(SpwrapError):
     wrong shape, the old gym API). The message names where: copy, step, agent."""
 
 
+def closest(name: str, choices: Iterable[str], n: int = 3, cutoff: float = 0.5) -> list[str]:
+    """The at most ``n`` of ``choices`` most like ``name`` (difflib's ratio, case ignored,
+    at least ``cutoff``), nearest first: the one home of "did you mean".
+
+    Example:
+        >>> closest("lerning_rate", ["gamma", "learning_rate", "n_steps"], n=2, cutoff=0.0)
+        ['learning_rate', 'n_steps']
+    """
+    by_lower: dict[str, str] = {}
+    for c in sorted(set(choices)):
+        by_lower.setdefault(c.lower(), c)
+    close = difflib.get_close_matches(name.lower(), list(by_lower), n=n, cutoff=cutoff)
+    return [by_lower[c] for c in close]
+
+
 def nearest(name: str, choices: Iterable[str], n: int = 3) -> list[str]:
-    """Return the valid names closest to ``name``, nearest first, then the rest sorted.
+    """Return the valid names closest to ``name`` (:func:`closest`), then the rest sorted.
 
     Example:
         >>> nearest("unifrom", ["latest", "uniform"])
         ['uniform', 'latest']
     """
     choices = sorted(set(choices))
-    close = difflib.get_close_matches(name, choices, n=n, cutoff=0.5)
+    close = closest(name, choices, n)
     return close + [c for c in choices if c not in close]
 
 
@@ -96,9 +111,8 @@ def unknown_name_message(kind: str, name: str, choices: Iterable[str]) -> str:
     ordered = nearest(name[:MAX_SHOWN], choices)
     if not ordered:
         return f"unknown {kind} {cut(name)}: none are registered"
-    by_lower = {c.lower(): c for c in ordered}
-    close = difflib.get_close_matches(name[:MAX_SHOWN].lower(), list(by_lower), n=1, cutoff=0.5)
-    hint = f" (did you mean {by_lower[close[0]]!r}?)" if close else ""
+    close = closest(name[:MAX_SHOWN], ordered, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
     return f"unknown {kind} {cut(name)}{hint}; available: {', '.join(ordered)}"
 
 

@@ -6,14 +6,13 @@ written for, when another one is chosen).
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from spwrap.errors import ConfigError, cut
+from spwrap.errors import ConfigError, closest, cut
 
 #: What each plugin section names, for the messages.
 PLUGIN_KINDS = {"env": "pack", "sampler": "sampler", "algo": "backend"}
@@ -56,7 +55,7 @@ def sb3_hint(key: str, prefix: str) -> str:
             "algo.net_arch": " (and algo.activation: the policy's layers and activation)",
         }.get(new, "")
         return f" (an SB3 name): did you mean {new}?{why}"
-    like = difflib.get_close_matches(key, sorted(SB3_HYPERPARAMETERS), n=1, cutoff=0.8)
+    like = closest(key, SB3_HYPERPARAMETERS, n=1, cutoff=0.8)
     if not prefix and like:
         what = "an SB3 hyperparameter" if like[0] == key else f"like SB3's {like[0]}"
         return f" ({what}): did you mean algo.{like[0]}? (hyperparameters are set under algo.)"
@@ -70,18 +69,6 @@ def _model_keys(model: type[BaseModel]) -> list[str]:
 
 
 Sources = Sequence[tuple[str, Mapping[str, Any]]]
-
-
-def nearest_keys(key: str, valid: Sequence[str], n: int = 5) -> list[str]:
-    """The ``n`` valid keys most like ``key`` (difflib's ratio, case ignored), nearest first.
-
-    Example:
-        >>> nearest_keys("lerning_rate", ["gamma", "learning_rate", "n_steps"], n=2)
-        ['learning_rate', 'n_steps']
-    """
-    by_lower = {v.lower(): v for v in valid}
-    close = difflib.get_close_matches(key.lower(), list(by_lower), n=n, cutoff=0.0)
-    return [by_lower[c] for c in close]
 
 
 def _lookup(tree: Any, parts: Sequence[str]) -> Any:
@@ -154,8 +141,8 @@ def _format_error(
         if prefix and len(loc) == 1 and "name" not in valid:
             valid = ["name", *valid]
         base = ".".join([prefix, *loc[:-1]] if prefix else loc[:-1])
-        near = [f"{base}.{v}" if base else v for v in nearest_keys(loc[-1], valid)]
-        close = difflib.get_close_matches(loc[-1], valid, n=1, cutoff=0.5)
+        near = [f"{base}.{v}" if base else v for v in closest(loc[-1], valid, n=5, cutoff=0.0)]
+        close = closest(loc[-1], valid, n=1)
         hint = f"; did you mean {base + '.' if base else ''}{close[0]}?" if close else ";"
         sb3 = sb3_hint(loc[-1], prefix) if len(loc) == 1 else ""
         if sb3 and not sb3.endswith(";"):

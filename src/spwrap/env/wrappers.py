@@ -24,7 +24,6 @@ Example:
 
 from __future__ import annotations
 
-import difflib
 import inspect
 import json
 import math
@@ -36,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from spwrap.errors import ConfigError, cut, unknown_name_message
+from spwrap.errors import ConfigError, closest, cut, unknown_name_message
 
 #: Each allowed wrapper and what it does (SuperSuit 3.11; every one applied to mpe2
 #: simple_tag passes PettingZoo's ``parallel_api_test``, tests/test_env_wrappers.py). Those
@@ -231,7 +230,7 @@ def make_spec(name: Any, args: Mapping[str, Any] | None = None) -> WrapperSpec:
     sig = wrapper_signature(name)
     for key in args:
         if key not in sig.parameters:
-            close = difflib.get_close_matches(str(key), list(sig.parameters), n=1, cutoff=0.5)
+            close = closest(str(key), sig.parameters, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ConfigError(
                 f"{name} has no argument {key!r}{hint}; signature: {format_signature(name)}"
