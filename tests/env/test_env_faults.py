@@ -410,7 +410,7 @@ def trained(faulty, tmp_path):
 
 def test_match_runner_names_the_match_and_stores_nothing(faulty, trained):
     faulty.FAULT = "nan_obs"
-    with EvalRun.open(trained) as run:
+    with EvalRun(trained) as run:
         pred, prey = run.latest("predator"), run.latest("prey")
         spec = MatchSpec((pred, prey), episodes=3, seed=7)
         with pytest.raises(EnvError) as err:
@@ -433,7 +433,7 @@ def test_match_runner_names_the_match_and_stores_nothing(faulty, trained):
 
 def test_play_names_the_fault_and_the_versions(faulty, trained):
     faulty.FAULT = "inf_reward"
-    with EvalRun.open(trained) as run:
+    with EvalRun(trained) as run:
         with pytest.raises(EnvError) as err:
             play_episode(run, render=False, seed=3)
     assert str(err.value).startswith(

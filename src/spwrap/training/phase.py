@@ -156,7 +156,7 @@ class PhaseEvaluator:
             assert v is not None, f"team {t} has no version"  # version 0 is made first
             return v
 
-        with EvalRun.open(self.run_dir) as run:
+        with EvalRun(self.run_dir) as run:
             others = {
                 t: run.player(latest(t)) for t in self.team_order if t not in (team, opp_team)
             }

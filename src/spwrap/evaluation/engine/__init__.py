@@ -15,7 +15,7 @@ The engine is split by concern; this module gathers its public names for callers
 - :mod:`.references`: the gauntlet's fixed references.
 
 Example:
-    >>> run = EvalRun.open("runs/toy")  # doctest: +SKIP
+    >>> run = EvalRun("runs/toy")  # doctest: +SKIP
     >>> pred, prey = run.latest("predator"), run.latest("prey")
     >>> [res] = MatchRunner(run.env).play([MatchSpec((pred, prey), episodes=3)], [run])
     >>> res.score("predator")

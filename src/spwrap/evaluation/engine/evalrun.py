@@ -203,16 +203,6 @@ class EvalRun:
         self._spaces: dict[str, tuple[Any, Any]] | None = None
         self._bots: dict[tuple[str, str], Opponent] = {}
 
-    @classmethod
-    def open(
-        cls,
-        run_dir: str | Path,
-        registry: Registry | None = None,
-        env: Mapping[str, Any] | None = None,
-        defaults: bool = False,
-    ) -> EvalRun:
-        return cls(run_dir, registry, env, defaults)
-
     def close(self) -> None:
         self.store.close()
 

@@ -12,7 +12,7 @@ and this process, the one writer, stores them in the cache: the same rows, under
 keys, as when every episode is played here.
 
 Example:
-    >>> run = EvalRun.open("runs/toy")  # doctest: +SKIP
+    >>> run = EvalRun("runs/toy")  # doctest: +SKIP
     >>> pred, prey = run.latest("predator"), run.latest("prey")
     >>> [res] = MatchRunner(run.env).play([MatchSpec((pred, prey), episodes=3)], [run])
     >>> res.score("predator")
