@@ -130,27 +130,17 @@ class RunParts:
     def make_venv(self, team: str, pool: ArchivePool) -> SelfPlayVecEnv | BatchedSelfPlayVecEnv:
         """The learner's VecEnv: over the pack's batched core if it has one (in the batched
         equivalents of ``env.wrappers``), else over ``n_envs`` env objects."""
+        # the run's settings of either VecEnv
+        opts: dict[str, Any] = {
+            "switch": self.raw.switch,
+            "deterministic_opponents": self.raw.deterministic_opponents,
+            "check_finite": self.raw.check_finite,
+        }
         core = self._batched_core() if self.raw.batched else None
         if core is not None:
-            return BatchedSelfPlayVecEnv(
-                core,
-                self.teams,
-                team,
-                pool,
-                switch=self.raw.switch,
-                deterministic_opponents=self.raw.deterministic_opponents,
-                check_finite=self.raw.check_finite,
-            )
-        return SelfPlayVecEnv(
-            [self.make_env] * self.raw.n_envs,
-            self.teams,
-            team,
-            pool,
-            outcome=self.pack.outcome,
-            switch=self.raw.switch,
-            deterministic_opponents=self.raw.deterministic_opponents,
-            check_finite=self.raw.check_finite,
-        )
+            return BatchedSelfPlayVecEnv(core, self.teams, team, pool, **opts)
+        make = [self.make_env] * self.raw.n_envs
+        return SelfPlayVecEnv(make, self.teams, team, pool, outcome=self.pack.outcome, **opts)
 
     def _batched_core(self) -> BatchedEnv | None:
         """The pack's batched core of ``n_envs`` copies wrapped in ``env.wrappers``; ``None``
