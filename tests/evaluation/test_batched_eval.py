@@ -197,7 +197,7 @@ def test_a_gauntlet_plays_its_bots_on_the_core(arena_run, monkeypatch):
     real = runner.play_batched_episodes
 
     def spy(*args, **kwargs):
-        calls.append(len(args[2]))
+        calls.append(len(args[0].episodes))
         return real(*args, **kwargs)
 
     monkeypatch.setattr(runner, "play_batched_episodes", spy)

@@ -43,7 +43,7 @@ from spwrap.env.batched.apply import wrapped_core
 from spwrap.env.copies import all_finite, call_env, nonfinite_kind, space_shape
 from spwrap.env.opponents import EpisodeNoise
 from spwrap.errors import EnvError, RunStateError
-from spwrap.evaluation.engine.copy_runner import PolicyFor, match_error
+from spwrap.evaluation.engine.copy_runner import EpisodesToPlay, PolicyFor, match_error
 from spwrap.evaluation.engine.match_types import EpisodeOutcome
 from spwrap.plugins.envpack import BatchedEnv, Opponent, agent_observation_spaces
 
@@ -80,17 +80,13 @@ _Group = tuple[Opponent, bool, np.ndarray, np.ndarray, list[np.random.Generator]
 
 
 def play_batched_episodes(
-    env: EnvContext,
-    specs: Sequence[MatchSpec],
-    episodes: Sequence[tuple[int, int]],
-    policy: PolicyFor,
-    n_envs: int,
-    on_episode: Callable[[int], None] | None = None,
+    work: EpisodesToPlay,
 ) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
     """:func:`~.copy_runner.play_episodes` on the pack's batched core of ``min(n_envs, pending)``
     copies: spec index -> episode index -> outcome, and the env steps (one per copy and
     step of an episode). Nothing is stored."""
-    queue = deque(episodes)
+    env, n_envs = work.env, work.n_envs
+    queue = deque(work.episodes)
     new: dict[int, dict[int, EpisodeOutcome]] = {}
     if not queue:
         return new, 0
@@ -101,7 +97,7 @@ def play_batched_episodes(
             f"play them with batched=false"
         )
     try:
-        return _play(env, core, specs, queue, policy, new, on_episode)
+        return _play(env, core, work.specs, queue, work.policy, new, work.on_episode)
     finally:
         _close(core)
 

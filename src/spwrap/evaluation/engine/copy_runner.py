@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,23 +47,32 @@ def match_error(
     return EnvError(f"{exc}, in the match {names}, episode {slot[1]} (seed {s.seed + slot[1]})")
 
 
-def play_episodes(
-    env: EnvContext,
-    specs: Sequence[MatchSpec],
-    episodes: Sequence[tuple[int, int]],
-    policy: PolicyFor,
-    n_envs: int,
-    on_episode: Callable[[int], None] | None = None,
-) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
-    """Play ``episodes`` (``(spec index, episode index)``, episode ``k`` reset with
-    ``seed + k``) of ``specs`` in ``n_envs`` batched env copies; return spec index ->
-    episode index -> outcome, and the env steps taken. Nothing is stored."""
-    queue = deque(episodes)
+@dataclass(frozen=True)
+class EpisodesToPlay:
+    """What a runner plays here, the one argument of :func:`play_episodes` and
+    :func:`~.batched_runner.play_batched_episodes`: ``episodes`` (``(spec index, episode
+    index)``, episode ``k`` reset with ``seed + k``) of ``specs`` on ``env``, each player
+    acted for by ``policy``, in at most ``n_envs`` env copies; ``on_episode(done)`` as each
+    episode ends."""
+
+    env: EnvContext
+    specs: Sequence[MatchSpec]
+    episodes: Sequence[tuple[int, int]]
+    policy: PolicyFor
+    n_envs: int
+    on_episode: Callable[[int], None] | None = None
+
+
+def play_episodes(work: EpisodesToPlay) -> tuple[dict[int, dict[int, EpisodeOutcome]], int]:
+    """Play ``work`` in one env object per copy, all copies stepped together; return spec
+    index -> episode index -> outcome, and the env steps taken. Nothing is stored."""
+    env, specs, policy, on_episode = work.env, work.specs, work.policy, work.on_episode
+    queue = deque(work.episodes)
     new: dict[int, dict[int, EpisodeOutcome]] = {}
     check = env.check_finite
     copies: list[EnvCopy] = []
     try:
-        for c in range(min(n_envs, len(queue))):
+        for c in range(min(work.n_envs, len(queue))):
             copies.append(
                 EnvCopy(
                     env.make_env(),

@@ -32,7 +32,7 @@ from spwrap.env.opponents import EpisodeNoise
 from spwrap.errors import ConfigError, RunStateError, TeamSpecError
 from spwrap.evaluation.engine.batched_runner import has_batched_core, play_batched_episodes
 from spwrap.evaluation.engine.cache import best_stored, save_results
-from spwrap.evaluation.engine.copy_runner import PolicyFor, play_episodes
+from spwrap.evaluation.engine.copy_runner import EpisodesToPlay, PolicyFor, play_episodes
 from spwrap.evaluation.engine.evalrun import EnvContext, EvalRun
 from spwrap.evaluation.engine.match_types import EpisodeOutcome, MatchResult, MatchSpec, Player
 from spwrap.evaluation.engine.workers import Workers, current_workers
@@ -92,7 +92,8 @@ def play_share(share: MatchShare) -> tuple[dict[tuple[int, int], EpisodeOutcome]
                     f"were played; run the command again"
                 )
             play = play_batched_episodes if share.batched else play_episodes
-            new, steps = play(env, share.specs, share.episodes, policies_of(runs), share.n_envs)
+            work = EpisodesToPlay(env, share.specs, share.episodes, policies_of(runs), share.n_envs)
+            new, steps = play(work)
         return {(i, k): o for i, eps in new.items() for k, o in eps.items()}, steps
     except Exception as exc:
         return TaskFailed.of(exc)
@@ -215,7 +216,10 @@ class MatchRunner:
                 now = self._play_on_workers(specs, part, by_dir, env_dir, progress)
             else:
                 play = play_batched_episodes if self.on_core else play_episodes
-                now, steps = play(self.env, specs, part, policies_of(by_dir), self.n_envs, progress)
+                work = EpisodesToPlay(
+                    self.env, specs, part, policies_of(by_dir), self.n_envs, progress
+                )
+                now, steps = play(work)
                 self.env_steps += steps
             for i, eps in now.items():
                 new.setdefault(i, {}).update(eps)
