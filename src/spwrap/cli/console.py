@@ -1,6 +1,7 @@
 """The terminal side shared by the ``spwrap`` commands: the two consoles (results on
-stdout, progress and messages on stderr), the one-line ``error:`` and ``interrupted:`` exits, the progress bar of
-evaluation episodes and evaluation's notices as ``warning:`` lines.
+stdout, progress and messages on stderr), the arguments several commands take (:data:`RunDir`,
+:data:`Quiet`), the one-line ``error:`` and ``interrupted:`` exits, the progress bars of
+evaluation episodes and stages, and evaluation's notices as ``warning:`` lines.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Annotated, Any, NoReturn
 
 import typer
 from rich.console import Console, ConsoleDimensions
@@ -24,6 +25,11 @@ from rich.progress import (
 
 from spwrap.errors import ConfigError
 from spwrap.training.progress import interactive
+
+#: The run directory argument of the commands that take one run.
+RunDir = Annotated[Path, typer.Argument(help="the run directory")]
+#: ``--quiet``/``-q`` of the commands with a progress display.
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress display")]
 
 #: The width of a console that is no terminal (a pipe, a file) where ``COLUMNS`` sets none.
 PIPE_WIDTH = 1000
@@ -84,47 +90,10 @@ def one_config(files: list[Path] | None) -> Path | None:
     return files[0]
 
 
-class EpisodeProgress:
-    """A transient progress bar of evaluation episodes (on stderr, where
-    :func:`~spwrap.training.progress.interactive`)."""
-
-    def __init__(self, console: Console, quiet: bool) -> None:
-        self.progress = (
-            None
-            if quiet or not interactive(console)
-            else Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeElapsedColumn(),
-                console=console,
-                transient=True,
-            )
-        )
-        self.task: Any = None
-
-    def __enter__(self) -> Any:
-        if self.progress is None:
-            return None
-        self.progress.start()
-
-        progress = self.progress
-
-        def update(done: int, total: int) -> None:
-            if self.task is None:
-                self.task = progress.add_task("episodes", total=total)
-            progress.update(self.task, completed=done, total=total)
-
-        return update
-
-    def __exit__(self, *exc: Any) -> None:
-        if self.progress is not None:
-            self.progress.stop()
-
-
 class StageProgress:
     """A transient progress bar per stage of a command (``spwrap play``: the steps played,
-    then the GIF's frames written), on stderr; ``total`` None is a count with no end."""
+    then the GIF's frames written), on stderr where
+    :func:`~spwrap.training.progress.interactive`; ``total`` None is a count with no end."""
 
     def __init__(self, console: Console, quiet: bool) -> None:
         self.progress = (
@@ -157,6 +126,21 @@ class StageProgress:
     def __exit__(self, *exc: Any) -> None:
         if self.progress is not None:
             self.progress.stop()
+
+
+class EpisodeProgress(StageProgress):
+    """A transient progress bar of evaluation episodes: the one stage ``episodes``, updated
+    as ``update(done, total)``."""
+
+    def __enter__(self) -> Any:
+        stage = super().__enter__()
+        if stage is None:
+            return None
+
+        def update(done: int, total: int) -> None:
+            stage("episodes", done, total)
+
+        return update
 
 
 @contextmanager

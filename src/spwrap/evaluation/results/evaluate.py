@@ -25,7 +25,7 @@ import os
 import platform
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -72,9 +72,9 @@ class RunRecord:
 
 @dataclass
 class SweepEvaluation:
-    """The evaluations of a sweep's finished runs (``runs[i]`` is ``members[i]``)."""
+    """The evaluations of a sweep's finished runs (``runs[i]`` is ``members[i]``); the
+    sweep is the grouped crosstest's (:attr:`sweep`)."""
 
-    sweep: Sweep
     members: list[SweepRun]
     notes: list[str]
     gauntlets: dict[str, Any]
@@ -86,6 +86,10 @@ class SweepEvaluation:
     #: evaluation (gauntlet, tournament, crosstest) -> run (or the sweep) -> the notice that
     #: every episode of some matches was the same episode
     identical: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def sweep(self) -> Sweep:
+        return self.grouped.sweep
 
     def group_runs(self) -> dict[str, list[str]]:
         """Group label -> its runs, in rank order (best group first)."""
@@ -209,23 +213,17 @@ def evaluate_sweep(
     }
     records = {m.name: run_record(m) for m in members}
     return SweepEvaluation(
-        sweep, members, notes, gauntlets, tournaments, grouped, records, options, played, identical
+        members, notes, gauntlets, tournaments, grouped, records, options, played, identical
     )
 
 
-@contextmanager
-def _workers(options: Sequence[str]) -> Iterator[None]:
+def _workers(options: Sequence[str]) -> AbstractContextManager[None]:
     """The matches played inside go to the workers ``options`` name (``executor=``), as the
     tournament and gauntlet commands do for themselves."""
-    from spwrap.evaluation.engine.workers import Workers, playing_on
+    from spwrap.evaluation.engine.workers import playing_as
     from spwrap.evaluation.options import CrosstestOptions, parse_options
 
-    workers = Workers.of(parse_options(options, CrosstestOptions, "crosstest"))
-    with ExitStack() as stack:
-        if workers is not None:
-            stack.enter_context(workers)
-        stack.enter_context(playing_on(workers))
-        yield
+    return playing_as(parse_options(options, CrosstestOptions, "crosstest"))
 
 
 @contextmanager
