@@ -18,17 +18,18 @@ from __future__ import annotations
 from functools import partial
 from typing import ClassVar, cast
 
-from spwrap.env.teams import TeamSpec
 from spwrap.plugins.envpack import BatchedEnv, EnvPack, ScriptedFactory
 from spwrap.plugins.hookspecs import hookimpl
+from spwrap.plugins.predator_prey import PredatorPreyPack, bot_knobs
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.bots import evasion, pursuit
 from spwrap_arena.env import ArenaEnv
 from spwrap_arena.params import ArenaPackParams
 
 
-class ArenaPack(EnvPack):
-    """Evorobot-style 2D predator-prey arena with differential-drive MarXbot robots."""
+class ArenaPack(PredatorPreyPack):
+    """Evorobot-style 2D predator-prey arena with differential-drive MarXbot robots: teams
+    ``predator`` (``predator_*``) and ``prey`` (``prey_*``), bots ``pursuit`` and ``evasion``."""
 
     name: ClassVar[str] = "arena"
     Params: ClassVar[type[ArenaPackParams]] = ArenaPackParams
@@ -47,30 +48,12 @@ class ArenaPack(EnvPack):
         # ``gym.Space`` type where the core has its ``Box``: a cast, not a conversion.
         return cast(BatchedEnv, BatchedArena(n, **params.env_kwargs()))
 
-    def team_spec(self, params: ArenaPackParams) -> TeamSpec:
-        """Predators ``predator_*`` against prey ``prey_*``."""
-        return TeamSpec({"predator": "predator_*", "prey": "prey_*"})
-
-    def scripted_opponents(self, params: ArenaPackParams) -> dict[str, ScriptedFactory]:
-        """``pursuit`` (chases, for the predators) and ``evasion`` (flees, for the prey), with
+    def bot(self, params: ArenaPackParams, mode: str) -> ScriptedFactory:
+        """``pursuit`` (chases, for the predators) or ``evasion`` (flees, for the prey), with
         the ``bot_*`` knobs of ``params``; either plays either team."""
-        gain, noise = params.bot_turn_gain, params.bot_noise
-
-        chaser = partial(pursuit, turn_gain=gain, noise=noise)
-        runner = partial(
-            evasion,
-            turn_gain=gain,
-            noise=noise,
-            reaction=params.bot_reaction,
-            speed=params.bot_speed,
-        )
-        return {"pursuit": chaser, "evasion": runner}
-
-    def scripted_roles(self, params: ArenaPackParams) -> dict[str, str]:
-        """The team each scripted bot is the reference for: ``pursuit`` plays the predators,
-        ``evasion`` the prey (so a gauntlet plays a prey version against ``pursuit`` and a
-        predator version against ``evasion``, not against a bot playing the wrong role)."""
-        return {"pursuit": "predator", "evasion": "prey"}
+        if mode == "pursuit":
+            return partial(pursuit, turn_gain=params.bot_turn_gain, noise=params.bot_noise)
+        return partial(evasion, **bot_knobs(params))
 
 
 @hookimpl

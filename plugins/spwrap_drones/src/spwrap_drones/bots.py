@@ -43,12 +43,12 @@ import numpy as np
 import pybullet as p
 
 from spwrap.errors import ConfigError
+from spwrap.plugins.predator_prey import BOT_MODES, BOT_TEAMS, check_bot, unit_rows
 from spwrap_drones.control import VelocityPID
 from spwrap_drones.crazyflie import CF2X
 from spwrap_drones.env import ANG_VEL_SCALE, LIN_VEL_SCALE
 
-MODES = ("pursuit", "evasion")
-TEAMS = ("predator", "prey")
+MODES, TEAMS = BOT_MODES, BOT_TEAMS
 WALL_MARGIN = 0.6
 """Distance (m) from a wall, the floor or the ceiling at which ``evasion`` starts to turn."""
 LEAD_TIME = 0.3
@@ -107,10 +107,7 @@ class DroneBot:
         reaction: float = REACTION,
         speed: float = SPEED,
     ) -> None:
-        if mode not in MODES:
-            raise ConfigError(f"unknown drone bot {mode!r}; available: {', '.join(MODES)}")
-        if team not in TEAMS:
-            raise ConfigError(f"drone bots play team 'predator' or 'prey', got {team!r}")
+        check_bot("drone", mode, team)
         self.mode = mode
         self.team = team
         self.n_drones = n_predators + n_prey
@@ -164,14 +161,14 @@ class DroneBot:
         idx = np.arange(len(own))
         target = opp[idx, nearest] + LEAD_TIME * opp_vel[idx, nearest]
         target[:, 2] = np.maximum(target[:, 2], MIN_ALTITUDE)
-        return _unit(target - own)
+        return unit_rows(target - own)
 
     def _evade(self, own: np.ndarray, opp: np.ndarray) -> np.ndarray:
         """The best of :data:`_HEADINGS` away from the opponents, scored against the margin
         along the box's faces ``LOOKAHEAD`` ahead; zero (hover) while nobody is near."""
         away = own[:, None] - opp
         dist = np.maximum(np.linalg.norm(away, axis=-1, keepdims=True), 1e-6)
-        flee = _unit((away / dist**2).sum(axis=1))
+        flee = unit_rows((away / dist**2).sum(axis=1))
         ahead = own[:, None, :] + LOOKAHEAD * _HEADINGS[None]
         near_low = np.clip(WALL_MARGIN - (ahead - self._low), 0.0, None)
         near_high = np.clip(WALL_MARGIN - (self._high - ahead), 0.0, None)
@@ -193,9 +190,3 @@ class DroneBot:
         hover = CF2X.hover_rpm
         rpms = np.sqrt(np.asarray(thrusts) / CF2X.kf)
         return (rpms / hover - 1.0) / self.rpm_range
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    """Rows of ``v`` scaled to length 1 (zero rows stay zero)."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(norm > 1e-9, v / np.maximum(norm, 1e-9), 0.0)

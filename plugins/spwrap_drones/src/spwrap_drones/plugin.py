@@ -13,13 +13,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-import gymnasium as gym
 from pydantic import Field, model_validator
 
-from spwrap.env.teams import TeamSpec
 from spwrap.params import PluginParams
 from spwrap.plugins.envpack import EnvPack, Opponent, ScriptedFactory
 from spwrap.plugins.hookspecs import hookimpl
+from spwrap.plugins.predator_prey import BotFactory, PredatorPreyPack, bot_knobs
 
 if TYPE_CHECKING:  # pybullet loads only when an env or a bot is made
     from spwrap_drones.env import DronesParallelEnv
@@ -27,6 +26,8 @@ if TYPE_CHECKING:  # pybullet loads only when an env or a bot is made
 Length = Annotated[float, Field(gt=0)]
 #: The knobs of the scripted bots: pack parameters the env never sees.
 BOT_KEYS = {"bot_noise", "bot_reaction", "bot_speed"}
+#: The env parameters a scripted bot reads (its arguments of the same names).
+BOT_ENV_KEYS = {"n_predators", "n_prey", "box_size", "action", "rpm_range", "control_hz"}
 
 
 class DronesParams(PluginParams):
@@ -101,8 +102,9 @@ class DronesParams(PluginParams):
         return self
 
 
-class DronesPack(EnvPack):
-    """Crazyflie 2.x predator-prey in a PyBullet box: teams ``predator`` and ``prey``."""
+class DronesPack(PredatorPreyPack):
+    """Crazyflie 2.x predator-prey in a PyBullet box: teams ``predator`` (``predator_*``) and
+    ``prey`` (``prey_*``), bots ``pursuit`` and ``evasion``."""
 
     name = "drones"
     Params = DronesParams
@@ -115,44 +117,18 @@ class DronesPack(EnvPack):
         kwargs = params.model_dump(exclude=BOT_KEYS)
         return DronesParallelEnv(**kwargs, render_mode=render_mode)
 
-    def team_spec(self, params: Any) -> TeamSpec:
-        """``predator_*`` against ``prey_*``."""
-        return TeamSpec({"predator": "predator_*", "prey": "prey_*"})
+    def bot(self, params: Any, mode: str) -> ScriptedFactory:
+        """``pursuit`` (toward the nearest opponent) or ``evasion`` (away from opponents and
+        the box's faces), with the ``bot_*`` knobs of ``params``; either plays either team."""
+        env = params.model_dump(include=BOT_ENV_KEYS)
+        return BotFactory(drone_bot, mode, **env, **bot_knobs(params))
 
-    def scripted_opponents(self, params: Any) -> dict[str, ScriptedFactory]:
-        """``pursuit`` (toward the nearest opponent) and ``evasion`` (away from opponents and
-        the box's faces); either plays either team."""
 
-        def factory(mode: str) -> ScriptedFactory:
-            def make(
-                team: str, observation_space: gym.Space, action_space: gym.Space, seed: int
-            ) -> Opponent:
-                from spwrap_drones.bots import DroneBot
+def drone_bot(*args: Any, **kwargs: Any) -> Opponent:
+    """A :class:`~spwrap_drones.bots.DroneBot` (pybullet loads only when a bot is made)."""
+    from spwrap_drones.bots import DroneBot
 
-                return DroneBot(
-                    mode,
-                    team,
-                    n_predators=params.n_predators,
-                    n_prey=params.n_prey,
-                    box_size=params.box_size,
-                    action=params.action,
-                    rpm_range=params.rpm_range,
-                    control_hz=params.control_hz,
-                    noise=params.bot_noise,
-                    seed=seed,
-                    reaction=params.bot_reaction,
-                    speed=params.bot_speed,
-                )
-
-            return make
-
-        return {"pursuit": factory("pursuit"), "evasion": factory("evasion")}
-
-    def scripted_roles(self, params: Any) -> dict[str, str]:
-        """The team each scripted bot is the reference for: ``pursuit`` plays the predators,
-        ``evasion`` the prey (so a gauntlet plays a prey version against ``pursuit`` and a
-        predator version against ``evasion``, not against a bot playing the wrong role)."""
-        return {"pursuit": "predator", "evasion": "prey"}
+    return DroneBot(*args, **kwargs)
 
 
 @hookimpl

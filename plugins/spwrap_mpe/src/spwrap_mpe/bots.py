@@ -38,9 +38,9 @@ from __future__ import annotations
 import numpy as np
 
 from spwrap.errors import ConfigError
+from spwrap.plugins.predator_prey import BOT_MODES, BOT_TEAMS, check_bot, unit_rows
 
-MODES = ("pursuit", "evasion")
-TEAMS = ("predator", "prey")
+MODES, TEAMS = BOT_MODES, BOT_TEAMS
 #: Defaults of the knobs (the pack parameters ``bot_*``).
 REACTION = 0.45
 SPEED = 1.0
@@ -93,10 +93,7 @@ class MpeBot:
         noise: float = NOISE,
         seed: int = 0,
     ) -> None:
-        if mode not in MODES:
-            raise ConfigError(f"unknown mpe_tag bot {mode!r}; available: {', '.join(MODES)}")
-        if team not in TEAMS:
-            raise ConfigError(f"mpe_tag bots play team 'predator' or 'prey', got {team!r}")
+        check_bot("mpe_tag", mode, team)
         self.mode, self.team = mode, team
         self.continuous = continuous
         self.reaction, self.speed, self.bound = reaction, speed, bound
@@ -141,7 +138,7 @@ class MpeBot:
         target = rel[idx, nearest]
         if opp_vel is not None:
             target = target + self.lead * opp_vel[idx, nearest]
-        return _unit(_unit(target) - BRAKE * _cross(vel, target))
+        return unit_rows(unit_rows(target) - BRAKE * _cross(vel, target))
 
     def _evade(self, vel: np.ndarray, pos: np.ndarray, rel: np.ndarray) -> np.ndarray:
         """Thrust away from the opponents once one is within ``reaction``, the best of
@@ -149,7 +146,7 @@ class MpeBot:
         ``LOOKAHEAD`` ahead (so it slides along an edge and out of a corner rather than
         into the predator); none while nobody is near."""
         dist = np.maximum(np.linalg.norm(rel, axis=-1, keepdims=True), 1e-6)
-        flee = _unit(-(rel / dist**2).sum(axis=1))
+        flee = unit_rows(-(rel / dist**2).sum(axis=1))
         ahead = pos[:, None, :] + LOOKAHEAD * _HEADINGS[None]
         out = np.clip(np.abs(ahead) - (self.bound - MARGIN), 0.0, None).sum(axis=2)
         score = _HEADINGS @ flee.T - (OUT_WEIGHT / MARGIN) * out.T
@@ -176,13 +173,7 @@ class MpeBot:
         return out.astype(np.float32)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    """Rows of ``v`` scaled to length 1 (zero rows stay zero)."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(norm > 1e-9, v / np.maximum(norm, 1e-9), 0.0)
-
-
 def _cross(vel: np.ndarray, target: np.ndarray) -> np.ndarray:
     """The part of ``vel`` across the direction of ``target`` (the drift to brake)."""
-    along = _unit(target)
+    along = unit_rows(target)
     return vel - (vel * along).sum(axis=1, keepdims=True) * along
