@@ -30,9 +30,12 @@ attack towards +x) and scaled to ``[0, 1]``, with ``K = max(n_red, n_blue)``:
 index order, ``-1`` in unused slots, then the elapsed fraction of ``max_cycles``: ``6K + 7``
 values.
 
-Copy ``i`` owns its own generator; ``reset(seed=s)`` seeds copy ``i`` with ``s + i``, which is
-what ``CaptureEnv.reset(seed=s + i)`` does. A finished copy stays frozen (same state, zero
-rewards, the same done flags) until :meth:`BatchedCapture.reset_copies` resets it.
+The copies' bookkeeping is spwrap's :class:`~spwrap.env.batched.core.BatchedCore`, which
+``BatchedCapture`` subclasses: copy ``i`` owns its own generator; ``reset(seed=s)`` seeds copy
+``i`` with ``s + i``, which is what ``CaptureEnv.reset(seed=s + i)`` does; a finished copy
+stays frozen (same state, zero rewards, the same done flags) until ``reset_copies`` resets it.
+The core writes only its rules: the start state (``_restart``), the observations
+(``_observe_copies``) and ``step``.
 
 Example:
     >>> core = BatchedCapture(4, n_red=2, n_blue=3)
@@ -45,18 +48,19 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
 from spwrap import SpwrapError
+from spwrap.env.batched.core import RUNNING as RUNNING
+from spwrap.env.batched.core import BatchedCore, StepResult
 from spwrap_capture.params import CaptureParams
 
-#: Winner codes of :class:`StepResult`, and the team name each stands for (``None``: running or
-#: a draw), as spwrap's ``BatchedEnv.winner_names`` wants them.
-RUNNING, RED_WON, BLUE_WON, DRAW = 0, 1, 2, 3
+#: Winner codes of :class:`StepResult` (:data:`RUNNING` is spwrap's 0), and the team name each
+#: stands for (``None``: running or a draw), as spwrap's ``BatchedEnv.winner_names`` wants them.
+RED_WON, BLUE_WON, DRAW = 1, 2, 3
 WINNER_NAMES: tuple[str | None, ...] = (None, "red", "blue", None)
 TEAMS = ("red", "blue")
 
@@ -66,24 +70,6 @@ MOVES = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=np.int64)
 
 class CaptureError(SpwrapError):
     """Bad input to capture the flag: a wrong action shape or value, a bad mask."""
-
-
-class StepResult(NamedTuple):
-    """What :meth:`BatchedCapture.step` returns; unpacks like a tuple.
-
-    Attributes:
-        obs: ``(B, N, 6K + 7)`` float32 observations after the step.
-        rewards: ``(B, N)`` float64 rewards of the step (0 for a copy already finished).
-        terminated: ``(B, N)`` bool, the copy ended by a capture (now or earlier).
-        truncated: ``(B, N)`` bool, the copy reached ``max_cycles`` without a capture.
-        winner: ``(B,)`` int8: :data:`RUNNING`, :data:`RED_WON`, :data:`BLUE_WON`, :data:`DRAW`.
-    """
-
-    obs: np.ndarray
-    rewards: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    winner: np.ndarray
 
 
 def agent_names(n_red: int, n_blue: int) -> list[str]:
@@ -96,7 +82,7 @@ def observation_size(n_red: int, n_blue: int) -> int:
     return 6 * max(n_red, n_blue) + 7
 
 
-class BatchedCapture:
+class BatchedCapture(BatchedCore):
     """``n_copies`` independent games with the parameters of :class:`CaptureParams`.
 
     Args:
@@ -108,19 +94,20 @@ class BatchedCapture:
         team: ``(N,)`` 0 for red, 1 for blue.
         pos: ``(B, N, 2)`` int cells ``(x, y)`` in the absolute (red) frame.
         carrier: ``(B, 2)`` the agent holding team ``t``'s flag, ``-1`` when it is home.
-        steps, done, captured, winner: ``(B,)`` per-copy progress.
+        steps, done, captured, winner: ``(B,)`` per-copy progress (``captured``: the core's
+            ``terminal``, the copy ended by a capture).
         obs: ``(B, N, 6K + 7)`` the latest observations.
         observation_space, action_space: the spaces of one agent (the same for all).
     """
 
     #: team name of each winner code (the BatchedEnv protocol of spwrap)
     winner_names = WINNER_NAMES
+    #: the error of a bad argument (``n_copies``, the mask of ``reset_copies``)
+    error = CaptureError
 
     def __init__(self, n_copies: int, **params: Any) -> None:
-        if n_copies < 1:
-            raise CaptureError(f"n_copies must be at least 1, got {n_copies}")
+        super().__init__(n_copies)
         self.params = p = CaptureParams(**params)
-        self.n_copies = n_copies
         self.agents = agent_names(p.n_red, p.n_blue)
         self.n_agents = n = len(self.agents)
         self.team = np.array([0] * p.n_red + [1] * p.n_blue, dtype=np.int64)
@@ -142,13 +129,8 @@ class BatchedCapture:
             self._mates[i, : len(mates)] = mates
             self._opps[i, : len(opps)] = opps
         self._start = self._fixed_starts()
-        self._rngs: list[np.random.Generator | None] = [None] * n_copies
         self.pos = np.tile(self._start, (n_copies, 1, 1))
         self.carrier = np.full((n_copies, 2), -1, dtype=np.int64)
-        self.steps = np.zeros(n_copies, dtype=np.int64)
-        self.done = np.zeros(n_copies, dtype=bool)
-        self.captured = np.zeros(n_copies, dtype=bool)
-        self.winner = np.zeros(n_copies, dtype=np.int8)
         self.obs = self._observe()
 
     # ----------------------------------------------------------------- reset
@@ -167,48 +149,19 @@ class BatchedCapture:
         y = rng.integers(0, p.height, size=self.n_agents)
         return np.stack([np.where(self.team == 0, x, p.width - 1 - x), y], axis=1)
 
-    def rng(self, copy: int) -> np.random.Generator:
-        """The generator of one copy (made unseeded if the copy was never reset)."""
-        rng = self._rngs[copy]
-        if rng is None:
-            rng = self._rngs[copy] = np.random.default_rng()
-        return rng
-
-    def reset(self, seed: int | None = None) -> np.ndarray:
-        """Reset every copy; copy ``i`` is seeded with ``seed + i`` when ``seed`` is given.
-
-        Returns:
-            ``(B, N, 6K + 7)`` observations.
-        """
-        return self.reset_copies(np.ones(self.n_copies, dtype=bool), seed)
-
-    def reset_copies(
-        self, mask: np.ndarray | Sequence[bool], seed: int | None = None
-    ) -> np.ndarray:
-        """Reset the copies where ``mask`` is true; the others keep their state.
-
-        Args:
-            mask: ``(B,)`` bool.
-            seed: when given, copy ``i`` gets a new generator seeded with ``seed + i``;
-                otherwise each copy goes on with its own generator.
-
-        Returns:
-            ``(B, N, 6K + 7)`` observations (a new array: earlier results are not changed).
-        """
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != (self.n_copies,):
-            raise CaptureError(f"mask must have shape ({self.n_copies},), got {mask.shape}")
-        for i in np.flatnonzero(mask):
-            if seed is not None:
-                self._rngs[i] = np.random.default_rng(int(seed) + int(i))
+    def _restart(self, idx: np.ndarray) -> None:
+        """Fixed or random starts (from each copy's generator); both flags home."""
+        for i in idx:
             self.pos[i] = self._random_starts(self.rng(i)) if self.params.randomize else self._start
-        self.carrier[mask] = -1
-        self.steps[mask] = 0
-        self.done[mask] = False
-        self.captured[mask] = False
-        self.winner[mask] = RUNNING
-        self.obs = self._observe()
-        return self.obs
+        self.carrier[idx] = -1
+
+    def _observe_copies(self, idx: np.ndarray) -> np.ndarray:
+        return self._observe()[idx]
+
+    @property
+    def captured(self) -> np.ndarray:
+        """``(B,)`` bool, the copy ended by a capture (the ``terminal`` flag of the core)."""
+        return self.terminal
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> StepResult:
@@ -263,15 +216,12 @@ class BatchedCapture:
         time_up = (steps >= self.max_cycles) & live & ~captured
         rewards = (gain - gain[:, ::-1])[:, self.team] * live[:, None]
         self.pos, self.carrier, self.steps = pos, carrier, steps
-        self.captured |= captured
-        self.done |= captured | time_up
+        self._end_copies(captured, time_up)
         self.winner[scored[:, 0] & ~scored[:, 1]] = RED_WON
         self.winner[scored[:, 1] & ~scored[:, 0]] = BLUE_WON
         self.winner[(scored[:, 0] & scored[:, 1]) | time_up] = DRAW
-        terminated = np.repeat(self.captured[:, None], self.n_agents, axis=1)
-        truncated = np.repeat((self.done & ~self.captured)[:, None], self.n_agents, axis=1)
         self.obs = self._observe()
-        return StepResult(self.obs, rewards, terminated, truncated, self.winner.copy())
+        return self._result(rewards)
 
     # ----------------------------------------------------------- observation
     def _observe(self) -> np.ndarray:

@@ -20,14 +20,16 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 
+from spwrap.env.batched.core import RUNNING as RUNNING
+from spwrap.env.batched.core import BatchedCore, StepResult
 from spwrap.env.rewards import SURVIVAL, TERMINAL
 from spwrap.errors import SpwrapError
+from spwrap.plugins.predator_prey import PREDATOR_PREY_WINNERS, PREDATOR_WON, PREY_WON
 from spwrap_arena.params import ArenaParams
 from spwrap_arena.physics import (
     ARENA_SIZE,
@@ -44,9 +46,9 @@ from spwrap_arena.physics import (
 )
 from spwrap_arena.sensors import IR_RANGE, N_OBS, observe
 
-#: ``winner`` codes of :class:`StepResult`, and the team name each stands for.
-RUNNING, PREDATOR_WON, PREY_WON = 0, 1, 2
-WINNER_NAMES: tuple[str | None, ...] = (None, "predator", "prey")
+#: ``winner`` codes of :class:`~spwrap.env.batched.core.StepResult` (:data:`RUNNING`,
+#: :data:`PREDATOR_WON`, :data:`PREY_WON`), and the team name each stands for.
+WINNER_NAMES = PREDATOR_PREY_WINNERS
 
 #: The arena's diagonal, mm: the scale of the distance term of ``shaping``.
 ARENA_DIAGONAL = float(np.hypot(ARENA_SIZE, ARENA_SIZE))
@@ -61,24 +63,6 @@ _S_ONE = scalar(1.0)
 
 class ArenaError(SpwrapError):
     """Bad input to the arena: a wrong action shape, an impossible pose."""
-
-
-class StepResult(NamedTuple):
-    """What :meth:`BatchedArena.step` returns; unpacks like a tuple.
-
-    Attributes:
-        obs: ``(B, N, 24)`` float32 observations after the step.
-        rewards: ``(B, N)`` float64 rewards of the step (0 for a copy already finished).
-        terminated: ``(B, N)`` bool, the copy ended by a catch (now or earlier).
-        truncated: ``(B, N)`` bool, the copy reached ``max_cycles`` without a catch.
-        winner: ``(B,)`` int8, :data:`RUNNING`, :data:`PREDATOR_WON` or :data:`PREY_WON`.
-    """
-
-    obs: np.ndarray
-    rewards: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    winner: np.ndarray
 
 
 def agent_names(n_predators: int, n_prey: int) -> list[str]:
@@ -133,8 +117,10 @@ def random_starts(
     return pos, rng.uniform(-np.pi, np.pi, size=n)
 
 
-class BatchedArena:
+class BatchedArena(BatchedCore):
     """``n_copies`` independent arenas with the parameters of :class:`ArenaParams`.
+
+    The copies' generators, resets and done flags are :class:`~spwrap.env.batched.core.BatchedCore`'s.
 
     Args:
         n_copies: number of copies ``B``.
@@ -145,6 +131,7 @@ class BatchedArena:
         is_predator: ``(N,)`` bool.
         pos: ``(B, N, 2)`` centres, mm. ``heading``: ``(B, N)`` rad. ``steps``: ``(B,)``.
         done: ``(B,)`` bool, the copy finished and waits for :meth:`reset_copies`.
+        caught: ``(B,)`` bool, the copy ended by a catch (the core's ``terminal``).
         winner: ``(B,)`` int8 winner codes of the finished copies.
         obs: ``(B, N, 24)`` the latest observations.
         observation_space, action_space: the spaces of one robot (the same for all).
@@ -152,13 +139,12 @@ class BatchedArena:
 
     #: team name of each ``winner`` code (the batched-env protocol of spwrap.plugins.envpack)
     winner_names = WINNER_NAMES
+    error = ArenaError
 
     def __init__(self, n_copies: int, **params: Any) -> None:
-        if n_copies < 1:
-            raise ArenaError(f"n_copies must be at least 1, got {n_copies}")
+        super().__init__(n_copies)
         self.params = ArenaParams(**params)
         p = self.params
-        self.n_copies = n_copies
         self.n_predators = p.n_predators
         self.agents = agent_names(p.n_predators, p.n_prey)
         self.n_agents = len(self.agents)
@@ -170,46 +156,20 @@ class BatchedArena:
         self.observation_space = spaces.Box(0.0, 1.0, (N_OBS,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._start_pos, self._start_heading = fixed_starts(p.n_predators, p.n_prey)
-        self._rngs: list[np.random.Generator | None] = [None] * n_copies
         self.pos = np.tile(self._start_pos, (n_copies, 1, 1))
         self.heading = np.tile(self._start_heading, (n_copies, 1))
-        self.steps = np.zeros(n_copies, dtype=np.int64)
-        self.done = np.zeros(n_copies, dtype=bool)
-        self.caught = np.zeros(n_copies, dtype=bool)
-        self.winner = np.zeros(n_copies, dtype=np.int8)
         self._running_key: tuple[int, str] | None = None
         self._running = np.zeros(self.n_agents)
         self.obs = self._observe(self.pos, self.heading, self.steps)
 
     # ----------------------------------------------------------------- reset
-    def reset(self, seed: int | None = None) -> np.ndarray:
-        """Reset every copy; copy ``i`` is seeded with ``seed + i`` when ``seed`` is given.
+    @property
+    def caught(self) -> np.ndarray:
+        """``(B,)`` bool, the copy ended by a catch (the ``terminal`` flag of the core)."""
+        return self.terminal
 
-        Returns:
-            ``(B, N, 24)`` observations.
-        """
-        return self.reset_copies(np.ones(self.n_copies, dtype=bool), seed)
-
-    def reset_copies(
-        self, mask: np.ndarray | Sequence[bool], seed: int | None = None
-    ) -> np.ndarray:
-        """Reset the copies where ``mask`` is true; the others keep their state.
-
-        Args:
-            mask: ``(B,)`` bool.
-            seed: when given, copy ``i`` gets a new generator seeded with ``seed + i``;
-                otherwise each copy goes on with its own generator.
-
-        Returns:
-            ``(B, N, 24)`` observations (a new array: earlier results are not changed).
-        """
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != (self.n_copies,):
-            raise ArenaError(f"mask must have shape ({self.n_copies},), got {mask.shape}")
-        idx = np.flatnonzero(mask)
-        for i in idx:
-            if seed is not None or self._rngs[i] is None:
-                self._rngs[i], _ = seeding.np_random(None if seed is None else int(seed) + int(i))
+    def _restart(self, idx: np.ndarray) -> None:
+        """The fixed starts, or random ones drawn from each copy's generator."""
         if self.params.randomize:
             for i in idx:
                 self.pos[i], self.heading[i] = random_starts(
@@ -218,21 +178,9 @@ class BatchedArena:
         else:
             self.pos[idx] = self._start_pos
             self.heading[idx] = self._start_heading
-        self.steps[idx] = 0
-        self.done[idx] = False
-        self.caught[idx] = False
-        self.winner[idx] = RUNNING
-        self.obs = self.obs.copy()
-        self.obs[idx] = self._observe(self.pos[idx], self.heading[idx], self.steps[idx])
-        return self.obs
 
-    def rng(self, copy: int) -> np.random.Generator:
-        """The generator of one copy (made unseeded if the copy was never reset)."""
-        if self._rngs[copy] is None:
-            self._rngs[copy], _ = seeding.np_random(None)
-        rng = self._rngs[copy]
-        assert rng is not None
-        return rng
+    def _observe_copies(self, idx: np.ndarray) -> np.ndarray:
+        return self._observe(self.pos[idx], self.heading[idx], self.steps[idx])
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> StepResult:
@@ -293,13 +241,10 @@ class BatchedArena:
             rewards += self._shaping(pos)
         if live is not None:
             rewards *= live[:, None]
-        self.caught |= caught
-        self.done |= caught | time_up
+        self._end_copies(caught, time_up)
         self.winner[caught] = PREDATOR_WON
         self.winner[time_up] = PREY_WON
-        terminated = np.repeat(self.caught[:, None], self.n_agents, axis=1)
-        truncated = np.repeat((self.done & ~self.caught)[:, None], self.n_agents, axis=1)
-        return StepResult(self.obs, rewards, terminated, truncated, self.winner.copy())
+        return self._result(rewards)
 
     def _running_rewards(self) -> np.ndarray:
         """``(N,)`` rewards of a step where nothing ends (what :meth:`_rewards` gives then)."""
@@ -372,5 +317,5 @@ class BatchedArena:
         self.pos[idx] = pos
         self.heading[idx] = wrap_angle(pose[..., 2])
         self.obs = self.obs.copy()
-        self.obs[idx] = self._observe(self.pos[idx], self.heading[idx], self.steps[idx])
+        self.obs[idx] = self._observe_copies(idx)
         return self.obs

@@ -45,21 +45,20 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import NamedTuple
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 
+from spwrap.env.batched.core import RUNNING as RUNNING
+from spwrap.env.batched.core import BatchedCore, StepResult
 from spwrap.env.rewards import SURVIVAL, TERMINAL
 from spwrap.errors import SpwrapError
+from spwrap.plugins.predator_prey import PREDATOR_PREY_WINNERS, PREDATOR_WON, PREY_WON
 from spwrap_mpe.tag import MpeTagParams
 
-#: ``winner`` codes of :class:`StepResult`, and the team name each stands for.
-RUNNING, PREDATOR_WON, PREY_WON = 0, 1, 2
-WINNER_NAMES: tuple[str | None, ...] = (None, "predator", "prey")
+#: ``winner`` codes of :class:`~spwrap.env.batched.core.StepResult` (:data:`RUNNING`,
+#: :data:`PREDATOR_WON`, :data:`PREY_WON`), and the team name each stands for.
+WINNER_NAMES = PREDATOR_PREY_WINNERS
 
 #: mpe2's world constants (``mpe2._mpe_utils.core.World``) and simple_tag's agents.
 DT, DAMPING, CONTACT_FORCE, CONTACT_MARGIN = 0.1, 0.25, 1e2, 1e-3
@@ -72,24 +71,6 @@ N_MOVES = 5
 
 class TagCoreError(SpwrapError):
     """Bad input to the batched core: a wrong action shape, a discrete action out of range."""
-
-
-class StepResult(NamedTuple):
-    """What :meth:`BatchedTag.step` returns; unpacks like a tuple.
-
-    Attributes:
-        obs: ``(B, N, D)`` float32 observations after the step (``D`` the predators' width).
-        rewards: ``(B, N)`` float64 rewards of the step (0 for a copy already finished).
-        terminated: ``(B, N)`` bool, the copy ended by a catch (now or earlier).
-        truncated: ``(B, N)`` bool, the copy reached ``max_cycles`` without a catch.
-        winner: ``(B,)`` int8, :data:`RUNNING`, :data:`PREDATOR_WON` or :data:`PREY_WON`.
-    """
-
-    obs: np.ndarray
-    rewards: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    winner: np.ndarray
 
 
 def agent_names(n_predators: int, n_prey: int) -> list[str]:
@@ -110,8 +91,10 @@ def _bound(x: np.ndarray) -> np.ndarray:
     return np.where(x < 0.9, 0.0, np.where(x < 1.0, (x - 0.9) * 10, far))
 
 
-class BatchedTag:
+class BatchedTag(BatchedCore):
     """``n_copies`` independent simple_tag worlds with the pack's episode rules.
+
+    The copies' generators, resets and done flags are :class:`~spwrap.env.batched.core.BatchedCore`'s.
 
     Args:
         n_copies: number of copies ``B``.
@@ -122,6 +105,7 @@ class BatchedTag:
         pos, vel: ``(B, N, 2)`` agent positions and velocities. ``landmarks``: ``(B, L, 2)``.
         steps: ``(B,)`` steps of each copy's episode. ``done``: ``(B,)`` the copy finished
             and waits for :meth:`reset_copies`. ``winner``: ``(B,)`` int8 winner codes.
+        caught: ``(B,)`` bool, the copy ended by a catch (the core's ``terminal``).
         observation_space: the predators' (the widest) observation space; every row has it.
         observation_spaces: agent -> that agent's own space (a prey's is two shorter).
         action_space: ``Box(0, 1, (5,))``, or ``Discrete(5)`` with discrete actions.
@@ -129,13 +113,13 @@ class BatchedTag:
 
     #: team name of each ``winner`` code (the batched-env protocol of spwrap.plugins.envpack)
     winner_names = WINNER_NAMES
+    error = TagCoreError
 
     def __init__(self, n_copies: int, params: MpeTagParams | None = None) -> None:
-        if n_copies < 1:
-            raise TagCoreError(f"n_copies must be at least 1, got {n_copies}")
+        super().__init__(n_copies)
         p = params if params is not None else MpeTagParams()
         self.params = p
-        self.n_copies = B = n_copies
+        B = n_copies
         self.n_predators, self.n_prey, self.n_landmarks = p.n_predators, p.n_prey, p.num_obstacles
         self.agents = agent_names(p.n_predators, p.n_prey)
         N, L = self.n_agents, self.n_landmarks = len(self.agents), p.num_obstacles
@@ -173,59 +157,29 @@ class BatchedTag:
         self.action_space: gym.Space = (
             spaces.Box(low=0, high=1, shape=(N_MOVES,)) if self.continuous else spaces.Discrete(5)
         )
-        self._rngs: list[np.random.Generator | None] = [None] * B
         self.pos = np.zeros((B, N, 2))
         self.vel = np.zeros((B, N, 2))
         self.landmarks = np.zeros((B, L, 2))
-        self.steps = np.zeros(B, dtype=np.int64)
-        self.done = np.zeros(B, dtype=bool)
-        self.caught = np.zeros(B, dtype=bool)
-        self.winner = np.zeros(B, dtype=np.int8)
         self.obs = self._observe(self.pos, self.vel, self.landmarks)
 
     # ----------------------------------------------------------------- reset
-    def reset(self, seed: int | None = None) -> np.ndarray:
-        """Reset every copy; copy ``i`` is seeded with ``seed + i`` when ``seed`` is given.
+    @property
+    def caught(self) -> np.ndarray:
+        """``(B,)`` bool, the copy ended by a catch (the ``terminal`` flag of the core)."""
+        return self.terminal
 
-        Returns:
-            ``(B, N, D)`` observations.
-        """
-        return self.reset_copies(np.ones(self.n_copies, dtype=bool), seed)
-
-    def reset_copies(
-        self, mask: np.ndarray | Sequence[bool], seed: int | None = None
-    ) -> np.ndarray:
-        """Reset the copies where ``mask`` is true; the others keep their state.
-
-        Args:
-            mask: ``(B,)`` bool.
-            seed: when given, copy ``i`` gets a new generator seeded with ``seed + i``;
-                otherwise each copy goes on with its own generator.
-
-        Returns:
-            ``(B, N, D)`` observations (a new array: earlier results are not changed).
-        """
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != (self.n_copies,):
-            raise TagCoreError(f"mask must have shape ({self.n_copies},), got {mask.shape}")
-        idx = np.flatnonzero(mask)
+    def _restart(self, idx: np.ndarray) -> None:
+        """``reset_world``'s draws from each copy's generator; velocities zero."""
         for i in idx:
-            if seed is not None or self._rngs[i] is None:
-                self._rngs[i], _ = seeding.np_random(None if seed is None else int(seed) + int(i))
-            rng = self._rngs[i]
-            assert rng is not None
+            rng = self.rng(int(i))
             for a in range(self.n_agents):  # reset_world's order of draws
                 self.pos[i, a] = rng.uniform(-1, +1, 2)
             for m in range(self.n_landmarks):
                 self.landmarks[i, m] = rng.uniform(-0.9, +0.9, 2)
         self.vel[idx] = 0.0
-        self.steps[idx] = 0
-        self.done[idx] = False
-        self.caught[idx] = False
-        self.winner[idx] = RUNNING
-        self.obs = self.obs.copy()
-        self.obs[idx] = self._observe(self.pos[idx], self.vel[idx], self.landmarks[idx])
-        return self.obs
+
+    def _observe_copies(self, idx: np.ndarray) -> np.ndarray:
+        return self._observe(self.pos[idx], self.vel[idx], self.landmarks[idx])
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> StepResult:
@@ -253,14 +207,11 @@ class BatchedTag:
         rewards = self._rewards(pos, won, time_up, caught)
         if not all_live:
             rewards = rewards * live[:, None]
-        self.caught |= won
-        self.done |= won | time_up
+        self._end_copies(won, time_up)
         self.winner[won] = PREDATOR_WON
         self.winner[time_up] = PREY_WON
         self.obs = self._observe(pos, vel, self.landmarks)
-        terminated = np.repeat(self.caught[:, None], self.n_agents, axis=1)
-        truncated = np.repeat((self.done & ~self.caught)[:, None], self.n_agents, axis=1)
-        return StepResult(self.obs, rewards, terminated, truncated, self.winner.copy())
+        return self._result(rewards)
 
     def _action_force(self, actions: np.ndarray) -> np.ndarray:
         """``(B, N, 2)`` action forces, as ``_set_action`` makes ``agent.action.u``."""
