@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from spwrap.builtin.sb3.algos import off_policy_kwargs, rollout_kwargs
 from spwrap.builtin.sb3.learner import SB3Learner
+from spwrap.builtin.sb3.params import OnPolicyParams
 from spwrap_sb3_contrib.params import TQCParams, TRPOParams
 
 
@@ -32,18 +33,12 @@ def tqc_learner(venv: VecEnv, params: TQCParams, seed: int, steps_hint: int | No
 
 
 def trpo_learner(venv: VecEnv, params: TRPOParams, seed: int, steps_hint: int | None) -> SB3Learner:
-    """A new TRPO model on ``venv``; an unset ``n_steps`` shrinks as PPO's does."""
+    """A new TRPO model on ``venv``; an unset ``n_steps`` shrinks as PPO's does.
+
+    The fields :class:`TRPOParams` adds to the on-policy ones (``target_kl``, ``cg_*``,
+    ``line_search_*``, ``n_critic_updates``) are TRPO's arguments of the same names."""
+    own = params.model_dump(include=set(TRPOParams.model_fields) - set(OnPolicyParams.model_fields))
     model = TRPO(
-        "MlpPolicy",
-        venv,
-        target_kl=params.target_kl,
-        cg_max_steps=params.cg_max_steps,
-        cg_damping=params.cg_damping,
-        line_search_shrinking_factor=params.line_search_shrinking_factor,
-        line_search_max_iter=params.line_search_max_iter,
-        n_critic_updates=params.n_critic_updates,
-        seed=seed,
-        verbose=0,
-        **rollout_kwargs(params, venv, steps_hint),
+        "MlpPolicy", venv, seed=seed, verbose=0, **own, **rollout_kwargs(params, venv, steps_hint)
     )
     return SB3Learner(model, algo="trpo")
