@@ -1,12 +1,15 @@
-"""spwrap.env.batched.core: the copy bookkeeping a pack's batched core inherits."""
+"""spwrap.env.batched.core and .one_copy: the copy bookkeeping a pack's batched core inherits,
+and the one-copy core behind the PettingZoo API."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from spwrap.env.batched.core import RUNNING, BatchedCore, StepResult
+from spwrap.env.batched.one_copy import OneCopyEnv
 from spwrap.errors import SpwrapError
 
 
@@ -23,6 +26,9 @@ class Walk(BatchedCore):
     def __init__(self, n_copies: int) -> None:
         super().__init__(n_copies)
         self.agents, self.n_agents = ["a", "b"], 2
+        self.observation_space = spaces.Box(0.0, 10.0, (1,), np.float32)
+        self.action_space = spaces.Box(0.0, 20.0, (), np.float32)
+        self.max_cycles = 3
         self.x = np.zeros((n_copies, 2))
         self.restarted: list[int] = []
         self.obs = self._observe_copies(np.arange(n_copies))
@@ -40,7 +46,7 @@ class Walk(BatchedCore):
         self.x = np.where(live[:, None], np.maximum(self.x - actions, 0), self.x)
         self.steps = self.steps + live
         low = (self.x == 0).any(axis=1) & live
-        late = (self.steps >= 3) & live & ~low
+        late = (self.steps >= self.max_cycles) & live & ~low
         self._end_copies(low, late)
         self.winner[low], self.winner[late] = 1, 2
         self.obs = self._observe_copies(np.arange(self.n_copies))
@@ -98,3 +104,42 @@ def test_bad_arguments_raise_the_cores_own_error():
 def test_a_copy_never_reset_gets_an_unseeded_generator():
     walk = Walk(1)
     assert walk.rng(0) is walk.rng(0)
+
+
+class WalkEnv(OneCopyEnv):
+    error = WalkError
+    terminal_info = "low"
+
+    def make_core(self, **params: object) -> Walk:
+        return Walk(1)
+
+
+def test_the_one_copy_env_plays_the_core_behind_the_pettingzoo_api():
+    env = WalkEnv()
+    assert env.possible_agents == ["a", "b"] and env.agents == []
+    assert env.observation_space("a") is env.observation_space("a")
+    assert env.action_space("a") is not env.action_space("b")  # a copy per agent
+    obs, infos = env.reset(seed=3)
+    rng, _ = seeding.np_random(3)
+    start = rng.integers(0, 10, size=2)
+    assert [obs["a"][0], obs["b"][0]] == start.tolist() and infos == {"a": {}, "b": {}}
+    env.max_cycles = 7
+    assert env.core.max_cycles == 7 and env.np_random is env.core.rng(0)
+    obs, rewards, terms, truncs, infos = env.step({"a": 100.0})  # "b" acts 0
+    assert obs["a"][0] == 0.0 and obs["b"][0] == start[1]
+    assert rewards == {"a": 1.0, "b": 1.0} and terms == {"a": True, "b": True}
+    assert infos == {"a": {"winner": "low", "low": True}, "b": {"winner": "low", "low": True}}
+    assert env.agents == [] and not any(truncs.values())
+
+
+def test_the_one_copy_env_refuses_bad_calls_with_the_packs_error():
+    with pytest.raises(WalkError, match=r"^render_mode must be None or 'rgb_array', got 'human'$"):
+        WalkEnv(render_mode="human")
+    env = WalkEnv()
+    with pytest.raises(
+        WalkError, match=r"^step\(\) needs a running episode: call reset\(\) first$"
+    ):
+        env.step({})
+    env.reset(seed=0)
+    with pytest.raises(WalkError, match=r"^unknown agent 'c'; agents: \['a', 'b'\]$"):
+        env.step({"c": 1.0})

@@ -23,16 +23,19 @@ from typing import Any
 
 import gymnasium
 import numpy as np
-from pettingzoo import ParallelEnv
 
-from spwrap_arena.batched import WINNER_NAMES, ArenaError, BatchedArena
+from spwrap.env.batched.one_copy import OneCopyEnv, ParallelReset, ParallelStep
+from spwrap_arena.batched import ArenaError, BatchedArena
 from spwrap_arena.params import ArenaParams
 from spwrap_arena.physics import ARENA_SIZE
 from spwrap_arena.render import render_frame
 
 
-class ArenaEnv(ParallelEnv):
+class ArenaEnv(OneCopyEnv):
     """The evorobot-style predator-prey arena as a PettingZoo ParallelEnv.
+
+    The PettingZoo side (spaces, ``max_cycles``, ``np_random``, ``reset``, ``step``) is
+    :class:`~spwrap.env.batched.one_copy.OneCopyEnv`'s; this adds the poses and the render.
 
     Args:
         render_mode: ``None`` or ``"rgb_array"`` (a top-down ``(size, size, 3)`` uint8 image).
@@ -53,101 +56,37 @@ class ArenaEnv(ParallelEnv):
         "trajectory_bounds": [[0.0, ARENA_SIZE], [0.0, ARENA_SIZE]],
     }
 
+    error = ArenaError
+    terminal_info = "caught"
+    core: BatchedArena
+
     def __init__(
         self, render_mode: str | None = None, render_size: int = 512, **params: Any
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ArenaError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.params = ArenaParams(**params)
-        self.core = BatchedArena(1, **self.params.model_dump())
-        self.render_mode = render_mode
+        super().__init__(render_mode, **params)
         self.render_size = int(render_size)
-        self.possible_agents = list(self.core.agents)
         self.agents = list(self.possible_agents)
-        self.observation_spaces = {a: self._obs_box() for a in self.possible_agents}
-        self.action_spaces = {a: self._action_box() for a in self.possible_agents}
-        self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._poses: list[np.ndarray] = []
-        self._started = False
 
-    def _obs_box(self) -> gymnasium.spaces.Box:
-        space = self.core.observation_space
-        return gymnasium.spaces.Box(space.low, space.high, space.shape, space.dtype)
-
-    def _action_box(self) -> gymnasium.spaces.Box:
-        space = self.core.action_space
-        return gymnasium.spaces.Box(space.low, space.high, space.shape, space.dtype)
-
-    # -------------------------------------------------------------- spaces
-    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The ``Box(0, 1, (24,), float32)`` of ``agent`` (the same object every call)."""
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The ``Box(-1, 1, (2,), float32)`` of ``agent`` (the same object every call)."""
-        return self.action_spaces[agent]
-
-    @property
-    def max_cycles(self) -> int:
-        """Episode length limit in steps (settable, as ``parallel_api_test`` does)."""
-        return self.core.max_cycles
-
-    @max_cycles.setter
-    def max_cycles(self, value: int) -> None:
-        self.core.max_cycles = int(value)
-
-    @property
-    def np_random(self) -> np.random.Generator:
-        """The generator the starts are drawn from (seeded by ``reset(seed=...)``)."""
-        return self.core.rng(0)
+    def make_core(self, **params: Any) -> BatchedArena:
+        """A one-copy :class:`BatchedArena`; keeps the validated :attr:`params`."""
+        self.params = ArenaParams(**params)
+        return BatchedArena(1, **self.params.model_dump())
 
     # ---------------------------------------------------------------- loop
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    ) -> ParallelReset:
         """Start an episode; ``seed`` seeds :attr:`np_random` (used by ``randomize=True``)."""
-        obs = self.core.reset(seed)
-        self.agents = list(self.possible_agents)
+        out = super().reset(seed, options)
         self._poses = [self.core.pose[0]]
-        self._started = True
-        return self._split(obs[0]), {a: {} for a in self.agents}
+        return out
 
-    def step(
-        self, actions: Mapping[str, Any]
-    ) -> tuple[
-        dict[str, np.ndarray],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: Mapping[str, Any]) -> ParallelStep:
         """Move every robot by its wheel command; a missing agent's wheels stay still."""
-        if not self._started or not self.agents:
-            raise ArenaError("step() needs a running episode: call reset() first")
-        wheels = np.zeros((1, self.core.n_agents, 2))
-        for agent, action in actions.items():
-            if agent not in self._index:
-                raise ArenaError(f"unknown agent {agent!r}; agents: {self.possible_agents}")
-            wheels[0, self._index[agent]] = action
-        obs, rewards, terminated, truncated, winner = self.core.step(wheels)
+        out = super().step(actions)
         self._poses.append(self.core.pose[0])
-        agents = self.agents
-        name = WINNER_NAMES[int(winner[0])]
-        if name is None:
-            infos: dict[str, dict[str, Any]] = {a: {} for a in agents}
-        else:
-            infos = {a: {"winner": name, "caught": bool(self.core.caught[0])} for a in agents}
-            self.agents = []
-        return (
-            self._split(obs[0]),
-            {a: float(rewards[0, i]) for i, a in enumerate(agents)},
-            {a: bool(terminated[0, i]) for i, a in enumerate(agents)},
-            {a: bool(truncated[0, i]) for i, a in enumerate(agents)},
-            infos,
-        )
-
-    def _split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return {a: obs[i].copy() for i, a in enumerate(self.possible_agents)}
+        return out
 
     # -------------------------------------------------------------- extras
     @property

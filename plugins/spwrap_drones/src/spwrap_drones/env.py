@@ -59,6 +59,7 @@ import pybullet as p
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from spwrap.env.batched.one_copy import ParallelReset, ParallelStep
 from spwrap.env.rewards import TERMINAL, thesis_rewards
 from spwrap.errors import ConfigError
 from spwrap_drones.arena import Arena
@@ -239,7 +240,7 @@ class DronesParallelEnv(ParallelEnv):
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    ) -> ParallelReset:
         """Put every drone at its start, level and at rest.
 
         Args:
@@ -264,15 +265,7 @@ class DronesParallelEnv(ParallelEnv):
         obs = self._read_state()
         return dict(zip(self.agents, obs)), {a: {} for a in self.agents}
 
-    def step(
-        self, actions: dict[str, np.ndarray]
-    ) -> tuple[
-        dict[str, np.ndarray],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: dict[str, np.ndarray]) -> ParallelStep:
         """Apply one action per agent for one control step (``substeps`` physics steps).
 
         A live agent missing from ``actions`` gets the zero action (hover in ``vel`` mode).

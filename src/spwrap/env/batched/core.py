@@ -46,6 +46,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import ClassVar, NamedTuple
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 
@@ -98,8 +99,13 @@ class BatchedCore:
     #: team name (or ``None``) of each winner code (the batched-env protocol)
     winner_names: ClassVar[tuple[str | None, ...]] = (None,)
 
+    #: What the subclass sets: agent ids of one copy (``N``), the spaces of one agent, the
+    #: episode length limit and the first observations.
     agents: list[str]
     n_agents: int
+    observation_space: gym.Space
+    action_space: gym.Space
+    max_cycles: int
     obs: np.ndarray
 
     def __init__(self, n_copies: int) -> None:
@@ -168,6 +174,10 @@ class BatchedCore:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every copy that has not finished by one step (the subclass's physics)."""
+        raise NotImplementedError
+
     def _end_copies(self, terminal: np.ndarray, time_up: np.ndarray) -> None:
         """Mark the copies that end at this step: ``terminal`` by the env's rule, ``time_up``
         by the time limit (both ``(B,)`` bool, false for copies already done). The subclass
