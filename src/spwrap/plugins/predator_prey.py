@@ -23,8 +23,8 @@ Example:
     ...     def bot(self, params, mode):
     ...         return BotFactory(ToyBot, mode, **bot_knobs(params))
     >>> pack = ToyPack()
-    >>> bots = pack.scripted_opponents(pack.params())
-    >>> bots["evasion"]("prey", None, None, 0).noise, pack.scripted_roles(pack.params())
+    >>> evasion = pack.scripted_opponents(pack.params())["evasion"]
+    >>> evasion("prey", None, None, 0).noise, pack.scripted_roles(pack.params())
     (0.2, {'pursuit': 'predator', 'evasion': 'prey'})
 """
 
