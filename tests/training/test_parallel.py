@@ -84,7 +84,10 @@ def ray_cluster():
     ray.shutdown()
 
 
-@pytest.mark.parametrize("executor", ["local", pytest.param("ray", marks=pytest.mark.slow)])
+# Both executors in the slow suite (CI runs it): each is a pool of processes that start
+# torch, about 20 s of the default suite's 3 minutes.
+@pytest.mark.slow
+@pytest.mark.parametrize("executor", ["local", "ray"])
 def test_parallel_populations_equal_the_sequential_run(reference, tmp_path, executor, request):
     if executor == "ray":
         request.getfixturevalue("ray_cluster")
@@ -132,7 +135,10 @@ def _cache(run_dir):
     return rows(run_dir, FACTS["matches"])
 
 
-@pytest.mark.parametrize("executor", ["local", pytest.param("ray", marks=pytest.mark.slow)])
+# Both executors in the slow suite (CI runs it): each is a pool of processes that start
+# torch, about 20 s of the default suite's 3 minutes.
+@pytest.mark.slow
+@pytest.mark.parametrize("executor", ["local", "ray"])
 def test_a_tournament_on_workers_fills_the_cache_identically(
     reference, tmp_path, executor, request
 ):
