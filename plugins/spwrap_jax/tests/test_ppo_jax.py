@@ -322,7 +322,12 @@ MIXED = [
 ]
 
 
-@pytest.mark.parametrize("continuous", [False, True], ids=["discrete", "box"])
+# Box actions in the slow suite (CI runs it): the default suite keeps the discrete case.
+@pytest.mark.parametrize(
+    "continuous",
+    [False, pytest.param(True, marks=pytest.mark.slow)],
+    ids=["discrete", "box"],
+)
 def test_mixed_toy_run_resumes_bit_for_bit_and_evaluates(tmp_path, continuous):
     base = ["env=toy", f"env.continuous={str(continuous).lower()}", "steps_per_round=64", "seed=2"]
     base += MIXED
