@@ -335,3 +335,16 @@ def test_versions_sets_each_sweeps_every_from_its_rounds(sweep, tmp_path, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --every 1 and --versions 4: give one")
     assert not (tmp_path / "o" / "results.md").exists()
+
+
+def test_the_crosstest_takes_the_runs_evaluated_before_it(sweep, page):
+    """A run that finishes while the page is made (its sweep still training) is not in the
+    crosstest without its gauntlet and tournament: the crosstest takes the evaluated runs."""
+    from spwrap.evaluation.grouped import grouped_crosstest
+    from spwrap.sweep.spec import load_sweep
+
+    s = load_sweep(sweep)
+    two = [r for r in s.runs if r.name.endswith("seed-0")]
+    res = grouped_crosstest(s, ["episodes=2"], finished=(two, ["left out: later"]))
+    assert sorted(res.run_group) == sorted(r.name for r in two)
+    assert res.notes == ["left out: later"]

@@ -324,6 +324,7 @@ def grouped_crosstest(
     options: Sequence[str] | Mapping[str, Any] = (),
     registry: Any = None,
     progress: Progress | None = None,
+    finished: tuple[list[SweepRun], list[str]] | None = None,
 ) -> GroupedCrosstest:
     """Crosstest every finished run of a sweep and group the gains by the swept keys other
     than ``seed``; saved to ``SWEEP/crosstest.json``.
@@ -334,13 +335,17 @@ def grouped_crosstest(
             metric=win n_envs=64``.
         registry: plugins (the process-wide registry by default).
         progress: called with (episodes done, episodes to play).
+        finished: the runs to crosstest and the notes of those left out, as
+            :func:`finished_runs` gave them (default: read now); a caller that evaluated
+            each run first passes its own, so a run that finishes meanwhile (the sweep
+            still training) is not in the crosstest without its other evaluations.
 
     Returns:
         The :class:`GroupedCrosstest`; ``notes`` has one line per run left out.
     """
     sweep = _as_sweep(sweep)
     opts = parse_options(options, CrosstestOptions, "crosstest")
-    runs, notes = finished_runs(sweep)
+    runs, notes = finished if finished is not None else finished_runs(sweep)
     with reading_runs([r.dir for r in runs]), open_runs(runs, registry, opts.env) as opened:
         res = run_grouped_crosstest(sweep, runs, opened, opts, notes, progress)
         save_grouped(res)

@@ -201,7 +201,7 @@ def evaluate_sweep(
             f"tournament {t.played} played, {t.cached} from the cache"
         )
     with _notices(identical["crosstest"], sweep.dir.name), _workers(copts):
-        grouped = grouped_crosstest(sweep, copts, registry)
+        grouped = grouped_crosstest(sweep, copts, registry, finished=(members, notes))
     cr = grouped.crosstest
     played += cr.played
     say(f"grouped crosstest: {cr.played} episodes played, {cr.cached} from the cache")
