@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from spwrap.evaluation.results.answer import answer_lines, env_name, game_names
@@ -29,6 +28,7 @@ from spwrap.evaluation.results.figures import (
     teams_references,
 )
 from spwrap.evaluation.results.stall import Hypothesis
+from spwrap.evaluation.results.summary import gauntlet_levels
 from spwrap.evaluation.stats import MeanCI, mean_ci
 from spwrap.storage.archive import atomic_write
 
@@ -91,27 +91,18 @@ def _gauntlet_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
     header = ["group", "team", "reference", "first", "peak", "last", "last 95% CI"]
     rows = []
     for label, runs in ev.group_runs().items():
-        for team, refs in teams_references(ev):
-            for ref in refs:
-                first, peak, last = [], [], []
-                for name in runs:
-                    d = ev.gauntlets[name].as_dict()["teams"][team]["references"][ref]
-                    w = d["win_rate"]
-                    first.append(w[0])
-                    peak.append(max(w))
-                    last.append(w[-1])
-                s = mean_ci(last)
-                rows.append(
-                    [
-                        label,
-                        team,
-                        ref,
-                        fmt(float(np.mean(first))),
-                        fmt(float(np.mean(peak))),
-                        fmt(s.mean),
-                        fmt_ci(s, RATE),
-                    ]
-                )
+        for lv in gauntlet_levels([ev.gauntlets[name].as_dict() for name in runs]):
+            rows.append(
+                [
+                    label,
+                    lv.team,
+                    lv.reference,
+                    fmt(lv.first),
+                    fmt(lv.peak),
+                    fmt(lv.last.mean),
+                    fmt_ci(lv.last, RATE),
+                ]
+            )
     return header, rows
 
 
