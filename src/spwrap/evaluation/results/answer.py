@@ -15,9 +15,12 @@ from collections.abc import Sequence
 from spwrap.evaluation.results.evaluate import SweepEvaluation
 from spwrap.evaluation.results.stall import Hypothesis
 from spwrap.evaluation.results.summary import (
+    RATE,
     Level,
     above,
     cost,
+    fmt,
+    fmt_ci,
     gauntlet_levels,
     progress_scores,
     separations,
@@ -41,23 +44,13 @@ def game_names(evs: Sequence[SweepEvaluation]) -> list[str]:
     return names if len(set(names)) == len(names) else [ev.sweep.dir.name for ev in evs]
 
 
-def _num(x: float) -> str:
-    return f"{x:.3f}"
-
-
 def _ci(s: MeanCI) -> str:
-    iv = s.interval
-    if iv is None:
-        return f"{_num(s.mean)} (one seed)"
-    return f"{_num(s.mean)} [{_num(iv[0])}, {_num(iv[1])}]"
+    return f"{fmt(s.mean)} {fmt_ci(s)}"
 
 
 def _rate(s: MeanCI) -> str:
     """A win rate's mean and interval, clipped to [0, 1]."""
-    iv = s.interval
-    if iv is None:
-        return f"{_num(s.mean)} (one seed)"
-    return f"{_num(s.mean)} [{_num(max(iv[0], 0.0))}, {_num(min(iv[1], 1.0))}]"
+    return f"{fmt(s.mean)} {fmt_ci(s, RATE)}"
 
 
 def _groups(n: int) -> str:
@@ -102,7 +95,7 @@ def _progress_sentence(ev: SweepEvaluation) -> str | None:
     lo, hi = min(means), max(means)
     return (
         f"the progress score of the master tournament (0.5 no order, 1 every later version "
-        f"wins) is from {_num(lo[0])} ({lo[1]}) to {_num(hi[0])} ({hi[1]})"
+        f"wins) is from {fmt(lo[0])} ({lo[1]}) to {fmt(hi[0])} ({hi[1]})"
     )
 
 
@@ -126,8 +119,8 @@ def _gauntlet_sentence(ev: SweepEvaluation) -> str | None:
         lo, hi = min(vals, key=lambda v: v[0]), max(vals, key=lambda v: v[0])
         peak = max(v[2].peak for v in vals)
         parts.append(
-            f"{team} against {ref} from {_num(lo[0])} ({lo[1]}) to {_rate(hi[2].last)} "
-            f"({hi[1]}), best peak {_num(peak)}"
+            f"{team} against {ref} from {fmt(lo[0])} ({lo[1]}) to {_rate(hi[2].last)} "
+            f"({hi[1]}), best peak {fmt(peak)}"
         )
     return "the last versions' win rate against the scripted bots: " + "; ".join(parts)
 

@@ -28,8 +28,8 @@ from spwrap.evaluation.results.figures import (
     teams_references,
 )
 from spwrap.evaluation.results.stall import Hypothesis
-from spwrap.evaluation.results.summary import gauntlet_levels
-from spwrap.evaluation.stats import MeanCI, mean_ci
+from spwrap.evaluation.results.summary import RATE, fmt, fmt_ci, gauntlet_levels
+from spwrap.evaluation.stats import mean_ci
 from spwrap.storage.archive import atomic_write
 
 __all__ = ["ResultsPage", "fmt", "fmt_ci", "write_results"]
@@ -39,30 +39,6 @@ __all__ = ["ResultsPage", "fmt", "fmt_ci", "write_results"]
 class ResultsPage:
     markdown: Path
     figures: list[Path] = field(default_factory=list)
-
-
-def fmt(x: float | None) -> str:
-    """``0.125`` (3 decimals), ``-`` for a missing value."""
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    return f"{x:.3f}"
-
-
-def fmt_ci(s: MeanCI, bounds: tuple[float, float] | None = None) -> str:
-    """``[0.100, 0.300]``; ``undefined (n=1)`` for a single run. With ``bounds`` (the range
-    of a rate, ``(0, 1)``) the interval is clipped to it: a Student-t interval over three
-    seeds can reach past what the value can be."""
-    iv = s.interval
-    if iv is None:
-        return "undefined (n=1)"
-    lo, hi = iv
-    if bounds is not None:
-        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
-    return f"[{lo:.3f}, {hi:.3f}]"
-
-
-#: The range of a win rate and of a progress score.
-RATE = (0.0, 1.0)
 
 
 def _cell(text: Any) -> str:

@@ -23,9 +23,12 @@ import numpy as np
 from spwrap.evaluation.stats import MeanCI, mean_ci
 
 __all__ = [
+    "RATE",
     "Level",
     "above",
     "cost",
+    "fmt",
+    "fmt_ci",
     "gauntlet_levels",
     "progress_scores",
     "separations",
@@ -50,6 +53,30 @@ class Level:
     def scripted(self) -> bool:
         """A scripted bot of the pack (not the uniformly random policy)."""
         return self.reference != RANDOM
+
+
+def fmt(x: float | None) -> str:
+    """``0.125`` (3 decimals), ``-`` for a missing value."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return f"{x:.3f}"
+
+
+def fmt_ci(s: MeanCI, bounds: tuple[float, float] | None = None) -> str:
+    """``[0.100, 0.300]``; ``undefined (n=1)`` for a single run. With ``bounds`` (the range
+    of a rate, ``(0, 1)``) the interval is clipped to it: a Student-t interval over three
+    seeds can reach past what the value can be."""
+    iv = s.interval
+    if iv is None:
+        return "undefined (n=1)"
+    lo, hi = iv
+    if bounds is not None:
+        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
+    return f"[{lo:.3f}, {hi:.3f}]"
+
+
+#: The range of a win rate and of a progress score.
+RATE = (0.0, 1.0)
 
 
 def gauntlet_levels(gauntlets: Sequence[Mapping[str, Any]]) -> list[Level]:
