@@ -32,15 +32,8 @@ def archive(tmp_path):
 
 
 def _add(archive, team="prey", seed=0):
-    return archive.add(
-        team,
-        0,
-        0,
-        100,
-        _weights(seed),
-        make_arch(OBS, ACT, "categorical", 1, "tanh"),
-        {"win_rate": 0.5},
-    )
+    arch = make_arch(OBS, ACT, "categorical", 1, "tanh")
+    return archive.register(archive.write(team, 0, 0, 100, _weights(seed), arch, {"win_rate": 0.5}))
 
 
 def test_add_writes_safetensors_and_row(archive, tmp_path):

@@ -179,7 +179,7 @@ def crafted(arch_edit=None, tensor_edit=None):
                 arch_edit(arch)
             if tensor_edit:
                 tensor_edit(tensors)
-            arc.add("predator", 0, last.round + 1, last.timesteps, tensors, arch)
+            arc.register(arc.write("predator", 0, last.round + 1, last.timesteps, tensors, arch))
         finally:
             store.close()
 

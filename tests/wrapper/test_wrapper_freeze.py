@@ -79,7 +79,7 @@ def test_a_frozen_version_acts_as_the_model(tmp_path, algo, env_id, kwargs, dist
     assert arch["dist"] == dist and arch["algo"] == algo.__name__.lower()
     store = RunStore(tmp_path / "run.db")
     archive = Archive(tmp_path, store)
-    info = archive.add("team", 0, 0, 0, tensors, arch)
+    info = archive.register(archive.write("team", 0, 0, 0, tensors, arch))
     policy = Archive(tmp_path, store).policy(info.id)  # read back, hash-checked
     obs = obs_batch(model.observation_space)
     want, _ = model.predict(obs, deterministic=True)

@@ -119,45 +119,26 @@ class Archive:
                     return v
         raise ArchiveError(f"no version {vid!r} in the archive of {self.root}")
 
-    def add(
-        self,
-        team: str,
-        population: int,
-        round: int,
-        timesteps: int,
-        tensors: Mapping[str, np.ndarray],
-        arch: Mapping[str, Any],
-        metrics: Mapping[str, Any] | None = None,
-    ) -> VersionInfo:
-        """Store a new immutable version and return its metadata."""
-        info = self.write(
-            team,
-            population,
-            len(self.versions(team, population)),
-            round,
-            timesteps,
-            tensors,
-            arch,
-            metrics,
-        )
-        self.register(info)
-        return info
-
     def write(
         self,
         team: str,
         population: int,
-        idx: int,
         round: int,
         timesteps: int,
         tensors: Mapping[str, np.ndarray],
         arch: Mapping[str, Any],
         metrics: Mapping[str, Any] | None = None,
+        *,
+        idx: int | None = None,
     ) -> VersionInfo:
-        """Write the file of version ``idx`` of ``(team, population)`` and return its
-        metadata, without a row: a worker writes files, the run's one writer
-        :meth:`register`s them. The file depends only on the tensors, the architecture and
-        the id, so the same training writes the same bytes in any process."""
+        """Write the file of a new version of ``(team, population)`` and return its metadata,
+        without a row: ``archive.register(archive.write(...))`` stores a version. A worker
+        writes files with explicit ``idx`` (default: the next one of the archive's index);
+        the run's one writer :meth:`register`s them. The file depends only on the tensors,
+        the architecture and the id, so the same training writes the same bytes in any
+        process."""
+        if idx is None:
+            idx = len(self.versions(team, population))
         vid = version_id(team, population, idx)
         rel = Path("archive") / team / f"{vid}.safetensors"
         # Weights as float32 (what inference uses); a version's normalisation statistics
@@ -184,11 +165,13 @@ class Archive:
             metrics=dict(metrics or {}),
         )
 
-    def register(self, info: VersionInfo) -> None:
-        """Give a written version its row (in a transaction of its own) and index it."""
+    def register(self, info: VersionInfo) -> VersionInfo:
+        """Give a written version its row (in a transaction of its own), index it and
+        return it."""
         with self.store.transaction() as conn:
             self.store.insert_version(info, conn)
         self._index.setdefault(info.team, []).append(info)
+        return info
 
     def load(self, vid: str) -> tuple[dict[str, np.ndarray], dict[str, str]]:
         """Tensors and metadata of a version, after checking its hash."""

@@ -80,8 +80,9 @@ class Ledger:
         versions = []
         for seat in seats:
             tensors, arch = seat.learner.export()
-            v = self.archive.add(
-                seat.team, seat.population, -1, 0, tensors, arch, {"elo": self.elo.initial}
+            elo = {"elo": self.elo.initial}
+            v = self.archive.register(
+                self.archive.write(seat.team, seat.population, -1, 0, tensors, arch, elo)
             )
             self.elo.add_version(seat.name, v.id)
             versions.append(v.id)

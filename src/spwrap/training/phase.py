@@ -275,9 +275,8 @@ def _train(
                 raise
             raise err from exc
         tensors, arch = seat.learner.export()
-        info = archive.write(
-            team, pop, first_idx + j, rnd, seat.learner.num_timesteps, tensors, arch
-        )
+        steps = seat.learner.num_timesteps
+        info = archive.write(team, pop, rnd, steps, tensors, arch, idx=first_idx + j)
         versions.append((info, before, len(cb.outcomes)))
     checkpoint, hashes = parts.checkpoint(seat, seq)
     return PhaseResult(

@@ -438,7 +438,9 @@ class SelfPlayWrapper:
             "elo": self.online_elo.rating(learner),  # the version starts from it
             "model": model_record(model),
         }
-        info = self.archive.add(team, 0, round, trained, tensors, arch, metrics)
+        info = self.archive.register(
+            self.archive.write(team, 0, round, trained, tensors, arch, metrics)
+        )
         self.online_elo.add_version(learner, info.id)
         self.store.set_meta(ELO_KEY, self.online_elo.state_dict())
         if round >= 0:

@@ -80,7 +80,7 @@ def test_the_archived_version_keeps_its_statistics(tmp_path):
     learner.learn(64)
     tensors, arch = learner.export()
     archive = Archive(tmp_path, RunStore(tmp_path / "run.db"))
-    info = archive.add("prey", 0, 0, 64, tensors, arch)
+    info = archive.register(archive.write("prey", 0, 0, 64, tensors, arch))
     stored = safetensors.numpy.load_file(str(tmp_path / info.path))
     assert stored["obs_rms.mean"].dtype == np.float64
     assert all(v.dtype == np.float32 for k, v in stored.items() if not k.startswith("obs_rms."))

@@ -28,7 +28,7 @@ from spwrap.evaluation.results.figures import (
     teams_references,
 )
 from spwrap.evaluation.results.stall import Hypothesis
-from spwrap.evaluation.results.summary import RATE, fmt, fmt_ci, gauntlet_levels
+from spwrap.evaluation.results.summary import RATE, Level, fmt, fmt_ci, gauntlet_levels
 from spwrap.evaluation.stats import mean_ci
 from spwrap.storage.archive import atomic_write
 
@@ -63,22 +63,24 @@ def _opts_text(opts: Mapping[str, Any], keys: Sequence[str]) -> str:
     return ", ".join(shown)
 
 
+def _level_cells(lv: Level) -> list[str]:
+    """A team's levels against one reference, as the gauntlet and stall tables show them."""
+    return [
+        lv.team,
+        lv.reference,
+        fmt(lv.first),
+        fmt(lv.peak),
+        fmt(lv.last.mean),
+        fmt_ci(lv.last, RATE),
+    ]
+
+
 def _gauntlet_rows(ev: SweepEvaluation) -> tuple[list[str], list[list[str]]]:
     header = ["group", "team", "reference", "first", "peak", "last", "last 95% CI"]
     rows = []
     for label, runs in ev.group_runs().items():
         for lv in gauntlet_levels([ev.gauntlets[name].as_dict() for name in runs]):
-            rows.append(
-                [
-                    label,
-                    lv.team,
-                    lv.reference,
-                    fmt(lv.first),
-                    fmt(lv.peak),
-                    fmt(lv.last.mean),
-                    fmt_ci(lv.last, RATE),
-                ]
-            )
+            rows.append([label, *_level_cells(lv)])
     return header, rows
 
 
@@ -199,19 +201,7 @@ def _stall_rows(hyps: Sequence[Hypothesis]) -> tuple[list[str], list[list[str]]]
         for lv in h.levels:
             if not lv.scripted:
                 continue
-            rows.append(
-                [
-                    h.label,
-                    h.kind,
-                    f"{len(h.runs)} ({h.source})",
-                    lv.team,
-                    lv.reference,
-                    fmt(lv.first),
-                    fmt(lv.peak),
-                    fmt(lv.last.mean),
-                    fmt_ci(lv.last, RATE),
-                ]
-            )
+            rows.append([h.label, h.kind, f"{len(h.runs)} ({h.source})", *_level_cells(lv)])
     return header, rows
 
 
