@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-import sqlite3
 import warnings
 from itertools import product
 from pathlib import Path
@@ -25,6 +24,7 @@ from spwrap.evaluation.engine.match_types import MatchSpec
 from spwrap.evaluation.engine.runner import MatchRunner
 from spwrap.evaluation.options import TournamentOptions, parse_options
 from spwrap.evaluation.scoring import IdenticalEpisodes
+from spwrap.storage.store import RunStore
 from spwrap_arena.batched import BatchedArena
 from spwrap_arena.plugin import ArenaPack
 
@@ -96,11 +96,11 @@ def test_stochastic_episodes_do_not_depend_on_what_shares_their_batch(base_run):
 
 
 def stored(run_dir: Path) -> list[tuple[str, str]]:
-    conn = sqlite3.connect(run_dir / "run.db")
+    store = RunStore.reader(run_dir / "run.db")
     try:
-        return list(conn.execute("SELECT key, env FROM matches"))
+        return [(m.key, m.env) for m in store.matches()]
     finally:
-        conn.close()
+        store.close()
 
 
 def test_the_paths_are_cached_apart_and_per_copy_keys_are_unchanged(arena_run):
@@ -218,12 +218,11 @@ def test_on_workers_the_same_rows_as_in_process(arena_run, tmp_path):
     assert there.played == here.played > 0
 
     def rows(run_dir: Path) -> list[str]:
-        conn = sqlite3.connect(run_dir / "run.db")
+        store = RunStore.reader(run_dir / "run.db")
         try:
-            found = conn.execute("SELECT key, env, results FROM matches").fetchall()
+            return sorted(json.dumps((m.key, m.env, m.results)) for m in store.matches())
         finally:
-            conn.close()
-        return sorted(json.dumps(r) for r in found)
+            store.close()
 
     assert rows(other) == rows(arena_run)
 

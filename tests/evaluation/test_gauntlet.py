@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import sqlite3
 import warnings
 from pathlib import Path
 
@@ -18,6 +17,7 @@ from spwrap.evaluation import commands
 from spwrap.evaluation.engine.evalrun import EvalRun
 from spwrap.evaluation.engine.references import RandomPolicy
 from spwrap.evaluation.scoring import IdenticalEpisodes
+from spwrap.storage.store import RunStore
 
 runner = CliRunner()
 
@@ -43,11 +43,11 @@ def gauntlet(run_dir: Path, *options: str):
 
 
 def stored_players(run_dir: Path) -> list[dict]:
-    conn = sqlite3.connect(run_dir / "run.db")
+    store = RunStore.reader(run_dir / "run.db")
     try:
-        return [json.loads(r[0]) for r in conn.execute("SELECT players FROM matches")]
+        return [m.players for m in store.matches()]
     finally:
-        conn.close()
+        store.close()
 
 
 def test_matches_are_cached_and_reused(toy_run):

@@ -27,7 +27,7 @@ from spwrap.errors import ArchiveError, ConfigError, RunStateError
 from spwrap.evaluation.engine import EvalRun, stored_results
 from spwrap.policies.frozen import ARCH_KEY, FrozenPolicy
 from spwrap.storage.archive import Archive
-from spwrap.storage.store import SCHEMA_VERSION, TABLES, RunStore
+from spwrap.storage.store import CACHE_TABLES, SCHEMA_VERSION, TABLES, RunStore
 
 runner = CliRunner()
 
@@ -539,7 +539,7 @@ def test_evaluation_writes_only_the_cache_evaluation_and_figures(run_copy):
             return {
                 t: conn.execute(f"SELECT * FROM {t} ORDER BY 1").fetchall()
                 for t in TABLES
-                if t != "matches"
+                if t not in CACHE_TABLES
             }
         finally:
             conn.close()

@@ -17,6 +17,7 @@ from spwrap import api
 from spwrap.config.schema import load_config
 from spwrap.config.schema import run_identity as config_identity
 from spwrap.errors import ConfigError, EnvError
+from spwrap.storage.store import RunStore
 
 # The competitive sampler reads committed data through its online tournament (the matches
 # cache), pfsp through the learner's win statistics: both must see the same in both modes.
@@ -37,13 +38,22 @@ FACTS = {
     "returns, timesteps FROM episodes ORDER BY id",
     "picks": "SELECT round, team, population, learner_version, opponent_team, opponent_version "
     "FROM picks ORDER BY id",
-    "matches": "SELECT key, env, seed, deterministic, episodes, results FROM matches ORDER BY key",
 }
+
+
+def match_facts(run_dir) -> list[tuple]:
+    """The match cache as its rows mean it (part ids depend on the order of the inserts)."""
+    store = RunStore.reader(run_dir / "run.db")
+    try:
+        return sorted((m.key, m.env, m.seed, m.deterministic, m.results) for m in store.matches())
+    finally:
+        store.close()
 
 
 def facts(run_dir) -> dict[str, list]:
     """Everything a run is, less wall-clock times and where it lies."""
     out = {k: rows(run_dir, q) for k, q in FACTS.items()}
+    out["matches"] = match_facts(run_dir)
     phases = []
     for seq, rnd, team, pop, state in rows(
         run_dir, "SELECT seq, round, team, population, state FROM phases ORDER BY seq"
@@ -132,7 +142,7 @@ def test_executor_keys_are_resumable_and_not_part_of_the_run(reference, tmp_path
 
 
 def _cache(run_dir):
-    return rows(run_dir, FACTS["matches"])
+    return match_facts(run_dir)
 
 
 # Both executors in the slow suite (CI runs it): each is a pool of processes that start

@@ -9,15 +9,17 @@ Tables:
     meta: key/value facts of the run.
     matches: one row per evaluation match (frozen versions of every team, env, seed) with the
         outcome of each episode played; the evaluation cache (:mod:`spwrap.evaluation`).
+    match_parts: the texts that many matches share (an env's fingerprint, a player's
+        identity), each stored once; a ``matches`` row names them by id.
 
 Rows are written in transactions after the files they point to are safely on disk, so a
 killed run never has a row for a half-written file.
 
 A store opens in one of two modes. ``"write"`` (the trainer) creates the schema in a new
 database and records its version in ``meta``. ``"read"`` (tournament, report, play,
-crosstest) never creates a database or a table other than ``matches``, checks that the file
-is a spwrap run database of a version it knows, and may write only the ``matches`` table (an
-SQLite authorizer refuses every other write). Both wait up to ``busy_timeout`` seconds for
+crosstest) never creates a database or a table other than the cache's (``matches``,
+``match_parts``), checks that the file is a spwrap run database of a version it knows, and may
+write only the cache's tables (an SQLite authorizer refuses every other write). Both wait up to ``busy_timeout`` seconds for
 another process's write instead of failing with "database is locked".
 """
 
@@ -26,7 +28,7 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
-from collections.abc import Collection, Iterable, Iterator, Sequence
+from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -59,13 +61,17 @@ CREATE TABLE IF NOT EXISTS matches(
     key TEXT PRIMARY KEY, players TEXT NOT NULL, env TEXT NOT NULL, seed INTEGER NOT NULL,
     deterministic INTEGER NOT NULL, episodes INTEGER NOT NULL, results TEXT NOT NULL,
     created_at TEXT NOT NULL, updated_at TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS match_parts(id INTEGER PRIMARY KEY, text TEXT NOT NULL UNIQUE);
 """
 
 #: Version of the schema above, kept in ``meta`` as ``schema_version``. Databases written
-#: before it was recorded have the same tables and count as version 1.
-SCHEMA_VERSION = 1
-#: The evaluation cache: the one table a reader may create (when missing) and write.
-CACHE_TABLE = "matches"
+#: before it was recorded have the same tables and count as version 1. Version 2 stores a
+#: match's env and players once in ``match_parts`` and its episodes column-wise (a third of
+#: the bytes of a row); rows of version 1 (whole texts, a dict per episode) are read as they
+#: are, and a version 1 database gets ``match_parts`` when a match is next stored in it.
+SCHEMA_VERSION = 2
+#: The evaluation cache: the tables a reader may create (when missing) and write.
+CACHE_TABLES = ("matches", "match_parts")
 
 
 def _schema_columns() -> dict[str, list[str]]:
@@ -146,7 +152,7 @@ def _reader_authorizer(
 ) -> int:
     if action in _READER_ALLOWED:
         return sqlite3.SQLITE_OK
-    if action in _READER_WRITES and arg1 == CACHE_TABLE:
+    if action in _READER_WRITES and arg1 in CACHE_TABLES:
         return sqlite3.SQLITE_OK
     if action == sqlite3.SQLITE_PRAGMA and (arg2 is None or arg1 in _READER_PRAGMAS):
         return sqlite3.SQLITE_OK
@@ -323,7 +329,7 @@ class RunStore:
                         conn.execute(stmt)
                 self.set_meta("schema_version", SCHEMA_VERSION, conn)
             return
-        missing = sorted(set(TABLES) - tables - {CACHE_TABLE})
+        missing = sorted(set(TABLES) - tables - set(CACHE_TABLES))
         if missing:
             raise self._not_ours(f"it lacks the tables {', '.join(missing)}")
         foreign = sorted(
@@ -353,11 +359,12 @@ class RunStore:
                 f"{self.path} has schema version {version}, newer than this "
                 f"spwrap's {SCHEMA_VERSION}: upgrade spwrap to read it"
             )
-        if CACHE_TABLE not in tables and not self.read_only:
-            # A run from before the evaluation cache: the cache table is the one a reader
-            # may add, since it is the one it may write.
-            stmt = next(s for s in SCHEMA.split(";") if f" {CACHE_TABLE}(" in s)
-            self.conn.execute(stmt)
+        for name in CACHE_TABLES:
+            if name not in tables and not self.read_only:
+                # A run from before the evaluation cache (or its version 2): the cache's
+                # tables are the ones a reader may add, since they are the ones it may write.
+                stmt = next(s for s in SCHEMA.split(";") if f" {name}(" in s)
+                self.conn.execute(stmt)
         if self.mode == "write" and row is None:
             self.set_meta("schema_version", SCHEMA_VERSION)
 
@@ -366,7 +373,7 @@ class RunStore:
         factory's type checks, and every version's ranges: a writer calls it before it
         changes anything, so an edited run.db is refused whole, not half-way."""
         for table in TABLES:
-            if table != CACHE_TABLE:
+            if table not in CACHE_TABLES:
                 for _ in self.conn.execute(f"SELECT * FROM {table}"):  # our own table names
                     pass
         self.versions()
@@ -548,9 +555,24 @@ class RunStore:
         row = self.conn.execute("SELECT results FROM matches WHERE key = ?", (key,)).fetchone()
         return None if row is None else _results(row["results"], key)
 
+    def _part(self, conn: sqlite3.Connection, text: str) -> int:
+        """The id of ``text`` in ``match_parts``, added if new."""
+        conn.execute("INSERT OR IGNORE INTO match_parts(text) VALUES (?)", (text,))
+        row = conn.execute("SELECT id FROM match_parts WHERE text = ?", (text,)).fetchone()
+        return int(row["id"])
+
+    def _parts(self) -> dict[int, str]:
+        """Every text of ``match_parts`` by id (none in a version 1 database)."""
+        has = self.conn.execute(
+            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'match_parts'"
+        ).fetchone()
+        if has is None:
+            return {}
+        return {r["id"]: r["text"] for r in self.conn.execute("SELECT id, text FROM match_parts")}
+
     def save_matches(self, rows: Sequence[MatchRow]) -> None:
         """Insert or extend match rows in one transaction; a row keeps its first
-        ``created_at``."""
+        ``created_at``. The env and each player are stored once, in ``match_parts``."""
         if self.read_only and rows:
             raise RunStateError(
                 f"{self.path.parent} is read-only: the matches played cannot be stored in its "
@@ -562,17 +584,21 @@ class RunStore:
                 old = conn.execute(
                     "SELECT created_at FROM matches WHERE key = ?", (m.key,)
                 ).fetchone()
+                players = {
+                    team: self._part(conn, json.dumps(p, sort_keys=True))
+                    for team, p in m.players.items()
+                }
                 conn.execute(
                     "INSERT OR REPLACE INTO matches(key, players, env, seed, deterministic,"
                     " episodes, results, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?)",
                     (
                         m.key,
-                        json.dumps(m.players, sort_keys=True),
-                        m.env,
+                        json.dumps(players, sort_keys=True),
+                        str(self._part(conn, m.env)),
                         m.seed,
                         int(m.deterministic),
                         len(m.results),
-                        json.dumps(m.results),
+                        json.dumps(_columns(m.results)),
                         old["created_at"] if old else now,
                         now,
                     ),
@@ -580,12 +606,13 @@ class RunStore:
 
     def matches(self) -> list[MatchRow]:
         """Every stored match, oldest first."""
+        parts = self._parts()
         rows = self.conn.execute("SELECT * FROM matches ORDER BY created_at, key")
         return [
             MatchRow(
                 r["key"],
-                _loads(r["players"], f"players of match {r['key'][:12]}"),
-                r["env"],
+                _players(r["players"], parts, r["key"]),
+                _part_text(r["env"], parts, r["key"]),
                 r["seed"],
                 bool(r["deterministic"]),
                 _results(r["results"], r["key"]),
@@ -640,9 +667,16 @@ class RunStore:
         return [r["key"] for r in self.conn.execute("SELECT key FROM matches ORDER BY key")]
 
     def delete_matches(self, keys: Sequence[str]) -> None:
-        """Delete the ``matches`` rows of ``keys``, in one transaction."""
+        """Delete the ``matches`` rows of ``keys``, and the parts no row names any more,
+        in one transaction."""
         with self.transaction() as conn:
             conn.executemany("DELETE FROM matches WHERE key = ?", [(k,) for k in keys])
+            parts = self._parts()
+            named: set[int] = set()
+            for r in conn.execute("SELECT key, players, env FROM matches"):
+                named |= _part_ids(r["players"], r["env"], r["key"])
+            unnamed = [(i,) for i in parts if i not in named]
+            conn.executemany("DELETE FROM match_parts WHERE id = ?", unnamed)
 
     def delete_training_log(self) -> None:
         """Delete every ``episodes`` and ``picks`` row, in one transaction: the training's
@@ -719,10 +753,91 @@ class MatchRow:
     created_at: str = ""
 
 
+def _columns(results: Sequence[dict[str, Any]]) -> dict[str, Any] | list[dict[str, Any]]:
+    """Episodes as the ``results`` column stores them: column-wise (``{"winner": [...],
+    "length": [...], "returns": {team: [...]}}``) when every episode has the same teams'
+    returns, else (never written by spwrap's own matches) one dict per episode."""
+    teams = sorted(results[0].get("returns", {})) if results else []
+    if any(
+        sorted(d.get("returns", {})) != teams or set(d) - {"winner", "length", "returns"}
+        for d in results
+    ):
+        return list(results)
+    return {
+        "winner": [d["winner"] for d in results],
+        "length": [d["length"] for d in results],
+        "returns": {t: [d["returns"][t] for d in results] for t in teams},
+    }
+
+
+def _episodes(data: Any) -> Any:
+    """The episode dicts of a column-wise ``results`` value (anything else as it is)."""
+    if not isinstance(data, dict):
+        return data
+    winners, lengths, returns = data.get("winner"), data.get("length"), data.get("returns")
+    if (
+        not isinstance(winners, list)
+        or not isinstance(lengths, list)
+        or len(winners) != len(lengths)
+        or not isinstance(returns, dict)
+        or not all(isinstance(v, list) and len(v) == len(winners) for v in returns.values())
+    ):
+        return None
+    return [
+        {"winner": w, "length": n, "returns": {t: v[i] for t, v in returns.items()}}
+        for i, (w, n) in enumerate(zip(winners, lengths, strict=True))
+    ]
+
+
+def _part_text(value: Any, parts: Mapping[int, str], key: str) -> str:
+    """A text column of ``matches`` that names a part by id (version 2) or holds the text
+    itself (version 1)."""
+    if isinstance(value, str) and value.isdigit():
+        if int(value) not in parts:
+            raise RunStateError(
+                f"run.db's match {key[:12]} names part {value}, which match_parts "
+                f"lacks: the run database was edited or crafted; restore run.db from a backup"
+            )
+        return parts[int(value)]
+    return str(value)
+
+
+def _players(text: Any, parts: Mapping[int, str], key: str) -> dict[str, dict[str, Any]]:
+    """The ``players`` column of match ``key``: team -> player, each a part id (version 2)
+    or the player itself (version 1)."""
+    data = _loads(text, f"players of match {key[:12]}")
+    if not isinstance(data, dict):
+        raise RunStateError(
+            f"run.db holds corrupt players of match {key[:12]} ({str(text)[:40]!r}); "
+            f"restore run.db from a backup"
+        )
+    out = {}
+    for team, p in data.items():
+        if isinstance(p, int) and not isinstance(p, bool):
+            p = _loads(_part_text(str(p), parts, key), f"player of match {key[:12]}")
+        if not isinstance(p, dict):
+            raise RunStateError(
+                f"run.db holds a corrupt player {cut(team, 20)} of match {key[:12]} "
+                f"({str(p)[:40]!r}); restore run.db from a backup"
+            )
+        out[str(team)] = p
+    return out
+
+
+def _part_ids(players: Any, env: Any, key: str) -> set[int]:
+    """The part ids a ``matches`` row names (none in a version 1 row)."""
+    data = _loads(players, f"players of match {key[:12]}")
+    ids = {p for p in data.values() if isinstance(p, int)} if isinstance(data, dict) else set()
+    if isinstance(env, str) and env.isdigit():
+        ids.add(int(env))
+    return ids
+
+
 def _results(text: Any, key: str) -> list[dict[str, Any]]:
-    """The ``results`` column of match ``key``: a list of episode dicts, or a one-line
-    :class:`RunStateError` when it is corrupt."""
-    data = _loads(text, f"results of match {key[:12]}")
+    """The ``results`` column of match ``key``: its episode dicts (stored column-wise or, in
+    version 1, one dict per episode), or a one-line :class:`RunStateError` when it is
+    corrupt."""
+    data = _episodes(_loads(text, f"results of match {key[:12]}"))
     if not isinstance(data, list) or not all(
         isinstance(d, dict)
         and "winner" in d
