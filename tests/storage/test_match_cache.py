@@ -185,3 +185,25 @@ def test_a_row_naming_a_missing_part_is_one_error(store):
     store.conn.execute('UPDATE matches SET players = \'{"prey": "x"}\'')
     with pytest.raises(RunStateError, match="corrupt player 'prey' of match"):
         store.matches()
+
+
+def test_upgrading_rewrites_version_1_rows_with_the_same_meaning_and_times(tmp_path):
+    path = version_1_run(tmp_path, matches(8)[:5])
+    store = RunStore(path)
+    try:
+        store.save_matches(matches(8)[5:])
+        before = [(m.key, m.players, m.env, m.results) for m in store.matches()]
+        times = store.conn.execute("SELECT key, created_at, updated_at FROM matches").fetchall()
+        size = store.conn.execute("SELECT sum(length(players) + length(env)) FROM matches")
+        size = size.fetchone()[0]
+        assert store.upgrade_matches() == 5
+        assert [(m.key, m.players, m.env, m.results) for m in store.matches()] == before
+        assert (
+            store.conn.execute("SELECT key, created_at, updated_at FROM matches").fetchall()
+            == times
+        )
+        after = store.conn.execute("SELECT sum(length(players) + length(env)) FROM matches")
+        assert after.fetchone()[0] * 5 < size
+        assert store.upgrade_matches() == 0
+    finally:
+        store.close()

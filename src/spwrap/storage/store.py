@@ -666,6 +666,35 @@ class RunStore:
         """The key of every stored match."""
         return [r["key"] for r in self.conn.execute("SELECT key FROM matches ORDER BY key")]
 
+    def upgrade_matches(self) -> int:
+        """Rewrite the ``matches`` rows of schema version 1 (whole texts, a dict per
+        episode) in version 2's form, in one transaction: the same match, episodes and
+        times, a third of the bytes. Returns how many rows were rewritten."""
+        n = 0
+        with self.transaction() as conn:
+            for m in self.matches():
+                raw = conn.execute(
+                    "SELECT players, env FROM matches WHERE key = ?", (m.key,)
+                ).fetchone()
+                if raw["env"].isdigit() and all(
+                    isinstance(p, int) for p in json.loads(raw["players"]).values()
+                ):
+                    continue
+                players = {
+                    t: self._part(conn, json.dumps(p, sort_keys=True)) for t, p in m.players.items()
+                }
+                conn.execute(
+                    "UPDATE matches SET players = ?, env = ?, results = ? WHERE key = ?",
+                    (
+                        json.dumps(players, sort_keys=True),
+                        str(self._part(conn, m.env)),
+                        json.dumps(_columns(m.results)),
+                        m.key,
+                    ),
+                )
+                n += 1
+        return n
+
     def delete_matches(self, keys: Sequence[str]) -> None:
         """Delete the ``matches`` rows of ``keys``, and the parts no row names any more,
         in one transaction."""

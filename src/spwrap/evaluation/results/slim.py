@@ -14,9 +14,10 @@ run's ``run.db`` (the versions' rows and hashes, the phases, the match cache),
   phase's summary stays in ``metrics.csv``), so ``spwrap report`` of a slim run has no
   opponent-sampling heatmap and says why; and of each phase's state but the last's, what
   only resuming reads (the learners' files, the samplers' pools, the online ratings);
-- the cached matches the page did not read, except the run's own matches between its own
-  versions (the ratings of ``spwrap report`` read them all); a match the page looked up in
-  the caches of several runs (one between two runs' versions) is kept in one of them.
+- the cached matches the page did not read (those of other evaluations: other episodes,
+  versions or env overrides); a match the page looked up in the caches of several runs (one
+  between two runs' versions) is kept in one of them. The kept rows of schema version 1 are
+  rewritten in version 2's form (:meth:`~spwrap.storage.store.RunStore.upgrade_matches`).
 
 What stays is exactly what the page command read while it made the page, so the same
 command, run on the slim copy, plays nothing and writes the same page.
@@ -61,26 +62,18 @@ class SlimReport:
         )
 
 
-def _rows(run: SweepRun) -> dict[str, tuple[int, bool]]:
-    """Each cached match of ``run``: its stored episodes and whether every player is one of
-    the run's own versions (a match of its tournament)."""
+def _rows(run: SweepRun) -> dict[str, int]:
+    """Each cached match of ``run``: its stored episodes."""
     store = RunStore.reader(run.dir / "run.db")
     try:
-        own = {v.id: v.sha256 for v in store.versions()}
-        return {
-            m.key: (
-                len(m.results),
-                all(own.get(str(p.get("version"))) == p.get("sha256") for p in m.players.values()),
-            )
-            for m in store.matches()
-        }
+        return {m.key: len(m.results) for m in store.matches()}
     finally:
         store.close()
 
 
 def _homes(
     members: Sequence[SweepRun],
-    rows: dict[str, dict[str, tuple[int, bool]]],
+    rows: dict[str, dict[str, int]],
     lookups: Collection[tuple[str, tuple[str, ...]]],
 ) -> set[tuple[str, str]]:
     """``(run name, key)`` of the rows to keep so that every lookup finds its row: in a
@@ -94,7 +87,7 @@ def _homes(
         have = [n for n in names if key in rows[n]]
         if not have or any((n, key) in keep for n in have):
             continue
-        keep.add((max(have, key=lambda n: (rows[n][key][0], -order[n])), key))
+        keep.add((max(have, key=lambda n: (rows[n][key], -order[n])), key))
     return keep
 
 
@@ -121,7 +114,7 @@ def slim_sweep(
     homes = _homes(members, rows, lookups)
     report = SlimReport()
     for m in members:
-        drop = [k for k, (_, own) in rows[m.name].items() if not own and (m.name, k) not in homes]
+        drop = [k for k in rows[m.name] if (m.name, k) not in homes]
         keep = {vid for d, vid in versions if Path(d).resolve() == m.dir.resolve()}
         had_lock = (m.dir / LOCK_NAME).exists()
         try:
@@ -129,6 +122,7 @@ def slim_sweep(
                 store = RunStore(m.dir / "run.db")
                 try:
                     store.delete_matches(drop)
+                    store.upgrade_matches()
                     store.delete_training_log()
                     store.trim_phase_states(PHASE_KEYS)
                     archive = Archive(m.dir, store)
