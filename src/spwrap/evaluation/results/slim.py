@@ -9,7 +9,8 @@ run's ``run.db`` (the versions' rows and hashes, the phases, the match cache),
   their rows stay, and the store records them with the sweep command that rebuilds them,
   so a command that needs one says so in one line);
 - the learner checkpoints (``learners/``) and the TensorBoard logs (``tb/``): a slim run
-  cannot train further (``spwrap resume`` says so in one line);
+  cannot train further (``spwrap resume`` says so in one line); and the run's own figures
+  (``figures/``: the evaluation commands draw them again, the page draws its own);
 - the training's per-episode log in run.db (the ``episodes`` and ``picks`` rows; each
   phase's summary stays in ``metrics.csv``), so ``spwrap report`` of a slim run has no
   opponent-sampling heatmap and says why; and of each phase's state but the last's, what
@@ -40,7 +41,9 @@ __all__ = ["SlimReport", "slim_sweep"]
 #: What a slim copy keeps of each phase's state but the last's (the rest serves resuming).
 PHASE_KEYS = ("versions", "metrics")
 #: Folders of a run that a slim copy drops whole (nothing the page or a reader needs).
-DROPPED = ("learners", "tb")
+DROPPED = ("learners", "tb", "figures")
+#: The page size of a slim copy's run.db (bytes): small tables in small pages.
+PAGE_SIZE = 1024
 
 
 @dataclass
@@ -131,7 +134,7 @@ def slim_sweep(
                         folder = m.dir / name
                         if folder.is_dir() and not folder.is_symlink():
                             shutil.rmtree(folder)
-                    store.compact()
+                    store.compact(PAGE_SIZE)
                     n_versions = len(store.versions())
                 finally:
                     store.close()
