@@ -729,14 +729,8 @@ class RunStore:
                     "UPDATE phases SET state = ? WHERE seq = ?", (json.dumps(kept), row["seq"])
                 )
 
-    def compact(self, page_size: int | None = None) -> None:
-        """Give the pages of deleted rows back to the file system (SQLite's VACUUM); with
-        ``page_size``, rewrite the file in pages of that many bytes (a slim copy's small
-        file in 1 KiB pages is about half as big as in SQLite's default 4 KiB; the journal
-        is then a rollback journal, which a page size change needs)."""
-        if page_size is not None:
-            self.conn.execute("PRAGMA journal_mode=DELETE")
-            self.conn.execute(f"PRAGMA page_size={int(page_size)}")
+    def compact(self) -> None:
+        """Give the pages of deleted rows back to the file system (SQLite's VACUUM)."""
         self.conn.execute("VACUUM")
 
 

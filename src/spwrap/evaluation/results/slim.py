@@ -42,8 +42,6 @@ __all__ = ["SlimReport", "slim_sweep"]
 PHASE_KEYS = ("versions", "metrics")
 #: Folders of a run that a slim copy drops whole (nothing the page or a reader needs).
 DROPPED = ("learners", "tb", "figures")
-#: The page size of a slim copy's run.db (bytes): small tables in small pages.
-PAGE_SIZE = 1024
 
 
 @dataclass
@@ -134,7 +132,7 @@ def slim_sweep(
                         folder = m.dir / name
                         if folder.is_dir() and not folder.is_symlink():
                             shutil.rmtree(folder)
-                    store.compact(PAGE_SIZE)
+                    store.compact()
                     n_versions = len(store.versions())
                 finally:
                     store.close()
