@@ -127,7 +127,7 @@ def test_a_slim_run_keeps_its_rows_and_only_the_played_weights(full, slim):
         assert rec is not None and rec.command == REBUILD
         assert progress.episodes == 0 and picks == 0  # no per-episode training log
         assert progress.phases == 4 and len(versions) == 6  # the phases and versions stay
-        assert all(set(st) <= {"versions", "metrics"} for st in states[:-1])
+        assert all(set(st) == {"versions"} for st in states[:-1])
         assert {"learners", "pools", "elo"} <= set(states[-1])  # the last phase whole
         files = {p.stem for p in (run / "archive").rglob("*.safetensors")}
         assert files == {v.id for v in versions} - rec.pruned  # the GIF's, at most

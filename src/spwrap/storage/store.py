@@ -717,7 +717,7 @@ class RunStore:
 
     def trim_phase_states(self, keep: Collection[str]) -> None:
         """Keep only the keys ``keep`` of every committed phase's state but the last, in one
-        transaction: a slim copy's phases need their versions and metrics, not the
+        transaction: a slim copy's phases need the versions they committed, not the
         learners, pools and ratings that resuming from them would (the last phase keeps
         its whole state)."""
         with self.transaction() as conn:

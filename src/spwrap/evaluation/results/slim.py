@@ -13,8 +13,9 @@ run's ``run.db`` (the versions' rows and hashes, the phases, the match cache),
   (``figures/``: the evaluation commands draw them again, the page draws its own);
 - the training's per-episode log in run.db (the ``episodes`` and ``picks`` rows; each
   phase's summary stays in ``metrics.csv``), so ``spwrap report`` of a slim run has no
-  opponent-sampling heatmap and says why; and of each phase's state but the last's, what
-  only resuming reads (the learners' files, the samplers' pools, the online ratings);
+  opponent-sampling heatmap and says why; and of each phase's state but the last's, all but
+  the versions it committed (its metrics are the phase's row of ``metrics.csv``; the
+  learners' files, the samplers' pools and the online ratings serve only resuming);
 - the cached matches the page did not read (those of other evaluations: other episodes,
   versions or env overrides); a match the page looked up in the caches of several runs (one
   between two runs' versions) is kept in one of them. The kept rows of schema version 1 are
@@ -38,8 +39,9 @@ from spwrap.sweep.spec import SweepRun
 
 __all__ = ["SlimReport", "slim_sweep"]
 
-#: What a slim copy keeps of each phase's state but the last's (the rest serves resuming).
-PHASE_KEYS = ("versions", "metrics")
+#: What a slim copy keeps of each phase's state but the last's (its metrics are in
+#: metrics.csv; the rest serves resuming).
+PHASE_KEYS = ("versions",)
 #: Folders of a run that a slim copy drops whole (nothing the page or a reader needs).
 DROPPED = ("learners", "tb", "figures")
 
