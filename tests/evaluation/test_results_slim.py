@@ -133,6 +133,9 @@ def test_a_slim_run_keeps_its_rows_and_only_the_played_weights(full, slim):
         assert files == {v.id for v in versions} - rec.pruned  # the GIF's, at most
         assert len(files) <= 2 and len(versions) == 6  # every row stays
         assert not (run / "learners").exists() and not (run / "tb").exists()
+        assert not list(run.glob("run.db-*"))  # a rollback journal: readers leave no -wal, -shm
+        with sqlite3.connect(f"file:{run / 'run.db'}?mode=ro", uri=True) as conn:
+            assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
         full_run = full / "sweep" / run.name
         assert (run / "run.lock").exists() == (full_run / "run.lock").exists()  # none added
         assert (run / "config.yaml").is_file() and (run / "metrics.csv").is_file()

@@ -68,6 +68,12 @@ def test_a_match_row_comes_back_as_it_was_stored(store):
         assert store.match_results(m.key) == m.results
 
 
+def test_a_new_cache_stores_its_key_once(store):
+    assert table_sql(store).endswith("WITHOUT ROWID")
+    indexes = "SELECT count(*) FROM sqlite_master WHERE type = 'index' AND tbl_name = 'matches'"
+    assert store.conn.execute(indexes).fetchone()[0] == 0  # no second b-tree of the keys
+
+
 def test_the_env_and_each_player_are_stored_once(store):
     store.save_matches(matches(12))  # 4 predators x 3 prey, one env
     texts = [t for (t,) in store.conn.execute("SELECT text FROM match_parts")]
@@ -106,6 +112,16 @@ def test_episodes_of_other_teams_keep_one_dict_each(store):
     )
 
 
+V1_TABLE = """CREATE TABLE matches(
+    key TEXT PRIMARY KEY, players TEXT NOT NULL, env TEXT NOT NULL, seed INTEGER NOT NULL,
+    deterministic INTEGER NOT NULL, episodes INTEGER NOT NULL, results TEXT NOT NULL,
+    created_at TEXT NOT NULL, updated_at TEXT NOT NULL)"""
+
+
+def table_sql(store: RunStore) -> str:
+    return store.conn.execute("SELECT sql FROM sqlite_master WHERE name = 'matches'").fetchone()[0]
+
+
 def v1_row(conn: sqlite3.Connection, m: MatchRow) -> None:
     conn.execute(
         "INSERT INTO matches VALUES (?,?,?,?,?,?,?,?,?)",
@@ -124,10 +140,13 @@ def v1_row(conn: sqlite3.Connection, m: MatchRow) -> None:
 
 
 def version_1_run(tmp_path, rows: list[MatchRow]):
-    """A run.db as spwrap wrote it before schema version 2: no match_parts, whole texts."""
+    """A run.db as spwrap wrote it before schema version 2: no match_parts, whole texts, a
+    matches table with rowids."""
     s = RunStore(tmp_path / "run.db")
     with s.transaction() as conn:
         conn.execute("DROP TABLE match_parts")
+        conn.execute("DROP TABLE matches")
+        conn.execute(V1_TABLE)
         conn.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
         for m in rows:
             v1_row(conn, m)
@@ -196,7 +215,21 @@ def test_upgrading_rewrites_version_1_rows_with_the_same_meaning_and_times(tmp_p
         times = store.conn.execute("SELECT key, created_at, updated_at FROM matches").fetchall()
         size = store.conn.execute("SELECT sum(length(players) + length(env)) FROM matches")
         size = size.fetchone()[0]
+        assert "WITHOUT ROWID" not in table_sql(store)
+        assert (
+            store.conn.execute(
+                "SELECT count(*) FROM sqlite_master WHERE type = 'index' AND tbl_name = 'matches'"
+            ).fetchone()[0]
+            == 1
+        )
         assert store.upgrade_matches() == 5
+        assert "WITHOUT ROWID" in table_sql(store)  # the key stored once
+        assert (
+            store.conn.execute(
+                "SELECT count(*) FROM sqlite_master WHERE type = 'index' AND tbl_name = 'matches'"
+            ).fetchone()[0]
+            == 0
+        )
         assert [(m.key, m.players, m.env, m.results) for m in store.matches()] == before
         assert (
             store.conn.execute("SELECT key, created_at, updated_at FROM matches").fetchall()

@@ -60,15 +60,16 @@ CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS matches(
     key TEXT PRIMARY KEY, players TEXT NOT NULL, env TEXT NOT NULL, seed INTEGER NOT NULL,
     deterministic INTEGER NOT NULL, episodes INTEGER NOT NULL, results TEXT NOT NULL,
-    created_at TEXT NOT NULL, updated_at TEXT NOT NULL);
+    created_at TEXT NOT NULL, updated_at TEXT NOT NULL) WITHOUT ROWID;
 CREATE TABLE IF NOT EXISTS match_parts(id INTEGER PRIMARY KEY, text TEXT NOT NULL UNIQUE);
 """
 
 #: Version of the schema above, kept in ``meta`` as ``schema_version``. Databases written
 #: before it was recorded have the same tables and count as version 1. Version 2 stores a
 #: match's env and players once in ``match_parts`` and its episodes column-wise (a third of
-#: the bytes of a row); rows of version 1 (whole texts, a dict per episode) are read as they
-#: are, and a version 1 database gets ``match_parts`` when a match is next stored in it.
+#: the bytes of a row), in a table without rowid (the key is stored once, not again in an
+#: index); rows of version 1 (whole texts, a dict per episode) are read as they are, and a
+#: version 1 database gets ``match_parts`` when a match is next stored in it.
 SCHEMA_VERSION = 2
 #: The evaluation cache: the tables a reader may create (when missing) and write.
 CACHE_TABLES = ("matches", "match_parts")
@@ -668,10 +669,20 @@ class RunStore:
 
     def upgrade_matches(self) -> int:
         """Rewrite the ``matches`` rows of schema version 1 (whole texts, a dict per
-        episode) in version 2's form, in one transaction: the same match, episodes and
-        times, a third of the bytes. Returns how many rows were rewritten."""
+        episode) in version 2's form, and a ``matches`` table with rowids as one without,
+        in one transaction: the same matches, episodes and times, a third of the bytes.
+        Returns how many rows were rewritten."""
         n = 0
         with self.transaction() as conn:
+            sql = conn.execute(
+                "SELECT sql FROM sqlite_master WHERE type = 'table' AND name = 'matches'"
+            ).fetchone()
+            if sql is not None and "WITHOUT ROWID" not in sql["sql"].upper():
+                stmt = next(s for s in SCHEMA.split(";") if " matches(" in s)
+                conn.execute("ALTER TABLE matches RENAME TO matches_rowid")
+                conn.execute(stmt)
+                conn.execute("INSERT INTO matches SELECT * FROM matches_rowid")
+                conn.execute("DROP TABLE matches_rowid")
             for m in self.matches():
                 raw = conn.execute(
                     "SELECT players, env FROM matches WHERE key = ?", (m.key,)
@@ -729,8 +740,13 @@ class RunStore:
                     "UPDATE phases SET state = ? WHERE seq = ?", (json.dumps(kept), row["seq"])
                 )
 
-    def compact(self) -> None:
-        """Give the pages of deleted rows back to the file system (SQLite's VACUUM)."""
+    def compact(self, journal: Literal["wal", "delete"] | None = None) -> None:
+        """Give the pages of deleted rows back to the file system (SQLite's VACUUM); with
+        ``journal="delete"`` (a slim copy, kept as data: never trained again), a rollback
+        journal instead of the writer's WAL, so that a reader leaves no ``-wal``/``-shm``
+        files beside it."""
+        if journal is not None:
+            self.conn.execute(f"PRAGMA journal_mode={journal.upper()}")
         self.conn.execute("VACUUM")
 
 

@@ -134,7 +134,7 @@ def slim_sweep(
                         folder = m.dir / name
                         if folder.is_dir() and not folder.is_symlink():
                             shutil.rmtree(folder)
-                    store.compact()
+                    store.compact(journal="delete")
                     n_versions = len(store.versions())
                 finally:
                     store.close()
