@@ -157,11 +157,17 @@ def version_1_run(tmp_path, rows: list[MatchRow]):
 def test_version_1_rows_are_read_and_new_rows_join_them(tmp_path):
     old, new = matches(6)[:3], matches(6)[3:]
     path = version_1_run(tmp_path, old)
-    reader = RunStore.reader(path)  # a writable run: the reader adds match_parts
+    reader = RunStore.reader(path)
+    has_parts = "SELECT count(*) FROM sqlite_master WHERE name = 'match_parts'"
     try:
         assert [m.results for m in reader.matches()] == [m.results for m in old]
         assert reader.match_results(old[0].key) == old[0].results
-        reader.save_matches(new)
+        # opening and reading change nothing: a training run of an older spwrap goes on
+        assert reader.conn.execute(has_parts).fetchone()[0] == 0
+        reader.save_matches(new)  # storing a match adds match_parts (as the reader may)
+        assert reader.conn.execute(has_parts).fetchone()[0] == 1
+        with pytest.raises(sqlite3.DatabaseError, match="not authorized"):
+            reader.conn.execute("CREATE TABLE other(x)")  # the authorizer is back
         got = {m.key: (m.players, m.env, m.results) for m in reader.matches()}
         assert got == {m.key: (m.players, m.env, m.results) for m in old + new}
     finally:

@@ -360,12 +360,11 @@ class RunStore:
                 f"{self.path} has schema version {version}, newer than this "
                 f"spwrap's {SCHEMA_VERSION}: upgrade spwrap to read it"
             )
-        for name in CACHE_TABLES:
-            if name not in tables and not self.read_only:
-                # A run from before the evaluation cache (or its version 2): the cache's
-                # tables are the ones a reader may add, since they are the ones it may write.
-                stmt = next(s for s in SCHEMA.split(";") if f" {name}(" in s)
-                self.conn.execute(stmt)
+        if "matches" not in tables and not self.read_only:
+            # A run from before the evaluation cache: the cache's tables are the ones a
+            # reader may add, since they are the ones it may write (``match_parts`` only
+            # when a match is stored: opening a run changes nothing else in it).
+            self._create("matches")
         if self.mode == "write" and row is None:
             self.set_meta("schema_version", SCHEMA_VERSION)
 
@@ -556,6 +555,32 @@ class RunStore:
         row = self.conn.execute("SELECT results FROM matches WHERE key = ?", (key,)).fetchone()
         return None if row is None else _results(row["results"], key)
 
+    def _create(self, table: str) -> None:
+        """Create the cache's ``table`` as :data:`SCHEMA` writes it (a reader's authorizer
+        lets it write rows of the cache, not create tables: lifted for this one
+        statement of ours)."""
+        stmt = next(s for s in SCHEMA.split(";") if f" {table}(" in s)
+        self.conn.set_authorizer(None)
+        try:
+            self.conn.execute(stmt)
+        finally:
+            if self.mode == "read":
+                self.conn.set_authorizer(_reader_authorizer)
+
+    def _ensure_parts(self) -> None:
+        """Add ``match_parts`` to a run of schema version 1, before its first match of
+        version 2 is stored."""
+        if not self._parts_table():
+            self._create("match_parts")
+
+    def _parts_table(self) -> bool:
+        return (
+            self.conn.execute(
+                "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'match_parts'"
+            ).fetchone()
+            is not None
+        )
+
     def _part(self, conn: sqlite3.Connection, text: str) -> int:
         """The id of ``text`` in ``match_parts``, added if new."""
         conn.execute("INSERT OR IGNORE INTO match_parts(text) VALUES (?)", (text,))
@@ -564,10 +589,7 @@ class RunStore:
 
     def _parts(self) -> dict[int, str]:
         """Every text of ``match_parts`` by id (none in a version 1 database)."""
-        has = self.conn.execute(
-            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'match_parts'"
-        ).fetchone()
-        if has is None:
+        if not self._parts_table():
             return {}
         return {r["id"]: r["text"] for r in self.conn.execute("SELECT id, text FROM match_parts")}
 
@@ -580,6 +602,8 @@ class RunStore:
                 f"run.db; make it writable (chmod -R u+w) or work on a copy"
             )
         now = _utc_now()
+        if rows:
+            self._ensure_parts()
         with self.transaction() as conn:
             for m in rows:
                 old = conn.execute(
@@ -673,6 +697,7 @@ class RunStore:
         in one transaction: the same matches, episodes and times, a third of the bytes.
         Returns how many rows were rewritten."""
         n = 0
+        self._ensure_parts()
         with self.transaction() as conn:
             sql = conn.execute(
                 "SELECT sql FROM sqlite_master WHERE type = 'table' AND name = 'matches'"
