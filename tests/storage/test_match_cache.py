@@ -246,3 +246,13 @@ def test_upgrading_rewrites_version_1_rows_with_the_same_meaning_and_times(tmp_p
         assert store.upgrade_matches() == 0
     finally:
         store.close()
+
+
+def test_deleting_matches_of_a_version_1_run(tmp_path):
+    rows = matches(4)
+    store = RunStore(version_1_run(tmp_path, rows))
+    try:
+        store.delete_matches([rows[0].key])  # no match_parts to tidy
+        assert [m.key for m in store.matches()] == [m.key for m in rows[1:]]
+    finally:
+        store.close()

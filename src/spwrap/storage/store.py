@@ -18,9 +18,10 @@ killed run never has a row for a half-written file.
 A store opens in one of two modes. ``"write"`` (the trainer) creates the schema in a new
 database and records its version in ``meta``. ``"read"`` (tournament, report, play,
 crosstest) never creates a database or a table other than the cache's (``matches``,
-``match_parts``), checks that the file is a spwrap run database of a version it knows, and may
-write only the cache's tables (an SQLite authorizer refuses every other write). Both wait up to ``busy_timeout`` seconds for
-another process's write instead of failing with "database is locked".
+``match_parts``), checks that the file is a spwrap run database of a version it knows, and
+may write only the cache's tables (an SQLite authorizer refuses every other write). Both
+wait up to ``busy_timeout`` seconds for another process's write instead of failing with
+"database is locked".
 """
 
 from __future__ import annotations
@@ -737,6 +738,8 @@ class RunStore:
         with self.transaction() as conn:
             conn.executemany("DELETE FROM matches WHERE key = ?", [(k,) for k in keys])
             parts = self._parts()
+            if not parts:  # none, or a run of schema version 1 (no match_parts)
+                return
             named: set[int] = set()
             for r in conn.execute("SELECT key, players, env FROM matches"):
                 named |= _part_ids(r["players"], r["env"], r["key"])
