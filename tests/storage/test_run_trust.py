@@ -148,8 +148,9 @@ def test_metrics_csv_is_rebuilt_from_the_committed_phases(tmp_path):
     "edit, fragment",
     [
         (("steps_per_round: 64", "steps_per_round: 128"), "steps_per_round: 64 -> 128"),
-        (("name: uniform", "name: latest"), "sampler.name"),
-        (("seed: 0", "seed: 5"), "seed: 0 -> 5"),
+        # a CLI process each: the other keys in the slow suite (CI runs both)
+        pytest.param(("name: uniform", "name: latest"), "sampler.name", marks=pytest.mark.slow),
+        pytest.param(("seed: 0", "seed: 5"), "seed: 0 -> 5", marks=pytest.mark.slow),
     ],
 )
 def test_resume_refuses_an_edited_config_and_names_the_key(done_run, tmp_path, edit, fragment):
@@ -174,10 +175,11 @@ def test_resume_may_change_rounds_in_the_file_or_as_an_argument(done_run, tmp_pa
 @pytest.mark.parametrize(
     "path",
     [
-        "/ABS/outside.safetensors",
         "../../outside.safetensors",
-        "archive/../../outside.safetensors",
-        "config.yaml",
+        # a CLI process each: the other forms in the slow suite (CI runs both)
+        pytest.param("/ABS/outside.safetensors", marks=pytest.mark.slow),
+        pytest.param("archive/../../outside.safetensors", marks=pytest.mark.slow),
+        pytest.param("config.yaml", marks=pytest.mark.slow),
     ],
 )
 def test_a_version_row_pointing_outside_the_archive_is_refused(done_run, tmp_path, path):
@@ -218,9 +220,10 @@ def _craft_env(run_dir, module, kwargs):
     "command",
     [
         ("resume", "{run}"),
-        ("tournament", "{run}"),
-        ("play", "{run}"),
-        ("report", "{run}", "out={tmp}/rep"),
+        # a CLI process each: the readers in the slow suite (CI runs both)
+        pytest.param(("tournament", "{run}"), marks=pytest.mark.slow),
+        pytest.param(("play", "{run}"), marks=pytest.mark.slow),
+        pytest.param(("report", "{run}", "out={tmp}/rep"), marks=pytest.mark.slow),
     ],
 )
 def test_os_system_as_env_factory_runs_nothing(done_run, tmp_path, command):
@@ -235,16 +238,24 @@ def test_os_system_as_env_factory_runs_nothing(done_run, tmp_path, command):
     assert tree_hashes(run_dir) == before
 
 
-def test_a_module_inside_the_run_is_never_imported(done_run, tmp_path):
+@pytest.mark.parametrize(
+    "command",
+    [
+        "resume",
+        # a CLI process each: the readers in the slow suite (CI runs both)
+        pytest.param("tournament", marks=pytest.mark.slow),
+        pytest.param("play", marks=pytest.mark.slow),
+    ],
+)
+def test_a_module_inside_the_run_is_never_imported(done_run, tmp_path, command):
     run_dir = _copy(done_run, tmp_path)
     marker = tmp_path / "pwned"
     (run_dir / "evil_env.py").write_text(
         f"open({str(marker)!r}, 'w').close()\ndef parallel_env(**kw):\n    raise SystemExit\n"
     )
     _craft_env(run_dir, "evil_env", {})
-    for args in (("resume", "."), ("tournament", "."), ("play", ".")):
-        line = error_line(spwrap(*args, cwd=run_dir))
-        assert "cannot be imported" in line
+    line = error_line(spwrap(command, ".", cwd=run_dir))
+    assert "cannot be imported" in line
     assert not marker.exists()
 
 

@@ -146,8 +146,16 @@ def _sb3_weights(sb3: Any, n_hidden: int) -> dict[str, np.ndarray]:
 
 
 @pytest.mark.filterwarnings("ignore:You have specified a mini-batch size:UserWarning")
-@pytest.mark.parametrize("continuous", [True, False], ids=["box", "discrete"])
-@pytest.mark.parametrize("batch_size", [8, 12], ids=["even", "last-batch-smaller"])
+# One case in the default suite, the other three in the slow one (CI runs both).
+@pytest.mark.parametrize(
+    "continuous, batch_size",
+    [
+        pytest.param(True, 8, id="even-box"),
+        pytest.param(False, 8, id="even-discrete", marks=pytest.mark.slow),
+        pytest.param(True, 12, id="last-batch-smaller-box", marks=pytest.mark.slow),
+        pytest.param(False, 12, id="last-batch-smaller-discrete", marks=pytest.mark.slow),
+    ],
+)
 def test_gae_and_update_replay_sb3s_ppo_train(continuous, batch_size):
     from spwrap_jax import ppo
 
@@ -228,8 +236,15 @@ def test_ppo_jax_passes_check_backend_with_normalisation():
     check_backend(PPO_JAX, TINY | {"normalize_obs": True, "normalize_reward": True})
 
 
-@pytest.mark.parametrize("continuous", [True, False], ids=["box", "discrete"])
-@pytest.mark.parametrize("normalize_obs", [False, True], ids=["raw", "obs_norm"])
+@pytest.mark.parametrize(
+    "continuous, normalize_obs",
+    [
+        pytest.param(True, False, id="raw-box"),
+        pytest.param(False, True, id="obs_norm-discrete"),
+        pytest.param(False, False, id="raw-discrete", marks=pytest.mark.slow),
+        pytest.param(True, True, id="obs_norm-box", marks=pytest.mark.slow),
+    ],
+)
 def test_exported_version_acts_as_the_learners_deterministic_policy(continuous, normalize_obs):
     ours = learner(continuous, normalize_obs=normalize_obs)
     ours.begin_phase(0)
