@@ -326,6 +326,7 @@ def test_cli_duplicate_key_and_directory_config(tmp_path: Path):
     assert "is a directory" in error_line(spwrap("run", "--config", tmp_path, cwd=tmp_path))
 
 
+@pytest.mark.slow  # a CLI process that imports mpe2
 def test_cli_single_team_names_the_agents_left_out(tmp_path: Path):
     line = error_line(
         spwrap(

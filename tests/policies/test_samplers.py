@@ -316,9 +316,9 @@ SAC = [
 @pytest.mark.parametrize(
     "sampler, extra",
     [
-        ("cyclic", []),
+        pytest.param("cyclic", [], marks=pytest.mark.slow),
         ("pfsp", []),
-        ("uniform", []),
+        pytest.param("uniform", [], marks=pytest.mark.slow),
         pytest.param("uniform", SAC, marks=pytest.mark.slow),
     ],
     ids=["cyclic", "pfsp", "uniform", "uniform-sac"],

@@ -451,6 +451,7 @@ def test_reader_waits_for_a_writer_instead_of_failing(run_copy):
 
 
 # --- readers beside a writer ------------------------------------------------------------------
+@pytest.mark.slow  # two CLI processes at once
 def test_two_tournaments_at_once_both_finish_and_run_db_stays_sound(run_copy):
     cmd = [
         sys.executable,

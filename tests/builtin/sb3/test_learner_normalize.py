@@ -50,7 +50,11 @@ def _learner(algo: str, continuous: bool, venv: SelfPlayVecEnv, **norm: bool):
 CASES = [("ppo", False), ("ppo", True), ("sac", True)]
 
 
-@pytest.mark.parametrize("algo, continuous", CASES, ids=["ppo-discrete", "ppo-box", "sac"])
+@pytest.mark.parametrize(
+    "algo, continuous",
+    [*CASES[:2], pytest.param(*CASES[2], marks=pytest.mark.slow)],
+    ids=["ppo-discrete", "ppo-box", "sac"],
+)
 def test_frozen_policy_acts_as_sb3_on_normalised_observations(algo, continuous):
     venv = _venv(continuous)
     learner = _learner(algo, continuous, venv, normalize_obs=True)
@@ -148,7 +152,11 @@ def _same_state(a, b) -> None:
 
 @pytest.mark.parametrize(
     "algo, continuous",
-    [*CASES[:2], pytest.param(*CASES[2], marks=pytest.mark.slow)],
+    [
+        CASES[0],
+        pytest.param(*CASES[1], marks=pytest.mark.slow),
+        pytest.param(*CASES[2], marks=pytest.mark.slow),
+    ],
     ids=["ppo-discrete", "ppo-box", "sac"],
 )
 def test_resume_with_normalisation_is_bit_exact(tmp_path, algo, continuous):
