@@ -47,9 +47,10 @@ numbers are in the generated tables, where they cannot go stale).
 ``--slim CMD`` then makes the sweep a slim copy of itself, as ``results/`` keeps it in git
 (:mod:`spwrap.evaluation.results.slim`): every run keeps its ``run.db`` (the versions' rows
 and hashes, the phases, the match cache), ``config.yaml``, ``metrics.csv``, its evaluation
-outputs and the weights of the versions the page plays (its GIF's); the weights of every
-other version, the learner checkpoints, the TensorBoard logs and the cached matches the page
-did not read are removed. ``CMD`` is the sweep command that rebuilds the full sweep; each
+outputs (``evaluation/``) and the weights of the versions the page plays (its GIF's); the
+weights of every other version, the learner checkpoints, the TensorBoard logs, the run's
+figures (evaluating draws them again) and the cached matches the page did not read are
+removed. ``CMD`` is the sweep command that rebuilds the full sweep; each
 run records it and the page names it. On a slim copy, this command with the same settings
 plays nothing and writes the same page (the match cache answers). What needs the full
 sweep, and says so in one line naming ``CMD`` (``version X's weights are not in this slim
