@@ -588,6 +588,13 @@ class RunStore:
         row = conn.execute("SELECT id FROM match_parts WHERE text = ?", (text,)).fetchone()
         return int(row["id"])
 
+    def _encoded(self, conn: sqlite3.Connection, m: MatchRow) -> tuple[str, str, str]:
+        """The ``players``, ``env`` and ``results`` columns of ``m`` in schema 2's form (its
+        env and players as ids of ``match_parts``, its episodes column-wise)."""
+        players = {t: self._part(conn, json.dumps(p, sort_keys=True)) for t, p in m.players.items()}
+        env = str(self._part(conn, m.env))
+        return json.dumps(players, sort_keys=True), env, json.dumps(_columns(m.results))
+
     def _parts(self) -> dict[int, str]:
         """Every text of ``match_parts`` by id (none in a version 1 database)."""
         if not self._parts_table():
@@ -610,21 +617,18 @@ class RunStore:
                 old = conn.execute(
                     "SELECT created_at FROM matches WHERE key = ?", (m.key,)
                 ).fetchone()
-                players = {
-                    team: self._part(conn, json.dumps(p, sort_keys=True))
-                    for team, p in m.players.items()
-                }
+                players, env, results = self._encoded(conn, m)
                 conn.execute(
                     "INSERT OR REPLACE INTO matches(key, players, env, seed, deterministic,"
                     " episodes, results, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?)",
                     (
                         m.key,
-                        json.dumps(players, sort_keys=True),
-                        str(self._part(conn, m.env)),
+                        players,
+                        env,
                         m.seed,
                         int(m.deterministic),
                         len(m.results),
-                        json.dumps(_columns(m.results)),
+                        results,
                         old["created_at"] if old else now,
                         now,
                     ),
@@ -717,17 +721,9 @@ class RunStore:
                     isinstance(p, int) for p in json.loads(raw["players"]).values()
                 ):
                     continue
-                players = {
-                    t: self._part(conn, json.dumps(p, sort_keys=True)) for t, p in m.players.items()
-                }
                 conn.execute(
                     "UPDATE matches SET players = ?, env = ?, results = ? WHERE key = ?",
-                    (
-                        json.dumps(players, sort_keys=True),
-                        str(self._part(conn, m.env)),
-                        json.dumps(_columns(m.results)),
-                        m.key,
-                    ),
+                    (*self._encoded(conn, m), m.key),
                 )
                 n += 1
         return n
